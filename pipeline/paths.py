@@ -1,0 +1,21 @@
+"""Where artefacts live: ``data/`` by default, ``--data-dir`` / ``RPLAN_DATA_DIR``."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def data_root(data_dir: str | os.PathLike | None = None) -> Path:
+    if data_dir:
+        return Path(data_dir).expanduser().resolve()
+    env = os.environ.get("RPLAN_DATA_DIR")
+    if env:
+        return Path(env).expanduser().resolve()
+    return (REPO / "data").resolve()
+
+
+def transitions_dir(root: Path, dataset_id: str) -> Path:
+    return root / "transitions" / dataset_id

@@ -1,0 +1,95 @@
+"""The 6-D configuration space of relative relations (the paper's section 3.1).
+
+A state is ``(d_rb, a_rb, d_rg, a_rg, d_bg, a_bg)``:
+
+* ``d_rb, a_rb``: distance robot -> box (px) and the box's bearing relative to
+  the robot's heading (degrees, counter-clockwise positive);
+* ``d_rg, a_rg``: the same for the goal (bearing 0 when ``d_rg == 0``);
+* ``d_bg, a_bg``: box -> goal distance (px) and ``a_bg = wrap(a_rg - a_rb)``,
+  the angle between box and goal as seen from the robot.
+
+Angles are wrapped to (-180, 180]. Everything here is vectorised over leading
+axes: poses and states are ``(..., k)`` float arrays.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+STATE_COLUMNS: tuple[str, ...] = ("d_rb", "a_rb", "d_rg", "a_rg", "d_bg", "a_bg")
+DISTANCE_COLUMNS = (0, 2, 4)
+ANGLE_COLUMNS = (1, 3, 5)
+# Feature values are rounded to this many decimals so that lattice states built
+# along different paths compare exactly (atan2 of lattice offsets is not exact).
+FEATURE_DECIMALS = 9
+
+
+def wrap_deg(a: np.ndarray | float) -> np.ndarray:
+    """Wrap angles in degrees to the half-open interval (-180, 180]."""
+    a = np.asarray(a, dtype=float)
+    return a - 360.0 * np.ceil((a - 180.0) / 360.0)
+
+
+def features(
+    robot_xy: np.ndarray,
+    heading_deg: np.ndarray,
+    box_xy: np.ndarray,
+    goal_xy: np.ndarray,
+) -> np.ndarray:
+    """6-D states for poses given in px and degrees.
+
+    ``robot_xy``, ``box_xy`` and ``goal_xy`` are ``(..., 2)``; ``heading_deg``
+    is ``(...)``. Returns ``(..., 6)`` in :data:`STATE_COLUMNS` order.
+    """
+    robot_xy = np.asarray(robot_xy, dtype=float)
+    box_xy = np.asarray(box_xy, dtype=float)
+    goal_xy = np.asarray(goal_xy, dtype=float)
+    heading = np.asarray(heading_deg, dtype=float)
+    rb = box_xy - robot_xy
+    rg = goal_xy - robot_xy
+    bg = goal_xy - box_xy
+    d_rb = np.hypot(rb[..., 0], rb[..., 1])
+    d_rg = np.hypot(rg[..., 0], rg[..., 1])
+    d_bg = np.hypot(bg[..., 0], bg[..., 1])
+    a_rb = wrap_deg(np.degrees(np.arctan2(rb[..., 1], rb[..., 0])) - heading)
+    a_rg = np.where(d_rg > 0, wrap_deg(np.degrees(np.arctan2(rg[..., 1], rg[..., 0])) - heading), 0.0)
+    # Round before deriving a_bg so that equal bearings give an exact 0.
+    a_rb = np.round(a_rb, FEATURE_DECIMALS)
+    a_rg = np.round(a_rg, FEATURE_DECIMALS)
+    a_bg = wrap_deg(a_rg - a_rb)
+    out = np.stack([d_rb, a_rb, d_rg, a_rg, d_bg, a_bg], axis=-1)
+    out = np.round(out, FEATURE_DECIMALS)
+    # wrap_deg after rounding can only map -180 to 180; keep it canonical.
+    out[..., ANGLE_COLUMNS] = wrap_deg(out[..., ANGLE_COLUMNS])
+    return out + 0.0  # normalise -0.0 to 0.0 for byte-stable output
+
+
+def distance(s: np.ndarray, t: np.ndarray, angle_weight: float) -> np.ndarray:
+    """The one distance of the project: cost, heuristic and similarity.
+
+    ``D(s, t) = sum over the three sub-spaces of sqrt(dd**2 + (lambda*wrap(da))**2)``
+    with ``lambda = angle_weight`` (px per degree). Broadcasts over leading axes.
+    """
+    s = np.asarray(s, dtype=float)
+    t = np.asarray(t, dtype=float)
+    diff = s - t  # columns alternate distance, angle
+    dd = diff[..., 0::2]
+    da = diff[..., 1::2]
+    da = (da - 360.0 * np.ceil((da - 180.0) / 360.0)) * angle_weight
+    sq = np.sqrt(dd * dd + da * da)
+    return sq[..., 0] + sq[..., 1] + sq[..., 2]
+
+
+def pairwise_distance(a: np.ndarray, b: np.ndarray, angle_weight: float) -> np.ndarray:
+    """``(len(a), len(b))`` matrix of :func:`distance` between two state sets."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    return distance(a[:, None, :], b[None, :, :], angle_weight)
+
+
+def goal_state(cell: float) -> np.ndarray:
+    """The paper's nominal goal state s* = (cell, 0, cell, 0, 0, 0).
+
+    The robot stands one lattice step behind the box, which is on the goal.
+    """
+    return np.array([cell, 0.0, cell, 0.0, 0.0, 0.0])

@@ -1,0 +1,111 @@
+"""The build-plan flow end to end on a small spec, without a server."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import duckdb
+import pandas as pd
+import pyarrow.dataset as pads
+import pytest
+
+from rplan import artefact
+
+REPO = Path(__file__).resolve().parent.parent
+TINY = """
+name = "tiny"
+[world]
+width_px = 60
+height_px = 40
+cell_px = 20
+margin = 1
+[search]
+astar_audit = 10
+chunk_goals = 4
+"""
+
+
+def rplan(*args, data, timeout=300):
+    return subprocess.run([sys.executable, "-m", "pipeline.cli", *args, "--data-dir", str(data)], cwd=REPO,
+                          capture_output=True, text=True, timeout=timeout,
+                          env={**os.environ, "PREFECT_SERVER_ANALYTICS_ENABLED": "false"})
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    d = tmp_path_factory.mktemp("build")
+    spec = d / "tiny.toml"
+    spec.write_text(TINY)
+    r = rplan("build", "--spec", str(spec), data=d / "data")
+    assert r.returncode == 0, r.stderr[-3000:]
+    return spec, d / "data", r
+
+
+def _dataset(data: Path) -> Path:
+    (ds,) = [p for p in (data / "transitions").iterdir() if not p.name.startswith(".")]
+    return ds
+
+
+def test_build_writes_a_complete_dataset(built):
+    spec, data, r = built
+    ds = _dataset(data)
+    m = artefact.read_manifest(ds)
+    assert m["rows"]["configurations"] == 12 * 8 * 11 * 11
+    assert m["spec"]["name"] == "tiny" and m["code_version"]
+    assert m["astar_audit"]["n"] == 10
+    assert not list((data / "transitions").glob(".tmp-*"))
+    # the output is clean: no tracebacks, no telemetry noise
+    assert "Traceback" not in r.stderr and "telemetry" not in r.stderr.lower()
+
+
+def test_readable_by_pandas_pyarrow_duckdb(built):
+    _, data, _ = built
+    ds = _dataset(data)
+    m = artefact.read_manifest(ds)
+    df = pd.read_parquet(ds / "transitions")
+    assert len(df) == m["rows"]["transitions"]
+    one = pads.dataset(ds / "transitions" / "goal_i=1" / "goal_j=1", format="parquet").to_table()
+    assert 0 < one.num_rows < len(df)
+    n = duckdb.sql(f"select count(*) from read_parquet('{ds}/transitions/**/*.parquet', hive_partitioning=true) "
+                   "where goal_i = 1 and goal_j = 1").fetchall()[0][0]
+    assert n == one.num_rows
+
+
+def test_rerun_reuses_and_summary_prints(built):
+    spec, data, _ = built
+    ds = _dataset(data)
+    before = {p: p.stat().st_mtime_ns for p in ds.rglob("*")}
+    r = rplan("build", "--spec", str(spec), data=data)
+    assert r.returncode == 0 and "reused" in (r.stdout + r.stderr)
+    assert before == {p: p.stat().st_mtime_ns for p in ds.rglob("*")}
+    s = rplan("transitions", "summary", ds.name[:6], data=data)
+    assert s.returncode == 0, s.stderr
+    assert "behaviour mix" in s.stdout and "A* audit" in s.stdout
+
+
+def test_same_spec_gives_identical_bytes(built, tmp_path):
+    spec, data, _ = built
+    r = rplan("build", "--spec", str(spec), "--runner", "processes", data=tmp_path / "d2")
+    assert r.returncode == 0, r.stderr[-2000:]
+    a, b = _dataset(data), _dataset(tmp_path / "d2")
+    assert a.name == b.name
+    files = sorted(p.relative_to(a) for p in a.rglob("*.parquet"))
+    assert files and files == sorted(p.relative_to(b) for p in b.rglob("*.parquet"))
+    for f in files:
+        assert (a / f).read_bytes() == (b / f).read_bytes(), f
+
+
+def test_truncated_parquet_is_a_one_line_error(built, tmp_path):
+    import shutil
+
+    _, data, _ = built
+    copy = tmp_path / "data"
+    shutil.copytree(data, copy)
+    ds = _dataset(copy)
+    victim = next((ds / "transitions").rglob("*.parquet"))
+    victim.write_bytes(victim.read_bytes()[:100])
+    r = rplan("transitions", "summary", ds.name, data=copy)
+    assert r.returncode == 2
+    assert r.stderr.count("\n") == 1 and str(victim) in r.stderr
