@@ -52,6 +52,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("spec", help="check a spec and print it resolved")
     _add_spec(s)
+
+    sv = sub.add_parser("serve", help="serve the deployments against the Prefect server in PREFECT_API_URL")
+    sv.add_argument("--no-schedules", action="store_true", help="serve without cron schedules")
+    _add_common(sv)
     return ap
 
 
@@ -152,7 +156,13 @@ def cmd_spec(a) -> int:
     return 0
 
 
-COMMANDS = {"build": cmd_build, "transitions": cmd_transitions, "spec": cmd_spec}
+def cmd_serve(a) -> int:
+    from . import deployments
+
+    return deployments.serve(data_dir=a.data_dir, schedules=not a.no_schedules)
+
+
+COMMANDS = {"build": cmd_build, "transitions": cmd_transitions, "spec": cmd_spec, "serve": cmd_serve}
 
 
 def main(argv: list[str] | None = None) -> int:

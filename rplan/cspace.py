@@ -30,6 +30,23 @@ def wrap_deg(a: np.ndarray | float) -> np.ndarray:
     return a - 360.0 * np.ceil((a - 180.0) / 360.0)
 
 
+def relation(dx: np.ndarray, dy: np.ndarray, heading_deg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distance and relative bearing of an offset (dx, dy) seen from a heading.
+
+    The bearing is 0 where the distance is 0; both are rounded to
+    :data:`FEATURE_DECIMALS` so that lattice values compare exactly.
+    """
+    d = np.hypot(dx, dy)
+    a = wrap_deg(np.degrees(np.arctan2(dy, dx)) - heading_deg)
+    a = np.where(d > 0, np.round(a, FEATURE_DECIMALS), 0.0)
+    return np.round(d, FEATURE_DECIMALS), wrap_deg(a) + 0.0
+
+
+def box_goal_angle(a_rg: np.ndarray, a_rb: np.ndarray) -> np.ndarray:
+    """a_bg = wrap(a_rg - a_rb), rounded like the other features."""
+    return wrap_deg(np.round(wrap_deg(a_rg - a_rb), FEATURE_DECIMALS)) + 0.0
+
+
 def features(
     robot_xy: np.ndarray,
     heading_deg: np.ndarray,
@@ -48,20 +65,17 @@ def features(
     rb = box_xy - robot_xy
     rg = goal_xy - robot_xy
     bg = goal_xy - box_xy
-    d_rb = np.hypot(rb[..., 0], rb[..., 1])
-    d_rg = np.hypot(rg[..., 0], rg[..., 1])
-    d_bg = np.hypot(bg[..., 0], bg[..., 1])
-    a_rb = wrap_deg(np.degrees(np.arctan2(rb[..., 1], rb[..., 0])) - heading)
-    a_rg = np.where(d_rg > 0, wrap_deg(np.degrees(np.arctan2(rg[..., 1], rg[..., 0])) - heading), 0.0)
-    # Round before deriving a_bg so that equal bearings give an exact 0.
-    a_rb = np.round(a_rb, FEATURE_DECIMALS)
-    a_rg = np.round(a_rg, FEATURE_DECIMALS)
-    a_bg = wrap_deg(a_rg - a_rb)
-    out = np.stack([d_rb, a_rb, d_rg, a_rg, d_bg, a_bg], axis=-1)
-    out = np.round(out, FEATURE_DECIMALS)
-    # wrap_deg after rounding can only map -180 to 180; keep it canonical.
-    out[..., ANGLE_COLUMNS] = wrap_deg(out[..., ANGLE_COLUMNS])
-    return out + 0.0  # normalise -0.0 to 0.0 for byte-stable output
+    d_rb, a_rb = relation(rb[..., 0], rb[..., 1], heading)
+    d_rg, a_rg = relation(rg[..., 0], rg[..., 1], heading)
+    d_bg = np.round(np.hypot(bg[..., 0], bg[..., 1]), FEATURE_DECIMALS)
+    a_bg = box_goal_angle(a_rg, a_rb)
+    return np.stack(np.broadcast_arrays(d_rb, a_rb, d_rg, a_rg, d_bg, a_bg), axis=-1) + 0.0
+
+
+def subspace_distance(dd: np.ndarray, da: np.ndarray, angle_weight: float) -> np.ndarray:
+    """One sub-space term of :func:`distance`: sqrt(dd^2 + (lambda * wrap(da))^2)."""
+    da = (da - 360.0 * np.ceil((da - 180.0) / 360.0)) * angle_weight
+    return np.sqrt(dd * dd + da * da)
 
 
 def distance(s: np.ndarray, t: np.ndarray, angle_weight: float) -> np.ndarray:
@@ -73,10 +87,7 @@ def distance(s: np.ndarray, t: np.ndarray, angle_weight: float) -> np.ndarray:
     s = np.asarray(s, dtype=float)
     t = np.asarray(t, dtype=float)
     diff = s - t  # columns alternate distance, angle
-    dd = diff[..., 0::2]
-    da = diff[..., 1::2]
-    da = (da - 360.0 * np.ceil((da - 180.0) / 360.0)) * angle_weight
-    sq = np.sqrt(dd * dd + da * da)
+    sq = subspace_distance(diff[..., 0::2], diff[..., 1::2], angle_weight)
     return sq[..., 0] + sq[..., 1] + sq[..., 2]
 
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import heapq
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 import pandas as pd
@@ -52,13 +53,56 @@ class GoalGraph:
         return self.world.successors
 
 
-def goal_graph(world: World, goal_i: int, goal_j: int, angle_weight: float) -> GoalGraph:
+@dataclass(frozen=True)
+class _WorldEdges:
+    """Goal-independent parts of the state graph, computed once per world."""
+
+    src: np.ndarray
+    act: np.ndarray
+    dst: np.ndarray
+    robot_xy: np.ndarray  # (n_states, 2) px
+    heading: np.ndarray  # (n_states,) deg
+    box_xy: np.ndarray
+    d_rb: np.ndarray
+    a_rb: np.ndarray
+    cost_rb: dict  # angle_weight -> robot-box term of every edge's cost
+
+
+@lru_cache(maxsize=8)
+def _world_edges(world: World) -> _WorldEdges:
     succ = world.successors
-    feats = world.state_features(np.arange(world.n_states), goal_i, goal_j)
-    costs = np.full(succ.shape, np.inf)
-    ok = succ >= 0
-    src = np.nonzero(ok)
-    costs[src] = cspace.distance(feats[src[0]], feats[succ[src]], angle_weight)
+    src, act = np.nonzero(succ >= 0)
+    ri, rj, k, bi, bj = world.decode(np.arange(world.n_states))
+    robot_xy = np.stack([world.px(ri), world.px(rj)], axis=-1)
+    box_xy = np.stack([world.px(bi), world.px(bj)], axis=-1)
+    heading = k * (360.0 / N_HEADINGS)
+    rb = box_xy - robot_xy
+    d_rb, a_rb = cspace.relation(rb[:, 0], rb[:, 1], heading)
+    return _WorldEdges(src, act, succ[src, act], robot_xy, heading, box_xy, d_rb, a_rb, {})
+
+
+def goal_graph(world: World, goal_i: int, goal_j: int, angle_weight: float) -> GoalGraph:
+    """Features of every state and step costs of every edge for one goal.
+
+    Identical to ``cspace.features`` / ``cspace.distance`` on the states, but
+    the goal-independent robot-box part is computed once per world.
+    """
+    e = _world_edges(world)
+    goal = np.array([goal_i * world.cell, goal_j * world.cell], dtype=float)
+    rg = goal - e.robot_xy
+    d_rg, a_rg = cspace.relation(rg[:, 0], rg[:, 1], e.heading)
+    bg = goal - e.box_xy
+    d_bg = np.round(np.hypot(bg[:, 0], bg[:, 1]), cspace.FEATURE_DECIMALS)
+    a_bg = cspace.box_goal_angle(a_rg, e.a_rb)
+    feats = np.stack([e.d_rb, e.a_rb, d_rg, a_rg, d_bg, a_bg], axis=-1)
+    if angle_weight not in e.cost_rb:
+        e.cost_rb[angle_weight] = cspace.subspace_distance(e.d_rb[e.src] - e.d_rb[e.dst], e.a_rb[e.src] - e.a_rb[e.dst],
+                                                           angle_weight)
+    c = e.cost_rb[angle_weight] + cspace.subspace_distance(d_rg[e.src] - d_rg[e.dst], a_rg[e.src] - a_rg[e.dst],
+                                                           angle_weight)
+    c += cspace.subspace_distance(d_bg[e.src] - d_bg[e.dst], a_bg[e.src] - a_bg[e.dst], angle_weight)
+    costs = np.full(world.successors.shape, np.inf)
+    costs[e.src, e.act] = c
     is_goal = np.zeros(world.n_states, dtype=bool)
     is_goal[world.goal_states(goal_i, goal_j)] = True
     # The task ends on the goal: no behaviour leaves a goal state.

@@ -129,3 +129,12 @@ def test_paper_costs_against_networkx_on_two_goals(paper_world):
         starts = search.start_states(paper_world, sub)
         ref = np.array([dist.get(int(s), np.inf) for s in starts])
         np.testing.assert_allclose(p.cost, ref, atol=1e-6)
+
+
+def test_goal_graph_matches_cspace_on_every_state(paper_world):
+    g = search.goal_graph(paper_world, 2, 3, LAM)
+    s = np.arange(paper_world.n_states)
+    np.testing.assert_array_equal(g.features, paper_world.state_features(s, 2, 3))
+    src, act = np.nonzero(np.isfinite(g.costs))
+    ref = cspace.distance(g.features[src], g.features[g.successors[src, act]], LAM)
+    np.testing.assert_array_equal(g.costs[src, act], ref)
