@@ -83,3 +83,13 @@ def test_pairwise_matches_distance():
     for i in range(5):
         for j in range(4):
             assert m[i, j] == pytest.approx(cspace.distance(a[i], b[j], 0.5))
+
+
+def test_features_one_agrees_with_vectorised():
+    rng = np.random.default_rng(5)
+    for _ in range(500):
+        r, b, g = rng.uniform(-100, 200, (3, 2))
+        h = rng.uniform(-400, 400)
+        if rng.random() < 0.2:
+            g = r.copy()
+        np.testing.assert_allclose(cspace.features_one(*r, h, *b, *g), cspace.features(r, h, b, g), atol=1e-8)
