@@ -1,0 +1,26 @@
+"""``python -m dashboards [--data-dir D] [--out O] [--preset P ...]``: build the dashboard."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from .build import build
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m dashboards", description="Write the static rplan dashboard.")
+    ap.add_argument("--data-dir", default=os.environ.get("RPLAN_DATA_DIR"), help="artefact root (default: ./data)")
+    ap.add_argument("--out", default=None, help="output directory (default: <data-dir>/dashboard)")
+    ap.add_argument("--preset", action="append", default=None, help="preset page(s) to build (default: all)")
+    a = ap.parse_args(argv)
+    root = Path(a.data_dir) if a.data_dir else Path(__file__).resolve().parent.parent / "data"
+    index = build(root, Path(a.out) if a.out else None, a.preset)
+    print(index)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
