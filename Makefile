@@ -26,3 +26,16 @@ test-fast: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_search.py
+
+PREFECT_PORT ?= 4200
+.PHONY: server serve bench-build
+## Local Prefect server (UI + API), loopback only.
+server: $(STAMP)
+	PREFECT_SERVER_ANALYTICS_ENABLED=false $(BIN)/prefect server start --host 127.0.0.1 --port $(PREFECT_PORT)
+
+## Serve the nightly deployments against it.
+serve: $(STAMP)
+	PREFECT_API_URL=http://127.0.0.1:$(PREFECT_PORT)/api $(BIN)/rplan serve
+
+bench-build: $(STAMP)
+	$(BIN)/python bench/bench_build.py --spec $(SPEC)

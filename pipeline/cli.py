@@ -7,6 +7,7 @@ and a non-zero exit; specs are validated before anything is written.
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import os
 import sys
@@ -67,10 +68,20 @@ def cmd_build(a) -> int:
     from .flows import build_plan
 
     overrides = dict(_pairs(a.overrides))
-    result = build_plan(spec=spec.source, overrides=overrides, data_dir=str(root), runner=a.runner,
-                        dask_address=a.dask_address)
+    try:
+        result = build_plan(spec=spec.source, overrides=overrides, data_dir=str(root), runner=a.runner,
+                            dask_address=a.dask_address)
+    except OSError as e:
+        raise _os_error(e, root) from None
     print(json.dumps(result, indent=2))
     return 0
+
+
+def _os_error(e: OSError, root: Path) -> CLIError:
+    text = (e.strerror or str(e).strip().splitlines()[0]) if (e.strerror or str(e).strip()) else type(e).__name__
+    if e.errno == errno.ENOSPC or "[errno 28]" in str(e).lower():
+        text = "no space left on device"
+    return CLIError(f"{e.filename or root}: {text}")
 
 
 def _pairs(overrides):

@@ -7,6 +7,7 @@ content-addressed output already exists is skipped and the run says so.
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 from typing import Any, Literal
@@ -17,7 +18,7 @@ from prefect.task_runners import ProcessPoolTaskRunner, ThreadPoolTaskRunner
 
 from rplan import artefact
 
-from . import stages
+from . import artifacts, stages
 from .paths import data_root, transitions_dir
 from .spec import Spec, load_spec
 
@@ -53,7 +54,21 @@ def t_publish(spec: Spec, staging: str, final: str, extracted: list, searched: l
     return str(stages.stage_publish(spec, Path(staging), Path(final), extracted, searched, audit, started))
 
 
+def share_api_url() -> None:
+    """Point process / Dask workers at this run's API server (else each starts a temporary one)."""
+    if os.environ.get("PREFECT_API_URL"):
+        return
+    from prefect.context import FlowRunContext
+
+    ctx = FlowRunContext.get()
+    url = getattr(getattr(ctx, "client", None), "api_url", None)
+    if url:
+        os.environ["PREFECT_API_URL"] = str(url).rstrip("/")
+
+
 def task_runner(kind: RunnerKind, workers: int = 2, address: str | None = None):
+    if kind != "threads":
+        share_api_url()
     if kind == "threads":
         return ThreadPoolTaskRunner(max_workers=workers)
     if kind == "processes":
@@ -118,4 +133,6 @@ def build_plan(
     s = load_spec(spec, overrides or {})
     kind = runner or s.runner.kind
     inner = build_stages.with_options(task_runner=task_runner(kind, s.runner.workers, dask_address or s.runner.address))
-    return inner(s, str(data_root(data_dir)))
+    result = inner(s, str(data_root(data_dir)))
+    artifacts.publish_transitions_summary(s.name, result["transitions"])
+    return result

@@ -159,7 +159,7 @@ def publish(tmp: str | Path, final: str | Path, manifest: dict) -> Path:
             shutil.rmtree(tmp, ignore_errors=True)
             return final
         if final.exists():  # an incomplete leftover under the final name: replace it
-            graveyard = final.parent / f"{TMP_PREFIX}{final.name}.dead.{uuid.uuid4().hex[:8]}.0.d"
+            graveyard = final.parent / f"{TMP_PREFIX}{final.name}.dead.{uuid.uuid4().hex[:8]}.{os.getpid()}.d"
             os.rename(final, graveyard)
             shutil.rmtree(graveyard, ignore_errors=True)
             os.rename(tmp, final)
