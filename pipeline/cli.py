@@ -54,6 +54,41 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("spec", help="check a spec and print it resolved")
     _add_spec(s)
 
+    pl = sub.add_parser("plan", help="inspect and apply plans")
+    psub = pl.add_subparsers(dest="pcmd", required=True)
+    x = psub.add_parser("list", help="plans on disk, newest first")
+    _add_common(x)
+    for name, hlp in (("show", "the BM tree and its Table 1"), ("explain", "the DBM chosen for one state"),
+                      ("predict", "apply a plan to a file of states")):
+        x = psub.add_parser(name, help=hlp)
+        x.add_argument("plan", help="plan id, unique prefix, path, or 'latest'")
+        x.add_argument("--preset", default=DEFAULT_PRESET, help="preset of 'latest' (default: paper)")
+        x.add_argument("--variant", default="radius", help="variant of 'latest' (radius, kmeans, agglomerative, dbscan)")
+        _add_common(x)
+        if name == "show":
+            x.add_argument("--all", action="store_true", help="every DBM, not the first 12 per SBM")
+        if name == "explain":
+            x.add_argument("--state", required=True, help="d_rb,a_rb,d_rg,a_rg,d_bg,a_bg")
+        if name == "predict":
+            x.add_argument("--states", required=True, help="CSV or Parquet with d_rb, a_rb, d_rg, a_rg, d_bg, a_bg")
+            x.add_argument("--out", required=True, help="output Parquet")
+
+    v = sub.add_parser("validate", help="validate a plan in pymunk physics (a new run each time)")
+    v.add_argument("--plan", default="latest", help="plan id, unique prefix, path, or 'latest' (default)")
+    v.add_argument("--preset", default=DEFAULT_PRESET, help="preset of 'latest' and of the validation spec")
+    v.add_argument("--spec", default=None, help="spec for the validation section (default: the preset)")
+    v.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    g = v.add_mutually_exclusive_group()
+    g.add_argument("--suite", choices=["lattice", "unseen", "outside_map", "robustness"], default=None)
+    g.add_argument("--configs", default=None, help="CSV/Parquet: robot_x, robot_y, heading_deg, box_x, box_y, goal_x, goal_y (px)")
+    v.add_argument("--out", default=None, help="directory of the run (default: data/validation/<plan_id>/<run_id>)")
+    v.add_argument("--runner", choices=["threads", "processes", "dask"], default=None)
+    _add_common(v)
+
+    db = sub.add_parser("dashboard", help="write the static dashboard and print its path")
+    db.add_argument("--preset", default=None, help="only this preset's page (default: all)")
+    _add_common(db)
+
     sv = sub.add_parser("serve", help="serve the deployments against the Prefect server in PREFECT_API_URL")
     sv.add_argument("--no-schedules", action="store_true", help="serve without cron schedules")
     _add_common(sv)
@@ -167,13 +202,143 @@ def cmd_spec(a) -> int:
     return 0
 
 
+def _plan_dir(a) -> Path:
+    from . import plan_stages
+
+    root = data_root(a.data_dir)
+    if a.plan == "latest":
+        s = plan_stages.latest_set(root, a.preset)
+        if s is None:
+            raise CLIError(f"no plan of preset {a.preset!r} under {root / 'plans'} (run 'rplan build --spec {a.preset}')")
+        if a.variant not in s["variants"]:
+            raise CLIError(f"preset {a.preset!r} has no variant {a.variant!r} (has {', '.join(s['variants'])})")
+        return root / "plans" / s["variants"][a.variant]
+    return plan_stages.resolve_plan_dir(root, a.plan)
+
+
+def cmd_plan(a) -> int:
+    from rplan import plan as planmod
+    from rplan import policy as pol
+
+    if a.pcmd == "list":
+        root = data_root(a.data_dir)
+        base = root / "plans"
+        rows = []
+        for d in base.iterdir() if base.is_dir() else []:
+            if artefact.is_complete(d):
+                m = artefact.read_manifest(d)
+                rows.append((m.get("created", ""), d.name, m.get("preset", "?"), m.get("variant", "?"),
+                             m.get("rows", {}).get("dbms", 0)))
+        for created, pid, preset, variant, n in sorted(rows, reverse=True):
+            print(f"{pid[:16]}  {preset:<13} {variant:<14} {n:>7,} DBMs  {created}")
+        return 0
+    d = _plan_dir(a)
+    p = planmod.load_plan(d)
+    if a.pcmd == "show":
+        print(f"plan {p.plan_id}  ({d})")
+        prov = p.provenance
+        print(f"preset {prov.get('preset')}  variant {prov.get('variant')}  dataset {prov.get('dataset_id')}  "
+              f"code {prov.get('code_version')}")
+        print(p.tree_text(max_dbms=None if a.all else 12))
+        print()
+        print(p.table1_markdown())
+        cmp_file = d / "comparison.parquet"
+        if cmp_file.is_file():
+            import pandas as pd
+
+            print()
+            print(planmod.frame_markdown(pd.read_parquet(cmp_file), index=False))
+        return 0
+    policy = pol.FilterPolicy().fit(p)
+    if a.pcmd == "explain":
+        try:
+            state = [float(x) for x in a.state.split(",")]
+        except ValueError:
+            raise CLIError(f"--state {a.state!r}: expected six numbers d_rb,a_rb,d_rg,a_rg,d_bg,a_bg") from None
+        if len(state) != 6:
+            raise CLIError(f"--state: expected 6 values, got {len(state)}")
+        sel = policy.select(state)
+        d = sel.__dict__ if hasattr(sel, "__dict__") else dict(sel)
+        print(json.dumps({k: (v.item() if hasattr(v, "item") else v) for k, v in d.items()}, indent=2, default=str))
+        return 0
+    if a.pcmd == "predict":
+        import pandas as pd
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        from rplan.cspace import STATE_COLUMNS
+        from rplan.world import BEHAVIOURS
+
+        f = Path(a.states)
+        if not f.is_file():
+            raise CLIError(f"{f}: states file not found")
+        try:
+            df = pd.read_parquet(f) if f.suffix.lower() == ".parquet" else pd.read_csv(f)
+        except Exception as e:  # noqa: BLE001
+            raise CLIError(f"{f}: cannot read states ({type(e).__name__})") from None
+        missing = [c for c in STATE_COLUMNS if c not in df.columns]
+        if missing:
+            raise CLIError(f"{f}: missing column(s) {', '.join(missing)}")
+        x = df[list(STATE_COLUMNS)].apply(pd.to_numeric, errors="coerce")
+        if x.isna().any().any():
+            r = int(x.isna().any(axis=1).to_numpy().argmax())
+            raise CLIError(f"{f}: row {r}: non-numeric or missing state value")
+        sel = policy.select_many(x.to_numpy(float))
+        out = df.copy()
+        out["behaviour"] = [BEHAVIOURS[int(b)] for b in sel["behaviour"]]
+        out["sbm"] = sel["sbm"]
+        out["dbm"] = sel["dbm"]
+        out["distance"] = sel["distance"]
+        o = Path(a.out)
+        o.parent.mkdir(parents=True, exist_ok=True)
+        tmp = o.with_name(f".tmp-{o.name}")
+        pq.write_table(pa.Table.from_pandas(out, preserve_index=False), tmp)
+        tmp.replace(o)
+        print(f"{len(out):,} states -> {o}")
+        return 0
+    raise CLIError(f"unknown plan command {a.pcmd!r}")
+
+
+def cmd_validate(a) -> int:
+    spec = load_spec(a.spec or a.preset, a.overrides)
+    root = data_root(a.data_dir)
+    _check_writable(root)
+    if a.configs:
+        from rplan import validation
+
+        validation.load_configs(a.configs, (0.0, 0.0, float(spec.world.width_px), float(spec.world.height_px)), 40.0)
+    from . import plan_stages
+
+    plan_stages.resolve_plan_set(root, a.plan, a.preset)  # fail fast on an unknown plan
+    if a.out and Path(a.out).exists():
+        raise CLIError(f"{a.out}: already exists (a validation run is never overwritten)")
+    from .flows import validate_plan
+
+    r = validate_plan(plan=a.plan, preset=a.preset, spec=spec.source, overrides=dict(_pairs(a.overrides)),
+                      suite=a.suite, configs=str(Path(a.configs).resolve()) if a.configs else None,
+                      out=str(Path(a.out).resolve()) if a.out else None, data_dir=str(root), runner=a.runner)
+    print(json.dumps(r, indent=2))
+    return 0
+
+
+def cmd_dashboard(a) -> int:
+    import dashboards
+
+    root = data_root(a.data_dir)
+    _check_writable(root)
+    index = dashboards.build(root, presets=[a.preset] if a.preset else None)
+    print(dashboards.preset_page(root, a.preset) if a.preset else index)
+    return 0
+
+
 def cmd_serve(a) -> int:
     from . import deployments
 
     return deployments.serve(data_dir=a.data_dir, schedules=not a.no_schedules)
 
 
-COMMANDS = {"build": cmd_build, "transitions": cmd_transitions, "spec": cmd_spec, "serve": cmd_serve}
+COMMANDS = {"build": cmd_build, "transitions": cmd_transitions, "spec": cmd_spec, "serve": cmd_serve,
+            "plan": cmd_plan, "validate": cmd_validate, "dashboard": cmd_dashboard}
 
 
 def main(argv: list[str] | None = None) -> int:

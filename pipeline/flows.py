@@ -18,9 +18,11 @@ from prefect.task_runners import ProcessPoolTaskRunner, ThreadPoolTaskRunner
 
 from rplan import artefact
 
-from . import artifacts, stages
+from . import artifacts, plan_stages, stages, validation_stages
 from .paths import data_root, transitions_dir
-from .spec import Spec, load_spec
+from .spec import DEFAULT_PRESET, Spec, load_spec
+
+VALIDATION_STAGE_VERSION = "1"
 
 RunnerKind = Literal["threads", "processes", "dask"]
 
@@ -110,10 +112,152 @@ def _dataset_stages(spec: Spec, root: str) -> str:
     return out
 
 
+@_task("back-track-and-consolidate")
+def t_plan(spec: Spec, dataset_dir: str, root: str) -> dict:
+    log = get_run_logger()
+    return plan_stages.build_plan_set(spec, Path(dataset_dir), Path(root), log=log.info)
+
+
+def _plan_stages(spec: Spec, dataset_dir: str, root: str) -> dict:
+    log = get_run_logger()
+    root_p = Path(root)
+    set_id = plan_stages.plan_set_id(spec, Path(dataset_dir).name)
+    s = plan_stages.load_set(root_p, set_id)
+    if s is not None:
+        log.info("plans %s: reused (set %s, inputs unchanged)", s["default"][:12], set_id)
+        return s
+    s = t_plan(spec, dataset_dir, root)
+    log.info("plans: %s", ", ".join(f"{k} {v[:12]}" for k, v in s["variants"].items()))
+    return s
+
+
+@_task("prepare-validation")
+def t_prepare_validation(staging: str, suites_file: str | None, spec: Spec, suite: str | None, open_loop: bool) -> int:
+    world = spec.world.build()
+    vspec = spec.validation
+    if suites_file:
+        suites = validation_stages.user_suite(suites_file, world, validation_stages.physics_params(vspec))
+    else:
+        suites = validation_stages.make_suites(vspec, world)
+        if suite:
+            suites = suites[suites.suite == suite].reset_index(drop=True)
+            if suites.empty:
+                raise ValueError(f"unknown suite {suite!r} (suites: lattice, unseen, outside_map, robustness)")
+            suites["config_index"] = range(len(suites))
+    validation_stages.prepare(Path(staging), suites, world, spec.angle_weight, open_loop)
+    return int(len(suites))
+
+
+@_task("validate-episodes")
+def t_validate_chunk(staging: str, variant: dict, indices: list, vspec, cell: float, traces: list) -> dict:
+    return validation_stages.stage_validate_chunk(staging, variant, indices, vspec, cell, traces)
+
+
+@flow(name="validate-episodes", log_prints=True)
+def validate_episodes(staging: str, tasks: list, vspec, cell: float, traces: list) -> list:
+    futures = [t_validate_chunk.submit(staging, v, idx, vspec, cell, traces) for v, idx in tasks]
+    return [f.result() for f in futures]
+
+
+def _validation_stages(spec: Spec, plan_set: dict, root: str, runner_kind: str, dask_address: str | None = None,
+                       suite: str | None = None, configs: str | None = None, reuse: bool = True,
+                       out: str | None = None) -> dict:
+    """Validate the default plan, its context policy, the variants and the open-loop baseline."""
+    log = get_run_logger()
+    root_p = Path(root)
+    vspec = spec.validation
+    plans = dict(plan_set["variants"])
+    key = artefact.content_hash({
+        "plans": plans, "validation": spec.section("validation")["validation"], "world": spec.section("world")["world"],
+        "suite": suite, "configs": artefact.file_hash(configs) if configs else None,
+        "stage_version": VALIDATION_STAGE_VERSION, "code": artefact.code_version()})
+    base = root_p / "validation" / plan_set["default"]
+    if reuse and out is None and base.is_dir():
+        for d in sorted(base.iterdir(), reverse=True):
+            if artefact.is_complete(d) and artefact.read_manifest(d).get("key") == key:
+                log.info("validation %s: reused (inputs unchanged)", d.name)
+                return {"run_dir": str(d), **artefact.read_manifest(d)}
+    artefact.clean_stale(base)
+    run_id = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime()) + "-" + key[:8]
+    final = Path(out) if out else base / run_id
+    if final.exists():
+        raise ValueError(f"{final}: a validation run is already there (runs are never overwritten)")
+    started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    t0 = time.perf_counter()
+    variants = [{"name": plan_stages.DEFAULT_VARIANT, "kind": "plan", "policy": "filter", "main": True,
+                 "plan_dir": str(root_p / "plans" / plans[plan_stages.DEFAULT_VARIANT])}]
+    if vspec.context_policy:
+        variants.append({"name": "context", "kind": "plan", "policy": "context", "main": True,
+                         "plan_dir": variants[0]["plan_dir"]})
+    for name, pid in plans.items():
+        if name != plan_stages.DEFAULT_VARIANT:
+            variants.append({"name": name, "kind": "plan", "policy": "filter", "main": False,
+                             "plan_dir": str(root_p / "plans" / pid)})
+    if vspec.open_loop:
+        variants.append({"name": "open_loop", "kind": "open_loop", "main": False})
+    with artefact.building(final) as staging:
+        n = t_prepare_validation(str(staging), configs, spec, suite, vspec.open_loop)
+        import pandas as pd
+
+        suites = pd.read_parquet(staging / "suites.parquet")
+        tasks = validation_stages.plan_tasks(suites, variants, vspec)
+        traces = validation_stages.trace_sample(suites, vspec.trace_sample, vspec.seed)
+        log.info("validation: %d episodes x %d variants in %d tasks", n, len(variants), len(tasks))
+        kind = "processes" if runner_kind == "threads" else runner_kind
+        runner = task_runner(kind, vspec.workers, dask_address)
+        done = validate_episodes.with_options(task_runner=runner)(str(staging), tasks, vspec, float(spec.world.cell_px),
+                                                                    traces)
+        plan_ids = {v["name"]: plans.get(v["name"], plans[plan_stages.DEFAULT_VARIANT]) if v["kind"] == "plan" else ""
+                    for v in variants}
+        manifest = {"kind": "validation-run", "run_id": final.name, "key": key, "preset": spec.name,
+                    "plan_id": plan_set["default"], "plan_set": plan_set.get("set_id"), "plan_ids": plan_ids,
+                    "validation_spec": spec.section("validation")["validation"], "seed": vspec.seed,
+                    "suite": suite, "configs": configs, "spec_hash": spec.spec_hash(),
+                    "code_version": artefact.code_version(), "started": started,
+                    "episodes_run": int(sum(d["episodes"] for d in done)),
+                    "seconds": round(time.perf_counter() - t0, 2)}
+        out_dir = validation_stages.publish(staging, final, manifest, plan_ids)
+    log.info("validation %s: written (%.1f s)", out_dir.name, time.perf_counter() - t0)
+    return {"run_dir": str(out_dir), **artefact.read_manifest(out_dir)}
+
+
+def _publish_reports(spec: Spec, result: dict) -> None:
+    import json
+
+    import pandas as pd
+
+    if "plans" in result:
+        s = result["plans"]
+        from rplan import plan as planmod
+
+        p = planmod.load_plan(Path(result["root"]) / "plans" / s["default"])
+        artifacts.publish_table1(spec.name, p.table1)
+        artifacts.publish_variants(spec.name, pd.DataFrame(s["comparison"]))
+    if "validation" in result:
+        summ = json.loads((Path(result["validation"]["run_dir"]) / "summary.json").read_text())
+        main = summ["variants"].get(plan_stages.DEFAULT_VARIANT, {}).get("suites", {})
+        artifacts.publish_validation(spec.name, main)
+    if "dashboard" in result:
+        artifacts.publish_dashboard_link(spec.name, result["dashboard"])
+
+
+@_task("dashboard")
+def t_dashboard(root: str, preset: str) -> str:
+    import dashboards
+
+    dashboards.build(Path(root), presets=[preset])
+    return str(dashboards.preset_page(Path(root), preset))
+
+
 @flow(name="build-stages", log_prints=True)
-def build_stages(spec: Spec, root: str) -> dict[str, Any]:
-    result: dict[str, Any] = {"spec": spec.name, "spec_hash": spec.spec_hash()}
+def build_stages(spec: Spec, root: str, runner_kind: str = "threads", dask_address: str | None = None) -> dict[str, Any]:
+    result: dict[str, Any] = {"spec": spec.name, "spec_hash": spec.spec_hash(), "root": root}
     result["transitions"] = _dataset_stages(spec, root)
+    if spec.plan.enabled:
+        result["plans"] = _plan_stages(spec, result["transitions"], root)
+        if spec.validation.enabled:
+            result["validation"] = _validation_stages(spec, result["plans"], root, runner_kind, dask_address)
+    result["dashboard"] = t_dashboard(root, spec.name)
     return result
 
 
@@ -132,7 +276,49 @@ def build_plan(
     """
     s = load_spec(spec, overrides or {})
     kind = runner or s.runner.kind
-    inner = build_stages.with_options(task_runner=task_runner(kind, s.runner.workers, dask_address or s.runner.address))
-    result = inner(s, str(data_root(data_dir)))
+    address = dask_address or s.runner.address
+    inner = build_stages.with_options(task_runner=task_runner(kind, s.runner.workers, address))
+    result = inner(s, str(data_root(data_dir)), kind, address)
     artifacts.publish_transitions_summary(s.name, result["transitions"])
-    return result
+    _publish_reports(s, result)
+    return _brief(result)
+
+
+def _brief(result: dict) -> dict:
+    out = {k: result[k] for k in ("spec", "spec_hash", "transitions", "dashboard") if k in result}
+    if "plans" in result:
+        out["plans"] = {k: str(Path(result["root"]) / "plans" / v) for k, v in result["plans"]["variants"].items()}
+    if "validation" in result:
+        out["validation"] = result["validation"]["run_dir"]
+    return out
+
+
+@flow(name="validate-plan", log_prints=True)
+def validate_plan(
+    plan: str = "latest",
+    preset: str = DEFAULT_PRESET,
+    spec: str | None = None,
+    overrides: dict[str, Any] | None = None,
+    suite: Literal["lattice", "unseen", "outside_map", "robustness"] | None = None,
+    configs: str | None = None,
+    out: str | None = None,
+    data_dir: str | None = None,
+    runner: RunnerKind | None = None,
+) -> dict[str, Any]:
+    """Validate an existing plan in physics; every call makes a new run.
+
+    ``plan``: ``latest`` (the newest plan set of ``preset``), a plan id, a
+    unique prefix or a plan directory; ``spec`` defaults to the preset;
+    ``configs``: a CSV/Parquet of the user's own starts (px).
+    """
+    root = data_root(data_dir)
+    s = load_spec(spec or preset, overrides or {})
+    plan_set = plan_stages.resolve_plan_set(root, plan, preset)
+    result = _validation_stages(s, plan_set, str(root), runner or s.runner.kind, s.runner.address, suite=suite,
+                                configs=configs, reuse=False, out=out)
+    summ = Path(result["run_dir"]) / "summary.json"
+    import json
+
+    main = json.loads(summ.read_text())["variants"].get(plan_stages.DEFAULT_VARIANT, {}).get("suites", {})
+    artifacts.publish_validation(s.name, main)
+    return {"run_dir": result["run_dir"], "plan_id": plan_set["default"]}

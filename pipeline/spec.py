@@ -76,6 +76,73 @@ class ExtractSpec(_Section):
     path_steps: bool = Field(False, description="also write the per-step path table")
 
 
+def _dataclass_check(cls_path: str, values: dict, where: str) -> None:
+    """Construct a domain parameter dataclass so its own checks apply at the boundary."""
+    import importlib
+
+    mod, name = cls_path.rsplit(".", 1)
+    cls = getattr(importlib.import_module(mod), name)
+    try:
+        cls(**values)
+    except TypeError as e:
+        bad = str(e).split("argument")[-1].strip(" '\"")
+        raise ValueError(f"{where}: unknown key {bad!r}") from None
+    except ValueError as e:
+        raise ValueError(f"{where}: {e}") from None
+
+
+class PlanSpec(_Section):
+    """Back-tracking, consolidation, policy and the lattice closed-loop check.
+
+    Each table passes through to the rplan dataclass of the same role
+    (``rplan.backtrack.BacktrackParams``, ``rplan.consolidation.ConsolidationParams``,
+    ``rplan.policy.PolicyParams`` / ``ContextParams``, ``rplan.closedloop.ClosedLoopParams``).
+    """
+
+    enabled: bool = True
+    backtrack: dict = Field(default_factory=dict)
+    consolidation: dict = Field(default_factory=dict)
+    variants: list[Literal["kmeans", "agglomerative", "dbscan", "single"]] = Field(
+        default_factory=lambda: ["kmeans", "agglomerative", "dbscan"],
+        description="scikit-learn (and single-linkage) plan variants built beside the radius rule")
+    policy: dict = Field(default_factory=dict)
+    context: dict = Field(default_factory=dict)
+    closed_loop: dict = Field(default_factory=lambda: {"sample": 10000, "seed": 0})
+
+    @model_validator(mode="after")
+    def _params(self):
+        _dataclass_check("rplan.backtrack.BacktrackParams", self.backtrack, "backtrack")
+        _dataclass_check("rplan.consolidation.ConsolidationParams", self.consolidation, "consolidation")
+        _dataclass_check("rplan.policy.PolicyParams", self.policy, "policy")
+        _dataclass_check("rplan.policy.ContextParams", self.context, "context")
+        _dataclass_check("rplan.closedloop.ClosedLoopParams", self.closed_loop, "closed_loop")
+        return self
+
+
+class ValidationSpec(_Section):
+    """Physics validation: suite sizes, seed, physics parameters, variants."""
+
+    enabled: bool = True
+    seed: int = Field(0, ge=0, description="suite generation and per-episode seeds")
+    lattice: int = Field(500, ge=0, description="episodes of the lattice suite")
+    unseen: int = Field(500, ge=0, description="episodes of the unseen (continuous, in-map) suite")
+    outside_map: int = Field(500, ge=0, description="episodes starting outside the map (half robot, half robot and box)")
+    robustness: int = Field(50, ge=0, description="episodes per robustness subset (3 noise levels, mass, friction, kick)")
+    variant_fraction: float = Field(0.4, ge=0, le=1, description="share of the episodes run for the plan variants and open loop")
+    open_loop: bool = Field(True, description="run the open-loop baseline (replayed optimal lattice sequence)")
+    context_policy: bool = Field(True, description="also validate the BM-tree context policy")
+    online: bool = Field(False, description="online filter learning during episodes")
+    trace_sample: int = Field(20, ge=0, description="episodes per variant traced besides every failure")
+    chunk_episodes: int = Field(40, gt=0, description="episodes per validation task")
+    workers: int = Field(2, gt=0, description="processes for the episodes")
+    physics: dict = Field(default_factory=dict, description="overrides of rplan.simulation.PhysicsParams")
+
+    @model_validator(mode="after")
+    def _physics(self):
+        _dataclass_check("rplan.simulation.PhysicsParams", self.physics, "physics")
+        return self
+
+
 class RunnerSpec(_Section):
     kind: Literal["threads", "processes", "dask"] = "threads"
     workers: int = Field(2, gt=0)
@@ -89,6 +156,8 @@ class Spec(_Section):
     configurations: ConfigurationsSpec = ConfigurationsSpec()
     search: SearchSpec = SearchSpec()
     extract: ExtractSpec = ExtractSpec()
+    plan: PlanSpec = PlanSpec()
+    validation: ValidationSpec = ValidationSpec()
     runner: RunnerSpec = RunnerSpec()
     source: str | None = Field(None, exclude=True)
 

@@ -73,9 +73,24 @@ def code_version() -> str:
         return __version__
 
 
+def json_safe(obj: Any) -> Any:
+    """JSON has no NaN or infinity: they become ``null`` (recursively)."""
+    if isinstance(obj, float | np.floating):
+        return float(obj) if np.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [json_safe(v) for v in obj]
+    return obj
+
+
 def write_json(path: str | Path, obj: Any) -> None:
-    """Write JSON atomically (temporary file in the same directory, then rename)."""
+    """Write JSON atomically (temporary file in the same directory, then rename).
+
+    NaN and infinite floats are written as ``null``.
+    """
     path = Path(path)
+    obj = json_safe(obj)
     tmp = path.with_name(f"{TMP_PREFIX}{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}")
     with open(tmp, "w") as f:
         json.dump(obj, f, indent=2, sort_keys=True, default=_default, allow_nan=False)

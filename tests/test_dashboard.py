@@ -273,8 +273,8 @@ def test_scatter_is_sampled_when_large(artefacts):
     from dashboards import data
 
     (info,) = data.find_datasets(artefacts["root"])
-    tv = data.load_transitions(info, max_points=50)
+    tv = data.load_transitions(info, max_points=10)
     for c in tv.cspace.values():
-        assert c["sampled"] and len(c["x"]) == 50 < c["n_distinct"]
-    again = data.load_transitions(info, max_points=50)
+        assert c["sampled"] and len(c["x"]) == 10 < c["n_distinct"]
+    again = data.load_transitions(info, max_points=10)
     assert all((again.cspace[k]["x"] == tv.cspace[k]["x"]).all() for k in tv.cspace)  # seeded

@@ -1,0 +1,99 @@
+"""Benchmark: back-tracking, consolidation and policy throughput on the full paper plan.
+
+Run: ``.venv/bin/python bench/bench_policy.py [--closed-loop] [--repeat N]``.
+Builds the paper transitions (every configuration, exact solver) in memory,
+then times each stage and prints a small table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import pandas as pd
+
+from rplan import backtrack as bt
+from rplan import closedloop as cl
+from rplan import configurations, consolidation as C, plan as PL, policy as P, search, transitions
+from rplan.cspace import STATE_COLUMNS
+from rplan.world import World
+
+
+def best_of(fn, repeat):
+    out, best = None, float("inf")
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t)
+    return out, best
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--n", type=int, default=200_000, help="states per predict call")
+    ap.add_argument("--closed-loop", action="store_true", help="also run the closed loop on every configuration")
+    a = ap.parse_args(argv)
+
+    rows = []
+    w = World()
+    cfg = configurations.enumerate_all(w)
+    t = time.perf_counter()
+    df = pd.concat([transitions.transitions_table(p).to_pandas() for p in search.solve(w, cfg)], ignore_index=True)
+    rows.append(("search + transitions (paper)", f"{time.perf_counter() - t:.2f} s", f"{len(df):,} transitions"))
+
+    r, s = best_of(lambda: bt.backtrack(df), a.repeat)
+    rows.append(("back-tracking", f"{s:.2f} s", f"{r.n_levels} SBMs, {r.summary()['leftovers']} leftovers"))
+    d = r.dbms()
+    rows.append(("DBMs before consolidation", "", f"{len(d):,}"))
+    it, s = best_of(lambda: r.interior_states(w), 1)
+    rows.append(("interior states", f"{s:.2f} s", f"{len(it):,} states"))
+    cp = C.ConsolidationParams()
+    c, s = best_of(lambda: C.consolidate(d, cp, interior=it), 1)
+    rows.append((f"consolidation (leader rho={cp.rho:g}, condensed)", f"{s:.2f} s",
+                 f"{len(c.dbms):,} DBMs, {len(c.prototypes):,} filter states"))
+    c2, s = best_of(lambda: C.consolidate(d, C.ConsolidationParams(prototypes="maximin", cap=16)), 1)
+    rows.append(("consolidation (leader, maximin cap 16)", f"{s:.2f} s", f"{len(c2.dbms):,} DBMs, {len(c2.prototypes):,} filter states"))
+    plan = PL.build_plan(r, c)
+    pol, s = best_of(lambda: P.FilterPolicy().fit(plan), 1)
+    rows.append(("policy fit (KD-tree)", f"{s:.3f} s", f"{len(pol.prototypes_):,} prototypes"))
+
+    rng = np.random.default_rng(0)
+    lattice = df[list(STATE_COLUMNS)].to_numpy()[rng.integers(0, len(df), a.n)]
+    noisy = lattice + rng.normal(0, 3.0, lattice.shape)
+    noisy[:, 0::2] = np.abs(noisy[:, 0::2])
+    nu = max(1, a.n // 100)
+    uniform = np.column_stack([rng.uniform(0, 250, nu), rng.uniform(-180, 180, nu)] * 3)
+    for name, q in (("lattice states", lattice), ("lattice + N(0, 3) noise", noisy),
+                    ("uniform random 6-D (off-manifold)", uniform)):
+        _, s = best_of(lambda: pol.predict(q), a.repeat if len(q) > nu else 1)
+        rows.append((f"predict, {name}", f"{len(q) / s:,.0f} states/s", f"{len(q):,} states in {s:.3f} s"))
+    ctx = P.ContextPolicy(P.ContextParams(margin=1.0, prefer="lower")).fit(plan)
+    _, s = best_of(lambda: ctx.predict_context(noisy, rng.integers(0, 17, a.n)), a.repeat)
+    rows.append(("context predict, noisy states", f"{a.n / s:,.0f} states/s", ""))
+    # exactness spot check against brute force
+    sub = noisy[:2000]
+    x = pol.prototypes_
+    best = np.concatenate([C.cspace.pairwise_distance(sub[i:i + 100], x, pol.angle_weight_).min(axis=1)
+                           for i in range(0, len(sub), 100)])
+    got = pol.select_many(sub)["distance"]
+    rows.append(("exactness vs brute force (2,000 noisy states)", "", f"max |dD| = {np.abs(best - got).max():.2e}"))
+
+    if a.closed_loop:
+        opt = cl.optimal_outcomes(w, cfg)
+        for name, p in (("memoryless", pol), ("context", ctx), ("ceiling table", cl.ceiling_policy(w))):
+            res = cl.run(p, w, cfg, optimal=opt).summary()
+            rows.append((f"closed loop, {name}", f"{res['seconds']:.1f} s",
+                         f"success {res['success_rate']:.4%}, cost ratio {res['cost_ratio_mean']:.4f}"))
+
+    wcol = max(len(r_[0]) for r_ in rows)
+    w2 = max(len(r_[1]) for r_ in rows)
+    print(f"{'stage':<{wcol}}  {'time / rate':>{w2}}  detail")
+    print("-" * (wcol + w2 + 30))
+    for n_, v, dtl in rows:
+        print(f"{n_:<{wcol}}  {v:>{w2}}  {dtl}")
+
+
+if __name__ == "__main__":
+    main()

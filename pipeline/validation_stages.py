@@ -1,0 +1,230 @@
+"""Validation stages: suites, episode chunks over processes, the run artefact.
+
+A validation run is ``<root>/validation/<plan_id>/<run_id>/`` with
+``suites.parquet`` (every episode's configuration, seeds derivable from
+``seed`` and ``config_index``), ``metrics.parquet`` (one row per episode and
+variant), ``summary.json`` (per variant and suite: success with its 95% Wilson
+interval, times, path lengths, failures by reason; spec, seeds, plan ids, code
+version, start and end time), ``traces/<variant>/<config_index>.parquet`` for
+a seeded sample of episodes and every failure, and ``manifest.json`` last.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from rplan import artefact, search, simulation, validation
+from rplan.world import World
+
+WORK = "_work"
+
+
+def physics_params(vspec) -> simulation.PhysicsParams:
+    return simulation.PhysicsParams(**vspec.physics)
+
+
+def make_suites(vspec, world: World) -> pd.DataFrame:
+    """Every suite of the spec in one frame; ``config_index`` is the row position."""
+    rng = np.random.default_rng(vspec.seed)
+    bounds = (0.0, 0.0, float(world.width_px), float(world.height_px))
+    parts = []
+    if vspec.lattice > 0:
+        parts.append(validation.lattice_suite(rng, vspec.lattice, cell=world.cell, map_bounds=bounds))
+    if vspec.unseen > 0:
+        parts.append(validation.unseen_suite(rng, vspec.unseen, map_bounds=bounds))
+    if vspec.outside_map > 0:
+        half = vspec.outside_map // 2
+        parts.append(validation.outside_map_suite(rng, vspec.outside_map - half, half, map_bounds=bounds))
+    if vspec.robustness > 0:
+        parts.append(validation.robustness_suite(rng, vspec.robustness, map_bounds=bounds))
+    if not parts:
+        raise ValueError("validation: every suite size is 0")
+    df = pd.concat(parts, ignore_index=True)
+    df.insert(0, "config_index", np.arange(len(df), dtype=np.int64))
+    return df
+
+
+def user_suite(path: str | Path, world: World, params: simulation.PhysicsParams) -> pd.DataFrame:
+    bounds = (0.0, 0.0, float(world.width_px), float(world.height_px))
+    df = validation.load_configs(path, bounds, 40.0, params)
+    df = df.copy()
+    df["suite"] = "user"
+    if "subset" not in df:
+        df["subset"] = "user"
+    if "config_index" not in df:
+        df.insert(0, "config_index", np.arange(len(df), dtype=np.int64))
+    return df
+
+
+def snap_to_lattice(suites: pd.DataFrame, world: World) -> pd.DataFrame:
+    """Nearest lattice configuration of each start (for the open-loop baseline).
+
+    Robot and box snap to the nearest world point, the heading to the nearest
+    multiple of 45 deg, the goal to the nearest map point; rows that fall
+    outside the world, or collide after snapping, get no sequence.
+    """
+    c = world.cell
+    r_i = np.rint(suites.robot_x / c).astype(int)
+    r_j = np.rint(suites.robot_y / c).astype(int)
+    b_i = np.rint(suites.box_x / c).astype(int)
+    b_j = np.rint(suites.box_y / c).astype(int)
+    g_i = np.clip(np.rint(suites.goal_x / c), 0, world.nx_map - 1).astype(int)
+    g_j = np.clip(np.rint(suites.goal_y / c), 0, world.ny_map - 1).astype(int)
+    k = np.mod(np.rint(suites.heading_deg / 45.0), 8).astype(int)
+    ok = world.in_world(r_i, r_j) & world.in_world(b_i, b_j) & ~((r_i == b_i) & (r_j == b_j)) & ~((b_i == g_i) & (b_j == g_j))
+    return pd.DataFrame({"config_id": suites.config_index.to_numpy(), "robot_i": r_i, "robot_j": r_j, "heading": k,
+                         "box_i": b_i, "box_j": b_j, "goal_i": g_i, "goal_j": g_j})[np.asarray(ok)]
+
+
+def open_loop_sequences(suites: pd.DataFrame, world: World, angle_weight: float) -> dict[int, tuple[list[int], float]]:
+    """config_index -> (optimal lattice behaviour sequence, its initial heading in deg)."""
+    snapped = snap_to_lattice(suites, world)
+    out: dict[int, tuple[list[int], float]] = {}
+    if snapped.empty:
+        return out
+    for p in search.solve(world, snapped, "exact", angle_weight):
+        for n, cid in enumerate(p.config_ids):
+            if p.status[n] == search.SOLVED:
+                heading = float(snapped.loc[snapped.config_id == cid, "heading"].iloc[0]) * 45.0
+                out[int(cid)] = ([int(a) for a in p.path(n)[1]], heading)
+    return out
+
+
+@lru_cache(maxsize=8)
+def _policy_for(plan_dir: str, kind: str, online: bool):
+    from rplan import plan as planmod
+    from rplan import policy as pol
+
+    p = planmod.load_plan(plan_dir)
+    if kind == "context":
+        return pol.ContextPolicy(policy_params=pol.PolicyParams(online=online)).fit(p)
+    return pol.FilterPolicy(pol.PolicyParams(online=online)).fit(p)
+
+
+def stage_validate_chunk(staging: str | Path, variant: dict, indices: list[int], vspec, world_cell: float,
+                         trace_sample: list[int]) -> dict:
+    """Run one chunk of episodes for one variant; results go to the staging dir."""
+    t = time.perf_counter()
+    staging = Path(staging)
+    suites = pd.read_parquet(staging / "suites.parquet")
+    params = physics_params(vspec)
+    name = variant["name"]
+    want = set(trace_sample)
+    if variant["kind"] == "open_loop":
+        seqs = json.loads((staging / WORK / "open_loop.json").read_text())
+        rows, traces = [], {}
+        for pos in indices:
+            key = str(int(suites.config_index.iloc[pos]))
+            if key not in seqs:
+                continue  # no lattice counterpart (starts outside the lattice world)
+            codes, h0 = seqs[key]
+            policy = simulation.OpenLoopPolicy(codes, params, cell=world_cell, initial_heading_deg=h0)
+            m, tr = validation.run_chunk(suites, [pos], policy, params, vspec.seed, record_trace_for=True)
+            rows.append(m)
+            traces.update(tr)
+        metrics = pd.concat(rows, ignore_index=True) if rows else pd.DataFrame(columns=list(validation.METRIC_COLUMNS))
+    else:
+        policy = _policy_for(variant["plan_dir"], variant.get("policy", "filter"), bool(vspec.online))
+        if bool(vspec.online):
+            policy = __import__("copy").deepcopy(policy)  # online learning must not leak across chunks
+        metrics, traces = validation.run_chunk(suites, indices, policy, params, vspec.seed, record_trace_for=True)
+    metrics.insert(0, "variant", name)
+    failed = set(metrics.config_index[~metrics.success.astype(bool)].astype(int))
+    tdir = staging / "traces" / name
+    kept = 0
+    for ci, tr in traces.items():
+        if ci in want or ci in failed:
+            tdir.mkdir(parents=True, exist_ok=True)
+            pq.write_table(pa.Table.from_pandas(tr.reset_index(drop=True), preserve_index=False), tdir / f"{ci}.parquet")
+            kept += 1
+    (staging / WORK).mkdir(exist_ok=True)
+    out = staging / WORK / f"metrics-{name}-{indices[0]:06d}.parquet"
+    pq.write_table(pa.Table.from_pandas(metrics, preserve_index=False), out)
+    return {"variant": name, "episodes": int(len(metrics)), "traces": kept, "seconds": time.perf_counter() - t}
+
+
+def summarise(metrics: pd.DataFrame) -> dict[str, Any]:
+    """Per variant: per suite, plus per robustness subset."""
+    out: dict[str, Any] = {}
+    for v, m in metrics.groupby("variant", sort=True):
+        out[v] = {"suites": validation.summarise(m, by=("suite",)),
+                  "subsets": validation.summarise(m, by=("suite", "subset"))}
+    return out
+
+
+def plan_tasks(suites: pd.DataFrame, variants: list[dict], vspec) -> list[tuple[dict, list[int]]]:
+    """(variant, episode positions) chunks. Main variants run every episode;
+    the others a seeded subset, the same one for each, so all compare on
+    shared episodes."""
+    n = len(suites)
+    rng = np.random.default_rng([vspec.seed, 1])
+    k = max(1, int(round(vspec.variant_fraction * n))) if n else 0
+    shared = np.sort(rng.choice(n, size=min(k, n), replace=False)) if n else np.zeros(0, int)
+    tasks = []
+    for v in variants:
+        pos = np.arange(n) if v.get("main") else shared
+        for i in range(0, len(pos), vspec.chunk_episodes):
+            tasks.append((v, [int(x) for x in pos[i:i + vspec.chunk_episodes]]))
+    return tasks
+
+
+def trace_sample(suites: pd.DataFrame, n: int, seed: int) -> list[int]:
+    if n == 0 or suites.empty:
+        return []
+    rng = np.random.default_rng([seed, 2])
+    return sorted(int(x) for x in rng.choice(suites.config_index.to_numpy(), size=min(n, len(suites)), replace=False))
+
+
+def prepare(staging: Path, suites: pd.DataFrame, world: World, angle_weight: float, open_loop: bool) -> None:
+    staging.mkdir(parents=True, exist_ok=True)
+    pq.write_table(pa.Table.from_pandas(suites, preserve_index=False), staging / "suites.parquet")
+    (staging / WORK).mkdir(exist_ok=True)
+    seqs = open_loop_sequences(suites, world, angle_weight) if open_loop else {}
+    (staging / WORK / "open_loop.json").write_text(json.dumps({str(k): v for k, v in sorted(seqs.items())}))
+
+
+def publish(staging: Path, final: Path, manifest: dict, plan_ids: dict[str, str]) -> Path:
+    parts = sorted((staging / WORK).glob("metrics-*.parquet"))
+    metrics = pd.concat([pd.read_parquet(p) for p in parts], ignore_index=True) if parts else pd.DataFrame()
+    if metrics.empty:
+        raise ValueError(f"{staging}: validation produced no episodes")
+    order = {v: i for i, v in enumerate(plan_ids)}
+    metrics["plan_id"] = metrics.variant.map(lambda v: plan_ids.get(v, ""))
+    metrics = metrics.sort_values(["variant", "config_index"], key=lambda s: s.map(order) if s.name == "variant" else s,
+                                  kind="stable").reset_index(drop=True)
+    suites = pd.read_parquet(staging / "suites.parquet")
+    cols = ["config_index", "robot_x", "robot_y", "heading_deg", "box_x", "box_y", "goal_x", "goal_y"]
+    metrics = metrics.merge(suites[cols], on="config_index", how="left")
+    pq.write_table(pa.Table.from_pandas(metrics, preserve_index=False), staging / "metrics.parquet")
+    for p in (staging / WORK).glob("*"):
+        p.unlink()
+    (staging / WORK).rmdir()
+    summary = summarise(metrics)
+    manifest = {**manifest, "rows": {"metrics": int(len(metrics)), "suites": int(len(suites))},
+                "traces": sorted(str(p.relative_to(staging)) for p in (staging / "traces").rglob("*.parquet"))
+                if (staging / "traces").is_dir() else [],
+                "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    artefact.write_json(staging / "summary.json", {"plan_ids": plan_ids, "variants": summary,
+                                                   "spec": manifest.get("validation_spec"), "seed": manifest.get("seed"),
+                                                   "code_version": manifest.get("code_version"),
+                                                   "started": manifest.get("started"), "finished": manifest["finished"]})
+    return artefact.publish(staging, final, manifest)
+
+
+def success_table(summary: dict) -> pd.DataFrame:
+    """variant x suite success rates with Wilson intervals (for reports)."""
+    rows = []
+    for v, s in summary.items():
+        for suite, d in s["suites"].items():
+            rows.append({"variant": v, "suite": suite, "n": d.get("n"), "success_rate": d.get("success_rate"),
+                         "ci_low": d["success_ci95"][0], "ci_high": d["success_ci95"][1]})
+    return pd.DataFrame(rows)
