@@ -82,6 +82,8 @@ def build_plan_set(spec: Spec, dataset_dir: Path, root: Path, log=print) -> dict
     del tr
     log(f"back-tracking: {bt.summary()['sbms']} SBMs, {len(bt.dbms()):,} DBMs ({bt.seconds:.1f} s)")
     before = bt.dbms()
+    # States inside each behaviour run, offered to the run's DBM filter (see rplan.plan.make_plan).
+    interior = bt.interior_states(world) if spec.plan.interior_states else None
     cl_params = closedloop.ClosedLoopParams(**spec.plan.closed_loop)
     cl_configs = _closed_loop_configs(spec)
     if cl_params.sample is not None and cl_params.sample < len(cl_configs):
@@ -103,10 +105,14 @@ def build_plan_set(spec: Spec, dataset_dir: Path, root: Path, log=print) -> dict
                 leader_counts = {(int(r.sbm), int(r.behaviour_code)): int(r.clusters)
                                  for r in lc.group_seconds.itertuples(index=False)}
             kw["n_clusters"] = leader_counts
-        cons = consolidation.consolidate(before, prm, **kw)
+        use_interior = interior if prm.prototypes == "condensed" else None
+        cons = consolidation.consolidate(before, prm, interior=use_interior, **kw)
         build_s = time.perf_counter() - t
         p = planmod.build_plan(bt, cons, {**provenance, "variant": name, "method": prm.method},
                                angle_weight=spec.angle_weight)
+        p.params["interior_states"] = use_interior is not None
+        p.summary["interior_states"] = int(0 if use_interior is None else len(use_interior))
+        p._id = None
         plans[name] = p
         policies = {name: pol.FilterPolicy(pol.PolicyParams(**spec.plan.policy)).fit(p)}
         if name == DEFAULT_VARIANT:

@@ -100,6 +100,7 @@ class PlanSpec(_Section):
     """
 
     enabled: bool = True
+    interior_states: bool = Field(True, description="offer the states inside each behaviour run to its DBM's filter")
     backtrack: dict = Field(default_factory=dict)
     consolidation: dict = Field(default_factory=dict)
     variants: list[Literal["kmeans", "agglomerative", "dbscan", "single"]] = Field(

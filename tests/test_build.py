@@ -14,17 +14,7 @@ import pytest
 from rplan import artefact
 
 REPO = Path(__file__).resolve().parent.parent
-TINY = """
-name = "tiny"
-[world]
-width_px = 60
-height_px = 40
-cell_px = 20
-margin = 1
-[search]
-astar_audit = 10
-chunk_goals = 4
-"""
+TINY = (REPO / "pipeline" / "specs" / "tiny.toml").read_text()
 
 
 def rplan(*args, data, timeout=300):
@@ -54,7 +44,7 @@ def test_build_writes_a_complete_dataset(built):
     m = artefact.read_manifest(ds)
     assert m["rows"]["configurations"] == 12 * 8 * 11 * 11
     assert m["spec"]["name"] == "tiny" and m["code_version"]
-    assert m["astar_audit"]["n"] == 10
+    assert m["astar_audit"]["n"] == 20
     assert not list((data / "transitions").glob(".tmp-*"))
     # the output is clean: no tracebacks, no telemetry noise
     assert "Traceback" not in r.stderr and "telemetry" not in r.stderr.lower()

@@ -28,6 +28,15 @@ astar_audit = 5
 chunk_goals = 3
 [extract]
 path_steps = true
+[plan]
+closed_loop = { sample = 500, seed = 0 }
+[validation]
+lattice = 4
+unseen = 4
+outside_map = 2
+robustness = 0
+trace_sample = 2
+chunk_episodes = 4
 [runner]
 kind = "threads"
 workers = 2
@@ -76,3 +85,13 @@ def test_dask_equals_threads_byte_for_byte(tmp_path):
     for f in parquet:
         assert (da / f).read_bytes() == (db / f).read_bytes(), f
     assert not list((b / "transitions").glob(".tmp-*"))
+    # the plans and the physics validation are the same too
+    plans_a = sorted(p.relative_to(a) for p in (a / "plans").glob("*/*.parquet"))
+    assert plans_a and plans_a == sorted(p.relative_to(b) for p in (b / "plans").glob("*/*.parquet"))
+    for f in plans_a:
+        if f.name != "comparison.parquet":  # holds build times
+            assert (a / f).read_bytes() == (b / f).read_bytes(), f
+    (ra,) = (a / "validation").glob("*/*/metrics.parquet")
+    (rb,) = (b / "validation").glob("*/*/metrics.parquet")
+    assert ra.parent.parent.name == rb.parent.parent.name
+    assert ra.read_bytes() == rb.read_bytes()

@@ -39,6 +39,8 @@ margin = 1
 [search]
 astar_audit = 20
 chunk_goals = 2
+[plan]
+enabled = false   # these tests are about the dataset stage's atomicity
 """
 
 
