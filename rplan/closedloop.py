@@ -36,7 +36,7 @@ import numpy as np
 import pandas as pd
 
 from . import cspace, search
-from .world import HEADING_DEG, N_HEADINGS, World
+from .world import HEADING_DEG, World
 
 SUCCESS, DEAD_END, LOOP, TIMEOUT = "success", "dead_end", "loop", "timeout"
 OUTCOMES = (SUCCESS, DEAD_END, LOOP, TIMEOUT)
@@ -171,7 +171,7 @@ def run(policy, world: World, configs: pd.DataFrame, params: ClosedLoopParams = 
         keep = ~(done | over)
         active, cur = active[keep], cur[keep]
         if stateful:
-            ctx = ctx[keep] if t > 0 else ctx[keep]
+            ctx = ctx[keep]
         if not active.size:
             break
         if stateful:
@@ -284,7 +284,7 @@ def ceiling_policy(world: World, angle_weight: float | None = None, tie_toleranc
 
 __all__ = [
     "ClosedLoopParams", "ClosedLoopResult", "run", "optimal_outcomes", "ceiling_policy", "StateTablePolicy",
-    "SUCCESS", "DEAD_END", "LOOP", "TIMEOUT", "N_HEADINGS",
+    "SUCCESS", "DEAD_END", "LOOP", "TIMEOUT", "behaviour_purity", "compare_variants",
 ]
 
 

@@ -137,14 +137,11 @@ def _torus_tree(x: np.ndarray, angle_weight: float) -> cKDTree:
 
 def pairwise_within(x: np.ndarray, rho: float, angle_weight: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """All pairs ``i < j`` with ``D(x_i, x_j) <= rho`` (exact) and their D."""
-    from .policy import embed
-
     if len(x) < 2:
         z = np.zeros(0, np.int64)
         return z, z, np.zeros(0)
     tree = _torus_tree(x, angle_weight)
     pairs = tree.query_pairs(r=rho * (1 + 1e-12) + 1e-12, output_type="ndarray")
-    del embed
     if len(pairs) == 0:
         z = np.zeros(0, np.int64)
         return z, z, np.zeros(0)

@@ -26,10 +26,14 @@ states per filter; it only changes the policy object's own copy, never the
 plan it was fitted on (:meth:`FilterPolicy.to_plan` makes a new plan version
 on request).
 
-:class:`ContextPolicy` is stateful: it remembers the SBM it is working in and
-restricts the choice to that SBM and the next lower one (the BM tree's order:
-a run of SBM ``k`` ends where SBM ``k-1`` starts), falling back to the whole
-plan when nothing there is close enough. No memoryless table can do that.
+:class:`ContextPolicy` is stateful: it remembers the SBM it is working in and,
+among the filters within a small margin of the nearest one, prefers the next
+lower SBM (where a run of the current SBM ends), then the current one (the
+BM tree's order). No memoryless table can do that.
+
+Identical prototypes are de-duplicated in the memoryless index (only the two
+best DBMs of an identical state can ever be chosen or be runner-up), which
+keeps exact ties on lattice states from defeating the ``K``-candidate check.
 """
 
 from __future__ import annotations
@@ -553,17 +557,19 @@ class ContextParams:
 
     margin
         Filters within ``margin`` (px of ``D``) of the nearest one count as
-        candidates (``0``: exact ties only, within ``tie_tolerance``).
+        candidates (``0``: exact ties only, within ``tie_tolerance``). The
+        default 1 px (a twentieth of a cell) only re-decides near-ties.
     prefer
         Order of preference among candidates, relative to the SBM ``c`` the
         robot is working in: ``"current-then-lower"`` ranks SBM ``c`` (keep the
         running DBM's task), then ``c - 1`` (where a run of SBM ``c`` ends),
-        then the rest; ``"lower"`` ranks ``c - 1`` before ``c``.
-        Within a rank the nearer filter wins, then the lower SBM / DBM.
+        then the rest; ``"lower"`` (default: measured best on the paper world)
+        ranks ``c - 1`` before ``c``. Within a rank the nearer filter wins,
+        then the lower SBM / DBM.
     """
 
-    margin: float = 0.0
-    prefer: str = "current-then-lower"
+    margin: float = 1.0
+    prefer: str = "lower"
 
     def __post_init__(self) -> None:
         if not self.margin >= 0:
@@ -583,6 +589,10 @@ class ContextPolicy:
     new context. Where 6-D states alias different world states (near walls),
     the memoryless tie-break (lower SBM) often picks the wrong task; the
     context remembers which task the robot is in.
+
+    In online mode (``policy_params.online``) the chosen filters learn as in
+    :class:`FilterPolicy`; the context search sees the additions once
+    ``rebuild_every`` of them have accumulated (the KD-tree is rebuilt then).
 
     Interfaces: ``predict(states)`` is the memoryless choice (an episode's
     first decision); ``init_context(n)`` / ``predict_context(states, ctx) ->
