@@ -4,17 +4,22 @@ Every episode runs the full 60 s (success, no_progress and lost_box are
 disabled) so the number is episodes-of-60-s per wall-clock minute. Target:
 >= 1,000 per minute on 2 cores.
 
-    .venv/bin/python bench/bench_simulation.py [--episodes 240] [--workers 2]
+    .venv/bin/python bench/bench_simulation.py [--episodes 240] [--workers 2] [--plan DIR]
+                                               [--execution lattice|tick]
 
 Prints a table: single process and ``--workers`` processes (run_chunk over
 a ProcessPoolExecutor), for a numpy-vectorised and a pure-Python cheap
-policy, then a per-episode cost breakdown (physics steps, state features,
-policy call, the rest of the loop).
+policy and, with ``--plan``, the plan's FilterPolicy and ContextPolicy
+(rplan.policy; about 50-100 us per query), then a per-episode cost
+breakdown (physics steps, state features, policy call, the rest of the
+loop). With the default lattice execution the policy is queried once per
+completed behaviour (~2 per simulated second), not every tick.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import multiprocessing
 import os
@@ -32,6 +37,10 @@ from rplan.validation import run_chunk, unseen_suite  # noqa: E402
 
 # Full-length episodes: tau = 0 (never exactly on the goal), no early stops.
 BENCH_PARAMS = PhysicsParams(tau=0.0, no_progress_s=math.inf, lost_box_margin=math.inf)
+# The plan's policies are timed on real episodes (default success and terminations): a plan
+# that has put the box on the goal has nothing sensible left to do. Throughput is then
+# simulated seconds per wall second, reported as 60 s episodes per minute like the rest.
+PLAN_PARAMS = PhysicsParams()
 
 
 class ChaseBoxNumpy:
@@ -51,37 +60,58 @@ class ChaseBoxPython:
 
 
 POLICIES = {"chase_numpy": ChaseBoxNumpy, "chase_python": ChaseBoxPython}
+PLAN_DIR: str | None = None
+
+
+@functools.lru_cache(maxsize=4)
+def _plan_policy(kind: str):
+    """Loaded and fitted once per process (a plan has ~19,000 filter states)."""
+    from rplan import plan as planmod, policy as pol
+
+    p = planmod.load_plan(PLAN_DIR)
+    return (pol.ContextPolicy() if kind == "context" else pol.FilterPolicy()).fit(p)
+
+
+def make_policy(name: str):
+    if name in POLICIES:
+        return POLICIES[name]()
+    return _plan_policy(name.split("_", 1)[1])  # "plan_filter", "plan_context"
 
 
 def _worker(args):
-    configs, idx, policy_name = args
+    configs, idx, policy_name, params, plan_dir = args
+    global PLAN_DIR
+    PLAN_DIR = plan_dir
     c0 = time.process_time()
-    m, _ = run_chunk(configs, idx, POLICIES[policy_name](), BENCH_PARAMS, seed=0)
+    m, _ = run_chunk(configs, idx, make_policy(policy_name), params, seed=0)
     return len(m), float(m["time_s"].sum()), time.process_time() - c0
 
 
-def bench_serial(configs, policy_name):
+def bench_serial(configs, policy_name, params=None):
+    params = params or BENCH_PARAMS
+    pol = make_policy(policy_name)
     t0 = time.perf_counter()
     c0 = time.process_time()
-    m, _ = run_chunk(configs, range(len(configs)), POLICIES[policy_name](), BENCH_PARAMS, seed=0)
+    m, _ = run_chunk(configs, range(len(configs)), pol, params, seed=0)
     wall = time.perf_counter() - t0
     return len(m), float(m["time_s"].sum()), wall, time.process_time() - c0
 
 
-def bench_parallel(configs, policy_name, workers):
+def bench_parallel(configs, policy_name, workers, params=None):
+    params = params or BENCH_PARAMS
     n = len(configs)
     chunks = [list(range(i, n, workers * 4)) for i in range(workers * 4)]
     ctx = multiprocessing.get_context("fork")
     t0 = time.perf_counter()
     with ProcessPoolExecutor(workers, mp_context=ctx) as ex:
-        out = list(ex.map(_worker, [(configs, c, policy_name) for c in chunks]))
+        out = list(ex.map(_worker, [(configs, c, policy_name, params, PLAN_DIR) for c in chunks]))
     wall = time.perf_counter() - t0
     return sum(o[0] for o in out), sum(o[1] for o in out), wall, sum(o[2] for o in out)
 
 
-def breakdown(n_episodes: int = 20) -> dict[str, float]:
+def breakdown(n_episodes: int = 20, params: PhysicsParams | None = None) -> dict[str, float]:
     """Seconds per 60 s episode of each component, measured in isolation."""
-    p = BENCH_PARAMS
+    p = params or BENCH_PARAMS
     cfg = EpisodeConfig(10.0, 10.0, 30.0, 60.0, 40.0, 100.0, 20.0)
     n_steps = int(round(p.time_limit_s / p.dt))
     n_ticks = int(round(p.time_limit_s * p.control_hz))
@@ -120,29 +150,37 @@ def breakdown(n_episodes: int = 20) -> dict[str, float]:
 
 
 def main(argv=None) -> None:
+    global PLAN_DIR
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=240)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--plan", default=None, help="a saved plan directory: also time its FilterPolicy and ContextPolicy")
+    ap.add_argument("--execution", default="lattice", choices=("lattice", "tick"))
     args = ap.parse_args(argv)
+    PLAN_DIR = args.plan
+    params = PhysicsParams(**{**BENCH_PARAMS.to_dict(), "execution": args.execution})
     configs = unseen_suite(np.random.default_rng(0), args.episodes)
-    print(f"pymunk world benchmark: {args.episodes} episodes of {BENCH_PARAMS.time_limit_s:g} simulated s, "
-          f"dt = {BENCH_PARAMS.dt:.4g} s, {BENCH_PARAMS.control_hz:g} Hz control, {os.cpu_count()} CPUs")
+    print(f"pymunk world benchmark: {args.episodes} episodes of {params.time_limit_s:g} simulated s, "
+          f"dt = {params.dt:.4g} s, {params.control_hz:g} Hz control, {params.execution} execution, "
+          f"{os.cpu_count()} CPUs")
     print("episodes/min = wall-clock throughput; per-CPU = episodes per CPU-minute of the workers "
           "(insensitive to other load on the machine); x N = per-CPU * N dedicated cores")
     print(f"{'policy':<14} {'procs':>5} {'episodes':>8} {'wall s':>7} {'CPU s':>7} {'sim s/wall s':>12} "
           f"{'episodes/min':>12} {'per-CPU/min':>11} {'x N procs':>9}")
-    for name in POLICIES:
+    names = list(POLICIES) + (["plan_filter", "plan_context"] if args.plan else [])
+    for name in names:
         for workers in (1, args.workers):
+            prm = params if name in POLICIES else PhysicsParams(**{**PLAN_PARAMS.to_dict(), "execution": args.execution})
             if workers == 1:
-                n, sim, wall, cpu = bench_serial(configs, name)
+                n, sim, wall, cpu = bench_serial(configs, name, prm)
             else:
-                n, sim, wall, cpu = bench_parallel(configs, name, workers)
-            eps = sim / BENCH_PARAMS.time_limit_s
+                n, sim, wall, cpu = bench_parallel(configs, name, workers, prm)
+            eps = sim / params.time_limit_s
             print(f"{name:<14} {workers:>5} {n:>8} {wall:>7.2f} {cpu:>7.2f} {sim / wall:>12.0f} "
                   f"{eps / wall * 60:>12.0f} {eps / cpu * 60:>11.0f} {eps / cpu * 60 * workers:>9.0f}")
     print()
     print("per-episode cost breakdown (ms per 60 s episode, single process)")
-    res = breakdown()
+    res = breakdown(params=params)
     total = res["run_episode total (chase_numpy)"]
     for k, v in res.items():
         print(f"  {k:<34} {v * 1e3:8.2f} ms  {100 * v / total:5.1f} %")

@@ -9,6 +9,7 @@ import pandas as pd
 import pytest
 
 from rplan.cspace import STATE_COLUMNS, features, wrap_deg
+from rplan.controller import LandmarkFilter, LatticePerception, guard_reversal
 from rplan.simulation import (
     DEFAULT_ARENA,
     FAILURE_REASONS,
@@ -123,6 +124,9 @@ class BadPolicy:
 
 
 FAST = PhysicsParams(time_limit_s=20.0)
+#: The original tick semantics and speeds: the behaviour held for one 0.1 s tick,
+#: 20 px/s and 45 deg/s (the physics tests below were calibrated on it).
+TICK = PhysicsParams(execution="tick", v=20.0, omega_deg=45.0, control_hz=10.0)
 STRAIGHT = EpisodeConfig(robot_x=0.0, robot_y=40.0, heading_deg=0.0, box_x=20.0, box_y=40.0, goal_x=100.0, goal_y=40.0)
 
 
@@ -133,16 +137,24 @@ STRAIGHT = EpisodeConfig(robot_x=0.0, robot_y=40.0, heading_deg=0.0, box_x=20.0,
 
 def test_params_defaults_and_validation():
     p = PhysicsParams()
-    assert p.dt == pytest.approx(1 / 60) and p.control_hz == 10 and p.steps_per_tick == 6
+    assert p.dt == pytest.approx(1 / 60) and p.control_hz == 20 and p.steps_per_tick == 3
     assert p.robot_radius == 7 and p.box_side == 16 and p.time_limit_s == 60 and p.tau == 5
     # one lattice step and one 45 deg turn take comparable time
     assert 20.0 / p.v == pytest.approx(45.0 / p.omega_deg)
     assert p.robot_max_force > p.box_friction_force  # the robot can push the box
     assert p.noise_dist_px == 0 and p.noise_angle_deg == 0
+    assert p.execution == "lattice" and p.perception == "lattice" and p.lattice_cell_px == 20
+    assert p.wall_margin_px == p.box_side / 2
     with pytest.raises(ValueError):
         PhysicsParams(control_hz=7.0)  # 60/7 steps per tick
     with pytest.raises(ValueError):
         PhysicsParams(v=0.0)
+    for bad in ({"execution": "step"}, {"perception": "exact"}, {"push_backoff": "sometimes"},
+                {"no_reversal": "yes"}, {"cell_min_frac": 1.2}, {"range_box_goal_px": 0.0},
+                {"phase_timeout_factor": 0.0}, {"wall_margin_px": -1.0}):
+        with pytest.raises(ValueError):
+            PhysicsParams(**bad)
+    assert PhysicsParams(range_robot_box_px=math.inf).range_robot_box_px == math.inf
     with pytest.raises(dataclass_frozen_error()):
         p.v = 3.0  # type: ignore[misc]
 
@@ -181,7 +193,7 @@ def test_config_validation():
 
 
 def test_straight_push_succeeds():
-    r = run_episode(STRAIGHT, Constant(FORWARD), PhysicsParams(), record_trace=True)
+    r = run_episode(STRAIGHT, Constant(FORWARD), TICK, record_trace=True)
     assert r.success and r.failure == ""
     # box starts 80 px from the goal and must come within 5 px: ~75 px at 20 px/s
     # after closing the 5 px gap
@@ -194,6 +206,20 @@ def test_straight_push_succeeds():
     # straight, centred push: nothing moves sideways
     assert np.allclose(t["robot_y"], 40.0) and np.allclose(t["box_y"], 40.0)
     assert np.allclose(t["heading_deg"], 0.0)
+
+
+def test_straight_push_lattice_execution():
+    r = run_episode(STRAIGHT, Constant(FORWARD), PhysicsParams(), record_trace=True)
+    assert r.success and r.switches == 0
+    # 80 px in 20 px lattice pushes at 40 px/s, stopping on every lattice point
+    assert 2.0 < r.time_s < 3.5
+    t = r.trace
+    assert np.allclose(t["robot_y"], 40.0) and np.allclose(t["box_y"], 40.0)
+    assert np.allclose(t["heading_deg"], 0.0)
+    d = t[t["decision"]]
+    # the box rests on a lattice point at every decision: 20, 40, 60, 80 (then success at 95)
+    np.testing.assert_allclose(d["box_x"].to_numpy(), [20.0, 40.0, 60.0, 80.0], atol=0.05)
+    assert r.decisions == len(d) == 4
 
 
 def test_corner_gives_failure_in_bounded_time():
@@ -217,20 +243,25 @@ def test_box_in_corner_with_reactive_policy_terminates():
 
 def test_lost_box():
     cfg = EpisodeConfig(60.0, 40.0, 0.0, 30.0, 40.0, 0.0, 0.0, arena=(-40.0, -40.0, 400.0, 120.0))
-    r = run_episode(cfg, Constant(FORWARD), PhysicsParams())
+    r = run_episode(cfg, Constant(FORWARD), TICK)
     assert r.failure == "lost_box"
     # the robot drives away at 20 px/s and is lost 100 px beyond its start distance
     assert r.time_s == pytest.approx(5.0, abs=0.3)
+    # lattice execution: 20 px steps at 40 px/s with a stop on every lattice point
+    r = run_episode(cfg, Constant(FORWARD), PhysicsParams())
+    assert r.failure == "lost_box" and 2.5 < r.time_s < 4.0
 
 
 def test_timeout():
     r = run_episode(STRAIGHT, Constant(TURN_LEFT), PhysicsParams(time_limit_s=3.0))
-    assert r.failure == "timeout" and r.time_s == pytest.approx(3.0) and r.ticks == 30
+    assert r.failure == "timeout" and r.time_s == pytest.approx(3.0) and r.ticks == 60
+    r = run_episode(STRAIGHT, Constant(TURN_LEFT), TICK.__class__(**{**TICK.to_dict(), "time_limit_s": 3.0}))
+    assert r.failure == "timeout" and r.ticks == 30
 
 
 @pytest.mark.parametrize("code,sign", [(TURN_LEFT, 1.0), (TURN_RIGHT, -1.0)])
 def test_turn_in_place(code, sign):
-    p = PhysicsParams(time_limit_s=2.0)
+    p = PhysicsParams(**{**TICK.to_dict(), "time_limit_s": 2.0})
     cfg = EpisodeConfig(60.0, 40.0, 10.0, 20.0, 20.0, 100.0, 60.0)
     r = run_episode(cfg, Constant(code), p, record_trace=True)
     t = r.trace
@@ -274,23 +305,35 @@ def test_mass_and_friction_scale_change_the_kick():
 
 
 def test_open_loop_forward_replay_moves_k_cells():
-    p = PhysicsParams()
     k = 3
-    pol = OpenLoopPolicy([FORWARD] * k, p)
-    assert pol.ticks_per_forward == 10 and pol.ticks_per_turn == 10
     cfg = EpisodeConfig(0.0, 60.0, 0.0, 100.0, 10.0, 120.0, 10.0)
-    r = run_episode(cfg, pol, p, record_trace=True)
+    # tick execution: each forward held for 10 ticks of 0.1 s
+    pol = OpenLoopPolicy([FORWARD] * k, TICK)
+    assert pol.ticks_per_forward == 10 and pol.ticks_per_turn == 10 and not pol.per_decision
+    r = run_episode(cfg, pol, TICK, record_trace=True)
     assert r.failure == "stopped"
     t = r.trace
     assert t["robot_x"].iloc[-1] == pytest.approx(k * 20.0, abs=0.5)
     assert np.allclose(t["robot_y"], 60.0)
     assert (t["behaviour"].iloc[: 10 * k] == FORWARD).all() and (t["behaviour"].iloc[10 * k:] == STOP).all()
+    # lattice execution: one lattice step per decision, exactly
+    p = PhysicsParams()
+    pol = OpenLoopPolicy([FORWARD] * k, p)
+    assert pol.per_decision
+    r = run_episode(cfg, pol, p, record_trace=True)
+    assert r.failure == "stopped"
+    t = r.trace
+    d = t[t["decision"]]
+    assert list(d["behaviour"].iloc[:k]) == [FORWARD] * k and (d["behaviour"].iloc[k:] == STOP).all()
+    np.testing.assert_allclose(d["robot_x"].iloc[: k + 1], [0.0, 20.0, 40.0, 60.0], atol=0.05)
+    assert t["robot_x"].iloc[-1] == pytest.approx(k * 20.0, abs=0.05)
 
 
 def test_open_loop_turns_and_reuse():
     p = PhysicsParams()
     pol = OpenLoopPolicy([TURN_LEFT, TURN_LEFT, FORWARD, TURN_RIGHT, TURN_RIGHT], p)
-    cfg = EpisodeConfig(0.0, 40.0, 0.0, 100.0, 10.0, 120.0, 10.0)
+    # box and goal on the lattice through the robot (the perceived lattice is anchored at the goal)
+    cfg = EpisodeConfig(0.0, 40.0, 0.0, 100.0, 0.0, 120.0, 0.0)
     r1 = run_episode(cfg, pol, p, record_trace=True)
     t = r1.trace
     assert t["heading_deg"].iloc[-1] == pytest.approx(0.0, abs=0.5)
@@ -308,22 +351,32 @@ def test_open_loop_turns_and_reuse():
 
 
 def test_select_info_recorded():
-    r = run_episode(STRAIGHT, SelectPolicy(), FAST, record_trace=True)
+    r = run_episode(STRAIGHT, SelectPolicy(), TICK.__class__(**{**TICK.to_dict(), "time_limit_s": 20.0}),
+                    record_trace=True)
     t = r.trace
     assert (t["sbm"] == 7).all()
     assert (t["dbm"] == 10 + t["behaviour"]).all()
     assert np.allclose(t["distance"], t["d_rb"])
+    # lattice execution: the info of a decision is kept while its behaviour runs
+    r = run_episode(STRAIGHT, SelectPolicy(), FAST, record_trace=True)
+    t = r.trace
+    assert (t["sbm"] == 7).all() and (t["dbm"] == 10 + t["behaviour"]).all()
+    assert t["decision"].iloc[0] and t["decision"].sum() == r.decisions < len(t)
 
 
 def test_step_preferred_and_reset_called():
     pol = StepPolicy()
-    r = run_episode(STRAIGHT, pol, PhysicsParams(time_limit_s=1.0), record_trace=True)
-    assert pol.resets == 1 and pol.steps == r.ticks == 10
+    p = PhysicsParams(**{**TICK.to_dict(), "time_limit_s": 1.0})
+    r = run_episode(STRAIGHT, pol, p, record_trace=True)
+    assert pol.resets == 1 and pol.steps == r.ticks == r.decisions == 10
     assert list(r.trace["behaviour"]) == [TURN_LEFT, FORWARD] * 5
     assert r.switches == 9
     assert (r.trace["sbm"] == "s").all()
-    run_episode(STRAIGHT, pol, PhysicsParams(time_limit_s=1.0))
+    run_episode(STRAIGHT, pol, p)
     assert pol.resets == 2
+    # lattice execution: one query per completed behaviour
+    r = run_episode(STRAIGHT, pol, PhysicsParams(time_limit_s=2.0), record_trace=True)
+    assert pol.resets == 3 and pol.steps == r.decisions < r.ticks
 
 
 def test_trace_state_matches_poses_without_noise():
@@ -335,11 +388,12 @@ def test_trace_state_matches_poses_without_noise():
 
 
 def test_noise_perturbs_perception_only():
-    p = PhysicsParams(time_limit_s=5.0, noise_dist_px=2.0, noise_angle_deg=5.0)
+    base = {**TICK.to_dict(), "time_limit_s": 5.0}
+    p = PhysicsParams(**{**base, "noise_dist_px": 2.0, "noise_angle_deg": 5.0})
     r = run_episode(STRAIGHT, Constant(FORWARD), p, np.random.default_rng(1), record_trace=True)
     t = r.trace
     # physics unaffected by noise for a constant policy: same poses as noise-free
-    r0 = run_episode(STRAIGHT, Constant(FORWARD), PhysicsParams(time_limit_s=5.0), record_trace=True)
+    r0 = run_episode(STRAIGHT, Constant(FORWARD), PhysicsParams(**base), record_trace=True)
     np.testing.assert_array_equal(t["box_x"].to_numpy(), r0.trace["box_x"].to_numpy())
     err = t["d_rb"].to_numpy() - r0.trace["d_rb"].to_numpy()
     assert 1.0 < np.std(err) < 3.0
@@ -362,20 +416,22 @@ REACTIVE_CFGS = [
 ]
 
 
-def _run(cfg, seed, noise=True):
-    p = PhysicsParams(time_limit_s=60.0, noise_dist_px=1.0 if noise else 0.0, noise_angle_deg=2.0 if noise else 0.0)
+def _run(cfg, seed, noise=True, params=None):
+    p = params or PhysicsParams(**{**TICK.to_dict(), "time_limit_s": 60.0})
+    p = PhysicsParams(**{**p.to_dict(), "noise_dist_px": 1.0 if noise else 0.0, "noise_angle_deg": 2.0 if noise else 0.0})
     return run_episode(cfg, GoalLinePusher(), p, np.random.default_rng(seed), record_trace=True)
 
 
-def test_determinism_every_tick_equal():
+@pytest.mark.parametrize("params", [None, PhysicsParams()], ids=["tick", "lattice"])
+def test_determinism_every_tick_equal(params):
     for cfg in REACTIVE_CFGS:
-        a = _run(cfg, 5)
-        _ = _run(REACTIVE_CFGS[0], 99)  # unrelated episode in between
-        b = _run(cfg, 5)
+        a = _run(cfg, 5, params=params)
+        _ = _run(REACTIVE_CFGS[0], 99, params=params)  # unrelated episode in between
+        b = _run(cfg, 5, params=params)
         pd.testing.assert_frame_equal(a.trace, b.trace, check_exact=True)
         assert a.to_record() == b.to_record()
-    c = _run(REACTIVE_CFGS[0], 6)
-    a = _run(REACTIVE_CFGS[0], 5)
+    c = _run(REACTIVE_CFGS[0], 6, params=params)
+    a = _run(REACTIVE_CFGS[0], 5, params=params)
     assert not a.trace[list(STATE_COLUMNS)].equals(c.trace[list(STATE_COLUMNS)])
 
 
@@ -392,23 +448,26 @@ def test_default_arena_is_the_searched_world():
 
 
 def test_open_loop_lattice_diagonals():
-    p = PhysicsParams()
     # heading 45 deg, forward, left (90), forward, right (45), forward: lattice moves
     # (+1,+1), (0,+1), (+1,+1) -> (2, 3) cells = (40, 60) px
     seq = [FORWARD, TURN_LEFT, FORWARD, TURN_RIGHT, FORWARD]
-    pol = OpenLoopPolicy(seq, p, initial_heading_deg=45.0)
-    assert pol.ticks_per_diagonal == 14
-    assert pol.duration_s == pytest.approx((14 + 10 + 10 + 10 + 14) / 10)
     cfg = EpisodeConfig(0.0, 0.0, 45.0, 100.0, 0.0, 120.0, 40.0)
-    r = run_episode(cfg, pol, p, record_trace=True)
-    t = r.trace
-    assert t["robot_x"].iloc[-1] == pytest.approx(40.0, abs=1.0)
-    assert t["robot_y"].iloc[-1] == pytest.approx(60.0, abs=1.0)
-    # without the lattice heading every forward is one cell
-    r2 = run_episode(cfg, OpenLoopPolicy([FORWARD], p), p, record_trace=True)
+    for p, tol in ((TICK, 1.0), (PhysicsParams(), 0.05)):
+        pol = OpenLoopPolicy(seq, p, initial_heading_deg=45.0)
+        assert pol.ticks_per_diagonal == 14
+        assert pol.duration_s == pytest.approx((14 + 10 + 10 + 10 + 14) / p.control_hz)
+        r = run_episode(cfg, pol, p, record_trace=True)
+        t = r.trace
+        assert t["robot_x"].iloc[-1] == pytest.approx(40.0, abs=tol)
+        assert t["robot_y"].iloc[-1] == pytest.approx(60.0, abs=tol)
+    # tick execution without the lattice heading: every forward is one cell
+    r2 = run_episode(cfg, OpenLoopPolicy([FORWARD], TICK), TICK, record_trace=True)
     assert math.hypot(r2.trace["robot_x"].iloc[-1], r2.trace["robot_y"].iloc[-1]) == pytest.approx(20.0, abs=0.5)
+    # lattice execution: a forward at a diagonal heading is the lattice's diagonal step anyway
+    r3 = run_episode(cfg, OpenLoopPolicy([FORWARD], PhysicsParams()), PhysicsParams(), record_trace=True)
+    assert (r3.trace["robot_x"].iloc[-1], r3.trace["robot_y"].iloc[-1]) == pytest.approx((20.0, 20.0), abs=0.05)
     with pytest.raises(ValueError):
-        OpenLoopPolicy(seq, p, initial_heading_deg=10.0)
+        OpenLoopPolicy(seq, TICK, initial_heading_deg=10.0)
 
 
 class ContextPolicy:
@@ -423,10 +482,16 @@ class ContextPolicy:
 
 
 def test_context_protocol():
-    r = run_episode(STRAIGHT, ContextPolicy(), PhysicsParams(time_limit_s=1.0), record_trace=True)
+    p = PhysicsParams(**{**TICK.to_dict(), "time_limit_s": 1.0})
+    r = run_episode(STRAIGHT, ContextPolicy(), p, record_trace=True)
     assert list(r.trace["behaviour"]) == [TURN_LEFT] * 5 + [FORWARD] * 5
-    r2 = run_episode(STRAIGHT, ContextPolicy(), PhysicsParams(time_limit_s=1.0), record_trace=True)
+    r2 = run_episode(STRAIGHT, ContextPolicy(), p, record_trace=True)
     pd.testing.assert_frame_equal(r.trace, r2.trace, check_exact=True)
+    # lattice execution: the context advances once per decision (5 x 45 deg, then forward)
+    r = run_episode(STRAIGHT, ContextPolicy(), PhysicsParams(time_limit_s=3.5), record_trace=True)
+    d = r.trace[r.trace["decision"]]
+    assert list(d["behaviour"].iloc[:6]) == [TURN_LEFT] * 5 + [FORWARD]
+    np.testing.assert_allclose(wrap_deg(d["heading_deg"].iloc[:6].to_numpy()), wrap_deg(45.0 * np.arange(6)), atol=1e-6)
 
 
 def test_left_arena_on_tunnelling():
@@ -456,4 +521,275 @@ class SelectObjectPolicy(GoalLinePusher):
 def test_select_may_return_an_object():
     r = run_episode(STRAIGHT, SelectObjectPolicy(), FAST, record_trace=True)
     assert r.success
+    r = run_episode(STRAIGHT, SelectObjectPolicy(), PhysicsParams(**{**TICK.to_dict(), "time_limit_s": 20.0}),
+                    record_trace=True)
+    assert r.success
     assert (r.trace["sbm"] == 1).all() and (r.trace["distance"] == 0.5).all()
+
+
+# --------------------------------------------------------------------------
+# Lattice execution semantics (rplan.controller)
+# --------------------------------------------------------------------------
+
+
+class Alternating:
+    """Turns left, right, left, ... on successive queries (the chattering pattern)."""
+
+    def reset(self) -> None:
+        self.n = 0
+
+    def step(self, state):
+        self.n += 1
+        return (TURN_LEFT if self.n % 2 else TURN_RIGHT), None
+
+
+FAR = EpisodeConfig(60.0, 40.0, 0.0, 0.0, 80.0, 120.0, 0.0)  # box and goal well away from the robot
+
+
+def test_no_chattering_with_an_alternating_policy():
+    p = PhysicsParams(time_limit_s=5.0)
+    # tick execution: the behaviour flips every tick and the heading only jitters
+    rt = run_episode(FAR, Alternating(), PhysicsParams(**{**p.to_dict(), "execution": "tick"}), record_trace=True)
+    assert rt.switches == rt.ticks - 1
+    assert np.ptp(rt.trace["heading_deg"]) < 10.0
+    # lattice execution without the reversal guard: every turn is a whole 45 deg quantum
+    r = run_episode(FAR, Alternating(), PhysicsParams(**{**p.to_dict(), "no_reversal": "off"}), record_trace=True)
+    d = r.trace[r.trace["decision"]]
+    assert r.decisions == len(d) <= 5.0 / 0.5 + 1
+    assert r.switches <= r.decisions
+    np.testing.assert_allclose(wrap_deg(d["heading_deg"].to_numpy()), [0.0, 45.0] * (len(d) // 2) + [0.0] * (len(d) % 2),
+                               atol=1e-6)
+    runs = np.diff(np.flatnonzero(np.r_[True, np.diff(r.trace["behaviour"].to_numpy()) != 0, True]))
+    assert runs[:-1].min() >= 10  # each behaviour held for its whole quantum (0.5 s = 10 ticks)
+    # default guard: a turn undoing the last turn becomes a forward step
+    r = run_episode(FAR, Alternating(), p, record_trace=True)
+    d = r.trace[r.trace["decision"]]
+    assert list(d["behaviour"].iloc[:4]) == [TURN_LEFT, FORWARD, TURN_LEFT, FORWARD]
+    assert r.switches <= r.decisions
+
+
+def test_guard_reversal():
+    assert guard_reversal(TURN_RIGHT, TURN_LEFT, "forward") == FORWARD
+    assert guard_reversal(TURN_LEFT, TURN_RIGHT, "continue") == TURN_RIGHT
+    assert guard_reversal(TURN_LEFT, TURN_RIGHT, "off") == TURN_LEFT
+    assert guard_reversal(TURN_LEFT, TURN_LEFT, "forward") == TURN_LEFT
+    assert guard_reversal(TURN_RIGHT, FORWARD, "forward") == TURN_RIGHT
+    assert guard_reversal(TURN_RIGHT, None, "forward") == TURN_RIGHT
+
+
+@pytest.mark.parametrize("h0,first", [(0.0, 45.0), (10.0, 45.0), (30.0, 90.0)])
+def test_held_turn_rotates_45_deg_per_decision(h0, first):
+    cfg = EpisodeConfig(60.0, 40.0, h0, 0.0, 80.0, 120.0, 0.0)
+    r = run_episode(cfg, Constant(TURN_LEFT), PhysicsParams(time_limit_s=3.0), record_trace=True)
+    d = r.trace[r.trace["decision"]]
+    # the first turn goes to the next lattice heading (the nearest one + 45), then 45 deg per decision
+    expected = wrap_deg(np.r_[h0, first + 45.0 * np.arange(len(d) - 1)])
+    np.testing.assert_allclose(wrap_deg(d["heading_deg"].to_numpy() - expected), 0.0, atol=1e-6)
+    assert np.allclose(r.trace["robot_x"], 60.0) and np.allclose(r.trace["robot_y"], 40.0)
+    # a 45 deg turn at 90 deg/s: 0.5 s, decided at the next 20 Hz tick
+    assert np.all(np.diff(d["t"].to_numpy()[1:]) == pytest.approx(0.55))
+
+
+@pytest.mark.parametrize("heading,step", [(0.0, (20.0, 0.0)), (90.0, (0.0, 20.0)), (45.0, (20.0, 20.0)),
+                                          (-135.0, (-20.0, -20.0))])
+def test_forward_is_one_lattice_step(heading, step):
+    cfg = EpisodeConfig(60.0, 40.0, heading, 140.0, 100.0, 160.0, 100.0, arena=(-60.0, -60.0, 180.0, 140.0))
+    r = run_episode(cfg, Constant(FORWARD), PhysicsParams(time_limit_s=2.0), record_trace=True)
+    d = r.trace[r.trace["decision"]]
+    n = np.arange(len(d))
+    np.testing.assert_allclose(d["robot_x"], 60.0 + step[0] * n, atol=0.02)
+    np.testing.assert_allclose(d["robot_y"], 40.0 + step[1] * n, atol=0.02)
+    np.testing.assert_allclose(wrap_deg(r.trace["heading_deg"] - heading), 0.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("backoff", ["lazy", "always"])
+def test_push_moves_the_box_one_cell_and_backs_off(backoff):
+    # robot one cell behind the box (20 px, 5 px short of contact): push, then turn
+    cfg = EpisodeConfig(0.0, 40.0, 0.0, 20.0, 40.0, 120.0, 40.0)
+    p = PhysicsParams(push_backoff=backoff)
+    r = run_episode(cfg, OpenLoopPolicy([FORWARD, FORWARD, TURN_LEFT], p), p, record_trace=True)
+    d = r.trace[r.trace["decision"]]
+    # the box, not the robot, moves exactly one lattice step per push
+    np.testing.assert_allclose(d["box_x"].iloc[:4], [20.0, 40.0, 60.0, 60.0], atol=0.05)
+    assert np.allclose(r.trace["box_y"], 40.0) and np.allclose(r.trace["robot_y"], 40.0)
+    # lazy: the robot pushes on from contact and backs off only before the turn
+    expected = [0.0, 25.0, 45.0] if backoff == "lazy" else [0.0, 20.0, 40.0]
+    np.testing.assert_allclose(d["robot_x"].iloc[:3], expected, atol=0.2)  # contact: ~0.1 px solver overlap
+    # before turning it stands on its lattice point, one cell behind the box
+    assert r.trace["robot_x"].iloc[-1] == pytest.approx(40.0, abs=0.05)
+    assert wrap_deg(r.trace["heading_deg"].iloc[-1]) == pytest.approx(45.0, abs=1e-6)
+    # the policy saw lattice states only: d_rb = 20 at every push decision
+    assert r.decisions >= 3
+
+
+def test_diagonal_push_closes_the_corner_gap():
+    # diagonal adjacency is 28.3 px, corner contact 18.3 px: the push must cover 38.3 px
+    cfg = EpisodeConfig(0.0, 0.0, 45.0, 20.0, 20.0, 60.0, 60.0)
+    r = run_episode(cfg, Constant(FORWARD), PhysicsParams(), record_trace=True)
+    assert r.success
+    d = r.trace[r.trace["decision"]]
+    np.testing.assert_allclose(d[["box_x", "box_y"]].iloc[:2].to_numpy(), [[20.0, 20.0], [40.0, 40.0]], atol=0.1)
+
+
+def test_lattice_perception_is_the_identity_on_the_lattice():
+    rng = np.random.default_rng(0)
+    p = PhysicsParams()
+    for _ in range(200):
+        pts = rng.choice(35, size=3, replace=True)
+        r_ij, b_ij, g_ij = [(int(q // 5), int(q % 5)) for q in pts]
+        if r_ij == b_ij or b_ij == g_ij:
+            continue
+        k = int(rng.integers(8))
+        robot, box, goal = (np.array(q, float) * 20.0 for q in (r_ij, b_ij, g_ij))
+        s = features(robot, k * 45.0, box, goal)
+        v = LatticePerception(p).view(s, robot[0], robot[1], math.radians(k * 45.0))
+        assert v.phi == pytest.approx(0.0, abs=1e-9) and v.c == pytest.approx(20.0)
+        np.testing.assert_allclose(v.state, s, atol=1e-9)
+        assert (v.ri, v.rj, v.bi, v.bj) == tuple(np.subtract(r_ij + b_ij, g_ij + g_ij))
+        assert v.k == k
+
+
+def test_lattice_perception_of_continuous_states():
+    rng = np.random.default_rng(1)
+    p = PhysicsParams()
+    for _ in range(300):
+        robot, box, goal = rng.uniform([0, 0], [120, 80], size=(3, 2))
+        if np.hypot(*(box - robot)) < 20 or np.hypot(*(goal - box)) < 5:
+            continue
+        h = rng.uniform(-180, 180)
+        s = features(robot, h, box, goal)
+        v = LatticePerception(p).view(s, robot[0], robot[1], math.radians(h))
+        # box and goal are lattice points of the perceived lattice
+        assert v.point(0, 0) == pytest.approx(tuple(goal), abs=1e-9)
+        assert v.point(v.bi, v.bj) == pytest.approx(tuple(box), abs=1e-9)
+        assert (v.ri, v.rj) != (v.bi, v.bj)
+        if np.hypot(*(goal - box)) >= p.cell_min_frac * 20:
+            assert p.cell_min_frac * 20 - 1e-9 <= v.c <= p.cell_max_frac * 20 + 1e-9
+            # the robot snaps to its nearest lattice point (half a diagonal at most)
+            assert math.dist(v.point(v.ri, v.rj), robot) <= v.c / math.sqrt(2) + 1e-9
+        assert abs(wrap_deg(h - math.degrees(v.heading(v.k)))) <= 22.5 + 1e-9
+        # the policy's state is the lattice configuration's, in plan units
+        lat = features(np.array([v.ri, v.rj]) * 20.0, v.k * 45.0, np.array([v.bi, v.bj]) * 20.0, np.zeros(2))
+        np.testing.assert_allclose(v.state, lat, atol=1e-9)
+
+
+def test_range_limit_keeps_far_objects_in_the_plans_range():
+    p = PhysicsParams()
+    robot, box, goal = np.array([-100.0, 0.0]), np.array([150.0, 40.0]), np.array([60.0, 60.0])
+    s = features(robot, 0.0, box, goal)
+    v = LatticePerception(p).view(s, robot[0], robot[1], 0.0)
+    assert v.state[0] <= p.range_robot_box_px + 20.0  # within range, up to the snap
+    assert v.state[1] == pytest.approx(s[1], abs=10.0)  # same direction, up to the snap
+    # motion targets still come from where the robot really is
+    assert math.dist(v.point(v.ri, v.rj), robot) <= v.c
+    v_inf = LatticePerception(PhysicsParams(range_robot_box_px=math.inf)).view(s, robot[0], robot[1], 0.0)
+    assert v_inf.state[0] > 240.0
+
+
+def test_landmark_filter_averages_noise():
+    rng = np.random.default_rng(2)
+    robot, box, goal = np.array([10.0, 20.0]), np.array([60.0, 40.0]), np.array([100.0, 70.0])
+    true = features(robot, 30.0, box, goal)
+    from rplan.simulation import _noisy_state
+
+    lf = LandmarkFilter(4.0, 10.0)
+    raw_err = []
+    for _ in range(40):
+        s = _noisy_state(true, rng, 4.0, 10.0)
+        raw_err.append(abs(s[4] - true[4]))
+        lf.update(s, robot[0], robot[1], math.radians(30.0), box_static=True)
+    est = lf.estimate(s, robot[0], robot[1], math.radians(30.0))
+    assert abs(est[4] - true[4]) < 0.3 * np.mean(raw_err)
+    np.testing.assert_allclose(est[[0, 2]], true[[0, 2]], atol=3.0)
+    lf.new_decision()  # the box estimate restarts; the goal's is kept
+    assert lf.b[2] == 0.0 and lf.g[2] > 0.0
+
+
+def test_wall_margin_lets_centres_reach_the_arena_edge():
+    # the world lattice's edge point x = -40 is reachable by the robot's centre
+    cfg = EpisodeConfig(0.0, 40.0, 180.0, 100.0, 40.0, 120.0, 0.0)
+    r = run_episode(cfg, Constant(FORWARD), PhysicsParams(time_limit_s=4.0), record_trace=True)
+    d = r.trace[r.trace["decision"]]
+    assert np.isclose(d["robot_x"], -40.0, atol=0.05).any()
+    # the next step is blocked by the wall (inner face at -48: the robot's centre stops at -41)
+    assert r.trace["robot_x"].min() == pytest.approx(-41.0, abs=0.5)
+    assert r.failure == "timeout" and r.blocked >= 1 and not (r.trace["robot_x"] < -42).any()
+    r0 = run_episode(cfg, Constant(FORWARD), PhysicsParams(time_limit_s=4.0, wall_margin_px=0.0), record_trace=True)
+    assert r0.trace["robot_x"].min() == pytest.approx(-33.0, abs=0.5)  # cannot reach the edge point
+    assert not np.isclose(r0.trace["robot_x"], -40.0, atol=5.0).any()
+
+
+# --- against the lattice world, with a real (small) plan ----------------------
+
+
+@pytest.fixture(scope="module")
+def small_plan():
+    from rplan import configurations, plan as PL, search, transitions
+    from rplan.policy import FilterPolicy
+    from rplan.world import World
+
+    w = World(40, 40, 20, 1)
+    cfg = configurations.enumerate_all(w)
+    df = pd.concat([transitions.transitions_table(p).to_pandas() for p in search.solve(w, cfg)], ignore_index=True)
+    plan = PL.make_plan(df, w)
+    return w, cfg, FilterPolicy().fit(plan)
+
+
+def _lattice_rollout(w, row, pol, n_max=60):
+    ri, rj, k, bi, bj, gi, gj = (int(row[c]) for c in ("robot_i", "robot_j", "heading", "box_i", "box_j",
+                                                        "goal_i", "goal_j"))
+    out = []
+    for _ in range(n_max):
+        if (bi, bj) == (gi, gj):
+            return out, True
+        s = features(np.array([ri, rj]) * 20.0, k * 45.0, np.array([bi, bj]) * 20.0, np.array([gi, gj]) * 20.0)
+        b = int(pol.predict(s[None, :])[0])
+        out.append((ri - gi, rj - gj, k, bi - gi, bj - gj, b))
+        ri, rj, k, bi, bj, ok = (int(x) for x in w.step(ri, rj, k, bi, bj, b))
+        if not ok:
+            return out, False
+    return out, False
+
+
+@pytest.mark.parametrize("detour", [True, False])
+def test_physics_reproduces_the_lattice_closed_loop(small_plan, detour):
+    """On lattice starts, every physics decision is the lattice world's: same lattice state, same behaviour.
+
+    The 3 x 3 map with a one-cell margin is cramped: the plan often walks diagonally
+    round the box, clipping its corner twice in a row. With ``detour`` every episode
+    matches; without, a few clipped boxes end up off the lattice (on the paper's map,
+    1,000 lattice-suite episodes matched the lattice world one for one either way).
+    """
+    w, cfg, pol = small_plan
+    rows = cfg.sample(25, random_state=3)
+    p = PhysicsParams(detour=detour)
+    agree = 0
+    for _, row in rows.iterrows():
+        seq, lat_ok = _lattice_rollout(w, row, pol)
+        c = EpisodeConfig(row.robot_i * 20.0, row.robot_j * 20.0, row.heading * 45.0, row.box_i * 20.0,
+                          row.box_j * 20.0, row.goal_i * 20.0, row.goal_j * 20.0, arena=(-20.0, -20.0, 60.0, 60.0))
+        r = run_episode(c, pol, p, record_trace=True)
+        d = r.trace[r.trace["decision"]]
+        phys = list(zip(*(d[col].astype(int) for col in ("lattice_robot_i", "lattice_robot_j", "lattice_heading",
+                                                          "lattice_box_i", "lattice_box_j", "behaviour"))))
+        same = phys == seq if lat_ok else phys[: len(seq)] == seq  # a lattice dead end: followed to the wall
+        if same and lat_ok:
+            assert r.success, row.to_dict()
+            np.testing.assert_allclose(d["lattice_cell_px"], 20.0)
+            np.testing.assert_allclose(d["lattice_rot_deg"], 0.0, atol=1e-9)
+        agree += same
+        if detour:
+            assert same, row.to_dict()
+    assert agree >= (25 if detour else 20)
+
+
+def test_blocked_behaviour_takes_the_plans_alternative(small_plan):
+    from rplan.controller import alternative_behaviour
+
+    _, _, pol = small_plan
+    s = features(np.array([0.0, 0.0]), 0.0, np.array([20.0, 20.0]), np.array([40.0, 0.0]))
+    b = int(pol.predict(s[None, :])[0])
+    alt = alternative_behaviour(pol, s, {b})
+    assert alt is not None and alt[0] != b and alt[1]["distance"] >= 0
+    assert alternative_behaviour(pol, s, {0, 1, 2}) is None
+    assert alternative_behaviour(Constant(0), s, {0}) is None  # not a plan policy
