@@ -131,7 +131,9 @@ def stage_validate_chunk(staging: str | Path, variant: dict, indices: list[int],
             m, tr = validation.run_chunk(suites, [pos], policy, params, vspec.seed, record_trace_for=True)
             rows.append(m)
             traces.update(tr)
-        metrics = pd.concat(rows, ignore_index=True) if rows else pd.DataFrame(columns=list(validation.METRIC_COLUMNS))
+        metrics = pd.concat(rows, ignore_index=True) if rows else None
+        if metrics is None:  # no lattice counterpart for any episode of this chunk
+            return {"variant": name, "episodes": 0, "traces": 0, "seconds": time.perf_counter() - t}
     else:
         policy = _policy_for(variant["plan_dir"], variant.get("policy", "filter"), bool(vspec.online))
         if bool(vspec.online):
@@ -197,6 +199,7 @@ def publish(staging: Path, final: Path, manifest: dict, plan_ids: dict[str, str]
     metrics = pd.concat([pd.read_parquet(p) for p in parts], ignore_index=True) if parts else pd.DataFrame()
     if metrics.empty:
         raise ValueError(f"{staging}: validation produced no episodes")
+    metrics = metrics.astype({"success": bool, "kicked": bool})
     order = {v: i for i, v in enumerate(plan_ids)}
     metrics["plan_id"] = metrics.variant.map(lambda v: plan_ids.get(v, ""))
     metrics = metrics.sort_values(["variant", "config_index"], key=lambda s: s.map(order) if s.name == "variant" else s,

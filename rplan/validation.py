@@ -537,6 +537,7 @@ def _nan_to_none(x: float) -> float | None:
 
 
 def _summary(m: pd.DataFrame) -> dict[str, Any]:
+    m = m.astype({"success": bool})  # an object column would turn ~ into integer negation
     n = int(len(m))
     k = int(m["success"].sum())
     lo, hi = wilson_interval(k, n)

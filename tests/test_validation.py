@@ -407,3 +407,15 @@ def test_summarise():
     assert set(s2) == {"a/x", "a/y", "b/b"}
     assert s2["a/y"]["time_median_s"] is None
     assert set(summarise(m.drop(columns=["suite", "subset"]))) == {"all"}
+
+
+def test_summarise_accepts_object_success_column():
+    import pandas as pd
+
+    from rplan import validation
+
+    m = pd.DataFrame({"suite": ["a"] * 3, "success": pd.Series([True, False, True], dtype=object),
+                      "failure": ["", "timeout", ""], "time_s": [1.0, 60.0, 2.0], "robot_path_px": [1.0] * 3,
+                      "box_path_px": [1.0] * 3, "final_distance": [1.0] * 3, "switches": [1] * 3})
+    s = validation.summarise(m)["a"]
+    assert s["successes"] == 2 and s["failures"] == {"timeout": 1}
