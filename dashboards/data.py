@@ -166,15 +166,10 @@ def order_variants(names: Iterable[str]) -> list[str]:
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95 % Wilson score interval (same formula as :func:`rplan.validation.wilson_interval`)."""
-    if n <= 0:
-        return (0.0, 1.0)
-    p = k / n
-    z2 = z * z
-    den = 1 + z2 / n
-    c = (p + z2 / (2 * n)) / den
-    h = z * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / den
-    return (0.0 if k == 0 else max(0.0, c - h), 1.0 if k == n else min(1.0, c + h))
+    """95 % Wilson score interval (:func:`rplan.validation.wilson_interval`; (0, 1) when n <= 0)."""
+    from rplan.validation import wilson_interval
+
+    return wilson_interval(int(k), int(n), z) if n > 0 else (0.0, 1.0)
 
 
 # --------------------------------------------------------------------------
