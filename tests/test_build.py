@@ -99,3 +99,49 @@ def test_truncated_parquet_is_a_one_line_error(built, tmp_path):
     r = rplan("transitions", "summary", ds.name, data=copy)
     assert r.returncode == 2
     assert r.stderr.count("\n") == 1 and str(victim) in r.stderr
+
+
+def test_plan_commands(built, tmp_path):
+    _, data, r = built
+    out = json.loads(r.stdout[r.stdout.index("{"):])
+    assert set(out["plans"]) == {"radius", "kmeans", "agglomerative", "dbscan"}
+    s = rplan("plan", "show", "latest", "--preset", "tiny", data=data)
+    assert s.returncode == 0, s.stderr
+    assert "DBMs after consolidation" in s.stdout and "paper (Table 1)" in s.stdout and "kmeans" in s.stdout
+    e = rplan("plan", "explain", "latest", "--preset", "tiny", "--state", "20,0,40,0,20,0", data=data)
+    assert e.returncode == 0, e.stderr
+    assert json.loads(e.stdout)["behaviour"] == "forward"
+    states = tmp_path / "states.csv"
+    states.write_text("d_rb,a_rb,d_rg,a_rg,d_bg,a_bg\n20,0,40,0,20,0\n20,90,40,90,20,0\n")
+    p = rplan("plan", "predict", "latest", "--preset", "tiny", "--states", str(states), "--out",
+              str(tmp_path / "o.parquet"), data=data)
+    assert p.returncode == 0, p.stderr
+    df = pd.read_parquet(tmp_path / "o.parquet")
+    assert list(df.behaviour) [0] == "forward" and {"sbm", "dbm", "distance"} <= set(df.columns)
+    bad = rplan("plan", "show", "ffffffffffff", data=data)
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "unknown plan" in bad.stderr
+
+
+def test_validation_run_and_user_configs(built, tmp_path):
+    _, data, r = built
+    out = json.loads(r.stdout[r.stdout.index("{"):])
+    run = Path(out["validation"])
+    m = pd.read_parquet(run / "metrics.parquet")
+    assert {"variant", "config_index", "success", "time_s", "final_distance", "failure"} <= set(m.columns)
+    summ = json.loads((run / "summary.json").read_text())
+    assert {"radius", "context", "open_loop"} <= set(summ["variants"])
+    lo, hi = summ["variants"]["radius"]["suites"]["lattice"]["success_ci95"]
+    assert 0 <= lo <= hi <= 1
+    cfg = tmp_path / "starts.csv"
+    cfg.write_text("robot_x,robot_y,heading_deg,box_x,box_y,goal_x,goal_y\n0,0,0,20,0,40,0\n-30,50,90,20,20,40,20\n")
+    v = rplan("validate", "--preset", "tiny", "--spec", "tiny", "--configs", str(cfg), "--out", str(tmp_path / "run"),
+              data=data)
+    assert v.returncode == 0, v.stderr[-2000:]
+    mm = pd.read_parquet(tmp_path / "run" / "metrics.parquet")
+    mine = mm[mm.variant == "radius"].sort_values("config_index")
+    assert mine.config_index.tolist() == [0, 1] and mine.success.iloc[0]
+    again = rplan("validate", "--preset", "tiny", "--configs", str(cfg), "--out", str(tmp_path / "run"), data=data)
+    assert again.returncode == 2 and "never overwritten" in again.stderr
+    cfg.write_text("robot_x,robot_y\n1,2\n")
+    badcfg = rplan("validate", "--preset", "tiny", "--configs", str(cfg), data=data)
+    assert badcfg.returncode == 2 and badcfg.stderr.count("\n") == 1 and str(cfg) in badcfg.stderr
