@@ -11,6 +11,7 @@ a seeded sample of episodes and every failure, and ``manifest.json`` last.
 
 from __future__ import annotations
 
+import copy
 import json
 import time
 from functools import lru_cache
@@ -137,7 +138,7 @@ def stage_validate_chunk(staging: str | Path, variant: dict, indices: list[int],
     else:
         policy = _policy_for(variant["plan_dir"], variant.get("policy", "filter"), bool(vspec.online))
         if bool(vspec.online):
-            policy = __import__("copy").deepcopy(policy)  # online learning must not leak across chunks
+            policy = copy.deepcopy(policy)  # online learning must not leak across chunks
         metrics, traces = validation.run_chunk(suites, indices, policy, params, vspec.seed, record_trace_for=True)
     metrics.insert(0, "variant", name)
     failed = set(metrics.config_index[~metrics.success.astype(bool)].astype(int))
