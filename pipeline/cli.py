@@ -9,13 +9,12 @@ from __future__ import annotations
 import argparse
 import errno
 import json
-import os
 import sys
 from pathlib import Path
 
 from rplan import artefact
 
-from .paths import data_root
+from .paths import data_root, ensure_writable
 from .spec import DEFAULT_PRESET, SpecError, load_spec
 
 
@@ -128,12 +127,7 @@ def _pairs(overrides):
 
 
 def _check_writable(root: Path) -> None:
-    try:
-        root.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise CLIError(f"{root}: cannot create data directory ({e.strerror})") from None
-    if not os.access(root, os.W_OK):
-        raise CLIError(f"{root}: data directory is not writable")
+    ensure_writable(root, CLIError)
 
 
 def resolve_dataset(ref: str | None, root: Path) -> Path:

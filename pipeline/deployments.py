@@ -193,17 +193,12 @@ def serve(data_dir: str | os.PathLike | None = None, schedules: bool = True) -> 
     """
     from prefect import serve as prefect_serve
 
-    from .paths import data_root
+    from .paths import data_root, ensure_writable
 
     url = _api_url()
     _check_server(url)
     root = data_root(data_dir)
-    try:
-        root.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise ServeError(f"{root}: cannot create data directory ({e.strerror})") from None
-    if not os.access(root, os.W_OK):
-        raise ServeError(f"{root}: data directory is not writable")
+    ensure_writable(root, ServeError)
     limit = _limit()
     deps, skipped = build_deployments(root, schedules)
     log = _logger()

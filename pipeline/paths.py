@@ -19,3 +19,13 @@ def data_root(data_dir: str | os.PathLike | None = None) -> Path:
 
 def transitions_dir(root: Path, dataset_id: str) -> Path:
     return root / "transitions" / dataset_id
+
+
+def ensure_writable(root: Path, error: type[Exception] = ValueError) -> None:
+    """Create the data root if needed; raise ``error`` with one line naming it if it cannot be written."""
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise error(f"{root}: cannot create data directory ({e.strerror})") from None
+    if not os.access(root, os.W_OK):
+        raise error(f"{root}: data directory is not writable")
