@@ -18,6 +18,7 @@ from typing import Sequence
 
 import matplotlib
 import numpy as np
+import pandas as pd
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, FancyArrowPatch, FancyBboxPatch, Rectangle
 
@@ -233,7 +234,9 @@ def comparison_chart(df) -> Chart | None:
     if df is None or df.empty:
         return None
     vcol = next((c for c in df.columns if str(c).lower() in ("variant", "method", "name", "policy")), None)
-    num = [c for c in df.columns if c != vcol and np.issubdtype(df[c].dtype, np.number)]
+    # pandas' own dtype test: numpy's issubdtype cannot interpret pandas extension dtypes (the str columns)
+    num = [c for c in df.columns if c != vcol and pd.api.types.is_numeric_dtype(df[c])
+           and not pd.api.types.is_bool_dtype(df[c])]
     pick = next((c for c in num if "dbm" in str(c).lower() or "filter" in str(c).lower() or "prototype" in str(c).lower()),
                 None) or next((c for c in num if "success" in str(c).lower()), None)
     if pick is None:

@@ -10,9 +10,14 @@ Artefacts read (``root`` = the data dir):
   astar_audit, ...), the hive-partitioned ``configurations`` / ``transitions``
   tables (through :func:`rplan.dataset.read_table`) and the optional
   ``astar_audit.parquet``;
-* ``plans/<plan_id>/`` -- through :func:`rplan.plan.load_plan` when that module
-  exists, else the raw files: ``plan.json`` / ``manifest.json`` (dbms, table1,
-  params, provenance, stats) and ``filters.parquet``; an optional variants
+* ``plans/sets/<set_id>.json`` -- which plans one build made (through
+  :func:`rplan.catalog.latest_set`): the page's plan is the default variant of
+  the preset's newest set, the plan ``rplan plan show latest`` shows; the
+  set's other variants are shown as variants;
+* ``plans/<plan_id>/`` -- through :func:`rplan.plan.load_plan`, else (when it
+  fails) the raw files: ``plan.json`` / ``manifest.json`` (dbms, table1,
+  params, provenance, stats) and ``filters.parquet``; the manifest's
+  ``preset``, ``variant``, ``dataset_id`` and ``created``; an optional variants
   comparison ``comparison.{parquet,json,csv}``;
 * ``validation/<plan_id>/<run_id>/`` -- ``metrics.parquet`` (one row per
   episode), ``summary.json`` and/or ``manifest.json`` (provenance, times), and
@@ -28,13 +33,19 @@ from __future__ import annotations
 import json
 import math
 import re
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, is_dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Iterable
 
 import numpy as np
 import pandas as pd
+import pyarrow.parquet as pq
+
+from rplan import catalog
+from rplan.dataset import read_table
+from rplan.plan import load_plan as rplan_load_plan
+from rplan.validation import wilson_interval
 
 BEHAVIOURS = ("forward", "turn_left", "turn_right")
 STATE_COLUMNS = ("d_rb", "a_rb", "d_rg", "a_rg", "d_bg", "a_bg")
@@ -107,8 +118,8 @@ def _first(d: dict | None, *keys: str) -> Any:
     return None
 
 
-def _time_of(*dicts: dict | None, keys=("created", "started", "start_time", "start", "started_at", "time.start",
-                                         "times.start", "created_at", "finished", "end_time", "end")) -> datetime | None:
+def _time_of(*dicts: dict | None, keys=("created", "created_at")) -> datetime | None:
+    """The first timestamp under ``keys``: ``created`` in artefact manifests, ``created_at`` in ``plan.json``."""
     for d in dicts:
         t = _parse_time(_first(d, *keys))
         if t is not None:
@@ -141,13 +152,10 @@ def _dirs(parent: Path) -> list[Path]:
 
 def _preset_of(*dicts: dict | None) -> str | None:
     for d in dicts:
-        p = _first(d, "preset", "spec_name", "spec.name", "provenance.preset", "provenance.spec_name",
-                   "provenance.spec.name", "dataset.spec.name", "params.preset")
+        # plan and run manifests and plan provenance: "preset"; dataset manifests and run summaries: the spec's name
+        p = _first(d, "preset", "spec.name", "provenance.preset")
         if isinstance(p, str) and p:
             return p
-        s = _first(d, "spec")
-        if isinstance(s, str) and s:
-            return Path(s).stem
     return None
 
 
@@ -167,8 +175,6 @@ def order_variants(names: Iterable[str]) -> list[str]:
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     """95 % Wilson score interval (:func:`rplan.validation.wilson_interval`; (0, 1) when n <= 0)."""
-    from rplan.validation import wilson_interval
-
     return wilson_interval(int(k), int(n), z) if n > 0 else (0.0, 1.0)
 
 
@@ -217,11 +223,7 @@ class TransitionsView:
 
 
 def _read_table(d: Path, name: str, columns: list[str]) -> pd.DataFrame:
-    try:
-        from rplan.dataset import read_table
-        return read_table(d, name, columns=columns)
-    except ImportError:  # pragma: no cover - rplan is always there in this repo
-        return pd.read_parquet(d / name, columns=columns)
+    return read_table(d, name, columns=columns)
 
 
 def load_transitions(info: DatasetInfo, max_points: int = MAX_SCATTER_POINTS, seed: int = SEED) -> TransitionsView:
@@ -311,6 +313,7 @@ class PlanInfo:
     loaded_with: str = "files"
     error: str | None = None
     summary: dict = field(default_factory=dict)
+    variant: str | None = None  # the manifest's variant name (radius, kmeans, ...); None for a plan of no set
 
     def matches(self, ref: str) -> bool:
         """Whether a plan reference (full id, short id or directory name) names this plan."""
@@ -476,10 +479,8 @@ def load_plan(d: Path, datasets: dict[str, DatasetInfo] | None = None) -> PlanIn
     plan_id = str(_first(manifest, "plan_id") or _first(pj, "plan_id") or d.name)
     loaded_with = "files"
     error = None
-    try:  # the plan module's own loader, when there is one
-        from rplan.plan import load_plan as _lp  # type: ignore[attr-defined]
-
-        plan = _lp(d)
+    try:  # the plan module's own loader
+        plan = rplan_load_plan(d)
         dbms_raw = getattr(plan, "dbms", None)
         table1_raw = getattr(plan, "table1", None)
         prov = dict(getattr(plan, "provenance", None) or {})
@@ -487,8 +488,6 @@ def load_plan(d: Path, datasets: dict[str, DatasetInfo] | None = None) -> PlanIn
         stats = dict(getattr(plan, "stats", None) or {})
         plan_id = str(getattr(plan, "plan_id", None) or plan_id)
         loaded_with = "rplan.plan.load_plan"
-    except ImportError:
-        pass
     except Exception as e:  # noqa: BLE001 - fall back to the raw files, say so
         error = f"rplan.plan.load_plan failed ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}); read raw files"
     if dbms_raw is None:
@@ -518,21 +517,15 @@ def load_plan(d: Path, datasets: dict[str, DatasetInfo] | None = None) -> PlanIn
     summary = summary or dict(_first(pj, "summary") or _first(manifest, "summary") or {})
     dbms = _norm_dbms(_as_frame(dbms_raw) if not isinstance(dbms_raw, pd.DataFrame) else dbms_raw)
     table1 = _norm_table1(_as_frame(table1_raw), dbms)
-    ds_keys = ("dataset_id", "transitions_id", "transitions_dataset", "transitions_dataset_id", "dataset",
-               "transitions", "inputs.dataset_id", "inputs.transitions")
-    dataset_id = (_first(manifest, *ds_keys, *(f"provenance.{k}" for k in ds_keys)) or _first(prov, *ds_keys)
-                  or _first(pj, *ds_keys, *(f"provenance.{k}" for k in ds_keys)))
-    if isinstance(dataset_id, dict):
-        dataset_id = _first(dataset_id, "dataset_id", "id")
-    if isinstance(dataset_id, str) and ("/" in dataset_id or "\\" in dataset_id):
-        dataset_id = Path(dataset_id).name
+    dataset_id = _first(manifest, "dataset_id") or _first(prov, "dataset_id")
+    variant = _first(manifest, "variant") or _first(prov, "variant")
     preset = _preset_of(manifest, pj, {"provenance": prov})
     if preset is None and dataset_id and datasets and str(dataset_id) in datasets:
         preset = datasets[str(dataset_id)].preset
     comparison = _read_any_table(d, ("comparison", "variants", "consolidation"))
     return PlanInfo(d, plan_id, preset, _time_of(manifest, pj, prov) or _mtime(d),
                     str(dataset_id) if dataset_id else None, dbms, table1, prov, params, stats, manifest,
-                    comparison, loaded_with, error, summary)
+                    comparison, loaded_with, error, summary, str(variant) if variant else None)
 
 
 def _jsonable(obj: Any) -> dict:
@@ -545,12 +538,11 @@ def _jsonable(obj: Any) -> dict:
             return dict(obj.to_dict())
         except Exception:  # noqa: BLE001
             pass
-    try:
-        from dataclasses import asdict, is_dataclass
-        if is_dataclass(obj):
+    if is_dataclass(obj):
+        try:
             return asdict(obj)
-    except Exception:  # noqa: BLE001
-        pass
+        except Exception:  # noqa: BLE001
+            pass
     return {"value": str(obj)}
 
 
@@ -608,16 +600,13 @@ def find_runs(root: Path, plans: list[PlanInfo]) -> list[RunInfo]:
             manifest = _read_json(d / "manifest.json") or {}
             if not summary and not manifest and not (d / "metrics.parquet").is_file():
                 continue
-            plan_id = str(_first(summary, "plan_id", "plan.id", "provenance.plan_id") or _first(manifest, "plan_id")
-                          or pd_.name)
+            plan_id = str(_first(manifest, "plan_id") or _first(summary, "plan_id") or pd_.name)
             preset = _preset_of(summary, manifest)
             if preset is None:
                 p = find_plan(plans, plan_id, pd_.name)
                 preset = p.preset if p else None
-            started = _time_of(summary, manifest, keys=("started", "start_time", "start", "started_at", "time.start",
-                                                        "times.start", "created", "created_at")) or _mtime(d)
-            finished = _time_of(summary, manifest, keys=("finished", "end_time", "end", "finished_at", "ended",
-                                                         "time.end", "times.end"))
+            started = _time_of(summary, manifest, keys=("started",)) or _mtime(d)
+            finished = _time_of(summary, manifest, keys=("finished",))
             out.append(RunInfo(d, str(_first(summary, "run_id") or _first(manifest, "run_id") or d.name), plan_id,
                                preset, started, finished, summary, manifest))
     return sorted(out, key=lambda r: (r.started or _mtime(r.dir), r.run_id))
@@ -784,7 +773,6 @@ def trace_index(run: RunInfo, variants: list[str], suites: list[str] = ()) -> di
         cols: list[str] = []
         try:
             if p.suffix == ".parquet":
-                import pyarrow.parquet as pq
                 cols = pq.ParquetFile(p).schema_arrow.names
         except Exception:  # noqa: BLE001
             continue
@@ -1048,6 +1036,12 @@ class PresetView:
     runs: list[RunInfo]
     plans: list[PlanInfo]
     datasets: list[DatasetInfo]
+    #: the preset's newest plan set (:func:`rplan.catalog.latest_set`), whose default variant is ``plan``
+    plan_set: dict | None = None
+    #: the set's other variants, by variant name (``None``: listed in the set, not readable on disk)
+    variants: dict[str, PlanInfo | None] = field(default_factory=dict)
+    #: why ``plan`` is what it is when it is not a plan set's default (or why there is none)
+    plan_note: str | None = None
 
     @property
     def slug(self) -> str:
@@ -1092,29 +1086,61 @@ def catalogue(root: Path) -> Catalogue:
 def _plan_variant_label(plan: PlanInfo | None) -> str:
     if plan is None:
         return "plan"
-    v = _first(plan.params, "consolidation.method", "consolidation.kind", "method", "variant") or _first(
-        plan.provenance, "variant", "consolidation")
+    v = plan.variant or _first(plan.params, "consolidation.method", "method")
     return str(v) if isinstance(v, str) and v else "plan"
 
 
+def _t_key(x) -> datetime:
+    return x.created or datetime.fromtimestamp(0, tz=timezone.utc)
+
+
+def _plan_by_id(cat: Catalogue, plan_id: str) -> PlanInfo | None:
+    return next((p for p in cat.plans if plan_id in (p.plan_id, p.dir.name)), None)
+
+
+def choose_plan(cat: Catalogue, preset: str) -> tuple[PlanInfo | None, dict | None, dict, str | None]:
+    """``(plan, plan_set, variants, note)``: the plan ``rplan plan show latest --preset P`` shows.
+
+    That is the default variant of the preset's newest plan set
+    (:func:`rplan.catalog.latest_set`); the set's other variants come back by
+    name in ``variants``. A preset with plans but no plan set (plans written
+    outside the plan stage) shows its newest plan, and ``note`` says so.
+    """
+    s = catalog.latest_set(cat.root, preset)
+    if s is None:
+        plan = _latest([p for p in cat.plans if p.preset == preset], _t_key)
+        note = (f"No plan set of preset {preset} under plans/sets/: showing the newest plan of the preset."
+                if plan is not None else None)
+        return plan, None, {}, note
+    pid = catalog.default_plan_id(s)
+    plan = _plan_by_id(cat, pid)
+    variants = {name: _plan_by_id(cat, v) for name, v in sorted((s.get("variants") or {}).items()) if v != pid}
+    note = None if plan is not None else (f"Plan set {s.get('set_id')} names default plan {pid}, "
+                                          "which is not readable under plans/.")
+    return plan, s, variants, note
+
+
+def _plan_run(plan: PlanInfo | None, runs: list[RunInfo]) -> RunInfo | None:
+    """The latest validation run of ``plan`` (runs are sorted by start time); never another plan's run."""
+    own = [r for r in runs if plan is not None and (plan.matches(r.plan_id) or plan.matches(r.dir.parent.name))]
+    return own[-1] if own else None
+
+
 def preset_view(cat: Catalogue, preset: str, heavy: bool = True) -> PresetView:
-    """Latest dataset / plan / validation run of ``preset`` with their aggregates.
+    """The plan ``rplan plan show latest`` shows for ``preset``, its dataset and validation, with aggregates.
 
     ``heavy=False`` skips reading tables (for the index page).
     """
-    t_key = lambda x: (x.created or datetime.fromtimestamp(0, tz=timezone.utc))  # noqa: E731
     dsets = [d for d in cat.datasets if d.preset == preset]
     plans = [p for p in cat.plans if p.preset == preset]
     runs = [r for r in cat.runs if r.preset == preset]
-    plan = _latest(plans, t_key)
-    # the latest run of the latest plan (else the latest run of any of the preset's plans)
-    own = [r for r in runs if plan is not None and (plan.matches(r.plan_id) or plan.matches(r.dir.parent.name))]
-    run = (own or runs or [None])[-1]
+    plan, plan_set, variants, note = choose_plan(cat, preset)
+    run = _plan_run(plan, runs)
     dataset = None
-    if plan is not None and plan.dataset_id:
-        dataset = next((d for d in dsets if d.dataset_id == plan.dataset_id), None) or next(
-            (d for d in cat.datasets if d.dataset_id == plan.dataset_id), None)
-    dataset = dataset or _latest(dsets, t_key)
+    ds_id = plan.dataset_id if plan is not None else (plan_set or {}).get("dataset_id")
+    if ds_id:
+        dataset = next((d for d in cat.datasets if d.dataset_id == ds_id), None)
+    dataset = dataset or _latest(dsets, _t_key)
     tv = vv = verr = None
     hist: list[HistoryPoint] = []
     if heavy:
@@ -1124,4 +1150,4 @@ def preset_view(cat: Catalogue, preset: str, heavy: bool = True) -> PresetView:
         if run is not None:
             vv, verr = load_validation(run, label)
         hist = load_history(runs, label)
-    return PresetView(preset, dataset, tv, plan, vv, verr, run, hist, runs, plans, dsets)
+    return PresetView(preset, dataset, tv, plan, vv, verr, run, hist, runs, plans, dsets, plan_set, variants, note)

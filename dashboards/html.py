@@ -102,22 +102,51 @@ def _json_block(title: str, obj: Any) -> str:
 # --------------------------------------------------------------------------
 
 
+def _variant_label(pv: PresetView) -> str:
+    """How the page names the plan's variant: ``radius (default variant)`` for a plan set's default."""
+    v = pv.plan.variant if pv.plan else None
+    if pv.plan_set is not None:
+        return f"{v or 'default'} (default variant)"
+    return v or "–"
+
+
+def variants_block(pv: PresetView) -> str:
+    """The plan set's other variants, each named by its variant (they are not the plan)."""
+    if not pv.variants:
+        return ""
+    rows = [{"variant": name, "plan id": short_id(v.plan_id) if v else "(not readable)",
+             "SBMs": v.n_sbms if v else None, "DBMs": v.n_dbms if v else None,
+             "filter states": int(v.dbms.n_prototypes.sum()) if v and len(v.dbms) else None,
+             "created": fmt_time(v.created) if v else "–"} for name, v in pv.variants.items()]
+    sid = (pv.plan_set or {}).get("set_id") or "–"
+    return (f"<h3>Other variants of plan set <code>{e(sid)}</code></h3>"
+            '<p class="muted">Alternative consolidations of the same back-tracked tree; the plan above is the '
+            "set's default variant (<code>rplan plan show latest</code>); these are shown with <code>--variant "
+            "NAME</code>.</p>" + '<div data-table="variants">'
+            + table(pd.DataFrame(rows, dtype=object), left=["variant", "plan id"]) + "</div>")
+
+
 def plan_section(pv: PresetView) -> str:
-    out = ['<section class="section" id="plan" data-section="plan"><h2>Plan</h2>']
     p = pv.plan
+    pid = f' data-plan-id="{e(p.plan_id)}"' if p is not None else ""
+    out = [f'<section class="section" id="plan" data-section="plan"{pid}><h2>Plan</h2>']
     if p is None:
+        note = f"<p>{e(pv.plan_note)}</p>" if pv.plan_note else ""
         out.append(missing("Plan", f"<p>No plan of preset <code>{e(pv.name)}</code> under <code>plans/</code> yet. "
                            f"The plan stage (back-tracking and consolidation) writes one; then rebuild the "
-                           f"dashboard.</p>", "plan"))
+                           f"dashboard.</p>{note}", "plan"))
         return "".join(out) + "</section>"
     if p.error:
         out.append(error_panel(p.error))
+    if pv.plan_note:
+        out.append(f'<p class="muted" data-note="plan">{e(pv.plan_note)}</p>')
     n_proto = int(p.dbms.n_prototypes.sum()) if len(p.dbms) else 0
-    out.append(cards([("plan id", short_id(p.plan_id)), ("created", fmt_time(p.created)), ("SBMs", p.n_sbms),
+    out.append(cards([("plan id", short_id(p.plan_id)), ("variant", _variant_label(pv)),
+                      ("created", fmt_time(p.created)), ("SBMs", p.n_sbms),
                       ("DBMs", f"{p.n_dbms:,}"), ("filter states", f"{n_proto:,}"),
                       ("dataset", p.dataset_id or "–"), ("code version", p.code_version or "–")]))
-    out.append(f'<p class="muted">plan <code>{e(p.plan_id)}</code> in <code>{e(p.dir.name)}/</code>, read with '
-               f"{e(p.loaded_with)}</p>")
+    out.append(f'<p class="muted">plan <code id="plan-id">{e(p.plan_id)}</code> in <code>{e(p.dir.name)}/</code>, '
+               f"read with {e(p.loaded_with)}</p>")
     if p.n_sbms:
         out.append('<div class="grid wide">' + figure(charts.bm_tree(p), wide=True) + "</div>")
     else:
@@ -154,6 +183,7 @@ def plan_section(pv: PresetView) -> str:
         out.append("<h3>Consolidation variants</h3>")
         out.append('<div class="side">' + table(p.comparison.head(50), left=[p.comparison.columns[0]])
                    + figure(charts.comparison_chart(p.comparison)) + "</div>")
+    out.append(variants_block(pv))
     out.append(_json_block("plan parameters", p.params))
     out.append(_json_block("plan provenance", p.provenance))
     out.append(_json_block("plan summary", p.summary))
@@ -364,7 +394,8 @@ def render_preset(pv: PresetView, built_by: str = "") -> str:
     if pv.dataset:
         ids.append(f"dataset <code>{e(pv.dataset.dataset_id)}</code> ({e(fmt_time(pv.dataset.created))})")
     if pv.plan:
-        ids.append(f"plan <code>{e(short_id(pv.plan.plan_id))}</code> ({e(fmt_time(pv.plan.created))})")
+        var = f", variant {e(pv.plan.variant)}" if pv.plan.variant else ""
+        ids.append(f"plan <code>{e(short_id(pv.plan.plan_id))}</code> ({e(fmt_time(pv.plan.created))}{var})")
     if pv.run:
         ids.append(f"validation run <code>{e(pv.run.run_id)}</code> ({e(fmt_time(pv.run.started))})")
     header = (f'<h1>rplan · preset {e(pv.name)}</h1><div class="meta"><a href="index.html">← all presets</a> · '
@@ -394,8 +425,9 @@ def render_index(cat: Catalogue, views: list[PresetView], built: set[str], built
         dcell = (f"{a('transitions', d.dataset_id)}<br>{e(fmt_time(d.created))}<br>"
                  f"{d.rows.get('transitions', 0):,} transitions" if d else nr("transitions"))
         p = pv.plan
-        pcell = (f"{a('plan', short_id(p.plan_id))}<br>{e(fmt_time(p.created))}<br>{p.n_sbms} SBMs, {p.n_dbms:,} DBMs"
-                 if p else nr("plan"))
+        pcell = (f"{a('plan', short_id(p.plan_id))}" + (f" ({e(p.variant)})" if p.variant else "")
+                 + f"<br>{e(fmt_time(p.created))}<br>{p.n_sbms} SBMs, {p.n_dbms:,} DBMs"
+                 + (f"<br>+ {len(pv.variants)} variant(s)" if pv.variants else "") if p else nr("plan"))
         r = pv.run
         if r is not None:
             rate = _overall(r)
@@ -414,7 +446,7 @@ def render_index(cat: Catalogue, views: list[PresetView], built: set[str], built
         rows.append(f"<tr><td class=\"l\">{link}</td><td class=\"l\">{dcell}</td><td class=\"l\">{pcell}</td>"
                     f"<td class=\"l\">{rcell}</td><td class=\"l mono\">{'<br>'.join(prov) or '–'}</td></tr>")
     tbl = ('<table class="data index"><thead><tr><th class="l">preset</th><th class="l">transitions dataset</th>'
-           '<th class="l">latest plan</th><th class="l">latest validation run</th><th class="l">provenance</th>'
+           '<th class="l">plan (rplan plan show latest)</th><th class="l">latest validation run</th><th class="l">provenance</th>'
            f"</tr></thead><tbody>{''.join(rows)}</tbody></table>")
     body = ("<section class=\"section\" id=\"presets\" data-section=\"index\"><h2>Presets</h2>" + tbl + "</section>")
     bad = [p for p in cat.plans if p.error and p.preset is None]

@@ -10,15 +10,20 @@ Screenshots land in ``test-artifacts/``.
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
-from dashboards import build, demo
+from dashboards import build, data, demo
 from dashboards.screenshot import CHROMIUM_ARGS, find_chromium
+from pipeline import plan_stages
+from rplan import catalog
 
 REPO = Path(__file__).resolve().parent.parent
 ARTIFACTS = REPO / "test-artifacts"
@@ -47,6 +52,38 @@ def built(artefacts):
     bare_index = build(artefacts["bare"], presets=[PRESET])
     return {"index": index, "page": index.parent / f"{PRESET}.html", "bare_page": bare_index.parent / f"{PRESET}.html",
             "bare_index": bare_index}
+
+
+def rplan_cli(*args, data_dir: Path, timeout: float = 900) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "pipeline.cli", *args, "--data-dir", str(data_dir)], cwd=REPO,
+                          capture_output=True, text=True, timeout=timeout,
+                          env={**os.environ, "PREFECT_SERVER_ANALYTICS_ENABLED": "false"})
+
+
+def latest_plan_id(data_dir: Path) -> str:
+    """The plan id ``rplan plan show latest --preset tiny`` prints on its first line (``plan <id>  (<dir>)``)."""
+    r = rplan_cli("plan", "show", "latest", "--preset", "tiny", data_dir=data_dir, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    first = r.stdout.splitlines()[0].split()
+    assert first[0] == "plan", r.stdout[:300]
+    return first[1]
+
+
+def page_plan_id(page: Path) -> str:
+    ids = re.findall(r'<section[^>]*id="plan"[^>]*data-plan-id="([0-9a-f]+)"', page.read_text())
+    assert len(ids) == 1, ids
+    return ids[0]
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """``rplan build --spec tiny`` (dataset, a plan set with its variants, validation, dashboard)."""
+    root = tmp_path_factory.mktemp("tiny") / "data"
+    r = rplan_cli("build", "--spec", "tiny", data_dir=root)
+    assert r.returncode == 0, r.stderr[-3000:]
+    (s,) = [json.loads(f.read_text()) for f in (root / "plans" / "sets").glob("*.json")]
+    assert len(s["variants"]) > 1, s["variants"]  # the tiny preset has variants, or these tests prove nothing
+    return {"root": root, "set": s, "page": root / "dashboard" / "tiny.html"}
 
 
 @pytest.fixture(scope="module")
@@ -278,3 +315,80 @@ def test_scatter_is_sampled_when_large(artefacts):
         assert c["sampled"] and len(c["x"]) == 10 < c["n_distinct"]
     again = data.load_transitions(info, max_points=10)
     assert all((again.cspace[k]["x"] == tv.cspace[k]["x"]).all() for k in tv.cspace)  # seeded
+
+
+# --------------------------------------------------------------------------
+# the page's plan is the plan `rplan plan show latest` shows
+# --------------------------------------------------------------------------
+
+
+def _write_set(root: Path, name: str, obj) -> None:
+    d = root / "plans" / "sets"
+    d.mkdir(parents=True, exist_ok=True)
+    (d / f"{name}.json").write_text(obj if isinstance(obj, str) else json.dumps(obj))
+
+
+def test_latest_set_is_one_function_for_cli_and_dashboard(tmp_path):
+    assert catalog.latest_set(tmp_path, "tiny") is None  # no plans/sets at all
+    _write_set(tmp_path, "a", {"set_id": "a", "preset": "tiny", "created": "2026-01-01T00:00:02Z", "default": "pa"})
+    _write_set(tmp_path, "b", {"set_id": "b", "preset": "tiny", "created": "2026-01-01T00:00:01Z", "default": "pb"})
+    _write_set(tmp_path, "c", {"set_id": "c", "preset": "paper", "created": "2027-01-01T00:00:00Z", "default": "pc"})
+    _write_set(tmp_path, "d", "{ truncated")
+    _write_set(tmp_path, "e", {"set_id": "e", "preset": "tiny", "created": "2026-01-01T00:00:02Z", "default": "pe"})
+    got = catalog.latest_set(tmp_path, "tiny")
+    assert got["set_id"] == "a"  # newest of the preset; a tie keeps the first file in name order
+    assert plan_stages.latest_set(tmp_path, "tiny") == got
+    assert catalog.latest_set(tmp_path, "paper")["set_id"] == "c"
+    assert catalog.default_plan_id(got) == "pa"
+    assert catalog.variant_of({"variants": {"radius": "pa", "kmeans": "pk"}}, "pk") == "kmeans"
+
+
+def test_page_shows_the_default_variant_even_when_variants_are_newer(tiny, tmp_path):
+    root = _copy_root(tiny["root"], tmp_path / "data")
+    default = latest_plan_id(root)
+    variants = {n: pid for n, pid in tiny["set"]["variants"].items() if pid != default}
+    assert default == tiny["set"]["variants"]["radius"] and variants
+    for pid in variants.values():  # the variants written well after the default plan (manifests are not checksummed)
+        m = root / "plans" / pid / "manifest.json"
+        m.write_text(json.dumps({**json.loads(m.read_text()), "created": "2099-01-01T00:00:00Z"}))
+    page = build(root, presets=["tiny"]).parent / "tiny.html"
+    assert page_plan_id(page) == default
+    html = page.read_text()
+    block = html[html.index("Other variants of plan set"):]
+    for name, pid in variants.items():  # each variant under its own name, in the variants table
+        assert re.search(rf"<td[^>]*>{name}</td><td[^>]*>{data.short_id(pid)}</td>", block), name
+    pv = data.preset_view(data.catalogue(root), "tiny", heavy=False)
+    assert pv.plan.variant == "radius" and set(pv.variants) == set(variants)
+    assert pv.run is not None and pv.plan.matches(pv.run.plan_id)  # the validation run beside it is its own
+
+
+def test_a_build_without_variants_writes_the_page(tiny, tmp_path):
+    root = tmp_path / "data"
+    shutil.copytree(tiny["root"] / "transitions", root / "transitions")  # reuse the dataset: only plans are new
+    r = rplan_cli("build", "--spec", "tiny", "--set", "plan.variants=[]", data_dir=root)
+    assert r.returncode == 0, r.stderr[-3000:]
+    page = root / "dashboard" / "tiny.html"
+    assert page.is_file()
+    assert page_plan_id(page) == latest_plan_id(root)
+    html = page.read_text()
+    assert "Other variants of plan set" not in html and 'data-chart="variants"' in html
+
+
+@pytest.mark.slow  # a browser (see the marker's description in pyproject.toml)
+def test_page_plan_id_in_chromium_is_rplan_plan_show_latest(browser, tiny):
+    expected = latest_plan_id(tiny["root"])
+    p = Page(browser, tiny["page"])
+    try:
+        pg = p.page
+        sec = pg.locator("section#plan")
+        assert sec.count() == 1
+        assert sec.get_attribute("data-plan-id") == expected
+        assert pg.inner_text("#plan-id") == expected
+        assert "radius (default variant)" in sec.locator(".cards").first.inner_text()
+        shown = pg.eval_on_selector_all('[data-table="variants"] tbody tr',
+                                        "rows => rows.map(r => r.cells[0].textContent.trim())")
+        assert sorted(shown) == sorted(n for n in tiny["set"]["variants"] if n != "radius")
+        assert not p.errors, p.errors
+        assert not p.requests, p.requests
+    finally:
+        p.close()
