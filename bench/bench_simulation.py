@@ -32,7 +32,8 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 from rplan.cspace import features  # noqa: E402
-from rplan.simulation import EpisodeConfig, PhysicsParams, build_world, run_episode  # noqa: E402
+from rplan.physics.agents import run_episode  # noqa: E402
+from rplan.simulation import EpisodeConfig, PhysicsParams, build_world  # noqa: E402
 from rplan.validation import run_chunk, unseen_suite  # noqa: E402
 
 # Full-length episodes: tau = 0 (never exactly on the goal), no early stops.

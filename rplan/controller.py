@@ -10,9 +10,10 @@ Replaying such a plan in rigid-body physics tick by tick chatters (a turn
 that is 20 deg under way is a state no filter holds) and drifts (20 px steps
 against a 15 px contact distance, diagonal steps that clip the box). This
 module makes physics execute the lattice semantics instead; it is used by
-:func:`rplan.simulation.run_episode` when ``PhysicsParams.execution ==
-"lattice"`` (the default). All parameters live in
-:class:`rplan.simulation.PhysicsParams`.
+:class:`rplan.physics.env.BoxPushEnv` when ``execution == "lattice"`` (the
+default). The parameters are :class:`rplan.physics.params.ExecutionParams`
+(plus the body's speeds and geometry), read flat from
+:class:`rplan.physics.params.PhysicsParams`.
 
 Perception (:class:`LatticePerception`, ``perception = "lattice"``)
     The perceived 6-D state is relative, so every configuration is a lattice
@@ -47,6 +48,8 @@ Decisions
     ``blocked_alternative``: when a behaviour could not complete (a wall
     stopped it: the lattice's "not applicable") and the plan asks for it
     again, the nearest filter of a *different* behaviour is taken instead.
+    :func:`decide` applies both to an agent's :class:`Decision` and names
+    the rule that set the executed behaviour (its *provenance*).
 
 Execution (:class:`Executor`): phases tracked at every physics step with
 odometry, velocity-limited (``v``, ``omega_deg``) and braking to land
@@ -74,7 +77,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -110,6 +113,8 @@ class LatticeView:
     ``(ri, rj)`` and ``k`` are the robot's lattice point and heading index
     (where it really is: motion targets), ``(bi, bj)`` the box's lattice
     point, ``state`` the 6-D state the policy is given (plan units).
+    ``clamped`` names the distances perceived at the range limit
+    (``"robot_box"``, ``"box_goal"``).
     """
 
     ox: float
@@ -122,6 +127,7 @@ class LatticeView:
     bi: int
     bj: int
     state: np.ndarray
+    clamped: tuple[str, ...] = ()
 
     def point(self, i: float, j: float) -> tuple[float, float]:
         """World position of lattice point ``(i, j)``."""
@@ -203,13 +209,16 @@ class LatticePerception:
         bx, by = d_rb * math.cos(heading + a_rb), d_rb * math.sin(heading + a_rb)
         gx, gy = d_rg * math.cos(heading + a_rg), d_rg * math.sin(heading + a_rg)
         dbg = math.hypot(gx - bx, gy - by)
+        clamped: tuple[str, ...] = ()
         if dbg > p.range_box_goal_px:  # a goal beyond range: at the range limit, seen from the box
             s = p.range_box_goal_px / dbg
             gx, gy = bx + (gx - bx) * s, by + (gy - by) * s
+            clamped = ("box_goal",)
         px, py = 0.0, 0.0  # where the robot is perceived (the state only)
         if d_rb > p.range_robot_box_px:
             s = 1.0 - p.range_robot_box_px / d_rb
             px, py = bx * s, by * s
+            clamped = ("robot_box",) + clamped
         i, j, phi, c = self.choose_frame(bx - gx, by - gy)
         cp, sp = math.cos(phi), math.sin(phi)
 
@@ -228,7 +237,7 @@ class LatticePerception:
         cell = self.cell
         s = features(np.array([vi * cell, vj * cell]), k * 45.0, np.array([i * cell, j * cell], float),
                      np.zeros(2))
-        return LatticeView(rx + gx, ry + gy, phi, c, ri, rj, k, i, j, s)
+        return LatticeView(rx + gx, ry + gy, phi, c, ri, rj, k, i, j, s, clamped)
 
 
 def robot_view(state: np.ndarray, rx: float, ry: float, heading: float, cell: float) -> LatticeView:
@@ -327,6 +336,55 @@ def alternative_behaviour(policy: Any, state: np.ndarray, exclude: set[int]) -> 
     g = int(base.prototype_dbm_[j])
     return int(base.dbm_behaviour_[g]), {"sbm": int(base.dbm_sbm_[g]), "dbm": int(base.dbm_dbm_[g]),
                                          "distance": float(d[j])}
+
+
+class Decision(int):
+    """A behaviour code (an ``int``) with what its agent knows about it.
+
+    ``info``: the agent's account of the choice (``sbm``, ``dbm``,
+    ``distance`` for a plan; ``None`` when it has none). ``alternatives``:
+    ``exclude -> (behaviour, info) | None``, the agent's best choice among the
+    other behaviours (used by ``blocked_alternative``; ``None``: no
+    alternatives). A plain ``int`` action is a decision without either.
+    """
+
+    info: Mapping[str, Any] | None
+    alternatives: Callable[[set[int]], tuple[int, Mapping[str, Any]] | None] | None
+
+    def __new__(cls, behaviour: int, info: Mapping[str, Any] | None = None,
+                alternatives: Callable[[set[int]], tuple[int, Mapping[str, Any]] | None] | None = None):
+        obj = super().__new__(cls, behaviour)
+        obj.info = info
+        obj.alternatives = alternatives
+        return obj
+
+
+PROVENANCES = ("plan", "perception_clamp", "reversal_guard", "blocked_alternative")
+
+
+def decide(action: int, params, ex: "Executor", view: LatticeView) -> tuple[int, Mapping[str, Any] | None, str]:
+    """The behaviour to execute for an agent's ``action`` (lattice execution).
+
+    Applies ``no_reversal`` then ``blocked_alternative`` (see the module
+    docstring). Returns ``(behaviour, info, provenance)``: ``info`` is the
+    agent's (or the alternative's); ``provenance`` the rule that set the
+    behaviour: ``"blocked_alternative"``, ``"reversal_guard"``, else
+    ``"perception_clamp"`` when the agent saw a state clamped at range, else
+    ``"plan"`` (the agent's choice as given).
+    """
+    b = int(action)
+    info = getattr(action, "info", None)
+    last = ex.b if ex.primitives else None
+    guarded = guard_reversal(b, last, params.no_reversal)
+    provenance = "reversal_guard" if guarded != b else ("perception_clamp" if view.clamped else "plan")
+    b = guarded
+    if params.blocked_alternative and ex.blocked and not ex.detoured and b == ex.b and b != STOP:
+        alternatives = getattr(action, "alternatives", None)
+        alt = alternatives({b}) if alternatives is not None else None
+        if alt is not None:
+            b, info = alt
+            provenance = "blocked_alternative"
+    return b, info, provenance
 
 
 # --------------------------------------------------------------------------

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import pickle
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from rplan.cspace import STATE_COLUMNS, features, wrap_deg
 from rplan.controller import LandmarkFilter, LatticePerception, guard_reversal
+from rplan.cspace import STATE_COLUMNS, features, wrap_deg
+from rplan.physics.agents import run_episode
 from rplan.simulation import (
     DEFAULT_ARENA,
     FAILURE_REASONS,
@@ -18,11 +21,14 @@ from rplan.simulation import (
     TRACE_COLUMNS,
     TURN_LEFT,
     TURN_RIGHT,
+    BodyParams,
     EpisodeConfig,
+    ExecutionParams,
+    LimitParams,
     OpenLoopPolicy,
     PhysicsParams,
     build_world,
-    run_episode,
+    noisy_state,
 )
 
 # --------------------------------------------------------------------------
@@ -160,9 +166,32 @@ def test_params_defaults_and_validation():
 
 
 def dataclass_frozen_error():
-    import dataclasses
-
     return dataclasses.FrozenInstanceError
+
+
+def test_params_split_into_groups_with_flat_construction():
+    p = PhysicsParams(v=30.0, execution="tick", time_limit_s=9.0)
+    assert p.body == BodyParams(v=30.0) and p.executor == ExecutionParams(execution="tick")
+    assert p.limits == LimitParams(time_limit_s=9.0)
+    assert (p.v, p.execution, p.time_limit_s, p.contact_distance) == (30.0, "tick", 9.0, p.body.contact_distance)
+    # every flat key round-trips, in the historical order
+    assert PhysicsParams(**p.to_dict()) == p
+    assert list(PhysicsParams().to_dict())[:3] == ["dt", "control_hz", "robot_radius"]
+    assert set(PhysicsParams().to_dict()) == {f.name for g in (BodyParams, ExecutionParams, LimitParams)
+                                             for f in dataclasses.fields(g)}
+    # groups plus flat overrides of them; dataclasses.replace works the same way
+    q = PhysicsParams(body=BodyParams(v=30.0), omega_deg=45.0)
+    assert (q.v, q.omega_deg) == (30.0, 45.0)
+    assert dataclasses.replace(p, omega_deg=45.0).body == BodyParams(v=30.0, omega_deg=45.0)
+    assert pickle.loads(pickle.dumps(p)) == p and hash(p) == hash(PhysicsParams(**p.to_dict()))
+    with pytest.raises(TypeError, match="unexpected keyword argument 'bogus'"):
+        PhysicsParams(bogus=1.0)
+    with pytest.raises(TypeError, match="BodyParams"):
+        PhysicsParams(body=LimitParams())
+    with pytest.raises(ValueError, match="LimitParams.stop_s"):
+        PhysicsParams(stop_s=0.0)
+    with pytest.raises(dataclass_frozen_error()):
+        p.body = BodyParams()  # type: ignore[misc]
 
 
 def test_world_construction():
@@ -690,12 +719,10 @@ def test_landmark_filter_averages_noise():
     rng = np.random.default_rng(2)
     robot, box, goal = np.array([10.0, 20.0]), np.array([60.0, 40.0]), np.array([100.0, 70.0])
     true = features(robot, 30.0, box, goal)
-    from rplan.simulation import _noisy_state
-
     lf = LandmarkFilter(4.0, 10.0)
     raw_err = []
     for _ in range(40):
-        s = _noisy_state(true, rng, 4.0, 10.0)
+        s = noisy_state(true, rng, 4.0, 10.0)
         raw_err.append(abs(s[4] - true[4]))
         lf.update(s, robot[0], robot[1], math.radians(30.0), box_static=True)
     est = lf.estimate(s, robot[0], robot[1], math.radians(30.0))
@@ -724,7 +751,8 @@ def test_wall_margin_lets_centres_reach_the_arena_edge():
 
 @pytest.fixture(scope="module")
 def small_plan():
-    from rplan import configurations, plan as PL, search, transitions
+    from rplan import configurations, search, transitions
+    from rplan import plan as PL
     from rplan.policy import FilterPolicy
     from rplan.world import World
 

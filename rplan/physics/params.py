@@ -1,0 +1,229 @@
+"""Parameters of the physics validation world (px, s, degrees, mass units ``mu``).
+
+Three frozen groups, each checking its own values:
+
+* :class:`BodyParams` -- the rigid-body world and its clock: time step,
+  control rate, geometry, masses, motor and friction limits, walls.
+* :class:`ExecutionParams` -- how a plan's behaviours are perceived, decided
+  and executed (:mod:`rplan.controller`).
+* :class:`LimitParams` -- when an episode ends, and the default sensor noise.
+
+:class:`PhysicsParams` bundles one of each. It is still built flat, as
+before (``PhysicsParams(v=30, execution="tick")`` routes every keyword to its
+group; unknown keywords raise ``TypeError``), reads flat (``params.v``) and
+``to_dict()`` is flat, so specs and callers need no change. The scale is
+1 px = 1 cm: a 14 cm robot, a 16 cm box, a 1.2 m x 0.8 m map.
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any
+
+EXECUTION_MODES = ("lattice", "tick")
+PERCEPTION_MODES = ("lattice", "raw")
+PUSH_BACKOFF_MODES = ("lazy", "always", "none")
+NO_REVERSAL_MODES = ("forward", "continue", "off")
+
+
+def _check(obj: Any, positive: tuple[str, ...], non_negative: tuple[str, ...]) -> None:
+    name = type(obj).__name__
+    for f in positive:
+        if not getattr(obj, f) > 0:
+            raise ValueError(f"{name}.{f} must be > 0, got {getattr(obj, f)!r}")
+    for f in non_negative:
+        if not getattr(obj, f) >= 0:
+            raise ValueError(f"{name}.{f} must be >= 0, got {getattr(obj, f)!r}")
+
+
+@dataclass(frozen=True)
+class BodyParams:
+    """The rigid-body world (see :mod:`rplan.simulation`).
+
+    ``dt`` is the physics step and ``control_hz`` the control rate (a whole
+    number of steps per tick). ``v`` / ``omega_deg`` bound the robot's speed
+    and turn rate; ``robot_max_force`` / ``robot_max_torque`` its traction
+    and turning torque. ``box_friction_force`` = mu m g with mu = 0.5,
+    m = 2, g = 981 px/s^2; ``box_friction_torque`` ~ 0.38 * side * that
+    force (a uniformly loaded square): a free box stops within 0.1 s.
+    ``shape_friction`` is per shape (pymunk multiplies two per contact).
+    The walls' inner faces stand ``wall_margin_px`` (half the box side)
+    outside the arena, so that centres can stand on its edge, as lattice
+    points stand on the lattice world's edge. ``iterations``: solver
+    iterations (pymunk's default).
+    """
+
+    dt: float = 1.0 / 60.0
+    control_hz: float = 20.0
+    robot_radius: float = 7.0
+    box_side: float = 16.0
+    robot_mass: float = 10.0
+    box_mass: float = 2.0
+    v: float = 40.0
+    omega_deg: float = 90.0
+    robot_max_force: float = 5000.0
+    robot_max_torque: float = 5.0e4
+    box_friction_force: float = 981.0
+    box_friction_torque: float = 6000.0
+    shape_friction: float = 0.7
+    wall_thickness: float = 5.0
+    wall_margin_px: float = 8.0
+    iterations: int = 10
+
+    def __post_init__(self) -> None:
+        _check(self, ("dt", "control_hz", "robot_radius", "box_side", "robot_mass", "box_mass", "v",
+                      "omega_deg", "robot_max_force", "robot_max_torque", "wall_thickness"),
+               ("box_friction_force", "box_friction_torque", "shape_friction", "wall_margin_px"))
+        ratio = 1.0 / (self.control_hz * self.dt)
+        if abs(ratio - round(ratio)) > 1e-6:
+            raise ValueError(f"control period 1/control_hz must be a whole number of dt steps, got {ratio:.6g}")
+        if self.iterations < 1:
+            raise ValueError("BodyParams.iterations must be >= 1")
+
+    @property
+    def steps_per_tick(self) -> int:
+        """Physics steps per control tick."""
+        return int(round(1.0 / (self.control_hz * self.dt)))
+
+    @property
+    def control_period(self) -> float:
+        return self.steps_per_tick * self.dt
+
+    @property
+    def contact_distance(self) -> float:
+        """Robot-box centre distance below which the shapes may overlap."""
+        return self.robot_radius + self.box_side / math.sqrt(2.0)
+
+
+@dataclass(frozen=True)
+class ExecutionParams:
+    """Perception, decision and execution semantics (see :mod:`rplan.controller`).
+
+    ``execution``: ``"lattice"`` (decide when a behaviour has completed, run
+    it as its lattice transition) or ``"tick"`` (hold it one control tick).
+    ``perception``: ``"lattice"`` (the nearest lattice configuration, spacing
+    within ``[cell_min_frac, cell_max_frac] * lattice_cell_px``, the frame of
+    least ``|rotation| / frame_rot_scale_deg + |spacing / cell - 1| /
+    frame_scale_scale``, kept while box and goal stay within
+    ``frame_tolerance_px`` of it) or ``"raw"``. Objects beyond
+    ``range_robot_box_px`` / ``range_box_goal_px`` are perceived at that
+    range (``math.inf``: no clamp). ``landmark_filter`` averages noisy
+    measurements. ``position_tolerance_px``: a target is reached;
+    ``lateral_tolerance_px``: a target that near the heading line is driven to
+    straight. ``push_backoff``, ``detour`` (``detour_clearance_px``),
+    ``phase_timeout_factor`` (a phase overrunning its nominal time that many
+    times is blocked), ``no_reversal`` and ``blocked_alternative``: see
+    :mod:`rplan.controller`.
+    """
+
+    execution: str = "lattice"
+    perception: str = "lattice"
+    lattice_cell_px: float = 20.0
+    cell_min_frac: float = 0.8
+    cell_max_frac: float = 1.3
+    frame_rot_scale_deg: float = 22.5
+    frame_scale_scale: float = 0.25
+    frame_tolerance_px: float = 3.0
+    range_robot_box_px: float = 145.0
+    range_box_goal_px: float = 145.0
+    landmark_filter: bool = True
+    position_tolerance_px: float = 0.5
+    lateral_tolerance_px: float = 2.0
+    push_backoff: str = "lazy"
+    detour: bool = True
+    detour_clearance_px: float = 1.0
+    phase_timeout_factor: float = 2.0
+    no_reversal: str = "forward"
+    blocked_alternative: bool = True
+
+    def __post_init__(self) -> None:
+        _check(self, ("lattice_cell_px", "cell_min_frac", "cell_max_frac", "frame_rot_scale_deg",
+                      "frame_scale_scale", "range_robot_box_px", "range_box_goal_px", "position_tolerance_px",
+                      "phase_timeout_factor"),
+               ("frame_tolerance_px", "lateral_tolerance_px", "detour_clearance_px"))
+        for name, allowed in (("execution", EXECUTION_MODES), ("perception", PERCEPTION_MODES),
+                              ("push_backoff", PUSH_BACKOFF_MODES), ("no_reversal", NO_REVERSAL_MODES)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"ExecutionParams.{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        if not self.cell_min_frac <= 1.0 <= self.cell_max_frac:
+            raise ValueError("ExecutionParams: need cell_min_frac <= 1 <= cell_max_frac")
+
+
+@dataclass(frozen=True)
+class LimitParams:
+    """Episode termination limits and the default sensor noise.
+
+    ``time_limit_s``; success when the box centre is within ``tau`` px of the
+    goal; ``no_progress_s`` without ``progress_eps`` px of progress;
+    ``lost_box_margin`` px beyond the initial robot-box distance; ``stop_s``
+    of :data:`rplan.simulation.STOP`. ``no_progress_s`` and
+    ``lost_box_margin`` may be ``math.inf``. ``noise_dist_px`` /
+    ``noise_angle_deg``: Gaussian sensor noise (a configuration may override).
+    """
+
+    time_limit_s: float = 60.0
+    tau: float = 5.0
+    no_progress_s: float = 15.0
+    progress_eps: float = 1.0
+    lost_box_margin: float = 100.0
+    stop_s: float = 1.0
+    noise_dist_px: float = 0.0
+    noise_angle_deg: float = 0.0
+
+    def __post_init__(self) -> None:
+        _check(self, ("time_limit_s", "no_progress_s", "lost_box_margin", "stop_s"),
+               ("tau", "progress_eps", "noise_dist_px", "noise_angle_deg"))
+
+
+_GROUPS = {"body": BodyParams, "executor": ExecutionParams, "limits": LimitParams}
+_FLAT = {f.name: group for group, cls in _GROUPS.items() for f in fields(cls)}
+#: The flat keys in their historical order (``to_dict``).
+FLAT_KEYS = tuple(f.name for f in fields(BodyParams) if f.name != "iterations") + tuple(
+    f.name for f in fields(LimitParams)) + ("iterations",) + tuple(f.name for f in fields(ExecutionParams))
+
+
+@dataclass(frozen=True, init=False)
+class PhysicsParams:
+    """Body, execution and limit parameters of an episode (see the module docstring).
+
+    ``PhysicsParams(body=..., executor=..., limits=..., **flat)``: groups
+    default to their defaults; flat keywords override fields of their group.
+    Every group field also reads flat (``params.v is params.body.v``).
+    """
+
+    body: BodyParams = field(default_factory=BodyParams)
+    executor: ExecutionParams = field(default_factory=ExecutionParams)
+    limits: LimitParams = field(default_factory=LimitParams)
+
+    def __init__(self, body: BodyParams | None = None, executor: ExecutionParams | None = None,
+                 limits: LimitParams | None = None, **flat: Any) -> None:
+        given = {"body": body, "executor": executor, "limits": limits}
+        per: dict[str, dict[str, Any]] = {g: {} for g in _GROUPS}
+        for key, val in flat.items():
+            if key not in _FLAT:
+                raise TypeError(f"PhysicsParams() got an unexpected keyword argument {key!r}")
+            per[_FLAT[key]][key] = val
+        for g, cls in _GROUPS.items():
+            base = given[g]
+            if base is not None and not isinstance(base, cls):
+                raise TypeError(f"PhysicsParams: {g} must be a {cls.__name__}, got {type(base).__name__}")
+            obj = cls(**per[g]) if base is None else (replace(base, **per[g]) if per[g] else base)
+            object.__setattr__(self, g, obj)
+
+    steps_per_tick = property(operator.attrgetter("body.steps_per_tick"), doc="Physics steps per control tick.")
+    control_period = property(operator.attrgetter("body.control_period"), doc="Seconds per control tick.")
+    contact_distance = property(operator.attrgetter("body.contact_distance"),
+                                doc="Robot-box centre distance below which the shapes may overlap.")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Every field, flat (the keywords that rebuild these parameters)."""
+        flat = {**asdict(self.body), **asdict(self.executor), **asdict(self.limits)}
+        return {k: flat[k] for k in FLAT_KEYS}
+
+
+for _name, _group in _FLAT.items():  # flat read access: params.<field> of its group
+    setattr(PhysicsParams, _name, property(operator.attrgetter(f"{_group}.{_name}"),
+                                           doc=f"``{_group}.{_name}``"))
+del _name, _group
