@@ -14,6 +14,7 @@ reuses the plans; a changed radius gives a new set from back-tracking on.
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -24,6 +25,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from rplan import artefact, backtrack, closedloop, configurations, consolidation, dataset
+from rplan import catalog
 from rplan import plan as planmod
 from rplan import policy as pol
 
@@ -46,16 +48,40 @@ def sets_dir(root: Path) -> Path:
     return root / "plans" / "sets"
 
 
+def read_set(f: Path) -> dict:
+    """A plan-set file, parsed and checked for shape; one-line ``ValueError`` naming it otherwise."""
+    try:
+        s = json.loads(f.read_text())
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as e:
+        raise ValueError(f"{f}: unreadable plan set ({_first_line(e)}; delete it to rebuild the plans)") from None
+    ok = isinstance(s, dict) and isinstance(s.get("variants"), dict) and s.get("default") in s["variants"].values()
+    if not ok or not all(isinstance(v, str) and v for v in s["variants"].values()):
+        raise ValueError(f"{f}: not a plan set (needs 'variants' naming plan ids and a 'default' among them)")
+    return s
+
+
+def _first_line(e: Exception) -> str:
+    text = str(e).strip()
+    return text.splitlines()[0] if text else type(e).__name__
+
+
 def load_set(root: Path, set_id: str) -> dict | None:
+    """The plan set ``set_id`` if it can be reused, ``None`` if it must be built.
+
+    A set with a plan directory gone is rebuilt (the missing plans only); a
+    plan directory that is there but damaged (any file's size or SHA-256 off
+    its manifest, extra or missing files, no manifest) is a one-line
+    ``ValueError`` naming the file: it is never rebuilt over.
+    """
     f = sets_dir(root) / f"{set_id}.json"
     if not f.is_file():
         return None
-    import json
-
-    s = json.loads(f.read_text())
-    if all(artefact.is_complete(root / "plans" / pid) for pid in s["variants"].values()):
-        return s
-    return None
+    s = read_set(f)
+    dirs = [root / "plans" / pid for pid in s["variants"].values()]
+    for d in dirs:
+        if d.exists():
+            artefact.check(d)
+    return s if all(d.exists() for d in dirs) else None
 
 
 def _variant_params(spec: Spec) -> dict[str, consolidation.ConsolidationParams]:
@@ -136,7 +162,8 @@ def build_plan_set(spec: Spec, dataset_dir: Path, root: Path, log=print) -> dict
     for name, p in plans.items():
         final = root / "plans" / p.plan_id
         plan_ids[name] = p.plan_id
-        if artefact.is_complete(final):
+        if final.exists():  # the same plan from another set: reuse it once it checks out
+            artefact.check(final)
             continue
         with artefact.building(final) as tmp:
             planmod.save_plan(p, tmp)
@@ -158,24 +185,17 @@ def build_plan_set(spec: Spec, dataset_dir: Path, root: Path, log=print) -> dict
 
 
 def latest_set(root: Path, preset: str) -> dict | None:
-    import json
-
-    best = None
-    d = sets_dir(root)
-    for f in sorted(d.glob("*.json")) if d.is_dir() else []:
-        try:
-            s = json.loads(f.read_text())
-        except ValueError:
-            continue
-        if s.get("preset") == preset and (best is None or s["created"] > best["created"]):
-            best = s
-    return best
+    """The newest plan set of ``preset`` (:func:`rplan.catalog.latest_set`, shared with the dashboard)."""
+    return catalog.latest_set(root, preset)
 
 
 def resolve_plan_set(root: Path, ref: str, preset: str) -> dict:
     """A plan set from ``latest``, a plan id, a unique prefix or a plan directory.
 
-    A single plan (not a whole set) validates as its own default variant.
+    A single plan (not a whole set) validates as its own default variant. A
+    plan directory outside ``root/plans`` is used where it is: the set's
+    ``dir`` names it, ``default`` is its plan id. The plan is loaded (and so
+    checked) here, before any work.
     """
     if ref == "latest":
         s = latest_set(root, preset)
@@ -183,6 +203,11 @@ def resolve_plan_set(root: Path, ref: str, preset: str) -> dict:
             raise ValueError(f"no plan of preset {preset!r} under {root / 'plans'} (run 'rplan build --spec {preset}')")
         return s
     d = resolve_plan_dir(root, ref)
+    pid = planmod.load_plan(d).plan_id  # a damaged plan fails here, not in a worker
+    if d.parent.resolve() != (root / "plans").resolve():
+        m = artefact.read_manifest(d) if (d / artefact.MANIFEST).exists() else {}
+        return {"set_id": None, "preset": m.get("preset", preset), "default": pid, "variants": {DEFAULT_VARIANT: pid},
+                "dir": str(d.resolve())}
     m = artefact.read_manifest(d)
     sid = m.get("plan_set")
     s = load_set(root, sid) if sid else None
@@ -192,12 +217,17 @@ def resolve_plan_set(root: Path, ref: str, preset: str) -> dict:
 
 
 def resolve_plan_dir(root: Path, ref: str) -> Path:
+    """A plan directory from a path, a plan id or a unique prefix of one under ``root/plans``."""
     p = Path(ref)
-    if p.is_dir() and (p / planmod.PLAN_FILE).exists():
+    if p.is_dir():
+        if not (p / planmod.PLAN_FILE).is_file():
+            raise ValueError(f"{ref}: not a plan directory (no {planmod.PLAN_FILE})")
         return p
+    if not ref or "/" in ref or "\\" in ref or ref.startswith("."):
+        raise ValueError(f"{ref or repr(ref)}: no such plan directory")
     base = root / "plans"
     hits = [d for d in base.iterdir() if d.is_dir() and d.name.startswith(ref) and d.name != "sets"
-            and not d.name.startswith(artefact.TMP_PREFIX)] if base.is_dir() and ref else []
+            and not d.name.startswith(artefact.TMP_PREFIX)] if base.is_dir() else []
     if not hits:
         raise ValueError(f"unknown plan {ref!r} (no such directory, and no plan id under {base} starts with it)")
     if len(hits) > 1:

@@ -9,17 +9,65 @@ validation, so they are checked the same way.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import tomllib
+import typing
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    NonNegativeInt,
+    PositiveFloat,
+    PositiveInt,
+    ValidationError,
+    create_model,
+    field_validator,
+    model_validator,
+)
 
-from rplan import artefact, configurations
-from rplan.world import World
+from rplan import (
+    artefact,
+    backtrack,
+    closedloop,
+    configurations,
+    consolidation,
+    policy,
+    simulation,
+)
+from rplan.validation import EPISODES_PER_MINUTE, NOISE_LEVELS
+from rplan.world import N_HEADINGS, World
 
 SPEC_DIR = Path(__file__).resolve().parent / "specs"
 DEFAULT_PRESET = "paper"
+
+
+# --- limits (each refusal states the limit and the estimated cost) ---------
+#: Most initial configurations of a world (robot point x 8 headings x box x
+#: goal). The plan stage enumerates them all (closed-loop check), and a build
+#: holds every transition of them in memory while back-tracking. 240 x 160 px
+#: at 20 px cells (12.6 million) stays within it.
+MAX_CONFIGURATIONS = 16_000_000
+#: Rough peak memory per configuration of a build: ~10 behaviour runs (8.4 on
+#: ``paper``, more on larger maps) x ~500 B (147 B per transitions row in
+#: memory, measured on ``tiny``, plus ~340 B of back-tracking keys and joins).
+BYTES_PER_CONFIGURATION = 5 * 1024
+#: Most lattice states (world point x heading x box world point): the exact
+#: solver's graph per goal. 240 x 160 px, margin 2: 390,728.
+MAX_STATES = 4_000_000
+#: Most worker processes or threads of one runner.
+MAX_WORKERS = 64
+#: Default most physics episodes of one validation run (spec suites or a
+#: ``--configs`` file); ``validation.max_episodes`` raises it.
+MAX_EPISODES = 20_000
+#: Measured throughput of the physics episodes (~2,000 per minute on 2 processes).
+EPISODES_PER_MIN_PER_WORKER = EPISODES_PER_MINUTE / 2
+#: Robustness subsets per ``validation.robustness`` (the noise levels, mass, friction, kick).
+ROBUSTNESS_SUBSETS = len(NOISE_LEVELS) + 3
 
 
 class SpecError(ValueError):
@@ -27,19 +75,44 @@ class SpecError(ValueError):
 
 
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # strict: ``true`` is not an int and ``"1"`` not a number; no inf or NaN anywhere.
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
+
+
+def _gib(n_bytes: float) -> str:
+    return f"{n_bytes / 2**30:,.1f} GiB" if n_bytes < 2**40 * 1000 else f"{n_bytes / 2**30:.2g} GiB"
+
+
+def world_cost(width_px: int, height_px: int, cell_px: int, margin: int) -> tuple[int, int]:
+    """(configurations, lattice states) of a world, as :mod:`rplan.configurations` counts them."""
+    m = (width_px // cell_px + 1) * (height_px // cell_px + 1)
+    cells = (width_px // cell_px + 1 + 2 * margin) * (height_px // cell_px + 1 + 2 * margin)
+    return m * N_HEADINGS * (m - 1) * (m - 1), cells * N_HEADINGS * cells
+
+
+def episode_minutes(episodes: int, workers: int = 2) -> float:
+    """Estimated wall time (min) of ``episodes`` physics episodes of one plan variant."""
+    return episodes / (EPISODES_PER_MIN_PER_WORKER * max(1, workers))
 
 
 class WorldSpec(_Section):
-    width_px: int = Field(120, gt=0, description="map width (px); the paper's 120")
-    height_px: int = Field(80, gt=0, description="map height (px); the paper's 80")
-    cell_px: int = Field(20, gt=0, description="lattice step (px)")
-    margin: int = Field(2, ge=0, description="extra lattice rows/columns of open floor around the map")
+    width_px: PositiveInt = Field(120, description="map width (px); the paper's 120")
+    height_px: PositiveInt = Field(80, description="map height (px); the paper's 80")
+    cell_px: PositiveInt = Field(20, description="lattice step (px)")
+    margin: NonNegativeInt = Field(2, description="extra lattice rows/columns of open floor around the map")
 
     @model_validator(mode="after")
     def _divides(self):
         if self.width_px % self.cell_px or self.height_px % self.cell_px:
             raise ValueError(f"cell_px {self.cell_px} must divide width_px {self.width_px} and height_px {self.height_px}")
+        n, states = world_cost(self.width_px, self.height_px, self.cell_px, self.margin)
+        if n > MAX_CONFIGURATIONS:
+            raise ValueError(
+                f"{self.width_px} x {self.height_px} px at cell_px {self.cell_px} gives ~{n:,.3g} configurations "
+                f"(~{_gib(n * BYTES_PER_CONFIGURATION)} to build); limit is {MAX_CONFIGURATIONS:,} configurations "
+                f"(~{_gib(MAX_CONFIGURATIONS * BYTES_PER_CONFIGURATION)})")
+        if states > MAX_STATES:
+            raise ValueError(f"margin {self.margin} gives ~{states:,.3g} lattice states; limit is {MAX_STATES:,}")
         return self
 
     def build(self) -> World:
@@ -48,8 +121,8 @@ class WorldSpec(_Section):
 
 class ConfigurationsSpec(_Section):
     mode: Literal["all", "sample", "file", "paper-sample"] = "all"
-    n: int | None = Field(None, gt=0, description="sample size (mode = sample)")
-    seed: int = Field(0, ge=0, description="sampling seed (mode = sample)")
+    n: PositiveInt | None = Field(None, description="sample size (mode = sample)")
+    seed: NonNegativeInt = Field(0, description="sampling seed (mode = sample)")
     file: str | None = Field(None, description="CSV/Parquet with robot_i, robot_j, heading, box_i, box_j, goal_i, goal_j")
 
     @model_validator(mode="after")
@@ -63,32 +136,85 @@ class ConfigurationsSpec(_Section):
 
 class SearchSpec(_Section):
     solver: Literal["exact", "astar"] = "exact"
-    angle_weight: float | None = Field(None, gt=0, description="lambda, px per degree; default cell_px / 45")
+    angle_weight: PositiveFloat | None = Field(None, description="lambda, px per degree; default cell_px / 45")
     heuristic: Literal["paper", "zero"] = "paper"
     tie_tolerance: float = Field(1e-7, ge=0)
-    max_expansions: int = Field(500_000, gt=0, description="A* expansion cap per configuration")
-    astar_audit: int = Field(150, ge=0, description="configurations re-solved with the paper's A* to measure its suboptimality")
-    astar_audit_seed: int = Field(0, ge=0)
-    chunk_goals: int = Field(5, gt=0, description="goals per search/extract task")
+    max_expansions: PositiveInt = Field(500_000, description="A* expansion cap per configuration")
+    astar_audit: NonNegativeInt = Field(150, description="configurations re-solved with the paper's A* to measure its suboptimality")
+    astar_audit_seed: NonNegativeInt = 0
+    chunk_goals: PositiveInt = Field(5, description="goals per search/extract task")
 
 
 class ExtractSpec(_Section):
     path_steps: bool = Field(False, description="also write the per-step path table")
 
 
-def _dataclass_check(cls_path: str, values: dict, where: str) -> None:
-    """Construct a domain parameter dataclass so its own checks apply at the boundary."""
-    import importlib
+class _NestedError(ValueError):
+    """A bad key inside a pass-through table; ``loc`` continues the table's dotted path."""
 
-    mod, name = cls_path.rsplit(".", 1)
-    cls = getattr(importlib.import_module(mod), name)
+    def __init__(self, loc: tuple, msg: str):
+        super().__init__(f"{'.'.join(str(x) for x in loc)}: {msg}")
+        self.loc, self.msg = loc, msg
+
+
+def _not_nan(x: float) -> float:
+    if math.isnan(x):
+        raise ValueError("input should be a number or inf, not NaN")
+    return x
+
+
+#: PhysicsParams fields that may be ``inf`` (disables the check; see its docstring).
+_INF_OK = ("no_progress_s", "lost_box_margin", "range_robot_box_px", "range_box_goal_px")
+_InfFloat = Annotated[float, Field(allow_inf_nan=True), AfterValidator(_not_nan)]
+#: Bounds the dataclasses do not check themselves (or check only after a crash on a wrong type).
+_CONSTRAINTS: dict[type, dict[str, Any]] = {
+    closedloop.ClosedLoopParams: {"sample": PositiveInt | None, "seed": NonNegativeInt, "step_factor": PositiveFloat,
+                                  "step_slack": NonNegativeInt, "angle_weight": PositiveFloat | None},
+    consolidation.ConsolidationParams: {"cap": PositiveInt | None, "seed": NonNegativeInt, "max_dense": PositiveInt,
+                                        "angle_weight": PositiveFloat},
+    policy.PolicyParams: {"online_cap": PositiveInt, "k_candidates": PositiveInt, "rebuild_every": PositiveInt},
+    backtrack.BacktrackParams: {"max_levels": PositiveInt | None},
+    simulation.PhysicsParams: {"iterations": PositiveInt, **{n: _InfFloat for n in _INF_OK}},
+}
+_TABLE_MODELS: dict[type, type[BaseModel]] = {}
+
+
+def _flat_hints(cls: type) -> dict[str, Any]:
+    """Field name -> annotation of a dataclass; fields that are dataclasses (groups) are flattened."""
+    hints = typing.get_type_hints(cls)
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(cls):
+        t = hints[f.name]
+        out.update(_flat_hints(t) if dataclasses.is_dataclass(t) else {f.name: t})
+    return out
+
+
+def _table_model(cls: type) -> type[BaseModel]:
+    """A strict pydantic model of a domain dataclass's (flat) fields, typed from its annotations."""
+    if cls not in _TABLE_MODELS:
+        extra = _CONSTRAINTS.get(cls, {})
+        fields = {name: (extra.get(name, t), None) for name, t in _flat_hints(cls).items()}
+        _TABLE_MODELS[cls] = create_model(f"{cls.__name__}Table", __config__=_Section.model_config, **fields)
+    return _TABLE_MODELS[cls]
+
+
+def _check_table(cls: type, values: dict) -> dict:
+    """Type-check a pass-through table, then build the dataclass so its own checks apply too."""
+    try:
+        _table_model(cls).model_validate(values)
+    except ValidationError as e:
+        err = e.errors()[0]
+        raise _NestedError(tuple(err["loc"]), _message(err)) from None
     try:
         cls(**values)
-    except TypeError as e:
-        bad = str(e).split("argument")[-1].strip(" '\"")
-        raise ValueError(f"{where}: unknown key {bad!r}") from None
-    except ValueError as e:
-        raise ValueError(f"{where}: {e}") from None
+    except (TypeError, ValueError) as e:
+        raise ValueError(str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__) from None
+    return values
+
+
+_PLAN_TABLES = {"backtrack": backtrack.BacktrackParams, "consolidation": consolidation.ConsolidationParams,
+                "policy": policy.PolicyParams, "context": policy.ContextParams,
+                "closed_loop": closedloop.ClosedLoopParams}
 
 
 class PlanSpec(_Section):
@@ -96,7 +222,8 @@ class PlanSpec(_Section):
 
     Each table passes through to the rplan dataclass of the same role
     (``rplan.backtrack.BacktrackParams``, ``rplan.consolidation.ConsolidationParams``,
-    ``rplan.policy.PolicyParams`` / ``ContextParams``, ``rplan.closedloop.ClosedLoopParams``).
+    ``rplan.policy.PolicyParams`` / ``ContextParams``, ``rplan.closedloop.ClosedLoopParams``),
+    type-checked strictly against its fields first.
     """
 
     enabled: bool = True
@@ -110,43 +237,49 @@ class PlanSpec(_Section):
     context: dict = Field(default_factory=dict)
     closed_loop: dict = Field(default_factory=lambda: {"sample": 10000, "seed": 0})
 
-    @model_validator(mode="after")
-    def _params(self):
-        _dataclass_check("rplan.backtrack.BacktrackParams", self.backtrack, "backtrack")
-        _dataclass_check("rplan.consolidation.ConsolidationParams", self.consolidation, "consolidation")
-        _dataclass_check("rplan.policy.PolicyParams", self.policy, "policy")
-        _dataclass_check("rplan.policy.ContextParams", self.context, "context")
-        _dataclass_check("rplan.closedloop.ClosedLoopParams", self.closed_loop, "closed_loop")
-        return self
+    @field_validator(*_PLAN_TABLES)
+    @classmethod
+    def _table(cls, v: dict, info):
+        return _check_table(_PLAN_TABLES[info.field_name], v)
 
 
 class ValidationSpec(_Section):
     """Physics validation: suite sizes, seed, physics parameters, variants."""
 
     enabled: bool = True
-    seed: int = Field(0, ge=0, description="suite generation and per-episode seeds")
-    lattice: int = Field(500, ge=0, description="episodes of the lattice suite")
-    unseen: int = Field(500, ge=0, description="episodes of the unseen (continuous, in-map) suite")
-    outside_map: int = Field(500, ge=0, description="episodes starting outside the map (half robot, half robot and box)")
-    robustness: int = Field(50, ge=0, description="episodes per robustness subset (3 noise levels, mass, friction, kick)")
+    seed: NonNegativeInt = Field(0, description="suite generation and per-episode seeds")
+    lattice: NonNegativeInt = Field(500, description="episodes of the lattice suite")
+    unseen: NonNegativeInt = Field(500, description="episodes of the unseen (continuous, in-map) suite")
+    outside_map: NonNegativeInt = Field(500, description="episodes starting outside the map (half robot, half robot and box)")
+    robustness: NonNegativeInt = Field(50, description="episodes per robustness subset (3 noise levels, mass, friction, kick)")
     variant_fraction: float = Field(0.4, ge=0, le=1, description="share of the episodes run for the plan variants and open loop")
     open_loop: bool = Field(True, description="run the open-loop baseline (replayed optimal lattice sequence)")
     context_policy: bool = Field(True, description="also validate the BM-tree context policy")
     online: bool = Field(False, description="online filter learning during episodes")
-    trace_sample: int = Field(20, ge=0, description="episodes per variant traced besides every failure")
-    chunk_episodes: int = Field(40, gt=0, description="episodes per validation task")
-    workers: int = Field(2, gt=0, description="processes for the episodes")
+    trace_sample: NonNegativeInt = Field(20, description="episodes per variant traced besides every failure")
+    chunk_episodes: PositiveInt = Field(40, description="episodes per validation task")
+    workers: int = Field(2, ge=1, le=MAX_WORKERS, description="processes for the episodes")
+    max_episodes: PositiveInt = Field(MAX_EPISODES, description="most episodes of one run (spec suites or a --configs file)")
     physics: dict = Field(default_factory=dict, description="overrides of rplan.simulation.PhysicsParams")
 
+    @field_validator("physics")
+    @classmethod
+    def _physics(cls, v: dict):
+        return _check_table(simulation.PhysicsParams, v)
+
     @model_validator(mode="after")
-    def _physics(self):
-        _dataclass_check("rplan.simulation.PhysicsParams", self.physics, "physics")
+    def _size(self):
+        n = self.lattice + self.unseen + self.outside_map + ROBUSTNESS_SUBSETS * self.robustness
+        if n > self.max_episodes:
+            raise ValueError(
+                f"suites hold {n:,} episodes (~{max(1, round(episode_minutes(n, self.workers))):,} min per plan variant on "
+                f"{self.workers} processes); limit is max_episodes = {self.max_episodes:,} (raise it to run more)")
         return self
 
 
 class RunnerSpec(_Section):
     kind: Literal["threads", "processes", "dask"] = "threads"
-    workers: int = Field(2, gt=0)
+    workers: int = Field(2, ge=1, le=MAX_WORKERS)
     address: str | None = Field(None, description="address of an existing Dask scheduler (kind = dask)")
 
 
@@ -233,15 +366,29 @@ def _apply(d: dict, path: list[str], value: Any) -> None:
     d[path[-1]] = value
 
 
-def _format(e: ValidationError, source: str) -> str:
-    err = e.errors()[0]
-    loc = ".".join(str(x) for x in err["loc"])
+def _message(err: dict) -> str:
+    """One pydantic error as ``reason (got VALUE)``, in one line."""
     msg = err["msg"].removeprefix("Value error, ")
-    extra = ""
-    if "input" in err and err["type"] not in ("missing",) and not isinstance(err["input"], dict):
-        extra = f" (got {err['input']!r})"
-    more = f" [+{len(e.errors()) - 1} more]" if len(e.errors()) > 1 else ""
-    return f"spec {source}: {loc + ': ' if loc else ''}{msg}{extra}{more}"
+    if err["type"] != "value_error":
+        msg = msg[:1].lower() + msg[1:]
+    if "input" in err and err["type"] not in ("missing", "value_error") and not isinstance(err["input"], dict):
+        got = repr(err["input"])
+        msg += f" (got {got if len(got) <= 60 else got[:57] + '...'})"
+    return msg.replace("\n", " ")
+
+
+def _format(e: ValidationError, source: str) -> str:
+    errs = e.errors()
+    err = errs[0]
+    loc = tuple(err["loc"])
+    inner = (err.get("ctx") or {}).get("error")
+    if isinstance(inner, _NestedError):
+        loc, msg = loc + inner.loc, inner.msg
+    else:
+        msg = _message(err)
+    where = ".".join(str(x) for x in loc)
+    more = f" [+{len(errs) - 1} more]" if len(errs) > 1 else ""
+    return f"spec {source}: {where + ': ' if where else ''}{msg}{more}"
 
 
 def load_spec(spec: str = DEFAULT_PRESET, overrides: list[str] | dict | None = None) -> Spec:

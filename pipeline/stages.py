@@ -103,7 +103,7 @@ def stage_extract(spec: Spec, staging: Path, goals: list[tuple[int, int]]) -> di
             tables["paths"] = transitions.path_steps_table(p)
         for name, tab in tables.items():
             f = dataset.write_partition(tab, staging, name, gi, gj)
-            files[str(f.relative_to(staging))] = tab.num_rows
+            files[f.relative_to(staging).as_posix()] = tab.num_rows
     return {"goals": goals, "files": files, "seconds": time.perf_counter() - t}
 
 
@@ -175,7 +175,7 @@ def stage_publish(spec: Spec, staging: Path, final: Path, extract_results: list[
         "dataset_key": spec.dataset_key(),
         "code_version": artefact.code_version(),
         "rows": counts,
-        "files": dict(sorted(files.items())),
+        "files": {rel: {"rows": n} for rel, n in sorted(files.items())},  # publish() adds bytes and SHA-256
         "astar_audit": audit,
         "summary": summarise_dataset(staging),
         "timings_s": {
@@ -189,7 +189,7 @@ def stage_publish(spec: Spec, staging: Path, final: Path, extract_results: list[
 
 
 def open_dataset(directory: Path) -> dict:
-    """Manifest of a complete dataset, with every file checked."""
-    m = artefact.read_manifest(directory)
-    dataset.verify(directory, m)
-    return m
+    """Manifest of a sound dataset: every file's size, SHA-256 and row count
+    checked (:func:`rplan.dataset.verify`); one-line ``ValueError`` naming the
+    first bad file otherwise. Every reuse and every reader goes through here."""
+    return dataset.verify(directory)

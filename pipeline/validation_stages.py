@@ -26,6 +26,8 @@ import pyarrow.parquet as pq
 from rplan import artefact, search, simulation, validation
 from rplan.world import World
 
+from .spec import MAX_EPISODES
+
 WORK = "_work"
 
 
@@ -54,9 +56,11 @@ def make_suites(vspec, world: World) -> pd.DataFrame:
     return df
 
 
-def user_suite(path: str | Path, world: World, params: simulation.PhysicsParams) -> pd.DataFrame:
+def user_suite(path: str | Path, world: World, params: simulation.PhysicsParams,
+               max_rows: int = MAX_EPISODES) -> pd.DataFrame:
+    """A ``--configs`` file as a suite; refused (one line naming file and row) before any episode runs."""
     bounds = (0.0, 0.0, float(world.width_px), float(world.height_px))
-    df = validation.load_configs(path, bounds, 40.0, params)
+    df = validation.load_configs(path, bounds, 40.0, params, max_rows=max_rows, max_rows_key="validation.max_episodes")
     df = df.copy()
     df["suite"] = "user"
     if "subset" not in df:

@@ -7,6 +7,20 @@ whole artefact or none, and a run killed half-way leaves only a ``.tmp-*``
 directory that the next run removes. An existing complete artefact is never
 overwritten: if two runs race, the second one's rename fails and it adopts the
 first one's (identical, content-addressed) result.
+
+Integrity: :func:`publish` records in the manifest a ``files`` map
+``{relative path: {"bytes": n, "sha256": hex}}`` of every file in the
+directory except the manifest (sorted; a caller may add per-file fields such
+as a dataset's ``rows``). :func:`verify` lists what differs (a missing file, an
+extra one such as a copied-in partition, a size or a SHA-256 mismatch) and
+:func:`check` raises a one-line ``ValueError`` naming the first bad file.
+Every reuse hashes every file in full, with no cache: SHA-256 runs at about
+0.8 GB/s on one core here (100 MB in 0.12 s), and the ``paper`` dataset is
+about 25 MB, so a cache keyed by mtime would save ~30 ms and could be fooled
+by a same-size edit that keeps the mtime. A damaged artefact is never
+repaired or overwritten: the caller fails, naming the file, and the user
+deletes the directory (it is content-addressed, so the next run rebuilds it)
+after looking at it, e.g. with ``rplan verify``.
 """
 
 from __future__ import annotations
@@ -106,9 +120,12 @@ def read_manifest(directory: str | Path) -> dict:
     if not p.is_file():
         raise ValueError(f"{directory}: not a complete artefact (no {MANIFEST})")
     try:
-        return json.loads(p.read_text())
-    except (OSError, ValueError) as e:
+        m = json.loads(p.read_text())
+    except (OSError, ValueError, RecursionError) as e:
         raise ValueError(f"{p}: unreadable manifest ({e})") from None
+    if not isinstance(m, dict):
+        raise ValueError(f"{p}: unreadable manifest (not a JSON object)")
+    return m
 
 
 def is_complete(directory: str | Path) -> bool:
@@ -117,6 +134,93 @@ def is_complete(directory: str | Path) -> bool:
         return True
     except ValueError:
         return False
+
+
+def file_sha256(path: str | Path) -> str:
+    """Full hex SHA-256 of a file's bytes."""
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
+
+
+def list_files(directory: str | Path) -> list[str]:
+    """Relative POSIX paths of every file under ``directory`` but the top-level
+    manifest, sorted (symbolic links count as files and are not followed)."""
+    d = Path(directory)
+    out = []
+    for base, dirs, names in os.walk(d):
+        b = Path(base)
+        names += [n for n in dirs if (b / n).is_symlink()]
+        out += [(b / n).relative_to(d).as_posix() for n in names]
+    return sorted(r for r in out if r != MANIFEST)
+
+
+def files_map(directory: str | Path, extra: dict[str, dict] | None = None) -> dict[str, dict]:
+    """``{relative path: {"bytes", "sha256", **extra[path]}}`` of every file but the manifest.
+
+    ``extra`` adds per-file fields; each of its paths must exist.
+    """
+    d = Path(directory)
+    rels = list_files(d)
+    extra = extra or {}
+    unknown = sorted(set(extra) - set(rels))
+    if unknown:
+        raise ValueError(f"{d / unknown[0]}: listed for the manifest but not in the artefact")
+    return {r: {**extra.get(r, {}), "bytes": (d / r).stat().st_size, "sha256": file_sha256(d / r)} for r in rels}
+
+
+def _safe_rel(rel: str) -> bool:
+    parts = Path(rel).parts
+    return bool(parts) and not Path(rel).is_absolute() and ".." not in parts and rel != MANIFEST
+
+
+def _check_entry(d: Path, rel: str, rec: Any) -> str | None:
+    p = d / rel
+    if not (isinstance(rec, dict) and isinstance(rec.get("bytes"), int) and isinstance(rec.get("sha256"), str)):
+        return f"{d / MANIFEST}: malformed checksum entry for {rel!r}"
+    if not p.is_file():
+        return f"{p}: missing (listed in {MANIFEST})"
+    try:
+        size = p.stat().st_size
+        if size != rec["bytes"]:
+            return f"{p}: {size} bytes, {MANIFEST} says {rec['bytes']} (truncated or replaced)"
+        if file_sha256(p) != rec["sha256"]:
+            return f"{p}: SHA-256 differs from {MANIFEST} (content changed since it was published)"
+    except OSError as e:
+        return f"{p}: cannot read ({e.strerror or e})"
+    return None
+
+
+def verify(directory: str | Path) -> list[str]:
+    """Every integrity problem of an artefact, one line each (empty when sound).
+
+    Checks the manifest, then each file it lists (present, same size, same
+    SHA-256, hashed in full) and that no file it does not list is there.
+    """
+    d = Path(directory)
+    try:
+        m = read_manifest(d)
+    except ValueError as e:
+        return [str(e)]
+    files = m.get("files")
+    if not isinstance(files, dict) or not all(isinstance(v, dict) for v in files.values()):
+        return [f"{d / MANIFEST}: records no checksums (written by an older rplan; delete {d} to rebuild it)"]
+    bad_paths = [r for r in files if not _safe_rel(r)]
+    if bad_paths:
+        return [f"{d / MANIFEST}: file path {bad_paths[0]!r} points outside the artefact"]
+    problems = [e for rel, rec in sorted(files.items()) if (e := _check_entry(d, rel, rec))]
+    problems += [f"{d / r}: not listed in {MANIFEST} (copied in after publishing?)"
+                 for r in list_files(d) if r not in files]
+    return problems
+
+
+def check(directory: str | Path) -> dict:
+    """The manifest of a sound artefact; else a one-line ``ValueError`` naming the first bad file."""
+    problems = verify(directory)
+    if problems:
+        more = f" (+{len(problems) - 1} more)" if len(problems) > 1 else ""
+        raise ValueError(f"{problems[0]}{more}; artefact {directory} is damaged: delete it to rebuild it "
+                         f"('rplan verify' lists every problem)")
+    return read_manifest(directory)
 
 
 def _pid_alive(pid: int) -> bool:
@@ -158,14 +262,18 @@ def staging_dir(final: str | Path) -> Path:
 
 
 def publish(tmp: str | Path, final: str | Path, manifest: dict) -> Path:
-    """Write the manifest last, then rename ``tmp`` to ``final``.
+    """Record the files' checksums, write the manifest last, rename ``tmp`` to ``final``.
 
+    ``manifest["files"]``, if given, maps relative paths to extra per-file
+    fields (e.g. ``{"rows": n}``); sizes and SHA-256s are added to them.
     If ``final`` already holds a complete artefact (a concurrent run won),
     ``tmp`` is discarded and ``final`` returned: content addressing makes the
-    two equal.
+    two equal. Anything else under the final name (a damaged artefact: the
+    rename is atomic, so no run leaves one) is never replaced: one-line
+    ``ValueError``.
     """
     tmp, final = Path(tmp), Path(final)
-    write_json(tmp / MANIFEST, manifest)
+    write_json(tmp / MANIFEST, {**manifest, "files": files_map(tmp, manifest.get("files"))})
     _fsync_dir(tmp)
     try:
         os.rename(tmp, final)
@@ -173,13 +281,11 @@ def publish(tmp: str | Path, final: str | Path, manifest: dict) -> Path:
         if is_complete(final):
             shutil.rmtree(tmp, ignore_errors=True)
             return final
-        if final.exists():  # an incomplete leftover under the final name: replace it
-            graveyard = final.parent / f"{TMP_PREFIX}{final.name}.dead.{uuid.uuid4().hex[:8]}.{os.getpid()}.d"
-            os.rename(final, graveyard)
-            shutil.rmtree(graveyard, ignore_errors=True)
-            os.rename(tmp, final)
-        else:
-            raise
+        if final.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise ValueError(f"{final / MANIFEST}: {final} exists but is not a complete artefact; "
+                             "delete it to rebuild it (it is never overwritten)") from None
+        raise
     _fsync_dir(final.parent)
     return final
 

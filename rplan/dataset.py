@@ -2,7 +2,7 @@
 
 Layout of ``<root>/transitions/<dataset_id>/``::
 
-    manifest.json                         written last (spec, hashes, counts, timings)
+    manifest.json                         written last (spec, hashes, per-file bytes/SHA-256/rows, timings)
     configurations/goal_i=I/goal_j=J/part-0.parquet
     transitions/goal_i=I/goal_j=J/part-0.parquet
     paths/goal_i=I/goal_j=J/part-0.parquet   (optional per-step table)
@@ -24,6 +24,7 @@ import pyarrow as pa
 import pyarrow.dataset as pads
 import pyarrow.parquet as pq
 
+from . import artefact
 from .cspace import STATE_COLUMNS
 from .transitions import NEXT_POSE_COLUMNS, NEXT_STATE_COLUMNS, POSE_COLUMNS
 from .world import BEHAVIOURS
@@ -159,16 +160,25 @@ def read_table(dataset_dir: str | Path, name: str = "transitions", goal: tuple[i
     return df
 
 
-def verify(dataset_dir: str | Path, manifest: dict) -> None:
-    """Check every partition listed in the manifest exists with its row count."""
+def verify(dataset_dir: str | Path, manifest: dict | None = None) -> dict:
+    """Check a dataset before it is reused or read; return its manifest.
+
+    Every file is checked against the manifest's sizes and SHA-256s
+    (:func:`rplan.artefact.check`: missing, extra, truncated or altered files),
+    then each partition's Parquet footer against its recorded row count. Any
+    defect is a one-line ``ValueError`` naming the file. ``manifest`` is
+    accepted for older callers; the one on disk is what counts.
+    """
     dataset_dir = Path(dataset_dir)
-    for rel, rows in manifest.get("files", {}).items():
+    m = artefact.check(dataset_dir)
+    for rel, rec in m["files"].items():
+        if "rows" not in rec:
+            continue
         p = dataset_dir / rel
-        if not p.is_file():
-            raise ValueError(f"{p}: missing file of dataset {dataset_dir.name}")
         try:
             n = pq.ParquetFile(p).metadata.num_rows
         except Exception as e:  # noqa: BLE001
             raise ValueError(f"{p}: corrupt Parquet file ({type(e).__name__})") from None
-        if n != rows:
-            raise ValueError(f"{p}: {n} rows, manifest says {rows}")
+        if n != rec["rows"]:
+            raise ValueError(f"{p}: {n} rows, manifest says {rec['rows']}")
+    return m

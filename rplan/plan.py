@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from . import artefact
 from .cspace import STATE_COLUMNS
 from .world import BEHAVIOURS
 
@@ -379,9 +380,27 @@ def _schema_error(doc, where: str) -> str | None:
 
 
 def load_plan(directory: str | Path) -> Plan:
-    """Read and validate a saved plan; any defect raises a one-line ``ValueError``."""
+    """Read and validate a saved plan; any defect raises a one-line ``ValueError``.
+
+    A published plan (a directory with ``manifest.json``) first has every
+    file's size and SHA-256 checked against its manifest
+    (:func:`rplan.artefact.check`); a bare :func:`save_plan` directory relies on
+    the plan's own content hashes. JSON nested too deeply for Python's
+    recursion limit (e.g. a 200,000-deep list) is an error naming the file,
+    not a ``RecursionError``.
+    """
     d = Path(directory)
     path = d / PLAN_FILE
+    if (d / artefact.MANIFEST).exists():
+        artefact.check(d)
+    try:
+        return _load_plan(d, path)
+    except RecursionError:
+        raise ValueError(f"{path}: nested too deeply to be a plan (corrupt or hand-edited?)") from None
+
+
+def _read_document(path: Path) -> dict:
+    """``plan.json`` parsed and checked against the schema."""
     if not path.is_file():
         raise ValueError(f"{path}: plan file not found")
     try:
@@ -392,6 +411,8 @@ def load_plan(directory: str | Path) -> Plan:
         doc = json.loads(text)
     except json.JSONDecodeError as e:
         raise ValueError(f"{path}: not valid JSON ({e.msg} at line {e.lineno} column {e.colno}; truncated or hand-edited?)") from None
+    except RecursionError:
+        raise ValueError(f"{path}: JSON nested too deeply to be a plan (corrupt or hand-edited?)") from None
     if isinstance(doc, dict) and doc.get("schema_version") not in (None, SCHEMA_VERSION) and isinstance(doc.get("schema_version"), int):
         raise ValueError(f"{path}: unsupported schema_version {doc['schema_version']} (this code reads {SCHEMA_VERSION})")
     err = _schema_error(doc, str(path))
@@ -399,7 +420,34 @@ def load_plan(directory: str | Path) -> Plan:
         raise ValueError(err)
     if list(doc["state_columns"]) != list(STATE_COLUMNS):
         raise ValueError(f"{path}: state_columns {doc['state_columns']} differ from {list(STATE_COLUMNS)}")
+    return doc
 
+
+def _parquet_filters(d: Path, path: Path, filt: dict) -> pd.DataFrame:
+    """The filter states kept in ``filters.parquet``, checked for shape."""
+    fpath = d / filt.get("file", FILTERS_FILE)
+    if fpath.name != FILTERS_FILE or fpath.parent != d:
+        raise ValueError(f"{path}: filters.file must be {FILTERS_FILE!r}, got {filt.get('file')!r}")
+    if not fpath.is_file():
+        raise ValueError(f"{fpath}: missing (plan.json expects {filt['rows']} filter states there)")
+    try:
+        import pyarrow.parquet as pq
+
+        protos = pq.read_table(fpath).to_pandas()
+    except Exception as e:  # noqa: BLE001 - any parse failure is a corrupt file
+        raise ValueError(f"{fpath}: cannot read ({type(e).__name__}: {_one_line(e, 150)})") from None
+    missing = [c for c in PROTOTYPE_COLUMNS if c not in protos.columns]
+    if missing:
+        raise ValueError(f"{fpath}: missing column(s) {', '.join(missing)}")
+    if len(protos) != filt["rows"]:
+        raise ValueError(f"{fpath}: has {len(protos)} rows, plan.json says {filt['rows']}")
+    if protos[list(PROTOTYPE_COLUMNS)].isna().any().any():
+        raise ValueError(f"{fpath}: missing values")
+    return protos
+
+
+def _load_plan(d: Path, path: Path) -> Plan:
+    doc = _read_document(path)
     rows = []
     inline_protos = []
     for s in doc["sbms"]:
@@ -427,24 +475,7 @@ def load_plan(directory: str | Path) -> Plan:
     if filt["storage"] == "inline":
         protos = pd.DataFrame(inline_protos, columns=list(PROTOTYPE_COLUMNS))
     else:
-        fpath = d / filt.get("file", FILTERS_FILE)
-        if fpath.name != FILTERS_FILE or fpath.parent != d:
-            raise ValueError(f"{path}: filters.file must be {FILTERS_FILE!r}, got {filt.get('file')!r}")
-        if not fpath.is_file():
-            raise ValueError(f"{fpath}: missing (plan.json expects {filt['rows']} filter states there)")
-        try:
-            import pyarrow.parquet as pq
-
-            protos = pq.read_table(fpath).to_pandas()
-        except Exception as e:  # noqa: BLE001 - any parse failure is a corrupt file
-            raise ValueError(f"{fpath}: cannot read ({type(e).__name__}: {_one_line(e, 150)})") from None
-        missing = [c for c in PROTOTYPE_COLUMNS if c not in protos.columns]
-        if missing:
-            raise ValueError(f"{fpath}: missing column(s) {', '.join(missing)}")
-        if len(protos) != filt["rows"]:
-            raise ValueError(f"{fpath}: has {len(protos)} rows, plan.json says {filt['rows']}")
-        if protos[list(PROTOTYPE_COLUMNS)].isna().any().any():
-            raise ValueError(f"{fpath}: missing values")
+        protos = _parquet_filters(d, path, filt)
     if len(protos) != filt["rows"]:
         raise ValueError(f"{path}: filters hold {len(protos)} states, filters.rows says {filt['rows']}")
     try:

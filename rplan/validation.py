@@ -27,7 +27,8 @@ import numpy as np
 import pandas as pd
 
 from rplan.cspace import wrap_deg
-from rplan.simulation import EpisodeConfig, EpisodeResult, PhysicsParams, run_episode
+from rplan.physics.agents import run_episode
+from rplan.simulation import EpisodeConfig, EpisodeResult, PhysicsParams
 
 CELL = 20.0
 #: The paper's 120 x 80 px map as (xmin, ymin, xmax, ymax).
@@ -346,11 +347,19 @@ def all_suites(
 # --------------------------------------------------------------------------
 
 
+#: Measured physics throughput: ~2,000 episodes per minute on 2 processes.
+EPISODES_PER_MINUTE = 2_000
+#: Columns where NaN means "none" (no kick, the physics parameters' noise).
+NAN_OK_COLUMNS = ("kick_t_s", "noise_dist_px", "noise_angle_deg")
+
+
 def load_configs(
     path: str | os.PathLike,
     map_bounds: Sequence[float] = MAP_BOUNDS,
     room: float = ROOM,
     params: PhysicsParams | None = None,
+    max_rows: int | None = None,
+    max_rows_key: str = "max_rows",
 ) -> pd.DataFrame:
     """Read a CSV (``.csv``) or Parquet (``.parquet``/``.pq``) file of episode configs.
 
@@ -358,7 +367,11 @@ def load_configs(
     the suites); optional columns are those of :data:`OPTIONAL_COLUMNS`, any
     other column is rejected (catches typos). Missing arena columns are filled
     per row by :func:`with_arenas`; ``suite``/``subset`` default to ``"user"``.
-    Any problem raises ``ValueError`` with one line naming the file.
+    Refused: more than ``max_rows`` rows (named ``max_rows_key`` in the
+    message, with the estimated run time), inf anywhere, NaN outside
+    :data:`NAN_OK_COLUMNS`, a box already within ``params.tau`` of its goal (a
+    success at t = 0), a ``config_index`` that is not a unique integer >= 0.
+    Any problem raises ``ValueError`` with one line naming the file and row.
     """
     params = params or PhysicsParams()
     name = os.fspath(path)
@@ -366,6 +379,32 @@ def load_configs(
     def fail(msg: str) -> None:
         raise ValueError(f"{name}: {msg}".replace("\n", " "))
 
+    df = _read_configs_file(name, fail)
+    if max_rows is not None and len(df) > max_rows:
+        fail(f"{len(df):,} rows (~{max(1, round(len(df) / EPISODES_PER_MINUTE)):,} min per plan variant at ~{EPISODES_PER_MINUTE:,} "
+             f"episodes/min on 2 processes); limit is {max_rows:,} ({max_rows_key}; raise it to run more)")
+    _check_numbers(df, fail)
+    _check_starts(df, params, fail)
+    if not all(c in df for c in ARENA_COLUMNS):
+        df = with_arenas(df, map_bounds, room)
+    for c, default in (("box_mass_scale", 1.0), ("friction_scale", 1.0), ("kick_t_s", np.nan),
+                       ("kick_ix", 0.0), ("kick_iy", 0.0), ("noise_dist_px", np.nan),
+                       ("noise_angle_deg", np.nan)):
+        if c not in df:
+            df[c] = default
+    for c in LABEL_COLUMNS:
+        if c not in df:
+            df[c] = "user"
+    for i in range(len(df)):
+        try:
+            EpisodeConfig.from_mapping(df.iloc[i]).validate(params)
+        except ValueError as e:
+            fail(f"row {i}: {e}")
+    return df.reset_index(drop=True)
+
+
+def _read_configs_file(name: str, fail) -> pd.DataFrame:
+    """The file's table with known columns and at least one row (else ``fail``)."""
     if not os.path.isfile(name):
         fail("not a file" if os.path.exists(name) else "no such file")
     ext = os.path.splitext(name)[1].lower()
@@ -392,6 +431,11 @@ def load_configs(
         fail(f"unknown column(s) {', '.join(unknown)}")
     if len(df) == 0:
         fail("no rows")
+    return df
+
+
+def _check_numbers(df: pd.DataFrame, fail) -> None:
+    """Numeric columns to float in place; no inf, NaN only where it means "none", unique config_index."""
     numeric = [c for c in df.columns if c not in LABEL_COLUMNS]
     for c in numeric:
         col = pd.to_numeric(df[c], errors="coerce")
@@ -400,32 +444,36 @@ def load_configs(
             i = int(np.flatnonzero(bad.to_numpy())[0])
             fail(f"column {c} row {i}: non-numeric value {df[c].iloc[i]!r}")
         df[c] = col.astype(float)
-    for c in CONFIG_COLUMNS:
+    for c in numeric:
         vals = df[c].to_numpy()
-        bad = ~np.isfinite(vals)
+        bad = np.isinf(vals) if c in NAN_OK_COLUMNS else ~np.isfinite(vals)
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
             fail(f"column {c} row {i}: {'NaN/missing' if np.isnan(vals[i]) else 'infinite'} value")
+    if "config_index" in df:
+        ci = df["config_index"].to_numpy()
+        bad = (ci < 0) | (ci != np.floor(ci))
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            fail(f"column config_index row {i}: {ci[i]!r} is not an integer >= 0")
+        dup = pd.Series(ci).duplicated().to_numpy()
+        if dup.any():
+            i = int(np.flatnonzero(dup)[0])
+            first = int(np.flatnonzero(ci == ci[i])[0])
+            fail(f"column config_index row {i}: duplicate {int(ci[i])} (first at row {first})")
+
+
+def _check_starts(df: pd.DataFrame, params: PhysicsParams, fail) -> None:
+    """Robot clear of the box; box not already within the success radius of its goal."""
     d = np.hypot(df["box_x"] - df["robot_x"], df["box_y"] - df["robot_y"]).to_numpy()
     if (d < params.contact_distance).any():
         i = int(np.flatnonzero(d < params.contact_distance)[0])
         fail(f"row {i}: robot and box overlap (centres {d[i]:.3g} px apart, need >= {params.contact_distance:.3g})")
-    if not all(c in df for c in ARENA_COLUMNS):
-        df = with_arenas(df, map_bounds, room)
-    for c, default in (("box_mass_scale", 1.0), ("friction_scale", 1.0), ("kick_t_s", np.nan),
-                       ("kick_ix", 0.0), ("kick_iy", 0.0), ("noise_dist_px", np.nan),
-                       ("noise_angle_deg", np.nan)):
-        if c not in df:
-            df[c] = default
-    for c in LABEL_COLUMNS:
-        if c not in df:
-            df[c] = "user"
-    for i in range(len(df)):
-        try:
-            EpisodeConfig.from_mapping(df.iloc[i]).validate(params)
-        except ValueError as e:
-            fail(f"row {i}: {e}")
-    return df.reset_index(drop=True)
+    g = np.hypot(df["goal_x"] - df["box_x"], df["goal_y"] - df["box_y"]).to_numpy()
+    if (g <= params.tau).any():
+        i = int(np.flatnonzero(g <= params.tau)[0])
+        fail(f"row {i}: box already on the goal ({g[i]:.3g} px apart, success radius tau = {params.tau:.3g} px): "
+             "a success at t = 0")
 
 
 # --------------------------------------------------------------------------

@@ -80,3 +80,16 @@ def test_cli_spec_errors_exit_nonzero_and_write_nothing(tmp_path, overrides, fie
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("rplan: error:") and field in lines[0]
     assert not data.exists() or not any(data.rglob("*"))
+
+
+@pytest.mark.parametrize("override,line", [
+    ("plan.consolidation.rho=abc", "spec paper.toml: plan.consolidation.rho: input should be a valid number (got 'abc')"),
+    ("plan.closed_loop.sample=0", "spec paper.toml: plan.closed_loop.sample: input should be greater than 0 (got 0)"),
+    ("world.cell_px=true", "spec paper.toml: world.cell_px: input should be a valid integer (got True)"),
+    ("validation.workers=100000",
+     "spec paper.toml: validation.workers: input should be less than or equal to 64 (got 100000)"),
+])
+def test_pass_through_and_strict_errors_read_as_one_dotted_line(override, line):
+    with pytest.raises(SpecError) as e:
+        load_spec("paper", [override])
+    assert str(e.value) == line
