@@ -7,10 +7,14 @@ SPEC   ?= paper
 
 .PHONY: run test test-fast bench clean-data
 
+# The install also migrates Prefect's SQLite database (prefect.db under PREFECT_HOME, ~/.prefect), so the first
+# run's temporary server does not migrate under its start-up deadline (on 2 loaded cores that start
+# took 10.9 s on a new database, 5.8 s on a migrated one). A failure there only costs that time.
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -e '.[dev]'
+	-PREFECT_SERVER_ANALYTICS_ENABLED=false $(BIN)/prefect server database upgrade -y > /dev/null
 	@touch $(STAMP)
 
 ## Build the transitions, plan, validation and dashboard of the paper preset.
@@ -24,11 +28,19 @@ test: $(STAMP)
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not slow"
 
+## Benchmarks (quiet machine, < 20 min): bench/results.json + bench/results.md. BENCH_FLAGS=--command adds
+## the whole 'rplan build' process cold and warm; 'make bench-growth' the 35 / 63 / 117-point growth table.
+BENCH_FLAGS ?=
 bench: $(STAMP)
-	$(BIN)/python bench/bench_search.py
+	$(BIN)/python bench/bench_search.py --repeat 3 $(BENCH_FLAGS)
+	$(BIN)/python bench/bench_policy.py
+	$(BIN)/python bench/bench_simulation.py
+
+bench-growth: $(STAMP)
+	$(BIN)/python bench/bench_growth.py
 
 PREFECT_PORT ?= 4200
-.PHONY: server serve bench-build
+.PHONY: server serve bench-build bench-growth
 ## Local Prefect server (UI + API), loopback only.
 server: $(STAMP)
 	PREFECT_SERVER_ANALYTICS_ENABLED=false $(BIN)/prefect server start --host 127.0.0.1 --port $(PREFECT_PORT)

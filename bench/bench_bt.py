@@ -16,15 +16,15 @@ import time
 import numpy as np
 import pandas as pd
 
-from rplan import backtrack as bt
 from rplan import plan as PL
-from rplan import search, transitions
-from rplan.cspace import STATE_COLUMNS
 from rplan.export.btcpp import write_btcpp
 from rplan.export.engine import BTCppAgent
 from rplan.export.pytrees import PyTreesAgent
-from rplan.policy import FilterPolicy
-from rplan.world import World
+from rplan.lattice import search, transitions
+from rplan.lattice.cspace import STATE_COLUMNS
+from rplan.lattice.world import World
+from rplan.plan import backtrack as bt
+from rplan.plan.policy import FilterPolicy
 
 
 def paper_sample_plan() -> PL.Plan:

@@ -13,11 +13,14 @@ import time
 import numpy as np
 import pandas as pd
 
-from rplan import backtrack as bt
-from rplan import closedloop as cl
-from rplan import configurations, consolidation as C, plan as PL, policy as P, search, transitions
-from rplan.cspace import STATE_COLUMNS
-from rplan.world import World
+from rplan import plan as PL
+from rplan.lattice import configurations, search, transitions
+from rplan.lattice.cspace import STATE_COLUMNS
+from rplan.lattice.world import World
+from rplan.plan import backtrack as bt
+from rplan.plan import closedloop as cl
+from rplan.plan import consolidation as C
+from rplan.plan import policy as P
 
 
 def best_of(fn, repeat):

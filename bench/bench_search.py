@@ -1,9 +1,16 @@
 """Benchmark: exact search + extraction + Parquet writing for the full paper spec,
-and the paper's A* per configuration beside networkx.astar_path on a sample.
+and the paper's A* per configuration beside networkx's A* and Dijkstra on a sample.
 
-Run: .venv/bin/python bench/bench_search.py [--sample 150] [--workers 2]
-Excludes interpreter and Prefect start-up: the stage functions are called
-directly, the same ones the build-plan tasks call.
+Run: .venv/bin/python bench/bench_search.py [--sample 150] [--workers 2] [--repeat 3] [--command]
+
+* stage functions: :func:`pipeline.stages.dataset_jobs` + :func:`pipeline.chunks.run_jobs` +
+  :func:`pipeline.stages.stage_publish_results`, exactly what the ``search-extract`` task of
+  ``rplan build`` runs (same processes, one goal per job, the A* audit of the spec included and
+  reported separately), worker start-up included;
+* ``--command``: ``rplan build --spec paper --set plan.enabled=false`` as a whole process, cold
+  (new data dir) and warm (the same again: every stage reused).
+
+Medians of ``--repeat`` runs go to bench/results.json and bench/results.md (section ``search``).
 """
 
 from __future__ import annotations
@@ -11,45 +18,53 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
-from functools import partial
+import sys
 from pathlib import Path
 
 import networkx as nx
 import numpy as np
 
-from pipeline import stages
-from pipeline.spec import load_spec
-from rplan import artefact, configurations, cspace, search
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _measure import machine, median_of, run_command  # noqa: E402
+from _results import record  # noqa: E402
+
+from pipeline import chunks, stages  # noqa: E402
+from pipeline.spec import load_spec  # noqa: E402
+from rplan.lattice import configurations, search  # noqa: E402
+from rplan.store import artefact  # noqa: E402
+
+REPO = Path(__file__).resolve().parent.parent
 
 
-def _chunk(spec, staging, c):
-    return stages.stage_search(spec, staging, c), stages.stage_extract(spec, staging, c)
-
-
-def full_build(workers: int, pool: str = "processes") -> dict:
-    spec = load_spec("paper", ["search.astar_audit=0", "search.chunk_goals=3"])
+def full_build(workers: int) -> dict:
+    """The paper dataset as the build's search-extract task makes it (audit included)."""
+    spec = load_spec("paper")
     with tempfile.TemporaryDirectory() as d:
         final = Path(d) / "transitions" / spec.dataset_id()
         t0 = time.perf_counter()
         staging = artefact.staging_dir(final)
-        chunks = stages.stage_enumerate(spec, staging)
+        jobs = stages.dataset_jobs(spec, staging)
         t1 = time.perf_counter()
-
-        Pool = ProcessPoolExecutor if pool == "processes" else ThreadPoolExecutor
-        with Pool(workers) as ex:
-            if pool == "processes":  # start the workers before timing, as a warm task runner would be
-                list(ex.map(abs, range(workers)))
-            t1 = time.perf_counter()
-            res = list(ex.map(partial(_chunk, spec, staging), chunks))
+        res = chunks.run_jobs(jobs, workers)
         t2 = time.perf_counter()
-        out = stages.stage_publish(spec, staging, final, [e for _, e in res], [s for s, _ in res], {"n": 0}, t0)
+        out = stages.stage_publish_results(spec, staging, final, res, t0)
         t3 = time.perf_counter()
         m = artefact.read_manifest(out)
         size = sum(p.stat().st_size for p in out.rglob("*.parquet"))
     return {"configs": m["rows"]["configurations"], "transitions": m["rows"]["transitions"],
             "enumerate_s": t1 - t0, "search_extract_write_s": t2 - t1, "publish_s": t3 - t2, "total_s": t3 - t0,
-            "parquet_mb": size / 1e6}
+            "audit_cpu_s": sum(r["audit_seconds"] for r in res), "parquet_mb": size / 1e6}
+
+
+def whole_command() -> dict:
+    """``rplan build --spec paper`` (dataset only) as a process: cold, then warm (everything reused)."""
+    with tempfile.TemporaryDirectory() as d:
+        cmd = [str(REPO / ".venv" / "bin" / "rplan"), "build", "--spec", "paper", "--set", "plan.enabled=false",
+               "--data-dir", d]
+        cold = run_command(cmd)
+        warm = run_command(cmd)
+    return {"cold_s": cold["seconds"], "warm_s": warm["seconds"], "cold_rc": cold["rc"], "warm_rc": warm["rc"],
+            "cold_peak_gib": cold["peak_rss_gib"]}
 
 
 def astar_vs_networkx(n: int, seed: int) -> dict:
@@ -59,7 +74,7 @@ def astar_vs_networkx(n: int, seed: int) -> dict:
     cf = configurations.enumerate_all(world)
     rng = np.random.default_rng(seed)
     pick = cf.iloc[np.sort(rng.choice(len(cf), n, replace=False))]
-    t_ours = t_nx = t_graph = 0.0
+    t_ours = t_nx = t_dj = t_graph = 0.0
     agree = subopt = 0
     for (gi, gj), grp in pick.groupby(["goal_i", "goal_j"]):
         g = search.goal_graph(world, int(gi), int(gj), lam)
@@ -83,9 +98,13 @@ def astar_vs_networkx(n: int, seed: int) -> dict:
             p = nx.astar_path(G, int(s), target, heuristic=lambda u, _t: 0.0 if u == target else hl[u], weight="weight")
             t_nx += time.perf_counter() - t
             theirs = float(sum(G[a][b]["weight"] for a, b in zip(p[:-1], p[1:])))
+            t = time.perf_counter()
+            nx.dijkstra_path(G, int(s), target, weight="weight")
+            t_dj += time.perf_counter() - t
             agree += abs(ours - theirs) < 1e-6
             subopt += ours > v[s] + 1e-9
     return {"n": n, "astar_ms": 1e3 * t_ours / n, "networkx_ms": 1e3 * t_nx / n, "ratio": t_nx / t_ours,
+            "networkx_dijkstra_ms": 1e3 * t_dj / n,
             "networkx_graph_build_s": t_graph, "same_cost": agree, "astar_suboptimal": subopt}
 
 
@@ -94,25 +113,40 @@ def main() -> None:
     ap.add_argument("--sample", type=int, default=150)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--pool", choices=["processes", "threads"], default="processes")
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--command", action="store_true", help="also time the whole 'rplan build' process, cold and warm")
     a = ap.parse_args()
-    b = full_build(a.workers, a.pool)
-    print(f"full paper spec, exact solver, {a.workers} {a.pool}")
-    print(f"  configurations        {b['configs']:>12,}")
-    print(f"  transitions           {b['transitions']:>12,}")
-    print(f"  enumerate             {b['enumerate_s']:>10.2f} s")
-    print(f"  search+extract+write  {b['search_extract_write_s']:>10.2f} s")
-    print(f"  publish (manifest)    {b['publish_s']:>10.2f} s")
-    print(f"  total                 {b['total_s']:>10.2f} s   (target < 5 s)")
-    print(f"  parquet on disk       {b['parquet_mb']:>10.1f} MB")
+    mach = machine()
+    runs = [full_build(a.workers) for _ in range(a.repeat)]
+    b = {k: median_of([r[k] for r in runs]) for k in runs[0]}
     r = astar_vs_networkx(a.sample, a.seed)
-    print(f"paper A* on {r['n']} sampled configurations (same graph, same heuristic)")
-    print(f"  rplan astar           {r['astar_ms']:>10.2f} ms / configuration")
-    print(f"  networkx.astar_path   {r['networkx_ms']:>10.2f} ms / configuration  (+{r['networkx_graph_build_s']:.1f} s graph build)")
-    print(f"  speed ratio           {r['ratio']:>10.1f} x")
-    print(f"  same path cost        {r['same_cost']} / {r['n']};  A* suboptimal vs exact: {r['astar_suboptimal']}")
-    per_cfg_exact = b["search_extract_write_s"] / b["configs"] * 1e3
-    print(f"  exact (amortised)     {per_cfg_exact:>10.4f} ms / configuration incl. extraction and Parquet")
+    exact_ms = b["search_extract_write_s"] / b["configs"] * 1e3
+    rows = [
+        ("configurations / transitions", f"{b['configs']:,.0f} / {b['transitions']:,.0f}", "paper"),
+        ("enumerate (jobs)", f"{b['enumerate_s']:.2f} s", f"median of {a.repeat}"),
+        ("search + extract + Parquet + A* audit", f"{b['search_extract_write_s']:.2f} s",
+         f"{a.workers} spawned processes, start-up included; audit CPU {b['audit_cpu_s']:.2f} s (target < 3 s)"),
+        ("publish (summary, manifest)", f"{b['publish_s']:.2f} s", ""),
+        ("dataset stage total", f"{b['total_s']:.2f} s", f"{b['parquet_mb']:.1f} MB Parquet"),
+        ("exact solver, amortised", f"{exact_ms:.4f} ms / configuration", "incl. extraction and Parquet"),
+        ("paper A* (rplan)", f"{r['astar_ms']:.2f} ms / configuration", f"{r['n']} sampled configurations"),
+        ("networkx.astar_path", f"{r['networkx_ms']:.2f} ms / configuration",
+         f"+{r['networkx_graph_build_s']:.1f} s graph build; {r['networkx_ms'] / exact_ms:,.0f}x exact (target >= 1,000x)"),
+        ("networkx.dijkstra_path", f"{r['networkx_dijkstra_ms']:.2f} ms / configuration",
+         f"{r['networkx_dijkstra_ms'] / exact_ms:,.0f}x exact"),
+        ("rplan A* vs networkx A*", f"{r['ratio']:.1f} x", f"same cost {r['same_cost']}/{r['n']}; "
+         f"A* suboptimal vs exact {r['astar_suboptimal']}"),
+    ]
+    data = {"runs": runs, "median": b, "peers": r}
+    if a.command:
+        c = whole_command()
+        rows += [("rplan build --spec paper (dataset only), cold", f"{c['cold_s']:.1f} s",
+                  f"whole process, rc {c['cold_rc']}, peak {c['cold_peak_gib']:.2f} GiB"),
+                 ("same, warm (reused)", f"{c['warm_s']:.1f} s", f"rc {c['warm_rc']}")]
+        data["command"] = c
+    for row in rows:
+        print(f"  {row[0]:<44} {row[1]:>28}  {row[2]}")
+    record("search", mach, rows, data)
 
 
 if __name__ == "__main__":

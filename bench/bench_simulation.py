@@ -10,7 +10,7 @@ disabled) so the number is episodes-of-60-s per wall-clock minute. Target:
 Prints a table: single process and ``--workers`` processes (run_chunk over
 a ProcessPoolExecutor), for a numpy-vectorised and a pure-Python cheap
 policy and, with ``--plan``, the plan's FilterPolicy and ContextPolicy
-(rplan.policy; about 50-100 us per query), then a per-episode cost
+(rplan.plan.policy; about 50-100 us per query), then a per-episode cost
 breakdown (physics steps, state features, policy call, the rest of the
 loop). With the default lattice execution the policy is queried once per
 completed behaviour (~2 per simulated second), not every tick.
@@ -31,10 +31,10 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-from rplan.cspace import features  # noqa: E402
+from rplan.lattice.cspace import features  # noqa: E402
 from rplan.physics.agents import run_episode  # noqa: E402
-from rplan.simulation import EpisodeConfig, PhysicsParams, build_world  # noqa: E402
-from rplan.validation import run_chunk, unseen_suite  # noqa: E402
+from rplan.physics.suites import run_chunk, unseen_suite  # noqa: E402
+from rplan.physics.world import EpisodeConfig, PhysicsParams, build_world  # noqa: E402
 
 # Full-length episodes: tau = 0 (never exactly on the goal), no early stops.
 BENCH_PARAMS = PhysicsParams(tau=0.0, no_progress_s=math.inf, lost_box_margin=math.inf)
@@ -67,7 +67,8 @@ PLAN_DIR: str | None = None
 @functools.lru_cache(maxsize=4)
 def _plan_policy(kind: str):
     """Loaded and fitted once per process (a plan has ~19,000 filter states)."""
-    from rplan import plan as planmod, policy as pol
+    from rplan import plan as planmod
+    from rplan.plan import policy as pol
 
     p = planmod.load_plan(PLAN_DIR)
     return (pol.ContextPolicy() if kind == "context" else pol.FilterPolicy()).fit(p)

@@ -1,7 +1,7 @@
 """Check a transitions dataset's optimal costs against an independent computation.
 
 For every goal: the state graph is rebuilt from ``World.step`` and
-``cspace.features`` alone (none of rplan.search), and a plain heapq Dijkstra
+``cspace.features`` alone (none of rplan.lattice.search), and a plain heapq Dijkstra
 runs backwards from the goal states; every configuration's cost in the
 dataset must agree to 1e-6.
 
@@ -20,7 +20,8 @@ import numpy as np
 
 from pipeline.paths import data_root, transitions_dir
 from pipeline.spec import load_spec
-from rplan import cspace, dataset
+from rplan.lattice import cspace
+from rplan.store import dataset
 
 TOL = 1e-6
 

@@ -6,21 +6,16 @@ import os
 import uuid
 from pathlib import Path
 
+from rplan.store.artefact import TMP_PREFIX, code_version
+
 from . import data, html
-
-
-def _code_version() -> str:
-    try:
-        from rplan.artefact import code_version
-        return f"rplan {code_version()}"
-    except Exception:  # noqa: BLE001
-        return ""
+from .common import slug
 
 
 def _write(path: Path, text: str) -> None:
     """Atomic write: a reader sees the old page or the new one, never half."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{data.TMP_PREFIX}{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}")
+    tmp = path.with_name(f"{TMP_PREFIX}{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}")
     tmp.write_text(text, encoding="utf-8")
     os.replace(tmp, path)
 
@@ -28,14 +23,13 @@ def _write(path: Path, text: str) -> None:
 def preset_page(root: Path, preset: str, out: Path | None = None) -> Path:
     """Where :func:`build` writes the page of ``preset`` (``<out>/<slug>.html``)."""
     out = Path(out) if out is not None else Path(root) / "dashboard"
-    return out / f"{data.slug(preset)}.html"
+    return out / f"{slug(preset)}.html"
 
 
 def build(root: Path, out: Path | None = None, presets: list[str] | None = None) -> Path:
     """Render the dashboard of data dir ``root``; return the path of its ``index.html``.
 
-    Writes ``<out>/index.html`` (every preset known: from the artefacts on disk
-    and the pipeline's preset files) and ``<out>/<preset>.html`` for each of
+    Writes ``<out>/index.html`` (every preset some artefact on disk names) and ``<out>/<preset>.html`` for each of
     ``presets`` (default: all known). ``out`` defaults to ``<root>/dashboard``.
     Missing artefacts render as "not run yet" panels; nothing here raises for
     missing or partial data.
@@ -45,12 +39,12 @@ def build(root: Path, out: Path | None = None, presets: list[str] | None = None)
     cat = data.catalogue(root)
     known = cat.presets()
     wanted = list(dict.fromkeys(presets)) if presets else (known or ["paper"])
-    built_by = _code_version()
+    built_by = f"rplan {code_version()}"
     for name in wanted:
         pv = data.preset_view(cat, name, heavy=True)
-        _write(out / f"{data.slug(name)}.html", html.render_preset(pv, built_by))
+        _write(out / f"{slug(name)}.html", html.render_preset(pv, built_by))
     names = list(dict.fromkeys([*known, *wanted]))
-    built = {n for n in names if (out / f"{data.slug(n)}.html").is_file()}
+    built = {n for n in names if (out / f"{slug(n)}.html").is_file()}
     views = [data.preset_view(cat, n, heavy=False) for n in names]
     index = out / "index.html"
     _write(index, html.render_index(cat, views, built, built_by))

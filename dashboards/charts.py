@@ -22,8 +22,20 @@ import pandas as pd
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, FancyArrowPatch, FancyBboxPatch, Rectangle
 
-from .data import (BEHAVIOURS, MAP_BOUNDS, MAX_PATH_POINTS, PAPER_TABLE1, Episode, HistoryPoint, PlanInfo,
-                   SuiteStat, TransitionsView, fmt_time, is_baseline, short_id, suite_rank)
+from .common import (
+    BEHAVIOURS,
+    MAP_BOUNDS,
+    MAX_PATH_POINTS,
+    PAPER_TABLE1,
+    fmt_time,
+    is_baseline,
+    short_id,
+    suite_rank,
+)
+from .datasets import TransitionsView
+from .episodes import Episode
+from .plans import PlanInfo
+from .runs import HistoryPoint, SuiteStat
 
 BEHAVIOUR_COLOURS = {"forward": "#0072B2", "turn_left": "#E69F00", "turn_right": "#009E73", "unknown": "#999999",
                      "stop": "#555555"}
@@ -298,7 +310,7 @@ def cost_chart(tv: TransitionsView) -> Chart:
     fig = _fig(4.8, 3.0)
     ax = _ax(fig)
     ax.stairs(counts, edges, fill=True, color="#CC79A7", alpha=0.8)
-    med = (tv.summary.get("cost") or {}).get("median")
+    med = tv.summary.cost.median
     if med is not None:
         ax.axvline(float(med), color="#333", lw=1, ls="--", label=f"median {float(med):.0f} px")
         ax.legend()
@@ -359,9 +371,8 @@ def audit_chart(tv: TransitionsView) -> Chart | None:
     ax.set_xlabel("A* cost above the optimum (% of the optimal cost)")
     ax.set_ylabel("audited configurations (count, symlog)")
     a = tv.audit
-    rate = a.get("suboptimal_rate")
-    ax.set_title(f"Paper's A* heuristic: {a.get('suboptimal', '?')} of {a.get('n', len(e))} suboptimal"
-                 + (f" ({rate:.1%})" if isinstance(rate, (int, float)) else ""))
+    ax.set_title(f"Paper's A* heuristic: {a.suboptimal} of {a.n or len(e)} suboptimal"
+                 + (f" ({a.suboptimal_rate:.1%})" if a.suboptimal_rate is not None else ""))
     return chart("astar-audit", fig, "The paper's heuristic is not admissible: the bar at 0 % are configurations "
                  "where A* found the optimum; anything to its right is a suboptimal plan (how much costlier).")
 

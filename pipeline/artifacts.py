@@ -149,7 +149,7 @@ def _numeric(rows, col) -> bool:
 def _manifest(dataset: str | Path | Mapping) -> tuple[dict, str]:
     if isinstance(dataset, Mapping):
         return dict(dataset), str(dataset.get("dataset_id", "?"))
-    from rplan import artefact
+    from rplan.store import artefact
 
     return artefact.read_manifest(dataset), str(Path(dataset))
 
@@ -238,7 +238,7 @@ def _validation_rows(summary: Mapping[str, Mapping[str, Any]]) -> list[dict[str,
 def publish_validation(preset: str, summary: Mapping[str, Mapping[str, Any]]) -> list[UUID] | None:
     """Table ``<preset>-validation-metrics`` and markdown ``<preset>-validation-report``.
 
-    ``summary``: per suite, the dict of :func:`rplan.validation.summarise`
+    ``summary``: per suite, the dict of :func:`rplan.physics.suites.summarise`
     (``n``, ``successes``, ``success_rate``, ``success_ci95``, ``failures``, ...).
     """
     from prefect.artifacts import create_markdown_artifact, create_table_artifact

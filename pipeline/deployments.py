@@ -88,7 +88,7 @@ DEPLOYMENTS: tuple[DeploymentDef, ...] = (
     DeploymentDef("build_plan", "paper-sample", BUILD_CRON_ENV, DEFAULT_BUILD_CRON, {"spec": "paper-sample"},
                   preset="paper-sample",
                   description="Nightly build of the paper-sample preset (the paper-scale hand-moved sample)."),
-    DeploymentDef("validate_plan", "nightly", VALIDATE_CRON_ENV, DEFAULT_VALIDATE_CRON, {"spec": "paper"},
+    DeploymentDef("validate_plan", "nightly", VALIDATE_CRON_ENV, DEFAULT_VALIDATE_CRON, {"spec": "paper", "ablation": False},
                   description="Nightly validation of the paper plan in the physics simulator."),
 )
 
@@ -213,12 +213,6 @@ def serve(data_dir: str | os.PathLike | None = None, schedules: bool = True) -> 
     # pause_on_shutdown=False: a stop or restart of this process leaves the schedules on.
     prefect_serve(*deps, pause_on_shutdown=False, limit=limit, print_starting_message=True)
     return 0
-
-
-def deployment_names(data_dir: str | os.PathLike | None = None) -> list[str]:
-    """Full names (``flow/deployment``) of what :func:`serve` would serve now."""
-    deps, _ = build_deployments(data_dir, schedules=False)
-    return [f"{d.flow_name}/{d.name}" for d in deps]
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -7,6 +7,7 @@ content-addressed output already exists is skipped and the run says so.
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from pathlib import Path
@@ -16,9 +17,12 @@ from prefect import flow, get_run_logger, task
 from prefect.cache_policies import NO_CACHE
 from prefect.task_runners import ProcessPoolTaskRunner, ThreadPoolTaskRunner
 
-from rplan import artefact
+import pandas as pd
 
-from . import artifacts, plan_stages, stages, validation_stages
+from rplan.physics.ablation import RUNGS, rung
+from rplan.store import artefact
+
+from . import artifacts, chunks, plan_stages, runtime, stages, validation_stages
 from .paths import data_root, transitions_dir
 from .spec import DEFAULT_PRESET, Spec, load_spec
 
@@ -31,29 +35,26 @@ def _task(name: str, **kw):
     return task(name=name, cache_policy=NO_CACHE, persist_result=False, **kw)
 
 
-@_task("enumerate")
-def t_enumerate(spec: Spec, staging: str) -> list:
-    return stages.stage_enumerate(spec, Path(staging))
+@_task("search-extract")
+def t_search_extract(spec: Spec, staging: str) -> list:
+    """Every goal of the dataset on ``runner.workers`` spawned processes (:func:`pipeline.chunks.run_jobs`):
+    search, extraction, Parquet partitions and the A* audit, one goal per job, with a progress bar."""
+    log = get_run_logger()
+    jobs = stages.dataset_jobs(spec, Path(staging))
+    workers = min(spec.runner.workers, os.cpu_count() or 1)
+    log.info("search + extract: %d goals on %d processes", len(jobs), workers)
+    with runtime.progress(len(jobs), "search + extract", unit="goals", log=log.info) as advance:
+        return chunks.run_jobs(jobs, workers, lambda _r: advance())
 
 
-@_task("search")
-def t_search(spec: Spec, staging: str, goals: list) -> dict:
-    return stages.stage_search(spec, Path(staging), [tuple(g) for g in goals])
-
-
-@_task("extract")
-def t_extract(spec: Spec, staging: str, goals: list, _searched: dict) -> dict:
-    return stages.stage_extract(spec, Path(staging), [tuple(g) for g in goals])
-
-
-@_task("astar-audit")
-def t_audit(spec: Spec, staging: str) -> dict:
-    return stages.stage_audit(spec, Path(staging))
+@_task("search-extract-chunk")
+def t_chunk(job: chunks.Job) -> dict:
+    return chunks.run(job)
 
 
 @_task("publish-dataset")
-def t_publish(spec: Spec, staging: str, final: str, extracted: list, searched: list, audit: dict, started: float) -> str:
-    return str(stages.stage_publish(spec, Path(staging), Path(final), extracted, searched, audit, started))
+def t_publish(spec: Spec, staging: str, final: str, results: list, started: float) -> str:
+    return str(stages.stage_publish_results(spec, Path(staging), Path(final), results, started))
 
 
 def share_api_url() -> None:
@@ -74,7 +75,7 @@ def task_runner(kind: RunnerKind, workers: int = 2, address: str | None = None):
     if kind == "threads":
         return ThreadPoolTaskRunner(max_workers=workers)
     if kind == "processes":
-        return ProcessPoolTaskRunner(max_workers=workers)
+        return ProcessPoolTaskRunner(max_workers=workers, initializer=runtime.die_with_parent)  # no orphans
     if kind == "dask":
         from prefect_dask import DaskTaskRunner
 
@@ -85,29 +86,34 @@ def task_runner(kind: RunnerKind, workers: int = 2, address: str | None = None):
     raise ValueError(f"unknown task runner {kind!r}")
 
 
-def _dataset_stages(spec: Spec, root: str) -> str:
-    """Enumerate, search (chunked by goal), extract, audit, publish."""
+def _dataset_stages(spec: Spec, root: str, runner_kind: str = "threads") -> str:
+    """Search, extract, audit (per goal, streamed to partitions), publish.
+
+    With the ``threads`` or ``processes`` runner the work is one task whose goals run on spawned
+    processes (the GIL would serialise threads; Prefect tasks per chunk cost start-up and API
+    round trips); with ``dask`` one task per ``search.chunk_goals`` goals goes to the cluster.
+    """
     log = get_run_logger()
     root_p = Path(root)
     final = transitions_dir(root_p, spec.dataset_id())
-    if artefact.is_complete(final):
+    if final.exists():  # reused only when sound; a damaged one fails naming the file (stages.open_dataset)
         stages.open_dataset(final)
         log.info("transitions %s: reused (inputs unchanged)", final.name)
         return str(final)
     artefact.clean_stale(final.parent)
     started = time.perf_counter()
     with artefact.building(final) as staging:
-        chunks = t_enumerate(spec, str(staging))
-        log.info("enumerate: %d goal chunks", len(chunks))
-        audit_f = t_audit.submit(spec, str(staging))
-        searched_f = [t_search.submit(spec, str(staging), c) for c in chunks]
-        extracted_f = [t_extract.submit(spec, str(staging), c, s) for c, s in zip(chunks, searched_f)]
-        extracted, searched = [], []
-        for n, (s, e) in enumerate(zip(searched_f, extracted_f), 1):
-            searched.append(s.result())
-            extracted.append(e.result())
-            log.info("search+extract: chunk %d/%d done (%d configurations)", n, len(chunks), searched[-1]["configs"])
-        out = t_publish(spec, str(staging), str(final), extracted, searched, audit_f.result(), started)
+        if runner_kind == "dask":
+            jobs = stages.dataset_jobs(spec, staging, spec.search.chunk_goals)
+            with runtime.progress(len(jobs), "search + extract", unit="chunks", log=log.info) as advance:
+                futures = [t_chunk.submit(j) for j in jobs]
+                results = []
+                for f in futures:
+                    results.append(f.result())
+                    advance()
+        else:
+            results = t_search_extract(spec, str(staging))
+        out = t_publish(spec, str(staging), str(final), results, started)
     log.info("transitions %s: written (%.1f s)", Path(out).name, time.perf_counter() - started)
     return out
 
@@ -132,11 +138,12 @@ def _plan_stages(spec: Spec, dataset_dir: str, root: str) -> dict:
 
 
 @_task("prepare-validation")
-def t_prepare_validation(staging: str, suites_file: str | None, spec: Spec, suite: str | None, open_loop: bool) -> int:
+def t_prepare_validation(staging: str, suites_file: str | None, spec: Spec, suite: str | None) -> int:
     world = spec.world.build()
     vspec = spec.validation
     if suites_file:
-        suites = validation_stages.user_suite(suites_file, world, validation_stages.physics_params(vspec))
+        suites = validation_stages.user_suite(suites_file, world, validation_stages.physics_params(vspec),
+                                              max_rows=vspec.max_episodes)
     else:
         suites = validation_stages.make_suites(vspec, world)
         if suite:
@@ -144,7 +151,7 @@ def t_prepare_validation(staging: str, suites_file: str | None, spec: Spec, suit
             if suites.empty:
                 raise ValueError(f"unknown suite {suite!r} (suites: lattice, unseen, outside_map, robustness)")
             suites["config_index"] = range(len(suites))
-    validation_stages.prepare(Path(staging), suites, world, spec.angle_weight, open_loop)
+    validation_stages.prepare(Path(staging), suites)
     return int(len(suites))
 
 
@@ -159,22 +166,58 @@ def validate_episodes(staging: str, tasks: list, vspec, cell: float, traces: lis
     return [f.result() for f in futures]
 
 
+def _validation_variants(spec: Spec, plan_set: dict, root_p: Path, ablation: bool) -> list[dict]:
+    """The ablation rungs (``ablation``), else the default plan, its context policy, the variants and
+    the fair open loop."""
+    vspec, plans = spec.validation, dict(plan_set["variants"])
+    world = spec.world.build()
+    plan_dir = plan_set.get("dir") or str(root_p / "plans" / plans[plan_stages.DEFAULT_VARIANT])
+    if ablation:
+        return validation_stages.ablation_variants(plan_dir, world, spec.angle_weight)
+    variants = [{"name": plan_stages.DEFAULT_VARIANT, "kind": "plan", "policy": "filter", "main": True,
+                 "plan_dir": plan_dir}]
+    if vspec.context_policy:
+        variants.append({"name": "context", "kind": "plan", "policy": "context", "main": True, "plan_dir": plan_dir})
+    for name, pid in plans.items():
+        if name != plan_stages.DEFAULT_VARIANT:
+            variants.append({"name": name, "kind": "plan", "policy": "filter", "main": False,
+                             "plan_dir": str(root_p / "plans" / pid)})
+    if vspec.open_loop:
+        fair = validation_stages.ablation_variants(plan_dir, world, spec.angle_weight)
+        variants.append({**next(v for v in fair if v["rung"] == "open_loop"), "main": False})
+    return variants
+
+
+def _variant_plan_id(variant: dict, plans: dict) -> str:
+    """The plan a variant runs ("" for the oracle rungs, which use none)."""
+    if variant["kind"] == "rung" and rung(variant["rung"]).agent != "plan":
+        return ""
+    return plans.get(variant["name"], plans[plan_stages.DEFAULT_VARIANT])
+
+
+def _validation_key(spec: Spec, plans: dict, suite: str | None, configs: str | None, ablation: bool) -> str:
+    return artefact.content_hash({
+        "plans": plans, "validation": spec.section("validation")["validation"], "world": spec.section("world")["world"],
+        "suite": suite, "configs": artefact.file_hash(configs) if configs else None, "ablation": bool(ablation),
+        "stage_version": VALIDATION_STAGE_VERSION, "code": artefact.code_version()})
+
+
 def _validation_stages(spec: Spec, plan_set: dict, root: str, runner_kind: str, dask_address: str | None = None,
                        suite: str | None = None, configs: str | None = None, reuse: bool = True,
-                       out: str | None = None) -> dict:
-    """Validate the default plan, its context policy, the variants and the open-loop baseline."""
+                       out: str | None = None, ablation: bool | None = None) -> dict:
+    """Validate the default plan, its context policy, the variants and the fair open loop; or, with
+    ``ablation`` (default: the spec's ``validation.ablation``), every rung of the ablation ladder."""
     log = get_run_logger()
     root_p = Path(root)
     vspec = spec.validation
+    ablation = vspec.ablation if ablation is None else bool(ablation)
     plans = dict(plan_set["variants"])
-    key = artefact.content_hash({
-        "plans": plans, "validation": spec.section("validation")["validation"], "world": spec.section("world")["world"],
-        "suite": suite, "configs": artefact.file_hash(configs) if configs else None,
-        "stage_version": VALIDATION_STAGE_VERSION, "code": artefact.code_version()})
+    key = _validation_key(spec, plans, suite, configs, ablation)
     base = root_p / "validation" / plan_set["default"]
     if reuse and out is None and base.is_dir():
         for d in sorted(base.iterdir(), reverse=True):
             if artefact.is_complete(d) and artefact.read_manifest(d).get("key") == key:
+                artefact.check(d)  # a damaged run fails naming the file, never reused
                 log.info("validation %s: reused (inputs unchanged)", d.name)
                 return {"run_dir": str(d), **artefact.read_manifest(d)}
     artefact.clean_stale(base)
@@ -184,21 +227,9 @@ def _validation_stages(spec: Spec, plan_set: dict, root: str, runner_kind: str, 
         raise ValueError(f"{final}: a validation run is already there (runs are never overwritten)")
     started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     t0 = time.perf_counter()
-    variants = [{"name": plan_stages.DEFAULT_VARIANT, "kind": "plan", "policy": "filter", "main": True,
-                 "plan_dir": str(root_p / "plans" / plans[plan_stages.DEFAULT_VARIANT])}]
-    if vspec.context_policy:
-        variants.append({"name": "context", "kind": "plan", "policy": "context", "main": True,
-                         "plan_dir": variants[0]["plan_dir"]})
-    for name, pid in plans.items():
-        if name != plan_stages.DEFAULT_VARIANT:
-            variants.append({"name": name, "kind": "plan", "policy": "filter", "main": False,
-                             "plan_dir": str(root_p / "plans" / pid)})
-    if vspec.open_loop:
-        variants.append({"name": "open_loop", "kind": "open_loop", "main": False})
+    variants = _validation_variants(spec, plan_set, root_p, ablation)
     with artefact.building(final) as staging:
-        n = t_prepare_validation(str(staging), configs, spec, suite, vspec.open_loop)
-        import pandas as pd
-
+        n = t_prepare_validation(str(staging), configs, spec, suite)
         suites = pd.read_parquet(staging / "suites.parquet")
         tasks = validation_stages.plan_tasks(suites, variants, vspec)
         traces = validation_stages.trace_sample(suites, vspec.trace_sample, vspec.seed)
@@ -207,16 +238,16 @@ def _validation_stages(spec: Spec, plan_set: dict, root: str, runner_kind: str, 
         runner = task_runner(kind, vspec.workers, dask_address)
         done = validate_episodes.with_options(task_runner=runner)(str(staging), tasks, vspec, float(spec.world.cell_px),
                                                                     traces)
-        plan_ids = {v["name"]: plans.get(v["name"], plans[plan_stages.DEFAULT_VARIANT]) if v["kind"] == "plan" else ""
-                    for v in variants}
+        plan_ids = {v["name"]: _variant_plan_id(v, plans) for v in variants}
         manifest = {"kind": "validation-run", "run_id": final.name, "key": key, "preset": spec.name,
                     "plan_id": plan_set["default"], "plan_set": plan_set.get("set_id"), "plan_ids": plan_ids,
                     "validation_spec": spec.section("validation")["validation"], "seed": vspec.seed,
-                    "suite": suite, "configs": configs, "spec_hash": spec.spec_hash(),
+                    "suite": suite, "configs": configs, "ablation": ablation, "spec_hash": spec.spec_hash(),
                     "code_version": artefact.code_version(), "started": started,
                     "episodes_run": int(sum(d["episodes"] for d in done)),
                     "seconds": round(time.perf_counter() - t0, 2)}
-        out_dir = validation_stages.publish(staging, final, manifest, plan_ids)
+        extra = {"ablation": ablation, "rungs": [r.describe() for r in RUNGS] if ablation else None}
+        out_dir = validation_stages.publish(staging, final, manifest, plan_ids, extra)
     log.info("validation %s: written (%.1f s)", out_dir.name, time.perf_counter() - t0)
     return {"run_dir": str(out_dir), **artefact.read_manifest(out_dir)}
 
@@ -252,7 +283,7 @@ def t_dashboard(root: str, preset: str) -> str:
 @flow(name="build-stages", log_prints=True)
 def build_stages(spec: Spec, root: str, runner_kind: str = "threads", dask_address: str | None = None) -> dict[str, Any]:
     result: dict[str, Any] = {"spec": spec.name, "spec_hash": spec.spec_hash(), "root": root}
-    result["transitions"] = _dataset_stages(spec, root)
+    result["transitions"] = _dataset_stages(spec, root, runner_kind)
     if spec.plan.enabled:
         result["plans"] = _plan_stages(spec, result["transitions"], root)
         if spec.validation.enabled:
@@ -304,21 +335,22 @@ def validate_plan(
     out: str | None = None,
     data_dir: str | None = None,
     runner: RunnerKind | None = None,
+    ablation: bool | None = None,
 ) -> dict[str, Any]:
     """Validate an existing plan in physics; every call makes a new run.
 
     ``plan``: ``latest`` (the newest plan set of ``preset``), a plan id, a
     unique prefix or a plan directory; ``spec`` defaults to the preset;
-    ``configs``: a CSV/Parquet of the user's own starts (px).
+    ``configs``: a CSV/Parquet of the user's own starts (px); ``ablation``: run the
+    ablation ladder (:mod:`rplan.physics.ablation`) instead of the plan variants (default:
+    the spec's ``validation.ablation``).
     """
     root = data_root(data_dir)
     s = load_spec(spec or preset, overrides or {})
     plan_set = plan_stages.resolve_plan_set(root, plan, preset)
     result = _validation_stages(s, plan_set, str(root), runner or s.runner.kind, s.runner.address, suite=suite,
-                                configs=configs, reuse=False, out=out)
-    summ = Path(result["run_dir"]) / "summary.json"
-    import json
-
-    main = json.loads(summ.read_text())["variants"].get(plan_stages.DEFAULT_VARIANT, {}).get("suites", {})
+                                configs=configs, reuse=False, out=out, ablation=ablation)
+    summ = json.loads((Path(result["run_dir"]) / "summary.json").read_text())["variants"]
+    main = (summ.get(plan_stages.DEFAULT_VARIANT) or summ.get("default") or {}).get("suites", {})
     artifacts.publish_validation(s.name, main)
     return {"run_dir": result["run_dir"], "plan_id": plan_set["default"]}

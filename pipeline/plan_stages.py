@@ -24,10 +24,12 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from rplan import artefact, backtrack, closedloop, configurations, consolidation, dataset
-from rplan import catalog
 from rplan import plan as planmod
-from rplan import policy as pol
+from rplan.lattice import configurations
+from rplan.plan import backtrack, closedloop, consolidation
+from rplan.plan import build as pbuild
+from rplan.plan import policy as pol
+from rplan.store import artefact, catalog, dataset
 
 from .spec import Spec
 
@@ -84,21 +86,44 @@ def load_set(root: Path, set_id: str) -> dict | None:
     return s if all(d.exists() for d in dirs) else None
 
 
-def _variant_params(spec: Spec) -> dict[str, consolidation.ConsolidationParams]:
-    base = consolidation.ConsolidationParams(**{"angle_weight": spec.angle_weight, **spec.plan.consolidation})
-    out = {DEFAULT_VARIANT: base}
-    for v in spec.plan.variants:
-        out[v] = replace(base, method=v)
-    return out
+def _comparison(spec: Spec, world) -> pbuild.Comparison:
+    """The variants' lattice closed loop: a seeded sample of every configuration of the world."""
+    cl_params = closedloop.ClosedLoopParams(**spec.plan.closed_loop)
+    configs = configurations.enumerate_all(world)
+    if cl_params.sample is not None and cl_params.sample < len(configs):
+        configs = configurations.subsample(configs, cl_params.sample, np.random.default_rng(cl_params.seed))
+        cl_params = replace(cl_params, sample=None)
+    optimal = closedloop.optimal_outcomes(world, configs, spec.angle_weight)
+    return pbuild.Comparison(world, configs, cl_params, optimal, pol.PolicyParams(**spec.plan.policy),
+                             pol.ContextParams(**spec.plan.context))
 
 
-def _closed_loop_configs(spec: Spec) -> pd.DataFrame:
-    world = spec.world.build()
-    return configurations.enumerate_all(world)
+def plan_provenance(spec: Spec, dataset_id: str, set_id: str) -> dict:
+    """What a plan records of where it came from. Only the spec sections the plan depends on enter
+    it (and so its id): a change to, say, the validation section gives the same plans."""
+    return {"preset": spec.name, "spec": spec.section("world", "configurations", "search", "extract", "plan"),
+            "dataset_id": dataset_id, "code_version": artefact.code_version(), "plan_set": set_id}
+
+
+def _save_plan(root: Path, spec: Spec, name: str, p: planmod.Plan, set_id: str, dataset_id: str,
+               comparison: pd.DataFrame | None) -> None:
+    final = root / "plans" / p.plan_id
+    if final.exists():  # the same plan from another set: reuse it once it checks out
+        artefact.check(final)
+        return
+    with artefact.building(final) as tmp:
+        planmod.save_plan(p, tmp)
+        if comparison is not None:
+            pq.write_table(pa.Table.from_pandas(comparison, preserve_index=False), tmp / "comparison.parquet")
+        artefact.publish(tmp, final, {"kind": "plan", "plan_id": p.plan_id, "variant": name,
+                                      "preset": spec.name, "dataset_id": dataset_id, "plan_set": set_id,
+                                      "code_version": artefact.code_version(),
+                                      "rows": {"dbms": int(len(p.dbms)), "filter_states": int(len(p.prototypes))},
+                                      "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
 
 
 def build_plan_set(spec: Spec, dataset_dir: Path, root: Path, log=print) -> dict:
-    """Back-track, consolidate every variant, check closed loop, save plans and the set."""
+    """Back-track, consolidate every variant, compare them in closed loop, save the plans and the set."""
     t0 = time.perf_counter()
     world = spec.world.build()
     dataset_id = dataset_dir.name
@@ -107,77 +132,20 @@ def build_plan_set(spec: Spec, dataset_dir: Path, root: Path, log=print) -> dict
     bt = backtrack.backtrack(tr, backtrack.BacktrackParams(**spec.plan.backtrack))
     del tr
     log(f"back-tracking: {bt.summary()['sbms']} SBMs, {len(bt.dbms()):,} DBMs ({bt.seconds:.1f} s)")
-    before = bt.dbms()
-    # States inside each behaviour run, offered to the run's DBM filter (see rplan.plan.make_plan).
+    # States inside each behaviour run, offered to the run's DBM filter (see rplan.plan.build.make_plan).
     interior = bt.interior_states(world) if spec.plan.interior_states else None
-    cl_params = closedloop.ClosedLoopParams(**spec.plan.closed_loop)
-    cl_configs = _closed_loop_configs(spec)
-    if cl_params.sample is not None and cl_params.sample < len(cl_configs):
-        rng = np.random.default_rng(cl_params.seed)
-        cl_configs = cl_configs.iloc[np.sort(rng.choice(len(cl_configs), size=cl_params.sample, replace=False))]
-        cl_params = replace(cl_params, sample=None)
-    optimal = closedloop.optimal_outcomes(world, cl_configs, spec.angle_weight)
-    provenance = {"preset": spec.name, "spec": spec.model_dump(mode="json"), "spec_hash": spec.spec_hash(),
-                  "dataset_id": dataset_id, "code_version": artefact.code_version(), "plan_set": set_id}
-    plans: dict[str, planmod.Plan] = {}
-    rows = []
-    leader_counts = None
-    for name, prm in _variant_params(spec).items():
-        t = time.perf_counter()
-        kw = {}
-        if prm.method == "kmeans":
-            if leader_counts is None:
-                lc = consolidation.consolidate(before, replace(prm, method="leader"))
-                leader_counts = {(int(r.sbm), int(r.behaviour_code)): int(r.clusters)
-                                 for r in lc.group_seconds.itertuples(index=False)}
-            kw["n_clusters"] = leader_counts
-        use_interior = interior if prm.prototypes == "condensed" else None
-        cons = consolidation.consolidate(before, prm, interior=use_interior, **kw)
-        build_s = time.perf_counter() - t
-        p = planmod.build_plan(bt, cons, {**provenance, "variant": name, "method": prm.method},
-                               angle_weight=spec.angle_weight)
-        p.params["interior_states"] = use_interior is not None
-        p.summary["interior_states"] = int(0 if use_interior is None else len(use_interior))
-        p._id = None
-        plans[name] = p
-        policies = {name: pol.FilterPolicy(pol.PolicyParams(**spec.plan.policy)).fit(p)}
-        if name == DEFAULT_VARIANT:
-            policies["context"] = pol.ContextPolicy(pol.ContextParams(**spec.plan.context),
-                                                   pol.PolicyParams(**spec.plan.policy)).fit(p)
-        for pname, policy in policies.items():
-            res = closedloop.run(policy, world, cl_configs, cl_params, optimal=optimal).summary()
-            rows.append({
-                "variant": pname, "method": prm.method if pname != "context" else "leader+context",
-                "plan_id": p.plan_id, "rho": prm.rho, "cap": prm.cap, "dbms": int(len(cons.dbms)),
-                "filter_states": int(len(cons.prototypes)),
-                "max_filter_diameter": float(cons.dbms.diameter.max()) if len(cons.dbms) else 0.0,
-                "behaviour_purity": closedloop.behaviour_purity(policy, before),
-                "build_s": round(build_s, 3), "closed_loop_n": res["configurations"],
-                "closed_loop_success": res["success_rate"], "cost_ratio_mean": res["cost_ratio_mean"],
-                "dead_ends": res["dead_ends"], "loops": res["loops"],
-            })
-        log(f"variant {name}: {len(cons.dbms):,} DBMs, closed-loop success {rows[-1]['closed_loop_success']:.4f}")
-    comparison = pd.DataFrame(rows)
-    plan_ids = {}
+    base = consolidation.ConsolidationParams(**{"angle_weight": spec.angle_weight, **spec.plan.consolidation})
+    variants = pbuild.variant_params(base, spec.plan.variants, DEFAULT_VARIANT)
+    plans, comparison, seconds = pbuild.build_variants(
+        bt, variants, DEFAULT_VARIANT, _comparison(spec, world), plan_provenance(spec, dataset_id, set_id),
+        spec.angle_weight, interior, log)
     for name, p in plans.items():
-        final = root / "plans" / p.plan_id
-        plan_ids[name] = p.plan_id
-        if final.exists():  # the same plan from another set: reuse it once it checks out
-            artefact.check(final)
-            continue
-        with artefact.building(final) as tmp:
-            planmod.save_plan(p, tmp)
-            if name == DEFAULT_VARIANT:
-                pq.write_table(pa.Table.from_pandas(comparison, preserve_index=False), tmp / "comparison.parquet")
-            artefact.publish(tmp, final, {"kind": "plan", "plan_id": p.plan_id, "variant": name,
-                                          "preset": spec.name, "dataset_id": dataset_id, "plan_set": set_id,
-                                          "code_version": artefact.code_version(),
-                                          "rows": {"dbms": int(len(p.dbms)), "filter_states": int(len(p.prototypes))},
-                                          "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
+        _save_plan(root, spec, name, p, set_id, dataset_id, comparison if name == DEFAULT_VARIANT else None)
+    plan_ids = {name: p.plan_id for name, p in plans.items()}
     s = {"set_id": set_id, "preset": spec.name, "dataset_id": dataset_id, "default": plan_ids[DEFAULT_VARIANT],
          "variants": plan_ids, "key": plan_set_key(spec, dataset_id),
          "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "seconds": round(time.perf_counter() - t0, 2),
-         "backtrack": planmod._jsonable(bt.summary()) if hasattr(planmod, "_jsonable") else {},
+         "consolidation_seconds": seconds, "backtrack": planmod.jsonable(bt.summary()),
          "comparison": comparison.to_dict(orient="records")}
     sets_dir(root).mkdir(parents=True, exist_ok=True)
     artefact.write_json(sets_dir(root) / f"{set_id}.json", s)
@@ -185,7 +153,7 @@ def build_plan_set(spec: Spec, dataset_dir: Path, root: Path, log=print) -> dict
 
 
 def latest_set(root: Path, preset: str) -> dict | None:
-    """The newest plan set of ``preset`` (:func:`rplan.catalog.latest_set`, shared with the dashboard)."""
+    """The newest plan set of ``preset`` (:func:`rplan.store.catalog.latest_set`, shared with the dashboard)."""
     return catalog.latest_set(root, preset)
 
 
@@ -219,17 +187,8 @@ def resolve_plan_set(root: Path, ref: str, preset: str) -> dict:
 def resolve_plan_dir(root: Path, ref: str) -> Path:
     """A plan directory from a path, a plan id or a unique prefix of one under ``root/plans``."""
     p = Path(ref)
-    if p.is_dir():
-        if not (p / planmod.PLAN_FILE).is_file():
-            raise ValueError(f"{ref}: not a plan directory (no {planmod.PLAN_FILE})")
-        return p
-    if not ref or "/" in ref or "\\" in ref or ref.startswith("."):
-        raise ValueError(f"{ref or repr(ref)}: no such plan directory")
-    base = root / "plans"
-    hits = [d for d in base.iterdir() if d.is_dir() and d.name.startswith(ref) and d.name != "sets"
-            and not d.name.startswith(artefact.TMP_PREFIX)] if base.is_dir() else []
-    if not hits:
-        raise ValueError(f"unknown plan {ref!r} (no such directory, and no plan id under {base} starts with it)")
-    if len(hits) > 1:
-        raise ValueError(f"plan prefix {ref!r} is ambiguous ({len(hits)} plans match)")
-    return hits[0]
+    if p.is_dir() and not (p / planmod.PLAN_FILE).is_file():
+        raise ValueError(f"{ref}: not a plan directory (no {planmod.PLAN_FILE})")
+    if not p.is_dir() and ("/" in ref or "\\" in ref or ref.startswith(".")):
+        raise ValueError(f"{ref}: no such plan directory")
+    return catalog.Catalog(root).resolve("plan", ref)

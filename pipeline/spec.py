@@ -30,17 +30,12 @@ from pydantic import (
     model_validator,
 )
 
-from rplan import (
-    artefact,
-    backtrack,
-    closedloop,
-    configurations,
-    consolidation,
-    policy,
-    simulation,
-)
-from rplan.validation import EPISODES_PER_MINUTE, NOISE_LEVELS
-from rplan.world import N_HEADINGS, World
+from rplan.lattice import configurations
+from rplan.physics.params import PhysicsParams
+from rplan.plan import backtrack, closedloop, consolidation, policy
+from rplan.store import artefact
+from rplan.lattice.world import N_HEADINGS, World
+from rplan.physics.suites import EPISODES_PER_MINUTE, NOISE_LEVELS
 
 SPEC_DIR = Path(__file__).resolve().parent / "specs"
 DEFAULT_PRESET = "paper"
@@ -52,10 +47,11 @@ DEFAULT_PRESET = "paper"
 #: holds every transition of them in memory while back-tracking. 240 x 160 px
 #: at 20 px cells (12.6 million) stays within it.
 MAX_CONFIGURATIONS = 16_000_000
-#: Rough peak memory per configuration of a build: ~10 behaviour runs (8.4 on
-#: ``paper``, more on larger maps) x ~500 B (147 B per transitions row in
-#: memory, measured on ``tiny``, plus ~340 B of back-tracking keys and joins).
-BYTES_PER_CONFIGURATION = 5 * 1024
+#: Measured peak memory per configuration of a build, map-160x120 (1,937,376 configurations,
+#: 17.5 M transitions): the dataset stage streams per goal (1.07 GiB peak, 2 workers; map-240x160:
+#: 2.1 GiB); the plan stage's whole-table read (8.66 GiB) and back-tracking (12.6 GiB peak) set it:
+#: 12.6 GiB / 1.94 M = 6.8 KiB (bench/bench_growth.py; until the plan stage streams too).
+BYTES_PER_CONFIGURATION = 7 * 1024
 #: Most lattice states (world point x heading x box world point): the exact
 #: solver's graph per goal. 240 x 160 px, margin 2: 390,728.
 MAX_STATES = 4_000_000
@@ -84,7 +80,7 @@ def _gib(n_bytes: float) -> str:
 
 
 def world_cost(width_px: int, height_px: int, cell_px: int, margin: int) -> tuple[int, int]:
-    """(configurations, lattice states) of a world, as :mod:`rplan.configurations` counts them."""
+    """(configurations, lattice states) of a world, as :mod:`rplan.lattice.configurations` counts them."""
     m = (width_px // cell_px + 1) * (height_px // cell_px + 1)
     cells = (width_px // cell_px + 1 + 2 * margin) * (height_px // cell_px + 1 + 2 * margin)
     return m * N_HEADINGS * (m - 1) * (m - 1), cells * N_HEADINGS * cells
@@ -174,7 +170,7 @@ _CONSTRAINTS: dict[type, dict[str, Any]] = {
                                         "angle_weight": PositiveFloat},
     policy.PolicyParams: {"online_cap": PositiveInt, "k_candidates": PositiveInt, "rebuild_every": PositiveInt},
     backtrack.BacktrackParams: {"max_levels": PositiveInt | None},
-    simulation.PhysicsParams: {"iterations": PositiveInt, **{n: _InfFloat for n in _INF_OK}},
+    PhysicsParams: {"iterations": PositiveInt, **{n: _InfFloat for n in _INF_OK}},
 }
 _TABLE_MODELS: dict[type, type[BaseModel]] = {}
 
@@ -221,8 +217,8 @@ class PlanSpec(_Section):
     """Back-tracking, consolidation, policy and the lattice closed-loop check.
 
     Each table passes through to the rplan dataclass of the same role
-    (``rplan.backtrack.BacktrackParams``, ``rplan.consolidation.ConsolidationParams``,
-    ``rplan.policy.PolicyParams`` / ``ContextParams``, ``rplan.closedloop.ClosedLoopParams``),
+    (``rplan.plan.backtrack.BacktrackParams``, ``rplan.plan.consolidation.ConsolidationParams``,
+    ``rplan.plan.policy.PolicyParams`` / ``ContextParams``, ``rplan.plan.closedloop.ClosedLoopParams``),
     type-checked strictly against its fields first.
     """
 
@@ -253,19 +249,22 @@ class ValidationSpec(_Section):
     outside_map: NonNegativeInt = Field(500, description="episodes starting outside the map (half robot, half robot and box)")
     robustness: NonNegativeInt = Field(50, description="episodes per robustness subset (3 noise levels, mass, friction, kick)")
     variant_fraction: float = Field(0.4, ge=0, le=1, description="share of the episodes run for the plan variants and open loop")
-    open_loop: bool = Field(True, description="run the open-loop baseline (replayed optimal lattice sequence)")
+    open_loop: bool = Field(True, description="run the fair open-loop baseline (the optimal lattice sequence of the "
+                                              "executor's first perceived configuration, never re-planned)")
+    ablation: bool = Field(False, description="run the ablation ladder (rplan.physics.ablation.RUNGS, every rung on "
+                                              "every episode) instead of the plan variants")
     context_policy: bool = Field(True, description="also validate the BM-tree context policy")
     online: bool = Field(False, description="online filter learning during episodes")
     trace_sample: NonNegativeInt = Field(20, description="episodes per variant traced besides every failure")
     chunk_episodes: PositiveInt = Field(40, description="episodes per validation task")
     workers: int = Field(2, ge=1, le=MAX_WORKERS, description="processes for the episodes")
     max_episodes: PositiveInt = Field(MAX_EPISODES, description="most episodes of one run (spec suites or a --configs file)")
-    physics: dict = Field(default_factory=dict, description="overrides of rplan.simulation.PhysicsParams")
+    physics: dict = Field(default_factory=dict, description="overrides of rplan.physics.world.PhysicsParams")
 
     @field_validator("physics")
     @classmethod
     def _physics(cls, v: dict):
-        return _check_table(simulation.PhysicsParams, v)
+        return _check_table(PhysicsParams, v)
 
     @model_validator(mode="after")
     def _size(self):

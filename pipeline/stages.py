@@ -16,9 +16,11 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from rplan import artefact, configurations, dataset, search, transitions
-from rplan.world import World
+from rplan.lattice import configurations, search, transitions
+from rplan.lattice.world import BEHAVIOURS, World
+from rplan.store import artefact, dataset
 
+from .chunks import Job
 from .spec import Spec
 
 WORK = "_work"
@@ -34,7 +36,9 @@ def enumerate_configs(spec: Spec) -> pd.DataFrame:
     if c.mode == "file":
         return configurations.read_file(world, c.file)
     if c.mode == "paper-sample":
-        from rplan import backtrack  # the paper's hand-moved sample lives with the plan code
+        from rplan.plan import (
+            backtrack,  # the paper's hand-moved sample lives with the plan code
+        )
 
         return backtrack.paper_sample_configs(world)
     raise ValueError(f"configurations.mode: unknown mode {c.mode!r}")
@@ -108,16 +112,26 @@ def stage_extract(spec: Spec, staging: Path, goals: list[tuple[int, int]]) -> di
 
 
 def stage_audit(spec: Spec, staging: Path) -> dict:
-    """Re-solve a seeded sample with the paper's A* and compare with the optimum."""
+    """Re-solve a seeded sample with the paper's A* and compare with the optimum (on its own;
+    the flow audits inside the search jobs instead, on the graphs they have built)."""
     n = spec.search.astar_audit
     if n == 0:
         return {"n": 0}
     t = time.perf_counter()
     world = spec.world.build()
     cf = pd.read_parquet(staging / WORK / "configs.parquet")
-    rng = np.random.default_rng(spec.search.astar_audit_seed)
-    pick = cf.iloc[np.sort(rng.choice(len(cf), size=min(n, len(cf)), replace=False))]
+    pick = cf.iloc[_audit_positions(spec, len(cf))]
     df = search.audit_astar(world, pick, spec.angle_weight, spec.search.tie_tolerance, spec.search.heuristic)
+    return write_audit(staging, df, time.perf_counter() - t)
+
+
+def _audit_positions(spec: Spec, population: int) -> np.ndarray:
+    """Rows (of the configurations in enumeration order) the A* audit re-solves: seeded, sorted."""
+    rng = np.random.default_rng(spec.search.astar_audit_seed)
+    return np.sort(rng.choice(population, size=min(spec.search.astar_audit, population), replace=False))
+
+
+def write_audit(staging: Path, df: pd.DataFrame, seconds: float) -> dict:
     pq.write_table(pa.Table.from_pandas(df, preserve_index=False), staging / "astar_audit.parquet")
     subopt = df.excess > 1e-9
     return {
@@ -127,25 +141,81 @@ def stage_audit(spec: Spec, staging: Path) -> dict:
         "max_excess": float(df.excess.max()),
         "mean_excess_when_suboptimal": float(df.excess[subopt].mean()) if subopt.any() else 0.0,
         "mean_expansions": float(df.expansions.mean()),
-        "seconds": time.perf_counter() - t,
+        "seconds": round(seconds, 3),
     }
+
+
+def dataset_jobs(spec: Spec, staging: Path, goals_per_job: int = 1) -> list[Job]:
+    """The dataset stage as :class:`pipeline.chunks.Job` s of ``goals_per_job`` goals each, in goal order.
+
+    ``mode = "all"`` writes nothing here: each job enumerates its own goals' configurations
+    (:func:`rplan.lattice.configurations.enumerate_goal`), so the population is never in one process.
+    """
+    world = spec.world.build()
+    work = staging / WORK
+    work.mkdir(parents=True, exist_ok=True)
+    if spec.configurations.mode == "all":
+        n = configurations.population_size(world)
+        goals = [(i, j) for i in range(world.nx_map) for j in range(world.ny_map)] if n else []
+        audit = _audit_positions(spec, n) if spec.search.astar_audit and n else np.zeros(0, np.int64)
+        configs_file = None
+    else:
+        cf = enumerate_configs(spec)
+        configs_file = str(work / "configs.parquet")
+        pq.write_table(pa.Table.from_pandas(cf, preserve_index=False), configs_file)
+        goals = sorted({(int(a), int(b)) for a, b in zip(cf.goal_i, cf.goal_j)})
+        pos = _audit_positions(spec, len(cf)) if spec.search.astar_audit else np.zeros(0, np.int64)
+        audit = cf.config_id.to_numpy()[pos]
+    s = spec.search
+    base = dict(world=(spec.world.width_px, spec.world.height_px, spec.world.cell_px, spec.world.margin),
+                solver=s.solver, angle_weight=float(spec.angle_weight), tie_tolerance=s.tie_tolerance,
+                heuristic=s.heuristic, max_expansions=s.max_expansions, path_steps=spec.extract.path_steps,
+                staging=str(staging), configs_file=configs_file, audit_ids=tuple(int(x) for x in audit))
+    k = max(1, goals_per_job)
+    return [Job(goals=tuple(goals[i : i + k]), **base) for i in range(0, len(goals), k)]
+
+
+def stage_publish_results(spec: Spec, staging: Path, final: Path, results: list[dict], started: float) -> Path:
+    """Audit table, configuration-space summary and manifest from the jobs' results; publish."""
+    audit: dict = {"n": 0}
+    if spec.search.astar_audit:
+        df = search.finish_audit([r for res in results for r in res["audit"]])
+        audit = write_audit(staging, df, sum(res.get("audit_seconds", 0.0) for res in results))
+    counts = [res["cspace"] for res in results if res["cspace"] is not None]
+    if counts:
+        dataset.write_cspace_counts(dataset.merge_cspace_counts(counts), staging / dataset.CSPACE_SUMMARY)
+    searched = [{"seconds": res["seconds"]} for res in results]
+    extracted = [{"files": res["files"], "seconds": 0.0} for res in results]
+    return stage_publish(spec, staging, final, extracted, searched, audit, started)
 
 
 def summarise_dataset(directory: Path) -> dict:
     cf = dataset.read_table(directory, "configurations", columns=["status", "cost", "steps", "segments"])
-    tr = dataset.read_table(directory, "transitions", columns=["behaviour", "steps"])
+    counts = _behaviour_counts(directory)
+    total = int(counts.sum())
     solved = cf[cf.status == "solved"]
-    mix = tr.behaviour.value_counts(normalize=True).reindex(["forward", "turn_left", "turn_right"]).fillna(0)
     return {
         "configurations": int(len(cf)),
         "solved": int(len(solved)),
         "status": {k: int(v) for k, v in cf.status.value_counts().sort_index().items()},
-        "transitions": int(len(tr)),
-        "behaviour_mix": {k: round(float(v), 4) for k, v in mix.items()},
+        "transitions": total,
+        "behaviour_mix": {k: round(float(c / total) if total else 0.0, 4) for k, c in zip(BEHAVIOURS, counts)},
         "segments_per_path": _stats(solved.segments),
         "steps_per_path": _stats(solved.steps),
         "cost": _stats(solved.cost),
     }
+
+
+def _behaviour_counts(directory: Path) -> np.ndarray:
+    """Transitions per behaviour code, one partition at a time (never the whole table)."""
+    out = np.zeros(len(BEHAVIOURS), np.int64)
+    for f in sorted((directory / "transitions").glob("goal_i=*/goal_j=*/part-0.parquet")):
+        for chunk in pq.read_table(f, columns=["behaviour"]).column("behaviour").chunks:
+            names = chunk.dictionary.to_pylist()
+            codes = np.bincount(chunk.indices.to_numpy(zero_copy_only=False), minlength=len(names))
+            for name, c in zip(names, codes):
+                out[BEHAVIOURS.index(name)] += int(c)
+    return out
 
 
 def _stats(s: pd.Series) -> dict:
@@ -154,6 +224,11 @@ def _stats(s: pd.Series) -> dict:
     q = s.quantile([0.5, 0.95]).to_numpy()
     return {"mean": round(float(s.mean()), 4), "min": round(float(s.min()), 4), "median": round(float(q[0]), 4),
             "p95": round(float(q[1]), 4), "max": round(float(s.max()), 4)}
+
+
+def stage_cspace_summary(staging: Path) -> str:
+    """The small per-state summary the dashboard draws (:func:`rplan.store.dataset.write_cspace_summary`)."""
+    return str(dataset.write_cspace_summary(staging, staging / dataset.CSPACE_SUMMARY))
 
 
 def stage_publish(spec: Spec, staging: Path, final: Path, extract_results: list[dict], search_results: list[dict],
@@ -190,6 +265,6 @@ def stage_publish(spec: Spec, staging: Path, final: Path, extract_results: list[
 
 def open_dataset(directory: Path) -> dict:
     """Manifest of a sound dataset: every file's size, SHA-256 and row count
-    checked (:func:`rplan.dataset.verify`); one-line ``ValueError`` naming the
+    checked (:func:`rplan.store.dataset.verify`); one-line ``ValueError`` naming the
     first bad file otherwise. Every reuse and every reader goes through here."""
     return dataset.verify(directory)

@@ -1,18 +1,23 @@
 """Validation stages: suites, episode chunks over processes, the run artefact.
 
+Every variant is an ablation rung (:mod:`rplan.physics.ablation`) with an
+agent: a plan's variants run the ``default`` rung, the open-loop baseline the
+fair ``open_loop`` rung; an ablation run (``ablation_variants``) runs every
+rung on every episode with the default plan.
+
 A validation run is ``<root>/validation/<plan_id>/<run_id>/`` with
 ``suites.parquet`` (every episode's configuration, seeds derivable from
 ``seed`` and ``config_index``), ``metrics.parquet`` (one row per episode and
-variant), ``summary.json`` (per variant and suite: success with its 95% Wilson
-interval, times, path lengths, failures by reason; spec, seeds, plan ids, code
-version, start and end time), ``traces/<variant>/<config_index>.parquet`` for
+variant, with per-episode decision provenance counts), ``summary.json`` (per
+variant and suite: success with its 95% Wilson interval, times, path lengths,
+failures by reason, decision provenance shares; spec, seeds, plan ids, code
+version, start and end time; an ablation run also its ``rungs``), ``traces/<variant>/<config_index>.parquet`` for
 a seeded sample of episodes and every failure, and ``manifest.json`` last.
 """
 
 from __future__ import annotations
 
 import copy
-import json
 import time
 from functools import lru_cache
 from pathlib import Path
@@ -23,8 +28,12 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from rplan import artefact, search, simulation, validation
-from rplan.world import World
+from rplan.lattice.world import World
+from rplan.physics import ablation
+from rplan.physics import suites as validation
+from rplan.physics import world as simulation
+from rplan.physics.oracle import LatticeOracle
+from rplan.store import artefact
 
 from .spec import MAX_EPISODES
 
@@ -70,49 +79,34 @@ def user_suite(path: str | Path, world: World, params: simulation.PhysicsParams,
     return df
 
 
-def snap_to_lattice(suites: pd.DataFrame, world: World) -> pd.DataFrame:
-    """Nearest lattice configuration of each start (for the open-loop baseline).
-
-    Robot and box snap to the nearest world point, the heading to the nearest
-    multiple of 45 deg, the goal to the nearest map point; rows that fall
-    outside the world, or collide after snapping, get no sequence.
-    """
-    c = world.cell
-    r_i = np.rint(suites.robot_x / c).astype(int)
-    r_j = np.rint(suites.robot_y / c).astype(int)
-    b_i = np.rint(suites.box_x / c).astype(int)
-    b_j = np.rint(suites.box_y / c).astype(int)
-    g_i = np.clip(np.rint(suites.goal_x / c), 0, world.nx_map - 1).astype(int)
-    g_j = np.clip(np.rint(suites.goal_y / c), 0, world.ny_map - 1).astype(int)
-    k = np.mod(np.rint(suites.heading_deg / 45.0), 8).astype(int)
-    ok = world.in_world(r_i, r_j) & world.in_world(b_i, b_j) & ~((r_i == b_i) & (r_j == b_j)) & ~((b_i == g_i) & (b_j == g_j))
-    return pd.DataFrame({"config_id": suites.config_index.to_numpy(), "robot_i": r_i, "robot_j": r_j, "heading": k,
-                         "box_i": b_i, "box_j": b_j, "goal_i": g_i, "goal_j": g_j})[np.asarray(ok)]
-
-
-def open_loop_sequences(suites: pd.DataFrame, world: World, angle_weight: float) -> dict[int, tuple[list[int], float]]:
-    """config_index -> (optimal lattice behaviour sequence, its initial heading in deg)."""
-    snapped = snap_to_lattice(suites, world)
-    out: dict[int, tuple[list[int], float]] = {}
-    if snapped.empty:
-        return out
-    for p in search.solve(world, snapped, "exact", angle_weight):
-        for n, cid in enumerate(p.config_ids):
-            if p.status[n] == search.SOLVED:
-                heading = float(snapped.loc[snapped.config_id == cid, "heading"].iloc[0]) * 45.0
-                out[int(cid)] = ([int(a) for a in p.path(n)[1]], heading)
-    return out
-
-
 @lru_cache(maxsize=8)
 def _policy_for(plan_dir: str, kind: str, online: bool):
     from rplan import plan as planmod
-    from rplan import policy as pol
+    from rplan.plan import policy as pol
 
     p = planmod.load_plan(plan_dir)
     if kind == "context":
         return pol.ContextPolicy(policy_params=pol.PolicyParams(online=online)).fit(p)
     return pol.FilterPolicy(pol.PolicyParams(online=online)).fit(p)
+
+
+@lru_cache(maxsize=4)
+def _oracle_for(world: tuple, angle_weight: float) -> LatticeOracle:
+    """One :class:`LatticeOracle` per process and search world (its goal tables are cached)."""
+    return LatticeOracle(World(*world), angle_weight)
+
+
+def variant_agent(variant: dict, vspec) -> tuple[Any, simulation.PhysicsParams]:
+    """The agent and parameters of a variant: its ablation rung (``default`` unless given) over the
+    spec's physics, the plan's policy for plan rungs, the search world's oracle for the others."""
+    r = ablation.rung(variant.get("rung", "default"))
+    params = r.params(physics_params(vspec))
+    if r.agent != "plan":
+        return ablation.make_agent(r, oracle=_oracle_for(tuple(variant["world"]), float(variant["angle_weight"]))), params
+    policy = _policy_for(variant["plan_dir"], variant.get("policy", "filter"), bool(vspec.online))
+    if bool(vspec.online):
+        policy = copy.deepcopy(policy)  # online learning must not leak across chunks
+    return ablation.make_agent(r, policy), params
 
 
 def stage_validate_chunk(staging: str | Path, variant: dict, indices: list[int], vspec, world_cell: float,
@@ -121,29 +115,10 @@ def stage_validate_chunk(staging: str | Path, variant: dict, indices: list[int],
     t = time.perf_counter()
     staging = Path(staging)
     suites = pd.read_parquet(staging / "suites.parquet")
-    params = physics_params(vspec)
     name = variant["name"]
     want = set(trace_sample)
-    if variant["kind"] == "open_loop":
-        seqs = json.loads((staging / WORK / "open_loop.json").read_text())
-        rows, traces = [], {}
-        for pos in indices:
-            key = str(int(suites.config_index.iloc[pos]))
-            if key not in seqs:
-                continue  # no lattice counterpart (starts outside the lattice world)
-            codes, h0 = seqs[key]
-            policy = simulation.OpenLoopPolicy(codes, params, cell=world_cell, initial_heading_deg=h0)
-            m, tr = validation.run_chunk(suites, [pos], policy, params, vspec.seed, record_trace_for=True)
-            rows.append(m)
-            traces.update(tr)
-        metrics = pd.concat(rows, ignore_index=True) if rows else None
-        if metrics is None:  # no lattice counterpart for any episode of this chunk
-            return {"variant": name, "episodes": 0, "traces": 0, "seconds": time.perf_counter() - t}
-    else:
-        policy = _policy_for(variant["plan_dir"], variant.get("policy", "filter"), bool(vspec.online))
-        if bool(vspec.online):
-            policy = copy.deepcopy(policy)  # online learning must not leak across chunks
-        metrics, traces = validation.run_chunk(suites, indices, policy, params, vspec.seed, record_trace_for=True)
+    agent, params = variant_agent(variant, vspec)
+    metrics, traces = validation.run_chunk(suites, indices, agent, params, vspec.seed, record_trace_for=True)
     metrics.insert(0, "variant", name)
     failed = set(metrics.config_index[~metrics.success.astype(bool)].astype(int))
     tdir = staging / "traces" / name
@@ -157,6 +132,13 @@ def stage_validate_chunk(staging: str | Path, variant: dict, indices: list[int],
     out = staging / WORK / f"metrics-{name}-{indices[0]:06d}.parquet"
     pq.write_table(pa.Table.from_pandas(metrics, preserve_index=False), out)
     return {"variant": name, "episodes": int(len(metrics)), "traces": kept, "seconds": time.perf_counter() - t}
+
+
+def ablation_variants(plan_dir: str, world: World, angle_weight: float) -> list[dict]:
+    """One variant per rung of :data:`rplan.physics.ablation.RUNGS`, all on every episode."""
+    w = [int(world.width_px), int(world.height_px), int(world.cell), int(world.margin)]
+    return [{"name": r.name, "rung": r.name, "kind": "rung", "main": True, "plan_dir": plan_dir, "policy": "filter",
+             "world": w, "angle_weight": float(angle_weight)} for r in ablation.RUNGS]
 
 
 def summarise(metrics: pd.DataFrame) -> dict[str, Any]:
@@ -191,15 +173,13 @@ def trace_sample(suites: pd.DataFrame, n: int, seed: int) -> list[int]:
     return sorted(int(x) for x in rng.choice(suites.config_index.to_numpy(), size=min(n, len(suites)), replace=False))
 
 
-def prepare(staging: Path, suites: pd.DataFrame, world: World, angle_weight: float, open_loop: bool) -> None:
+def prepare(staging: Path, suites: pd.DataFrame) -> None:
     staging.mkdir(parents=True, exist_ok=True)
     pq.write_table(pa.Table.from_pandas(suites, preserve_index=False), staging / "suites.parquet")
     (staging / WORK).mkdir(exist_ok=True)
-    seqs = open_loop_sequences(suites, world, angle_weight) if open_loop else {}
-    (staging / WORK / "open_loop.json").write_text(json.dumps({str(k): v for k, v in sorted(seqs.items())}))
 
 
-def publish(staging: Path, final: Path, manifest: dict, plan_ids: dict[str, str]) -> Path:
+def publish(staging: Path, final: Path, manifest: dict, plan_ids: dict[str, str], extra: dict | None = None) -> Path:
     parts = sorted((staging / WORK).glob("metrics-*.parquet"))
     metrics = pd.concat([pd.read_parquet(p) for p in parts], ignore_index=True) if parts else pd.DataFrame()
     if metrics.empty:
@@ -224,7 +204,8 @@ def publish(staging: Path, final: Path, manifest: dict, plan_ids: dict[str, str]
     artefact.write_json(staging / "summary.json", {"plan_ids": plan_ids, "variants": summary,
                                                    "spec": manifest.get("validation_spec"), "seed": manifest.get("seed"),
                                                    "code_version": manifest.get("code_version"),
-                                                   "started": manifest.get("started"), "finished": manifest["finished"]})
+                                                   "started": manifest.get("started"), "finished": manifest["finished"],
+                                                   **(extra or {})})
     return artefact.publish(staging, final, manifest)
 
 

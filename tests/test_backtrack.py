@@ -4,10 +4,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rplan import backtrack as bt
-from rplan import configurations, search, transitions
-from rplan.cspace import STATE_COLUMNS
-from rplan.world import World
+from rplan.lattice import configurations, search, transitions
+from rplan.lattice.cspace import STATE_COLUMNS
+from rplan.lattice.world import World
+from rplan.plan import backtrack as bt
 
 NEXT = [f"next_{c}" for c in STATE_COLUMNS]
 

@@ -11,7 +11,7 @@ import pandas as pd
 import pyarrow.dataset as pads
 import pytest
 
-from rplan import artefact
+from rplan.store import artefact
 
 REPO = Path(__file__).resolve().parent.parent
 TINY = (REPO / "pipeline" / "specs" / "tiny.toml").read_text()
@@ -24,13 +24,9 @@ def rplan(*args, data, timeout=300):
 
 
 @pytest.fixture(scope="module")
-def built(tmp_path_factory):
-    d = tmp_path_factory.mktemp("build")
-    spec = d / "tiny.toml"
-    spec.write_text(TINY)
-    r = rplan("build", "--spec", str(spec), data=d / "data")
-    assert r.returncode == 0, r.stderr[-3000:]
-    return spec, d / "data", r
+def built(tiny_build):
+    """The session's tiny build (tests/conftest.py): spec file, data dir, process result."""
+    return tiny_build.spec, tiny_build.data, tiny_build.result
 
 
 def _dataset(data: Path) -> Path:

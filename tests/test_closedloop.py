@@ -4,8 +4,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rplan import closedloop as cl, configurations, plan as PL, policy as P, search, transitions
-from rplan.world import World
+from rplan import plan as PL
+from rplan.lattice import configurations, search, transitions
+from rplan.lattice.world import World
+from rplan.plan import closedloop as cl
+from rplan.plan import policy as P
 
 # measured: World(40, 40, 20, 1), every configuration (4,608): memoryless plan 0.9931,
 # context ('lower', margin 1) 0.9931, memoryless optimal-behaviour table (ceiling) 0.9800
@@ -88,7 +91,7 @@ def test_sample_and_budget(setup):
 
 
 def test_behaviour_purity(setup):
-    from rplan import backtrack as bt
+    from rplan.plan import backtrack as bt
 
     w, cfg, plan, opt = setup
     df = pd.concat([transitions.transitions_table(p).to_pandas() for p in search.solve(w, cfg.iloc[:400])])

@@ -4,10 +4,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rplan import backtrack as bt
-from rplan import configurations, consolidation as C, cspace, policy as P, search, transitions
-from rplan.cspace import STATE_COLUMNS
-from rplan.world import World
+from rplan import plan as PL
+from rplan.lattice import configurations, cspace, search, transitions
+from rplan.lattice.cspace import STATE_COLUMNS
+from rplan.lattice.world import World
+from rplan.plan import backtrack as bt
+from rplan.plan import clustering as CL
+from rplan.plan import consolidation as C
+from rplan.plan import policy as P
 
 AW = 20.0 / 45.0
 
@@ -106,29 +110,29 @@ def test_condensed_cap_and_interior(data):
 def test_table1(data):
     _, r, d = data
     c = C.consolidate(d, C.ConsolidationParams(rho=40.0))
-    t = C.table1(d, c.dbms)
+    t = PL.table1(d, c.dbms)
     assert list(t.columns) == ["sbm", "dbms_before", "dbms_after", "paper"]
-    assert t.paper.tolist()[:8] == list(C.PAPER_TABLE1)
+    assert t.paper.tolist()[:8] == list(PL.PAPER_TABLE1)
     assert t.dbms_before.sum() == len(d) and t.dbms_after.sum() == len(c.dbms)
     assert (t.dbms_after <= t.dbms_before).all()
 
 
 def test_embedding_wrap_and_error():
     s = np.array([[10.0, 179.0, 10.0, 0.0, 5.0, -179.0], [10.0, -179.0, 10.0, 0.0, 5.0, 179.0]])
-    e = C.circle_embedding(s, AW)
+    e = CL.circle_embedding(s, AW)
     euclid = np.hypot(AW * 2.0, AW * 2.0)  # E: two sub-spaces each 2 deg apart across the wrap
     assert np.linalg.norm(e[0] - e[1]) == pytest.approx(euclid, rel=1e-3)
     rng = np.random.default_rng(0)
     x = np.column_stack([rng.uniform(0, 200, 500), rng.uniform(-180, 180, 500)] * 3)
-    err = C.embedding_error(x, AW, n_pairs=2000, rng=rng, scale=1.0)
+    err = CL.embedding_error(x, AW, n_pairs=2000, rng=rng, scale=1.0)
     assert 0 <= err["mean_rel_error"] <= err["max_rel_error"] <= 1.0  # De <= E <= D
-    assert C.embedding_error(x, AW, n_pairs=2000, rng=np.random.default_rng(1))["mean_rel_error"] < err["mean_rel_error"]
+    assert CL.embedding_error(x, AW, n_pairs=2000, rng=np.random.default_rng(1))["mean_rel_error"] < err["mean_rel_error"]
 
 
 def test_pairwise_within_matches_brute_force():
     rng = np.random.default_rng(3)
     x = np.column_stack([rng.uniform(0, 60, 300), rng.uniform(-180, 180, 300)] * 3)
-    i, j, dd = C.pairwise_within(x, 50.0, AW)
+    i, j, dd = CL.pairwise_within(x, 50.0, AW)
     dm = cspace.pairwise_distance(x, x, AW)
     bi, bj = np.nonzero(np.triu(dm <= 50.0, 1))
     assert set(zip(i.tolist(), j.tolist())) == set(zip(bi.tolist(), bj.tolist()))

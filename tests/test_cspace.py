@@ -3,7 +3,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rplan import cspace
+from rplan.lattice import cspace
 
 
 def test_hand_computed_straight_ahead():

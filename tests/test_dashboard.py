@@ -2,7 +2,7 @@
 
 Artefacts: the ``paper-sample`` transitions dataset built with the pipeline's
 stage functions, its back-tracked plan and two validation runs simulated in
-pymunk (:mod:`dashboards.demo`). The browser is Debian's ``chromium``
+pymunk (:mod:`tests.fixtures.demo`). The browser is Debian's ``chromium``
 (``apt-get install -y chromium``) driven by the playwright package; without
 it the browser tests skip locally and FAIL under CI (``CI`` set).
 Screenshots land in ``test-artifacts/``.
@@ -19,11 +19,16 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import copy_data
 
-from dashboards import build, data, demo
+from dashboards import build, data
+from dashboards.datasets import dataset_info, load_transitions
 from dashboards.screenshot import CHROMIUM_ARGS, find_chromium
 from pipeline import plan_stages
-from rplan import catalog
+from rplan.store import catalog
+from rplan.store.catalog import Catalog
+from rplan.store.dataset import CSPACE_SUMMARY
+from tests.fixtures import demo
 
 REPO = Path(__file__).resolve().parent.parent
 ARTIFACTS = REPO / "test-artifacts"
@@ -76,11 +81,10 @@ def page_plan_id(page: Path) -> str:
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    """``rplan build --spec tiny`` (dataset, a plan set with its variants, validation, dashboard)."""
-    root = tmp_path_factory.mktemp("tiny") / "data"
-    r = rplan_cli("build", "--spec", "tiny", data_dir=root)
-    assert r.returncode == 0, r.stderr[-3000:]
+def tiny(tiny_data, tmp_path_factory):
+    """A copy of the session's ``rplan build --spec tiny`` (dataset, a plan set with its variants,
+    validation, dashboard): these tests change manifests."""
+    root = copy_data(tiny_data, tmp_path_factory.mktemp("tiny") / "data")
     (s,) = [json.loads(f.read_text()) for f in (root / "plans" / "sets").glob("*.json")]
     assert len(s["variants"]) > 1, s["variants"]  # the tiny preset has variants, or these tests prove nothing
     return {"root": root, "set": s, "page": root / "dashboard" / "tiny.html"}
@@ -141,7 +145,10 @@ def test_pages_are_written_under_the_data_dir_and_self_contained(artefacts, buil
         assert f'data-section="{sec}"' in html
     # the index links the preset and says what has not run yet
     index = built["index"].read_text()
-    assert f'href="{PRESET}.html"' in index and "not run yet" in index  # the paper preset has nothing yet
+    assert f'href="{PRESET}.html"' in index and "not run yet" not in index  # every stage has run
+    assert '<span class="muted" data-missing="validation">not run yet</span>' in built["bare_index"].read_text()
+    # presets are the ones the artefacts name (no preset list of the pipeline's)
+    assert re.findall(r'<tr><td class="l"><a href="([^"]+)\.html">', index) == [PRESET]
 
 
 def test_pages_are_deterministic(artefacts, built, tmp_path):
@@ -243,13 +250,13 @@ def test_missing_validation_shows_not_run_yet_in_chromium(browser, built):
 
 @pytest.mark.slow  # a browser (see the marker's description in pyproject.toml)
 def test_index_in_chromium_links_every_preset(browser, built):
-    p = Page(browser, built["index"])
+    p = Page(browser, built["bare_index"])
     try:
         pg = p.page
         rows = pg.locator("table.index tbody tr")
-        assert rows.count() >= 2  # paper-sample and the (unbuilt) paper preset
+        assert rows.count() == 1  # the one preset the artefacts name
         text = pg.inner_text("table.index")
-        assert PRESET in text and "paper" in text and "not run yet" in text
+        assert PRESET in text and "not run yet" in text  # no validation in the bare data dir
         pg.click(f'a[href="{PRESET}.html"]')
         pg.wait_for_load_state("load")
         assert pg.url.endswith(f"{PRESET}.html")
@@ -270,30 +277,19 @@ def _copy_root(src: Path, dst: Path) -> Path:
     return dst
 
 
-def test_reader_accepts_other_run_layouts(artefacts, tmp_path):
+def test_a_run_without_start_positions_is_refused_not_guessed(artefacts, tmp_path):
     import pandas as pd
 
     root = _copy_root(artefacts["root"], tmp_path / "data")
-    for run in (root / "validation").glob("*/*"):
-        m = pd.read_parquet(run / "metrics.parquet")
-        m = m[m.variant == "radius"].drop(columns=["variant"])
-        m.to_parquet(run / "metrics.parquet")
-        (run / "suites.parquet").unlink()  # no start positions anywhere: no heat map
-        parts = []
-        for f in sorted((run / "traces").rglob("*.parquet")):
-            if f.parent.name == "radius":
-                parts.append(pd.read_parquet(f).assign(config_index=int(f.stem)))
-        shutil.rmtree(run / "traces")
-        pd.concat(parts).to_parquet(run / "traces.parquet")  # one table for all episodes
+    run = data.catalogue(root).runs[-1].dir
+    m = pd.read_parquet(run / "metrics.parquet").drop(columns=["robot_x"])
+    m.to_parquet(run / "metrics.parquet")  # a metrics table in another format: named, not adapted to
     page = (build(root, presets=[PRESET]).parent / f"{PRESET}.html").read_text()
-    assert 'data-chart="success"' in page and 'data-chart="history"' in page
-    assert 'data-chart="heatmap"' not in page and "no heat map" in page
-    assert 'data-chart="episodes-failures"' in page and 'id="episode-data"' in page
+    assert "metrics.parquet: unreadable" in page and "robot_x" in page
+    assert 'data-chart="history"' in page  # history comes from the runs' summary.json, still there
 
 
 def test_broken_artefacts_render_as_errors_not_crashes(artefacts, tmp_path):
-    from dashboards import data
-
     root = _copy_root(artefacts["root"], tmp_path / "data")
     run = data.catalogue(root).runs[-1].dir  # the latest run, the one the page shows
     (run / "metrics.parquet").write_bytes(b"PAR1 not really")
@@ -307,13 +303,13 @@ def test_broken_artefacts_render_as_errors_not_crashes(artefacts, tmp_path):
 
 
 def test_scatter_is_sampled_when_large(artefacts):
-    from dashboards import data
-
-    (info,) = data.find_datasets(artefacts["root"])
-    tv = data.load_transitions(info, max_points=10)
+    cat = Catalog(artefacts["root"])
+    (info,) = [dataset_info(e) for e in cat.datasets()]
+    assert (info.dir / CSPACE_SUMMARY).is_file()  # the fixture's dataset carries its summary
+    tv = load_transitions(cat, info, max_points=10)
     for c in tv.cspace.values():
         assert c["sampled"] and len(c["x"]) == 10 < c["n_distinct"]
-    again = data.load_transitions(info, max_points=10)
+    again = load_transitions(cat, info, max_points=10)
     assert all((again.cspace[k]["x"] == tv.cspace[k]["x"]).all() for k in tv.cspace)  # seeded
 
 

@@ -11,16 +11,16 @@ import pandas as pd
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from rplan import configurations, search, transitions
 from rplan import plan as PL
-from rplan.controller import Decision
-from rplan.cspace import features
+from rplan.lattice import configurations, search, transitions
+from rplan.lattice.cspace import features
+from rplan.lattice.world import World
 from rplan.physics import ENV_ID
 from rplan.physics.agents import PlanAgent, PolicyAgent, RandomAgent, run_episode
+from rplan.physics.controller import Decision
 from rplan.physics.env import BoxPushEnv, draw_config
-from rplan.physics.wrappers import RecordEpisode
-from rplan.policy import FilterPolicy
-from rplan.simulation import (
+from rplan.physics.suites import episode_seed, unseen_suite
+from rplan.physics.world import (
     FAILURE_REASONS,
     FORWARD,
     STOP,
@@ -30,8 +30,8 @@ from rplan.simulation import (
     OpenLoopPolicy,
     PhysicsParams,
 )
-from rplan.validation import episode_seed, unseen_suite
-from rplan.world import World
+from rplan.physics.wrappers import RecordEpisode
+from rplan.plan.policy import FilterPolicy
 
 STRAIGHT = EpisodeConfig(robot_x=0.0, robot_y=40.0, heading_deg=0.0, box_x=20.0, box_y=40.0, goal_x=100.0, goal_y=40.0)
 

@@ -7,21 +7,22 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rplan import backtrack as bt
 from rplan import plan as PL
-from rplan import search, transitions, validation
-from rplan.cspace import STATE_COLUMNS, features
 from rplan.export import btcpp, nodes
 from rplan.export.engine import BTCppAgent
 from rplan.export.pytrees import PyTreesAgent, build_tree, tree_text, write_pytrees
-from rplan.policy import FilterPolicy
-from rplan.simulation import EpisodeConfig
-from rplan.world import World
+from rplan.lattice import search, transitions
+from rplan.lattice.cspace import STATE_COLUMNS, features
+from rplan.lattice.world import World
+from rplan.physics import suites as validation
+from rplan.physics.world import EpisodeConfig
+from rplan.plan import backtrack as bt
+from rplan.plan.policy import FilterPolicy
 
 try:  # the physics refactor moves the episode runner
     from rplan.physics.agents import run_episode
 except ImportError:
-    from rplan.simulation import run_episode
+    from rplan.physics.world import run_episode
 
 BUILTIN = {"Sequence", "ReactiveFallback", "SubTree"}
 HELD_OUT_SEED = 913  # the pipeline's validation suites use seed 0

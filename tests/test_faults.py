@@ -25,7 +25,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from rplan import artefact
+from rplan.store import artefact
 
 REPO = Path(__file__).resolve().parent.parent
 SPEC = """
@@ -172,7 +172,8 @@ def test_killed_build_leaves_nothing_finished_and_a_rerun_completes(spec, env, r
     try:
         t0 = time.monotonic()
         while chunk is None and time.monotonic() - t0 < 120 and p.poll() is None:
-            chunk = next(iter((data / "transitions").glob(".tmp-*/_work/chunk-*.npz")), None) \
+            # mid-stage: the dataset's staging directory holds a first written file
+            chunk = next((f for f in (data / "transitions").glob(".tmp-*/**/*") if f.is_file()), None) \
                 if (data / "transitions").is_dir() else None
             time.sleep(0.01)
     finally:
@@ -253,7 +254,7 @@ def test_publish_race_adopts_the_first_artefact(tmp_path):
         (d / "part.bin").write_bytes(b"same content")
     assert artefact.publish(a, final, {"who": "a"}) == final
     assert artefact.publish(b, final, {"who": "b"}) == final  # loses the rename, adopts the winner
-    assert artefact.read_manifest(final) == {"who": "a"} and not b.exists()
+    assert artefact.read_manifest(final)["who"] == "a" and not b.exists()
     assert sorted(p.name for p in final.parent.iterdir()) == [final.name]
 
 
@@ -314,5 +315,4 @@ def test_full_disk_fails_cleanly(spec, env, tmp_path):
         # nothing half-written is left behind, under a final or a temporary name
         assert not datasets(data)
         assert not list((data / "transitions").glob(".tmp-*")) if (data / "transitions").is_dir() else True
-        if str(full) not in errs[0]:
-            pytest.xfail(f"the ENOSPC error does not name the path yet: {errs[0]!r} (cli.py change in the report)")
+        assert str(full) in errs[0], errs[0]  # the line names where the disk is full

@@ -2,15 +2,16 @@
 
 import json
 
-import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from rplan import backtrack as bt
-from rplan import configurations, consolidation as C, plan as PL, search, transitions
-from rplan.world import World
+from rplan import plan as PL
+from rplan.lattice import configurations, search, transitions
+from rplan.lattice.world import World
+from rplan.plan import backtrack as bt
+from rplan.plan import consolidation as C
 
 PROV = {"spec": "small", "spec_hash": "abc", "transitions_dataset_id": "ds-1", "method": "leader",
         "code_version": "0.1.0", "created_at": "2026-01-01T00:00:00Z"}
@@ -155,7 +156,10 @@ def test_missing_plan_json(tmp_path):
 def test_views(plan):
     t = plan.table1_frame()
     assert list(t.index) == ["DBMs before consolidation", "DBMs after consolidation", "paper (Table 1)"]
-    assert t.loc["paper (Table 1)", "total"] == 50
+    # the rows are this plan's own counts, beside the paper's
+    assert t.loc["DBMs after consolidation", "total"] == len(plan.dbms)
+    assert t.loc["DBMs before consolidation", "total"] == plan.summary["dbms_before"]
+    assert t.loc["paper (Table 1)"].drop("total").tolist()[:8] == list(PL.PAPER_TABLE1)
     md = plan.table1_markdown()
     assert md.startswith("|") and "SBM 1" in md and md.count("\n") == 4
     txt = plan.tree_text(max_dbms=2, prototypes=1)

@@ -5,10 +5,13 @@ import pickle
 import numpy as np
 import pandas as pd
 import pytest
-from hypothesis import given, settings, strategies as hst
+from hypothesis import given, settings
+from hypothesis import strategies as hst
 
-from rplan import cspace, plan as PL, policy as P
-from rplan.cspace import STATE_COLUMNS
+from rplan import plan as PL
+from rplan.lattice import cspace
+from rplan.lattice.cspace import STATE_COLUMNS
+from rplan.plan import policy as P
 
 AW = 20.0 / 45.0
 

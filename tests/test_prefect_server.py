@@ -44,7 +44,6 @@ def _small() -> dict:
 
 
 SMALL = _small()
-ARTIFACTS_WIRED = "publish_transitions_summary" in (REPO / "pipeline" / "flows.py").read_text()
 
 
 # --- helpers --------------------------------------------------------------
@@ -326,8 +325,6 @@ def test_served_build_writes_artefacts_and_artifacts(served):
     logs = " ".join(x["message"] for x in api(url, "/logs/filter", {"logs": {"flow_run_id": {"any_": ids}}}))
     assert f"transitions {ds.name}: reused" in logs, logs[-2000:]
 
-    if not ARTIFACTS_WIRED:
-        pytest.xfail("pipeline/flows.py does not call pipeline.artifacts yet (the lead wires it)")
     key = "paper-transitions-summary"
     versions = artifacts(url, key)
     assert [a["flow_run_id"] for a in versions][:2] == [run2, run1]
@@ -363,7 +360,8 @@ def test_bad_parameters_fail_at_once_naming_them(served):
 @pytest.mark.slow
 def test_schedules_survive_stopping_serve(served):
     stop(served["serve"])
-    assert served["serve"].returncode is not None
+    # it stopped on SIGTERM by itself: stop() sends SIGKILL only after its timeout
+    assert served["serve"].returncode != -signal.SIGKILL, "rplan serve ignored SIGTERM"
     paper = deployments(served["url"])["build-plan/paper"]
     assert not paper["paused"]
     assert all(s["active"] for s in paper["schedules"]) and paper["schedules"]

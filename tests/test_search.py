@@ -4,8 +4,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rplan import configurations, cspace, search
-from rplan.world import World
+from rplan.lattice import configurations, cspace, search
+from rplan.lattice.world import World
 
 LAM = 20 / 45
 

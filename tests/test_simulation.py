@@ -1,4 +1,4 @@
-"""Tests of the pymunk validation world (rplan.simulation)."""
+"""Tests of the pymunk validation world (rplan.physics.world)."""
 
 from __future__ import annotations
 
@@ -10,10 +10,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rplan.controller import LandmarkFilter, LatticePerception, guard_reversal
-from rplan.cspace import STATE_COLUMNS, features, wrap_deg
+from rplan.lattice.cspace import STATE_COLUMNS, features, wrap_deg
 from rplan.physics.agents import run_episode
-from rplan.simulation import (
+from rplan.physics.controller import LandmarkFilter, LatticePerception, guard_reversal
+from rplan.physics.world import (
     DEFAULT_ARENA,
     FAILURE_REASONS,
     FORWARD,
@@ -500,7 +500,7 @@ def test_open_loop_lattice_diagonals():
 
 
 class ContextPolicy:
-    """The rplan.closedloop stateful protocol: a per-episode tick counter."""
+    """The rplan.plan.closedloop stateful protocol: a per-episode tick counter."""
 
     def init_context(self, n):
         return np.zeros(n, dtype=np.int64)
@@ -537,7 +537,7 @@ def test_start_on_goal_is_immediate_success():
 
 
 class SelectObjectPolicy(GoalLinePusher):
-    """``select`` returning an object with attributes (like rplan.policy.Selection)."""
+    """``select`` returning an object with attributes (like rplan.plan.policy.Selection)."""
 
     class Sel:
         def __init__(self, b):
@@ -557,7 +557,7 @@ def test_select_may_return_an_object():
 
 
 # --------------------------------------------------------------------------
-# Lattice execution semantics (rplan.controller)
+# Lattice execution semantics (rplan.physics.controller)
 # --------------------------------------------------------------------------
 
 
@@ -751,10 +751,10 @@ def test_wall_margin_lets_centres_reach_the_arena_edge():
 
 @pytest.fixture(scope="module")
 def small_plan():
-    from rplan import configurations, search, transitions
     from rplan import plan as PL
-    from rplan.policy import FilterPolicy
-    from rplan.world import World
+    from rplan.lattice import configurations, search, transitions
+    from rplan.lattice.world import World
+    from rplan.plan.policy import FilterPolicy
 
     w = World(40, 40, 20, 1)
     cfg = configurations.enumerate_all(w)
@@ -812,7 +812,7 @@ def test_physics_reproduces_the_lattice_closed_loop(small_plan, detour):
 
 
 def test_blocked_behaviour_takes_the_plans_alternative(small_plan):
-    from rplan.controller import alternative_behaviour
+    from rplan.physics.controller import alternative_behaviour
 
     _, _, pol = small_plan
     s = features(np.array([0.0, 0.0]), 0.0, np.array([20.0, 20.0]), np.array([40.0, 0.0]))

@@ -1,11 +1,11 @@
 import numpy as np
 import pandas as pd
-import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from rplan import dataset, search, transitions
-from rplan.world import World
+from rplan.lattice import search, transitions
+from rplan.lattice.world import World
+from rplan.store import dataset
 
 
 def _one(w, **cfg):

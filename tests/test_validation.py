@@ -1,4 +1,4 @@
-"""Tests of the validation suites, batch runs and metrics (rplan.validation)."""
+"""Tests of the validation suites, batch runs and metrics (rplan.physics.suites)."""
 
 from __future__ import annotations
 
@@ -12,9 +12,9 @@ import pandas as pd
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.stats import norm
 
-from rplan.simulation import FAILURE_REASONS, PhysicsParams
-from rplan.validation import (
+from rplan.physics.suites import (
     ARENA_COLUMNS,
     CONFIG_COLUMNS,
     MAP_BOUNDS,
@@ -36,6 +36,7 @@ from rplan.validation import (
     wilson_interval,
     with_arenas,
 )
+from rplan.physics.world import FAILURE_REASONS, PhysicsParams
 
 
 class ChaseBox:
@@ -355,16 +356,18 @@ def test_all_suites_smoke():
 
 
 def test_wilson_known_values():
-    # hand values: centre (p + z^2/2n) / (1 + z^2/n), half-width
-    # z sqrt(p(1-p)/n + z^2/4n^2) / (1 + z^2/n), z = 1.96
-    lo, hi = wilson_interval(0, 10)
-    assert lo == 0.0 and hi == pytest.approx(0.38416 / 1.38416, abs=1e-9)  # 0.277540
-    lo, hi = wilson_interval(10, 10)
-    assert hi == 1.0 and lo == pytest.approx(1.0 / 1.38416, abs=1e-9)  # 0.722460
-    lo, hi = wilson_interval(5, 10)
-    half = 1.96 * math.sqrt(0.025 + 3.8416 / 400) / 1.38416
-    assert (lo, hi) == pytest.approx((0.5 - half, 0.5 + half), abs=1e-12)
-    assert (lo, hi) == pytest.approx((0.236590, 0.763410), abs=1e-6)
+    # hand values: centre (p + z^2/2n) / (1 + z^2/n), half-width z sqrt(p(1-p)/n + z^2/4n^2) / (1 + z^2/n)
+    z = float(norm.ppf(0.975))
+    z2 = z * z
+
+    def hand(k, n):
+        p = k / n
+        c, h = (p + z2 / (2 * n)) / (1 + z2 / n), z * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / (1 + z2 / n)
+        return c - h, c + h
+
+    for k, n in ((0, 10), (10, 10), (5, 10), (37, 250)):
+        assert wilson_interval(k, n) == pytest.approx(hand(k, n), abs=1e-12)
+    assert wilson_interval(5, 10) == pytest.approx((0.236593, 0.763407), abs=1e-6)
     assert wilson_interval(0, 0) == (0.0, 1.0)
     with pytest.raises(ValueError):
         wilson_interval(11, 10)
@@ -376,7 +379,7 @@ def test_wilson_properties(kn):
     k, n = kn
     lo, hi = wilson_interval(k, n)
     assert 0.0 <= lo <= k / n <= hi <= 1.0
-    lo99, hi99 = wilson_interval(k, n, z=2.576)
+    lo99, hi99 = wilson_interval(k, n, confidence=0.99)
     assert lo99 <= lo + 1e-12 and hi99 >= hi - 1e-12
 
 
@@ -412,7 +415,7 @@ def test_summarise():
 def test_summarise_accepts_object_success_column():
     import pandas as pd
 
-    from rplan import validation
+    from rplan.physics import suites as validation
 
     m = pd.DataFrame({"suite": ["a"] * 3, "success": pd.Series([True, False, True], dtype=object),
                       "failure": ["", "timeout", ""], "time_s": [1.0, 60.0, 2.0], "robot_path_px": [1.0] * 3,

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from rplan.world import FORWARD, TURN_LEFT, TURN_RIGHT, World
+from rplan.lattice.world import FORWARD, TURN_LEFT, TURN_RIGHT, World
 
 
 def step1(w, pose, a):

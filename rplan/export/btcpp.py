@@ -34,20 +34,19 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from rplan.cspace import STATE_COLUMNS
-from rplan.plan import (
+from rplan.export import nodes as N
+from rplan.lattice.cspace import STATE_COLUMNS
+from rplan.lattice.world import BEHAVIOURS
+from rplan.plan.io import INLINE_LIMIT
+from rplan.plan.model import (
     DBM_COLUMNS,
-    INLINE_LIMIT,
     PROTOTYPE_COLUMNS,
     SCHEMA_VERSION,
     Plan,
-    _jsonable,
-    _table1_records,
     filters_sha256,
+    jsonable,
+    table1_records,
 )
-from rplan.world import BEHAVIOURS
-
-from . import nodes as N
 
 XML_FILE = "bt_plan.xml"
 SIDECAR_FILE = "bt_filters.parquet"
@@ -161,9 +160,9 @@ def _metadata(root: ET.Element, plan: Plan, created_at: str) -> None:
     prov = plan.provenance
     md = _sub(root, "PlanMetadata", plan_id=plan.plan_id, schema_version=SCHEMA_VERSION, created_at=created_at,
               **{k: prov[k] for k in ("preset", "variant", "dataset_id", "code_version") if k in prov})
-    md.text = json.dumps({"params": _jsonable(plan.params), "provenance": _jsonable(plan.provenance),
-                          "summary": _jsonable(plan.summary), "table1": _table1_records(plan.table1),
-                          "stats": _jsonable(plan.stats), "created_at": plan.created_at}, sort_keys=True, allow_nan=False)
+    md.text = json.dumps({"params": jsonable(plan.params), "provenance": jsonable(plan.provenance),
+                          "summary": jsonable(plan.summary), "table1": table1_records(plan.table1),
+                          "stats": jsonable(plan.stats), "created_at": plan.created_at}, sort_keys=True, allow_nan=False)
 
 
 def btcpp_document(plan: Plan, inline_limit: int = INLINE_LIMIT, created_at: str | None = None) -> tuple[str, bool]:

@@ -24,9 +24,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from rplan.cspace import STATE_COLUMNS
-from rplan.policy import FilterPolicy
-from rplan.world import BEHAVIOURS
+from rplan.lattice.cspace import STATE_COLUMNS
+from rplan.lattice.world import BEHAVIOURS
+from rplan.plan.policy import FilterPolicy
 
 #: behaviour code -> action node ID (and back)
 ACTION_NODES = ("Forward", "TurnLeft", "TurnRight")

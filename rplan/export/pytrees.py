@@ -20,10 +20,9 @@ from pathlib import Path
 import py_trees
 from py_trees.common import Access, Status
 
+from rplan.export import nodes as N
+from rplan.export.btcpp import MAIN_TREE, XML_FILE, read_btcpp, write_btcpp
 from rplan.plan import INLINE_LIMIT, Plan
-
-from . import nodes as N
-from .btcpp import MAIN_TREE, XML_FILE, read_btcpp, write_btcpp
 
 _SEQ = itertools.count()
 

@@ -1,7 +1,7 @@
 """Agents for :class:`rplan.physics.env.BoxPushEnv`, and :func:`run_episode`.
 
 An agent maps an observation to an action: :class:`PolicyAgent` wraps any
-policy of the protocols below and answers :class:`rplan.controller.Decision`
+policy of the protocols below and answers :class:`rplan.physics.controller.Decision`
 (the behaviour, the DBM that fired and the plan's alternatives);
 :class:`PlanAgent` is one on a plan; :class:`RandomAgent` draws behaviours.
 """
@@ -13,13 +13,13 @@ from typing import Any, Mapping
 import gymnasium as gym
 import numpy as np
 
-from rplan.controller import Decision, alternative_behaviour
 from rplan.physics import ENV_ID
+from rplan.physics.controller import Decision, alternative_behaviour
 from rplan.physics.params import PhysicsParams
-from rplan.physics.wrappers import RecordEpisode
+from rplan.physics.world import BEHAVIOURS, EpisodeConfig, EpisodeResult
+from rplan.physics.wrappers import LatticeObservation, RecordEpisode
 from rplan.plan import Plan
-from rplan.policy import FilterPolicy, PolicyParams
-from rplan.simulation import BEHAVIOURS, EpisodeConfig, EpisodeResult
+from rplan.plan.policy import FilterPolicy, PolicyParams
 
 _INFO_KEYS = ("behaviour", "sbm", "dbm", "distance")
 
@@ -59,16 +59,16 @@ class PolicyAgent:
     1. ``step(state) -> (behaviour, info)`` (stateful; ``info`` may carry
        ``sbm``, ``dbm``, ``distance``);
     2. ``init_context(1)`` once per episode, then ``predict_context(states
-       (1, 6), ctx) -> (codes, ctx)`` (the :mod:`rplan.closedloop` protocol);
+       (1, 6), ctx) -> (codes, ctx)`` (the :mod:`rplan.plan.closedloop` protocol);
     3. ``select(state) -> dict`` with ``behaviour`` (else ``predict`` gives
        it) and optionally ``sbm``, ``dbm``, ``distance``;
     4. ``predict(states (1, 6))[0]``.
 
     :meth:`reset` (call it at each episode start) calls the policy's
     ``reset()`` when present. :meth:`act` returns a
-    :class:`~rplan.controller.Decision` whose alternatives are the plan's
+    :class:`~rplan.physics.controller.Decision` whose alternatives are the plan's
     nearest filters of other behaviours (none unless the policy has fitted
-    prototypes, see :func:`rplan.controller.alternative_behaviour`).
+    prototypes, see :func:`rplan.physics.controller.alternative_behaviour`).
     """
 
     def __init__(self, policy: Any) -> None:
@@ -104,7 +104,7 @@ class PolicyAgent:
 
 class PlanAgent(PolicyAgent):
     """A plan as an agent: a :class:`rplan.plan.Plan` (run by a
-    :class:`rplan.policy.FilterPolicy` with ``policy_params``) or an already
+    :class:`rplan.plan.policy.FilterPolicy` with ``policy_params``) or an already
     fitted policy (``FilterPolicy``, ``ContextPolicy``, ...)."""
 
     def __init__(self, plan: Any, policy_params: PolicyParams | None = None) -> None:
@@ -126,6 +126,14 @@ class RandomAgent:
         return int(BEHAVIOURS[int(self.rng.integers(len(BEHAVIOURS)))])
 
 
+def as_agent(policy_or_agent: Any) -> Any:
+    """An agent (``reset()`` and ``act(obs)``) as it is, any policy as a :class:`PolicyAgent`."""
+    a = policy_or_agent
+    if callable(getattr(a, "act", None)) and callable(getattr(a, "reset", None)):
+        return a
+    return PolicyAgent(a)
+
+
 def run_episode(
     config: EpisodeConfig,
     policy: Any,
@@ -138,19 +146,32 @@ def run_episode(
     The state the policy gets is the perceived one (see
     :mod:`rplan.physics.env`). ``rng`` draws the sensor noise (required only
     when noise is on; one draw per tick). Behaviour codes: 0 forward, 1 turn
-    left, 2 turn right, -1 (:data:`~rplan.simulation.STOP`) stand still;
+    left, 2 turn right, -1 (:data:`~rplan.physics.world.STOP`) stand still;
     anything else raises ``ValueError``. Deterministic for equal inputs.
     ``record_trace``: the per-tick trace (:class:`RecordEpisode`).
     """
+    return run_agent_episode(config, as_agent(policy), params, rng, record_trace)
+
+
+def run_agent_episode(
+    config: EpisodeConfig,
+    agent: Any,
+    params: PhysicsParams | None = None,
+    rng: np.random.Generator | None = None,
+    record_trace: bool = False,
+) -> EpisodeResult:
+    """:func:`run_episode` of an agent (``reset()``, ``act(obs)``); an agent with
+    ``needs_lattice_view`` gets the :class:`~rplan.physics.wrappers.LatticeObservation`."""
     params = params or PhysicsParams()
     config.validate(params)
     sd = params.noise_dist_px if config.noise_dist_px is None else config.noise_dist_px
     sa = params.noise_angle_deg if config.noise_angle_deg is None else config.noise_angle_deg
     if (sd > 0 or sa > 0) and rng is None:
         raise ValueError("run_episode: sensor noise is on but no rng was given")
-    agent = PolicyAgent(policy)
     agent.reset()
     env = gym.make(ENV_ID, config=config, params=params, disable_env_checker=True)
+    if getattr(agent, "needs_lattice_view", False):
+        env = LatticeObservation(env)
     if record_trace:
         env = RecordEpisode(env)
     if rng is not None:

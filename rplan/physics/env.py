@@ -1,7 +1,7 @@
 """``rplan/BoxPush-v0``: the pymunk world as a Gymnasium environment.
 
 :class:`Episode` is the tick engine of one episode (the protocol of
-:mod:`rplan.simulation`). :class:`BoxPushEnv` exposes it one *decision* per
+:mod:`rplan.physics.world`). :class:`BoxPushEnv` exposes it one *decision* per
 ``step``: the action, a behaviour (``Discrete(3)``: forward, left, right;
 ``STOP = -1`` is accepted too), runs to completion at the configured
 execution (``"lattice"``: its lattice transition; ``"tick"``: one tick).
@@ -13,8 +13,9 @@ execution (``"lattice"``: its lattice transition; ``"tick"``: one tick).
   ``left_arena``, ``lost_box``; ``truncated``: the other failures.
 * ``info``: ``success``, ``failure``, ``t``, ``ticks``, ``decisions``; of the
   last decision ``requested`` / ``behaviour`` (asked / executed),
-  ``provenance`` (:func:`rplan.controller.decide`), ``sbm``, ``dbm``,
-  ``distance`` (the agent's :class:`~rplan.controller.Decision`), ``clamped``,
+  ``provenance`` (:func:`rplan.physics.controller.decide`; the episode's counts per
+  provenance are :meth:`Episode.stats`' ``prov_<provenance>``), ``sbm``, ``dbm``,
+  ``distance`` (the agent's :class:`~rplan.physics.controller.Decision`), ``clamped``,
   ``blocked``; ``ticks_log`` (trace rows) with ``record_ticks``.
 * ``reset(seed=, options={"config": EpisodeConfig | row})``; else the
   constructor's configuration, else a draw from ``suite`` with ``np_random``
@@ -30,17 +31,19 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from rplan import validation
-from rplan.controller import (
+from rplan.lattice.cspace import STATE_COLUMNS, features_one, wrap_deg
+from rplan.physics import suites as validation
+from rplan.physics.controller import (
     Executor,
     LandmarkFilter,
+    PROVENANCES,
     LatticePerception,
+    agent_provenance,
     decide,
     robot_view,
 )
-from rplan.cspace import STATE_COLUMNS, features_one, wrap_deg
 from rplan.physics.params import PhysicsParams
-from rplan.simulation import (
+from rplan.physics.world import (
     FORWARD,
     TURN_LEFT,
     TURN_RIGHT,
@@ -91,6 +94,7 @@ class Episode:
         self.switches = self.decisions = self.stop_run = self.step_i = self.tick = 0
         self.prev_b: int | None = None
         self.b, self.requested, self.provenance = -1, None, None
+        self.provenance_counts = dict.fromkeys(PROVENANCES, 0)
         self.info: Mapping[str, Any] | None = None
         self.view = None
         self.heading, self.state, self.obs = config.heading_deg, None, None
@@ -188,10 +192,11 @@ class Episode:
         self.decisions += 1
         self.requested = b
         if self.ex is None:
-            self.b, self.info, self.provenance = b, getattr(action, "info", None), "plan"
+            self.b, self.info, self.provenance = b, getattr(action, "info", None), agent_provenance(action)
         else:
             self.b, self.info, self.provenance = decide(action, self.params, self.ex, self.view)
             self.ex.start(self.b, self.view)
+        self.provenance_counts[self.provenance] += 1
         self._tick_end(True)
 
     def _tick_end(self, decided: bool) -> None:
@@ -206,7 +211,7 @@ class Episode:
         self.tick += 1
 
     def _row(self, decided: bool) -> tuple:
-        """This tick's trace row, in :data:`rplan.simulation.TRACE_COLUMNS` order."""
+        """This tick's trace row, in :data:`rplan.physics.world.TRACE_COLUMNS` order."""
         bvel = self.world.box.velocity
         inf = self.info or {}
         dist = inf.get("distance")
@@ -252,7 +257,7 @@ class Episode:
         self.step_i, self.best2 = step_i, best2
 
     def stats(self) -> dict[str, Any]:
-        """The :class:`rplan.simulation.EpisodeResult` fields (no trace)."""
+        """The :class:`rplan.physics.world.EpisodeResult` fields (no trace)."""
         c = self.config
         return {"success": bool(self.success), "failure": self.failure,
                 "time_s": float((self.success_step if self.success else self.step_i) * self.params.dt),
@@ -261,7 +266,8 @@ class Episode:
                 "robot_path_px": float(self.robot_path), "box_path_px": float(self.box_path),
                 "switches": int(self.switches), "ticks": int(self.tick), "kicked": bool(self.kicked),
                 "decisions": int(self.decisions),
-                "blocked": int(self.ex.blocked_count) if self.ex is not None else 0}
+                "blocked": int(self.ex.blocked_count) if self.ex is not None else 0,
+                **{f"prov_{k}": int(n) for k, n in self.provenance_counts.items()}}
 
 
 def as_config(config: EpisodeConfig | Mapping[str, Any]) -> EpisodeConfig:
@@ -273,7 +279,7 @@ def as_config(config: EpisodeConfig | Mapping[str, Any]) -> EpisodeConfig:
 
 
 def draw_config(suite: str, rng: np.random.Generator, map_bounds, cell: float) -> EpisodeConfig:
-    """One configuration of a :mod:`rplan.validation` suite, drawn with ``rng`` (a row of a draw of
+    """One configuration of a :mod:`rplan.physics.suites` suite, drawn with ``rng`` (a row of a draw of
     every subset: robot / robot and box outside the map, each robustness perturbation)."""
     if suite == "lattice":
         df = validation.lattice_suite(rng, 1, cell=cell, map_bounds=map_bounds)
@@ -371,7 +377,7 @@ class BoxPushEnv(gym.Env):
         return out
 
     def episode_stats(self) -> dict[str, Any]:
-        """The current episode's :class:`rplan.simulation.EpisodeResult` fields."""
+        """The current episode's :class:`rplan.physics.world.EpisodeResult` fields."""
         if self.episode is None:
             raise RuntimeError("BoxPushEnv.episode_stats before reset")
         return self.episode.stats()

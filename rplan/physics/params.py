@@ -5,7 +5,7 @@ Three frozen groups, each checking its own values:
 * :class:`BodyParams` -- the rigid-body world and its clock: time step,
   control rate, geometry, masses, motor and friction limits, walls.
 * :class:`ExecutionParams` -- how a plan's behaviours are perceived, decided
-  and executed (:mod:`rplan.controller`).
+  and executed (:mod:`rplan.physics.controller`).
 * :class:`LimitParams` -- when an episode ends, and the default sensor noise.
 
 :class:`PhysicsParams` bundles one of each. It is still built flat, as
@@ -40,7 +40,7 @@ def _check(obj: Any, positive: tuple[str, ...], non_negative: tuple[str, ...]) -
 
 @dataclass(frozen=True)
 class BodyParams:
-    """The rigid-body world (see :mod:`rplan.simulation`).
+    """The rigid-body world (see :mod:`rplan.physics.world`).
 
     ``dt`` is the physics step and ``control_hz`` the control rate (a whole
     number of steps per tick). ``v`` / ``omega_deg`` bound the robot's speed
@@ -99,7 +99,7 @@ class BodyParams:
 
 @dataclass(frozen=True)
 class ExecutionParams:
-    """Perception, decision and execution semantics (see :mod:`rplan.controller`).
+    """Perception, decision and execution semantics (see :mod:`rplan.physics.controller`).
 
     ``execution``: ``"lattice"`` (decide when a behaviour has completed, run
     it as its lattice transition) or ``"tick"`` (hold it one control tick).
@@ -115,7 +115,7 @@ class ExecutionParams:
     straight. ``push_backoff``, ``detour`` (``detour_clearance_px``),
     ``phase_timeout_factor`` (a phase overrunning its nominal time that many
     times is blocked), ``no_reversal`` and ``blocked_alternative``: see
-    :mod:`rplan.controller`.
+    :mod:`rplan.physics.controller`.
     """
 
     execution: str = "lattice"
@@ -158,7 +158,7 @@ class LimitParams:
     ``time_limit_s``; success when the box centre is within ``tau`` px of the
     goal; ``no_progress_s`` without ``progress_eps`` px of progress;
     ``lost_box_margin`` px beyond the initial robot-box distance; ``stop_s``
-    of :data:`rplan.simulation.STOP`. ``no_progress_s`` and
+    of :data:`rplan.physics.world.STOP`. ``no_progress_s`` and
     ``lost_box_margin`` may be ``math.inf``. ``noise_dist_px`` /
     ``noise_angle_deg``: Gaussian sensor noise (a configuration may override).
     """
@@ -227,3 +227,44 @@ for _name, _group in _FLAT.items():  # flat read access: params.<field> of its g
     setattr(PhysicsParams, _name, property(operator.attrgetter(f"{_group}.{_name}"),
                                            doc=f"``{_group}.{_name}``"))
 del _name, _group
+
+
+#: Suite seeds reserved for choosing execution parameters (``validation.seed``; the development
+#: runs used seed 0). Reported figures come from seeds outside this range (``REPORT_SEEDS``).
+TUNING_SEEDS = range(0, 1000)
+REPORT_SEEDS = range(1000, 2**32)
+
+#: How each :class:`ExecutionParams` field was chosen: ``(how, on which seeds)``. "design" values
+#: follow from the lattice / body geometry and were never compared on episodes; "tuned" /
+#: "developed" values were picked by success during development, whose runs all used suite seed 0.
+EXECUTION_TUNING: dict[str, tuple[str, str]] = {
+    "execution": ("developed: lattice vs tick (the ablation ladder re-measures both)", "tuning seed 0"),
+    "perception": ("developed: lattice vs raw (the ablation ladder re-measures both)", "tuning seed 0"),
+    "lattice_cell_px": ("design: the plan's lattice cell", "-"),
+    "cell_min_frac": ("design: frame spacing bounds round the plan's cell", "-"),
+    "cell_max_frac": ("design: frame spacing bounds round the plan's cell", "-"),
+    "frame_rot_scale_deg": ("design: half a heading step", "-"),
+    "frame_scale_scale": ("design", "-"),
+    "frame_tolerance_px": ("design: below half the 5 px contact gap", "-"),
+    "range_robot_box_px": ("tuned: 120 / 145 / 160 by outside-map success", "tuning seed 0"),
+    "range_box_goal_px": ("tuned: 120 / 145 / 160 by outside-map success", "tuning seed 0"),
+    "landmark_filter": ("developed: on vs off by robustness success", "tuning seed 0"),
+    "position_tolerance_px": ("design: odometry target tolerance", "-"),
+    "lateral_tolerance_px": ("design", "-"),
+    "push_backoff": ("developed: among its modes by success", "tuning seed 0"),
+    "detour": ("developed: on vs off by success", "tuning seed 0"),
+    "detour_clearance_px": ("design", "-"),
+    "phase_timeout_factor": ("design: twice the nominal phase time", "-"),
+    "no_reversal": ("developed: among its modes by success", "tuning seed 0"),
+    "blocked_alternative": ("developed: on vs off by success", "tuning seed 0"),
+}
+
+
+def tuning_table() -> list[dict[str, Any]]:
+    """One row per :class:`ExecutionParams` field: its default, how and on which seeds it was chosen."""
+    defaults = asdict(ExecutionParams())
+    missing = set(defaults) - set(EXECUTION_TUNING)
+    if missing:
+        raise ValueError(f"EXECUTION_TUNING lacks {sorted(missing)}")
+    return [{"parameter": k, "value": defaults[k], "how": EXECUTION_TUNING[k][0], "seeds": EXECUTION_TUNING[k][1]}
+            for k in defaults]

@@ -1,4 +1,4 @@
-"""Wrappers of :class:`rplan.physics.env.BoxPushEnv`."""
+"""Wrappers of :class:`rplan.physics.env.BoxPushEnv`: per-tick tracing, the lattice observation."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pandas as pd
 
-from rplan.simulation import TRACE_COLUMNS
+from rplan.physics.world import TRACE_COLUMNS
 
 
 class RecordEpisode(gym.Wrapper):
@@ -16,7 +16,7 @@ class RecordEpisode(gym.Wrapper):
 
     Turns on the environment's ``record_ticks`` and collects the rows of
     every step's ``info["ticks_log"]``: one row per control tick, the columns
-    of :data:`rplan.simulation.TRACE_COLUMNS` (poses, box velocity, the
+    of :data:`rplan.physics.world.TRACE_COLUMNS` (poses, box velocity, the
     perceived state, the behaviour, the DBM, whether a decision was taken,
     the perceived lattice).
     """
@@ -44,3 +44,28 @@ class RecordEpisode(gym.Wrapper):
         trace["behaviour"] = trace["behaviour"].astype(np.int64)
         trace["decision"] = trace["decision"].astype(bool)
         return trace
+
+
+class LatticeObservation(gym.ObservationWrapper):
+    """Adds the executor's perceived lattice configuration to the observation.
+
+    The observation becomes ``{"state": <the env's>, "lattice": array}`` with
+    :data:`rplan.physics.oracle.LATTICE_FIELDS`: the perceived robot point and
+    heading and the box point on the view's goal-anchored lattice, and the
+    perceived goal's world position (px). Needs ``execution = "lattice"`` and
+    ``perception = "lattice"`` (the frame the view is anchored at the goal in).
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        p = env.unwrapped.params
+        if p.execution != "lattice" or p.perception != "lattice":
+            raise ValueError("LatticeObservation needs execution = 'lattice' and perception = 'lattice'")
+        lattice = gym.spaces.Box(low=-np.inf, high=np.inf, shape=(7,), dtype=np.float64)
+        self.observation_space = gym.spaces.Dict({"state": env.observation_space, "lattice": lattice})
+
+    def observation(self, observation):
+        v = self.env.unwrapped.episode.view
+        lat = (np.array([v.vi, v.vj, v.k, v.bi, v.bj, v.ox, v.oy], dtype=np.float64) if v is not None
+               else np.full(7, np.nan))
+        return {"state": observation, "lattice": lat}

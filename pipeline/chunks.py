@@ -1,0 +1,131 @@
+"""The dataset stage's work on a few goals, light enough for freshly spawned worker processes.
+
+For each goal, in order: its configurations (enumerated here for ``mode = "all"``, so no
+process ever holds the whole population), the exact search, the transitions /
+configurations (/ paths) partitions written at once, the A* audit of the goal's sampled
+configurations on the same graph and cost-to-go, and the goal's configuration-space counts
+(:func:`rplan.store.dataset.cspace_counts`). Nothing larger than one goal's paths is held.
+
+Only rplan, numpy, pandas and pyarrow are imported (not :mod:`pipeline.spec`, pydantic or
+Prefect): a spawned worker is ready in about a second. :func:`run_jobs` is what the flow and
+``bench/bench_search.py`` both call.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import time
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+
+from rplan.lattice import configurations, search, transitions
+from rplan.lattice.world import World
+from rplan.store import dataset
+
+from . import runtime
+
+
+@dataclass(frozen=True)
+class Job:
+    """One unit of dataset work: plain values only (pickled to a worker without importing the spec)."""
+
+    world: tuple[int, int, int, int]  # width_px, height_px, cell_px, margin
+    solver: str
+    angle_weight: float
+    tie_tolerance: float
+    heuristic: str
+    max_expansions: int | None
+    path_steps: bool
+    staging: str
+    goals: tuple[tuple[int, int], ...]
+    configs_file: str | None  # None: every configuration of each goal (enumerated in the worker)
+    audit_ids: tuple[int, ...] = field(default=())  # config ids re-solved with the paper's A*
+
+
+def _goal_configs(world: World, job: Job, cf: pd.DataFrame | None, gi: int, gj: int) -> pd.DataFrame:
+    if cf is None:
+        return configurations.enumerate_goal(world, gi, gj)
+    return cf[(cf.goal_i == gi) & (cf.goal_j == gj)]
+
+
+def _goal_tables(job: Job, sub: pd.DataFrame, paths: search.Paths) -> dict[str, pa.Table]:
+    tables = {
+        "transitions": transitions.transitions_table(paths),
+        "configurations": pa.Table.from_pandas(transitions.configurations_table(sub, paths, job.solver),
+                                               preserve_index=False),
+    }
+    if job.path_steps:
+        tables["paths"] = transitions.path_steps_table(paths)
+    return tables
+
+
+def _counts(tr: pa.Table) -> pd.DataFrame:
+    cols = {c: tr.column(c).to_numpy() for p in dataset.PAIRS.values() for c in p}
+    codes = tr.column("behaviour").combine_chunks().indices.to_numpy(zero_copy_only=False)
+    return dataset.cspace_counts(codes, cols)
+
+
+def run(job: Job) -> dict:
+    """Solve, extract and write every goal of ``job``; return what the publish step needs."""
+    t = time.perf_counter()
+    world = World(*job.world)
+    cf = pd.read_parquet(job.configs_file) if job.configs_file else None
+    want = np.asarray(job.audit_ids, dtype=np.int64)
+    files: dict[str, int] = {}
+    audits, counts, mix = [], [], np.zeros(3, np.int64)
+    n, audit_s = 0, 0.0
+    for gi, gj in job.goals:
+        sub = _goal_configs(world, job, cf, gi, gj)
+        aud = sub[sub.config_id.isin(want)] if len(want) else None
+        paths, rows = search.solve_goal(world, gi, gj, sub, job.solver, job.angle_weight, job.tie_tolerance,
+                                        job.heuristic, job.max_expansions, aud)
+        if rows is not None:
+            audit_s += rows.attrs.pop("seconds", 0.0)
+            audits.append(rows)
+        for name, tab in _goal_tables(job, sub, paths).items():
+            f = dataset.write_partition(tab, job.staging, name, gi, gj)
+            files[f.relative_to(job.staging).as_posix()] = tab.num_rows
+            if name == "transitions":
+                counts.append(_counts(tab))
+                mix += np.bincount(tab.column("behaviour").combine_chunks().indices.to_numpy(zero_copy_only=False),
+                                   minlength=3)[:3]
+        n += len(sub)
+    return {"goals": [list(g) for g in job.goals], "configs": n, "files": files, "audit": audits,
+            "cspace": dataset.merge_cspace_counts(counts) if counts else None, "behaviour_counts": mix.tolist(),
+            "audit_seconds": audit_s, "seconds": time.perf_counter() - t}
+
+
+def run_jobs(jobs: list[Job], workers: int, on_done: Callable[[dict], None] | None = None) -> list[dict]:
+    """Every job, on ``workers`` spawned processes (in this process when 1); results in job order.
+
+    ``on_done`` is called in this process as each job finishes (a progress bar's advance).
+    """
+    out: list[dict | None] = [None] * len(jobs)
+    if workers <= 1 or len(jobs) <= 1:
+        for i, j in enumerate(jobs):
+            out[i] = run(j)
+            if on_done:
+                on_done(out[i])
+        return out  # type: ignore[return-value]
+    ctx = multiprocessing.get_context("spawn")  # never fork a process running Prefect's threads
+    with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=ctx, initializer=runtime.die_with_parent) as ex:
+        with runtime.light_spawn():  # the workers start at the first submit
+            pending = {ex.submit(run, j): i for i, j in enumerate(jobs)}
+        try:
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for f in done:
+                    i = pending.pop(f)
+                    out[i] = f.result()
+                    if on_done:
+                        on_done(out[i])
+        except BaseException:
+            # no job may still write into the staging directory once the caller removes it
+            ex.shutdown(wait=True, cancel_futures=True)
+            raise
+    return out  # type: ignore[return-value]

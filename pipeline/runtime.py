@@ -1,0 +1,422 @@
+"""Process plumbing of the commands that run Prefect flows (``rplan build``, ``rplan validate``).
+
+* **Children die with their parent.** Prefect's temporary API server (a uvicorn
+  subprocess) and the process-pool workers ask the kernel for ``SIGKILL`` when
+  the process that started them goes, even by ``SIGKILL`` (Linux
+  ``prctl(PR_SET_PDEATHSIG)``; elsewhere a no-op). The kernel sends it when the *thread*
+  that started the child ends: the server is started from the main thread, the pool
+  workers from Prefect's resolver threads, which are shut down only after the workers.
+* **SIGTERM is a clean stop**: unfinished staging is removed (by the stages'
+  ``artefact.building``), children are killed, ONE line, exit 143.
+* **Quiet console.** While a command runs, Prefect's console handler is
+  :class:`QuietConsoleHandler`: every record goes to ``<data>/logs/<time>-<pid>.log``;
+  the terminal keeps the flows' own lines and the progress bars (:func:`progress`, in
+  :mod:`pipeline.progress`) but not Prefect's per-task lines, errors or tracebacks (the
+  command's final ``rplan: error:`` line names the cause and the log).
+  ``--verbose`` shows everything on the terminal too.
+* **Prefect unreachable** (temporary server too slow, ``PREFECT_API_URL``
+  pointing at nothing) becomes one line saying what to do (:func:`describe`).
+
+Nothing here imports Prefect at module level: the CLI sets the environment up
+before Prefect is imported (its logging is configured at import).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import importlib.machinery
+import logging
+import multiprocessing
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+from rich.text import Text
+
+from .progress import active_console, progress
+
+__all__ = ["progress", "session", "prepare", "describe", "light_spawn", "die_with_parent", "QuietConsoleHandler"]
+
+LOG_ENV = "RPLAN_LOG_FILE"  # the run's log file; unset: QuietConsoleHandler is Prefect's plain console
+VERBOSE_ENV = "RPLAN_VERBOSE"  # "1": the terminal gets every record too
+CONSOLE_CLASS_ENV = "PREFECT_LOGGING_HANDLERS_CONSOLE_CLASS"  # Prefect's env override of logging.yml
+STARTUP_ENV = "PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS"
+API_URL_ENV = "PREFECT_API_URL"
+KEEP_LOGS = 30  # newest log files kept under <data>/logs
+PR_SET_PDEATHSIG = 1
+# (log file, verbose) of this process's latest session: still used after it, e.g. by Prefect's atexit
+# "Stopping temporary server"; children (no session of their own) read LOG_ENV / VERBOSE_ENV instead
+_LAST_SESSION: tuple[str | None, bool] | None = None
+STOP_GRACE_S = 30.0  # after SIGTERM, a command still running this long is killed outright (exit 143)
+_TERM: dict[str, int | None] = {"signum": None}  # the SIGTERM this process's session received
+# log file only: the temporary server's start-up chatter, and failure narratives (the final error line says it)
+TERMINAL_HIDDEN = ("Starting temporary server", "Stopping temporary server", "Finished in state Failed",
+                   "Finished in state Crashed", "Crash detected!")
+
+# Prefect's own INFO lines of every task run: log file only (a stage's progress bar says it better)
+TASK_RUN_CHATTER = ("Finished in state", "Created task run", "Submitted task run", "Executing ")
+
+# run in the temporary server's interpreter before uvicorn: die with the parent, then become uvicorn
+_DEATHSIG_SHIM = (
+    "import ctypes, os, sys\n"
+    f"ctypes.CDLL(None).prctl({PR_SET_PDEATHSIG}, {int(signal.SIGKILL)}, 0, 0, 0)\n"
+    "os.getppid() == int(sys.argv[1]) or os._exit(1)\n"
+    "os.execv(sys.argv[2], sys.argv[2:])\n"
+)
+
+
+class Terminated(BaseException):
+    """Raised in the main thread by SIGTERM; like KeyboardInterrupt, not an ordinary failure."""
+
+    def __init__(self, signum: int = signal.SIGTERM):
+        super().__init__(signum)
+        self.signum = signum
+
+    def __str__(self) -> str:
+        return signal.Signals(self.signum).name
+
+
+class Unavailable(Exception):
+    """The Prefect API cannot be reached; the message is one line saying what to do."""
+
+
+# --- children die with their parent --------------------------------------------
+def _libc():
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        return ctypes.CDLL(None, use_errno=True)
+    except OSError:
+        return None
+
+
+def die_with_parent() -> None:
+    """In a child process: be SIGKILLed when the parent goes; exit now if it is already gone.
+
+    The process-pool initializer (:func:`pipeline.flows.task_runner`).
+    """
+    libc = _libc()
+    if libc is None:
+        return
+    libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+    parent = multiprocessing.parent_process()
+    if parent is not None and os.getppid() != parent.pid:
+        os._exit(1)
+
+
+@contextlib.contextmanager
+def light_spawn() -> Iterator[None]:
+    """Processes spawned in this block do not re-run the parent's ``__main__`` (for ``rplan`` that is the
+    CLI and its imports: 2.5 s per worker on a loaded core, before any work). Only for workers whose
+    functions live in importable modules (:func:`pipeline.chunks.run_jobs`).
+
+    ``multiprocessing.spawn`` skips the main module when its spec is named ``__main__``.
+    """
+    main = sys.modules.get("__main__")
+    if main is None or getattr(main, "__spec__", None) is not None:
+        yield
+        return
+    main.__spec__ = importlib.machinery.ModuleSpec("__main__", None)
+    try:
+        yield
+    finally:
+        main.__spec__ = None
+
+
+class _DieWithParentPopen(subprocess.Popen):
+    """``subprocess.Popen`` whose Python children (the uvicorn server) get PR_SET_PDEATHSIG first."""
+
+    def __init__(self, args, *a, **kw):
+        if isinstance(args, (list, tuple)) and list(args[:1]) == [sys.executable] and "uvicorn" in args:
+            args = [sys.executable, "-c", _DEATHSIG_SHIM, str(os.getpid()), *map(str, args)]
+        super().__init__(args, *a, **kw)
+
+
+class _ServerSubprocess:
+    """What ``prefect.server.api.server`` sees as ``subprocess``: the module, with our Popen."""
+
+    Popen = _DieWithParentPopen
+
+    def __getattr__(self, name: str):
+        return getattr(subprocess, name)
+
+
+def patch_ephemeral_server() -> None:
+    """Make Prefect's temporary API server die with this process (it is started without a preexec hook)."""
+    if _libc() is None:
+        return
+    from prefect.server.api import server
+
+    if not isinstance(getattr(server, "subprocess", None), _ServerSubprocess):
+        server.subprocess = _ServerSubprocess()
+
+
+def descendants(pid: int | None = None) -> list[int]:
+    """PIDs of every live process below ``pid`` (default: this one), from /proc; [] where there is no /proc."""
+    out: list[int] = []
+    todo = [pid or os.getpid()]
+    while todo:
+        for f in Path(f"/proc/{todo.pop()}/task").glob("*/children"):
+            try:
+                kids = [int(x) for x in f.read_text().split()]
+            except (OSError, ValueError):
+                continue
+            new = [k for k in kids if k not in out]
+            out += new
+            todo += new
+    return [p for p in out if alive(p)]
+
+
+def alive(pid: int) -> bool:
+    """Running (not a zombie waiting to be reaped)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] not in ("Z", "X")
+
+
+def kill_children(grace: float = 3.0, keep_server: bool = False) -> None:
+    """SIGTERM every descendant, SIGKILL what is left after ``grace`` seconds.
+
+    ``keep_server``: spare Prefect's temporary API server, which Prefect stops at exit after
+    flushing its logs to it, and multiprocessing's resource tracker, which exits when this
+    process does (both die with this process in any case).
+    """
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        pids = [p for p in descendants() if not (keep_server and _exits_with_us(p))]
+        for p in pids:
+            with contextlib.suppress(OSError):
+                os.kill(p, sig)
+        deadline = time.monotonic() + grace
+        while pids and time.monotonic() < deadline:
+            pids = [p for p in pids if alive(p)]
+            time.sleep(0.05)
+
+
+def _exits_with_us(pid: int) -> bool:
+    try:
+        cmd = Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return False
+    return b"uvicorn" in cmd or b"multiprocessing.resource_tracker" in cmd
+
+
+def kill_workers() -> None:
+    """SIGKILL the multiprocessing workers (not the API server, which Prefect still reports the crash to)."""
+    for p in descendants():
+        with contextlib.suppress(OSError):
+            if b"multiprocessing.spawn" in Path(f"/proc/{p}/cmdline").read_bytes():
+                os.kill(p, signal.SIGKILL)
+
+
+def note_termination(signum: int) -> None:
+    """First SIGTERM: remember it, stop the workers now, and make sure the process ends within STOP_GRACE_S."""
+    if _TERM["signum"] is not None:
+        return
+    _TERM["signum"] = signum
+    kill_workers()
+    threading.Thread(target=_deadline, args=(signum,), name="rplan-stop-deadline", daemon=True).start()
+
+
+def terminated() -> int | None:
+    return _TERM["signum"]
+
+
+def _deadline(signum: int) -> None:
+    time.sleep(STOP_GRACE_S)
+    kill_children(grace=2.0)
+    with contextlib.suppress(Exception):
+        sys.stderr.write(f"rplan: error: stopped by {signal.Signals(signum).name} (forced after {STOP_GRACE_S:.0f} s; "
+                         "an unfinished .tmp-* directory is removed by the next run)\n")
+        sys.stderr.flush()
+    os._exit(128 + signum)
+
+
+def _on_sigterm(signum, _frame) -> None:
+    note_termination(signum)
+    raise Terminated(signum)
+
+
+def _watch_prefect_bridge() -> None:
+    """Prefect swaps in its own SIGTERM handler while a flow runs (raising TerminationSignal, which code on
+    the way can turn into an ordinary failure): wrap it so the signal is noted (:func:`note_termination`)."""
+    try:
+        from prefect.utilities import engine
+    except ImportError:
+        return
+    bridge = getattr(engine, "_prefect_sigterm_handler", None)
+    if bridge is None or getattr(bridge, "rplan_watched", False):
+        return
+
+    def watched(sig_num: int, *args):
+        note_termination(sig_num)
+        return bridge(sig_num, *args)
+
+    watched.rplan_watched = True
+    engine._prefect_sigterm_handler = watched
+
+
+# --- logging ----------------------------------------------------------------------
+class QuietConsoleHandler(logging.Handler):
+    """Prefect's console handler, quiet: with ``$RPLAN_LOG_FILE`` set, every record is appended there and
+    the terminal gets only records below ERROR without a traceback (all of them with ``$RPLAN_VERBOSE=1``).
+
+    Installed through ``PREFECT_LOGGING_HANDLERS_CONSOLE_CLASS``, so Prefect's own
+    ``logging.yml`` builds it, in this process and in every child that imports Prefect.
+    """
+
+    def __init__(self, level: int | str = logging.NOTSET, **console_kw):
+        super().__init__(level)
+        from prefect.logging.handlers import PrefectConsoleHandler
+
+        self.console = PrefectConsoleHandler(**console_kw)
+
+    def setFormatter(self, fmt: logging.Formatter | None) -> None:
+        super().setFormatter(fmt)
+        self.console.setFormatter(fmt)
+
+    def emit(self, record: logging.LogRecord) -> None:
+        path, verbose = _LAST_SESSION or (os.environ.get(LOG_ENV), os.environ.get(VERBOSE_ENV) == "1")
+        if path:
+            self._append(path, record)
+        if not path or verbose or for_terminal(record):
+            bar = active_console()  # a progress bar is shown: print above it, not through it
+            if bar is None:
+                self.console.emit(record)
+            else:
+                with contextlib.suppress(Exception):
+                    bar.print(Text(self.format(record)), highlight=False, soft_wrap=True)
+
+    def _append(self, path: str, record: logging.LogRecord) -> None:
+        try:
+            text = self.format(record)
+            with open(path, "a", encoding="utf-8") as f:
+                f.write(f"{text}\n")
+        except Exception:  # noqa: BLE001, S110 - a full or vanished disk must not print logging's own traceback
+            pass
+
+
+def for_terminal(record: logging.LogRecord) -> bool:
+    """Errors and tracebacks (the final error line names the log), the temporary server's chatter and
+    Prefect's per-task INFO lines (a progress bar says it better) stay in the log file."""
+    if record.levelno >= logging.ERROR or record.exc_info or record.exc_text:
+        return False
+    if record.name == "prefect.task_runs" and record.levelno < logging.WARNING \
+            and str(record.msg).startswith(TASK_RUN_CHATTER):
+        return False
+    try:
+        return not str(record.getMessage()).startswith(TERMINAL_HIDDEN)
+    except Exception:  # noqa: BLE001
+        return True
+
+
+def new_log_file(root: Path) -> Path | None:
+    """``<root>/logs/<UTC time>-<pid>.log`` (not created yet); the oldest beyond KEEP_LOGS are removed."""
+    d = root / "logs"
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        logs = sorted(d.glob("*.log"))
+        for old in logs[: max(0, len(logs) - KEEP_LOGS + 1)]:
+            old.unlink(missing_ok=True)
+    except OSError:
+        return None
+    return d / f"{time.strftime('%Y%m%dT%H%M%SZ', time.gmtime())}-{os.getpid()}.log"
+
+
+# --- the session of one command ------------------------------------------------------
+@contextlib.contextmanager
+def session(root: Path, verbose: bool = False) -> Iterator[Path | None]:
+    """Environment, signals and children of one flow-running command; yields the log file's path.
+
+    On SIGTERM / Ctrl-C every child is killed before the exception goes on; the
+    environment and the SIGTERM handler are restored on the way out.
+    """
+    global _LAST_SESSION
+    log = new_log_file(root)
+    _LAST_SESSION = (str(log) if log else None, verbose)
+    saved = {k: os.environ.get(k) for k in (LOG_ENV, VERBOSE_ENV, CONSOLE_CLASS_ENV)}
+    os.environ.setdefault(CONSOLE_CLASS_ENV, f"{__name__}.QuietConsoleHandler")
+    _set_env(LOG_ENV, str(log) if log else None)
+    _set_env(VERBOSE_ENV, "1" if verbose else None)
+    in_main = threading.current_thread() is threading.main_thread()
+    old = signal.signal(signal.SIGTERM, _on_sigterm) if in_main else None
+    _TERM["signum"] = None
+    try:
+        yield log
+    except BaseException as e:
+        if isinstance(e, (Terminated, KeyboardInterrupt)) or terminated() or type(e).__name__ == "TerminationSignal":
+            kill_children(keep_server=True)
+        if terminated() and not isinstance(e, Terminated):
+            raise Terminated(terminated()) from e  # whatever the signal turned into on its way up
+        raise
+    else:
+        if terminated():
+            kill_children(keep_server=True)
+            raise Terminated(terminated())
+    finally:
+        if in_main and old is not None:
+            signal.signal(signal.SIGTERM, old)
+        for k, v in saved.items():
+            _set_env(k, v)
+
+
+def _set_env(key: str, value: str | None) -> None:
+    if value is None:
+        os.environ.pop(key, None)
+    else:
+        os.environ[key] = value
+
+
+def prepare(timeout: float = 10.0) -> None:
+    """Before a flow: check ``PREFECT_API_URL`` answers, or make the temporary server die with us."""
+    _watch_prefect_bridge()
+    url = os.environ.get(API_URL_ENV, "").strip().rstrip("/")
+    if not url:
+        patch_ephemeral_server()
+        return
+    import httpx
+
+    try:
+        httpx.get(f"{url}/health", timeout=timeout)
+    except httpx.TransportError as e:
+        raise Unavailable(_unreachable(url, f"{type(e).__name__}: {e}")) from None
+    except httpx.InvalidURL as e:
+        raise Unavailable(f"{API_URL_ENV}={url!r} is not a valid URL ({e})") from None
+
+
+def _unreachable(url: str, why: str) -> str:
+    return (f"cannot reach the Prefect server at {url} ({why.splitlines()[0] if why else 'no answer'}); "
+            f"start it ('make server') or unset {API_URL_ENV} to use a temporary one")
+
+
+def describe(e: BaseException, what: str, log: Path | None = None) -> str:
+    """One line for a failed flow-running command: Prefect's start-up / connection failures say what to do."""
+    text = (str(e).strip().splitlines() or [""])[0]
+    if isinstance(e, Unavailable):
+        msg = text
+    elif "ephemeral Prefect API server" in text:
+        code = text.split("exited with code", 1)[1].split(".")[0].strip() if "exited with code" in text else ""
+        msg = (f"Prefect's temporary API server did not start within {os.environ.get(STARTUP_ENV, '?')} s"
+               + (f" (it exited with code {code})" if code else "")
+               + f"; raise {STARTUP_ENV}, or run 'make server' and set {API_URL_ENV}=http://127.0.0.1:4200/api")
+    elif text.startswith("Failed to reach API at") or _is_transport_error(e):
+        msg = _unreachable(os.environ.get(API_URL_ENV, "") or "its temporary server", f"{type(e).__name__}: {text}")
+    else:
+        msg = f"{what} failed: {type(e).__name__}" + (f": {text}" if text else "")
+    return msg + log_hint(log)
+
+
+def log_hint(log: Path | None) -> str:
+    return f" (log: {log})" if log is not None and log.is_file() and log.stat().st_size else ""
+
+
+def _is_transport_error(e: BaseException) -> bool:
+    httpx = sys.modules.get("httpx")
+    return httpx is not None and isinstance(e, httpx.TransportError)

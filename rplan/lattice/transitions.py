@@ -1,0 +1,126 @@
+"""Transition extraction (the paper's section 3.2, last paragraph).
+
+Along each optimal path every maximal run of one behaviour becomes one
+transition row: the 6-D state at the run's start, the behaviour, and the 6-D
+state at its end (where the behaviour changes, or the goal is reached).
+``segment`` counts runs from the start (0-based); ``segments_to_go`` counts the
+runs left including this one, so the last run of every path has
+``segments_to_go == 1`` (which is what SBM level 1 of the back-tracking holds).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+
+from rplan.lattice.cspace import STATE_COLUMNS
+from rplan.lattice.search import Paths
+from rplan.lattice.world import BEHAVIOURS
+
+NEXT_STATE_COLUMNS = tuple(f"next_{c}" for c in STATE_COLUMNS)
+POSE_COLUMNS = ("robot_i", "robot_j", "heading", "box_i", "box_j")
+NEXT_POSE_COLUMNS = tuple(f"next_{c}" for c in POSE_COLUMNS)
+
+
+def runs(paths: Paths) -> dict[str, np.ndarray]:
+    """Maximal behaviour runs of every path, as flat arrays (vectorised)."""
+    n = len(paths.config_ids)
+    ao = paths.action_offsets
+    so = paths.state_offsets
+    pid = np.repeat(np.arange(n), paths.steps)
+    acts = paths.actions
+    change = np.ones(len(acts), dtype=bool)
+    if len(acts) > 1:
+        change[1:] = (acts[1:] != acts[:-1]) | (pid[1:] != pid[:-1])
+    start = np.flatnonzero(change)
+    end = np.append(start[1:], len(acts))  # every path's first action starts a run
+    rp = pid[start]
+    t0 = start - ao[rp]
+    t1 = end - ao[rp]
+    run_cost = np.add.reduceat(paths.step_costs, start) if len(start) else np.zeros(0)
+    nseg = np.bincount(rp, minlength=n)
+    first_run = np.concatenate([[0], np.cumsum(nseg)])[:-1]
+    segment = np.arange(len(start)) - first_run[rp]
+    return {
+        "path": rp,
+        "segment": segment,
+        "segments_to_go": nseg[rp] - segment,
+        "behaviour": acts[start].astype(np.int8),
+        "steps": (t1 - t0),
+        "cost": run_cost,
+        "start_state": so[rp] + t0,
+        "end_state": so[rp] + t1,
+        "n_segments": nseg,
+    }
+
+
+def _behaviour_array(codes: np.ndarray) -> pa.DictionaryArray:
+    return pa.DictionaryArray.from_arrays(pa.array(codes.astype(np.int8)), pa.array(list(BEHAVIOURS)))
+
+
+def transitions_table(paths: Paths) -> pa.Table:
+    """One row per behaviour run (schema: :data:`rplan.store.dataset.TRANSITIONS_SCHEMA`)."""
+    r = runs(paths)
+    w = paths.world
+    s0 = paths.states[r["start_state"]]
+    s1 = paths.states[r["end_state"]]
+    f0 = paths.features_of(r["start_state"])
+    f1 = paths.features_of(r["end_state"])
+    cols: dict[str, np.ndarray] = {
+        "config_id": paths.config_ids[r["path"]].astype(np.int64),
+        "goal_i": paths.goal_i[r["path"]].astype(np.int16),
+        "goal_j": paths.goal_j[r["path"]].astype(np.int16),
+        "segment": r["segment"].astype(np.int16),
+        "segments_to_go": r["segments_to_go"].astype(np.int16),
+        "behaviour": _behaviour_array(r["behaviour"]),
+    }
+    for i, c in enumerate(STATE_COLUMNS):
+        cols[c] = f0[:, i]
+    for i, c in enumerate(NEXT_STATE_COLUMNS):
+        cols[c] = f1[:, i]
+    cols["steps"] = r["steps"].astype(np.int16)
+    cols["cost"] = r["cost"]
+    for names, s in ((POSE_COLUMNS, s0), (NEXT_POSE_COLUMNS, s1)):
+        for c, v in zip(names, w.decode(s)):
+            cols[c] = v.astype(np.int16)
+    return pa.table(cols)
+
+
+def configurations_table(configs: pd.DataFrame, paths: Paths, solver: str) -> pd.DataFrame:
+    """The configurations with their search outcome, in ``config_id`` order."""
+    r = runs(paths)
+    out = pd.DataFrame({
+        "config_id": paths.config_ids,
+        "status": paths.status.astype(str),
+        "cost": paths.cost,
+        "steps": paths.steps.astype(np.int32),
+        "segments": r["n_segments"].astype(np.int32),
+    })
+    merged = configs.merge(out, on="config_id", how="left", validate="one_to_one")
+    merged["solver"] = solver
+    return merged.sort_values("config_id", kind="stable").reset_index(drop=True)
+
+
+def path_steps_table(paths: Paths) -> pa.Table:
+    """Optional per-step path table: one row per behaviour step."""
+    n = len(paths.config_ids)
+    pid = np.repeat(np.arange(n), paths.steps)
+    ao = paths.action_offsets
+    so = paths.state_offsets
+    t = np.arange(len(paths.actions)) - ao[pid]
+    pre = so[pid] + t
+    cols: dict[str, np.ndarray] = {
+        "config_id": paths.config_ids[pid],
+        "goal_i": paths.goal_i[pid].astype(np.int16),
+        "goal_j": paths.goal_j[pid].astype(np.int16),
+        "step": t.astype(np.int16),
+        "behaviour": _behaviour_array(paths.actions),
+        "cost": paths.step_costs,
+    }
+    feats = paths.features_of(pre)
+    for i, c in enumerate(STATE_COLUMNS):
+        cols[c] = feats[:, i]
+    for c, v in zip(POSE_COLUMNS, paths.world.decode(paths.states[pre])):
+        cols[c] = v.astype(np.int16)
+    return pa.table(cols)

@@ -1,0 +1,679 @@
+"""Execution semantics: how the physics controller runs a lattice plan.
+
+The plan (a BM tree of DBMs whose perception filters hold *lattice* states,
+see :mod:`rplan.plan.policy`) was built in the lattice world of
+:mod:`rplan.lattice.world`: a decision is taken at a lattice state, its behaviour is
+one lattice transition (``turn_left``/``turn_right``: the heading index
+``k -> k +- 1``; ``forward``: one step to the next lattice point, pushing a
+box that stands there one step further), then the next decision follows.
+Replaying such a plan in rigid-body physics tick by tick chatters (a turn
+that is 20 deg under way is a state no filter holds) and drifts (20 px steps
+against a 15 px contact distance, diagonal steps that clip the box). This
+module makes physics execute the lattice semantics instead; it is used by
+:class:`rplan.physics.env.BoxPushEnv` when ``execution == "lattice"`` (the
+default). The parameters are :class:`rplan.physics.params.ExecutionParams`
+(plus the body's speeds and geometry), read flat from
+:class:`rplan.physics.params.PhysicsParams`.
+
+Perception (:class:`LatticePerception`, ``perception = "lattice"``)
+    The perceived 6-D state is relative, so every configuration is a lattice
+    configuration of *some* lattice: take the lattice with its origin at the
+    goal, spacing ``c`` and rotation ``phi`` such that the box is a lattice
+    point too (the integer offset ``(i, j)`` nearest the box-goal vector in
+    cells, preferring small ``|phi|`` and ``c`` near the plan's cell, with
+    ``c`` in ``[cell_min_frac, cell_max_frac] * lattice_cell_px``; below
+    ``cell_min_frac`` cells the box is one small lattice step, of at least a
+    quarter cell, from the goal). The robot snaps to the nearest lattice
+    point (never the box's) and heading
+    ``k = round((theta - phi) / 45 deg)``, and the policy gets the lattice
+    state of that configuration in plan units (``lattice_cell_px`` per
+    cell). On the paper's lattice this is the identity (``phi = 0``,
+    ``c = 20``). The frame is kept while box and goal still fit it within
+    ``frame_tolerance_px`` (no flicker as the box moves along lattice lines);
+    a kick or drift re-anchors it. Objects beyond the plan's range (its
+    filters hold robot-box and box-goal distances up to ~150 px) are
+    perceived at the range limit in their true direction
+    (``range_robot_box_px``, ``range_box_goal_px``; the robot's *motion*
+    always uses its real pose). With sensor noise, :class:`LandmarkFilter`
+    averages the measurements of the static goal (whole episode) and of the
+    box (since the last decision, not while pushing) in the world frame given
+    by the robot's odometry (``landmark_filter``).
+
+Decisions
+    The policy is asked only when the previous behaviour has completed (at
+    the next control tick), never in the middle of one: no chattering. Two
+    guards use the plan's own alternatives: ``no_reversal`` ("forward"):
+    a turn that would undo the turn just completed (left right after right,
+    a certain 2-cycle for a memoryless plan) becomes ``forward``;
+    ``blocked_alternative``: when a behaviour could not complete (a wall
+    stopped it: the lattice's "not applicable") and the plan asks for it
+    again, the nearest filter of a *different* behaviour is taken instead.
+    :func:`decide` applies both to an agent's :class:`Decision` and names
+    the rule that set the executed behaviour (its *provenance*).
+
+Execution (:class:`Executor`): phases tracked at every physics step with
+odometry, velocity-limited (``v``, ``omega_deg``) and braking to land
+exactly on the target.
+    * ``turn_left`` / ``turn_right``: rotate to lattice heading ``k +- 1``.
+    * ``forward``, no box on the next lattice point: drive to that point
+      (turning to face it first when the robot is off its lattice line, then
+      back to the lattice heading); with ``detour`` (default) it goes round
+      a box the straight path would clip (a diagonal step past a box on a
+      side-adjacent point: the lattice leaves that box where it is).
+    * ``forward`` with the box on the next lattice point (a push): drive
+      along the lattice heading until the *box centre* reaches its next
+      lattice point (the first push of a run must first close the 5 px face
+      / 10 px corner gap between the lattice's 20 px adjacency and contact),
+      then back off to the robot's own lattice point before the next
+      behaviour that is not a straight continuation of the push
+      (``push_backoff = "lazy"``): every behaviour starts where the lattice
+      puts the robot (the decision itself already sees the lattice state: in
+      contact, the robot snaps to that lattice point).
+    * A phase that overruns ``phase_timeout_factor`` times its nominal
+      duration is blocked: the behaviour ends there.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from rplan.lattice.cspace import distance, features, features_one
+
+FORWARD = 0
+TURN_LEFT = 1
+TURN_RIGHT = 2
+STOP = -1
+
+#: Lattice offset of one forward step for heading index k (as rplan.lattice.world).
+STEP_DI = (1, 1, 0, -1, -1, -1, 0, 1)
+STEP_DJ = (0, 1, 1, 1, 0, -1, -1, -1)
+Q = math.pi / 4.0  # one heading step, rad
+TWO_PI = 2.0 * math.pi
+
+# phase kinds and drive modes
+_TURN, _DRIVE = 0, 1
+_MOVE, _PUSH, _BACK = 0, 1, 2
+
+
+# --------------------------------------------------------------------------
+# Perception
+# --------------------------------------------------------------------------
+
+
+@dataclass
+class LatticeView:
+    """The nearest lattice configuration of a perceived state.
+
+    The lattice has its origin at ``(ox, oy)`` (the perceived goal, world
+    px), spacing ``c`` px and rotation ``phi`` (rad) from the world axes.
+    ``(ri, rj)`` and ``k`` are the robot's lattice point and heading index
+    (where it really is: motion targets), ``(bi, bj)`` the box's lattice
+    point, ``state`` the 6-D state the policy is given (plan units).
+    ``clamped`` names the distances perceived at the range limit
+    (``"robot_box"``, ``"box_goal"``); ``(vi, vj)`` is the robot's perceived
+    lattice point (``(ri, rj)`` unless clamped), the one ``state`` is made of.
+    """
+
+    ox: float
+    oy: float
+    phi: float
+    c: float
+    ri: int
+    rj: int
+    k: int
+    bi: int
+    bj: int
+    state: np.ndarray
+    clamped: tuple[str, ...] = ()
+    vi: int = 0
+    vj: int = 0
+
+    def configuration(self) -> tuple[int, int, int, int, int]:
+        """The perceived lattice configuration ``(vi, vj, k, bi, bj)``, goal at ``(0, 0)``: the
+        robot where it is *perceived* (at the range limit when clamped), in this view's frame."""
+        return (self.vi, self.vj, self.k, self.bi, self.bj)
+
+    def point(self, i: float, j: float) -> tuple[float, float]:
+        """World position of lattice point ``(i, j)``."""
+        cp, sp = math.cos(self.phi), math.sin(self.phi)
+        return (self.ox + self.c * (cp * i - sp * j), self.oy + self.c * (sp * i + cp * j))
+
+    def heading(self, k: int) -> float:
+        """World heading (rad, not wrapped) of lattice heading index ``k``."""
+        return self.phi + k * Q
+
+
+def _nearest_direction(vx: float, vy: float) -> tuple[int, int, float, float]:
+    va = math.atan2(vy, vx)
+    kk = int(round(va / Q)) % 8
+    i, j = STEP_DI[kk], STEP_DJ[kk]
+    return i, j, math.remainder(va - math.atan2(j, i), TWO_PI), math.hypot(vx, vy) / math.hypot(i, j)
+
+
+class LatticePerception:
+    """Perceived 6-D state -> :class:`LatticeView` (see the module docstring).
+
+    Stateful per episode (the frame is kept while it fits): make a new one
+    per episode.
+    """
+
+    def __init__(self, params) -> None:
+        self.p = params
+        self.cell = float(params.lattice_cell_px)
+        self.frame: tuple[float, float] | None = None  # (phi, c)
+        self.n_frames = 0  # frames chosen so far (diagnostic)
+
+    def choose_frame(self, vx: float, vy: float) -> tuple[int, int, float, float]:
+        """``(i, j, phi, c)`` for the box-goal vector ``(vx, vy)`` (world px)."""
+        p = self.p
+        cell = self.cell
+        n = math.hypot(vx, vy)
+        lo, hi = p.cell_min_frac * cell, p.cell_max_frac * cell
+        if self.frame is not None and n >= lo and lo <= self.frame[1] <= hi:
+            phi, c = self.frame
+            cp, sp = math.cos(phi), math.sin(phi)
+            x = (cp * vx + sp * vy) / c
+            y = (-sp * vx + cp * vy) / c
+            i, j = int(round(x)), int(round(y))
+            if (i or j) and math.hypot(x - i, y - j) * c <= p.frame_tolerance_px:
+                return i, j, phi, c
+        if n < lo:  # box close to the goal: one small cell along the nearest lattice direction
+            i, j, phi, c = _nearest_direction(vx, vy)
+            # (the box a quarter cell away at least: on the goal already, the lattice stays in range)
+            best = (i, j, phi, max(n, 0.25 * cell) / math.hypot(i, j))
+        else:
+            va = math.atan2(vy, vx)
+            rot_scale = math.radians(p.frame_rot_scale_deg)
+            m = int(math.ceil(n / lo)) + 1
+            cx, cy = vx / cell, vy / cell
+            found = None
+            for i in range(int(math.floor(cx)) - m, int(math.ceil(cx)) + m + 1):
+                for j in range(int(math.floor(cy)) - m, int(math.ceil(cy)) + m + 1):
+                    if i == 0 and j == 0:
+                        continue
+                    c = n / math.hypot(i, j)
+                    if not lo <= c <= hi:
+                        continue
+                    phi = math.remainder(va - math.atan2(j, i), TWO_PI)
+                    cost = abs(phi) / rot_scale + abs(c / cell - 1.0) / p.frame_scale_scale
+                    if found is None or cost < found[0] - 1e-12:
+                        found = (cost, i, j, phi, c)
+            best = found[1:] if found is not None else _nearest_direction(vx, vy)
+        i, j, phi, c = best
+        if self.frame is None or abs(self.frame[0] - phi) > 1e-12 or abs(self.frame[1] - c) > 1e-12:
+            self.n_frames += 1
+        self.frame = (phi, c)
+        return i, j, phi, c
+
+    def view(self, state: np.ndarray, rx: float, ry: float, heading: float) -> LatticeView:
+        """The lattice view of ``state`` perceived at robot pose ``(rx, ry, heading rad)``."""
+        p = self.p
+        d_rb, a_rb, d_rg, a_rg = float(state[0]), math.radians(state[1]), float(state[2]), math.radians(state[3])
+        # box and goal, world-oriented, relative to the robot
+        bx, by = d_rb * math.cos(heading + a_rb), d_rb * math.sin(heading + a_rb)
+        gx, gy = d_rg * math.cos(heading + a_rg), d_rg * math.sin(heading + a_rg)
+        dbg = math.hypot(gx - bx, gy - by)
+        clamped: tuple[str, ...] = ()
+        if dbg > p.range_box_goal_px:  # a goal beyond range: at the range limit, seen from the box
+            s = p.range_box_goal_px / dbg
+            gx, gy = bx + (gx - bx) * s, by + (gy - by) * s
+            clamped = ("box_goal",)
+        px, py = 0.0, 0.0  # where the robot is perceived (the state only)
+        if d_rb > p.range_robot_box_px:
+            s = 1.0 - p.range_robot_box_px / d_rb
+            px, py = bx * s, by * s
+            clamped = ("robot_box",) + clamped
+        i, j, phi, c = self.choose_frame(bx - gx, by - gy)
+        cp, sp = math.cos(phi), math.sin(phi)
+
+        def snap(qx: float, qy: float) -> tuple[int, int]:
+            x = (cp * (qx - gx) + sp * (qy - gy)) / c
+            y = (-sp * (qx - gx) + cp * (qy - gy)) / c
+            a, b = int(round(x)), int(round(y))
+            if a == i and b == j:  # never on the box: the nearest other point
+                cands = [(i + di, j + dj) for di in (-1, 0, 1) for dj in (-1, 0, 1) if di or dj]
+                a, b = min(cands, key=lambda q: (q[0] - x) ** 2 + (q[1] - y) ** 2)
+            return a, b
+
+        ri, rj = snap(0.0, 0.0)
+        vi, vj = snap(px, py) if (px or py) else (ri, rj)
+        k = int(round(math.remainder(heading - phi, TWO_PI) / Q)) % 8
+        cell = self.cell
+        s = features(np.array([vi * cell, vj * cell]), k * 45.0, np.array([i * cell, j * cell], float),
+                     np.zeros(2))
+        return LatticeView(rx + gx, ry + gy, phi, c, ri, rj, k, i, j, s, clamped, vi, vj)
+
+
+def robot_view(state: np.ndarray, rx: float, ry: float, heading: float, cell: float) -> LatticeView:
+    """``perception = "raw"``: the raw state, with a world-aligned lattice through the robot.
+
+    The motion targets are then one cell (one diagonal) from wherever the
+    robot is, at the nearest 45 deg heading (an ablation: box and goal stay
+    off this lattice in continuous configurations).
+    """
+    d_rb, a_rb = float(state[0]), math.radians(state[1])
+    bx, by = d_rb * math.cos(heading + a_rb), d_rb * math.sin(heading + a_rb)
+    k = int(round(math.remainder(heading, TWO_PI) / Q)) % 8
+    return LatticeView(rx, ry, 0.0, cell, 0, 0, k, int(round(bx / cell)), int(round(by / cell)),
+                       np.asarray(state, float))
+
+
+class LandmarkFilter:
+    """Averages noisy polar measurements of box and goal in the world frame.
+
+    The robot knows its own pose (odometry; the noise model perturbs only its
+    measurements of box and goal). Each measurement becomes a world position
+    weighted by ``1 / (sd**2 + (d * sa)**2)``. The goal is static: its
+    estimate averages every measurement of the episode. The box moves when
+    pushed or kicked: its estimate averages the measurements since the last
+    decision that were taken while no push was running (at least the current
+    one), so a kick is forgotten at the next decision.
+    """
+
+    def __init__(self, sd: float, sa_deg: float) -> None:
+        self.sd2 = float(sd) ** 2
+        self.sa = math.radians(sa_deg)
+        self.g = [0.0, 0.0, 0.0]  # weighted sums x, y, total weight
+        self.b = [0.0, 0.0, 0.0]
+
+    def _add(self, acc: list, x: float, y: float, d: float) -> None:
+        w = 1.0 / (self.sd2 + (d * self.sa) ** 2 + 1e-12)
+        acc[0] += w * x
+        acc[1] += w * y
+        acc[2] += w
+
+    def update(self, state: np.ndarray, rx: float, ry: float, heading: float, box_static: bool) -> None:
+        """Add this tick's measurement (robot pose ``rx, ry, heading`` rad)."""
+        d_rb, a_rb, d_rg, a_rg = float(state[0]), math.radians(state[1]), float(state[2]), math.radians(state[3])
+        self._add(self.g, rx + d_rg * math.cos(heading + a_rg), ry + d_rg * math.sin(heading + a_rg), d_rg)
+        if box_static:
+            self._add(self.b, rx + d_rb * math.cos(heading + a_rb), ry + d_rb * math.sin(heading + a_rb), d_rb)
+        else:
+            self.b = [0.0, 0.0, 0.0]
+
+    def estimate(self, state: np.ndarray, rx: float, ry: float, heading: float) -> np.ndarray:
+        """The 6-D state from the filtered positions (``state``: this tick's measurement)."""
+        g, b = self.g, self.b
+        if b[2] > 0.0:
+            bx, by = b[0] / b[2], b[1] / b[2]
+        else:
+            d_rb, a_rb = float(state[0]), math.radians(state[1])
+            bx, by = rx + d_rb * math.cos(heading + a_rb), ry + d_rb * math.sin(heading + a_rb)
+        return features_one(rx, ry, math.degrees(heading), bx, by, g[0] / g[2], g[1] / g[2])
+
+    def new_decision(self) -> None:
+        """A decision was taken: the box estimate starts afresh."""
+        self.b = [0.0, 0.0, 0.0]
+
+
+# --------------------------------------------------------------------------
+# Decision guards
+# --------------------------------------------------------------------------
+
+
+def guard_reversal(b: int, last: int | None, mode: str) -> int:
+    """``no_reversal``: the behaviour to run instead of undoing turn ``last``."""
+    if mode == "off" or last not in (TURN_LEFT, TURN_RIGHT) or b not in (TURN_LEFT, TURN_RIGHT) or b == last:
+        return b
+    if mode == "continue":
+        return last
+    return FORWARD  # "forward"
+
+
+def alternative_behaviour(policy: Any, state: np.ndarray, exclude: set[int]) -> tuple[int, dict] | None:
+    """The nearest filter of a DBM whose behaviour is not in ``exclude``.
+
+    For :class:`rplan.plan.policy.FilterPolicy` and :class:`rplan.plan.policy.ContextPolicy`
+    (read-only use of the fitted prototypes, under the plan's distance ``D``);
+    ``None`` for any other policy or when nothing is left.
+    """
+    base = getattr(policy, "base_", policy)
+    protos = getattr(base, "prototypes_", None)
+    if protos is None or not len(protos):
+        return None
+    pb = base.dbm_behaviour_[base.prototype_dbm_]
+    d = distance(np.asarray(state, float)[None, :], protos, base.angle_weight_)
+    d = np.where(np.isin(pb, list(exclude)), np.inf, d)
+    j = int(np.argmin(d))
+    if not np.isfinite(d[j]):
+        return None
+    g = int(base.prototype_dbm_[j])
+    return int(base.dbm_behaviour_[g]), {"sbm": int(base.dbm_sbm_[g]), "dbm": int(base.dbm_dbm_[g]),
+                                         "distance": float(d[j])}
+
+
+class Decision(int):
+    """A behaviour code (an ``int``) with what its agent knows about it.
+
+    ``info``: the agent's account of the choice (``sbm``, ``dbm``,
+    ``distance`` for a plan; ``None`` when it has none). ``alternatives``:
+    ``exclude -> (behaviour, info) | None``, the agent's best choice among the
+    other behaviours (used by ``blocked_alternative``; ``None``: no
+    alternatives). A plain ``int`` action is a decision without either.
+    """
+
+    info: Mapping[str, Any] | None
+    alternatives: Callable[[set[int]], tuple[int, Mapping[str, Any]] | None] | None
+
+    def __new__(cls, behaviour: int, info: Mapping[str, Any] | None = None,
+                alternatives: Callable[[set[int]], tuple[int, Mapping[str, Any]] | None] | None = None):
+        obj = super().__new__(cls, behaviour)
+        obj.info = info
+        obj.alternatives = alternatives
+        return obj
+
+
+#: Where an executed behaviour came from (one per decision): the agent's choice unchanged
+#: (``plan``), that choice made on a state clamped at the range limit, a rule that rewrote it,
+#: or an agent that had nothing to choose from (``no_counterpart``: no lattice configuration of
+#: the oracle agents' world, see :mod:`rplan.physics.oracle`).
+PROVENANCES = ("plan", "perception_clamp", "reversal_guard", "blocked_alternative", "no_counterpart")
+
+
+def agent_provenance(action: Any) -> str:
+    """``"plan"`` unless the agent's info names a provenance of :data:`PROVENANCES` itself."""
+    info = getattr(action, "info", None)
+    p = info.get("provenance") if isinstance(info, Mapping) else None
+    if p is not None and p not in PROVENANCES:
+        raise ValueError(f"agent provenance {p!r} is not one of {PROVENANCES}")
+    return p or "plan"
+
+
+def decide(action: int, params, ex: "Executor", view: LatticeView) -> tuple[int, Mapping[str, Any] | None, str]:
+    """The behaviour to execute for an agent's ``action`` (lattice execution).
+
+    Applies ``no_reversal`` then ``blocked_alternative`` (see the module
+    docstring). Returns ``(behaviour, info, provenance)``: ``info`` is the
+    agent's (or the alternative's); ``provenance`` the rule that set the
+    behaviour: ``"blocked_alternative"``, ``"reversal_guard"``, else
+    ``"perception_clamp"`` when the agent saw a state clamped at range, else
+    the agent's own (:func:`agent_provenance`: ``"plan"``, the choice as given).
+    """
+    b = int(action)
+    info = getattr(action, "info", None)
+    last = ex.b if ex.primitives else None
+    guarded = guard_reversal(b, last, params.no_reversal)
+    own = agent_provenance(action)
+    clamp = "perception_clamp" if view.clamped and own == "plan" else own
+    provenance = "reversal_guard" if guarded != b else clamp
+    b = guarded
+    if params.blocked_alternative and ex.blocked and not ex.detoured and b == ex.b and b != STOP:
+        alternatives = getattr(action, "alternatives", None)
+        alt = alternatives({b}) if alternatives is not None else None
+        if alt is not None:
+            b, info = alt
+            provenance = "blocked_alternative"
+    return b, info, provenance
+
+
+# --------------------------------------------------------------------------
+# Motion primitives
+# --------------------------------------------------------------------------
+
+
+def _seg_square_clearance(ax, ay, bx, by, cx, cy, ca, sa, h, n=12) -> float:
+    """Smallest distance from segment a-b (sampled) to a square (centre c, rotation (ca, sa), half side h)."""
+    best = math.inf
+    for t in range(n + 1):
+        f = t / n if n else 0.0
+        px = ax + (bx - ax) * f - cx
+        py = ay + (by - ay) * f - cy
+        qx = abs(px * ca + py * sa) - h
+        qy = abs(-px * sa + py * ca) - h
+        d = math.hypot(qx, qy) if (qx > 0.0 and qy > 0.0) else max(qx, qy)
+        if d < best:
+            best = d
+    return best
+
+
+class Executor:
+    """Runs one behaviour as the lattice transition it stands for.
+
+    ``start(b, view)`` turns the behaviour into phases; ``command()`` sets the
+    control body's velocities before each physics step; ``update()`` counts
+    after it and ends a phase that overruns (``blocked``). ``active`` is True
+    while phases remain. Counters: ``primitives``, ``blocked_count``,
+    ``detours``.
+    """
+
+    def __init__(self, params, robot, control, box) -> None:
+        self.p = params
+        self.robot, self.control, self.box = robot, control, box
+        self.v = params.v
+        self.omega = math.radians(params.omega_deg)
+        self.dt = params.dt
+        self.half = 0.5 * params.box_side
+        self.brake = 0.5 * params.robot_max_force / params.robot_mass  # px/s^2, half the traction limit
+        self.b = STOP  # behaviour of the current / last primitive
+        self.active = False
+        self.phases: list = []
+        self.phase = None
+        self.phase_steps = 0
+        self.max_steps = 0
+        self.blocked = False  # the last primitive was cut short
+        self.detoured = False  # the last primitive took a detour
+        self.allow_detour = True
+        self.pending_back: tuple[float, float] | None = None  # direction of a push not yet backed off from
+        self.kind = ""  # "turn", "move", "push" (diagnostic)
+        self.primitives = 0
+        self.blocked_count = 0
+        self.detours = 0
+
+    # --- planning one primitive ---------------------------------------
+    @staticmethod
+    def _turn_to(a_from: float, target: float) -> tuple:
+        return (_TURN, a_from + math.remainder(target - a_from, TWO_PI))
+
+    def _goto(self, sx: float, sy: float, a: float, tx: float, ty: float) -> tuple[list, float]:
+        """Phases from ``(sx, sy)`` heading ``a`` to ``(tx, ty)``; returns (phases, final heading)."""
+        p = self.p
+        out: list = []
+        if math.hypot(tx - sx, ty - sy) < p.position_tolerance_px:
+            return out, a
+        ux, uy = math.cos(a), math.sin(a)
+        along = (tx - sx) * ux + (ty - sy) * uy
+        lateral = abs((tx - sx) * uy - (ty - sy) * ux)
+        use_detour = p.detour and self.allow_detour
+        if lateral <= p.lateral_tolerance_px and (along < 0 or not use_detour or self._detour(sx, sy, tx, ty) is None):
+            # on the line of the heading: straight, forward or back, no turning
+            out.append((_DRIVE, _MOVE if along > 0 else _BACK, ux, uy, abs(along), tx, ty))
+            return out, a
+        way = self._detour(sx, sy, tx, ty) if use_detour else None
+        pts = [(tx, ty)] if way is None else [way, (tx, ty)]
+        if way is not None:
+            self.detours += 1
+            self.detoured = True
+        cx, cy = sx, sy
+        for qx, qy in pts:
+            ang = math.atan2(qy - cy, qx - cx)
+            t = self._turn_to(a, ang)
+            if abs(t[1] - a) > 1e-9:
+                out.append(t)
+                a = t[1]
+            out.append((_DRIVE, _MOVE, math.cos(ang), math.sin(ang), math.hypot(qx - cx, qy - cy), qx, qy))
+            cx, cy = qx, qy
+        return out, a
+
+    def _detour(self, sx: float, sy: float, tx: float, ty: float):
+        """A waypoint keeping the robot ``detour_clearance_px`` clear of the box, or None (straight is clear)."""
+        p = self.p
+        need = p.robot_radius + p.detour_clearance_px
+        bp = self.box.position
+        ca, sa = math.cos(self.box.angle), math.sin(self.box.angle)
+        h = self.half
+        if _seg_square_clearance(sx, sy, tx, ty, bp.x, bp.y, ca, sa, h) >= need:
+            return None
+        if _seg_square_clearance(tx, ty, tx, ty, bp.x, bp.y, ca, sa, h, 0) < need:
+            return None  # the target itself touches the box: nothing to gain
+        mx, my = 0.5 * (sx + tx), 0.5 * (sy + ty)
+        L = math.hypot(tx - sx, ty - sy)
+        nx, ny = -(ty - sy) / L, (tx - sx) / L
+        if (bp.x - mx) * nx + (bp.y - my) * ny > 0:
+            nx, ny = -nx, -ny
+        d = 1.0
+        while d <= 2.0 * L:
+            wx, wy = mx + d * nx, my + d * ny
+            if (_seg_square_clearance(sx, sy, wx, wy, bp.x, bp.y, ca, sa, h) >= need
+                    and _seg_square_clearance(wx, wy, tx, ty, bp.x, bp.y, ca, sa, h) >= need):
+                return wx, wy
+            d += 1.0
+        return None
+
+    def start(self, b: int, view: LatticeView) -> None:
+        """Plan behaviour ``b`` from the current pose in lattice ``view``."""
+        p = self.p
+        self.allow_detour = not (self.blocked and self.detoured)  # a detour that hit something: go straight
+        self.detoured = False
+        self.blocked = False
+        self.b = b
+        self.phases = []
+        self.kind = ""
+        r = self.robot
+        a = r.angle
+        pos = r.position
+        sx, sy = pos.x, pos.y
+        pend, self.pending_back = self.pending_back, None
+        push = False
+        if b == FORWARD:
+            k = view.k
+            ti, tj = view.ri + STEP_DI[k], view.rj + STEP_DJ[k]
+            hk = view.heading(k)
+            push = (ti, tj) == (view.bi, view.bj)
+        cont = False
+        if pend is not None:
+            ux, uy = pend
+            cont = push and abs(math.remainder(view.heading(view.k) - math.atan2(uy, ux), TWO_PI)) < 1e-3
+            if not cont:  # back off to the robot's lattice point first
+                x0, y0 = view.point(view.ri, view.rj)
+                d = (sx - x0) * ux + (sy - y0) * uy
+                if d > p.position_tolerance_px:
+                    self.phases.append((_DRIVE, _BACK, ux, uy, d, x0, y0))
+                    sx, sy = sx - d * ux, sy - d * uy
+        if b == TURN_LEFT or b == TURN_RIGHT:
+            self.phases.append(self._turn_to(a, view.heading(view.k + (1 if b == TURN_LEFT else -1))))
+            self.kind = "turn"
+        elif b == FORWARD and push:
+            x0, y0 = view.point(view.ri, view.rj)
+            ux, uy = math.cos(hk), math.sin(hk)
+            # already on the push line behind the box (e.g. in contact after a push): push from here
+            on_line = (abs((sx - x0) * uy - (sy - y0) * ux) <= p.lateral_tolerance_px
+                       and (sx - x0) * ux + (sy - y0) * uy > -p.position_tolerance_px)
+            if not (cont or on_line):
+                ph, a = self._goto(sx, sy, a, x0, y0)
+                self.phases += ph
+            t = self._turn_to(a, hk)
+            if abs(t[1] - a) > 1e-9:
+                self.phases.append(t)
+            btx, bty = view.point(view.bi + STEP_DI[k], view.bj + STEP_DJ[k])
+            rtx, rty = view.point(ti, tj)
+            self.phases.append((_DRIVE, _PUSH, ux, uy, math.hypot(rtx - x0, rty - y0), btx, bty))
+            if p.push_backoff == "always":
+                self.phases.append((_DRIVE, _BACK, ux, uy, 0.0, rtx, rty))
+            self.kind = "push"
+        elif b == FORWARD:
+            tx, ty = view.point(ti, tj)
+            ph, a = self._goto(sx, sy, a, tx, ty)
+            self.phases += ph
+            t = self._turn_to(a, hk)
+            if abs(t[1] - a) > 1e-9:
+                self.phases.append(t)
+            self.kind = "move"
+        self.active = bool(self.phases)
+        self.phase = None
+        if self.active:
+            self.primitives += 1
+            self._next_phase()
+
+    def _next_phase(self) -> None:
+        if not self.phases:
+            self.phase = None
+            self.active = False
+            return
+        ph = self.phases.pop(0)
+        self.phase = ph
+        if ph[0] == _TURN:
+            dur = abs(ph[1] - self.robot.angle) / self.omega
+        elif ph[1] == _PUSH:
+            dur = (ph[4] + 0.5 * self.p.lattice_cell_px) / self.v  # the step plus closing the contact gap
+        else:
+            pos = self.robot.position
+            dur = math.hypot(ph[5] - pos.x, ph[6] - pos.y) / self.v
+        self.phase_steps = 0
+        self.max_steps = int(math.ceil(self.p.phase_timeout_factor * dur / self.dt)) + 6
+
+    # --- running it ---------------------------------------------------
+    def command(self) -> None:
+        """Set the control velocities for the next physics step.
+
+        pymunk integrates positions with the velocity solved in the previous
+        step, so the coming step's move is already committed: the remaining
+        distance is taken from the predicted pose, the speed is limited by
+        a braking profile, and a phase ends when the pose itself is there.
+        """
+        c = self.control
+        r = self.robot
+        dt = self.dt
+        while self.active:
+            ph = self.phase
+            if ph[0] == _TURN:
+                rem = ph[1] - r.angle
+                if abs(rem) < 1e-6:
+                    self._next_phase()
+                    continue
+                rem_eff = rem - r.angular_velocity * dt
+                w = min(self.omega, abs(rem_eff) / dt)
+                c.angular_velocity = w if rem_eff > 0 else -w
+                c.velocity = (0.0, 0.0)
+                return
+            mode, ux, uy, tx, ty = ph[1], ph[2], ph[3], ph[5], ph[6]
+            pos = r.position
+            vel = r.velocity
+            vnow = vel.x * ux + vel.y * uy
+            if mode == _MOVE:
+                rem = (tx - pos.x) * ux + (ty - pos.y) * uy
+                sign = 1.0
+            elif mode == _PUSH:  # until the box centre is on its target
+                bp = self.box.position
+                rem = (tx - bp.x) * ux + (ty - bp.y) * uy
+                sign = 1.0
+            else:  # reverse to the target
+                rem = (pos.x - tx) * ux + (pos.y - ty) * uy
+                vnow = -vnow
+                sign = -1.0
+            if rem <= 1e-3:
+                if mode == _PUSH and self.p.push_backoff == "lazy":
+                    self.pending_back = (ux, uy)
+                self._next_phase()
+                continue
+            rem_eff = rem - vnow * dt
+            vc = 0.0 if rem_eff <= 0.0 else min(self.v, math.sqrt(2.0 * self.brake * rem_eff), rem_eff / dt)
+            c.velocity = (sign * vc * ux, sign * vc * uy)
+            c.angular_velocity = 0.0
+            return
+        c.velocity = (0.0, 0.0)
+        c.angular_velocity = 0.0
+
+    def pushing(self) -> bool:
+        """A push phase is running (the box may be moving)."""
+        ph = self.phase
+        return bool(self.active and ph is not None and ph[0] == _DRIVE and ph[1] == _PUSH)
+
+    def update(self) -> None:
+        """After a physics step: count; a phase that overruns is blocked."""
+        if not self.active:
+            return
+        self.phase_steps += 1
+        if self.phase_steps >= self.max_steps:
+            ph = self.phase
+            if ph is not None and ph[0] == _DRIVE and ph[1] == _BACK:
+                self._next_phase()  # cannot back off further (a wall): carry on from here
+                return
+            self.active = False
+            self.phases = []
+            self.phase = None
+            self.blocked = True
+            self.blocked_count += 1

@@ -1,0 +1,85 @@
+"""Summaries of validation metrics: success with its 95% Wilson interval, times, decisions."""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Sequence
+
+import numpy as np
+import pandas as pd
+from scipy.stats import binomtest
+
+from rplan.physics.controller import PROVENANCES
+
+
+def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (``scipy.stats.binomtest``); ``(0, 1)`` when ``n == 0``."""
+    if n < 0 or successes < 0 or successes > n:
+        raise ValueError(f"wilson_interval: need 0 <= successes <= n, got {successes}, {n}")
+    if n == 0:
+        return (0.0, 1.0)
+    ci = binomtest(int(successes), int(n)).proportion_ci(confidence_level=confidence, method="wilson")
+    return (float(ci.low), float(ci.high))
+
+
+def provenance_shares(m: pd.DataFrame) -> dict[str, Any]:
+    """Decisions of the episodes of ``m``: total, and the share of each provenance (``prov_<p>`` columns)."""
+    cols = [f"prov_{p}" for p in PROVENANCES if f"prov_{p}" in m]
+    if "decisions" not in m or not cols:
+        return {}
+    total = int(m["decisions"].sum())
+    counts = {c[5:]: int(m[c].sum()) for c in cols}
+    return {"decisions": total, "decisions_per_episode_median": float(m["decisions"].median()) if len(m) else None,
+            "provenance_counts": counts,
+            "provenance_shares": {p: (k / total if total else None) for p, k in counts.items()},
+            "plan_decision_share": (counts.get("plan", 0) / total) if total else None}
+
+
+def _nan_to_none(x: float) -> float | None:
+    return None if x is None or (isinstance(x, float) and math.isnan(x)) else float(x)
+
+
+def _summary(m: pd.DataFrame) -> dict[str, Any]:
+    m = m.astype({"success": bool})  # an object column would turn ~ into integer negation
+    n = int(len(m))
+    k = int(m["success"].sum())
+    lo, hi = wilson_interval(k, n)
+    t = m.loc[m["success"], "time_s"].to_numpy(dtype=float)
+    fails = m.loc[~m["success"], "failure"].value_counts()
+    return {
+        "n": n,
+        "successes": k,
+        "success_rate": (k / n) if n else None,
+        "success_ci95": [lo, hi],
+        "time_median_s": _nan_to_none(float(np.median(t))) if len(t) else None,
+        "time_p95_s": _nan_to_none(float(np.percentile(t, 95))) if len(t) else None,
+        "robot_path_median_px": float(m["robot_path_px"].median()) if n else None,
+        "box_path_median_px": float(m["box_path_px"].median()) if n else None,
+        "final_distance_median_px": float(m["final_distance"].median()) if n else None,
+        "switches_median": float(m["switches"].median()) if n else None,
+        "failures": {str(r): int(c) for r, c in fails.items()},
+        **provenance_shares(m),
+    }
+
+
+def summarise(metrics: pd.DataFrame, by: Sequence[str] = ("suite",)) -> dict[str, dict[str, Any]]:
+    """Per-group summary (JSON-serialisable).
+
+    Groups by ``by`` (default per suite; ``("suite", "subset")`` keys as
+    ``"suite/subset"``); a frame without those columns is one group ``"all"``.
+    Each value: ``n``, ``successes``, ``success_rate``, ``success_ci95``
+    (Wilson), ``time_median_s`` / ``time_p95_s`` over successes (``None``
+    without successes), median robot and box path lengths, median final
+    distance, median switches and ``failures`` counted by reason; with the
+    decision columns also :func:`provenance_shares` (``decisions``,
+    ``decisions_per_episode_median``, ``provenance_counts``,
+    ``provenance_shares``, ``plan_decision_share``).
+    """
+    by = [c for c in by if c in metrics]
+    if not by:
+        return {"all": _summary(metrics)}
+    out: dict[str, dict[str, Any]] = {}
+    for key, grp in metrics.groupby(by, sort=False):
+        key = key if isinstance(key, tuple) else (key,)
+        out["/".join(str(k) for k in key)] = _summary(grp)
+    return out

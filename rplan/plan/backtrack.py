@@ -1,0 +1,452 @@
+"""Back-tracking transitions into a BM tree (the paper's section 3.3, Fig. 5).
+
+The paper's "Same-Goal-Check" groups behaviour runs by how far they are from
+the goal, counted in runs:
+
+* ``Next_State`` starts as the goal states (box on the goal: quantised
+  ``d_bg == 0``);
+* every transition still in the queue whose *next* state matches one of
+  ``Next_State`` joins SBM ``k`` and leaves the queue;
+* ``Next_State`` becomes the set of the *start* states of the transitions that
+  just joined SBM ``k``; ``k += 1``; repeat until the queue is empty or nothing
+  more matches. What is still queued is reported as leftovers, with a reason.
+
+"Matches" means equal after quantising each state column to a multiple of
+``tolerance`` (:func:`quantise`); with the default 1e-6 lattice states (whose
+features are rounded to 1e-9 by :mod:`rplan.lattice.cspace`) compare exactly. The
+matching is a hash join on integer state ids (:func:`state_ids`), each level
+one vectorised pass over the queue, so the 2.7M-row paper dataset back-tracks
+in a few seconds.
+
+A transition's SBM level is at most its ``segments_to_go`` (its own path's
+next run is one level lower by induction) and smaller where the same 6-D state
+occurs closer to the goal on another path; :meth:`BacktrackResult.level_vs_segments`
+reports where the two differ.
+
+Within an SBM there is one DBM per distinct (behaviour, quantised start state):
+its perception filter holds that single state and its support is the number of
+transitions it stands for (:meth:`BacktrackResult.dbms`).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from rplan.lattice.configurations import COLUMNS, config_ids
+from rplan.lattice.cspace import STATE_COLUMNS, features
+from rplan.lattice.world import BEHAVIOURS, HEADING_DEG, N_HEADINGS, World
+
+NEXT_STATE_COLUMNS: tuple[str, ...] = tuple(f"next_{c}" for c in STATE_COLUMNS)
+D_BG = STATE_COLUMNS.index("d_bg")
+
+# Leftover reasons (one per unmatched transition).
+LEFTOVER_INVALID = "invalid state (NaN or infinite feature)"
+LEFTOVER_DANGLING = "dangling: next state is no goal and no transition starts there"
+LEFTOVER_UPSTREAM = "upstream leftover: next state only starts transitions that are themselves leftovers"
+LEFTOVER_MAX_LEVELS = "max_levels reached"
+
+
+@dataclass(frozen=True)
+class BacktrackParams:
+    """Parameters of :func:`backtrack`.
+
+    tolerance
+        Quantisation step (state units: px and degrees) for matching states.
+        Two states match when every column rounds to the same multiple of it.
+        1e-6 makes lattice states compare exactly (features carry 9 decimals)
+        while staying far above float noise.
+    goal_tolerance
+        A next state is a goal state when ``|d_bg| <= goal_tolerance`` (box on
+        the goal). Defaults to half a quantisation step, i.e. quantised 0.
+    max_levels
+        Stop after this many SBMs (``None``: until nothing more matches).
+    """
+
+    tolerance: float = 1e-6
+    goal_tolerance: float | None = None
+    max_levels: int | None = None
+
+    def __post_init__(self) -> None:
+        if not (self.tolerance > 0 and np.isfinite(self.tolerance)):
+            raise ValueError(f"tolerance must be a positive number, got {self.tolerance!r}")
+        if self.goal_tolerance is not None and not self.goal_tolerance >= 0:
+            raise ValueError(f"goal_tolerance must be >= 0, got {self.goal_tolerance!r}")
+        if self.max_levels is not None and self.max_levels < 1:
+            raise ValueError(f"max_levels must be >= 1, got {self.max_levels!r}")
+
+
+def quantise(states: np.ndarray, tolerance: float) -> np.ndarray:
+    """Integer keys: each column rounded to a multiple of ``tolerance``.
+
+    Angles are in (-180, 180] already; -180 is mapped to 180 so the two ends
+    of the wrap quantise to the same key. Non-finite values give key
+    ``INT64_MIN`` (never equal to a real key's neighbourhood but equal to each
+    other; callers flag them separately).
+    """
+    s = np.asarray(states, dtype=float)
+    q = np.rint(s * (1.0 / tolerance))
+    finite = np.isfinite(q)
+    all_finite = bool(finite.all())
+    if not all_finite:
+        q[~finite] = 0.0
+    if q.size and np.abs(q).max() > 2.0**62:
+        raise ValueError("state values too large for the quantisation tolerance")
+    out = q.astype(np.int64)
+    # -180 and 180 are the same angle: give them one key.
+    lo, hi = np.int64(np.rint(-180.0 / tolerance)), np.int64(np.rint(180.0 / tolerance))
+    ang = out[..., 1::2]
+    ang[ang == lo] = hi
+    out[..., 1::2] = ang
+    if not all_finite:
+        out[~finite] = np.iinfo(np.int64).min
+    return out
+
+
+def state_ids(*keys: np.ndarray) -> tuple[list[np.ndarray], int]:
+    """Dense ids for quantised state rows, shared across several arrays.
+
+    Each argument is an ``(n_i, 6)`` int64 key array; returns one id array per
+    argument (equal rows get equal ids) and the number of distinct rows. The
+    hash join is column-wise :func:`pandas.factorize`, combining the running
+    id with the next column's codes (exact, no hash collisions).
+    """
+    sizes = [len(k) for k in keys]
+    allk = np.concatenate([np.asarray(k, dtype=np.int64) for k in keys]) if keys else np.zeros((0, 6), np.int64)
+    if len(allk) == 0:
+        return [np.zeros(0, np.int64) for _ in keys], 0
+    code, uniq = pd.factorize(allk[:, 0])
+    code = code.astype(np.int64)
+    n = len(uniq)
+    for c in range(1, allk.shape[1]):
+        cc, u = pd.factorize(allk[:, c])
+        code, uu = pd.factorize(code * len(u) + cc)
+        code = code.astype(np.int64)
+        n = len(uu)
+    out, o = [], 0
+    for s in sizes:
+        out.append(code[o : o + s])
+        o += s
+    return out, n
+
+
+@dataclass
+class BacktrackResult:
+    """Outcome of :func:`backtrack`.
+
+    ``transitions`` is the input (same row order) plus columns ``sbm``
+    (int16, 1-based; 0 for leftovers), ``start_id`` and ``next_id`` (dense
+    state ids of the quantised start / next states) and ``leftover_reason``
+    (empty string unless a leftover).
+    """
+
+    transitions: pd.DataFrame
+    n_levels: int
+    level_sizes: list[int]
+    params: BacktrackParams
+    seconds: float
+    n_states: int
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def leftovers(self) -> pd.DataFrame:
+        return self.transitions[self.transitions.sbm == 0]
+
+    def leftover_summary(self) -> pd.DataFrame:
+        """``reason, count`` of unmatched transitions (empty frame if none)."""
+        lo = self.leftovers
+        if lo.empty:
+            return pd.DataFrame({"reason": pd.Series([], dtype=str), "count": pd.Series([], dtype=np.int64)})
+        s = lo.leftover_reason.value_counts()
+        return pd.DataFrame({"reason": s.index.astype(str), "count": s.to_numpy(np.int64)})
+
+    def level_vs_segments(self) -> pd.DataFrame:
+        """Crosstab of SBM level (rows) against ``segments_to_go`` (columns)."""
+        t = self.transitions
+        if "segments_to_go" not in t:
+            raise ValueError("transitions have no segments_to_go column")
+        return pd.crosstab(t.sbm.rename("sbm"), t.segments_to_go.rename("segments_to_go"))
+
+    def differences(self) -> pd.DataFrame:
+        """Transitions whose SBM level differs from ``segments_to_go``, counted.
+
+        Columns ``sbm, segments_to_go, count``; leftovers (sbm 0) are included.
+        """
+        t = self.transitions
+        d = t[t.sbm.astype(np.int64) != t.segments_to_go.astype(np.int64)]
+        if d.empty:
+            return pd.DataFrame({"sbm": [], "segments_to_go": [], "count": []}, dtype=np.int64)
+        g = d.groupby(["sbm", "segments_to_go"], observed=True).size().rename("count").reset_index()
+        return g.astype(np.int64)
+
+    def summary(self) -> dict:
+        t = self.transitions
+        n = len(t)
+        diff = int((t.sbm.astype(np.int64) != t.segments_to_go.astype(np.int64)).sum()) if "segments_to_go" in t else None
+        return {
+            "transitions": n,
+            "sbms": self.n_levels,
+            "level_sizes": list(self.level_sizes),
+            "leftovers": int((t.sbm == 0).sum()),
+            "leftover_reasons": dict(zip(*self.leftover_summary().to_dict("list").values())) if n else {},
+            "level_differs_from_segments_to_go": diff,
+            "distinct_states": self.n_states,
+            "seconds": round(self.seconds, 3),
+        }
+
+    def dbms(self) -> pd.DataFrame:
+        """One row per DBM (distinct behaviour and start state within an SBM).
+
+        Columns: ``sbm`` (1-based), ``dbm`` (1-based within the SBM, ordered by
+        behaviour code then first appearance), ``behaviour`` (str),
+        ``behaviour_code``, ``support`` (transitions it stands for),
+        ``state_id`` and the six state columns (the state of the first such
+        transition: all are equal within the tolerance).
+        """
+        t = self.transitions
+        t = t[t.sbm > 0]
+        codes = behaviour_codes(t.behaviour).astype(np.int64)
+        sbm = t.sbm.to_numpy(np.int64)
+        sid = t.start_id.to_numpy(np.int64)
+        key = (sbm * len(BEHAVIOURS) + codes) * max(self.n_states, 1) + sid
+        # np.unique sorts by key = (sbm, behaviour, state id); first index = first appearance.
+        _, rows, support = np.unique(key, return_index=True, return_counts=True)
+        out = pd.DataFrame({
+            "sbm": sbm[rows],
+            "behaviour_code": codes[rows].astype(np.int8),
+            "support": support.astype(np.int64),
+            "state_id": sid[rows],
+            "_order": rows,
+        })
+        states = t[list(STATE_COLUMNS)].to_numpy(float)[rows]
+        for i, c in enumerate(STATE_COLUMNS):
+            out[c] = states[:, i]
+        out = out.sort_values(["sbm", "behaviour_code", "_order"], kind="stable").drop(columns="_order")
+        out.insert(1, "dbm", out.groupby("sbm").cumcount().to_numpy() + 1)
+        out.insert(2, "behaviour", np.asarray(BEHAVIOURS, dtype=object)[out.behaviour_code.to_numpy()])
+        return out.reset_index(drop=True)
+
+    def interior_states(self, world: World) -> pd.DataFrame:
+        """States inside each run (after 1 .. steps-1 steps), for the run's DBM.
+
+        A run of behaviour ``b`` from start state ``s`` passes through states
+        in which its DBM keeps executing ``b``; the transitions table keeps
+        only the run's ends. The interior is replayed from the lattice poses
+        (``robot_i, robot_j, heading, box_i, box_j, goal_i, goal_j, steps``)
+        with :meth:`rplan.lattice.world.World.step`, vectorised. Returns one row per
+        distinct (SBM, DBM, quantised state): ``sbm, dbm`` (the DBM of the
+        run's start state, numbered as in :meth:`dbms`), ``behaviour_code``,
+        ``support`` (runs passing through it) and the state columns; states
+        equal to a DBM's own start state are left out.
+        """
+
+        t = self.transitions
+        need = ["robot_i", "robot_j", "heading", "box_i", "box_j", "goal_i", "goal_j", "steps"]
+        missing = [c for c in need if c not in t.columns]
+        if missing:
+            raise ValueError(f"transitions lack column(s) {', '.join(missing)} for interior states")
+        t = t[(t.sbm > 0) & (t.steps.to_numpy() > 1)]
+        cols = {c: t[c].to_numpy(np.int64) for c in need}
+        codes = behaviour_codes(t.behaviour).astype(np.int64)
+        sbm = t.sbm.to_numpy(np.int64)
+        sid = t.start_id.to_numpy(np.int64)
+        ri, rj, k, bi, bj = (cols[c].copy() for c in ("robot_i", "robot_j", "heading", "box_i", "box_j"))
+        out_x, out_row = [], []
+        active = np.arange(len(t))
+        j = 0
+        while active.size:
+            j += 1
+            nri, nrj, nk, nbi, nbj, ok = world.step(ri[active], rj[active], k[active], bi[active], bj[active], codes[active])
+            ri[active], rj[active], k[active], bi[active], bj[active] = nri, nrj, nk, nbi, nbj
+            active = active[ok & (j < cols["steps"][active])]
+            if not active.size:
+                break
+            c = float(world.cell)
+            f = features(np.stack([ri[active] * c, rj[active] * c], -1), k[active] * HEADING_DEG,
+                         np.stack([bi[active] * c, bj[active] * c], -1),
+                         np.stack([cols["goal_i"][active] * c, cols["goal_j"][active] * c], -1))
+            out_x.append(f)
+            out_row.append(active)
+        if not out_x:
+            return pd.DataFrame({**{c: np.zeros(0, np.int64) for c in ("sbm", "dbm", "behaviour_code", "support")},
+                                 **{c: np.zeros(0) for c in STATE_COLUMNS}})
+        x = np.concatenate(out_x)
+        row = np.concatenate(out_row)
+        (ids,), n_ids = state_ids(quantise(x, self.params.tolerance))
+        dt = self.dbms()
+        dmap = pd.Series(dt.dbm.to_numpy(), index=pd.MultiIndex.from_arrays(
+            [dt.sbm.to_numpy(np.int64), dt.behaviour_code.to_numpy(np.int64), dt.state_id.to_numpy(np.int64)]))
+        dbm = dmap.reindex(pd.MultiIndex.from_arrays([sbm[row], codes[row], sid[row]])).to_numpy(np.int64)
+        key = (sbm[row] * (int(dbm.max()) + 1) + dbm) * max(n_ids, 1) + ids
+        _, first, cnt = np.unique(key, return_index=True, return_counts=True)
+        out = pd.DataFrame({"sbm": sbm[row][first], "dbm": dbm[first], "behaviour_code": codes[row][first],
+                            "support": cnt.astype(np.int64)})
+        for i, c in enumerate(STATE_COLUMNS):
+            out[c] = x[first, i]
+        # drop interior states equal to their DBM's own start state
+        own = dt.set_index(["sbm", "dbm"]).state_id
+        (qi,), _ = state_ids(quantise(np.concatenate([x[first], dt[list(STATE_COLUMNS)].to_numpy(float)]), self.params.tolerance))
+        same = qi[: len(first)] == pd.Series(qi[len(first):], index=own.index).reindex(
+            pd.MultiIndex.from_arrays([out.sbm, out.dbm])).to_numpy()
+        return out[~same].sort_values(["sbm", "dbm"], kind="stable").reset_index(drop=True)
+
+    def conflicts(self) -> pd.DataFrame:
+        """States that start transitions of more than one behaviour in one SBM.
+
+        Columns ``sbm, state_id, behaviours`` (count), ``support``. These are the
+        6-D aliases of different world states (near walls) that need different
+        behaviours: no memoryless filter can serve both.
+        """
+        t = self.transitions
+        t = t[t.sbm > 0]
+        k = pd.DataFrame({"sbm": t.sbm.to_numpy(np.int64), "state_id": t.start_id.to_numpy(), "b": behaviour_codes(t.behaviour)})
+        g = k.groupby(["sbm", "state_id"]).agg(behaviours=("b", "nunique"), support=("b", "size")).reset_index()
+        return g[g.behaviours > 1].reset_index(drop=True)
+
+    def dbm_counts(self) -> pd.Series:
+        """DBMs per SBM (index ``sbm``)."""
+        d = self.dbms()
+        return d.groupby("sbm").size().rename("dbms")
+
+
+def behaviour_codes(col) -> np.ndarray:
+    """Behaviour column (categorical / str names or int codes) -> int8 codes."""
+    s = col if isinstance(col, pd.Series) else pd.Series(col)
+    lut = {b: i for i, b in enumerate(BEHAVIOURS)}
+    if s.dtype == object or pd.api.types.is_string_dtype(s.dtype):
+        s = s.astype("category")
+    if isinstance(s.dtype, pd.CategoricalDtype):
+        cats = [str(c) for c in s.cat.categories]
+        bad = [c for c in cats if c not in lut]
+        if bad:
+            raise ValueError(f"unknown behaviour name(s): {', '.join(bad[:3])}")
+        codes = s.cat.codes.to_numpy()
+        if np.any(codes < 0):
+            raise ValueError("missing behaviour value(s)")
+        return np.array([lut[c] for c in cats], dtype=np.int8)[codes] if cats else np.zeros(len(s), np.int8)
+    v = s.to_numpy()
+    if len(v) and (np.any(v < 0) or np.any(v >= len(BEHAVIOURS))):
+        raise ValueError("behaviour codes must be in 0..2")
+    return v.astype(np.int8)
+
+
+def backtrack(transitions: pd.DataFrame, params: BacktrackParams = BacktrackParams()) -> BacktrackResult:
+    """Assign every transition its SBM level by back-tracking from the goal.
+
+    ``transitions`` needs the six state columns, the six ``next_`` state
+    columns and ``behaviour``; ``segments_to_go`` is used for the comparison
+    reports when present. The input frame is not modified.
+    """
+    t0 = time.perf_counter()
+    missing = [c for c in (*STATE_COLUMNS, *NEXT_STATE_COLUMNS, "behaviour") if c not in transitions.columns]
+    if missing:
+        raise ValueError(f"transitions lack column(s) {', '.join(missing)}")
+    tol = params.tolerance
+    start = transitions[list(STATE_COLUMNS)].to_numpy(float)
+    nxt = transitions[list(NEXT_STATE_COLUMNS)].to_numpy(float)
+    n = len(transitions)
+    valid = np.isfinite(start).all(axis=1) & np.isfinite(nxt).all(axis=1)
+    qs, qn = quantise(start, tol), quantise(nxt, tol)
+    t1 = time.perf_counter()
+    (sid, nid), n_states = state_ids(qs, qn)
+    t2 = time.perf_counter()
+    gtol = tol / 2 if params.goal_tolerance is None else params.goal_tolerance
+    is_goal = valid & (np.abs(nxt[:, D_BG]) <= gtol)
+
+    level = np.zeros(n, dtype=np.int16)
+    sizes: list[int] = []
+    match = is_goal
+    queue = np.flatnonzero(valid)  # indices still queued
+    k = 1
+    stopped_by_cap = False
+    while True:
+        m = match[queue] if k == 1 else frontier[nid[queue]]
+        hit = queue[m]
+        if hit.size == 0:
+            break
+        level[hit] = k
+        sizes.append(int(hit.size))
+        queue = queue[~m]
+        if queue.size == 0:
+            break
+        if params.max_levels is not None and k >= params.max_levels:
+            stopped_by_cap = True
+            break
+        frontier = np.zeros(n_states, dtype=bool)
+        frontier[sid[hit]] = True
+        k += 1
+    t3 = time.perf_counter()
+
+    reason = np.full(n, "", dtype=object)
+    reason[~valid] = LEFTOVER_INVALID
+    if queue.size:
+        if stopped_by_cap:
+            reason[queue] = LEFTOVER_MAX_LEVELS
+        else:
+            starts_any = np.zeros(n_states, dtype=bool)
+            starts_any[sid[valid]] = True
+            dangling = ~starts_any[nid[queue]]
+            reason[queue[dangling]] = LEFTOVER_DANGLING
+            reason[queue[~dangling]] = LEFTOVER_UPSTREAM
+    out = transitions.copy(deep=False)
+    out["sbm"] = level
+    out["start_id"] = sid
+    out["next_id"] = nid
+    out["leftover_reason"] = reason
+    t4 = time.perf_counter()
+    return BacktrackResult(
+        transitions=out, n_levels=len(sizes), level_sizes=sizes, params=params, seconds=t4 - t0,
+        n_states=n_states,
+        timings={"quantise": t1 - t0, "hash_join": t2 - t1, "levels": t3 - t2, "report": t4 - t3},
+    )
+
+
+# The paper-sample scenes on the paper's 7 x 5 map lattice:
+# (robot_i, robot_j, box_i, box_j, goal_i, goal_j); each is run with all 8 headings.
+PAPER_SAMPLE_SCENES: tuple[tuple[int, int, int, int, int, int], ...] = (
+    (3, 2, 2, 2, 1, 4),
+    (5, 0, 4, 4, 0, 0),
+    (5, 4, 3, 4, 1, 0),
+)
+PAPER_MAP = (7, 5)
+
+
+def paper_sample_configs(world: World | None = None) -> pd.DataFrame:
+    """A paper-scale sample of initial configurations (the ``paper-sample`` preset).
+
+    The paper collected its data "moving the robot, box and goal positions over
+    the map and rotating the robot's initial heading in 45 degree steps" and
+    got 8 SBMs with 50 DBMs (Table 1). This sample does the same with three
+    scenes (:data:`PAPER_SAMPLE_SCENES`: robot, box and goal in different
+    parts of the map) times all 8 headings = 24 configurations. The scenes
+    were picked among the scenes whose optimal paths have at most 8 behaviour
+    runs for every heading (so the plan has the paper's 8 SBMs), by a seeded
+    search for DBM counts close to the paper's: back-tracking gives
+    4, 6, 6, 8, 5, 10, 3, 8 DBMs (50 in all) against the paper's
+    3, 7, 5, 8, 10, 10, 5, 2.
+
+    On another map size the scene coordinates are scaled to its lattice
+    (rounded; a scene whose robot or goal lands on its box is skipped).
+    Returns the configurations with their ``config_id`` in
+    :func:`rplan.lattice.configurations.enumerate_all` order.
+    """
+
+    world = world or World()
+    nx, ny = world.nx_map, world.ny_map
+    sx = (nx - 1) / (PAPER_MAP[0] - 1)
+    sy = (ny - 1) / (PAPER_MAP[1] - 1)
+    rows = []
+    for ri, rj, bi, bj, gi, gj in PAPER_SAMPLE_SCENES:
+        r = (int(round(ri * sx)), int(round(rj * sy)))
+        b = (int(round(bi * sx)), int(round(bj * sy)))
+        g = (int(round(gi * sx)), int(round(gj * sy)))
+        if r == b or g == b:
+            continue
+        for k in range(N_HEADINGS):
+            rows.append((*r, k, *b, *g))
+    df = pd.DataFrame(rows, columns=list(COLUMNS)).drop_duplicates().astype(np.int16)
+    df.insert(0, "config_id", config_ids(world, df))
+    return df.sort_values("config_id").reset_index(drop=True)

@@ -1,0 +1,179 @@
+"""Assembling plans: from back-tracking and consolidation results, from transitions in one call,
+and the one loop over consolidation variants with their lattice closed-loop comparison."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+
+import pandas as pd
+
+from rplan.lattice.world import World
+from rplan.plan import backtrack as bt
+from rplan.plan import closedloop
+from rplan.plan import consolidation as consolidation
+from rplan.plan import policy as pol
+from rplan.plan.model import Plan, jsonable, table1
+
+
+def build_plan(backtracked, consolidated, provenance: dict | None = None, angle_weight: float | None = None,
+               stats: dict | None = None) -> Plan:
+    """A plan from a :class:`~rplan.plan.backtrack.BacktrackResult` and a
+    :class:`~rplan.plan.consolidation.Consolidated` (the back-tracked DBMs,
+    consolidated or not)."""
+
+    before = backtracked.dbms()
+    cons = consolidated
+    aw = cons.params.angle_weight if angle_weight is None else angle_weight
+    bs = backtracked.summary()
+    summary = {
+        "transitions": int(bs["transitions"]),
+        "sbms": int(bs["sbms"]),
+        "level_sizes": [int(x) for x in bs["level_sizes"]],
+        "leftovers": int(bs["leftovers"]),
+        "leftover_reasons": {str(k): int(v) for k, v in bs["leftover_reasons"].items()},
+        "level_differs_from_segments_to_go": bs["level_differs_from_segments_to_go"],
+        "distinct_states": int(bs["distinct_states"]),
+        "dbms_before": int(len(before)),
+        "dbms_after": int(len(cons.dbms)),
+        "prototypes": int(len(cons.prototypes)),
+        "conflicting_states": int(len(backtracked.conflicts())),
+    }
+    params = {
+        "angle_weight": float(aw),
+        "backtrack": jsonable(backtracked.params),
+        "consolidation": jsonable(cons.params),
+    }
+    st = {"backtrack_seconds": round(backtracked.seconds, 4), "consolidation_seconds": round(cons.seconds, 4)}
+    st.update(stats or {})
+    return Plan(cons.dbms, cons.prototypes, params, dict(provenance or {}), table1(before, cons.dbms), summary, st)
+
+
+
+def make_plan(transitions: pd.DataFrame, world=None, backtrack_params=None, consolidation_params=None,
+              provenance: dict | None = None, interior: bool = True) -> Plan:
+    """Back-track, consolidate and assemble a plan in one call.
+
+    ``interior`` (needs ``world``) adds the states inside each behaviour run
+    to its DBM's candidate filter states (see
+    :meth:`rplan.plan.backtrack.BacktrackResult.interior_states`); the condensed
+    prototype selection keeps those it needs. Without them a plan built from
+    few configurations cannot follow its own runs (mid-run states are far
+    from every run start).
+    """
+
+
+    bp = backtrack_params or bt.BacktrackParams()
+    cp = consolidation_params or consolidation.ConsolidationParams()
+    r = bt.backtrack(transitions, bp)
+    t = time.perf_counter()
+    inner = None
+    if interior and cp.prototypes == "condensed":
+        if world is None:
+            raise ValueError("interior states need the world")
+        inner = r.interior_states(world)
+    ti = time.perf_counter() - t
+    c = consolidation.consolidate(r.dbms(), cp, interior=inner)
+    plan = build_plan(r, c, provenance, stats={"interior_seconds": round(ti, 4)})
+    plan.params["interior_states"] = bool(inner is not None)
+    plan.summary["interior_states"] = int(0 if inner is None else len(inner))
+    plan.summary["condense"] = jsonable(c.condense_info)
+    plan._id = None
+    return plan
+
+
+# --- variants ------------------------------------------------------------------
+@dataclass(frozen=True)
+class Variant:
+    """One consolidation variant of a plan set: its result, build time and whether interior states entered."""
+
+    name: str
+    params: consolidation.ConsolidationParams
+    consolidated: consolidation.Consolidated
+    seconds: float
+    interior: bool
+
+
+def variant_params(base: consolidation.ConsolidationParams, methods, default: str) -> dict:
+    """``default`` -> ``base``, then one entry per scikit-learn method with only the method changed."""
+    return {default: base, **{m: replace(base, method=m) for m in methods}}
+
+
+def consolidate_variants(before: pd.DataFrame, variants: dict, interior: pd.DataFrame | None = None) -> list[Variant]:
+    """Consolidate the back-tracked DBMs once per variant. KMeans gets the radius rule's cluster
+    count per (SBM, behaviour) group, so that the two are comparable; condensed prototypes see the
+    interior states."""
+    leader_counts = None
+    out = []
+    for name, prm in variants.items():
+        t = time.perf_counter()
+        kw = {}
+        if prm.method == "kmeans":
+            if leader_counts is None:
+                lc = consolidation.consolidate(before, replace(prm, method="leader"))
+                leader_counts = {(int(r.sbm), int(r.behaviour_code)): int(r.clusters)
+                                 for r in lc.group_seconds.itertuples(index=False)}
+            kw["n_clusters"] = leader_counts
+        use = interior if prm.prototypes == "condensed" else None
+        c = consolidation.consolidate(before, prm, interior=use, **kw)
+        out.append(Variant(name, prm, c, time.perf_counter() - t, use is not None))
+    return out
+
+
+def variant_plan(backtracked, v: Variant, provenance: dict, angle_weight: float, n_interior: int) -> Plan:
+    """The plan of one variant (its provenance names the variant and method)."""
+    p = build_plan(backtracked, v.consolidated, {**provenance, "variant": v.name, "method": v.params.method},
+                   angle_weight=angle_weight)
+    p.params["interior_states"] = v.interior
+    p.summary["interior_states"] = int(n_interior if v.interior else 0)
+    p._id = None
+    return p
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """How the variants are compared: a lattice closed loop on the same configurations."""
+
+    world: World
+    configs: pd.DataFrame
+    closed_loop: closedloop.ClosedLoopParams
+    optimal: pd.DataFrame
+    policy: pol.PolicyParams
+    context: pol.ContextParams
+
+
+def comparison_rows(plan: Plan, v: Variant, before: pd.DataFrame, cmp: Comparison, with_context: bool) -> list[dict]:
+    """One row per policy of a variant's plan (nearest filter; with ``with_context`` the context policy too)."""
+    policies = {v.name: pol.FilterPolicy(cmp.policy).fit(plan)}
+    if with_context:
+        policies["context"] = pol.ContextPolicy(cmp.context, cmp.policy).fit(plan)
+    rows = []
+    c = v.consolidated
+    for pname, policy in policies.items():
+        res = closedloop.run(policy, cmp.world, cmp.configs, cmp.closed_loop, optimal=cmp.optimal).summary()
+        rows.append({
+            "variant": pname, "method": v.params.method if pname != "context" else "leader+context",
+            "plan_id": plan.plan_id, "rho": v.params.rho, "cap": v.params.cap, "dbms": int(len(c.dbms)),
+            "filter_states": int(len(c.prototypes)),
+            "max_filter_diameter": float(c.dbms.diameter.max()) if len(c.dbms) else 0.0,
+            "behaviour_purity": closedloop.behaviour_purity(policy, before),
+            "closed_loop_n": res["configurations"], "closed_loop_success": res["success_rate"],
+            "cost_ratio_mean": res["cost_ratio_mean"], "dead_ends": res["dead_ends"], "loops": res["loops"],
+        })
+    return rows
+
+
+def build_variants(backtracked, variants: dict, default: str, cmp: Comparison, provenance: dict,
+                   angle_weight: float, interior: pd.DataFrame | None = None, log=None):
+    """Every variant's plan and the comparison table: ``(plans by name, comparison, build seconds by name)``."""
+    before = backtracked.dbms()
+    n_interior = 0 if interior is None else len(interior)
+    plans, rows, seconds = {}, [], {}
+    for v in consolidate_variants(before, variants, interior):
+        plans[v.name] = variant_plan(backtracked, v, provenance, angle_weight, n_interior)
+        seconds[v.name] = round(v.seconds, 3)
+        rows += comparison_rows(plans[v.name], v, before, cmp, with_context=v.name == default)
+        if log is not None:
+            log(f"variant {v.name}: {len(v.consolidated.dbms):,} DBMs, closed-loop success "
+                f"{rows[-1 if v.name != default else -2]['closed_loop_success']:.4f}")
+    return plans, pd.DataFrame(rows), seconds

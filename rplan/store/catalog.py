@@ -1,0 +1,415 @@
+"""The data dir's layout, its manifests as typed models, and id resolution.
+
+Pure (stdlib, pydantic and :mod:`rplan.store.artefact` only). ``root`` is the data dir::
+
+    transitions/<dataset_id>/           a dataset (``manifest.json``: :class:`DatasetManifest`;
+                                        optional ``cspace_summary.parquet``)
+    plans/<plan_id>/                    a plan (``manifest.json``: :class:`PlanManifest`)
+    plans/sets/<set_id>.json            which plans one build made (:class:`PlanSet`)
+    validation/<plan_id>/<run_id>/      a validation run (``manifest.json``: :class:`ValidationManifest`,
+                                        ``summary.json``: :class:`ValidationSummary`)
+    dashboard/                          the static pages
+
+The models name the fields the stages write (:func:`pipeline.stages.stage_publish`,
+:func:`pipeline.plan_stages.build_plan_set`, :func:`pipeline.validation_stages.publish`)
+and allow extra ones, so a stage adding a field breaks no reader.
+
+"The latest plan of a preset" (``rplan plan show latest``) is the default
+variant of the preset's newest set: newer by ``created`` (ISO 8601 UTC, so
+string order is time order); on a tie the first file in name order wins.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Generic, Literal, TypeVar
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from rplan.store.artefact import MANIFEST, TMP_PREFIX
+
+#: Where the plan sets live, relative to the data dir.
+SETS_DIR = Path("plans") / "sets"
+SUMMARY = "summary.json"
+#: A dataset's configuration-space summary (one row per sub-space and distinct start state), if written.
+Kind = Literal["dataset", "plan", "set", "run"]
+KINDS: tuple[str, ...] = ("dataset", "plan", "set", "run")
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="allow")
+
+
+class Stats(_Model):
+    """``mean, min, median, p95, max`` of a column (empty when nothing was solved)."""
+
+    mean: float | None = None
+    min: float | None = None
+    median: float | None = None
+    p95: float | None = None
+    max: float | None = None
+
+
+class DatasetSummary(_Model):
+    configurations: int = 0
+    solved: int = 0
+    status: dict[str, int] = Field(default_factory=dict)
+    transitions: int = 0
+    behaviour_mix: dict[str, float] = Field(default_factory=dict)
+    segments_per_path: Stats = Field(default_factory=Stats)
+    steps_per_path: Stats = Field(default_factory=Stats)
+    cost: Stats = Field(default_factory=Stats)
+
+
+class AstarAudit(_Model):
+    n: int = 0
+    suboptimal: int = 0
+    suboptimal_rate: float | None = None
+    max_excess: float | None = None
+    mean_excess_when_suboptimal: float | None = None
+    mean_expansions: float | None = None
+    seconds: float | None = None
+
+
+class DatasetManifest(_Model):
+    kind: Literal["transitions-dataset"] = "transitions-dataset"
+    dataset_id: str
+    spec: dict[str, Any] = Field(default_factory=dict)
+    spec_hash: str | None = None
+    dataset_key: dict[str, Any] = Field(default_factory=dict)
+    code_version: str | None = None
+    rows: dict[str, int] = Field(default_factory=dict)
+    files: dict[str, dict[str, Any]] = Field(default_factory=dict)
+    astar_audit: AstarAudit = Field(default_factory=AstarAudit)
+    summary: DatasetSummary = Field(default_factory=DatasetSummary)
+    timings_s: dict[str, float] = Field(default_factory=dict)
+    created: str | None = None
+
+    @property
+    def preset(self) -> str | None:
+        return self.spec.get("name")
+
+
+class PlanManifest(_Model):
+    kind: Literal["plan"] = "plan"
+    plan_id: str
+    variant: str | None = None
+    preset: str | None = None
+    dataset_id: str | None = None
+    plan_set: str | None = None
+    code_version: str | None = None
+    rows: dict[str, int] = Field(default_factory=dict)
+    files: dict[str, dict[str, Any]] = Field(default_factory=dict)
+    created: str | None = None
+
+
+class PlanSet(_Model):
+    set_id: str | None = None
+    preset: str | None = None
+    dataset_id: str | None = None
+    default: str
+    variants: dict[str, str] = Field(default_factory=dict)
+    key: dict[str, Any] = Field(default_factory=dict)
+    created: str = ""
+    seconds: float | None = None
+    backtrack: dict[str, Any] = Field(default_factory=dict)
+    comparison: list[dict[str, Any]] = Field(default_factory=list)
+
+    def variant_of(self, plan_id: str) -> str | None:
+        """The variant name under which this set lists ``plan_id`` (``None`` if it does not)."""
+        return next((name for name, pid in self.variants.items() if pid == plan_id), None)
+
+
+class ValidationManifest(_Model):
+    kind: Literal["validation-run"] = "validation-run"
+    run_id: str
+    plan_id: str
+    key: str | None = None
+    preset: str | None = None
+    plan_set: str | None = None
+    plan_ids: dict[str, str] = Field(default_factory=dict)
+    validation_spec: dict[str, Any] = Field(default_factory=dict)
+    seed: int | None = None
+    suite: str | None = None
+    configs: str | None = None
+    spec_hash: str | None = None
+    code_version: str | None = None
+    started: str | None = None
+    finished: str | None = None
+    episodes_run: int | None = None
+    seconds: float | None = None
+    rows: dict[str, int] = Field(default_factory=dict)
+    traces: list[str] = Field(default_factory=list)
+    files: dict[str, dict[str, Any]] = Field(default_factory=dict)
+
+
+class SuiteSummary(_Model):
+    """One (variant, suite) of ``summary.json`` (:func:`rplan.physics.suites.summarise`)."""
+
+    n: int
+    successes: int = 0
+    success_rate: float | None = None
+    success_ci95: tuple[float, float] | None = None
+    time_median_s: float | None = None
+    time_p95_s: float | None = None
+    failures: dict[str, int] = Field(default_factory=dict)
+
+
+class VariantSummary(_Model):
+    suites: dict[str, SuiteSummary] = Field(default_factory=dict)
+    subsets: dict[str, SuiteSummary] = Field(default_factory=dict)
+
+
+class ValidationSummary(_Model):
+    plan_ids: dict[str, str] = Field(default_factory=dict)
+    variants: dict[str, VariantSummary] = Field(default_factory=dict)
+    spec: dict[str, Any] | None = None
+    seed: int | None = None
+    code_version: str | None = None
+    started: str | None = None
+    finished: str | None = None
+
+
+M = TypeVar("M", bound=BaseModel)
+
+
+@dataclass(frozen=True)
+class Entry(Generic[M]):
+    """One artefact on disk: its id, where it is, and its manifest or why it cannot be read."""
+
+    kind: str
+    id: str
+    path: Path
+    manifest: M | None = None
+    error: str | None = None
+
+
+def _one_line(e: Exception) -> str:
+    if isinstance(e, ValidationError):
+        err = e.errors()[0]
+        loc = ".".join(str(x) for x in err["loc"]) or "(top level)"
+        return f"{loc}: {err['msg']}"
+    text = str(e).strip()
+    return text.splitlines()[0] if text else type(e).__name__
+
+
+def read_model(path: Path, model: type[M]) -> M:
+    """``path`` parsed as ``model``; a one-line ``ValueError`` naming the file otherwise."""
+    try:
+        obj = json.loads(Path(path).read_text())
+        return model.model_validate(obj)
+    except FileNotFoundError:
+        raise ValueError(f"{path}: missing") from None
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as e:
+        raise ValueError(f"{path}: not a valid {model.__name__} ({_one_line(e)})") from None
+
+
+def _visible(p: Path) -> bool:
+    return not p.name.startswith((TMP_PREFIX, "."))
+
+
+def match_id(kind: str, ref: str, ids: list[str], root: Path, alt=None) -> str:
+    """The one id among ``ids`` that ``ref`` is, or is the unique prefix of (``alt(id)``, when given,
+    is tried as a second name). Unknown or ambiguous: one-line ``ValueError``."""
+    if not ref:
+        raise ValueError(f"empty {kind} reference")
+    hits = [k for k in ids if k == ref] or [k for k in ids if k.startswith(ref)]
+    if alt is not None and not hits:
+        hits = [k for k in ids if alt(k).startswith(ref)]
+    if not hits:
+        raise ValueError(f"unknown {kind} {ref!r} (no such path, and no {kind} id under {root} starts with it)")
+    if len(hits) > 1:
+        shown = ", ".join(sorted(hits)[:3]) + (", ..." if len(hits) > 3 else "")
+        raise ValueError(f"{kind} prefix {ref!r} is ambiguous ({len(hits)} match: {shown})")
+    return hits[0]
+
+
+class Catalog:
+    """The artefacts of one data dir: where each kind lives, what is there, which one a reference names."""
+
+    def __init__(self, root: str | Path):
+        self.root = Path(root)
+
+    # --- paths --------------------------------------------------------------
+    @property
+    def transitions_root(self) -> Path:
+        return self.root / "transitions"
+
+    @property
+    def plans_root(self) -> Path:
+        return self.root / "plans"
+
+    @property
+    def sets_root(self) -> Path:
+        return self.root / SETS_DIR
+
+    @property
+    def validation_root(self) -> Path:
+        return self.root / "validation"
+
+    @property
+    def dashboard_dir(self) -> Path:
+        return self.root / "dashboard"
+
+    def dataset_dir(self, dataset_id: str) -> Path:
+        return self.transitions_root / dataset_id
+
+    def plan_dir(self, plan_id: str) -> Path:
+        return self.plans_root / plan_id
+
+    def set_file(self, set_id: str) -> Path:
+        return self.sets_root / f"{set_id}.json"
+
+    def runs_dir(self, plan_id: str) -> Path:
+        return self.validation_root / plan_id
+
+    def run_dir(self, plan_id: str, run_id: str) -> Path:
+        return self.runs_dir(plan_id) / run_id
+
+    # --- listing ------------------------------------------------------------
+    def _dirs(self, parent: Path, skip: tuple[str, ...] = ()) -> list[Path]:
+        if not parent.is_dir():
+            return []
+        return sorted(d for d in parent.iterdir() if d.is_dir() and _visible(d) and d.name not in skip)
+
+    def _complete(self, parent: Path, skip: tuple[str, ...] = ()) -> list[Path]:
+        return [d for d in self._dirs(parent, skip) if (d / MANIFEST).is_file()]
+
+    def _entries(self, kind: str, dirs: list[Path], model: type[M]) -> list[Entry[M]]:
+        out = []
+        for d in dirs:
+            try:
+                out.append(Entry(kind, d.name, d, read_model(d / MANIFEST, model)))
+            except ValueError as e:
+                out.append(Entry(kind, d.name, d, None, str(e)))
+        return out
+
+    def datasets(self) -> list[Entry[DatasetManifest]]:
+        """Every complete dataset (a ``manifest.json``; ``.tmp-*`` skipped), in id order."""
+        return self._entries("dataset", self._complete(self.transitions_root), DatasetManifest)
+
+    def plans(self) -> list[Entry[PlanManifest]]:
+        return self._entries("plan", self._complete(self.plans_root, ("sets",)), PlanManifest)
+
+    def incomplete_plans(self) -> list[Path]:
+        """Plan directories without a manifest (not ``.tmp-*``): never published, or damaged."""
+        return [d for d in self._dirs(self.plans_root, ("sets",)) if not (d / MANIFEST).is_file()]
+
+    def runs(self, plan_id: str | None = None) -> list[Entry[ValidationManifest]]:
+        """Complete validation runs (of ``plan_id``, else of every plan), in (plan, run id) order."""
+        parents = [self.runs_dir(plan_id)] if plan_id else self._dirs(self.validation_root)
+        dirs = [d for p in parents for d in self._complete(p)]
+        return [Entry("run", f"{e.path.parent.name}/{e.id}", e.path, e.manifest, e.error)
+                for e in self._entries("run", dirs, ValidationManifest)]
+
+    def run_summary(self, run_dir: Path) -> ValidationSummary:
+        return read_model(Path(run_dir) / SUMMARY, ValidationSummary)
+
+    def sets(self) -> list[Entry[PlanSet]]:
+        """Every plan-set file, in name order (an unreadable one carries its error)."""
+        d = self.sets_root
+        files = sorted(f for f in d.glob("*.json") if _visible(f)) if d.is_dir() else []
+        out = []
+        for f in files:
+            try:
+                out.append(Entry("set", f.stem, f, read_model(f, PlanSet)))
+            except ValueError as e:
+                out.append(Entry("set", f.stem, f, None, str(e)))
+        return out
+
+    def latest_set(self, preset: str) -> PlanSet | None:
+        """The newest readable plan set of ``preset`` (by ``created``), ``None`` if it has none."""
+        best = None
+        for e in self.sets():
+            s = e.manifest
+            if s is not None and s.preset == preset and (best is None or s.created > best.created):
+                best = s
+        return best
+
+    def presets(self) -> list[str]:
+        """Every preset some artefact names (datasets' spec name, plans, sets, runs), sorted."""
+        names = {e.manifest.preset for e in [*self.datasets(), *self.plans(), *self.sets(), *self.runs()]
+                 if e.manifest is not None and e.manifest.preset}
+        return sorted(names)
+
+    # --- resolution ---------------------------------------------------------
+    def _candidates(self, kind: str) -> dict[str, Path]:
+        if kind == "dataset":
+            return {d.name: d for d in self._complete(self.transitions_root)}
+        if kind == "plan":
+            return {d.name: d for d in self._complete(self.plans_root, ("sets",))}
+        if kind == "set":
+            return {e.id: e.path for e in self.sets()}
+        if kind == "run":
+            return {f"{d.parent.name}/{d.name}": d for p in self._dirs(self.validation_root) for d in self._complete(p)}
+        raise ValueError(f"unknown artefact kind {kind!r} (one of {', '.join(KINDS)})")
+
+    def artefact_dirs(self) -> list[Path]:
+        """Every artefact directory, complete or not (datasets, plans, runs; ``.tmp-*`` skipped): what
+        ``rplan verify`` checks."""
+        runs = [d for p in self._dirs(self.validation_root) for d in self._dirs(p)]
+        return sorted(self._dirs(self.transitions_root) + self._dirs(self.plans_root, ("sets",)) + runs)
+
+    def resolve(self, kind: Kind, ref: str | Path) -> Path:
+        """The artefact of ``kind`` that ``ref`` names: an existing path, an id or a unique id prefix.
+
+        A run's id is ``<plan_id>/<run_id>``; a run id alone (or its prefix)
+        also works when unique. Unknown or ambiguous: one-line ``ValueError``.
+        """
+        cands = self._candidates(kind)
+        p = Path(ref)
+        if str(ref) and p.exists() and (p.is_file() if kind == "set" else p.is_dir()):
+            return p
+        alt = (lambda k: k.split("/", 1)[1]) if kind == "run" else None
+        where = {"dataset": self.transitions_root, "plan": self.plans_root, "set": self.sets_root,
+                 "run": self.validation_root}.get(kind, self.root)
+        return cands[match_id(kind, str(ref), list(cands), where, alt)]
+
+    def resolve_any(self, ref: str | Path) -> Path:
+        """Any artefact directory (complete or damaged) by path, id or unique id prefix."""
+        p = Path(ref)
+        if str(ref) and p.is_dir():
+            return p
+        cands = {str(d.relative_to(self.root)): d for d in self.artefact_dirs()}
+        return cands[match_id("artefact", str(ref), list(cands), self.root, lambda k: k.rsplit("/", 1)[-1])]
+
+    def dataset(self, ref: str | Path) -> DatasetManifest:
+        return read_model(self.resolve("dataset", ref) / MANIFEST, DatasetManifest)
+
+    def plan(self, ref: str | Path) -> PlanManifest:
+        return read_model(self.resolve("plan", ref) / MANIFEST, PlanManifest)
+
+    def plan_set(self, ref: str | Path) -> PlanSet:
+        return read_model(self.resolve("set", ref), PlanSet)
+
+    def run(self, ref: str | Path) -> ValidationManifest:
+        return read_model(self.resolve("run", ref) / MANIFEST, ValidationManifest)
+
+
+# --- the functions the CLI and the plan stage call (plain dicts, as the set files hold) ---
+def sets_dir(root: Path) -> Path:
+    return Catalog(root).sets_root
+
+
+def plan_sets(root: Path) -> list[dict]:
+    """Every readable plan set under ``root``, in file-name order (unreadable files are skipped)."""
+    return [e.manifest.model_dump(exclude_unset=True) for e in Catalog(root).sets() if e.manifest is not None]
+
+
+def latest_set(root: Path, preset: str) -> dict | None:
+    """The newest plan set of ``preset`` (:meth:`Catalog.latest_set`) as the file's dict, ``None`` if none."""
+    s = Catalog(root).latest_set(preset)
+    return None if s is None else s.model_dump(exclude_unset=True)
+
+
+def default_plan_id(plan_set: dict | PlanSet) -> str:
+    """The plan id of a set's default variant (what ``latest`` resolves to without ``--variant``)."""
+    return str(plan_set.default if isinstance(plan_set, PlanSet) else plan_set["default"])
+
+
+def variant_of(plan_set: dict | PlanSet, plan_id: str) -> str | None:
+    """The variant name under which ``plan_set`` lists ``plan_id`` (``None`` if it does not)."""
+    s = plan_set if isinstance(plan_set, PlanSet) else PlanSet.model_validate({"default": "", **plan_set})
+    return s.variant_of(plan_id)

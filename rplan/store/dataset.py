@@ -1,0 +1,258 @@
+"""The transitions dataset on disk: Parquet tables, declared schemas, manifest.
+
+Layout of ``<root>/transitions/<dataset_id>/``::
+
+    manifest.json                         written last (spec, hashes, per-file bytes/SHA-256/rows, timings)
+    configurations/goal_i=I/goal_j=J/part-0.parquet
+    transitions/goal_i=I/goal_j=J/part-0.parquet
+    paths/goal_i=I/goal_j=J/part-0.parquet   (optional per-step table)
+    astar_audit.parquet                   (A* vs exact on a sample, when asked)
+
+Hive partitioning by goal: ``pandas.read_parquet(dir)``,
+``pyarrow.dataset.dataset(dir, partitioning="hive")`` and duckdb's
+``read_parquet('dir/**/*.parquet', hive_partitioning=true)`` read the whole set
+or one goal.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.dataset as pads
+import pyarrow.parquet as pq
+
+from rplan.lattice.cspace import STATE_COLUMNS
+from rplan.lattice.transitions import (
+    NEXT_POSE_COLUMNS,
+    POSE_COLUMNS,
+)
+from rplan.lattice.world import BEHAVIOURS
+from rplan.store import artefact
+
+TABLES = ("configurations", "transitions", "paths")
+#: Per sub-space and distinct start state, the transitions there and their main behaviour (small; the dashboard's chart).
+CSPACE_SUMMARY = "cspace_summary.parquet"
+#: The three 2-D sub-spaces of the 6-D state: (distance column, angle column).
+PAIRS = {"rb": ("d_rb", "a_rb"), "rg": ("d_rg", "a_rg"), "bg": ("d_bg", "a_bg")}
+CSPACE_COLUMNS = ("pair", "a", "d", "behaviour", "count", "share")
+PARTITIONING = pa.schema([("goal_i", pa.int16()), ("goal_j", pa.int16())])
+_BEHAVIOUR = pa.dictionary(pa.int8(), pa.string())
+
+
+def _f(name: str, typ: pa.DataType, unit: str, doc: str) -> pa.Field:
+    return pa.field(name, typ, nullable=False, metadata={"unit": unit, "doc": doc})
+
+
+def _state_fields(prefix: str, when: str) -> list[pa.Field]:
+    docs = {
+        "d_rb": ("px", "distance robot to box"),
+        "a_rb": ("deg", "bearing of the box relative to the robot heading, (-180, 180]"),
+        "d_rg": ("px", "distance robot to goal"),
+        "a_rg": ("deg", "bearing of the goal relative to the robot heading (0 when d_rg = 0)"),
+        "d_bg": ("px", "distance box to goal"),
+        "a_bg": ("deg", "wrap(a_rg - a_rb): angle between box and goal seen from the robot"),
+    }
+    return [_f(prefix + c, pa.float64(), docs[c][0], f"{docs[c][1]} ({when})") for c in STATE_COLUMNS]
+
+
+def _pose_fields(names, when: str) -> list[pa.Field]:
+    units = {"heading": ("k", "heading index k, theta = 45 deg * k CCW from +x")}
+    out = []
+    for n in names:
+        base = n.removeprefix("next_")
+        unit, doc = units.get(base, ("lattice", f"{base.replace('_', ' ')} in world-lattice units (map point (i, j) at (i*cell, j*cell) px)"))
+        out.append(_f(n, pa.int16(), unit, f"{doc} ({when})"))
+    return out
+
+
+TRANSITIONS_SCHEMA = pa.schema(
+    [
+        _f("config_id", pa.int64(), "", "configuration index in the full enumeration order"),
+        _f("segment", pa.int16(), "", "0-based index of this behaviour run from the path's start"),
+        _f("segments_to_go", pa.int16(), "", "runs left including this one (1 = last run)"),
+        _f("behaviour", _BEHAVIOUR, "", "forward | turn_left | turn_right"),
+        *_state_fields("", "at the run's start"),
+        *_state_fields("next_", "at the run's end"),
+        _f("steps", pa.int16(), "steps", "lattice behaviour steps in the run"),
+        _f("cost", pa.float64(), "px", "sum of step costs D(s_t, s_t+1) over the run"),
+        *_pose_fields(POSE_COLUMNS, "start"),
+        *_pose_fields(NEXT_POSE_COLUMNS, "end"),
+    ],
+    metadata={"table": "transitions"},
+)
+
+CONFIGURATIONS_SCHEMA = pa.schema(
+    [
+        _f("config_id", pa.int64(), "", "configuration index in the full enumeration order"),
+        _f("robot_i", pa.int16(), "lattice", "robot map point i"),
+        _f("robot_j", pa.int16(), "lattice", "robot map point j"),
+        _f("heading", pa.int16(), "k", "heading index k, theta = 45 deg * k"),
+        _f("box_i", pa.int16(), "lattice", "box map point i"),
+        _f("box_j", pa.int16(), "lattice", "box map point j"),
+        _f("status", pa.string(), "", "solved | no_solution | cutoff"),
+        _f("cost", pa.float64(), "px", "optimal path cost (inf when unsolved)"),
+        _f("steps", pa.int32(), "steps", "behaviour steps on the path"),
+        _f("segments", pa.int32(), "", "behaviour runs (transitions) on the path"),
+        _f("solver", pa.string(), "", "exact | astar"),
+    ],
+    metadata={"table": "configurations"},
+)
+
+PATHS_SCHEMA = pa.schema(
+    [
+        _f("config_id", pa.int64(), "", "configuration index"),
+        _f("step", pa.int16(), "", "0-based step index"),
+        _f("behaviour", _BEHAVIOUR, "", "behaviour taken at this step"),
+        _f("cost", pa.float64(), "px", "step cost D(s_t, s_t+1)"),
+        *_state_fields("", "before the step"),
+        *_pose_fields(POSE_COLUMNS, "before the step"),
+    ],
+    metadata={"table": "paths"},
+)
+
+SCHEMAS = {"configurations": CONFIGURATIONS_SCHEMA, "transitions": TRANSITIONS_SCHEMA, "paths": PATHS_SCHEMA}
+
+
+def conform(table: pa.Table, name: str) -> pa.Table:
+    """Select and cast a table to its declared schema (drops partition columns)."""
+    schema = SCHEMAS[name]
+    cols = []
+    for f in schema:
+        col = table.column(f.name)
+        if f.type == _BEHAVIOUR and not pa.types.is_dictionary(col.type):
+            col = pa.array(pd.Categorical(col.to_pandas(), categories=list(BEHAVIOURS)))
+        cols.append(col.cast(f.type) if col.type != f.type else col)
+    return pa.Table.from_arrays(cols, schema=schema)
+
+
+def partition_path(root: str | Path, name: str, goal_i: int, goal_j: int) -> Path:
+    return Path(root) / name / f"goal_i={int(goal_i)}" / f"goal_j={int(goal_j)}" / "part-0.parquet"
+
+
+def write_partition(table: pa.Table, root: str | Path, name: str, goal_i: int, goal_j: int) -> Path:
+    """Write one goal's table; deterministic bytes for the same rows."""
+    p = partition_path(root, name, goal_i, goal_j)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    pq.write_table(conform(table, name), p, compression="zstd", row_group_size=1 << 20,
+                   write_statistics=True, use_dictionary=True)
+    return p
+
+
+def read_table(dataset_dir: str | Path, name: str = "transitions", goal: tuple[int, int] | None = None,
+               columns: list[str] | None = None) -> pd.DataFrame:
+    """Read one table of a dataset (optionally one goal) into pandas.
+
+    Raises a one-line ``ValueError`` naming the path when files are missing or
+    unreadable.
+    """
+    dataset_dir = Path(dataset_dir)
+    base = dataset_dir / name
+    if goal is not None:
+        base = partition_path(dataset_dir, name, *goal).parent.parent
+    if not base.is_dir():
+        raise ValueError(f"{base}: table {name!r} not found in dataset")
+    try:
+        ds = pads.dataset(base, format="parquet", partitioning=pads.partitioning(PARTITIONING if goal is None else pa.schema([PARTITIONING.field(1)]), flavor="hive"))
+        tab = ds.to_table(columns=columns)
+    except (pa.ArrowInvalid, OSError) as e:
+        raise ValueError(f"{base}: unreadable Parquet ({str(e).splitlines()[0]})") from None
+    df = tab.to_pandas()
+    if goal is not None and (columns is None or "goal_i" in columns):
+        df["goal_i"] = np.int16(goal[0])
+    if "config_id" in df.columns:
+        sort = ["config_id"] + (["segment"] if "segment" in df.columns else []) + (["step"] if "step" in df.columns else [])
+        df = df.sort_values(sort, kind="stable").reset_index(drop=True)
+    return df
+
+
+def verify(dataset_dir: str | Path, manifest: dict | None = None) -> dict:
+    """Check a dataset before it is reused or read; return its manifest.
+
+    Every file is checked against the manifest's sizes and SHA-256s
+    (:func:`rplan.store.artefact.check`: missing, extra, truncated or altered files),
+    then each partition's Parquet footer against its recorded row count. Any
+    defect is a one-line ``ValueError`` naming the file. ``manifest`` is
+    accepted for older callers; the one on disk is what counts.
+    """
+    dataset_dir = Path(dataset_dir)
+    m = artefact.check(dataset_dir)
+    for rel, rec in m["files"].items():
+        if "rows" not in rec:
+            continue
+        p = dataset_dir / rel
+        try:
+            n = pq.ParquetFile(p).metadata.num_rows
+        except Exception as e:  # noqa: BLE001
+            raise ValueError(f"{p}: corrupt Parquet file ({type(e).__name__})") from None
+        if n != rec["rows"]:
+            raise ValueError(f"{p}: {n} rows, manifest says {rec['rows']}")
+    return m
+
+
+def cspace_counts(behaviour_codes: np.ndarray, columns) -> pd.DataFrame:
+    """Per sub-space, transitions per (start state rounded to 1e-3, behaviour code): columns
+    ``pair, a, d, b, n``. Counts add up over partitions (:func:`merge_cspace_counts`), so each goal's
+    share is computed where it is extracted and the summary never needs the whole table."""
+    parts = []
+    for key, (dc, ac) in PAIRS.items():
+        g = (pd.DataFrame({"a": np.asarray(columns[ac], float).round(3), "d": np.asarray(columns[dc], float).round(3),
+                           "b": np.asarray(behaviour_codes, np.int8)})
+             .groupby(["a", "d", "b"], sort=True).size().rename("n").reset_index())
+        parts.append(g.assign(pair=key))
+    return pd.concat(parts, ignore_index=True)
+
+
+def merge_cspace_counts(counts: list[pd.DataFrame]) -> pd.DataFrame:
+    """Sum the :func:`cspace_counts` of several partitions."""
+    df = pd.concat(counts, ignore_index=True)
+    return df.groupby(["pair", "a", "d", "b"], sort=True)["n"].sum().reset_index()
+
+
+def summary_from_counts(counts: pd.DataFrame) -> pd.DataFrame:
+    """The :func:`cspace_summary` of summed :func:`cspace_counts`."""
+    parts = []
+    for key in PAIRS:
+        g = counts[counts.pair == key][["a", "d", "b", "n"]].sort_values(["a", "d", "b"], kind="stable")
+        g = g.reset_index(drop=True)
+        tot = g.groupby(["a", "d"], sort=True)["n"].transform("sum")
+        g = g.assign(count=tot, share=g["n"] / tot)
+        g = (g.sort_values(["a", "d", "n", "b"], ascending=[True, True, False, True], kind="stable")
+             .drop_duplicates(["a", "d"]))
+        parts.append(pd.DataFrame({"pair": key, "a": g.a, "d": g.d,
+                                   "behaviour": np.asarray(BEHAVIOURS, dtype=object)[g.b.to_numpy()],
+                                   "count": g["count"].astype(np.int64), "share": g["share"].astype(float)}))
+    return pd.concat(parts, ignore_index=True)[list(CSPACE_COLUMNS)]
+
+
+def cspace_summary(tr: pd.DataFrame) -> pd.DataFrame:
+    """One row per (sub-space, distinct start state rounded to 1e-3): how many transitions start
+    there (``count``), their most frequent behaviour and its ``share`` (columns :data:`CSPACE_COLUMNS`)."""
+    codes = pd.Categorical(tr["behaviour"].astype(str), categories=list(BEHAVIOURS)).codes
+    return summary_from_counts(cspace_counts(codes, tr))
+
+
+def write_cspace_counts(counts: pd.DataFrame, out: str | Path) -> Path:
+    """Write :func:`summary_from_counts` of ``counts`` to ``out`` (atomically)."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with artefact.atomic_file(out) as tmp:
+        pq.write_table(pa.Table.from_pandas(summary_from_counts(counts), preserve_index=False), tmp)
+    return out
+
+
+def write_cspace_summary(dataset_dir: str | Path, out: str | Path) -> Path:
+    """Compute :func:`cspace_summary` of a dataset's transitions and write it to ``out`` (atomically),
+    one goal partition at a time."""
+    base = Path(dataset_dir) / "transitions"
+    cols = [c for p in PAIRS.values() for c in p]
+    counts = []
+    for f in sorted(base.glob("goal_i=*/goal_j=*/part-0.parquet")):
+        t = pq.read_table(f, columns=["behaviour", *cols])
+        codes = pd.Categorical(t.column("behaviour").to_pandas().astype(str), categories=list(BEHAVIOURS)).codes
+        counts.append(cspace_counts(codes, {c: t.column(c).to_numpy() for c in cols}))
+    if not counts:
+        raise ValueError(f"{base}: table 'transitions' not found in dataset")
+    return write_cspace_counts(merge_cspace_counts(counts), out)

@@ -1,0 +1,263 @@
+"""Every bad value is refused at the boundary: one ``rplan: error:`` line naming
+the field or file, exit 2, no traceback, nothing written, before any work.
+
+Spec values go through ``rplan build`` (which would write under the data dir
+at once if it got past the spec); ``--configs`` files and plans through
+``rplan validate``; outputs through ``rplan plan predict``. All in-process.
+"""
+
+import math
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+
+from pipeline import plan_stages
+from pipeline.cli import main
+from pipeline.spec import MAX_CONFIGURATIONS, SpecError, load_spec
+from rplan import plan as PL
+from rplan.lattice import configurations, search, transitions
+from rplan.lattice.cspace import STATE_COLUMNS
+from rplan.lattice.world import World
+
+PROV = {"spec": "small", "spec_hash": "abc", "transitions_dataset_id": "ds-1", "method": "leader",
+        "code_version": "0.1.0", "created_at": "2026-01-01T00:00:00Z"}
+
+
+def refused(capsys, argv, *needles) -> str:
+    """Run the CLI; assert exit 2 and exactly one error line holding every needle."""
+    code = main([str(x) for x in argv])
+    cap = capsys.readouterr()
+    lines = cap.err.strip().splitlines()
+    assert code == 2, (code, cap.err)
+    assert len(lines) == 1 and lines[0].startswith("rplan: error:"), cap.err
+    assert "Traceback" not in cap.err + cap.out
+    for n in needles:
+        assert n in lines[0], lines[0]
+    return lines[0]
+
+
+def nothing_under(d) -> bool:
+    return not d.exists() or not any(d.rglob("*"))
+
+
+# --- spec values -------------------------------------------------------------
+BAD_SPEC = [
+    (["plan.closed_loop.sample=-3"], ["plan.closed_loop.sample", "greater than 0"]),
+    (["plan.closed_loop.sample=0"], ["plan.closed_loop.sample"]),
+    (["plan.closed_loop.sample=true"], ["plan.closed_loop.sample", "integer"]),
+    (["plan.closed_loop.step_factor=inf"], ["plan.closed_loop.step_factor", "finite"]),
+    (["plan.closed_loop.typo=1"], ["plan.closed_loop.typo"]),
+    (["search.angle_weight=inf"], ["search.angle_weight", "finite"]),
+    (["search.tie_tolerance=inf"], ["search.tie_tolerance", "finite"]),
+    (["search.tie_tolerance=nan"], ["search.tie_tolerance", "finite"]),
+    (["search.max_expansions=true"], ["search.max_expansions", "integer"]),
+    (["search.astar_audit_seed=1.5"], ["search.astar_audit_seed", "integer"]),
+    (["world.width_px=1e12"], ["world.width_px", "integer"]),
+    (["world.width_px=1000000000000"], ["world:", "configurations", "GiB", f"limit is {MAX_CONFIGURATIONS:,}"]),
+    (["world.width_px=400", "world.height_px=300"], ["world:", "configurations", "GiB", "limit is"]),
+    (["world.margin=5000"], ["world:", "lattice states", "limit is"]),
+    (["world.cell_px=true"], ["world.cell_px", "integer"]),
+    (["world.height_px=0"], ["world.height_px"]),
+    (['plan.consolidation.rho="abc"'], ["plan.consolidation.rho", "valid number", "'abc'"]),
+    (["plan.consolidation.rho=abc"], ["plan.consolidation.rho", "valid number"]),
+    (["plan.consolidation.rho=inf"], ["plan.consolidation.rho", "finite"]),
+    (["plan.consolidation.cap=0"], ["plan.consolidation.cap"]),
+    (["plan.consolidation.method=ward"], ["plan.consolidation", "ward"]),
+    (["plan.consolidation.nope=1"], ["plan.consolidation.nope"]),
+    (["plan.backtrack.tolerance=inf"], ["plan.backtrack.tolerance"]),
+    (["plan.backtrack.max_levels=0"], ["plan.backtrack.max_levels"]),
+    (["plan.policy.online=1"], ["plan.policy.online", "boolean"]),
+    (["plan.policy.rebuild_every=0"], ["plan.policy.rebuild_every"]),
+    (["plan.context.margin=nan"], ["plan.context.margin"]),
+    (['plan.variants=["ward"]'], ["plan.variants.0"]),
+    (["plan.enabled=1"], ["plan.enabled", "boolean"]),
+    (["extract.path_steps=1"], ["extract.path_steps", "boolean"]),
+    (["validation.workers=100000"], ["validation.workers", "64"]),
+    (["validation.workers=0"], ["validation.workers"]),
+    (["runner.workers=100000"], ["runner.workers", "64"]),
+    (["validation.lattice=100000"], ["validation:", "episodes", "min", "max_episodes = 20,000"]),
+    (["validation.max_episodes=10"], ["validation:", "22 episodes", "max_episodes = 10 "]),
+    (["validation.variant_fraction=2"], ["validation.variant_fraction"]),
+    (["validation.chunk_episodes=0"], ["validation.chunk_episodes"]),
+    (["validation.physics.tau=-1"], ["validation.physics", "tau"]),
+    (['validation.physics.dt="fast"'], ["validation.physics.dt", "valid number"]),
+    (["validation.physics.no_progress_s=nan"], ["validation.physics.no_progress_s", "NaN"]),
+    (["validation.physics.iterations=true"], ["validation.physics.iterations", "integer"]),
+    (["validation.physics.warp=9"], ["validation.physics.warp"]),
+    (["configurations.seed=-1"], ["configurations.seed"]),
+    (["configurations.mode=sample", "configurations.n=0"], ["configurations.n"]),
+    (["runner.kind=mpi"], ["runner.kind"]),
+]
+
+
+@pytest.mark.parametrize("overrides,needles", BAD_SPEC, ids=[" ".join(o) for o, _ in BAD_SPEC])
+def test_bad_spec_value_refused_before_anything_is_written(capsys, tmp_path, overrides, needles):
+    data = tmp_path / "data"
+    argv = ["build", "--spec", "tiny", "--data-dir", data, *[x for o in overrides for x in ("--set", o)]]
+    refused(capsys, argv, *needles)
+    assert not data.exists()
+
+
+def test_limits_allow_what_they_should():
+    """The size limit admits 240 x 160 px at 20 px cells; inf disables physics checks where documented."""
+    big = load_spec("paper", ["world.width_px=240", "world.height_px=160"])
+    assert configurations.population_size(big.world.build()) == 117 * 8 * 116 * 116
+    assert math.isinf(load_spec("tiny", ["validation.physics.no_progress_s=inf"]).validation.physics["no_progress_s"])
+    assert load_spec("tiny", ["validation.lattice=30000", "validation.max_episodes=40000"]).validation.lattice == 30000
+    assert load_spec("tiny", ["validation.workers=64"]).validation.workers == 64
+    assert load_spec("tiny", ["plan.consolidation.rho=20"]).plan.consolidation == {"rho": 20}
+
+
+def test_spec_errors_are_one_line_even_when_many_fields_are_bad():
+    with pytest.raises(SpecError) as e:
+        load_spec("tiny", ["world.cell_px=true", "search.tie_tolerance=inf", "plan.consolidation.rho=abc"])
+    msg = str(e.value)
+    assert "\n" not in msg and "world.cell_px" in msg and "[+2 more]" in msg
+
+
+# --- --configs files -----------------------------------------------------------
+GOOD_ROW = {"robot_x": 0.0, "robot_y": 0.0, "heading_deg": 0.0, "box_x": 20.0, "box_y": 0.0, "goal_x": 40.0, "goal_y": 20.0}
+
+
+def _rows(n=1, **cols):
+    df = pd.DataFrame([GOOD_ROW] * n)
+    for k, v in cols.items():
+        df[k] = v
+    return df
+
+
+BAD_CONFIGS = [
+    ("goal_is_box", _rows(goal_x=20.0, goal_y=0.0), ["row 0", "already on the goal", "tau"]),
+    ("goal_within_tau", _rows(2, goal_x=[40.0, 23.0], goal_y=[20.0, 1.0]), ["row 1", "already on the goal"]),
+    ("duplicate_config_index", _rows(3, config_index=[4, 7, 4]), ["config_index row 2", "duplicate 4", "row 0"]),
+    ("negative_config_index", _rows(2, config_index=[0, -1]), ["config_index row 1"]),
+    ("fractional_config_index", _rows(2, config_index=[0, 1.5]), ["config_index row 1"]),
+    ("inf_robot_x", _rows(2, robot_x=[0.0, math.inf]), ["column robot_x row 1", "infinite"]),
+    ("nan_goal_y", _rows(2, goal_y=[20.0, math.nan]), ["column goal_y row 1", "NaN"]),
+    ("inf_kick_time", _rows(kick_t_s=math.inf), ["column kick_t_s row 0", "infinite"]),
+    ("nan_mass_scale", _rows(box_mass_scale=math.nan), ["column box_mass_scale row 0"]),
+    ("too_many_rows", _rows(20_001), ["20,001 rows", "min", "limit is 20,000", "validation.max_episodes"]),
+]
+
+
+@pytest.mark.parametrize("name,df,needles", BAD_CONFIGS, ids=[c[0] for c in BAD_CONFIGS])
+def test_bad_configs_file_refused_before_any_work(capsys, tmp_path, name, df, needles):
+    f = tmp_path / f"{name}.csv"
+    df.to_csv(f, index=False)
+    data = tmp_path / "data"
+    refused(capsys, ["validate", "--preset", "tiny", "--configs", f, "--data-dir", data], f.name, *needles)
+    assert not data.exists()
+
+
+def test_configs_row_limit_follows_the_spec(capsys, tmp_path):
+    f = tmp_path / "c.parquet"
+    _rows(26).to_parquet(f)
+    data = tmp_path / "data"
+    refused(capsys, ["validate", "--preset", "tiny", "--set", "validation.max_episodes=25", "--configs", f,
+                     "--data-dir", data], "c.parquet", "26 rows", "limit is 25 ")
+    assert not data.exists()
+
+
+# --- plans ----------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def plan_dir(tmp_path_factory):
+    """A small plan saved outside any data dir (a 3 x 3 map; no build needed)."""
+    world = World(40, 40, 20, 1)
+    df = pd.concat([transitions.transitions_table(p).to_pandas()
+                    for p in search.solve(world, configurations.enumerate_all(world))], ignore_index=True)
+    d = tmp_path_factory.mktemp("plans") / "my-plan"
+    PL.save_plan(PL.make_plan(df, world, provenance=PROV), d)
+    return d
+
+
+def test_plan_path_is_used_as_a_path(plan_dir, tmp_path):
+    root = tmp_path / "data"
+    (root / "plans" / plan_dir.name).mkdir(parents=True)  # a same-named decoy in the data dir
+    s = plan_stages.resolve_plan_set(root, str(plan_dir), "tiny")
+    assert s["dir"] == str(plan_dir.resolve())
+    assert s["default"] == PL.load_plan(plan_dir).plan_id
+    assert plan_stages.resolve_plan_dir(root, str(plan_dir)) == plan_dir
+
+
+BAD_PLANS = [
+    ("no_such_path", lambda tmp: tmp / "nowhere" / "plan", ["no such plan directory"]),
+    ("not_a_plan_dir", lambda tmp: tmp, ["not a plan directory", "plan.json"]),
+    ("unknown_id", lambda tmp: "deadbeef", ["unknown plan 'deadbeef'"]),
+]
+
+
+@pytest.mark.parametrize("name,ref,needles", BAD_PLANS, ids=[c[0] for c in BAD_PLANS])
+def test_bad_plan_refused_before_any_work(capsys, tmp_path, name, ref, needles):
+    f = tmp_path / "ok.csv"
+    _rows().to_csv(f, index=False)
+    data = tmp_path / "data"
+    refused(capsys, ["validate", "--preset", "tiny", "--plan", ref(tmp_path), "--configs", f, "--data-dir", data],
+            *needles)
+    assert nothing_under(data)
+
+
+# --- plan predict outputs ---------------------------------------------------------
+@pytest.fixture
+def states(tmp_path):
+    f = tmp_path / "s.csv"
+    pd.DataFrame([[20.0, 0.0, 40.0, 0.0, 20.0, 0.0], [20.0, 45.0, 20.0, 0.0, 20.0, -45.0]],
+                 columns=list(STATE_COLUMNS)).to_csv(f, index=False)
+    return f
+
+
+def _predict(plan_dir, states, out, *extra):
+    return ["plan", "predict", plan_dir, "--states", states, "--out", out, "--data-dir", states.parent / "data",
+            *extra]
+
+
+def _listing(d):
+    return sorted(p.name for p in d.iterdir())
+
+
+BAD_OUTS = [
+    ("existing_file", lambda s: s.parent / "old.parquet", [], ["old.parquet", "already exists", "--force"]),
+    ("states_file", lambda s: s, [], ["s.csv", "--states file"]),
+    ("states_file_forced", lambda s: s, ["--force"], ["--states file"]),
+    ("states_file_other_spelling", lambda s: s.parent / "sub" / ".." / "s.csv", ["--force"], ["--states file"]),
+    ("directory", lambda s: s.parent / "outdir", [], ["outdir", "is a directory"]),
+    ("directory_forced", lambda s: s.parent / "outdir", ["--force"], ["is a directory"]),
+]
+
+
+@pytest.mark.parametrize("name,out,extra,needles", BAD_OUTS, ids=[c[0] for c in BAD_OUTS])
+def test_predict_never_overwrites(capsys, plan_dir, states, name, out, extra, needles):
+    (states.parent / "old.parquet").write_bytes(b"keep me")
+    (states.parent / "outdir").mkdir()
+    (states.parent / "sub").mkdir()
+    before = {p: p.read_bytes() for p in states.parent.iterdir() if p.is_file()}
+    listing = _listing(states.parent)
+    refused(capsys, _predict(plan_dir, states, out(states), *extra), *needles)
+    assert _listing(states.parent) == listing and not any((states.parent / "outdir").iterdir())
+    assert {p: p.read_bytes() for p in before} == before
+
+
+def test_predict_writes_new_file_and_overwrites_only_with_force(capsys, plan_dir, states):
+    out = states.parent / "d.parquet"
+    assert main([str(x) for x in _predict(plan_dir, states, out)]) == 0
+    first = pq.read_table(out).to_pandas()
+    assert list(first.behaviour) and set(first.behaviour) <= {"forward", "turn_left", "turn_right"}
+    refused(capsys, _predict(plan_dir, states, out), "already exists")
+    out.write_bytes(b"stale")
+    assert main([str(x) for x in _predict(plan_dir, states, out, "--force")]) == 0
+    pd.testing.assert_frame_equal(pq.read_table(out).to_pandas(), first)
+    assert not [p for p in states.parent.iterdir() if p.name.startswith(".tmp-")]
+
+
+def test_predict_failed_write_leaves_no_temporary(capsys, plan_dir, states, monkeypatch):
+    def broken(table, where):
+        with open(where, "wb") as fh:
+            fh.write(b"partial")
+        raise OSError(28, "No space left on device", str(where))
+
+    monkeypatch.setattr(pq, "write_table", broken)
+    out = states.parent / "d.parquet"
+    refused(capsys, _predict(plan_dir, states, out), "No space left")
+    assert _listing(states.parent) == ["s.csv"]
+    assert np.array_equal(pd.read_csv(states).to_numpy().shape, (2, 6))

@@ -1,0 +1,111 @@
+"""rplan.store.catalog on hand-made data dirs: layout, typed manifests, listing, resolution, latest set."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from rplan.store.catalog import (
+    Catalog,
+    DatasetManifest,
+    PlanSet,
+    ValidationManifest,
+    latest_set,
+    plan_sets,
+    read_model,
+    variant_of,
+)
+
+PID = "ab" * 32
+
+
+def _write(path: Path, obj) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(obj if isinstance(obj, str) else json.dumps(obj))
+    return path
+
+
+@pytest.fixture
+def root(tmp_path) -> Path:
+    r = tmp_path / "data"
+    _write(r / "transitions" / "d1" / "manifest.json",
+           {"kind": "transitions-dataset", "dataset_id": "d1", "spec": {"name": "tiny"}, "rows": {"transitions": 5},
+            "summary": {"solved": 3, "behaviour_mix": {"forward": 0.5}, "cost": {"median": 40.0}},
+            "files": {"x": {"bytes": 1, "sha256": "0"}}, "new_field": [1, 2]})
+    _write(r / "transitions" / ".tmp-d2.abc.1.d" / "manifest.json", {"dataset_id": "d2"})  # staging: skipped
+    (r / "transitions" / "d3").mkdir()  # no manifest: not complete
+    for pid, variant in ((PID, "radius"), ("abcd" + "0" * 60, "kmeans"), ("ff" * 32, "dbscan")):
+        _write(r / "plans" / pid / "manifest.json", {"kind": "plan", "plan_id": pid, "variant": variant,
+                                                     "preset": "tiny", "rows": {"dbms": 7}})
+    _write(r / "plans" / "sets" / "s1.json", {"set_id": "s1", "preset": "tiny", "default": PID,
+                                             "created": "2026-01-01T00:00:00Z", "variants": {"radius": PID}})
+    _write(r / "validation" / PID / "20260101T000000Z-aa" / "manifest.json",
+           {"kind": "validation-run", "run_id": "20260101T000000Z-aa", "plan_id": PID, "preset": "tiny",
+            "traces": ["traces/radius/1.parquet"]})
+    return r
+
+
+def test_layout_paths(tmp_path):
+    c = Catalog(tmp_path)
+    assert c.dataset_dir("d") == tmp_path / "transitions" / "d"
+    assert c.plan_dir("p") == tmp_path / "plans" / "p"
+    assert c.set_file("s") == tmp_path / "plans" / "sets" / "s.json"
+    assert c.run_dir("p", "r") == tmp_path / "validation" / "p" / "r"
+    assert c.dashboard_dir == tmp_path / "dashboard"
+
+
+def test_listing_reads_typed_manifests_and_skips_staging(root):
+    c = Catalog(root)
+    (ds,) = c.datasets()
+    assert ds.id == "d1" and isinstance(ds.manifest, DatasetManifest)
+    m = ds.manifest
+    assert m.preset == "tiny" and m.summary.solved == 3 and m.summary.cost.median == 40.0
+    assert m.new_field == [1, 2] and m.files["x"]["bytes"] == 1  # extra fields are kept, not refused
+    assert sorted(e.manifest.variant for e in c.plans()) == ["dbscan", "kmeans", "radius"]
+    (run,) = c.runs()
+    assert isinstance(run.manifest, ValidationManifest) and run.id == f"{PID}/20260101T000000Z-aa"
+    assert run.manifest.traces == ["traces/radius/1.parquet"]
+    assert c.presets() == ["tiny"]
+    assert c.incomplete_plans() == []
+
+
+def test_an_unreadable_manifest_is_an_entry_with_a_one_line_error(root):
+    _write(root / "plans" / "bad" / "manifest.json", {"kind": "plan"})  # no plan_id
+    (bad,) = [e for e in Catalog(root).plans() if e.id == "bad"]
+    assert bad.manifest is None and "plan_id" in bad.error and "\n" not in bad.error
+    with pytest.raises(ValueError, match="not a valid DatasetManifest"):
+        read_model(_write(root / "x.json", "{ truncated"), DatasetManifest)
+
+
+def test_resolve_by_id_prefix_and_path(root):
+    c = Catalog(root)
+    assert c.resolve("plan", PID) == root / "plans" / PID
+    assert c.resolve("plan", "ff") == root / "plans" / ("ff" * 32)
+    assert c.resolve("plan", str(root / "plans" / PID)) == root / "plans" / PID
+    assert c.resolve("dataset", "d") == root / "transitions" / "d1"  # d3 is incomplete, .tmp-d2 staging
+    assert c.resolve("set", "s") == root / "plans" / "sets" / "s1.json"
+    assert c.resolve("run", "20260101") == root / "validation" / PID / "20260101T000000Z-aa"
+    assert c.run("2026").plan_id == PID
+    with pytest.raises(ValueError, match=r"plan prefix 'ab' is ambiguous \(2 match"):
+        c.resolve("plan", "ab")
+    with pytest.raises(ValueError, match="unknown plan 'zz'"):
+        c.resolve("plan", "zz")
+    with pytest.raises(ValueError, match="unknown artefact kind"):
+        c.resolve("model", "x")
+
+
+def test_latest_set_newest_created_first_file_on_a_tie(root):
+    c = Catalog(root)
+    _write(c.set_file("s0"), {"set_id": "s0", "preset": "tiny", "default": "p0", "created": "2026-01-01T00:00:00Z"})
+    _write(c.set_file("s2"), {"set_id": "s2", "preset": "tiny", "default": "p2", "created": "2025-12-31T00:00:00Z"})
+    _write(c.set_file("s3"), "{ truncated")
+    _write(c.set_file("s4"), {"set_id": "s4", "preset": "paper", "default": "p4", "created": "2027-01-01T00:00:00Z"})
+    assert c.latest_set("tiny").set_id == "s0"
+    assert isinstance(c.latest_set("paper"), PlanSet) and c.latest_set("nothing") is None
+    assert latest_set(root, "tiny") == {"set_id": "s0", "preset": "tiny", "default": "p0",
+                                        "created": "2026-01-01T00:00:00Z"}  # the file's dict, nothing added
+    assert [s["set_id"] for s in plan_sets(root)] == ["s0", "s1", "s2", "s4"]
+    assert "s3" in next(e.error for e in c.sets() if e.id == "s3")
+    assert variant_of({"variants": {"radius": "a", "kmeans": "b"}}, "b") == "kmeans"

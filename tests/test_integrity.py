@@ -1,0 +1,289 @@
+"""Artefact integrity: checksums in every manifest, checked on every reuse, ``rplan verify``.
+
+The ``tiny`` preset is built once for the session; each damage case works on a
+copy of its data dir. Readers (``transitions summary``, ``plan show``,
+``verify``) never start Prefect; the two ``build`` cases do (a temporary
+server, as in test_build).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+
+from rplan import plan as planmod
+from rplan.store import artefact
+
+REPO = Path(__file__).resolve().parent.parent
+TINY = REPO / "pipeline" / "specs" / "tiny.toml"
+ENV = {**os.environ, "PREFECT_SERVER_ANALYTICS_ENABLED": "false"}
+
+
+def rplan(*args, data: Path, timeout: int = 600) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "pipeline.cli", *map(str, args), "--data-dir", str(data)], cwd=REPO,
+                          capture_output=True, text=True, timeout=timeout, env=ENV)
+
+
+def one_error_line(r: subprocess.CompletedProcess) -> str:
+    """The single ``rplan: error:`` line of a failed reader command (and nothing else on stderr)."""
+    assert r.returncode == 2, (r.returncode, r.stdout[-1000:], r.stderr[-2000:])
+    lines = r.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("rplan: error: "), r.stderr[-2000:]
+    return lines[0]
+
+
+@pytest.fixture(scope="session")
+def built(tiny_data) -> Path:
+    return tiny_data  # the session's tiny build; tests damage only their own copy
+
+
+@pytest.fixture
+def copy(built, tmp_path) -> Path:
+    d = tmp_path / "data"
+    shutil.copytree(built, d)
+    return d
+
+
+def dataset_dir(data: Path) -> Path:
+    (ds,) = [p for p in (data / "transitions").iterdir() if not p.name.startswith(".")]
+    return ds
+
+
+def default_plan_dir(data: Path) -> Path:
+    (f,) = (data / "plans" / "sets").glob("*.json")
+    return data / "plans" / json.loads(f.read_text())["default"]
+
+
+def flip_byte(p: Path, at: int) -> None:
+    b = bytearray(p.read_bytes())
+    b[at] ^= 0x5A
+    p.write_bytes(bytes(b))
+
+
+# --- the manifests ---------------------------------------------------------
+def test_every_manifest_lists_every_file_with_size_and_sha256(built):
+    arts = [dataset_dir(built), *[d for d in (built / "plans").iterdir() if d.name != "sets"],
+            *(built / "validation").glob("*/*")]
+    assert len(arts) >= 6  # a dataset, 4 plan variants, a validation run
+    for d in arts:
+        files = artefact.read_manifest(d)["files"]
+        on_disk = sorted(p.relative_to(d).as_posix() for p in d.rglob("*") if p.is_file() and p.name != "manifest.json")
+        assert list(files) == on_disk, d
+        for rel, rec in files.items():
+            raw = (d / rel).read_bytes()
+            assert rec["bytes"] == len(raw) and rec["sha256"] == hashlib.sha256(raw).hexdigest(), d / rel
+    m = artefact.read_manifest(dataset_dir(built))
+    by_table: dict[str, int] = {}
+    for rel, rec in m["files"].items():
+        if "rows" in rec:
+            assert pq.ParquetFile(dataset_dir(built) / rel).metadata.num_rows == rec["rows"]
+            by_table[rel.split("/")[0]] = by_table.get(rel.split("/")[0], 0) + rec["rows"]
+    assert by_table == m["rows"]
+
+
+def test_clean_data_dir_verifies_ok(built):
+    r = rplan("verify", data=built)
+    assert r.returncode == 0, r.stdout + r.stderr
+    lines = r.stdout.splitlines()
+    assert all(ln.endswith(": ok") for ln in lines), r.stdout
+    kinds = {ln.split("/")[0] for ln in lines}
+    assert kinds == {"transitions", "plans", "validation"} and any(ln.startswith("plans/sets/") for ln in lines)
+    ds = dataset_dir(built)
+    r = rplan("verify", ds.name[:6], ds, data=built)
+    assert r.returncode == 0 and r.stdout.splitlines() == [f"transitions/{ds.name}: ok"] * 2, r.stdout + r.stderr
+
+
+# --- damaged datasets ------------------------------------------------------
+def test_same_size_byte_flip_in_a_partition(copy):
+    ds = dataset_dir(copy)
+    victim = sorted((ds / "transitions").rglob("*.parquet"))[1]
+    rows = pq.ParquetFile(victim).metadata.num_rows
+    flip_byte(victim, 200)  # inside the first data page: same size, footer intact
+    assert pq.ParquetFile(victim).metadata.num_rows == rows  # a row-count check alone would pass
+    line = one_error_line(rplan("transitions", "summary", ds.name, data=copy))
+    assert str(victim) in line and "SHA-256" in line
+    r = rplan("verify", data=copy)
+    assert r.returncode == 1, r.stdout + r.stderr
+    bad = [ln for ln in r.stdout.splitlines() if ": BAD: " in ln]
+    assert bad == [ln for ln in r.stdout.splitlines() if ln.startswith(f"transitions/{ds.name}:")]
+    assert len(bad) == 1 and str(victim) in bad[0]
+
+
+def test_build_over_a_damaged_dataset_fails_naming_the_file(copy):
+    ds = dataset_dir(copy)
+    victim = min((ds / "configurations").rglob("*.parquet"))
+    flip_byte(victim, victim.stat().st_size // 2)
+    damaged, mtime = victim.read_bytes(), victim.stat().st_mtime_ns
+    r = rplan("build", "--spec", TINY, data=copy)
+    assert r.returncode == 2, r.stderr[-3000:]
+    errors = [ln for ln in r.stderr.splitlines() if ln.startswith("rplan: error:")]
+    assert len(errors) == 1 and str(victim) in errors[0] and "rplan verify" in errors[0], r.stderr[-3000:]
+    assert "reused" not in r.stdout + r.stderr
+    # never rebuilt over, nothing left half-written
+    assert victim.read_bytes() == damaged and victim.stat().st_mtime_ns == mtime
+    assert not list((copy / "transitions").glob(".tmp-*"))
+
+
+def test_extra_partition_copied_in(copy):
+    ds = dataset_dir(copy)
+    src = min((ds / "transitions").glob("goal_i=*/goal_j=*"))
+    extra = src.parent / "goal_j=99"
+    shutil.copytree(src, extra)
+    line = one_error_line(rplan("transitions", "summary", ds.name, data=copy))
+    assert str(extra / "part-0.parquet") in line and "not listed" in line
+    r = rplan("verify", ds.name, data=copy)
+    assert r.returncode == 1 and str(extra / "part-0.parquet") in r.stdout, r.stdout + r.stderr
+
+
+def test_deleted_partition_and_damaged_manifest(copy):
+    ds = dataset_dir(copy)
+    gone = max((ds / "configurations").rglob("*.parquet"))
+    gone.unlink()
+    assert str(gone) in one_error_line(rplan("transitions", "summary", ds.name, data=copy))
+    (ds / "manifest.json").write_text("{\"kind\": ")
+    line = one_error_line(rplan("transitions", "summary", ds.name, data=copy))
+    assert str(ds / "manifest.json") in line
+
+
+# --- damaged plans ----------------------------------------------------------
+def test_truncated_plan_json_is_one_line(copy, tmp_path):
+    p = default_plan_dir(copy)
+    victim = p / planmod.PLAN_FILE
+    victim.write_bytes(victim.read_bytes()[:300])
+    line = one_error_line(rplan("plan", "show", p.name[:10], data=copy))
+    assert str(victim) in line and "bytes" in line
+    bare = tmp_path / "bare"  # a save_plan directory without a manifest: the JSON error itself
+    bare.mkdir()
+    shutil.copy(victim, bare / planmod.PLAN_FILE)
+    line = one_error_line(rplan("plan", "show", bare, data=copy))
+    assert str(bare / planmod.PLAN_FILE) in line and "not valid JSON" in line
+
+
+def test_build_over_a_damaged_plan_fails_naming_the_file(copy):
+    victim = default_plan_dir(copy) / planmod.PLAN_FILE
+    text = victim.read_text()
+    victim.write_text(text.replace('"sbm": 1', '"sbm": 7', 1))  # same size, different content
+    assert len(victim.read_text()) == len(text) and victim.read_text() != text
+    r = rplan("build", "--spec", TINY, data=copy)
+    assert r.returncode == 2, r.stderr[-3000:]
+    errors = [ln for ln in r.stderr.splitlines() if ln.startswith("rplan: error:")]
+    assert len(errors) == 1 and str(victim) in errors[0], r.stderr[-3000:]
+    assert "reused (set" not in r.stdout + r.stderr and victim.read_text() != text
+
+
+def _deep_plan_json(depth: int) -> str:
+    return "[" * depth + "]" * depth
+
+
+def test_deeply_nested_plan_json_is_one_line(copy, tmp_path):
+    bare = tmp_path / "bare"
+    bare.mkdir()
+    (bare / planmod.PLAN_FILE).write_text(_deep_plan_json(200_000))
+    with pytest.raises(ValueError, match="nested too deeply") as e:
+        planmod.load_plan(bare)
+    assert str(bare / planmod.PLAN_FILE) in str(e.value) and "\n" not in str(e.value)
+    # inside a published plan whose manifest was made to agree: past the checksums, still one line
+    p = default_plan_dir(copy)
+    victim = p / planmod.PLAN_FILE
+    victim.write_text(_deep_plan_json(200_000))
+    m = artefact.read_manifest(p)
+    m["files"][planmod.PLAN_FILE].update(bytes=victim.stat().st_size, sha256=artefact.file_sha256(victim))
+    (p / "manifest.json").write_text(json.dumps(m))
+    r = rplan("plan", "show", p, data=copy)
+    line = one_error_line(r)
+    assert str(victim) in line and "nested too deeply" in line and "RecursionError" not in r.stderr
+
+
+def test_nesting_below_the_json_limit_is_one_line(built, tmp_path):
+    """Deep enough to pass json.loads but not the schema / hashing code."""
+    doc = json.loads((default_plan_dir(built) / planmod.PLAN_FILE).read_text())
+    deep: dict = {}
+    for _ in range(600):
+        deep = {"a": deep}
+    doc["params"]["deep"] = deep
+    (tmp_path / planmod.PLAN_FILE).write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match="nested too deeply"):
+        planmod.load_plan(tmp_path)
+
+
+# --- rplan verify over several damages, and its ids ------------------------
+def test_verify_reports_each_damaged_artefact(copy):
+    p = default_plan_dir(copy)
+    (run,) = (copy / "validation").glob("*/*")
+    flip_byte(p / planmod.PLAN_FILE, 100)
+    (run / "summary.json").unlink()
+    (setf,) = (copy / "plans" / "sets").glob("*.json")
+    setf.write_text("{")
+    r = rplan("verify", data=copy)
+    assert r.returncode == 1
+    bad = sorted(ln.split(": BAD: ")[0] for ln in r.stdout.splitlines() if ": BAD: " in ln)
+    assert bad == sorted([f"plans/{p.name}", str(run.relative_to(copy)), str(setf.relative_to(copy))]), r.stdout
+    assert str(run / "summary.json") in r.stdout and str(p / planmod.PLAN_FILE) in r.stdout
+    r = rplan("verify", dataset_dir(copy).name, data=copy)  # the sound ones still verify alone
+    assert r.returncode == 0, r.stdout
+
+
+def test_verify_unknown_or_ambiguous_id_exits_2(copy):
+    assert "0000dead" in one_error_line(rplan("verify", "0000dead", data=copy))
+    p = default_plan_dir(copy)
+    shutil.copytree(p, p.parent / (p.name[:12] + "f" * 20))
+    line = one_error_line(rplan("verify", p.name[:12], data=copy))
+    assert "ambiguous" in line
+
+
+# --- the library, on small synthetic artefacts -----------------------------
+@pytest.fixture
+def small(tmp_path) -> Path:
+    final = tmp_path / "arts" / "0123456789abcdef"
+    tmp = artefact.staging_dir(final)
+    (tmp / "a.bin").write_bytes(b"alpha" * 100)
+    (tmp / "sub").mkdir()
+    (tmp / "sub" / "b.parquet").write_bytes(b"beta" * 100)
+    return artefact.publish(tmp, final, {"kind": "test", "files": {"sub/b.parquet": {"rows": 3}}})
+
+
+def test_publish_records_and_verify_detects(small):
+    m = artefact.read_manifest(small)
+    assert list(m["files"]) == ["a.bin", "sub/b.parquet"] and m["files"]["sub/b.parquet"]["rows"] == 3
+    assert artefact.verify(small) == [] and artefact.check(small)["kind"] == "test"
+    flip_byte(small / "a.bin", 7)
+    (small / "sub" / "b.parquet").write_bytes(b"beta" * 99)
+    (small / "sub" / "c.parquet").write_bytes(b"")
+    problems = artefact.verify(small)
+    assert [p.split(": ")[0] for p in problems] == [str(small / "a.bin"), str(small / "sub" / "b.parquet"),
+                                                    str(small / "sub" / "c.parquet")]
+    assert "SHA-256" in problems[0] and "bytes" in problems[1] and "not listed" in problems[2]
+    with pytest.raises(ValueError, match=r"a\.bin: SHA-256.*\(\+2 more\).*delete it") as e:
+        artefact.check(small)
+    assert "\n" not in str(e.value)
+    (small / "a.bin").unlink()
+    assert artefact.verify(small)[0].startswith(f"{small / 'a.bin'}: missing")
+
+
+def test_legacy_and_hostile_manifests(small):
+    m = artefact.read_manifest(small)
+    (small / "manifest.json").write_text(json.dumps({**m, "files": {"a.bin": 500}}))
+    assert "records no checksums" in artefact.verify(small)[0]
+    (small / "manifest.json").write_text(json.dumps({**m, "files": {**m["files"], "../x": m["files"]["a.bin"]}}))
+    assert "outside the artefact" in artefact.verify(small)[0]
+    (small / "manifest.json").write_text("[1, 2]")
+    assert "not a JSON object" in artefact.verify(small)[0]
+
+
+def test_publish_never_replaces_a_damaged_artefact(small):
+    (small / "manifest.json").unlink()
+    tmp = artefact.staging_dir(small)
+    (tmp / "a.bin").write_bytes(b"new")
+    with pytest.raises(ValueError, match="not a complete artefact"):
+        artefact.publish(tmp, small, {"kind": "test"})
+    assert (small / "a.bin").read_bytes() == b"alpha" * 100 and not tmp.exists()
+    with pytest.raises(ValueError, match="listed for the manifest but not in the artefact"):
+        artefact.files_map(small, {"nope.bin": {"rows": 1}})

@@ -1,0 +1,81 @@
+"""The streamed dataset stage (pipeline.chunks) equals the stage functions byte for byte; its parts."""
+
+import hashlib
+import logging
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from pipeline import chunks, progress, runtime, stages
+from pipeline.spec import load_spec
+from rplan.lattice import configurations
+from rplan.lattice.world import World
+from rplan.store import artefact, dataset
+
+
+def _digests(d: Path) -> dict[str, str]:
+    return {p.relative_to(d).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(d.rglob("*.parquet"))}
+
+
+def _old_way(spec, final: Path) -> Path:
+    st = artefact.staging_dir(final)
+    ch = stages.stage_enumerate(spec, st)
+    s = [stages.stage_search(spec, st, c) for c in ch]
+    e = [stages.stage_extract(spec, st, c) for c in ch]
+    audit = stages.stage_audit(spec, st)
+    dataset.write_cspace_summary(st, st / dataset.CSPACE_SUMMARY)
+    return stages.stage_publish(spec, st, final, e, s, audit, 0.0)
+
+
+def test_enumerate_goal_is_the_goal_slice_of_enumerate_all():
+    w = World(width_px=60, height_px=40, cell=20, margin=1)
+    full = configurations.enumerate_all(w)
+    for gi, gj in [(0, 0), (2, 1), (3, 2)]:
+        want = full[(full.goal_i == gi) & (full.goal_j == gj)].reset_index(drop=True)
+        pd.testing.assert_frame_equal(configurations.enumerate_goal(w, gi, gj), want)
+
+
+def test_streamed_dataset_is_byte_identical_to_the_stage_functions(tmp_path):
+    for preset, workers in (("tiny", 2), ("paper-sample", 1)):
+        spec = load_spec(preset)
+        old = _old_way(spec, tmp_path / preset / "old" / spec.dataset_id())
+        final = tmp_path / preset / "new" / spec.dataset_id()
+        st = artefact.staging_dir(final)
+        res = chunks.run_jobs(stages.dataset_jobs(spec, st), workers)
+        new = stages.stage_publish_results(spec, st, final, res, 0.0)
+        assert _digests(new) == _digests(old) and len(_digests(new)) > 3
+        mo, mn = artefact.read_manifest(old), artefact.read_manifest(new)
+        assert mo["summary"] == mn["summary"] and mo["rows"] == mn["rows"]
+        assert {k: v for k, v in mo["astar_audit"].items() if k != "seconds"} == \
+            {k: v for k, v in mn["astar_audit"].items() if k != "seconds"}
+
+
+def test_merged_cspace_counts_equal_the_whole_table_summary():
+    rng = np.random.default_rng(1)
+    n = 3000
+    tr = pd.DataFrame({c: rng.choice([0.0, -0.0, 20.0, 28.2843, 45.0, -135.0], n) for p in dataset.PAIRS.values() for c in p})
+    tr["behaviour"] = rng.choice(["forward", "turn_left", "turn_right"], n)
+    codes = pd.Categorical(tr.behaviour, categories=["forward", "turn_left", "turn_right"]).codes
+    parts = [dataset.cspace_counts(codes[i : i + 700], tr.iloc[i : i + 700]) for i in range(0, n, 700)]
+    got = dataset.summary_from_counts(dataset.merge_cspace_counts(parts))
+    pd.testing.assert_frame_equal(got, dataset.cspace_summary(tr))
+
+
+def test_progress_counts_and_reports_once():
+    lines = []
+    with progress.progress(5, "episodes", unit="episodes", log=lines.append, terminal=False) as advance:
+        for _ in range(3):
+            advance()
+        advance(2)
+    assert len(lines) == 1 and lines[0].startswith("episodes: 5/5 episodes in ")
+    assert progress.active_console() is None
+
+
+def test_task_run_chatter_stays_in_the_log_file_but_task_messages_show():
+    def rec(name, msg):
+        return logging.LogRecord(name, logging.INFO, __file__, 1, msg, None, None)
+
+    assert not runtime.for_terminal(rec("prefect.task_runs", "Finished in state Completed()"))
+    assert runtime.for_terminal(rec("prefect.task_runs", "search + extract: 35/35 goals in 2.0 s"))
+    assert runtime.for_terminal(rec("prefect.flow_runs", "Finished in state Completed()"))
