@@ -3,7 +3,9 @@
 The domain constants come from rplan, never re-declared: the behaviours
 (:data:`rplan.lattice.world.BEHAVIOURS`), the 6-D state (:data:`rplan.lattice.cspace.STATE_COLUMNS`),
 the paper's Table 1 (:data:`rplan.plan.model.PAPER_TABLE1`), the paper's map
-(:data:`rplan.physics.suites.MAP_BOUNDS`) and the temporary-file prefix
+(:data:`rplan.physics.suites.MAP_BOUNDS`), the decision provenances
+(:data:`rplan.physics.decisions.PROVENANCES`), the ablation ladder's rungs
+(:data:`rplan.physics.ablation.RUNG_NAMES`) and the temporary-file prefix
 (:data:`rplan.store.artefact.TMP_PREFIX`).
 """
 
@@ -15,12 +17,14 @@ from typing import Any, Iterable
 
 from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.lattice.world import BEHAVIOURS, World
+from rplan.physics.ablation import RUNG_NAMES
+from rplan.physics.decisions import PROVENANCES
 from rplan.physics.suites import MAP_BOUNDS, wilson_interval
 from rplan.plan.model import PAPER_TABLE1
 from rplan.store.artefact import TMP_PREFIX
 
-__all__ = ["BEHAVIOURS", "MAP_BOUNDS", "PAPER_TABLE1", "STATE_COLUMNS", "TMP_PREFIX", "fmt_time", "is_baseline",
-           "order_variants", "parse_time", "short_id", "slug", "wilson", "world_bounds"]
+__all__ = ["BEHAVIOURS", "MAP_BOUNDS", "PAPER_TABLE1", "PROVENANCES", "RUNG_NAMES", "STATE_COLUMNS", "TMP_PREFIX",
+           "fmt_time", "is_baseline", "order_variants", "parse_time", "short_id", "slug", "wilson", "world_bounds"]
 
 SEED = 0
 #: Limits that keep a page small however large the data.
@@ -31,9 +35,10 @@ MAX_TRACE_FRAMES = 600
 MAX_PATH_POINTS = 160
 HEAT_CELL_PX = 20.0
 
-#: Variant names of baselines (not plans): drawn grey, listed last.
-BASELINES = ("open_loop",)
-_VARIANT_ORDER = ("radius", "context", "leader", "kmeans", "agglomerative", "dbscan")
+#: Variant names of baselines (not plans; the oracle rungs of the ablation ladder): drawn grey, listed last.
+BASELINES = ("open_loop", "optimal_lattice")
+#: Plan variants, then an ablation run's rungs in ladder order.
+_VARIANT_ORDER = ("radius", "context", "leader", "kmeans", "agglomerative", "dbscan", *RUNG_NAMES)
 SUITE_ORDER = ("lattice", "unseen", "outside_map", "robustness", "user")
 EPOCH = datetime.fromtimestamp(0, tz=timezone.utc)
 

@@ -207,13 +207,3 @@ def publish(staging: Path, final: Path, manifest: dict, plan_ids: dict[str, str]
                                                    "started": manifest.get("started"), "finished": manifest["finished"],
                                                    **(extra or {})})
     return artefact.publish(staging, final, manifest)
-
-
-def success_table(summary: dict) -> pd.DataFrame:
-    """variant x suite success rates with Wilson intervals (for reports)."""
-    rows = []
-    for v, s in summary.items():
-        for suite, d in s["suites"].items():
-            rows.append({"variant": v, "suite": suite, "n": d.get("n"), "success_rate": d.get("success_rate"),
-                         "ci_low": d["success_ci95"][0], "ci_high": d["success_ci95"][1]})
-    return pd.DataFrame(rows)

@@ -15,7 +15,7 @@ from rplan.lattice import configurations, search, transitions
 from rplan.lattice.world import World
 from rplan.physics import ablation
 from rplan.physics.agents import PlanAgent, run_agent_episode
-from rplan.physics.controller import PROVENANCES
+from rplan.physics.decisions import PROVENANCES
 from rplan.physics.env import BoxPushEnv
 from rplan.physics.oracle import FairOpenLoopAgent, LatticeOracle
 from rplan.physics.params import (

@@ -17,7 +17,7 @@ from rplan.lattice.cspace import features
 from rplan.lattice.world import World
 from rplan.physics import ENV_ID
 from rplan.physics.agents import PlanAgent, PolicyAgent, RandomAgent, run_episode
-from rplan.physics.controller import Decision
+from rplan.physics.decisions import Decision
 from rplan.physics.env import BoxPushEnv, draw_config
 from rplan.physics.suites import episode_seed, unseen_suite
 from rplan.physics.world import (

@@ -12,7 +12,8 @@ import pytest
 
 from rplan.lattice.cspace import STATE_COLUMNS, features, wrap_deg
 from rplan.physics.agents import run_episode
-from rplan.physics.controller import LandmarkFilter, LatticePerception, guard_reversal
+from rplan.physics.decisions import guard_reversal
+from rplan.physics.perception import LandmarkFilter, LatticePerception
 from rplan.physics.world import (
     DEFAULT_ARENA,
     FAILURE_REASONS,
@@ -812,7 +813,7 @@ def test_physics_reproduces_the_lattice_closed_loop(small_plan, detour):
 
 
 def test_blocked_behaviour_takes_the_plans_alternative(small_plan):
-    from rplan.physics.controller import alternative_behaviour
+    from rplan.physics.decisions import alternative_behaviour
 
     _, _, pol = small_plan
     s = features(np.array([0.0, 0.0]), 0.0, np.array([20.0, 20.0]), np.array([40.0, 0.0]))

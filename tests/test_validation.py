@@ -22,7 +22,6 @@ from rplan.physics.suites import (
     MIN_BOX_GOAL,
     MIN_ROBOT_BOX,
     SUITE_COLUMNS,
-    all_suites,
     arena_for,
     episode_seed,
     lattice_suite,
@@ -341,8 +340,10 @@ def test_run_chunk_over_processes(small_suite):
     pd.testing.assert_frame_equal(m, full, check_exact=True)
 
 
-def test_all_suites_smoke():
-    df = all_suites(np.random.default_rng(0), 3, 3, 2, 1)
+def test_every_suite_runs_and_summarises():
+    rng = np.random.default_rng(0)
+    df = pd.concat([lattice_suite(rng, 3), unseen_suite(rng, 3), outside_map_suite(rng, 2, 2),
+                    robustness_suite(rng, 1)], ignore_index=True)
     assert set(df["suite"]) == {"lattice", "unseen", "outside_map", "robustness"}
     m, _ = run_suite(df, ChaseBox(), PhysicsParams(time_limit_s=1.0))
     s = summarise(m)

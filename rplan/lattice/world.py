@@ -29,6 +29,9 @@ from rplan.lattice import cspace
 
 BEHAVIOURS: tuple[str, ...] = ("forward", "turn_left", "turn_right")
 FORWARD, TURN_LEFT, TURN_RIGHT = 0, 1, 2
+#: The behaviour codes, in tie-break order; STOP: no behaviour (an open loop that ran out, nothing to do).
+BEHAVIOUR_CODES: tuple[int, ...] = (FORWARD, TURN_LEFT, TURN_RIGHT)
+STOP = -1
 N_HEADINGS = 8
 HEADING_DEG = 45.0
 # Lattice offset of one forward step for each heading k.

@@ -14,7 +14,7 @@ import gymnasium as gym
 import numpy as np
 
 from rplan.physics import ENV_ID
-from rplan.physics.controller import Decision, alternative_behaviour
+from rplan.physics.decisions import Decision, alternative_behaviour
 from rplan.physics.params import PhysicsParams
 from rplan.physics.world import BEHAVIOURS, EpisodeConfig, EpisodeResult
 from rplan.physics.wrappers import LatticeObservation, RecordEpisode

@@ -33,16 +33,10 @@ from gymnasium import spaces
 
 from rplan.lattice.cspace import STATE_COLUMNS, features_one, wrap_deg
 from rplan.physics import suites as validation
-from rplan.physics.controller import (
-    Executor,
-    LandmarkFilter,
-    PROVENANCES,
-    LatticePerception,
-    agent_provenance,
-    decide,
-    robot_view,
-)
+from rplan.physics.controller import Executor
+from rplan.physics.decisions import PROVENANCES, agent_provenance, decide
 from rplan.physics.params import PhysicsParams
+from rplan.physics.perception import LandmarkFilter, LatticePerception, robot_view
 from rplan.physics.world import (
     FORWARD,
     TURN_LEFT,

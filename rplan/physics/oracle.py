@@ -28,8 +28,8 @@ from typing import Any, Mapping
 import numpy as np
 
 from rplan.lattice.search import cost_to_go, goal_graph, greedy_actions
-from rplan.lattice.world import World
-from rplan.physics.controller import STOP, Decision
+from rplan.lattice.world import STOP, World
+from rplan.physics.decisions import Decision
 
 #: Order of the ``lattice`` observation (:class:`rplan.physics.wrappers.LatticeObservation`).
 LATTICE_FIELDS = ("vi", "vj", "k", "bi", "bj", "goal_x", "goal_y")

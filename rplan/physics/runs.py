@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 
 from rplan.physics.agents import run_episode
-from rplan.physics.controller import PROVENANCES
+from rplan.physics.decisions import PROVENANCES
 from rplan.physics.world import EpisodeConfig, EpisodeResult, PhysicsParams
 
 #: Per-episode counts of each decision provenance (they add up to ``decisions``).

@@ -28,18 +28,19 @@ import numpy as np
 import pandas as pd
 
 from rplan.lattice.cspace import wrap_deg
+from rplan.lattice.world import PAPER_CELL_PX, PAPER_MAP_BOUNDS
 from rplan.physics.metrics import summarise, wilson_interval
 from rplan.physics.runs import METRIC_COLUMNS, episode_seed, run_chunk, run_suite
 from rplan.physics.world import EpisodeConfig, PhysicsParams
 
 __all__ = ["ARENA_COLUMNS", "CONFIG_COLUMNS", "MAP_BOUNDS", "METRIC_COLUMNS", "MIN_BOX_GOAL", "MIN_ROBOT_BOX",
-           "SUITE_COLUMNS", "all_suites", "arena_for", "episode_seed", "lattice_suite", "load_configs",
+           "SUITE_COLUMNS", "arena_for", "episode_seed", "lattice_suite", "load_configs",
            "outside_map_suite", "robustness_suite", "run_chunk", "run_suite", "summarise", "unseen_suite",
            "wilson_interval", "with_arenas"]
 
-CELL = 20.0
+CELL = float(PAPER_CELL_PX)
 #: The paper's 120 x 80 px map as (xmin, ymin, xmax, ymax).
-MAP_BOUNDS = (0.0, 0.0, 120.0, 80.0)
+MAP_BOUNDS = PAPER_MAP_BOUNDS
 #: Default room around starts: the planner's margin of two lattice steps.
 ROOM = 2 * CELL
 
@@ -312,25 +313,6 @@ def robustness_suite(
     df["subset"] = "kick"
     parts.append(df)
     return _finish(pd.concat(parts, ignore_index=True), "robustness", map_bounds, room)
-
-
-def all_suites(
-    rng: np.random.Generator,
-    n_lattice: int = 200,
-    n_unseen: int = 200,
-    n_outside: int = 100,
-    n_robust: int = 50,
-) -> pd.DataFrame:
-    """Every suite in one frame (lattice, unseen, outside_map, robustness)."""
-    return pd.concat(
-        [
-            lattice_suite(rng, n_lattice),
-            unseen_suite(rng, n_unseen),
-            outside_map_suite(rng, n_outside, n_outside),
-            robustness_suite(rng, n_robust),
-        ],
-        ignore_index=True,
-    )
 
 
 # --------------------------------------------------------------------------

@@ -96,6 +96,14 @@ import pandas as pd
 import pymunk
 
 from rplan.lattice.cspace import STATE_COLUMNS, features_one
+from rplan.lattice.world import (
+    BEHAVIOUR_CODES,
+    FORWARD,
+    PAPER_ARENA,
+    STOP,
+    TURN_LEFT,
+    TURN_RIGHT,
+)
 from rplan.physics.params import (
     EXECUTION_MODES,
     NO_REVERSAL_MODES,
@@ -114,18 +122,13 @@ __all__ = [  # the parameters are re-exported from rplan.physics.params for exis
     "LimitParams", "OpenLoopPolicy", "PhysicsParams", "PhysicsWorld", "build_world", "noisy_state",
 ]
 
-FORWARD = 0
-TURN_LEFT = 1
-TURN_RIGHT = 2
-STOP = -1
-BEHAVIOURS = (FORWARD, TURN_LEFT, TURN_RIGHT)
-VALID_CODES = frozenset((STOP, FORWARD, TURN_LEFT, TURN_RIGHT))
+BEHAVIOURS = BEHAVIOUR_CODES  # the policy protocol speaks codes (names: rplan.lattice.world.BEHAVIOURS)
+VALID_CODES = frozenset((STOP, *BEHAVIOUR_CODES))
 
 FAILURE_REASONS = ("", "timeout", "no_progress", "lost_box", "left_arena", "stopped")
 
-#: The searched world of the lattice planner: the 120 x 80 px map plus two
-#: 20 px lattice steps on each side. The default arena of an episode.
-DEFAULT_ARENA = (-40.0, -40.0, 160.0, 120.0)
+#: The default arena of an episode: the searched world of the lattice planner (the paper's map plus its margin).
+DEFAULT_ARENA = PAPER_ARENA
 
 TRACE_COLUMNS = (
     "t",
