@@ -42,7 +42,7 @@ def build(root: Path, out: Path | None = None, presets: list[str] | None = None)
     built_by = f"rplan {code_version()}"
     for name in wanted:
         pv = data.preset_view(cat, name, heavy=True)
-        _write(out / f"{slug(name)}.html", html.render_preset(pv, built_by))
+        _write(out / f"{slug(name)}.html", html.render_preset(pv, root, out, built_by))
     names = list(dict.fromkeys([*known, *wanted]))
     built = {n for n in names if (out / f"{slug(n)}.html").is_file()}
     views = [data.preset_view(cat, n, heavy=False) for n in names]

@@ -72,6 +72,8 @@ class PresetView:
     variants: dict[str, PlanInfo | None] = field(default_factory=dict)
     #: why ``plan`` is what it is when it is not a plan set's default (or why there is none)
     plan_note: str | None = None
+    #: the plan's exported files by format (:meth:`rplan.store.catalog.Catalog.exports`)
+    exports: dict[str, list[Path]] = field(default_factory=dict)
 
     @property
     def slug(self) -> str:
@@ -129,4 +131,6 @@ def preset_view(cat: Catalogue, preset: str, heavy: bool = True) -> PresetView:
             tv = load_transitions(cat.catalog, dataset)
         if run is not None:
             vv, verr = load_validation(run)
-    return PresetView(preset, dataset, tv, plan, vv, verr, run, load_history(runs), runs, plan_set, variants, note)
+    exports = cat.catalog.exports(plan.plan_id) if plan is not None else {}
+    return PresetView(preset, dataset, tv, plan, vv, verr, run, load_history(runs), runs, plan_set, variants, note,
+                      exports)

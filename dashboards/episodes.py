@@ -133,7 +133,9 @@ def load_validation(run: RunInfo, max_failures: int = MAX_FAILURE_EPISODES, max_
         return None, err
     stats = run.stats()
     variants = list(dict.fromkeys([s.variant for s in stats] + sorted(m.variant.unique())))
-    primary = next((v for v in variants if not is_baseline(v)), variants[0])
+    # an ablation run's headline is its default execution rung, any other run's its first plan variant
+    primary = "default" if run.is_ablation and "default" in variants else \
+        next((v for v in variants if not is_baseline(v)), variants[0])
     idx = trace_index(run)
     rows = list(m.itertuples(index=False))
     fails = [r for r in rows if not r.success]

@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -27,34 +27,15 @@ from .common import (
     slug,
 )
 from .data import Catalogue, PresetView
+from .decisions import ladder_context, provenance_context
 from .episodes import Episode, ValidationView
+from .exports import exports_context
+from .tables import fmt_cell, pct, tbl
 
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 ENV = Environment(loader=FileSystemLoader(TEMPLATES), autoescape=True, undefined=StrictUndefined,
                   keep_trailing_newline=True)
 ENV.globals["zip"] = zip
-
-
-def _fmt(v: Any) -> str:
-    if isinstance(v, (bool, np.bool_)):
-        return str(bool(v))
-    if isinstance(v, (float, np.floating)):
-        if not math.isfinite(v):
-            return "–"
-        return f"{v:,.3g}" if abs(v) < 1000 else f"{v:,.0f}"
-    if isinstance(v, (int, np.integer)):
-        return f"{int(v):,}"
-    return "–" if v is None or v is pd.NA else str(v)
-
-
-def pct(x: float | None) -> str:
-    return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{100 * x:.1f}%"
-
-
-def tbl(df: pd.DataFrame, left: Iterable[str] = ()) -> dict:
-    """A table for the ``table`` macro: column names, left-aligned columns, formatted cells."""
-    return {"columns": [str(c) for c in df.columns], "left": {str(c) for c in left},
-            "rows": [[_fmt(v) for v in r] for r in df.itertuples(index=False)]}
 
 
 def _dump(obj: Any) -> str:
@@ -93,7 +74,7 @@ def _variant_rows(pv: PresetView) -> dict | None:
     return tbl(pd.DataFrame(rows, dtype=object), left=["variant", "plan id"])
 
 
-def plan_context(pv: PresetView) -> dict | None:
+def plan_context(pv: PresetView, root: Path, page_dir: Path) -> dict | None:
     p = pv.plan
     if p is None:
         return None
@@ -103,7 +84,7 @@ def plan_context(pv: PresetView) -> dict | None:
     return {
         "plan_id": p.plan_id, "dir": p.dir.name, "error": p.error, "short_id": short_id(p.plan_id),
         "cards": [("plan id", short_id(p.plan_id)), ("variant", label), ("created", fmt_time(p.created)),
-                  ("SBMs", _fmt(p.n_sbms)), ("DBMs", _fmt(p.n_dbms)), ("filter states", _fmt(p.n_filter_states)),
+                  ("SBMs", fmt_cell(p.n_sbms)), ("DBMs", fmt_cell(p.n_dbms)), ("filter states", fmt_cell(p.n_filter_states)),
                   ("dataset", p.dataset_id or "–"), ("code version", p.code_version or "–")],
         "tree": charts.bm_tree(p) if loaded else None,
         "table1": tbl(_table1_rows(p), left=["SBM"]) if loaded else None,
@@ -111,6 +92,7 @@ def plan_context(pv: PresetView) -> dict | None:
         "comparison": tbl(comp.head(50), left=[comp.columns[0]]) if comp is not None and len(comp) else None,
         "comparison_chart": charts.comparison_chart(comp) if comp is not None and len(comp) else None,
         "variants": _variant_rows(pv), "set_id": (pv.plan_set.set_id if pv.plan_set else None) or "–",
+        "exports": exports_context(p.plan_id, pv.exports, root, page_dir),
         "blocks": [("plan parameters", _dump(p.params)), ("plan provenance", _dump(p.provenance)),
                    ("plan summary", _dump(p.summary)), ("plan statistics", _dump(p.stats))],
     }
@@ -122,10 +104,10 @@ def transitions_context(pv: PresetView) -> dict | None:
         return None
     m, s, a = tv.info.manifest, tv.summary, tv.audit
     items = [("dataset id", tv.info.dataset_id), ("created", fmt_time(tv.info.created)),
-             ("configurations", _fmt(m.rows.get("configurations", s.configurations))), ("solved", _fmt(tv.n_solved)),
-             ("transitions", _fmt(m.rows.get("transitions", 0))),
-             ("segments / path (mean)", _fmt(s.segments_per_path.mean)),
-             ("optimal cost median (px)", _fmt(s.cost.median))]
+             ("configurations", fmt_cell(m.rows.get("configurations", s.configurations))), ("solved", fmt_cell(tv.n_solved)),
+             ("transitions", fmt_cell(m.rows.get("transitions", 0))),
+             ("segments / path (mean)", fmt_cell(s.segments_per_path.mean)),
+             ("optimal cost median (px)", fmt_cell(s.cost.median))]
     if a.n:
         items += [("A* suboptimal", f"{a.suboptimal} of {a.n} ({pct(a.suboptimal_rate)})"),
                   ("A* max excess", pct(a.max_excess))]
@@ -159,12 +141,13 @@ def validation_context(pv: PresetView) -> dict | None:
     hist, hist_table = _history(pv, primary)
     out = {"errors": errors + (vv.errors if vv else []), "cards": None, "suites": None, "charts": [],
            "no_heat": False, "history": hist, "history_table": hist_table,
-           "blocks": [("run summary.json", _dump(r.summary))]}
+           "blocks": [("run summary.json", _dump(r.summary))],
+           "provenance": provenance_context(r.stats()), "ladder": ladder_context(r, r.stats())}
     if vv is None:
         return out
     mp = vv.metrics[vv.metrics.variant == vv.primary]
     out["cards"] = [("run id", short_id(r.run_id)), ("plan id", short_id(r.plan_id)), ("started", fmt_time(r.started)),
-                    ("finished", fmt_time(r.finished)), ("episodes", _fmt(len(vv.metrics))),
+                    ("finished", fmt_time(r.finished)), ("episodes", fmt_cell(len(vv.metrics))),
                     (f"success ({vv.primary})", pct(mp.success.mean() if len(mp) else None)),
                     ("variants", ", ".join(vv.variants)), ("code version", r.code_version or "–")]
     df = pd.DataFrame([{"variant": s.variant, "suite": s.suite, "episodes": s.n, "successes": s.k,
@@ -246,7 +229,8 @@ NAV = [("#plan", "Plan"), ("#transitions", "Transitions"), ("#validation", "Vali
        ("index.html", "All presets")]
 
 
-def render_preset(pv: PresetView, built_by: str = "") -> str:
+def render_preset(pv: PresetView, root: Path, page_dir: Path, built_by: str = "") -> str:
+    """The page of one preset, written into ``page_dir`` (links to data-dir files are relative to it)."""
     ids = []
     if pv.dataset:
         ids.append({"what": "dataset", "id": pv.dataset.dataset_id, "when": fmt_time(pv.dataset.created)})
@@ -255,7 +239,7 @@ def render_preset(pv: PresetView, built_by: str = "") -> str:
         ids.append({"what": "plan", "id": short_id(pv.plan.plan_id), "when": fmt_time(pv.plan.created) + var})
     if pv.run:
         ids.append({"what": "validation run", "id": pv.run.run_id, "when": fmt_time(pv.run.started)})
-    plan = plan_context(pv)
+    plan = plan_context(pv, root, page_dir)
     return ENV.get_template("preset.html.j2").render(
         title=f"rplan dashboard · {pv.name}", css=CSS, nav=NAV, name=pv.name, ids=ids, plan=plan,
         plan_note=pv.plan_note, transitions=transitions_context(pv), validation=validation_context(pv),
@@ -274,9 +258,9 @@ def _index_row(pv: PresetView, built: set[str]) -> dict:
     return {
         "name": pv.name, "slug": slug(pv.name), "built": pv.name in built, "provenance": prov,
         "dataset": d and {"dataset_id": d.dataset_id, "created": fmt_time(d.created),
-                          "transitions": _fmt(d.rows.get("transitions", 0))},
+                          "transitions": fmt_cell(d.rows.get("transitions", 0))},
         "plan": p and {"id": short_id(p.plan_id), "variant": p.variant, "created": fmt_time(p.created),
-                       "size": f"{_fmt(p.n_dbms)} DBMs, {_fmt(p.n_filter_states)} filter states",
+                       "size": f"{fmt_cell(p.n_dbms)} DBMs, {fmt_cell(p.n_filter_states)} filter states",
                        "variants": len(pv.variants)},
         "run": r and {"run_id": r.run_id, "started": fmt_time(r.started),
                       "finished": fmt_time(r.finished) if r.finished else None, "rate": r.overall(),

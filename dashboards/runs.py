@@ -39,6 +39,9 @@ class SuiteStat:
     time_median: float | None
     time_p95: float | None
     failures: dict[str, int]
+    #: executed behaviours by provenance (``None``: the run predates provenance counts)
+    provenance: dict[str, int] | None = None
+    plan_share: float | None = None
 
 
 @dataclass
@@ -70,8 +73,14 @@ class RunInfo:
             for s, v in sorted(self.summary.variants[var].suites.items(), key=lambda kv: (suite_rank(kv[0]), kv[0])):
                 lo, hi = v.success_ci95 or wilson(v.successes, v.n)
                 out.append(SuiteStat(var, s, v.n, v.successes, v.successes / v.n if v.n else float("nan"), lo, hi,
-                                     v.time_median_s, v.time_p95_s, dict(v.failures)))
+                                     v.time_median_s, v.time_p95_s, dict(v.failures), v.provenance_counts,
+                                     v.plan_decision_share))
         return out
+
+    @property
+    def is_ablation(self) -> bool:
+        """Whether this is an ablation run (``rplan validate --ablation``: its variants are the ladder's rungs)."""
+        return self.summary is not None and bool(self.summary.ablation)
 
     def overall(self) -> str | None:
         """``"97.0% of 200 (radius)"``: the first plan variant over every suite."""

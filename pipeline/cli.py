@@ -12,6 +12,8 @@ import sys
 import traceback
 from pathlib import Path
 
+from rplan.store.catalog import EXPORT_FORMATS
+
 from . import runtime
 from .cli_artefacts import cmd_plan, cmd_transitions, cmd_verify
 from .cli_common import CLIError, os_error
@@ -107,7 +109,7 @@ def _add_plan(sub) -> None:
             x.add_argument("--all", action="store_true", help="every DBM, not the first 12 per SBM")
             x.add_argument("--tree", action="store_true", help="the py_trees tree (py_trees.display ascii)")
         if name == "export":
-            x.add_argument("--format", required=True, choices=["btcpp", "pytrees"], help="target engine")
+            x.add_argument("--format", required=True, choices=list(EXPORT_FORMATS), help="target engine")
             x.add_argument("--out", default=None, help="directory (default: <data>/exports/<plan_id>/<format>)")
         if name == "explain":
             x.add_argument("--state", required=True, help="d_rb,a_rb,d_rg,a_rg,d_bg,a_bg")

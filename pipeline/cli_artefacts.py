@@ -168,7 +168,7 @@ def _plan_predict(a, p: planmod.Plan, dest: Path) -> int:
 
 def _plan_export(a, p: planmod.Plan) -> int:
     """``plan export``: the BT.CPP document (+ sidecar) or the py_trees module, into --out."""
-    out = Path(a.out) if a.out else data_root(a.data_dir) / "exports" / p.plan_id / a.format
+    out = Path(a.out) if a.out else Catalog(data_root(a.data_dir)).export_dir(p.plan_id, a.format)
     if out.exists() and not out.is_dir():
         raise CLIError(f"{out}: --out exists and is not a directory")
     try:

@@ -8,10 +8,12 @@ from pathlib import Path
 import pytest
 
 from rplan.store.catalog import (
+    EXPORT_FORMATS,
     Catalog,
     DatasetManifest,
     PlanSet,
     ValidationManifest,
+    ValidationSummary,
     latest_set,
     plan_sets,
     read_model,
@@ -54,6 +56,36 @@ def test_layout_paths(tmp_path):
     assert c.set_file("s") == tmp_path / "plans" / "sets" / "s.json"
     assert c.run_dir("p", "r") == tmp_path / "validation" / "p" / "r"
     assert c.dashboard_dir == tmp_path / "dashboard"
+    assert c.export_dir("p", "btcpp") == tmp_path / "exports" / "p" / "btcpp"
+
+
+def test_exports_lists_each_formats_files_and_skips_staging(root):
+    c = Catalog(root)
+    assert c.exports(PID) == {}  # nothing exported
+    for fmt in EXPORT_FORMATS:
+        c.export_dir(PID, fmt).mkdir(parents=True)  # an empty directory is no export
+    assert c.exports(PID) == {}
+    d = c.export_dir(PID, "pytrees")
+    for name in ("bt_plan.xml", "bm_tree.py", ".tmp-bm_tree.txt.1", ".hidden"):
+        (d / name).write_text("x")
+    (d / "__pycache__").mkdir()
+    assert c.exports(PID) == {"pytrees": [d / "bm_tree.py", d / "bt_plan.xml"]}
+    (c.exports_root / PID / "svg").mkdir()  # not a format of rplan plan export
+    (c.exports_root / PID / "svg" / "x.svg").write_text("x")
+    assert set(c.exports(PID)) == {"pytrees"}
+
+
+def test_summary_models_the_provenance_and_ablation_keys():
+    s = ValidationSummary.model_validate({
+        "ablation": True, "rungs": [{"name": "default", "agent": "plan"}],
+        "variants": {"default": {"suites": {"lattice": {
+            "n": 2, "successes": 1, "decisions": 10, "provenance_counts": {"plan": 9, "reversal_guard": 1},
+            "provenance_shares": {"plan": 0.9, "reversal_guard": 0.1}, "plan_decision_share": 0.9}}}}})
+    su = s.variants["default"].suites["lattice"]
+    assert s.ablation is True and s.rungs[0]["name"] == "default"
+    assert su.provenance_counts == {"plan": 9, "reversal_guard": 1} and su.plan_decision_share == 0.9
+    old = ValidationSummary.model_validate({"variants": {"radius": {"suites": {"lattice": {"n": 2}}}}})
+    assert old.ablation is None and old.variants["radius"].suites["lattice"].provenance_counts is None
 
 
 def test_listing_reads_typed_manifests_and_skips_staging(root):

@@ -13,11 +13,17 @@ from __future__ import annotations
 import json
 import os
 import re
+import shlex
 import shutil
 import subprocess
 import sys
+from datetime import datetime, timezone
+from html import unescape
 from pathlib import Path
+from urllib.parse import urljoin, urlparse
+from urllib.request import url2pathname
 
+import pandas as pd
 import pytest
 from conftest import copy_data
 
@@ -25,8 +31,11 @@ from dashboards import build, data
 from dashboards.datasets import dataset_info, load_transitions
 from dashboards.screenshot import CHROMIUM_ARGS, find_chromium
 from pipeline import plan_stages
+from rplan import plan as planmod
+from rplan.physics.ablation import RUNG_NAMES
+from rplan.physics.decisions import PROVENANCES
 from rplan.store import catalog
-from rplan.store.catalog import Catalog
+from rplan.store.catalog import EXPORT_FORMATS, Catalog
 from rplan.store.dataset import CSPACE_SUMMARY
 from tests.fixtures import demo
 
@@ -36,7 +45,7 @@ PRESET = "paper-sample"
 
 EXPECTED_SECTIONS = ("plan", "transitions", "validation", "episodes")
 EXPECTED_CHARTS = ("bm-tree", "table1", "behaviour-mix", "segments", "cost", "cspace", "astar-audit", "success",
-                   "failures", "heatmap", "history", "episodes-failures")
+                   "failures", "heatmap", "provenance", "history", "episodes-failures")
 
 
 @pytest.fixture(scope="module")
@@ -57,6 +66,18 @@ def built(artefacts):
     bare_index = build(artefacts["bare"], presets=[PRESET])
     return {"index": index, "page": index.parent / f"{PRESET}.html", "bare_page": bare_index.parent / f"{PRESET}.html",
             "bare_index": bare_index}
+
+
+@pytest.fixture(scope="module")
+def ablation(artefacts, tmp_path_factory):
+    """A copy of the data dir whose newest run is an ablation run (every rung on every episode)."""
+    root = shutil.copytree(artefacts["root"], tmp_path_factory.mktemp("dash-ablation") / "data",
+                           ignore=shutil.ignore_patterns("dashboard"))
+    plan_dir = root / "plans" / artefacts["plan"].name
+    run = demo.make_validation(root, plan_dir, planmod.load_plan(plan_dir), n_lattice=3, n_unseen=2, seed=7,
+                               started=datetime(2026, 2, 1, tzinfo=timezone.utc), ablation_run=True)
+    page = build(root, presets=[PRESET]).parent / f"{PRESET}.html"
+    return {"root": root, "run": run, "page": page}
 
 
 def rplan_cli(*args, data_dir: Path, timeout: float = 900) -> subprocess.CompletedProcess:
@@ -278,8 +299,6 @@ def _copy_root(src: Path, dst: Path) -> Path:
 
 
 def test_a_run_without_start_positions_is_refused_not_guessed(artefacts, tmp_path):
-    import pandas as pd
-
     root = _copy_root(artefacts["root"], tmp_path / "data")
     run = data.catalogue(root).runs[-1].dir
     m = pd.read_parquet(run / "metrics.parquet").drop(columns=["robot_x"])
@@ -384,6 +403,148 @@ def test_page_plan_id_in_chromium_is_rplan_plan_show_latest(browser, tiny):
         shown = pg.eval_on_selector_all('[data-table="variants"] tbody tr',
                                         "rows => rows.map(r => r.cells[0].textContent.trim())")
         assert sorted(shown) == sorted(n for n in tiny["set"]["variants"] if n != "radius")
+        assert not p.errors, p.errors
+        assert not p.requests, p.requests
+    finally:
+        p.close()
+
+
+# --------------------------------------------------------------------------
+# the plan section links the exported documents (issue 13)
+# --------------------------------------------------------------------------
+
+
+def _export_cell(html: str, fmt: str) -> str:
+    m = re.search(rf'<tr data-export="{fmt}">(.*?)</tr>', html, re.S)
+    assert m, f"no export row for {fmt}"
+    return m.group(1)
+
+
+def _export_links(html: str, page: Path, fmt: str) -> list[Path]:
+    """The files the page's links of ``fmt`` point at, resolved against the page as a browser does."""
+    hrefs = re.findall(r'<a href="([^"]+)"', _export_cell(html, fmt))
+    return [Path(url2pathname(urlparse(urljoin(page.as_uri(), unescape(h))).path)) for h in hrefs]
+
+
+def test_plan_section_links_the_exported_documents(tiny, tmp_path):
+    root = _copy_root(tiny["root"], tmp_path / "data")
+    pid = latest_plan_id(root)
+    r = rplan_cli("plan", "export", "--help", data_dir=root, timeout=300)
+    assert "{" + ",".join(EXPORT_FORMATS) + "}" in r.stdout, r.stdout  # the formats the page knows are the CLI's
+    r = rplan_cli("plan", "export", pid, "--format", "btcpp", data_dir=root, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    cat = Catalog(root)
+    assert set(cat.exports(pid)) == {"btcpp"}  # the CLI's default location is the catalog's
+    page = build(root, presets=["tiny"]).parent / "tiny.html"
+    html = page.read_text()
+    links = _export_links(html, page, "btcpp")
+    assert links and links == cat.exports(pid)["btcpp"] and all(f.is_file() for f in links)
+    assert any(f.name == "bt_plan.xml" for f in links)
+    # not exported yet: the page gives the exact command, and running it as written writes what is then linked
+    cell = _export_cell(html, "pytrees")
+    assert 'data-missing="export"' in cell and "<a href" not in cell
+    argv = shlex.split(unescape(re.search(r"<code data-export-command>([^<]+)</code>", cell).group(1)))
+    assert argv[:4] == ["rplan", "plan", "export", pid] and argv[argv.index("--format") + 1] == "pytrees"
+    r = subprocess.run([sys.executable, "-m", "pipeline.cli", *argv[1:]], cwd=tmp_path, capture_output=True,
+                       text=True, timeout=300, env={**os.environ, "PREFECT_SERVER_ANALYTICS_ENABLED": "false"})
+    assert r.returncode == 0, r.stderr[-2000:]
+    elsewhere = tmp_path / "pages" / "nested"  # links are relative to wherever the page is written
+    for page in (build(root, presets=["tiny"]).parent / "tiny.html",
+                 build(root, out=elsewhere, presets=["tiny"]).parent / "tiny.html"):
+        html = page.read_text()
+        assert 'data-missing="export"' not in html
+        for fmt in EXPORT_FORMATS:
+            links = _export_links(html, page, fmt)
+            assert links == cat.exports(pid)[fmt] and all(f.is_file() for f in links), (page, fmt, links)
+        assert "bm_tree.py" in {f.name for f in _export_links(html, page, "pytrees")}
+
+
+# --------------------------------------------------------------------------
+# validation honesty: who made the decisions, the ablation ladder (issue 10)
+# --------------------------------------------------------------------------
+
+
+def _text(cell: str) -> str:
+    return unescape(re.sub(r"<[^>]+>", "", cell)).strip()
+
+
+def _table(html: str, name: str) -> tuple[list[str], list[list[str]]]:
+    """Header and body cells (as text) of the page's ``data-table=name`` table."""
+    m = re.search(rf'<div data-table="{name}">(.*?)</table>', html, re.S)
+    assert m, f"no table {name}"
+    head, body = m.group(1).split("<tbody>", 1)
+    cols = [_text(c) for c in re.findall(r"<th[^>]*>(.*?)</th>", head, re.S)]
+    rows = [[_text(c) for c in re.findall(r"<td[^>]*>(.*?)</td>", r, re.S)]
+            for r in re.findall(r"<tr[^>]*>(.*?)</tr>", body, re.S)]
+    return cols, rows
+
+
+def test_validation_shows_who_made_the_decisions_and_the_ablation_ladder(ablation):
+    html = ablation["page"].read_text()
+    m = pd.read_parquet(ablation["run"] / "metrics.parquet")
+    summary = json.loads((ablation["run"] / "summary.json").read_text())
+    assert summary["ablation"] is True and set(m.variant) == set(RUNG_NAMES)
+    assert 'data-chart="provenance"' in html and "not in this run" not in html
+    # the provenance table is the run's per-episode counts, summed per (variant, suite)
+    cols, rows = _table(html, "provenance")
+    got = {(r[0], r[1]): dict(zip(cols, r)) for r in rows}
+    groups = m.groupby(["variant", "suite"])
+    assert set(got) == set(groups.groups)
+    for key, g in groups:
+        row = got[key]
+        assert row["decisions"] == f"{int(g.decisions.sum()):,}", key
+        for p in PROVENANCES:
+            assert row["plan-made" if p == "plan" else p].endswith(f"({int(g[f'prov_{p}'].sum()):,})"), (key, p)
+    # the ladder: every rung in ladder order, success / interval / plan-decision share from the same episodes
+    cols, rows = _table(html, "ladder")
+    assert list(dict.fromkeys(r[0] for r in rows)) == list(RUNG_NAMES)
+    for r in rows:
+        row = dict(zip(cols, r))
+        g = m[(m.variant == row["rung"]) & (m.suite == row["suite"])]
+        k, n = int(g.success.sum()), len(g)
+        assert row["success"] == f"{100 * k / n:.1f}% ({k}/{n})", row
+        lo, hi = summary["variants"][row["rung"]]["suites"][row["suite"]]["success_ci95"]
+        assert row["95% interval"] == f"{100 * lo:.1f}% – {100 * hi:.1f}%", row
+        assert row["plan-decision share"] == f"{100 * g.prov_plan.sum() / g.decisions.sum():.1f}%", row
+    for name in RUNG_NAMES:  # what each rung changes is on the page
+        assert f"<li><code>{name}</code>: " in html
+
+
+def test_a_run_without_decision_provenance_says_not_in_this_run(artefacts, built, tmp_path):
+    page = built["page"].read_text()  # a plain run: provenance shown, no ladder
+    assert 'data-chart="provenance"' in page and 'data-missing="provenance"' not in page
+    assert 'data-missing="ladder"' in page and 'data-table="ladder"' not in page
+    root = _copy_root(artefacts["root"], tmp_path / "data")
+    run = data.catalogue(root).runs[-1].dir
+    s = json.loads((run / "summary.json").read_text())
+    for v in s["variants"].values():  # as a run written before the provenance counts
+        for d in [*v["suites"].values(), *v["subsets"].values()]:
+            assert "provenance_counts" in d  # the fixture's run has them, or this proves nothing
+            for k in ("decisions", "decisions_per_episode_median", "provenance_counts", "provenance_shares",
+                      "plan_decision_share"):
+                d.pop(k)
+    s.pop("ablation"), s.pop("rungs")
+    (run / "summary.json").write_text(json.dumps(s))
+    html = (build(root, presets=[PRESET]).parent / f"{PRESET}.html").read_text()
+    sec = html[html.index('id="validation"'):html.index('id="episodes"')]
+    assert 'data-missing="provenance"' in sec and "Decision provenance: not in this run" in sec
+    assert 'data-chart="provenance"' not in sec and 'data-table="provenance"' not in sec
+    assert 'data-chart="success"' in sec  # the rest of the section is unchanged
+
+
+@pytest.mark.slow  # a browser (see the marker's description in pyproject.toml)
+def test_ablation_ladder_in_chromium(browser, ablation):
+    p = Page(browser, ablation["page"])
+    try:
+        pg = p.page
+        rungs = pg.eval_on_selector_all('[data-table="ladder"] tbody tr',
+                                        "rows => rows.map(r => r.cells[0].textContent.trim())")
+        assert list(dict.fromkeys(rungs)) == list(RUNG_NAMES)
+        assert pg.locator('[data-table="ladder"]').is_visible()
+        box = pg.locator("figure[data-chart=provenance] svg").bounding_box()
+        assert box and box["width"] > 50 and box["height"] > 50
+        ARTIFACTS.mkdir(exist_ok=True)
+        pg.locator("section#validation").screenshot(path=str(ARTIFACTS / f"dashboard-{PRESET}-ablation.png"))
         assert not p.errors, p.errors
         assert not p.requests, p.requests
     finally:

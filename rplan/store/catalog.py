@@ -8,6 +8,7 @@ Pure (stdlib, pydantic and :mod:`rplan.store.artefact` only). ``root`` is the da
     plans/sets/<set_id>.json            which plans one build made (:class:`PlanSet`)
     validation/<plan_id>/<run_id>/      a validation run (``manifest.json``: :class:`ValidationManifest`,
                                         ``summary.json``: :class:`ValidationSummary`)
+    exports/<plan_id>/<format>/         ``rplan plan export PLAN --format F``'s default output (:data:`EXPORT_FORMATS`)
     dashboard/                          the static pages
 
 The models name the fields the stages write (:func:`pipeline.stages.stage_publish`,
@@ -34,6 +35,8 @@ from rplan.store.artefact import MANIFEST, TMP_PREFIX
 SETS_DIR = Path("plans") / "sets"
 SUMMARY = "summary.json"
 #: A dataset's configuration-space summary (one row per sub-space and distinct start state), if written.
+#: The ``--format`` choices of ``rplan plan export``; each writes into ``exports/<plan_id>/<format>/``.
+EXPORT_FORMATS: tuple[str, ...] = ("btcpp", "pytrees")
 Kind = Literal["dataset", "plan", "set", "run"]
 KINDS: tuple[str, ...] = ("dataset", "plan", "set", "run")
 
@@ -155,6 +158,12 @@ class SuiteSummary(_Model):
     time_median_s: float | None = None
     time_p95_s: float | None = None
     failures: dict[str, int] = Field(default_factory=dict)
+    #: executed behaviours by provenance (:data:`rplan.physics.decisions.PROVENANCES`); absent in older runs
+    decisions: int | None = None
+    decisions_per_episode_median: float | None = None
+    provenance_counts: dict[str, int] | None = None
+    provenance_shares: dict[str, float | None] | None = None
+    plan_decision_share: float | None = None
 
 
 class VariantSummary(_Model):
@@ -170,6 +179,9 @@ class ValidationSummary(_Model):
     code_version: str | None = None
     started: str | None = None
     finished: str | None = None
+    #: an ablation run (``rplan validate --ablation``): its variants are the rungs, described in ``rungs``
+    ablation: bool | None = None
+    rungs: list[dict[str, Any]] | None = None
 
 
 M = TypeVar("M", bound=BaseModel)
@@ -268,6 +280,14 @@ class Catalog:
     def run_dir(self, plan_id: str, run_id: str) -> Path:
         return self.runs_dir(plan_id) / run_id
 
+    @property
+    def exports_root(self) -> Path:
+        return self.root / "exports"
+
+    def export_dir(self, plan_id: str, fmt: str) -> Path:
+        """Where ``rplan plan export PLAN --format FMT`` writes by default."""
+        return self.exports_root / plan_id / fmt
+
     # --- listing ------------------------------------------------------------
     def _dirs(self, parent: Path, skip: tuple[str, ...] = ()) -> list[Path]:
         if not parent.is_dir():
@@ -303,6 +323,16 @@ class Catalog:
         dirs = [d for p in parents for d in self._complete(p)]
         return [Entry("run", f"{e.path.parent.name}/{e.id}", e.path, e.manifest, e.error)
                 for e in self._entries("run", dirs, ValidationManifest)]
+
+    def exports(self, plan_id: str) -> dict[str, list[Path]]:
+        """The exported files of ``plan_id`` per format of :data:`EXPORT_FORMATS` that has any, in name order."""
+        out = {}
+        for fmt in EXPORT_FORMATS:
+            d = self.export_dir(plan_id, fmt)
+            files = sorted(f for f in d.iterdir() if f.is_file() and _visible(f)) if d.is_dir() else []
+            if files:
+                out[fmt] = files
+        return out
 
     def run_summary(self, run_dir: Path) -> ValidationSummary:
         return read_model(Path(run_dir) / SUMMARY, ValidationSummary)

@@ -1,0 +1,207 @@
+"""The Validation section's charts: success with its interval, failures, heat map, times, history."""
+
+from __future__ import annotations
+
+import matplotlib
+import numpy as np
+from matplotlib.patches import Rectangle
+
+from .chart_base import (
+    FAILURE_COLOURS,
+    VARIANT_COLOURS,
+    Chart,
+    add_axes,
+    chart,
+    new_figure,
+    variant_colours,
+)
+from .common import MAP_BOUNDS, PROVENANCES, fmt_time, is_baseline, suite_rank
+from .runs import HistoryPoint, SuiteStat
+
+
+def success_chart(stats: list[SuiteStat], variants: list[str]) -> Chart:
+    suites = list(dict.fromkeys(s.suite for s in stats))
+    cols = variant_colours(variants)
+    nv = max(len(variants), 1)
+    h = 0.8 / nv
+    fig = new_figure(7.0, 0.5 + 0.32 * len(suites) * nv + 0.9)
+    ax = add_axes(fig)
+    by = {(s.variant, s.suite): s for s in stats}
+    for j, v in enumerate(variants):
+        ys, xs, lo, hi, labels = [], [], [], [], []
+        for i, su in enumerate(suites):
+            s = by.get((v, su))
+            if s is None:
+                continue
+            ys.append(i - 0.4 + h * (j + 0.5))
+            xs.append(s.rate * 100)
+            lo.append((s.rate - s.lo) * 100)
+            hi.append((s.hi - s.rate) * 100)
+            labels.append(f"{s.k}/{s.n}")
+        if not ys:
+            continue
+        base = is_baseline(v)
+        ax.barh(ys, xs, h * 0.9, color=cols[v], hatch="///" if base else None, edgecolor="white" if base else None,
+                label=v + (" (open-loop baseline)" if base and "baseline" not in v else ""))
+        ax.errorbar(xs, ys, xerr=[lo, hi], fmt="o", ms=3.5, color=cols[v], mec="#222", mew=0.6, ecolor="#222",
+                    elinewidth=0.8, capsize=2)
+        for y, x, lab, hh in zip(ys, xs, labels, hi):
+            ax.text(min(x + hh + 1.5, 101), y, lab, va="center", fontsize=7, color="#333")
+    ax.set_yticks(range(len(suites)), suites)
+    ax.invert_yaxis()
+    ax.set_xlim(0, 112)
+    ax.set_xticks([0, 20, 40, 60, 80, 100])
+    ax.set_xlabel("success rate (% of episodes; whiskers: 95 % Wilson interval)")
+    ax.set_ylabel("suite")
+    ax.set_title("Success rate per suite and plan variant")
+    fig.legend(loc="outside lower center", ncols=min(4, max(1, len(variants))), fontsize=7)
+    return chart("success", fig, "Bars are successes / episodes per suite; whiskers the 95 % Wilson interval. "
+                 "Look for plan variants whose interval clears the open-loop baseline, and for suites that lag.")
+
+
+def failures_chart(stats: list[SuiteStat], variants: list[str]) -> Chart:
+    rows = [s for s in stats if sum(s.failures.values()) > 0] or stats
+    reasons = sorted({r for s in rows for r in s.failures}, key=lambda r: (list(FAILURE_COLOURS).index(r)
+                                                                              if r in FAILURE_COLOURS else 99, r))
+    fig = new_figure(7.0, 0.6 + 0.3 * len(rows) + 0.9)
+    ax = add_axes(fig)
+    y = np.arange(len(rows))
+    left = np.zeros(len(rows))
+    extra = ["#332288", "#88CCEE", "#44AA99", "#117733", "#999933", "#882255"]
+    for i, r in enumerate(reasons):
+        v = np.array([s.failures.get(r, 0) for s in rows], float)
+        ax.barh(y, v, left=left, color=FAILURE_COLOURS.get(r, extra[i % len(extra)]), label=r)
+        left += v
+    ax.set_yticks(y, [f"{s.suite} · {s.variant}" for s in rows])
+    ax.invert_yaxis()
+    ax.set_xlabel("failed episodes (count)")
+    ax.set_ylabel("suite · variant")
+    ax.set_title("Failures by reason")
+    if reasons:
+        fig.legend(loc="outside lower center", ncols=min(6, len(reasons)), fontsize=7)
+    else:
+        ax.text(0.5, 0.5, "no failures", transform=ax.transAxes, ha="center")
+    return chart("failures", fig, "Why episodes failed: no_progress = stuck (wall, corner, circling), lost_box = "
+                 "wandered off, timeout = too slow. Look for one reason dominating a suite.")
+
+
+def heatmap_chart(heat: dict, variant: str) -> Chart:
+    xe, ye, rate, n = heat["x_edges"], heat["y_edges"], heat["rate"], heat["n"]
+    w = min(8.0, max(4.5, 0.32 * len(xe) + 1.5))
+    h = max(3.0, w * (ye[-1] - ye[0]) / (xe[-1] - xe[0]) * 0.9 + 0.8)
+    fig = new_figure(w, min(h, 7.0))
+    ax = add_axes(fig)
+    masked = np.ma.masked_invalid(rate * 100)
+    cmap = matplotlib.colormaps["RdYlGn"].with_extremes(bad="#f4f4f4")
+    mesh = ax.pcolormesh(xe, ye, masked, cmap=cmap, vmin=0, vmax=100, shading="flat")
+    if rate.size <= 260:
+        xc, yc = (xe[:-1] + xe[1:]) / 2, (ye[:-1] + ye[1:]) / 2
+        for i in range(len(yc)):
+            for j in range(len(xc)):
+                if n[i, j] > 0:
+                    dark = np.isfinite(rate[i, j]) and (rate[i, j] < 0.2 or rate[i, j] > 0.85)
+                    ax.text(xc[j], yc[i], f"{int(n[i, j])}", ha="center", va="center", fontsize=6,
+                            color="white" if dark else "#222")
+    ax.add_patch(Rectangle((MAP_BOUNDS[0], MAP_BOUNDS[1]), MAP_BOUNDS[2] - MAP_BOUNDS[0], MAP_BOUNDS[3] - MAP_BOUNDS[1],
+                           fill=False, ec="#222", lw=1.2, ls="--"))
+    ax.set_aspect("equal")
+    ax.grid(False)
+    cb = fig.colorbar(mesh, cax=ax.inset_axes([1.03, 0.0, 0.035, 1.0]))
+    cb.set_label("success rate (%)")
+    ax.set_xlabel("robot start x (px)")
+    ax.set_ylabel("robot start y (px)")
+    ax.set_title(f"Success over robot start positions ({variant}, {heat['episodes']} episodes)")
+    return chart("heatmap", fig, "Success rate of the episodes starting in each 20 px cell (numbers: episodes; "
+                 "dashed: the paper's 120 x 80 px map). Look for red clusters near walls or outside the map.")
+
+
+def time_chart(m, variant: str) -> Chart | None:
+    g = m[(m.variant == variant) & m.success]
+    if g.empty or "time_s" not in g:
+        return None
+    suites = sorted(dict.fromkeys(m.suite), key=lambda s: (suite_rank(s), s))
+    data = [g.loc[g.suite == s, "time_s"].to_numpy(float) for s in suites]
+    keep = [(s, d) for s, d in zip(suites, data) if len(d)]
+    fig = new_figure(6.0, 3.0)
+    ax = add_axes(fig)
+    ax.boxplot([d for _, d in keep], tick_labels=[s for s, _ in keep], widths=0.5, showfliers=True,
+               flierprops={"markersize": 3})
+    ax.set_xlabel("suite")
+    ax.set_ylabel("time to success (s, simulated)")
+    ax.set_title(f"Time to success ({variant})")
+    return chart("time", fig, "Simulated seconds until the box reached the goal, successes only (box: quartiles, "
+                 "line: median). A lattice step or turn takes 1 s; look for long tails (detours).")
+
+
+def history_chart(history: list[HistoryPoint], variant: str) -> Chart | None:
+    if not history:
+        return None
+    suites = sorted(dict.fromkeys(s.suite for h in history for s in h.stats), key=lambda s: (suite_rank(s), s))
+    fig = new_figure(7.0, 3.4)
+    ax = add_axes(fig)
+    x = np.arange(len(history))
+    cols = list(VARIANT_COLOURS)
+    for i, su in enumerate(suites):
+        r, lo, hi, xs = [], [], [], []
+        for xi, h in zip(x, history):
+            st = [s for s in h.stats if s.suite == su and s.variant == variant] or \
+                 [s for s in h.stats if s.suite == su and not is_baseline(s.variant)]
+            if st:
+                s = st[0]
+                xs.append(xi)
+                r.append(s.rate * 100)
+                lo.append(s.lo * 100)
+                hi.append(s.hi * 100)
+        if not xs:
+            continue
+        c = cols[i % len(cols)]
+        ax.plot(xs, r, marker="o", ms=4, color=c, label=su)
+        ax.fill_between(xs, lo, hi, color=c, alpha=0.12, lw=0)
+    labels = [f"{fmt_time(h.started)[:16]}\n{h.run_id[:10]}" for h in history]
+    step = max(1, len(history) // 8)
+    ax.set_xticks(x[::step], labels[::step], fontsize=6)
+    ax.set_xlim(-0.5, len(history) - 0.5)
+    ax.set_ylim(-3, 103)
+    ax.set_xlabel("validation run (start time UTC, run id), oldest left")
+    ax.set_ylabel("success rate (%)")
+    ax.set_title(f"Success history over {len(history)} validation run{'s' if len(history) != 1 else ''}")
+    fig.legend(loc="outside lower center", fontsize=7, ncols=min(6, max(1, len(suites))))
+    return chart("history", fig, "One point per validation run of this preset (band: 95 % interval). A nightly "
+                 "regression shows as a drop on a line; a band that widens means fewer episodes.")
+
+
+#: Where an executed behaviour came from: the plan's own choice (blue), a rule or a limit (warm), no counterpart (grey).
+PROVENANCE_COLOURS = {"plan": "#0072B2", "perception_clamp": "#56B4E9", "reversal_guard": "#E69F00",
+                      "blocked_alternative": "#D55E00", "no_counterpart": "#999999"}
+
+
+def provenance_chart(stats: list[SuiteStat]) -> Chart | None:
+    """Share of executed behaviours by provenance, one stacked bar per (suite, variant) that counted any."""
+    rows = [s for s in stats if s.provenance and sum(s.provenance.values()) > 0]
+    if not rows:
+        return None
+    seen = {p for s in rows for p, k in s.provenance.items() if k}
+    names = [p for p in PROVENANCES if p in seen] + sorted(seen - set(PROVENANCES))
+    fig = new_figure(7.0, 0.6 + 0.3 * len(rows) + 0.9)
+    ax = add_axes(fig)
+    y = np.arange(len(rows))
+    total = np.array([sum(s.provenance.values()) for s in rows], float)
+    left = np.zeros(len(rows))
+    for p in names:
+        v = np.array([s.provenance.get(p, 0) for s in rows], float) / total * 100
+        ax.barh(y, v, left=left, color=PROVENANCE_COLOURS.get(p, "#bbbbbb"), label="plan-made" if p == "plan" else p)
+        left += v
+    for yi, t in zip(y, total):
+        ax.text(101, yi, f"{int(t):,}", va="center", fontsize=7, color="#333")
+    ax.set_yticks(y, [f"{s.suite} · {s.variant}" for s in rows])
+    ax.invert_yaxis()
+    ax.set_xlim(0, 112)
+    ax.set_xticks([0, 20, 40, 60, 80, 100])
+    ax.set_xlabel("share of executed behaviours (%; right of the bar: decisions counted)")
+    ax.set_ylabel("suite · variant")
+    ax.set_title("Who made the decisions: the plan or a rewriting rule")
+    fig.legend(loc="outside lower center", ncols=min(5, len(names)), fontsize=7)
+    return chart("provenance", fig, "Every executed behaviour by where it came from: the plan's (or agent's) own "
+                 "choice, that choice on a state clamped at the perception range, or a rule that rewrote it "
+                 "(reversal guard, blocked alternative); no_counterpart: an oracle agent had no lattice state. "
+                 "Look for suites where the rules, not the plan, do the work.")
