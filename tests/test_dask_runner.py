@@ -81,7 +81,7 @@ def test_dask_equals_threads_byte_for_byte(tmp_path):
     files = sorted(p.relative_to(da) for p in da.rglob("*") if p.is_file() and p.name != "manifest.json")
     assert files == sorted(p.relative_to(db) for p in db.rglob("*") if p.is_file() and p.name != "manifest.json")
     parquet = [f for f in files if f.suffix == ".parquet"]
-    assert len(parquet) == 3 * 12 + 1  # configurations, transitions, paths per goal + the A* audit
+    assert len(parquet) == 3 * 12 + 2  # configurations, transitions, paths per goal + the A* audit + the cspace summary
     for f in parquet:
         assert (da / f).read_bytes() == (db / f).read_bytes(), f
     assert not list((b / "transitions").glob(".tmp-*"))
