@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from rplan import plan as PL
-from rplan.lattice import configurations, search, transitions
+from rplan.lattice import configurations, cspace, search, transitions
 from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.lattice.world import World
 from rplan.plan import backtrack as bt
@@ -78,7 +78,7 @@ def main(argv=None) -> None:
     # exactness spot check against brute force
     sub = noisy[:2000]
     x = pol.prototypes_
-    best = np.concatenate([C.cspace.pairwise_distance(sub[i:i + 100], x, pol.angle_weight_).min(axis=1)
+    best = np.concatenate([cspace.pairwise_distance(sub[i:i + 100], x, pol.angle_weight_).min(axis=1)
                            for i in range(0, len(sub), 100)])
     got = pol.select_many(sub)["distance"]
     rows.append(("exactness vs brute force (2,000 noisy states)", "", f"max |dD| = {np.abs(best - got).max():.2e}"))
