@@ -26,10 +26,10 @@ import pyarrow.parquet as pq
 
 from rplan import plan as planmod
 from rplan.lattice import configurations
-from rplan.plan import backtrack, closedloop, consolidation
+from rplan.plan import backtrack, backtrack_stream, closedloop, consolidation
 from rplan.plan import build as pbuild
 from rplan.plan import policy as pol
-from rplan.store import artefact, catalog, dataset
+from rplan.store import artefact, catalog
 
 from .spec import Spec
 
@@ -128,9 +128,8 @@ def build_plan_set(spec: Spec, dataset_dir: Path, root: Path, log=print) -> dict
     world = spec.world.build()
     dataset_id = dataset_dir.name
     set_id = plan_set_id(spec, dataset_id)
-    tr = dataset.read_table(dataset_dir, "transitions")
-    bt = backtrack.backtrack(tr, backtrack.BacktrackParams(**spec.plan.backtrack))
-    del tr
+    # streamed by goal partition: the transitions table is never held whole (issue 12)
+    bt = backtrack_stream.backtrack_dataset(dataset_dir, backtrack.BacktrackParams(**spec.plan.backtrack))
     log(f"back-tracking: {bt.summary()['sbms']} SBMs, {len(bt.dbms()):,} DBMs ({bt.seconds:.1f} s)")
     # States inside each behaviour run, offered to the run's DBM filter (see rplan.plan.build.make_plan).
     interior = bt.interior_states(world) if spec.plan.interior_states else None

@@ -48,6 +48,8 @@ LEFTOVER_INVALID = "invalid state (NaN or infinite feature)"
 LEFTOVER_DANGLING = "dangling: next state is no goal and no transition starts there"
 LEFTOVER_UPSTREAM = "upstream leftover: next state only starts transitions that are themselves leftovers"
 LEFTOVER_MAX_LEVELS = "max_levels reached"
+#: Leftover reasons by code (0: matched), as :func:`leftover_codes` numbers them.
+LEFTOVER_REASONS = ("", LEFTOVER_INVALID, LEFTOVER_DANGLING, LEFTOVER_UPSTREAM, LEFTOVER_MAX_LEVELS)
 
 
 @dataclass(frozen=True)
@@ -253,28 +255,10 @@ class BacktrackResult:
         codes = behaviour_codes(t.behaviour).astype(np.int64)
         sbm = t.sbm.to_numpy(np.int64)
         sid = t.start_id.to_numpy(np.int64)
-        ri, rj, k, bi, bj = (cols[c].copy() for c in ("robot_i", "robot_j", "heading", "box_i", "box_j"))
-        out_x, out_row = [], []
-        active = np.arange(len(t))
-        j = 0
-        while active.size:
-            j += 1
-            nri, nrj, nk, nbi, nbj, ok = world.step(ri[active], rj[active], k[active], bi[active], bj[active], codes[active])
-            ri[active], rj[active], k[active], bi[active], bj[active] = nri, nrj, nk, nbi, nbj
-            active = active[ok & (j < cols["steps"][active])]
-            if not active.size:
-                break
-            c = float(world.cell)
-            f = features(np.stack([ri[active] * c, rj[active] * c], -1), k[active] * HEADING_DEG,
-                         np.stack([bi[active] * c, bj[active] * c], -1),
-                         np.stack([cols["goal_i"][active] * c, cols["goal_j"][active] * c], -1))
-            out_x.append(f)
-            out_row.append(active)
-        if not out_x:
-            return pd.DataFrame({**{c: np.zeros(0, np.int64) for c in ("sbm", "dbm", "behaviour_code", "support")},
-                                 **{c: np.zeros(0) for c in STATE_COLUMNS}})
-        x = np.concatenate(out_x)
-        row = np.concatenate(out_row)
+        replayed = replay_runs(world, cols, codes)
+        if replayed is None:
+            return empty_interior()
+        x, row, _ = replayed
         (ids,), n_ids = state_ids(quantise(x, self.params.tolerance))
         dt = self.dbms()
         dmap = pd.Series(dt.dbm.to_numpy(), index=pd.MultiIndex.from_arrays(
@@ -312,6 +296,12 @@ class BacktrackResult:
         return d.groupby("sbm").size().rename("dbms")
 
 
+def empty_interior() -> pd.DataFrame:
+    """The :meth:`BacktrackResult.interior_states` frame of no runs."""
+    return pd.DataFrame({**{c: np.zeros(0, np.int64) for c in ("sbm", "dbm", "behaviour_code", "support")},
+                         **{c: np.zeros(0) for c in STATE_COLUMNS}})
+
+
 def behaviour_codes(col) -> np.ndarray:
     """Behaviour column (categorical / str names or int codes) -> int8 codes."""
     s = col if isinstance(col, pd.Series) else pd.Series(col)
@@ -333,6 +323,87 @@ def behaviour_codes(col) -> np.ndarray:
     return v.astype(np.int8)
 
 
+def level_loop(sid: np.ndarray, nid: np.ndarray, valid: np.ndarray, is_goal: np.ndarray, n_states: int,
+               max_levels: int | None) -> tuple[np.ndarray, list[int], np.ndarray, bool]:
+    """The Same-Goal-Check on dense state ids: ``(level per row, level sizes, still queued, capped)``.
+
+    Row indices are int32 when the rows allow it (half the memory of a big dataset's queue).
+    """
+    n = len(sid)
+    level = np.zeros(n, dtype=np.int16)
+    sizes: list[int] = []
+    queue = np.flatnonzero(valid)  # indices still queued
+    if n < 2**31:
+        queue = queue.astype(np.int32)
+    k = 1
+    stopped_by_cap = False
+    frontier = np.zeros(0, dtype=bool)  # the previous level's start states (from level 2 on)
+    while True:
+        m = is_goal[queue] if k == 1 else frontier[nid[queue]]
+        hit = queue[m]
+        if hit.size == 0:
+            break
+        level[hit] = k
+        sizes.append(int(hit.size))
+        queue = queue[~m]
+        if queue.size == 0:
+            break
+        if max_levels is not None and k >= max_levels:
+            stopped_by_cap = True
+            break
+        frontier = np.zeros(n_states, dtype=bool)
+        frontier[sid[hit]] = True
+        k += 1
+    return level, sizes, queue, stopped_by_cap
+
+
+def leftover_codes(sid: np.ndarray, nid: np.ndarray, valid: np.ndarray, queue: np.ndarray, stopped_by_cap: bool,
+                   n_states: int) -> np.ndarray:
+    """Index into :data:`LEFTOVER_REASONS` per row (0: matched)."""
+    reason = np.zeros(len(sid), dtype=np.int8)
+    reason[~valid] = 1
+    if queue.size:
+        if stopped_by_cap:
+            reason[queue] = 4
+        else:
+            starts_any = np.zeros(n_states, dtype=bool)
+            starts_any[sid[valid]] = True
+            dangling = ~starts_any[nid[queue]]
+            reason[queue[dangling]] = 2
+            reason[queue[~dangling]] = 3
+    return reason
+
+
+def replay_runs(world: World, poses: dict[str, np.ndarray], codes: np.ndarray):
+    """States inside runs, replayed from their start poses: ``(features, run index, step)``.
+
+    ``poses`` holds int64 ``robot_i, robot_j, heading, box_i, box_j, goal_i, goal_j, steps`` per run;
+    the output is in step-major order (all runs' first interior state, then the second...), each step
+    in run order; ``None`` when no run has an interior.
+    """
+    ri, rj, k, bi, bj = (poses[c].copy() for c in ("robot_i", "robot_j", "heading", "box_i", "box_j"))
+    out_x, out_row, out_j = [], [], []
+    active = np.arange(len(codes))
+    j = 0
+    c = float(world.cell)
+    while active.size:
+        j += 1
+        nri, nrj, nk, nbi, nbj, ok = world.step(ri[active], rj[active], k[active], bi[active], bj[active], codes[active])
+        ri[active], rj[active], k[active], bi[active], bj[active] = nri, nrj, nk, nbi, nbj
+        active = active[ok & (j < poses["steps"][active])]
+        if not active.size:
+            break
+        f = features(np.stack([ri[active] * c, rj[active] * c], -1), k[active] * HEADING_DEG,
+                     np.stack([bi[active] * c, bj[active] * c], -1),
+                     np.stack([poses["goal_i"][active] * c, poses["goal_j"][active] * c], -1))
+        out_x.append(f)
+        out_row.append(active)
+        out_j.append(np.full(active.size, j, np.int64))
+    if not out_x:
+        return None
+    return np.concatenate(out_x), np.concatenate(out_row), np.concatenate(out_j)
+
+
 def backtrack(transitions: pd.DataFrame, params: BacktrackParams = BacktrackParams()) -> BacktrackResult:
     """Assign every transition its SBM level by back-tracking from the goal.
 
@@ -347,7 +418,6 @@ def backtrack(transitions: pd.DataFrame, params: BacktrackParams = BacktrackPara
     tol = params.tolerance
     start = transitions[list(STATE_COLUMNS)].to_numpy(float)
     nxt = transitions[list(NEXT_STATE_COLUMNS)].to_numpy(float)
-    n = len(transitions)
     valid = np.isfinite(start).all(axis=1) & np.isfinite(nxt).all(axis=1)
     qs, qn = quantise(start, tol), quantise(nxt, tol)
     t1 = time.perf_counter()
@@ -356,41 +426,9 @@ def backtrack(transitions: pd.DataFrame, params: BacktrackParams = BacktrackPara
     gtol = tol / 2 if params.goal_tolerance is None else params.goal_tolerance
     is_goal = valid & (np.abs(nxt[:, D_BG]) <= gtol)
 
-    level = np.zeros(n, dtype=np.int16)
-    sizes: list[int] = []
-    match = is_goal
-    queue = np.flatnonzero(valid)  # indices still queued
-    k = 1
-    stopped_by_cap = False
-    while True:
-        m = match[queue] if k == 1 else frontier[nid[queue]]
-        hit = queue[m]
-        if hit.size == 0:
-            break
-        level[hit] = k
-        sizes.append(int(hit.size))
-        queue = queue[~m]
-        if queue.size == 0:
-            break
-        if params.max_levels is not None and k >= params.max_levels:
-            stopped_by_cap = True
-            break
-        frontier = np.zeros(n_states, dtype=bool)
-        frontier[sid[hit]] = True
-        k += 1
+    level, sizes, queue, stopped_by_cap = level_loop(sid, nid, valid, is_goal, n_states, params.max_levels)
     t3 = time.perf_counter()
-
-    reason = np.full(n, "", dtype=object)
-    reason[~valid] = LEFTOVER_INVALID
-    if queue.size:
-        if stopped_by_cap:
-            reason[queue] = LEFTOVER_MAX_LEVELS
-        else:
-            starts_any = np.zeros(n_states, dtype=bool)
-            starts_any[sid[valid]] = True
-            dangling = ~starts_any[nid[queue]]
-            reason[queue[dangling]] = LEFTOVER_DANGLING
-            reason[queue[~dangling]] = LEFTOVER_UPSTREAM
+    reason = np.asarray(LEFTOVER_REASONS, dtype=object)[leftover_codes(sid, nid, valid, queue, stopped_by_cap, n_states)]
     out = transitions.copy(deep=False)
     out["sbm"] = level
     out["start_id"] = sid
