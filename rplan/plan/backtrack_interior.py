@@ -14,9 +14,9 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+import rplan.plan.backtrack as bt
 from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.lattice.world import BEHAVIOURS, World
-from rplan.plan import backtrack as bt
 from rplan.plan.backtrack_keys import first_by_key
 from rplan.plan.partitions import positions, read_partition
 

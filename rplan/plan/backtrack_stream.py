@@ -30,9 +30,9 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 
+import rplan.plan.backtrack as bt
 from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.lattice.world import BEHAVIOURS, World
-from rplan.plan import backtrack as bt
 from rplan.plan.backtrack_interior import interior_states
 from rplan.plan.backtrack_keys import Dictionary, StateKeys, first_by_key, first_rows
 from rplan.plan.partitions import (

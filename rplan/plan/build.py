@@ -8,11 +8,11 @@ from dataclasses import dataclass, replace
 
 import pandas as pd
 
+import rplan.plan.backtrack as bt
+import rplan.plan.closedloop as closedloop
+import rplan.plan.consolidation as consolidation
+import rplan.plan.policy as pol
 from rplan.lattice.world import World
-from rplan.plan import backtrack as bt
-from rplan.plan import closedloop
-from rplan.plan import consolidation as consolidation
-from rplan.plan import policy as pol
 from rplan.plan.model import Plan, jsonable, table1
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
-from rplan.plan import backtrack as bt
+import rplan.plan.backtrack as bt
 
 
 @dataclass(frozen=True)
