@@ -15,9 +15,11 @@ from __future__ import annotations
 
 import multiprocessing
 import time
+from collections import deque
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 import pandas as pd
@@ -70,10 +72,23 @@ def _counts(tr: pa.Table) -> pd.DataFrame:
     return dataset.cspace_counts(codes, cols)
 
 
+@lru_cache(maxsize=4)
+def _world(dims: tuple[int, int, int, int]) -> World:
+    """One World per process and geometry, so its successor table is computed once, not per job."""
+    return World(*dims)
+
+
+def _merged(counts: list[pd.DataFrame]) -> pd.DataFrame | None:
+    """One job's configuration-space counts (the publish step merges all jobs' anyway)."""
+    if not counts:
+        return None
+    return counts[0] if len(counts) == 1 else dataset.merge_cspace_counts(counts)
+
+
 def run(job: Job) -> dict:
     """Solve, extract and write every goal of ``job``; return what the publish step needs."""
     t = time.perf_counter()
-    world = World(*job.world)
+    world = _world(job.world)
     cf = pd.read_parquet(job.configs_file) if job.configs_file else None
     want = np.asarray(job.audit_ids, dtype=np.int64)
     files: dict[str, int] = {}
@@ -96,34 +111,54 @@ def run(job: Job) -> dict:
                                    minlength=3)[:3]
         n += len(sub)
     return {"goals": [list(g) for g in job.goals], "configs": n, "files": files, "audit": audits,
-            "cspace": dataset.merge_cspace_counts(counts) if counts else None, "behaviour_counts": mix.tolist(),
+            "cspace": _merged(counts), "behaviour_counts": mix.tolist(),
             "audit_seconds": audit_s, "seconds": time.perf_counter() - t}
 
 
 def run_jobs(jobs: list[Job], workers: int, on_done: Callable[[dict], None] | None = None) -> list[dict]:
-    """Every job, on ``workers`` spawned processes (in this process when 1); results in job order.
+    """Every job on ``workers`` processes: this one and ``workers - 1`` spawned ones; results in job order.
 
-    ``on_done`` is called in this process as each job finishes (a progress bar's advance).
+    This process already has everything imported, so it starts on the last jobs at once while the
+    spawned workers (about a second to start) take the first ones; whoever runs a job writes the
+    same bytes. ``on_done`` is called in this process as each job finishes (a progress bar's advance).
     """
     out: list[dict | None] = [None] * len(jobs)
+
+    def finish(i: int, r: dict) -> None:
+        out[i] = r
+        if on_done:
+            on_done(r)
+
     if workers <= 1 or len(jobs) <= 1:
         for i, j in enumerate(jobs):
-            out[i] = run(j)
-            if on_done:
-                on_done(out[i])
+            finish(i, run(j))
         return out  # type: ignore[return-value]
+    todo = deque(enumerate(jobs))
+    n_proc = min(workers - 1, len(jobs) - 1)
     ctx = multiprocessing.get_context("spawn")  # never fork a process running Prefect's threads
-    with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=ctx, initializer=runtime.die_with_parent) as ex:
-        with runtime.light_spawn():  # the workers start at the first submit
-            pending = {ex.submit(run, j): i for i, j in enumerate(jobs)}
+    with ProcessPoolExecutor(n_proc, mp_context=ctx, initializer=runtime.die_with_parent) as ex:
+        pending: dict = {}
+
+        def feed() -> None:  # two jobs per worker in flight, from the front of the queue
+            while todo and len(pending) < 2 * n_proc:
+                i, j = todo.popleft()
+                pending[ex.submit(run, j)] = i
+
+        def collect(timeout: float | None) -> None:
+            done, _ = wait(pending, timeout=timeout, return_when=FIRST_COMPLETED)
+            for f in done:
+                finish(pending.pop(f), f.result())
+
         try:
+            with runtime.light_spawn():  # the workers start at the first submit
+                feed()
+            while todo:  # this process takes jobs from the back
+                i, j = todo.pop()
+                finish(i, run(j))
+                collect(0)
+                feed()
             while pending:
-                done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for f in done:
-                    i = pending.pop(f)
-                    out[i] = f.result()
-                    if on_done:
-                        on_done(out[i])
+                collect(None)
         except BaseException:
             # no job may still write into the staging directory once the caller removes it
             ex.shutdown(wait=True, cancel_futures=True)

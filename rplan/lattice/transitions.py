@@ -55,6 +55,18 @@ def runs(paths: Paths) -> dict[str, np.ndarray]:
     }
 
 
+def segments_per_path(paths: Paths) -> np.ndarray:
+    """Behaviour runs per path (``runs(paths)["n_segments"]`` without the rest)."""
+    n = len(paths.config_ids)
+    acts = paths.actions
+    if not len(acts):
+        return np.zeros(n, np.int64)
+    pid = np.repeat(np.arange(n), paths.steps)
+    change = np.ones(len(acts), dtype=bool)
+    change[1:] = (acts[1:] != acts[:-1]) | (pid[1:] != pid[:-1])
+    return np.bincount(pid[change], minlength=n)
+
+
 def _behaviour_array(codes: np.ndarray) -> pa.DictionaryArray:
     return pa.DictionaryArray.from_arrays(pa.array(codes.astype(np.int8)), pa.array(list(BEHAVIOURS)))
 
@@ -63,10 +75,11 @@ def transitions_table(paths: Paths) -> pa.Table:
     """One row per behaviour run (schema: :data:`rplan.store.dataset.TRANSITIONS_SCHEMA`)."""
     r = runs(paths)
     w = paths.world
+    poses = w.pose_table
     s0 = paths.states[r["start_state"]]
     s1 = paths.states[r["end_state"]]
-    f0 = paths.features_of(r["start_state"])
-    f1 = paths.features_of(r["end_state"])
+    f0 = paths.feature_columns(r["start_state"])
+    f1 = paths.feature_columns(r["end_state"])
     cols: dict[str, np.ndarray] = {
         "config_id": paths.config_ids[r["path"]].astype(np.int64),
         "goal_i": paths.goal_i[r["path"]].astype(np.int16),
@@ -75,29 +88,28 @@ def transitions_table(paths: Paths) -> pa.Table:
         "segments_to_go": r["segments_to_go"].astype(np.int16),
         "behaviour": _behaviour_array(r["behaviour"]),
     }
-    for i, c in enumerate(STATE_COLUMNS):
-        cols[c] = f0[:, i]
-    for i, c in enumerate(NEXT_STATE_COLUMNS):
-        cols[c] = f1[:, i]
+    cols.update(zip(STATE_COLUMNS, f0))
+    cols.update(zip(NEXT_STATE_COLUMNS, f1))
     cols["steps"] = r["steps"].astype(np.int16)
     cols["cost"] = r["cost"]
     for names, s in ((POSE_COLUMNS, s0), (NEXT_POSE_COLUMNS, s1)):
-        for c, v in zip(names, w.decode(s)):
-            cols[c] = v.astype(np.int16)
+        cols.update(zip(names, poses[:, s]))
     return pa.table(cols)
 
 
 def configurations_table(configs: pd.DataFrame, paths: Paths, solver: str) -> pd.DataFrame:
     """The configurations with their search outcome, in ``config_id`` order."""
-    r = runs(paths)
     out = pd.DataFrame({
         "config_id": paths.config_ids,
         "status": paths.status.astype(str),
         "cost": paths.cost,
         "steps": paths.steps.astype(np.int32),
-        "segments": r["n_segments"].astype(np.int32),
+        "segments": segments_per_path(paths).astype(np.int32),
     })
-    merged = configs.merge(out, on="config_id", how="left", validate="one_to_one")
+    if np.array_equal(configs.config_id.to_numpy(), paths.config_ids):  # the solvers keep the input order
+        merged = pd.concat([configs.reset_index(drop=True), out.drop(columns="config_id")], axis=1)
+    else:
+        merged = configs.merge(out, on="config_id", how="left", validate="one_to_one")
     merged["solver"] = solver
     return merged.sort_values("config_id", kind="stable").reset_index(drop=True)
 
@@ -118,9 +130,6 @@ def path_steps_table(paths: Paths) -> pa.Table:
         "behaviour": _behaviour_array(paths.actions),
         "cost": paths.step_costs,
     }
-    feats = paths.features_of(pre)
-    for i, c in enumerate(STATE_COLUMNS):
-        cols[c] = feats[:, i]
-    for c, v in zip(POSE_COLUMNS, paths.world.decode(paths.states[pre])):
-        cols[c] = v.astype(np.int16)
+    cols.update(zip(STATE_COLUMNS, paths.feature_columns(pre)))
+    cols.update(zip(POSE_COLUMNS, paths.world.pose_table[:, paths.states[pre]]))
     return pa.table(cols)

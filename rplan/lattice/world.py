@@ -130,6 +130,14 @@ class World:
         bi, bj = self.cell_ij(bc)
         return ri, rj, k, bi, bj
 
+    @cached_property
+    def pose_table(self) -> np.ndarray:
+        """``(5, n_states)`` int16 :meth:`decode` of every state id (rows robot_i, robot_j, heading,
+        box_i, box_j): gathering from it is cheaper than decoding again."""
+        t = np.stack(self.decode(np.arange(self.n_states, dtype=np.int64))).astype(np.int16)
+        t.setflags(write=False)
+        return t
+
     # --- dynamics ------------------------------------------------------
     def step(self, robot_i, robot_j, heading, box_i, box_j, action):
         """Apply behaviours to poses, vectorised.

@@ -196,12 +196,21 @@ def cspace_counts(behaviour_codes: np.ndarray, columns) -> pd.DataFrame:
     """Per sub-space, transitions per (start state rounded to 1e-3, behaviour code): columns
     ``pair, a, d, b, n``. Counts add up over partitions (:func:`merge_cspace_counts`), so each goal's
     share is computed where it is extracted and the summary never needs the whole table."""
+    b = np.asarray(behaviour_codes, np.int8)
     parts = []
     for key, (dc, ac) in PAIRS.items():
-        g = (pd.DataFrame({"a": np.asarray(columns[ac], float).round(3), "d": np.asarray(columns[dc], float).round(3),
-                           "b": np.asarray(behaviour_codes, np.int8)})
-             .groupby(["a", "d", "b"], sort=True).size().rename("n").reset_index())
-        parts.append(g.assign(pair=key))
+        a, d = np.asarray(columns[ac], float).round(3), np.asarray(columns[dc], float).round(3)
+        # one int64 key ordered as (a, d, b): both are multiples of 1e-3, so rint(1000 x) is exact
+        ai, di = np.rint(a * 1000).astype(np.int64), np.rint(d * 1000).astype(np.int64)
+        k = ((ai - ai.min(initial=0)) * (di.max(initial=0) - di.min(initial=0) + 1) + di - di.min(initial=0)) * 4 + b
+        order = np.argsort(k, kind="stable")  # a group's first row comes first
+        sk = k[order]
+        new = np.ones(len(order), bool)
+        new[1:] = sk[1:] != sk[:-1]
+        first = order[new]
+        parts.append(pd.DataFrame({"a": a[first], "d": d[first], "b": b[first],
+                                   "n": np.diff(np.append(np.flatnonzero(new), len(order))).astype(np.int64),
+                                   "pair": key}))
     return pd.concat(parts, ignore_index=True)
 
 

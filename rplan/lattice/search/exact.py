@@ -51,28 +51,14 @@ def solve_exact(g: GoalGraph, config_ids: np.ndarray, starts: np.ndarray, tie_to
         t += 1
         if t > g.world.n_states:  # pragma: no cover - guards a broken invariant
             raise RuntimeError("greedy walk did not terminate")
-    steps = np.zeros(n, dtype=np.int64)
-    if rec_p:
-        pids = np.concatenate(rec_p)
-        steps = np.bincount(pids, minlength=n)
-        acts = np.concatenate(rec_a)
-        nexts = np.concatenate(rec_s[1:])
-        tcol = np.concatenate([np.full(len(p), i) for i, p in enumerate(rec_p)])
-        order = np.lexsort((tcol, pids))  # by config, then time
-        acts, nexts, pids_sorted = acts[order], nexts[order], pids[order]
-    else:
-        acts = np.zeros(0, np.int64)
-        nexts = np.zeros(0, np.int64)
-        pids_sorted = np.zeros(0, np.int64)
-    # Interleave start states with their successors in CSR order.
+    # Every configuration's path in CSR layout: its state after step t goes to so + t + 1.
+    steps = np.bincount(np.concatenate(rec_p), minlength=n) if rec_p else np.zeros(n, dtype=np.int64)
     so = np.concatenate([[0], np.cumsum(steps + 1)])
+    ao = so[:-1] - np.arange(n)  # == cumsum(steps) shifted: actions have no end state
     states = np.empty(so[-1], dtype=np.int64)
-    starts_solved = np.flatnonzero(solvable)
-    # unsolved configs keep their start state only
-    states[so[:-1]] = starts
-    if len(nexts):
-        ao = np.concatenate([[0], np.cumsum(steps)])
-        pos_in_path = np.arange(len(nexts)) - ao[pids_sorted] + 1
-        states[so[pids_sorted] + pos_in_path] = nexts
-    del starts_solved
+    acts = np.empty(int(steps.sum()), dtype=np.int64)
+    states[so[:-1]] = starts  # unsolved configs keep their start state only
+    for t, (p, a) in enumerate(zip(rec_p, rec_a)):
+        states[so[p] + t + 1] = rec_s[t + 1]
+        acts[ao[p] + t] = a
     return paths_from_flat(g, config_ids, status, steps, states, acts)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -30,6 +30,9 @@ class Paths:
     states: np.ndarray
     actions: np.ndarray
     step_costs: np.ndarray
+    #: ``(6, n_states)`` features of every world state for this goal (the solver's goal graph), or
+    #: None (then computed from the world); not one of :data:`PATH_FIELDS`.
+    state_features: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     @property
     def state_offsets(self) -> np.ndarray:
@@ -45,8 +48,17 @@ class Paths:
 
     def features_of(self, flat_index: np.ndarray) -> np.ndarray:
         """6-D features of path states given by their index into ``states``."""
-        return self.world.state_features(self.states[flat_index], int(self.goal_i[0]), int(self.goal_j[0])) \
-            if len(self.config_ids) else np.zeros((0, 6))
+        return np.stack(self.feature_columns(flat_index), axis=-1)
+
+    def feature_columns(self, flat_index: np.ndarray) -> list[np.ndarray]:
+        """The six feature columns (contiguous) of path states given by their index into ``states``."""
+        if not len(self.config_ids):
+            return [np.zeros(0) for _ in range(6)]
+        s = self.states[flat_index]
+        if self.state_features is not None:
+            return [col[s] for col in self.state_features]
+        f = self.world.state_features(s, int(self.goal_i[0]), int(self.goal_j[0]))
+        return [np.ascontiguousarray(f[:, i]) for i in range(f.shape[1])]
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         """Plain arrays (for ``numpy.savez``); :meth:`from_arrays` inverts it."""
@@ -87,4 +99,5 @@ def paths_from_flat(g: GoalGraph, config_ids, status, steps, states, actions) ->
         g.world, np.asarray(config_ids, dtype=np.int64),
         np.full(n, g.goal_i, dtype=np.int64), np.full(n, g.goal_j, dtype=np.int64),
         np.asarray(status, dtype=object), steps, cost, states, actions.astype(np.int8), step_costs,
+        np.ascontiguousarray((g.features + 0.0).T),  # + 0.0: no -0.0, as cspace.features
     )
