@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import json
 import os
 import uuid
 from pathlib import Path
 
 from rplan.store.artefact import TMP_PREFIX, code_version
+from rplan.store.catalog import Catalog
 
 from . import data, html
 from .common import slug
@@ -26,19 +28,42 @@ def preset_page(root: Path, preset: str, out: Path | None = None) -> Path:
     return out / f"{slug(preset)}.html"
 
 
-def build(root: Path, out: Path | None = None, presets: list[str] | None = None) -> Path:
+BUILD_KEY = ".build-key.json"
+
+
+def _key(cat: Catalog, wanted: list[str], out: Path) -> str:
+    return json.dumps({"artefacts": cat.fingerprint(), "presets": wanted, "out": str(out.resolve())})
+
+
+def _unchanged(out: Path, key: str, pages: list[Path]) -> bool:
+    """The pages exist and were built from exactly the artefacts there are now."""
+    if not all(p.is_file() for p in pages):
+        return False
+    try:
+        return (out / BUILD_KEY).read_text(encoding="utf-8") == key
+    except (OSError, UnicodeDecodeError):
+        return False
+
+
+def build(root: Path, out: Path | None = None, presets: list[str] | None = None, force: bool = False) -> Path:
     """Render the dashboard of data dir ``root``; return the path of its ``index.html``.
 
     Writes ``<out>/index.html`` (every preset some artefact on disk names) and ``<out>/<preset>.html`` for each of
     ``presets`` (default: all known). ``out`` defaults to ``<root>/dashboard``.
     Missing artefacts render as "not run yet" panels; nothing here raises for
-    missing or partial data.
+    missing or partial data. When no artefact file changed since the last build of the same pages
+    (:meth:`rplan.store.catalog.Catalog.fingerprint`), the pages are kept as they are, unless ``force``.
     """
     root = Path(root)
     out = Path(out) if out is not None else root / "dashboard"
-    cat = data.catalogue(root)
+    cat = None if presets else data.catalogue(root)
+    wanted = list(dict.fromkeys(presets)) if presets else (cat.presets() or ["paper"])
+    index = out / "index.html"
+    key = _key(Catalog(root), wanted, out)
+    if not force and _unchanged(out, key, [out / f"{slug(n)}.html" for n in wanted] + [index]):
+        return index
+    cat = cat or data.catalogue(root)
     known = cat.presets()
-    wanted = list(dict.fromkeys(presets)) if presets else (known or ["paper"])
     built_by = f"rplan {code_version()}"
     for name in wanted:
         pv = data.preset_view(cat, name, heavy=True)
@@ -46,6 +71,6 @@ def build(root: Path, out: Path | None = None, presets: list[str] | None = None)
     names = list(dict.fromkeys([*known, *wanted]))
     built = {n for n in names if (out / f"{slug(n)}.html").is_file()}
     views = [data.preset_view(cat, n, heavy=False) for n in names]
-    index = out / "index.html"
     _write(index, html.render_index(cat, views, built, built_by))
+    _write(out / BUILD_KEY, key)
     return index

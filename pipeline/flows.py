@@ -26,7 +26,7 @@ from . import artifacts, chunks, plan_stages, runtime, stages, validation_stages
 from .paths import data_root, transitions_dir
 from .spec import DEFAULT_PRESET, Spec, load_spec
 
-VALIDATION_STAGE_VERSION = "1"
+VALIDATION_STAGE_VERSION = "2"  # 2: the context policy runs the shared subset
 
 RunnerKind = Literal["threads", "processes", "dask"]
 
@@ -177,7 +177,8 @@ def _validation_variants(spec: Spec, plan_set: dict, root_p: Path, ablation: boo
     variants = [{"name": plan_stages.DEFAULT_VARIANT, "kind": "plan", "policy": "filter", "main": True,
                  "plan_dir": plan_dir}]
     if vspec.context_policy:
-        variants.append({"name": "context", "kind": "plan", "policy": "context", "main": True, "plan_dir": plan_dir})
+        # a comparison like the variants: the seeded shared subset (variant_fraction), as the README says
+        variants.append({"name": "context", "kind": "plan", "policy": "context", "main": False, "plan_dir": plan_dir})
     for name, pid in plans.items():
         if name != plan_stages.DEFAULT_VARIANT:
             variants.append({"name": name, "kind": "plan", "policy": "filter", "main": False,

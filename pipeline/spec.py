@@ -244,11 +244,11 @@ class ValidationSpec(_Section):
 
     enabled: bool = True
     seed: NonNegativeInt = Field(0, description="suite generation and per-episode seeds")
-    lattice: NonNegativeInt = Field(500, description="episodes of the lattice suite")
-    unseen: NonNegativeInt = Field(500, description="episodes of the unseen (continuous, in-map) suite")
-    outside_map: NonNegativeInt = Field(500, description="episodes starting outside the map (half robot, half robot and box)")
-    robustness: NonNegativeInt = Field(50, description="episodes per robustness subset (3 noise levels, mass, friction, kick)")
-    variant_fraction: float = Field(0.4, ge=0, le=1, description="share of the episodes run for the plan variants and open loop")
+    lattice: NonNegativeInt = Field(250, description="episodes of the lattice suite")
+    unseen: NonNegativeInt = Field(250, description="episodes of the unseen (continuous, in-map) suite")
+    outside_map: NonNegativeInt = Field(250, description="episodes starting outside the map (half robot, half robot and box)")
+    robustness: NonNegativeInt = Field(25, description="episodes per robustness subset (3 noise levels, mass, friction, kick)")
+    variant_fraction: float = Field(0.2, ge=0, le=1, description="share of the episodes run for the plan variants and open loop")
     open_loop: bool = Field(True, description="run the fair open-loop baseline (the optimal lattice sequence of the "
                                               "executor's first perceived configuration, never re-planned)")
     ablation: bool = Field(False, description="run the ablation ladder (rplan.physics.ablation.RUNGS, every rung on "

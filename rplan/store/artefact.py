@@ -144,6 +144,22 @@ def is_complete(directory: str | Path) -> bool:
         return False
 
 
+def tree_fingerprint(roots: list[Path], salt: str = "") -> str:
+    """A digest of every file's relative path, size and modification time under ``roots`` (``.tmp-*``
+    skipped): it changes whenever a file is added, removed, rewritten or damaged, without reading any."""
+    h = hashlib.sha256(salt.encode())
+    for root in roots:
+        for dirpath, dirnames, filenames in os.walk(root):
+            dirnames[:] = sorted(d for d in dirnames if not d.startswith(TMP_PREFIX))
+            for f in sorted(filenames):
+                if f.startswith(TMP_PREFIX):
+                    continue
+                p = Path(dirpath) / f
+                st = p.stat()
+                h.update(f"{p.relative_to(root.parent).as_posix()}\0{st.st_size}\0{st.st_mtime_ns}\n".encode())
+    return h.hexdigest()[:32]
+
+
 def file_sha256(path: str | Path) -> str:
     """Full hex SHA-256 of a file's bytes."""
     with open(path, "rb") as f:

@@ -29,7 +29,7 @@ from typing import Any, Generic, Literal, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from rplan.store.artefact import MANIFEST, TMP_PREFIX
+from rplan.store.artefact import MANIFEST, TMP_PREFIX, code_version, tree_fingerprint
 
 #: Where the plan sets live, relative to the data dir.
 SETS_DIR = Path("plans") / "sets"
@@ -381,6 +381,12 @@ class Catalog:
         ``rplan verify`` checks."""
         runs = [d for p in self._dirs(self.validation_root) for d in self._dirs(p)]
         return sorted(self._dirs(self.transitions_root) + self._dirs(self.plans_root, ("sets",)) + runs)
+
+    def fingerprint(self) -> str:
+        """Changes whenever any artefact file (datasets, plans and sets, runs, exports) is added, removed
+        or altered (:func:`rplan.store.artefact.tree_fingerprint`): what a page built from them depends on."""
+        return tree_fingerprint([self.transitions_root, self.plans_root, self.validation_root, self.exports_root],
+                                code_version())
 
     def resolve(self, kind: Kind, ref: str | Path) -> Path:
         """The artefact of ``kind`` that ``ref`` names: an existing path, an id or a unique id prefix.

@@ -1,0 +1,58 @@
+"""The dashboard is rebuilt only when an artefact changed (a warm ``rplan build`` keeps the pages)."""
+
+from __future__ import annotations
+
+import os
+
+import dashboards
+from dashboards.build import BUILD_KEY
+from rplan.store.catalog import Catalog
+
+from conftest import copy_data
+
+
+def _stamp(p):
+    return p.stat().st_mtime_ns, p.read_bytes()
+
+
+def test_unchanged_artefacts_keep_the_pages_and_any_change_rebuilds(tiny_data, tmp_path):
+    data = copy_data(tiny_data, tmp_path / "data")
+    out = tmp_path / "dash"
+    index = dashboards.build(data, out, presets=["tiny"])
+    page = out / "tiny.html"
+    assert (out / BUILD_KEY).is_file()
+    before = _stamp(page), _stamp(index)
+    assert dashboards.build(data, out, presets=["tiny"]) == index
+    assert (_stamp(page), _stamp(index)) == before, "nothing changed, yet the pages were rewritten"
+
+    # a damaged artefact file (same size, new bytes and time) changes the fingerprint: rebuilt
+    fp = Catalog(data).fingerprint()
+    summary = next((data / "validation").rglob("summary.json"))
+    raw = summary.read_bytes()
+    summary.write_bytes(raw[:-1] + (b" " if raw[-1:] != b" " else b"\n"))
+    os.utime(summary, ns=(summary.stat().st_atime_ns, summary.stat().st_mtime_ns + 10**9))
+    assert Catalog(data).fingerprint() != fp
+    dashboards.build(data, out, presets=["tiny"])
+    assert page.stat().st_mtime_ns != before[0][0]
+
+    # a new artefact directory rebuilds too, and force always does
+    mid = _stamp(page)
+    (data / "plans" / "sets" / "extra.txt").write_text("x")
+    dashboards.build(data, out, presets=["tiny"])
+    assert page.stat().st_mtime_ns != mid[0]
+    last = page.stat().st_mtime_ns
+    dashboards.build(data, out, presets=["tiny"], force=True)
+    assert page.stat().st_mtime_ns != last
+
+
+def test_a_missing_page_or_key_rebuilds(tiny_data, tmp_path):
+    data = copy_data(tiny_data, tmp_path / "data")
+    out = tmp_path / "dash"
+    dashboards.build(data, out, presets=["tiny"])
+    (out / "tiny.html").unlink()
+    dashboards.build(data, out, presets=["tiny"])
+    assert (out / "tiny.html").is_file()
+    (out / BUILD_KEY).write_text("garbage")
+    t = (out / "tiny.html").stat().st_mtime_ns
+    dashboards.build(data, out, presets=["tiny"])
+    assert (out / "tiny.html").stat().st_mtime_ns != t
