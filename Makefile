@@ -28,13 +28,15 @@ test: $(STAMP)
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not slow"
 
-## Benchmarks (quiet machine, < 20 min): bench/results.json + bench/results.md. BENCH_FLAGS=--command adds
-## the whole 'rplan build' process cold and warm; 'make bench-growth' the 35 / 63 / 117-point growth table.
-BENCH_FLAGS ?=
+## Benchmarks (quiet machine, ~15 min): every script adds its section to bench/results.json and
+## bench/results.md (which the README quotes): the dataset stage and search peers, plan and policy,
+## physics episodes per minute, and a cold `make run` in a fresh clone with its warm re-run.
+## 'make bench-growth' the 35 / 63 / 117-point growth table (~15 min more).
 bench: $(STAMP)
-	$(BIN)/python bench/bench_search.py --repeat 3 $(BENCH_FLAGS)
+	$(BIN)/python bench/bench_search.py --repeat 3 --command
 	$(BIN)/python bench/bench_policy.py
 	$(BIN)/python bench/bench_simulation.py
+	$(BIN)/python bench/bench_make.py
 
 bench-growth: $(STAMP)
 	$(BIN)/python bench/bench_growth.py

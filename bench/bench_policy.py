@@ -2,16 +2,23 @@
 
 Run: ``.venv/bin/python bench/bench_policy.py [--closed-loop] [--repeat N]``.
 Builds the paper transitions (every configuration, exact solver) in memory,
-then times each stage and prints a small table.
+then times each stage (best of ``--repeat``) and prints a small table; writes section ``policy`` of
+bench/results.json. Target (issue 12): ``predict`` >= 200,000 states/s, off-manifold states included.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _measure import machine  # noqa: E402
+from _results import record  # noqa: E402
 
 from rplan import plan as PL
 from rplan.lattice import configurations, cspace, search, transitions
@@ -39,6 +46,7 @@ def main(argv=None) -> None:
     ap.add_argument("--closed-loop", action="store_true", help="also run the closed loop on every configuration")
     a = ap.parse_args(argv)
 
+    mach = machine()
     rows = []
     w = World()
     cfg = configurations.enumerate_all(w)
@@ -75,6 +83,15 @@ def main(argv=None) -> None:
     ctx = P.ContextPolicy(P.ContextParams(margin=1.0, prefer="lower")).fit(plan)
     _, s = best_of(lambda: ctx.predict_context(noisy, rng.integers(0, 17, a.n)), a.repeat)
     rows.append(("context predict, noisy states", f"{a.n / s:,.0f} states/s", ""))
+    one = noisy[:1000]
+    lat = []
+    for st in one:
+        t = time.perf_counter()
+        pol.select(st)
+        lat.append(time.perf_counter() - t)
+    lat = np.asarray(lat) * 1e6
+    rows.append(("single select latency (noisy state)", f"{np.median(lat):.0f} us",
+                 f"median of {len(lat):,}; p95 {np.percentile(lat, 95):.0f} us"))
     # exactness spot check against brute force
     sub = noisy[:2000]
     x = pol.prototypes_
@@ -90,6 +107,7 @@ def main(argv=None) -> None:
             rows.append((f"closed loop, {name}", f"{res['seconds']:.1f} s",
                          f"success {res['success_rate']:.4%}, cost ratio {res['cost_ratio_mean']:.4f}"))
 
+    record("policy", mach, rows, {"n": a.n, "repeat": a.repeat})
     wcol = max(len(r_[0]) for r_ in rows)
     w2 = max(len(r_[1]) for r_ in rows)
     print(f"{'stage':<{wcol}}  {'time / rate':>{w2}}  detail")

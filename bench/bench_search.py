@@ -5,8 +5,11 @@ Run: .venv/bin/python bench/bench_search.py [--sample 150] [--workers 2] [--repe
 
 * stage functions: :func:`pipeline.stages.dataset_jobs` + :func:`pipeline.chunks.run_jobs` +
   :func:`pipeline.stages.stage_publish_results`, exactly what the ``search-extract`` task of
-  ``rplan build`` runs (same processes, one goal per job, the A* audit of the spec included and
-  reported separately), worker start-up included;
+  ``rplan build`` runs (same processes, one goal per job), worker start-up included; without the
+  A* audit (the target's measure) and with the spec's;
+* the exact solver alone (``cost_to_go`` + ``solve_exact`` per goal, its step costs timed apart as
+  networkx's graph build is) beside the paper's A*, ``networkx.astar_path`` and
+  ``networkx.dijkstra_path`` on the same sampled configurations and graphs;
 * ``--command``: ``rplan build --spec paper --set plan.enabled=false`` as a whole process, cold
   (new data dir) and warm (the same again: every stage reused).
 
@@ -36,9 +39,9 @@ from rplan.store import artefact  # noqa: E402
 REPO = Path(__file__).resolve().parent.parent
 
 
-def full_build(workers: int) -> dict:
-    """The paper dataset as the build's search-extract task makes it (audit included)."""
-    spec = load_spec("paper")
+def full_build(workers: int, audit: bool = True) -> dict:
+    """The paper dataset as the build's search-extract task makes it (with the spec's A* audit, or none)."""
+    spec = load_spec("paper", None if audit else ["search.astar_audit=0"])
     with tempfile.TemporaryDirectory() as d:
         final = Path(d) / "transitions" / spec.dataset_id()
         t0 = time.perf_counter()
@@ -65,6 +68,25 @@ def whole_command() -> dict:
         warm = run_command(cmd)
     return {"cold_s": cold["seconds"], "warm_s": warm["seconds"], "cold_rc": cold["rc"], "warm_rc": warm["rc"],
             "cold_peak_gib": cold["peak_rss_gib"]}
+
+
+def exact_solver() -> dict:
+    """The exact solver alone over every paper configuration, in this process: per goal the step costs
+    (``goal_graph``, like networkx's graph build), then ``cost_to_go`` + ``solve_exact``."""
+    spec = load_spec("paper")
+    world = spec.world.build()
+    cf = configurations.enumerate_all(world)
+    t_graph = t_solve = 0.0
+    for (gi, gj), grp in cf.groupby(["goal_i", "goal_j"]):
+        t = time.perf_counter()
+        g = search.goal_graph(world, int(gi), int(gj), spec.angle_weight)
+        t_graph += time.perf_counter() - t
+        starts = search.start_states(world, grp)
+        t = time.perf_counter()
+        search.solve_exact(g, grp.config_id.to_numpy(), starts, spec.search.tie_tolerance, search.cost_to_go(g))
+        t_solve += time.perf_counter() - t
+    return {"configs": len(cf), "graph_s": t_graph, "solve_s": t_solve,
+            "solve_us": 1e6 * t_solve / len(cf), "with_graph_us": 1e6 * (t_graph + t_solve) / len(cf)}
 
 
 def astar_vs_networkx(n: int, seed: int) -> dict:
@@ -119,25 +141,36 @@ def main() -> None:
     mach = machine()
     runs = [full_build(a.workers) for _ in range(a.repeat)]
     b = {k: median_of([r[k] for r in runs]) for k in runs[0]}
+    bare = [full_build(a.workers, audit=False) for _ in range(a.repeat)]
+    nb = {k: median_of([r[k] for r in bare]) for k in bare[0]}
+    ex = [exact_solver() for _ in range(a.repeat)]
+    e = {k: median_of([r[k] for r in ex]) for k in ex[0]}
     r = astar_vs_networkx(a.sample, a.seed)
-    exact_ms = b["search_extract_write_s"] / b["configs"] * 1e3
+    stage_us = nb["search_extract_write_s"] / nb["configs"] * 1e6
+    nx_us = r["networkx_ms"] * 1e3
     rows = [
         ("configurations / transitions", f"{b['configs']:,.0f} / {b['transitions']:,.0f}", "paper"),
-        ("enumerate (jobs)", f"{b['enumerate_s']:.2f} s", f"median of {a.repeat}"),
-        ("search + extract + Parquet + A* audit", f"{b['search_extract_write_s']:.2f} s",
-         f"{a.workers} spawned processes, start-up included; audit CPU {b['audit_cpu_s']:.2f} s (target < 3 s)"),
+        ("search + extract + Parquet", f"{nb['search_extract_write_s']:.2f} s",
+         f"{a.workers} processes (this one + spawned), start-up included; no A* audit; target < 3 s"),
+        ("same + the spec's A* audit (150 configurations)", f"{b['search_extract_write_s']:.2f} s",
+         f"audit CPU {b['audit_cpu_s']:.2f} s on the same graphs"),
         ("publish (summary, manifest)", f"{b['publish_s']:.2f} s", ""),
-        ("dataset stage total", f"{b['total_s']:.2f} s", f"{b['parquet_mb']:.1f} MB Parquet"),
-        ("exact solver, amortised", f"{exact_ms:.4f} ms / configuration", "incl. extraction and Parquet"),
+        ("dataset stage total (with audit)", f"{b['total_s']:.2f} s", f"{b['parquet_mb']:.1f} MB Parquet"),
+        ("exact solver, amortised", f"{e['solve_us']:.2f} us / configuration",
+         f"cost_to_go + solve_exact, 1 process; step costs (goal_graph) {e['graph_s']:.2f} s more: "
+         f"{e['with_graph_us']:.2f} us with them"),
+        ("dataset stage, amortised", f"{stage_us:.2f} us / configuration", "incl. extraction, Parquet, 2 processes"),
         ("paper A* (rplan)", f"{r['astar_ms']:.2f} ms / configuration", f"{r['n']} sampled configurations"),
         ("networkx.astar_path", f"{r['networkx_ms']:.2f} ms / configuration",
-         f"+{r['networkx_graph_build_s']:.1f} s graph build; {r['networkx_ms'] / exact_ms:,.0f}x exact (target >= 1,000x)"),
+         f"graph build +{r['networkx_graph_build_s']:.1f} s not counted; {nx_us / e['solve_us']:,.0f}x exact "
+         f"(target >= 1,000x); {nx_us / e['with_graph_us']:,.0f}x exact with step costs; "
+         f"{nx_us / stage_us:,.0f}x the whole stage"),
         ("networkx.dijkstra_path", f"{r['networkx_dijkstra_ms']:.2f} ms / configuration",
-         f"{r['networkx_dijkstra_ms'] / exact_ms:,.0f}x exact"),
+         f"{r['networkx_dijkstra_ms'] * 1e3 / e['solve_us']:,.0f}x exact"),
         ("rplan A* vs networkx A*", f"{r['ratio']:.1f} x", f"same cost {r['same_cost']}/{r['n']}; "
          f"A* suboptimal vs exact {r['astar_suboptimal']}"),
     ]
-    data = {"runs": runs, "median": b, "peers": r}
+    data = {"runs": runs, "median": b, "no_audit": nb, "exact": e, "peers": r}
     if a.command:
         c = whole_command()
         rows += [("rplan build --spec paper (dataset only), cold", f"{c['cold_s']:.1f} s",

@@ -2,7 +2,7 @@
 
 Every episode runs the full 60 s (success, no_progress and lost_box are
 disabled) so the number is episodes-of-60-s per wall-clock minute. Target:
->= 1,000 per minute on 2 cores.
+>= 3,000 per minute on 2 processes (issue 12). Writes section ``simulation`` of bench/results.json.
 
     .venv/bin/python bench/bench_simulation.py [--episodes 240] [--workers 2] [--plan DIR]
                                                [--execution lattice|tick]
@@ -30,6 +30,10 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _measure import machine  # noqa: E402
+from _results import record  # noqa: E402
 
 from rplan.lattice.cspace import features  # noqa: E402
 from rplan.physics.agents import run_episode  # noqa: E402
@@ -170,6 +174,8 @@ def main(argv=None) -> None:
     print(f"{'policy':<14} {'procs':>5} {'episodes':>8} {'wall s':>7} {'CPU s':>7} {'sim s/wall s':>12} "
           f"{'episodes/min':>12} {'per-CPU/min':>11} {'x N procs':>9}")
     names = list(POLICIES) + (["plan_filter", "plan_context"] if args.plan else [])
+    rows, data = [], []
+    mach = machine()
     for name in names:
         for workers in (1, args.workers):
             prm = params if name in POLICIES else PhysicsParams(**{**PLAN_PARAMS.to_dict(), "execution": args.execution})
@@ -180,12 +186,19 @@ def main(argv=None) -> None:
             eps = sim / params.time_limit_s
             print(f"{name:<14} {workers:>5} {n:>8} {wall:>7.2f} {cpu:>7.2f} {sim / wall:>12.0f} "
                   f"{eps / wall * 60:>12.0f} {eps / cpu * 60:>11.0f} {eps / cpu * 60 * workers:>9.0f}")
+            rows.append((f"{name}, {workers} process{'es' if workers > 1 else ''}",
+                         f"{eps / wall * 60:,.0f} episodes/min", f"{n} episodes of 60 s in {wall:.1f} s wall; "
+                         f"{eps / cpu * 60:,.0f} per CPU-minute" + ("; target >= 3,000 on 2" if workers > 1 else "")))
+            data.append({"policy": name, "workers": workers, "episodes": n, "wall_s": wall, "cpu_s": cpu,
+                         "per_min": eps / wall * 60, "per_cpu_min": eps / cpu * 60})
     print()
     print("per-episode cost breakdown (ms per 60 s episode, single process)")
     res = breakdown(params=params)
     total = res["run_episode total (chase_numpy)"]
     for k, v in res.items():
         print(f"  {k:<34} {v * 1e3:8.2f} ms  {100 * v / total:5.1f} %")
+    record("simulation", mach, rows, {"runs": data, "breakdown_ms": {k: v * 1e3 for k, v in res.items()},
+                                      "execution": args.execution})
 
 
 if __name__ == "__main__":

@@ -1,0 +1,87 @@
+"""Benchmark: the README's first command, ``make run``, in a fresh clone: cold, then warm.
+
+    .venv/bin/python bench/bench_make.py [--keep] [--spec paper]
+
+Clones this repository's HEAD into a temporary directory, then times, as a user runs them:
+
+* the install (``make .venv/.installed-stamp``: a new venv, ``pip install -e '.[dev]'`` with this
+  machine's pip cache as it is, Prefect's database migration);
+* the build (``make run`` once the venv exists: ``rplan build --spec paper`` into the clone's empty
+  ``data/``);
+* a warm re-run (``make run`` again: every stage reused, the dashboard kept).
+
+"cold make run" is install + build. Writes section ``make`` of bench/results.json and .md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _measure import machine, run_command  # noqa: E402
+from _results import record  # noqa: E402
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def _step(name: str, cmd: list[str]) -> dict:
+    r = run_command(cmd)
+    print(f"  {name:<10} {r['seconds']:8.1f} s  rc {r['rc']}  peak {r['peak_rss_gib']:.2f} GiB", flush=True)
+    if r["rc"]:
+        sys.stderr.write(r["stderr_tail"])
+        raise SystemExit(f"bench_make: {name} failed (exit {r['rc']})")
+    return r
+
+
+def _reused(clone: Path) -> bool:
+    """Did the newest log of the warm run reuse every stage?"""
+    logs = sorted((clone / "data" / "logs").glob("*.log"))
+    text = logs[-1].read_text(errors="replace") if logs else ""
+    return all(f"{k} " in text and ": reused" in text for k in ("transitions", "plans", "validation")) \
+        and text.count(": reused") >= 3
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--spec", default="paper")
+    ap.add_argument("--keep", action="store_true", help="keep the clone (it holds a ~1 GB venv)")
+    a = ap.parse_args(argv)
+    mach = machine()
+    tmp = Path(tempfile.mkdtemp(prefix="rplan-make-"))
+    clone = tmp / "rplan"
+    try:
+        subprocess.run(["git", "clone", "-q", str(REPO), str(clone)], check=True)
+        make = ["make", "-C", str(clone), f"SPEC={a.spec}"]
+        install = _step("install", [*make, ".venv/.installed-stamp"])
+        build = _step("build", [*make, "run"])
+        warm = _step("warm", [*make, "run"])
+        reused = _reused(clone)
+        out = json.loads(build["stdout"][build["stdout"].index("{"):]) if "{" in build["stdout"] else {}
+    finally:
+        if not a.keep:
+            shutil.rmtree(tmp, ignore_errors=True)
+    cold = install["seconds"] + build["seconds"]
+    rows = [
+        ("cold make run (fresh clone)", f"{cold:.1f} s", f"install {install['seconds']:.1f} s + build "
+         f"{build['seconds']:.1f} s; target < 180 s"),
+        ("build alone (make run, venv present)", f"{build['seconds']:.1f} s",
+         f"peak {build['peak_rss_gib']:.2f} GiB (process tree)"),
+        ("warm re-run (make run again)", f"{warm['seconds']:.1f} s",
+         f"{'every stage reused' if reused else 'NOT all reused'}; target < 15 s"),
+    ]
+    for r in rows:
+        print(f"  {r[0]:<40} {r[1]:>10}  {r[2]}")
+    record("make", mach, rows, {"install_s": install["seconds"], "build_s": build["seconds"],
+                                "warm_s": warm["seconds"], "cold_s": cold, "reused": reused,
+                                "build_peak_gib": build["peak_rss_gib"], "artefacts": sorted(out)})
+    return 0 if reused else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
