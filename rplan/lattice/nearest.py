@@ -2,15 +2,20 @@
 
 ``D`` is a sum of three 2-D Euclidean norms, so with ``E`` the Euclidean norm
 of the 6-vector ``(dd, lambda*wrap(da), ...)``, ``E <= D <= sqrt(3) * E``.
-``E`` is exactly the Euclidean metric of the embedding
-``(d, lambda * (a mod 360))`` on a torus with period ``360 * lambda`` in the
-angle axes, which :class:`scipy.spatial.cKDTree` supports (``boxsize``). For
-each query we take the ``K`` nearest prototypes under ``E``, compute their
-exact ``D`` and keep the best; any prototype not among them has
-``D >= E >= E_K``, so the answer is exact whenever ``E_K`` exceeds the best
-``D`` (plus the tie tolerance). Rows where it does not are re-queried with
-``4K`` candidates until it does (or every prototype is a candidate). The
-result is verified against brute force in the tests.
+Each row is searched in a KD-tree of the embedding ``(d, lambda * a)`` whose
+angle axes are cut (at 0 or 180 degrees) far from the row's angles: for
+prototypes nearer than the cut, the tree's distance is ``E``. The ``K``
+nearest give candidates and their exact ``D``; any prototype not among them
+has ``D >= E >= E_K``, so the answer is exact whenever ``E_K`` (and the cut)
+exceed the needed radius (best ``D`` plus the tie tolerance). The other rows
+get every prototype within the radius: a ball query where it is below the
+cut, else the branch and bound of :mod:`rplan.lattice.nearest_bounds`
+(boxes, exact lower bounds of ``D``), repeated while the radius grows.
+
+Where a result depends on the order of candidates (a tie in distance *and*
+priority), :meth:`FilterIndex.query` recomputes the row with the original
+algorithm (torus KD-tree, ``k0`` nearest, ball or brute force) so that results
+match it bit for bit. Verified against brute force in the tests.
 """
 
 from __future__ import annotations
@@ -20,10 +25,13 @@ from scipy.spatial import cKDTree
 
 from rplan.lattice import cspace
 from rplan.lattice.cspace import STATE_COLUMNS
+from rplan.lattice.nearest_bounds import LeafTree, dedupe_keep, pad_blocks
 
 DIST_BOX = float(2**24)  # period of the (non-periodic) distance axes: far beyond any state
 _CHUNK = 1 << 15
 _BUDGET = 1 << 21  # candidate (row, prototype) pairs held at once
+_SMALL = 16  # queries of at most this many rows use the original search
+_FAST_K = 3  # K of the fast path's first search (more candidates cost more than they save)
 
 
 def embed(states: np.ndarray, angle_weight: float) -> np.ndarray:
@@ -66,24 +74,7 @@ class FilterIndex:
         group = np.asarray(group, dtype=np.int64)
         self.orig_index = np.arange(len(points))
         if dedupe and len(points):
-            # identical states: only the two best distinct groups can ever be
-            # chosen (best, runner-up), so drop the rest (fewer exact ties)
-            _, key = np.unique(points, axis=0, return_inverse=True)
-            key = key.ravel()
-            order = np.lexsort((priority, key))
-            k_s, g_s = key[order], group[order]
-            new_key = np.ones(len(order), bool)
-            new_key[1:] = k_s[1:] != k_s[:-1]
-            first_g = g_s[np.maximum.accumulate(np.where(new_key, np.arange(len(order)), 0))]
-            # keep the first row of each key and the first row of another group
-            other = g_s != first_g
-            grp_start = np.maximum.accumulate(np.where(new_key, np.arange(len(order)), 0))
-            first_other = np.zeros(len(order), bool)
-            if other.any():
-                oi = np.flatnonzero(other)
-                _, fo = np.unique(grp_start[oi], return_index=True)
-                first_other[oi[fo]] = True
-            keep = np.sort(order[new_key | first_other])
+            keep = dedupe_keep(points, priority, group)
             self.orig_index = keep
             points, priority, group = points[keep], priority[keep], group[keep]
         self.points = points
@@ -92,19 +83,74 @@ class FilterIndex:
         self.angle_weight = float(angle_weight)
         self.k0 = int(k0)
         self.tie_tolerance = float(tie_tolerance)
-        m = len(self.points)
-        self.m = m
-        if m:
-            box = np.tile([DIST_BOX, 360.0 * self.angle_weight], 3)
-            self.tree = cKDTree(embed(self.points, self.angle_weight), boxsize=box)
-        else:
-            self.tree = None
+        self.m = len(self.points)
+        self._tree = None
+        self._seam_trees: dict[int, cKDTree] = {}
+        self._bounds = None
 
-    def _candidates(self, x: np.ndarray, k: int):
-        e, i = self.tree.query(x, k=k, workers=-1)
-        if k == 1:
-            e, i = e[:, None], i[:, None]
-        return e, i
+    @property
+    def tree(self) -> cKDTree | None:
+        """KD-tree of the torus embedding (periodic angle axes), built on first use."""
+        if self._tree is None and self.m:
+            box = np.tile([DIST_BOX, 360.0 * self.angle_weight], 3)
+            self._tree = cKDTree(embed(self.points, self.angle_weight), boxsize=box)
+        return self._tree
+
+    @property
+    def bounds(self) -> LeafTree:
+        """Box tree for the exact branch and bound, built on first use."""
+        if self._bounds is None:
+            self._bounds = LeafTree(self.points, self.angle_weight)
+        return self._bounds
+
+    # --- fast path: KD-tree candidates, then ball queries / branch and bound
+    def _seam(self, s: np.ndarray):
+        """Per row: seam code, embedding and ``gap`` (distance to the nearest seam).
+
+        Each angle axis is cut at 0 or 180 degrees, whichever is farther from
+        the row's angle, so ``gap`` is at least a quarter period. A prototype
+        with ``E < gap`` does not cross a cut: its distance in the row's
+        (non-periodic) embedding is its ``E``.
+        """
+        lam = self.angle_weight
+        period = 360.0 * lam
+        u0 = np.mod(s[:, 1::2], 360.0) * lam
+        flip = np.minimum(u0, period - u0) < period / 4
+        x = _shifted_embed(s, flip, lam)
+        u = x[:, 1::2]
+        return flip @ np.array([1, 2, 4]), x, np.minimum(u, period - u).min(axis=1)
+
+    def _seam_tree(self, code: int) -> cKDTree:
+        if code not in self._seam_trees:
+            flip = np.array([code & 1, code & 2, code & 4], dtype=bool)
+            self._seam_trees[code] = cKDTree(_shifted_embed(self.points, np.broadcast_to(flip, (self.m, 3)), self.angle_weight))
+        return self._seam_trees[code]
+
+    def _knn(self, s: np.ndarray, k: int):
+        """``K`` nearest under ``E`` (the row's seam embedding), with each row's ``gap``."""
+        code, x, gap = self._seam(s)
+        e, i = np.empty((len(s), k)), np.empty((len(s), k), dtype=np.int64)
+        for c in np.unique(code):
+            rows = np.flatnonzero(code == c)
+            ec, ic = self._seam_tree(int(c)).query(x[rows], k=k, workers=-1 if len(rows) > 512 else 1)
+            e[rows], i[rows] = ec.reshape(len(rows), k), ic.reshape(len(rows), k)
+        return e, i, gap
+
+    def _ball(self, s: np.ndarray, r: np.ndarray):
+        """``(row, prototype, D)`` for every prototype with ``E <= r`` (``r`` below each row's gap)."""
+        code, x, _ = self._seam(s)
+        qi, pi = [], []
+        for c in np.unique(code):
+            rows = np.flatnonzero(code == c)
+            lists = self._seam_tree(int(c)).query_ball_point(x[rows], r[rows], workers=-1,
+                                                             return_sorted=False)
+            lens = np.fromiter((len(v) for v in lists), dtype=np.int64, count=len(lists))
+            qi.append(np.repeat(rows, lens))
+            pi.append(np.concatenate([np.asarray(v, dtype=np.int64) for v in lists]))
+        qi, pi = np.concatenate(qi), np.concatenate(pi)
+        order = np.argsort(qi, kind="stable")
+        qi, pi = qi[order], pi[order]
+        return qi, pi, cspace.distance(s[qi], self.points[pi], self.angle_weight)
 
     def candidates(self, states: np.ndarray, radius):
         """Exact candidate sets, block by block.
@@ -119,11 +165,84 @@ class FilterIndex:
         n = len(s)
         if self.m == 0 or n == 0:
             return
-        x = embed(s, self.angle_weight)
-        k = min(self.k0, self.m)
+        yield from self._fast_candidates(s, radius, min(_FAST_K, self.k0, self.m))
+
+    def _fast_candidates(self, s, radius, k):
+        n = len(s)
         for lo in range(0, n, _CHUNK):
             pb = np.arange(lo, min(n, lo + _CHUNK))
-            e, idx = self._candidates(x[pb], k)
+            e, idx, gap = self._knn(s[pb], k)
+            d = cspace.distance(s[pb][:, None, :], self.points[idx], self.angle_weight)
+            need = radius(d, idx)
+            lim = need * (1 + 1e-12) + 1e-12
+            done = ((e[:, -1] > lim) & (lim < gap)) if k < self.m else np.ones(len(pb), bool)
+            if done.any():
+                yield pb[done], idx[done], d[done]
+            if not done.all():
+                # no finite radius yet (no runner-up among the K): start at twice the farthest candidate
+                far = 2.0 * np.where(np.isfinite(d), d, 0.0).max(axis=1) + 1.0
+                yield from self._refine(s, pb[~done], np.where(np.isfinite(need), need, far)[~done], radius)
+
+    def _refine(self, s, rows, r, radius):
+        """Exact candidates of ``rows``: every prototype within radius ``r`` (grown until it covers).
+
+        Radii below the row's seam gap use ball queries on the KD-tree
+        (``E <= D``), larger ones the branch and bound. A row is done when the
+        radius of its candidates is within the radius searched; else it is
+        searched again at that radius (doubled while it is unbounded). A
+        block holds at most about ``_BUDGET`` candidates.
+        """
+        step = max(1024, _BUDGET // self.m)
+        order = np.argsort(self._seam(s[rows])[0], kind="stable")  # one seam tree per chunk, mostly
+        rows, r = rows[order], r[order]
+        for _ in range(8):
+            grow_rows, grow_r = [rows[:0]], [r[:0]]
+            for lo in range(0, len(rows), step):
+                rr, r0 = rows[lo:lo + step], r[lo:lo + step]
+                for sel, pos, idx, dd in self._within(s[rr], r0):
+                    r1 = radius(dd, idx)
+                    ok = r1 <= r0[sel][pos]
+                    if ok.any():
+                        yield rr[sel][pos[ok]], idx[ok], dd[ok]
+                    grow_rows.append(rr[sel][pos[~ok]])
+                    grow_r.append(np.where(np.isfinite(r1), r1, 2.0 * r0[sel][pos] + 1.0)[~ok])
+            rows, r = np.concatenate(grow_rows), np.concatenate(grow_r)
+            if not rows.size:
+                return
+        yield from self._all_blocks(s, rows)
+
+    def _within(self, s, r):
+        """Padded blocks ``(sel, pos, idx, d)`` of every prototype with ``D <= r`` (rows ``sel[pos]``)."""
+        lim = r * (1 + 1e-12) + 1e-12
+        ball = lim < self._seam(s)[2]
+        for sel in (ball, ~ball):
+            if sel.any():
+                found = self._ball(s[sel], lim[sel]) if sel is ball else self.bounds.within(s[sel], r[sel])
+                for pos, idx, dd in pad_blocks(int(sel.sum()), *found):
+                    yield sel, pos, idx, dd
+
+    def _all_blocks(self, s, rows):
+        """Every prototype is a candidate of ``rows``."""
+        step = max(1, _BUDGET // self.m)
+        for lo in range(0, len(rows), step):
+            rr = rows[lo:lo + step]
+            idx = np.broadcast_to(np.arange(self.m), (len(rr), self.m))
+            yield rr, np.ascontiguousarray(idx), cspace.distance(s[rr][:, None, :], self.points[idx], self.angle_weight)
+
+    # --- reference path (the original algorithm), for exact ties ----------
+    def _legacy_candidates(self, s: np.ndarray, radius):
+        """Candidates as the original K-nearest (torus KD-tree) + ball / brute force search.
+
+        Used for the rows whose result depends on the order of equally good
+        candidates, so that those rows get the original answer bit for bit.
+        """
+        x = embed(s, self.angle_weight)
+        k = min(self.k0, self.m)
+        for lo in range(0, len(s), _CHUNK):
+            pb = np.arange(lo, min(len(s), lo + _CHUNK))
+            e, idx = self.tree.query(x[pb], k=k, workers=-1)
+            if k == 1:
+                e, idx = e[:, None], idx[:, None]
             valid = idx < self.m
             idxc = np.where(valid, idx, 0)
             d = cspace.distance(s[pb][:, None, :], self.points[idxc], self.angle_weight)
@@ -135,9 +254,9 @@ class FilterIndex:
                 yield pb[done], idxv[done], d[done]
             rest, r = pb[~done], need[~done]
             if rest.size:
-                yield from self._ball(s, x, rest, r)
+                yield from self._legacy_ball(s, x, rest, r)
 
-    def _ball(self, s, x, rows, r):
+    def _legacy_ball(self, s, x, rows, r):
         """Exact candidates by a ball query at each row's needed radius (``E <= D``)."""
         rq = np.where(np.isfinite(r), r, 0.0) * (1 + 1e-12) + 1e-12
         fin = np.isfinite(r)
@@ -146,36 +265,43 @@ class FilterIndex:
             cnt[fin] = self.tree.query_ball_point(x[rows[fin]], rq[fin], workers=-1, return_length=True)
             fin &= cnt <= max(64, self.m // 8)
         if (~fin).any():  # unbounded radius or huge ball: every prototype is a candidate
-            allrows = rows[~fin]
-            step = max(1, _BUDGET // self.m)
-            for lo in range(0, len(allrows), step):
-                rr = allrows[lo:lo + step]
-                idx = np.broadcast_to(np.arange(self.m), (len(rr), self.m))
-                yield rr, np.ascontiguousarray(idx), cspace.distance(s[rr][:, None, :], self.points[idx], self.angle_weight)
+            yield from self._all_blocks(s, rows[~fin])
         rows, rq = rows[fin], rq[fin]
         if not rows.size:
             return
         lists = self.tree.query_ball_point(x[rows], rq, workers=-1, return_sorted=False)
         lens = np.fromiter((len(v) for v in lists), dtype=np.int64, count=len(lists))
-        lo = 0
-        while lo < len(rows):
-            # rows of this block hold at most _BUDGET padded entries
-            hi = lo + 1
-            kmax = int(lens[lo])
-            while hi < len(rows) and max(kmax, lens[hi]) * (hi + 1 - lo) <= _BUDGET:
-                kmax = max(kmax, int(lens[hi]))
-                hi += 1
-            kmax = max(kmax, 1)
-            ln = lens[lo:hi]
-            flat = np.concatenate([np.asarray(v, dtype=np.int64) for v in lists[lo:hi]]) if ln.sum() else np.zeros(0, np.int64)
-            rid = np.repeat(np.arange(hi - lo), ln)
-            col = np.arange(len(flat)) - np.repeat(np.cumsum(ln) - ln, ln)
-            idx = np.full((hi - lo, kmax), -1, dtype=np.int64)
-            idx[rid, col] = flat
-            d = np.full((hi - lo, kmax), np.inf)
-            d[rid, col] = cspace.distance(s[rows[lo:hi]][rid], self.points[flat], self.angle_weight)
-            yield rows[lo:hi], idx, d
-            lo = hi
+        flat = np.concatenate([np.asarray(v, dtype=np.int64) for v in lists]) if lens.sum() else np.zeros(0, np.int64)
+        qi = np.repeat(np.arange(len(rows)), lens)
+        d = cspace.distance(s[rows][qi], self.points[flat], self.angle_weight)
+        for pos, idx, dd in pad_blocks(len(rows), qi, flat, d):
+            yield rows[pos], idx, dd
+
+    # --- selection ---------------------------------------------------------
+    def _pick(self, d, idx, runner_up):
+        g = np.where(idx >= 0, self.group[np.maximum(idx, 0)], -1)
+        p = np.where(idx >= 0, self.priority[np.maximum(idx, 0)], 0)
+        return best_two(d, g, None, self.tie_tolerance, runner_up, priority=p, index=idx)
+
+    def _order_dependent(self, d, idx, bi, ri, runner_up):
+        """Rows whose winner (or runner-up) ties another candidate in distance and priority.
+
+        Only there does the answer depend on the order of the candidates, so
+        only there can the fast path differ from the original algorithm.
+        """
+        tol = self.tie_tolerance
+        valid = (idx >= 0) & np.isfinite(d)
+        ic = np.maximum(idx, 0)
+        p = self.priority[ic]
+        dv = np.where(valid, d, np.inf)
+        near = valid & (dv <= dv.min(axis=1)[:, None] + tol)
+        out = (bi >= 0) & ((near & (p == self.priority[np.maximum(bi, 0)][:, None])).sum(axis=1) > 1)
+        if runner_up:
+            other = valid & (self.group[ic] != self.group[np.maximum(bi, 0)][:, None])
+            d2 = np.where(other, dv, np.inf)
+            near2 = other & (d2 <= d2.min(axis=1)[:, None] + tol)
+            out |= (ri >= 0) & ((near2 & (p == self.priority[np.maximum(ri, 0)][:, None])).sum(axis=1) > 1)
+        return out
 
     def query(self, states: np.ndarray, runner_up: bool = False):
         """Best (and optionally runner-up group) per row.
@@ -183,34 +309,49 @@ class FilterIndex:
         Returns ``(best_idx, best_d, ru_idx, ru_d)`` with ``ru_*`` = -1 / inf
         when there is no other group (or ``runner_up`` is False).
         """
-        n = len(states)
-        best = np.full(n, -1, dtype=np.int64)
-        bestd = np.full(n, np.inf)
-        ru = np.full(n, -1, dtype=np.int64)
-        rud = np.full(n, np.inf)
+        s = np.asarray(states, dtype=float)
+        n = len(s)
+        best, bestd = np.full(n, -1, dtype=np.int64), np.full(n, np.inf)
+        ru, rud = np.full(n, -1, dtype=np.int64), np.full(n, np.inf)
         tol = self.tie_tolerance
-        pri_all = self.priority
-        grp_all = self.group
-
-        def pick(d, idx):
-            g = np.where(idx >= 0, grp_all[np.maximum(idx, 0)], -1)
-            p = np.where(idx >= 0, pri_all[np.maximum(idx, 0)], 0)
-            return best_two(d, g, None, tol, runner_up, priority=p, index=idx)
+        redo = np.zeros(n, bool)
 
         def radius(d, idx):
-            _, bd, _, rd, _, _ = pick(d, idx)
+            _, bd, _, rd, _, _ = self._pick(d, idx, runner_up)
             # the runner-up must be among the candidates too (inf: look further)
             return np.where(np.isfinite(rd), rd, np.inf) + tol if runner_up else bd + tol
 
-        for rows, idx, d in self.candidates(states, radius):
-            _, bd, _, rd, bi, ri = pick(d, idx)
+        def take(rows, idx, d, check):
+            _, bd, _, rd, bi, ri = self._pick(d, idx, runner_up)
             best[rows], bestd[rows] = bi, bd
             if runner_up:
                 ru[rows], rud[rows] = ri, rd
+            if check:
+                redo[rows] = self._order_dependent(d, idx, bi, ri, runner_up)
+
+        if self.m and n <= _SMALL:  # a few rows: the original search has less overhead
+            redo[:] = True
+        elif self.m and n:
+            for rows, idx, d in self._fast_candidates(s, radius, min(self.k0 if runner_up else _FAST_K, self.k0, self.m)):
+                take(rows, idx, d, True)
+        if redo.any():
+            sub = np.flatnonzero(redo)
+            for rows, idx, d in self._legacy_candidates(s[sub], radius):
+                take(sub[rows], idx, d, False)
         # back to the caller's prototype numbering
-        best = np.where(best >= 0, self.orig_index[np.maximum(best, 0)], -1)
-        ru = np.where(ru >= 0, self.orig_index[np.maximum(ru, 0)], -1)
+        if self.m:
+            best = np.where(best >= 0, self.orig_index[np.maximum(best, 0)], -1)
+            ru = np.where(ru >= 0, self.orig_index[np.maximum(ru, 0)], -1)
         return best, bestd, ru, rud
+
+
+def _shifted_embed(s: np.ndarray, flip: np.ndarray, angle_weight: float) -> np.ndarray:
+    """:func:`embed` with each angle axis cut at 180 degrees where ``flip`` (rows x 3) is set, else at 0."""
+    x = np.empty(s.shape, dtype=float)
+    x[:, 0::2] = s[:, 0::2]
+    u = np.mod(s[:, 1::2] + np.where(flip, 180.0, 0.0), 360.0) * angle_weight
+    x[:, 1::2] = np.where(u >= 360.0 * angle_weight, 0.0, u)
+    return x
 
 
 def best_two(cand_d, cand_g, rank, tol, runner_up, priority=None, index=None):
