@@ -31,6 +31,7 @@ from rplan.plan import build as pbuild
 from rplan.plan import policy as pol
 from rplan.store import artefact, catalog
 
+from . import plan_pool
 from .spec import Spec
 
 PLAN_STAGE_VERSION = "1"
@@ -86,14 +87,22 @@ def load_set(root: Path, set_id: str) -> dict | None:
     return s if all(d.exists() for d in dirs) else None
 
 
-def _comparison(spec: Spec, world) -> pbuild.Comparison:
-    """The variants' lattice closed loop: a seeded sample of every configuration of the world."""
+def _closed_loop_configs(spec: Spec, world) -> tuple[closedloop.ClosedLoopParams, pd.DataFrame]:
+    """The variants' lattice closed loop: its parameters and a seeded sample of every configuration of the world."""
     cl_params = closedloop.ClosedLoopParams(**spec.plan.closed_loop)
     configs = configurations.enumerate_all(world)
     if cl_params.sample is not None and cl_params.sample < len(configs):
         configs = configurations.subsample(configs, cl_params.sample, np.random.default_rng(cl_params.seed))
         cl_params = replace(cl_params, sample=None)
-    optimal = closedloop.optimal_outcomes(world, configs, spec.angle_weight)
+    return cl_params, configs
+
+
+def _comparison(spec: Spec, world, optimal: pd.DataFrame | None = None) -> pbuild.Comparison:
+    """How the variants are compared; ``optimal``: the sample's :func:`rplan.plan.closedloop.optimal_outcomes`
+    if already known."""
+    cl_params, configs = _closed_loop_configs(spec, world)
+    if optimal is None:
+        optimal = closedloop.optimal_outcomes(world, configs, spec.angle_weight)
     return pbuild.Comparison(world, configs, cl_params, optimal, pol.PolicyParams(**spec.plan.policy),
                              pol.ContextParams(**spec.plan.context))
 
@@ -123,21 +132,28 @@ def _save_plan(root: Path, spec: Spec, name: str, p: planmod.Plan, set_id: str, 
 
 
 def build_plan_set(spec: Spec, dataset_dir: Path, root: Path, log=print) -> dict:
-    """Back-track, consolidate every variant, compare them in closed loop, save the plans and the set."""
+    """Back-track, consolidate every variant, compare them in closed loop, save the plans and the set.
+
+    The variants run side by side on ``runner.workers`` processes (:mod:`pipeline.plan_pool`, started
+    first so that they are ready after back-tracking); the plans are those of one after the other."""
     t0 = time.perf_counter()
     world = spec.world.build()
     dataset_id = dataset_dir.name
     set_id = plan_set_id(spec, dataset_id)
-    # streamed by goal partition: the transitions table is never held whole (issue 12)
-    bt = backtrack_stream.backtrack_dataset(dataset_dir, backtrack.BacktrackParams(**spec.plan.backtrack))
-    log(f"back-tracking: {bt.summary()['sbms']} SBMs, {len(bt.dbms()):,} DBMs ({bt.seconds:.1f} s)")
-    # States inside each behaviour run, offered to the run's DBM filter (see rplan.plan.build.make_plan).
-    interior = bt.interior_states(world) if spec.plan.interior_states else None
-    base = consolidation.ConsolidationParams(**{"angle_weight": spec.angle_weight, **spec.plan.consolidation})
-    variants = pbuild.variant_params(base, spec.plan.variants, DEFAULT_VARIANT)
-    plans, comparison, seconds = pbuild.build_variants(
-        bt, variants, DEFAULT_VARIANT, _comparison(spec, world), plan_provenance(spec, dataset_id, set_id),
-        spec.angle_weight, interior, log)
+    with plan_pool.variant_pool(plan_pool.plan_workers(spec)) as pool:
+        # the closed loop's optimal outcomes (dataset-independent) on a spawned process meanwhile
+        optimal = pool.submit(closedloop.optimal_outcomes, world, _closed_loop_configs(spec, world)[1],
+                              spec.angle_weight)
+        # streamed by goal partition: the transitions table is never held whole (issue 12)
+        bt = backtrack_stream.backtrack_dataset(dataset_dir, backtrack.BacktrackParams(**spec.plan.backtrack))
+        log(f"back-tracking: {bt.summary()['sbms']} SBMs, {len(bt.dbms()):,} DBMs ({bt.seconds:.1f} s)")
+        # States inside each behaviour run, offered to the run's DBM filter (see rplan.plan.build.make_plan).
+        interior = bt.interior_states(world) if spec.plan.interior_states else None
+        base = consolidation.ConsolidationParams(**{"angle_weight": spec.angle_weight, **spec.plan.consolidation})
+        variants = pbuild.variant_params(base, spec.plan.variants, DEFAULT_VARIANT)
+        plans, comparison, seconds = pbuild.build_variants(
+            bt, variants, DEFAULT_VARIANT, _comparison(spec, world, optimal.result()),
+            plan_provenance(spec, dataset_id, set_id), spec.angle_weight, interior, log, map_fn=pool.map)
     for name, p in plans.items():
         _save_plan(root, spec, name, p, set_id, dataset_id, comparison if name == DEFAULT_VARIANT else None)
     plan_ids = {name: p.plan_id for name, p in plans.items()}

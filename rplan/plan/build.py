@@ -7,6 +7,7 @@ import time
 from dataclasses import dataclass, replace
 
 import pandas as pd
+from threadpoolctl import threadpool_limits
 
 import rplan.plan.backtrack as bt
 import rplan.plan.closedloop as closedloop
@@ -99,25 +100,29 @@ def variant_params(base: consolidation.ConsolidationParams, methods, default: st
     return {default: base, **{m: replace(base, method=m) for m in methods}}
 
 
+def consolidate_variant(before: pd.DataFrame, name: str, prm: consolidation.ConsolidationParams,
+                        interior: pd.DataFrame | None = None) -> Variant:
+    """One variant's consolidation; condensed prototypes see the interior states.
+
+    KMeans takes the radius rule's cluster count per (SBM, behaviour) group, so that the two are
+    comparable: :func:`rplan.plan.consolidation.consolidate`'s default, the leader clustering of the
+    group at the same ``rho`` (a fraction of a second; not a second, full leader consolidation).
+
+    On one BLAS / OpenMP thread: with its cores busy (a second variant's process beside, other work),
+    scikit-learn's KMeans on these small groups spends most of its time in OpenMP waits otherwise (paper:
+    7.2 s of Lloyd iterations against 0.6 s; about even on an idle machine), and one thread's centre sums
+    do not depend on the machine's core count.
+    """
+    t = time.perf_counter()
+    use = interior if prm.prototypes == "condensed" else None
+    with threadpool_limits(limits=1):
+        c = consolidation.consolidate(before, prm, interior=use)
+    return Variant(name, prm, c, time.perf_counter() - t, use is not None)
+
+
 def consolidate_variants(before: pd.DataFrame, variants: dict, interior: pd.DataFrame | None = None) -> list[Variant]:
-    """Consolidate the back-tracked DBMs once per variant. KMeans gets the radius rule's cluster
-    count per (SBM, behaviour) group, so that the two are comparable; condensed prototypes see the
-    interior states."""
-    leader_counts = None
-    out = []
-    for name, prm in variants.items():
-        t = time.perf_counter()
-        kw = {}
-        if prm.method == "kmeans":
-            if leader_counts is None:
-                lc = consolidation.consolidate(before, replace(prm, method="leader"))
-                leader_counts = {(int(r.sbm), int(r.behaviour_code)): int(r.clusters)
-                                 for r in lc.group_seconds.itertuples(index=False)}
-            kw["n_clusters"] = leader_counts
-        use = interior if prm.prototypes == "condensed" else None
-        c = consolidation.consolidate(before, prm, interior=use, **kw)
-        out.append(Variant(name, prm, c, time.perf_counter() - t, use is not None))
-    return out
+    """Consolidate the back-tracked DBMs once per variant (:func:`consolidate_variant`), one after the other."""
+    return [consolidate_variant(before, name, prm, interior) for name, prm in variants.items()]
 
 
 def variant_plan(backtracked, v: Variant, provenance: dict, angle_weight: float, n_interior: int) -> Plan:
@@ -163,17 +168,86 @@ def comparison_rows(plan: Plan, v: Variant, before: pd.DataFrame, cmp: Compariso
     return rows
 
 
+@dataclass(frozen=True)
+class Backtracked:
+    """What a plan takes of a back-tracking result (:func:`build_plan`'s ``backtracked``, duck-typed):
+    the DBMs, summary, conflicts, parameters and time, without the transitions (small to pickle)."""
+
+    table: pd.DataFrame
+    summary_: dict
+    conflicts_: pd.DataFrame
+    params: bt.BacktrackParams
+    seconds: float
+
+    @classmethod
+    def of(cls, r) -> Backtracked:
+        return cls(r.dbms(), r.summary(), r.conflicts(), r.params, r.seconds)
+
+    def dbms(self) -> pd.DataFrame:
+        return self.table.copy()
+
+    def summary(self) -> dict:
+        return dict(self.summary_)
+
+    def conflicts(self) -> pd.DataFrame:
+        return self.conflicts_
+
+
+@dataclass(frozen=True)
+class VariantJob:
+    """One variant's unit of work (:func:`run_variant`): plain, picklable inputs for a worker process."""
+
+    name: str
+    params: consolidation.ConsolidationParams
+    backtracked: Backtracked
+    interior: pd.DataFrame | None
+    cmp: Comparison
+    provenance: dict
+    angle_weight: float
+    with_context: bool
+
+
+@dataclass(frozen=True)
+class VariantResult:
+    name: str
+    plan: Plan
+    rows: list[dict]
+    seconds: float  # consolidation
+    n_dbms: int
+
+
+def run_variant(job: VariantJob) -> VariantResult:
+    """A variant's consolidation, plan and closed-loop comparison rows."""
+    before = job.backtracked.dbms()
+    v = consolidate_variant(before, job.name, job.params, job.interior)
+    n_interior = 0 if job.interior is None else len(job.interior)
+    plan = variant_plan(job.backtracked, v, job.provenance, job.angle_weight, n_interior)
+    rows = comparison_rows(plan, v, before, job.cmp, with_context=job.with_context)
+    return VariantResult(job.name, plan, rows, v.seconds, len(v.consolidated.dbms))
+
+
+def variant_jobs(backtracked, variants: dict, default: str, cmp: Comparison, provenance: dict,
+                 angle_weight: float, interior: pd.DataFrame | None = None) -> list[VariantJob]:
+    """One :class:`VariantJob` per variant, in ``variants`` order; independent of each other."""
+    b = backtracked if isinstance(backtracked, Backtracked) else Backtracked.of(backtracked)
+    return [VariantJob(name, prm, b, interior, cmp, provenance, angle_weight, name == default)
+            for name, prm in variants.items()]
+
+
 def build_variants(backtracked, variants: dict, default: str, cmp: Comparison, provenance: dict,
-                   angle_weight: float, interior: pd.DataFrame | None = None, log=None):
-    """Every variant's plan and the comparison table: ``(plans by name, comparison, build seconds by name)``."""
-    before = backtracked.dbms()
-    n_interior = 0 if interior is None else len(interior)
+                   angle_weight: float, interior: pd.DataFrame | None = None, log=None, map_fn=map):
+    """Every variant's plan and the comparison table: ``(plans by name, comparison, build seconds by name)``.
+
+    ``map_fn(run_variant, jobs)`` runs the variants' :class:`VariantJob`; the default, builtin ``map``,
+    runs them here one after the other; a process pool's map (:mod:`pipeline.plan_pool`) runs them
+    side by side. Either gives the same plans and table, in ``variants`` order.
+    """
+    jobs = variant_jobs(backtracked, variants, default, cmp, provenance, angle_weight, interior)
     plans, rows, seconds = {}, [], {}
-    for v in consolidate_variants(before, variants, interior):
-        plans[v.name] = variant_plan(backtracked, v, provenance, angle_weight, n_interior)
-        seconds[v.name] = round(v.seconds, 3)
-        rows += comparison_rows(plans[v.name], v, before, cmp, with_context=v.name == default)
+    for r in map_fn(run_variant, jobs):
+        plans[r.name] = r.plan
+        seconds[r.name] = round(r.seconds, 3)
+        rows += r.rows
         if log is not None:
-            log(f"variant {v.name}: {len(v.consolidated.dbms):,} DBMs, closed-loop success "
-                f"{rows[-1 if v.name != default else -2]['closed_loop_success']:.4f}")
+            log(f"variant {r.name}: {r.n_dbms:,} DBMs, closed-loop success {r.rows[0]['closed_loop_success']:.4f}")
     return plans, pd.DataFrame(rows), seconds
