@@ -62,7 +62,8 @@ def main(argv: list[str] | None = None) -> int:
         build = _step("build", [*make, "run"])
         warm = _step("warm", [*make, "run"])
         reused = _reused(clone)
-        out = json.loads(build["stdout"][build["stdout"].index("{"):]) if "{" in build["stdout"] else {}
+        text = build["stdout"]
+        out = json.JSONDecoder().raw_decode(text, text.index("{"))[0] if "{" in text else {}  # make echoes first
     finally:
         if not a.keep:
             shutil.rmtree(tmp, ignore_errors=True)

@@ -76,9 +76,16 @@ def main(argv=None) -> None:
     noisy[:, 0::2] = np.abs(noisy[:, 0::2])
     nu = max(1, a.n // 100)
     uniform = np.column_stack([rng.uniform(0, 250, nu), rng.uniform(-180, 180, nu)] * 3)
+    # valid states off the lattice: continuous scenes on and around the map (what a robot perceives)
+    ns = a.n // 4
+    scenes = cspace.features(np.column_stack([rng.uniform(-40, 160, ns), rng.uniform(-40, 120, ns)]),
+                             rng.uniform(-180, 180, ns),
+                             np.column_stack([rng.uniform(-20, 140, ns), rng.uniform(-20, 100, ns)]),
+                             np.column_stack([rng.uniform(0, 120, ns), rng.uniform(0, 80, ns)]))
     for name, q in (("lattice states", lattice), ("lattice + N(0, 3) noise", noisy),
-                    ("uniform random 6-D (off-manifold)", uniform)):
-        _, s = best_of(lambda: pol.predict(q), a.repeat if len(q) > nu else 1)
+                    ("continuous scenes (valid, off the lattice)", scenes),
+                    ("uniform random 6-D (not a valid scene)", uniform)):
+        _, s = best_of(lambda q=q: pol.predict(q), a.repeat if len(q) > nu else 1)
         rows.append((f"predict, {name}", f"{len(q) / s:,.0f} states/s", f"{len(q):,} states in {s:.3f} s"))
     ctx = P.ContextPolicy(P.ContextParams(margin=1.0, prefer="lower")).fit(plan)
     _, s = best_of(lambda: ctx.predict_context(noisy, rng.integers(0, 17, a.n)), a.repeat)
