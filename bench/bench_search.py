@@ -19,6 +19,7 @@ Medians of ``--repeat`` runs go to bench/results.json and bench/results.md (sect
 from __future__ import annotations
 
 import argparse
+import gc
 import tempfile
 import time
 import sys
@@ -111,6 +112,8 @@ def astar_vs_networkx(n: int, seed: int) -> dict:
         G.add_weighted_edges_from((int(s), target, 0.0) for s in np.flatnonzero(g.is_goal))
         hl = h.tolist()
         t_graph += time.perf_counter() - tg
+        gc.collect()
+        gc.freeze()  # the big networkx graph out of the collector's way: neither solver pays for it
         for s in search.start_states(world, grp):
             t = time.perf_counter()
             r = ag.path(int(s))
@@ -125,6 +128,7 @@ def astar_vs_networkx(n: int, seed: int) -> dict:
             t_dj += time.perf_counter() - t
             agree += abs(ours - theirs) < 1e-6
             subopt += ours > v[s] + 1e-9
+        gc.unfreeze()
     return {"n": n, "astar_ms": 1e3 * t_ours / n, "networkx_ms": 1e3 * t_nx / n, "ratio": t_nx / t_ours,
             "networkx_dijkstra_ms": 1e3 * t_dj / n,
             "networkx_graph_build_s": t_graph, "same_cost": agree, "astar_suboptimal": subopt}

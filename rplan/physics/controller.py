@@ -79,6 +79,7 @@ import math
 
 from rplan.lattice.world import FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from rplan.physics.perception import STEP_DI, STEP_DJ, TWO_PI, LatticeView
+from rplan.physics.stepper import BodyIO
 
 # phase kinds and drive modes
 _TURN, _DRIVE = 0, 1
@@ -118,6 +119,7 @@ class Executor:
     def __init__(self, params, robot, control, box) -> None:
         self.p = params
         self.robot, self.control, self.box = robot, control, box
+        self._rio, self._cio, self._bio = BodyIO(robot), BodyIO(control), BodyIO(box)
         self.v = params.v
         self.omega = math.radians(params.omega_deg)
         self.dt = params.dt
@@ -289,30 +291,30 @@ class Executor:
         distance is taken from the predicted pose, the speed is limited by
         a braking profile, and a phase ends when the pose itself is there.
         """
-        c = self.control
-        r = self.robot
+        c = self._cio  # the bodies' C state directly (hot: once per physics step)
+        r = self._rio
         dt = self.dt
         while self.active:
             ph = self.phase
             if ph[0] == _TURN:
-                rem = ph[1] - r.angle
+                rem = ph[1] - r.angle()
                 if abs(rem) < 1e-6:
                     self._next_phase()
                     continue
-                rem_eff = rem - r.angular_velocity * dt
+                rem_eff = rem - r.angvel() * dt
                 w = min(self.omega, abs(rem_eff) / dt)
-                c.angular_velocity = w if rem_eff > 0 else -w
-                c.velocity = (0.0, 0.0)
+                c.set_angvel(w if rem_eff > 0 else -w)
+                c.set_vel((0.0, 0.0))
                 return
             mode, ux, uy, tx, ty = ph[1], ph[2], ph[3], ph[5], ph[6]
-            pos = r.position
-            vel = r.velocity
+            pos = r.pos()
+            vel = r.vel()
             vnow = vel.x * ux + vel.y * uy
             if mode == _MOVE:
                 rem = (tx - pos.x) * ux + (ty - pos.y) * uy
                 sign = 1.0
             elif mode == _PUSH:  # until the box centre is on its target
-                bp = self.box.position
+                bp = self._bio.pos()
                 rem = (tx - bp.x) * ux + (ty - bp.y) * uy
                 sign = 1.0
             else:  # reverse to the target
@@ -326,11 +328,11 @@ class Executor:
                 continue
             rem_eff = rem - vnow * dt
             vc = 0.0 if rem_eff <= 0.0 else min(self.v, math.sqrt(2.0 * self.brake * rem_eff), rem_eff / dt)
-            c.velocity = (sign * vc * ux, sign * vc * uy)
-            c.angular_velocity = 0.0
+            c.set_vel((sign * vc * ux, sign * vc * uy))
+            c.set_angvel(0.0)
             return
-        c.velocity = (0.0, 0.0)
-        c.angular_velocity = 0.0
+        c.set_vel((0.0, 0.0))
+        c.set_angvel(0.0)
 
     def pushing(self) -> bool:
         """A push phase is running (the box may be moving)."""

@@ -36,6 +36,7 @@ from rplan.physics import suites as validation
 from rplan.physics.controller import Executor
 from rplan.physics.decisions import PROVENANCES, agent_provenance, decide
 from rplan.physics.params import PhysicsParams
+from rplan.physics.stepper import BodyIO, stepper
 from rplan.physics.perception import LandmarkFilter, LatticePerception, robot_view
 from rplan.physics.world import (
     FORWARD,
@@ -219,7 +220,8 @@ class Episode:
     def _physics(self) -> None:
         """One control period of physics steps (success checked after each; hot: locals)."""
         p, w, ex, b = self.params, self.world, self.ex, self.b
-        control, robot, box, step = w.control, w.robot, w.box, w.space.step
+        control, robot, box, step = w.control, w.robot, w.box, stepper(w.space)
+        box_pos = BodyIO(box).pos
         if ex is None:
             omega = self.omega
             control.angular_velocity = omega if b == TURN_LEFT else (-omega if b == TURN_RIGHT else 0.0)
@@ -240,7 +242,7 @@ class Episode:
             if ex is not None:
                 ex.update()
             step_i += 1
-            pos = box.position
+            pos = box_pos()
             ex_, ey_ = pos.x - gx, pos.y - gy
             e2 = ex_ * ex_ + ey_ * ey_
             if e2 < best2:
