@@ -2,7 +2,7 @@
 
 Run: ``.venv/bin/python bench/bench_policy.py [--closed-loop] [--repeat N]``.
 Builds the paper transitions (every configuration, exact solver) in memory,
-then times each stage (best of ``--repeat``) and prints a small table; writes section ``policy`` of
+then times each stage (the median of ``--repeat`` runs where stated, else one) and prints a small table; writes section ``policy`` of
 bench/results.json. Target (issue 12): ``predict`` >= 200,000 states/s, off-manifold states included.
 """
 
@@ -30,13 +30,14 @@ from rplan.plan import consolidation as C
 from rplan.plan import policy as P
 
 
-def best_of(fn, repeat):
-    out, best = None, float("inf")
+def median_run(fn, repeat):
+    """``fn()``'s result and the median of ``repeat`` timed runs."""
+    out, times = None, []
     for _ in range(repeat):
         t = time.perf_counter()
         out = fn()
-        best = min(best, time.perf_counter() - t)
-    return out, best
+        times.append(time.perf_counter() - t)
+    return out, float(np.median(times))
 
 
 def main(argv=None) -> None:
@@ -54,20 +55,20 @@ def main(argv=None) -> None:
     df = pd.concat([transitions.transitions_table(p).to_pandas() for p in search.solve(w, cfg)], ignore_index=True)
     rows.append(("search + transitions (paper)", f"{time.perf_counter() - t:.2f} s", f"{len(df):,} transitions"))
 
-    r, s = best_of(lambda: bt.backtrack(df), a.repeat)
+    r, s = median_run(lambda: bt.backtrack(df), a.repeat)
     rows.append(("back-tracking", f"{s:.2f} s", f"{r.n_levels} SBMs, {r.summary()['leftovers']} leftovers"))
     d = r.dbms()
     rows.append(("DBMs before consolidation", "", f"{len(d):,}"))
-    it, s = best_of(lambda: r.interior_states(w), 1)
+    it, s = median_run(lambda: r.interior_states(w), a.repeat)
     rows.append(("interior states", f"{s:.2f} s", f"{len(it):,} states"))
     cp = C.ConsolidationParams()
-    c, s = best_of(lambda: C.consolidate(d, cp, interior=it), 1)
+    c, s = median_run(lambda: C.consolidate(d, cp, interior=it), a.repeat)
     rows.append((f"consolidation (leader rho={cp.rho:g}, condensed)", f"{s:.2f} s",
                  f"{len(c.dbms):,} DBMs, {len(c.prototypes):,} filter states"))
-    c2, s = best_of(lambda: C.consolidate(d, C.ConsolidationParams(prototypes="maximin", cap=16)), 1)
+    c2, s = median_run(lambda: C.consolidate(d, C.ConsolidationParams(prototypes="maximin", cap=16)), a.repeat)
     rows.append(("consolidation (leader, maximin cap 16)", f"{s:.2f} s", f"{len(c2.dbms):,} DBMs, {len(c2.prototypes):,} filter states"))
     plan = PL.build_plan(r, c)
-    pol, s = best_of(lambda: P.FilterPolicy().fit(plan), 1)
+    pol, s = median_run(lambda: P.FilterPolicy().fit(plan), a.repeat)
     rows.append(("policy fit (KD-tree)", f"{s:.3f} s", f"{len(pol.prototypes_):,} prototypes"))
 
     rng = np.random.default_rng(0)
@@ -85,10 +86,10 @@ def main(argv=None) -> None:
     for name, q in (("lattice states", lattice), ("lattice + N(0, 3) noise", noisy),
                     ("continuous scenes (valid, off the lattice)", scenes),
                     ("uniform random 6-D (not a valid scene)", uniform)):
-        _, s = best_of(lambda q=q: pol.predict(q), a.repeat if len(q) > nu else 1)
-        rows.append((f"predict, {name}", f"{len(q) / s:,.0f} states/s", f"{len(q):,} states in {s:.3f} s"))
+        _, s = median_run(lambda q=q: pol.predict(q), a.repeat)
+        rows.append((f"predict, {name}", f"{len(q) / s:,.0f} states/s", f"{len(q):,} states in {s:.3f} s, median of {a.repeat}"))
     ctx = P.ContextPolicy(P.ContextParams(margin=1.0, prefer="lower")).fit(plan)
-    _, s = best_of(lambda: ctx.predict_context(noisy, rng.integers(0, 17, a.n)), a.repeat)
+    _, s = median_run(lambda: ctx.predict_context(noisy, rng.integers(0, 17, a.n)), a.repeat)
     rows.append(("context predict, noisy states", f"{a.n / s:,.0f} states/s", ""))
     one = noisy[:1000]
     lat = []

@@ -160,6 +160,7 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=240)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--repeat", type=int, default=3, help="runs per row (the median is reported)")
     ap.add_argument("--plan", default=None, help="a saved plan directory: also time its FilterPolicy and ContextPolicy")
     ap.add_argument("--execution", default="lattice", choices=("lattice", "tick"))
     args = ap.parse_args(argv)
@@ -179,15 +180,15 @@ def main(argv=None) -> None:
     for name in names:
         for workers in (1, args.workers):
             prm = params if name in POLICIES else PhysicsParams(**{**PLAN_PARAMS.to_dict(), "execution": args.execution})
-            if workers == 1:
-                n, sim, wall, cpu = bench_serial(configs, name, prm)
-            else:
-                n, sim, wall, cpu = bench_parallel(configs, name, workers, prm)
+            runs = [bench_serial(configs, name, prm) if workers == 1 else bench_parallel(configs, name, workers, prm)
+                    for _ in range(args.repeat)]
+            n, sim = runs[0][0], runs[0][1]
+            wall, cpu = float(np.median([r[2] for r in runs])), float(np.median([r[3] for r in runs]))
             eps = sim / params.time_limit_s
             print(f"{name:<14} {workers:>5} {n:>8} {wall:>7.2f} {cpu:>7.2f} {sim / wall:>12.0f} "
                   f"{eps / wall * 60:>12.0f} {eps / cpu * 60:>11.0f} {eps / cpu * 60 * workers:>9.0f}")
             rows.append((f"{name}, {workers} process{'es' if workers > 1 else ''}",
-                         f"{eps / wall * 60:,.0f} episodes/min", f"{n} episodes of 60 s in {wall:.1f} s wall; "
+                         f"{eps / wall * 60:,.0f} episodes/min", f"{n} episodes of 60 s in {wall:.1f} s wall (median of {args.repeat}); "
                          f"{eps / cpu * 60:,.0f} per CPU-minute" + ("; target >= 3,000 on 2" if workers > 1 else "")))
             data.append({"policy": name, "workers": workers, "episodes": n, "wall_s": wall, "cpu_s": cpu,
                          "per_min": eps / wall * 60, "per_cpu_min": eps / cpu * 60})

@@ -63,6 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     db = sub.add_parser("dashboard", help="write the static dashboard and print its path")
     db.add_argument("--preset", default=None, help="only this preset's page (default: all)")
+    db.add_argument("--force", action="store_true", help="rebuild even when no artefact changed since the last build")
     _add_common(db)
 
     vf = sub.add_parser("verify", help="check artefacts' files against their manifests' sizes and SHA-256s")
@@ -203,7 +204,7 @@ def cmd_dashboard(a) -> int:
 
     root = data_root(a.data_dir)
     _check_writable(root)
-    index = dashboards.build(root, presets=[a.preset] if a.preset else None)
+    index = dashboards.build(root, presets=[a.preset] if a.preset else None, force=a.force)
     print(dashboards.preset_page(root, a.preset) if a.preset else index)
     return 0
 

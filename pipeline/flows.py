@@ -15,6 +15,7 @@ from typing import Any, Literal
 
 from prefect import flow, get_run_logger, task
 from prefect.cache_policies import NO_CACHE
+from prefect.futures import as_completed
 from prefect.task_runners import ProcessPoolTaskRunner, ThreadPoolTaskRunner
 
 import pandas as pd
@@ -163,7 +164,14 @@ def t_validate_chunk(staging: str, variant: dict, indices: list, vspec, cell: fl
 @flow(name="validate-episodes", log_prints=True)
 def validate_episodes(staging: str, tasks: list, vspec, cell: float, traces: list) -> list:
     futures = [t_validate_chunk.submit(staging, v, idx, vspec, cell, traces) for v, idx in tasks]
-    return [f.result() for f in futures]
+    position = {id(f): i for i, f in enumerate(futures)}
+    out: list = [None] * len(futures)
+    total = sum(len(idx) for _, idx in tasks)
+    with runtime.progress(total, "validation", unit="episodes", log=get_run_logger().info) as advance:
+        for f in as_completed(futures):
+            out[position[id(f)]] = r = f.result()
+            advance(r["episodes"])
+    return out  # in task order
 
 
 def _validation_variants(spec: Spec, plan_set: dict, root_p: Path, ablation: bool) -> list[dict]:

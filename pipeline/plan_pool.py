@@ -53,12 +53,18 @@ class VariantPool:
             f.set_exception(e)
         return f
 
-    def map(self, fn: Callable, items: Iterable) -> list:
+    def map(self, fn: Callable, items: Iterable, on_done: Callable[[], None] | None = None) -> list:
         """``[fn(x) for x in items]``: ``fn`` importable (a module-level function), ``items`` picklable.
-        The first error of a unit is raised once no unit runs any more; no unit starts after it."""
+        The first error of a unit is raised once no unit runs any more; no unit starts after it.
+        ``on_done()`` is called as each unit finishes (from a helper thread too: a progress bar's advance)."""
+        done = on_done or (lambda: None)
         if self._ex is None:
-            return list(map(fn, items))
-        return _pool_map(self._ex, self._n_proc, fn, items)
+            out = []
+            for x in items:
+                out.append(fn(x))
+                done()
+            return out
+        return _pool_map(self._ex, self._n_proc, fn, items, done)
 
 
 @contextlib.contextmanager
@@ -77,7 +83,7 @@ def variant_pool(workers: int) -> Iterator[VariantPool]:
             wait(warm)
 
 
-def _pool_map(ex: ProcessPoolExecutor, n_proc: int, fn: Callable, items: Iterable) -> list:
+def _pool_map(ex: ProcessPoolExecutor, n_proc: int, fn: Callable, items: Iterable, done: Callable[[], None]) -> list:
     todo = deque(enumerate(items))
     out: list = [None] * len(todo)
     n_proc = min(n_proc, len(todo) - 1)  # this process takes at least one unit
@@ -92,11 +98,13 @@ def _pool_map(ex: ProcessPoolExecutor, n_proc: int, fn: Callable, items: Iterabl
         return f
 
     def feed(f: Future) -> None:  # one unit in flight per spawned worker, the next once it is done
-        while f.exception() is None and (job := take(front=True)) is not None:
+        while f.exception() is None:
+            done()
+            if (job := take(front=True)) is None:
+                return
             f = submit(job)
-        if f.exception() is not None:
-            with lock:
-                todo.clear()  # an error: start nothing more
+        with lock:
+            todo.clear()  # an error: start nothing more
 
     feeders = [threading.Thread(target=feed, args=(submit(take(front=True)),), daemon=True) for _ in range(n_proc)]
     for t in feeders:
@@ -104,6 +112,7 @@ def _pool_map(ex: ProcessPoolExecutor, n_proc: int, fn: Callable, items: Iterabl
     try:
         while (job := take(front=False)) is not None:
             out[job[0]] = fn(job[1])
+            done()
     finally:
         with lock:
             todo.clear()  # an error here: start nothing more, let the running units end

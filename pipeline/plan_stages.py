@@ -31,7 +31,7 @@ from rplan.plan import build as pbuild
 from rplan.plan import policy as pol
 from rplan.store import artefact, catalog
 
-from . import plan_pool
+from . import plan_pool, runtime
 from .spec import Spec
 
 PLAN_STAGE_VERSION = "1"
@@ -151,9 +151,12 @@ def build_plan_set(spec: Spec, dataset_dir: Path, root: Path, log=print) -> dict
         interior = bt.interior_states(world) if spec.plan.interior_states else None
         base = consolidation.ConsolidationParams(**{"angle_weight": spec.angle_weight, **spec.plan.consolidation})
         variants = pbuild.variant_params(base, spec.plan.variants, DEFAULT_VARIANT)
-        plans, comparison, seconds = pbuild.build_variants(
-            bt, variants, DEFAULT_VARIANT, _comparison(spec, world, optimal.result()),
-            plan_provenance(spec, dataset_id, set_id), spec.angle_weight, interior, log, map_fn=pool.map)
+        cmp = _comparison(spec, world, optimal.result())
+        with runtime.progress(len(variants), "plan variants (consolidation + closed loop)", unit="variants",
+                              log=log) as advance:
+            plans, comparison, seconds = pbuild.build_variants(
+                bt, variants, DEFAULT_VARIANT, cmp, plan_provenance(spec, dataset_id, set_id), spec.angle_weight,
+                interior, log, map_fn=lambda fn, items: pool.map(fn, items, on_done=advance))
     for name, p in plans.items():
         _save_plan(root, spec, name, p, set_id, dataset_id, comparison if name == DEFAULT_VARIANT else None)
     plan_ids = {name: p.plan_id for name, p in plans.items()}

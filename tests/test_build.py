@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -141,3 +142,15 @@ def test_validation_run_and_user_configs(built, tmp_path):
     cfg.write_text("robot_x,robot_y\n1,2\n")
     badcfg = rplan("validate", "--preset", "tiny", "--configs", str(cfg), data=data)
     assert badcfg.returncode == 2 and badcfg.stderr.count("\n") == 1 and str(cfg) in badcfg.stderr
+
+
+def test_long_stages_report_their_progress_in_the_log(built):
+    """Search goals, plan variants and validation episodes each end with a done/total line in the run's log
+    (a rich bar on a terminal, a Prefect progress artifact under a deployment)."""
+    spec, data, _ = built
+    text = "\n".join(p.read_text(errors="replace") for p in sorted((data / "logs").glob("*.log")))
+    assert re.search(r"search \+ extract: (\d+)/\1 goals in", text), text[-2000:]
+    m = re.search(r"plan variants \(consolidation \+ closed loop\): (\d+)/(\d+) variants in", text)
+    assert m and m.group(1) == m.group(2) and int(m.group(1)) >= 2
+    m = re.search(r"validation: (\d+)/(\d+) episodes in", text)
+    assert m and m.group(1) == m.group(2) and int(m.group(1)) > 0
