@@ -75,7 +75,7 @@ def main(argv=None) -> None:
     lattice = df[list(STATE_COLUMNS)].to_numpy()[rng.integers(0, len(df), a.n)]
     noisy = lattice + rng.normal(0, 3.0, lattice.shape)
     noisy[:, 0::2] = np.abs(noisy[:, 0::2])
-    nu = max(1, a.n // 100)
+    nu = max(1, a.n // 10)
     uniform = np.column_stack([rng.uniform(0, 250, nu), rng.uniform(-180, 180, nu)] * 3)
     # valid states off the lattice: continuous scenes on and around the map (what a robot perceives)
     ns = a.n // 4

@@ -5,6 +5,7 @@ import pytest
 
 from rplan.lattice import cspace
 from rplan.lattice import nearest as N
+from rplan.lattice import nearest_kernel as K
 from rplan.lattice.nearest_bounds import LeafTree
 
 AW = 20.0 / 45.0
@@ -178,15 +179,43 @@ def test_candidates_cover_the_radius():
     assert (seen == 1).all()
 
 
-def test_leaf_tree_range_is_exact():
-    rng = np.random.default_rng(3)
-    pts, _, _ = dataset(rng, 700)
+def brute_radius(full, grp, margin, two_groups):
+    """Nearest distance (or nearest of another group than the nearest's) plus the margin, per row."""
+    j = np.argmin(full, axis=1)
+    if not two_groups:
+        return full[np.arange(len(full)), j] + margin
+    other = grp[None, :] != grp[j][:, None]
+    return np.where(other, full, np.inf).min(axis=1) + margin
+
+
+@pytest.mark.parametrize("margin", [0.0, TOL, 7.0])
+@pytest.mark.parametrize("two_groups", [False, True])
+def test_kernel_lists_every_prototype_within_the_radius(margin, two_groups):
+    rng = np.random.default_rng(int(margin * 10) + two_groups)
+    pts, _, grp = dataset(rng, 700)
     q = np.concatenate([queries(rng, pts, k, 50) for k in ("lattice", "noisy", "far", "uniform")])
-    tree = LeafTree(pts, AW, leaf_size=8)
+    q[::7, 1::2] += 720.0  # unwrapped angles: D wraps the difference, so must the kernel
+    q[::11, 1::2] -= 1080.0
+    kt = K.KernelTree(LeafTree(pts, AW, leaf_size=8), grp)
+    searched, rows, protos = K.candidate_lists(kt, q, margin, two_groups)
     full = cspace.pairwise_distance(q, pts, AW)
-    r = np.sort(full, axis=1)[:, 5]
-    qi, pi, d = tree.within(q, r)
-    got = set(zip(qi.tolist(), pi.tolist()))
-    want = set(map(tuple, np.argwhere(full <= r[:, None]).tolist()))
+    np.testing.assert_allclose(searched, brute_radius(full, grp, margin, two_groups), rtol=0, atol=1e-6)
+    got = set(zip(rows.tolist(), protos.tolist()))
+    want = set(map(tuple, np.argwhere(full <= searched[:, None]).tolist()))
     assert want <= got
-    assert np.array_equal(d, full[qi, pi])
+    assert np.all(np.diff(rows) >= 0)
+    # beyond the radius, only the rounding slack
+    assert np.all(full[rows, protos] <= searched[rows] + K.SLACK)
+
+
+def test_kernel_threads_give_the_single_thread_lists():
+    rng = np.random.default_rng(11)
+    pts, _, grp = dataset(rng, 400)
+    q = np.concatenate([queries(rng, pts, k, 2500) for k in ("noisy", "uniform")])
+    kt = K.KernelTree(LeafTree(pts, AW, leaf_size=8), grp)
+    threaded = K.candidate_lists(kt, q, TOL, True)
+    assert len(q) >= K._THREADED
+    radius, count, proto = K._run(kt, np.ascontiguousarray(q), TOL, True)
+    assert np.array_equal(threaded[0], radius + 0.5 * K.SLACK)
+    assert np.array_equal(threaded[1], np.repeat(np.arange(len(q)), count))
+    assert np.array_equal(threaded[2], proto)

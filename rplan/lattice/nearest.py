@@ -1,16 +1,14 @@
 """Exact nearest neighbours under the project's distance ``D`` on the angle torus.
 
-``D`` is a sum of three 2-D Euclidean norms, so with ``E`` the Euclidean norm
-of the 6-vector ``(dd, lambda*wrap(da), ...)``, ``E <= D <= sqrt(3) * E``.
-Each row is searched in a KD-tree of the embedding ``(d, lambda * a)`` whose
-angle axes are cut (at 0 or 180 degrees) far from the row's angles: for
-prototypes nearer than the cut, the tree's distance is ``E``. The ``K``
-nearest give candidates and their exact ``D``; any prototype not among them
-has ``D >= E >= E_K``, so the answer is exact whenever ``E_K`` (and the cut)
-exceed the needed radius (best ``D`` plus the tie tolerance). The other rows
-get every prototype within the radius: a ball query where it is below the
-cut, else the branch and bound of :mod:`rplan.lattice.nearest_bounds`
-(boxes, exact lower bounds of ``D``), repeated while the radius grows.
+``D`` is a sum of three 2-D Euclidean norms of ``(dd, lambda * wrap(da))``.
+:class:`FilterIndex` answers "which prototype is nearest, and which nearest
+prototype of another group (the runner-up)?" with a priority tie-break. The
+candidates come from the compiled branch and bound of
+:mod:`rplan.lattice.nearest_kernel` (boxes, exact lower bounds of ``D``): for
+each row, every prototype within a margin of its nearest (or nearest other
+group). Their distances are then computed here in numpy, so the kernel's own
+rounding never decides anything, and each row checks that its candidates
+cover the radius the selection needs (else it gets every prototype).
 
 Where a result depends on the order of candidates (a tie in distance *and*
 priority), :meth:`FilterIndex.query` recomputes the row with the original
@@ -26,12 +24,12 @@ from scipy.spatial import cKDTree
 from rplan.lattice import cspace
 from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.lattice.nearest_bounds import LeafTree, dedupe_keep, pad_blocks
+from rplan.lattice.nearest_kernel import KernelTree, candidate_lists
 
 DIST_BOX = float(2**24)  # period of the (non-periodic) distance axes: far beyond any state
 _CHUNK = 1 << 15
 _BUDGET = 1 << 21  # candidate (row, prototype) pairs held at once
-_SMALL = 16  # queries of at most this many rows use the original search
-_FAST_K = 3  # K of the fast path's first search (more candidates cost more than they save)
+_LEAF = 8  # prototypes per leaf box of the compiled search
 
 
 def embed(states: np.ndarray, angle_weight: float) -> np.ndarray:
@@ -85,8 +83,7 @@ class FilterIndex:
         self.tie_tolerance = float(tie_tolerance)
         self.m = len(self.points)
         self._tree = None
-        self._seam_trees: dict[int, cKDTree] = {}
-        self._bounds = None
+        self._kernel = None
 
     @property
     def tree(self) -> cKDTree | None:
@@ -96,130 +93,40 @@ class FilterIndex:
             self._tree = cKDTree(embed(self.points, self.angle_weight), boxsize=box)
         return self._tree
 
+    # --- fast path: the compiled branch and bound of :mod:`rplan.lattice.nearest_kernel`
     @property
-    def bounds(self) -> LeafTree:
-        """Box tree for the exact branch and bound, built on first use."""
-        if self._bounds is None:
-            self._bounds = LeafTree(self.points, self.angle_weight)
-        return self._bounds
+    def kernel(self) -> KernelTree:
+        """Flat box tree for the compiled search, built on first use."""
+        if self._kernel is None:
+            self._kernel = KernelTree(LeafTree(self.points, self.angle_weight, leaf_size=_LEAF), self.group)
+        return self._kernel
 
-    # --- fast path: KD-tree candidates, then ball queries / branch and bound
-    def _seam(self, s: np.ndarray):
-        """Per row: seam code, embedding and ``gap`` (distance to the nearest seam).
-
-        Each angle axis is cut at 0 or 180 degrees, whichever is farther from
-        the row's angle, so ``gap`` is at least a quarter period. A prototype
-        with ``E < gap`` does not cross a cut: its distance in the row's
-        (non-periodic) embedding is its ``E``.
-        """
-        lam = self.angle_weight
-        period = 360.0 * lam
-        u0 = np.mod(s[:, 1::2], 360.0) * lam
-        flip = np.minimum(u0, period - u0) < period / 4
-        x = _shifted_embed(s, flip, lam)
-        u = x[:, 1::2]
-        return flip @ np.array([1, 2, 4]), x, np.minimum(u, period - u).min(axis=1)
-
-    def _seam_tree(self, code: int) -> cKDTree:
-        if code not in self._seam_trees:
-            flip = np.array([code & 1, code & 2, code & 4], dtype=bool)
-            self._seam_trees[code] = cKDTree(_shifted_embed(self.points, np.broadcast_to(flip, (self.m, 3)), self.angle_weight))
-        return self._seam_trees[code]
-
-    def _knn(self, s: np.ndarray, k: int):
-        """``K`` nearest under ``E`` (the row's seam embedding), with each row's ``gap``."""
-        code, x, gap = self._seam(s)
-        e, i = np.empty((len(s), k)), np.empty((len(s), k), dtype=np.int64)
-        for c in np.unique(code):
-            rows = np.flatnonzero(code == c)
-            ec, ic = self._seam_tree(int(c)).query(x[rows], k=k, workers=-1 if len(rows) > 512 else 1)
-            e[rows], i[rows] = ec.reshape(len(rows), k), ic.reshape(len(rows), k)
-        return e, i, gap
-
-    def _ball(self, s: np.ndarray, r: np.ndarray):
-        """``(row, prototype, D)`` for every prototype with ``E <= r`` (``r`` below each row's gap)."""
-        code, x, _ = self._seam(s)
-        qi, pi = [], []
-        for c in np.unique(code):
-            rows = np.flatnonzero(code == c)
-            lists = self._seam_tree(int(c)).query_ball_point(x[rows], r[rows], workers=-1,
-                                                             return_sorted=False)
-            lens = np.fromiter((len(v) for v in lists), dtype=np.int64, count=len(lists))
-            qi.append(np.repeat(rows, lens))
-            pi.append(np.concatenate([np.asarray(v, dtype=np.int64) for v in lists]))
-        qi, pi = np.concatenate(qi), np.concatenate(pi)
-        order = np.argsort(qi, kind="stable")
-        qi, pi = qi[order], pi[order]
-        return qi, pi, cspace.distance(s[qi], self.points[pi], self.angle_weight)
-
-    def candidates(self, states: np.ndarray, radius):
+    def candidates(self, states: np.ndarray, radius, margin: float = 0.0, runner_up: bool = False):
         """Exact candidate sets, block by block.
 
         ``radius(d, idx)`` gets the exact distances ``d`` (rows x K, ``inf`` for
         padding) of the current candidates and their indices and returns per
         row the radius that must be covered. Yields ``(rows, idx, d)`` blocks
         in which every prototype with ``D <= radius`` of its row is among the
-        candidates (``idx`` is ``-1`` for padding).
+        candidates (``idx`` is ``-1`` for padding). The compiled search lists
+        every prototype within ``margin`` of the nearest one (``runner_up``:
+        of the nearest one of another group); a row whose ``radius`` reaches
+        beyond that gets every prototype.
         """
         s = np.asarray(states, dtype=float)
         n = len(s)
         if self.m == 0 or n == 0:
             return
-        yield from self._fast_candidates(s, radius, min(_FAST_K, self.k0, self.m))
-
-    def _fast_candidates(self, s, radius, k):
-        n = len(s)
         for lo in range(0, n, _CHUNK):
             pb = np.arange(lo, min(n, lo + _CHUNK))
-            e, idx, gap = self._knn(s[pb], k)
-            d = cspace.distance(s[pb][:, None, :], self.points[idx], self.angle_weight)
-            need = radius(d, idx)
-            lim = need * (1 + 1e-12) + 1e-12
-            done = ((e[:, -1] > lim) & (lim < gap)) if k < self.m else np.ones(len(pb), bool)
-            if done.any():
-                yield pb[done], idx[done], d[done]
-            if not done.all():
-                # no finite radius yet (no runner-up among the K): start at twice the farthest candidate
-                far = 2.0 * np.where(np.isfinite(d), d, 0.0).max(axis=1) + 1.0
-                yield from self._refine(s, pb[~done], np.where(np.isfinite(need), need, far)[~done], radius)
-
-    def _refine(self, s, rows, r, radius):
-        """Exact candidates of ``rows``: every prototype within radius ``r`` (grown until it covers).
-
-        Radii below the row's seam gap use ball queries on the KD-tree
-        (``E <= D``), larger ones the branch and bound. A row is done when the
-        radius of its candidates is within the radius searched; else it is
-        searched again at that radius (doubled while it is unbounded). A
-        block holds at most about ``_BUDGET`` candidates.
-        """
-        step = max(1024, _BUDGET // self.m)
-        order = np.argsort(self._seam(s[rows])[0], kind="stable")  # one seam tree per chunk, mostly
-        rows, r = rows[order], r[order]
-        for _ in range(8):
-            grow_rows, grow_r = [rows[:0]], [r[:0]]
-            for lo in range(0, len(rows), step):
-                rr, r0 = rows[lo:lo + step], r[lo:lo + step]
-                for sel, pos, idx, dd in self._within(s[rr], r0):
-                    r1 = radius(dd, idx)
-                    ok = r1 <= r0[sel][pos]
-                    if ok.any():
-                        yield rr[sel][pos[ok]], idx[ok], dd[ok]
-                    grow_rows.append(rr[sel][pos[~ok]])
-                    grow_r.append(np.where(np.isfinite(r1), r1, 2.0 * r0[sel][pos] + 1.0)[~ok])
-            rows, r = np.concatenate(grow_rows), np.concatenate(grow_r)
-            if not rows.size:
-                return
-        yield from self._all_blocks(s, rows)
-
-    def _within(self, s, r):
-        """Padded blocks ``(sel, pos, idx, d)`` of every prototype with ``D <= r`` (rows ``sel[pos]``)."""
-        lim = r * (1 + 1e-12) + 1e-12
-        ball = lim < self._seam(s)[2]
-        for sel in (ball, ~ball):
-            if sel.any():
-                found = self._ball(s[sel], lim[sel]) if sel is ball else self.bounds.within(s[sel], r[sel])
-                for pos, idx, dd in pad_blocks(int(sel.sum()), *found):
-                    yield sel, pos, idx, dd
+            searched, qi, pi = candidate_lists(self.kernel, s[pb], margin, runner_up)
+            d = cspace.distance(s[pb][qi], self.points[pi], self.angle_weight)
+            for pos, idx, dd in pad_blocks(len(pb), qi, pi, d):
+                ok = radius(dd, idx) <= searched[pos]
+                if ok.any():
+                    yield pb[pos[ok]], idx[ok], dd[ok]
+                if not ok.all():
+                    yield from self._all_blocks(s, pb[pos[~ok]])
 
     def _all_blocks(self, s, rows):
         """Every prototype is a candidate of ``rows``."""
@@ -329,10 +236,8 @@ class FilterIndex:
             if check:
                 redo[rows] = self._order_dependent(d, idx, bi, ri, runner_up)
 
-        if self.m and n <= _SMALL:  # a few rows: the original search has less overhead
-            redo[:] = True
-        elif self.m and n:
-            for rows, idx, d in self._fast_candidates(s, radius, min(self.k0 if runner_up else _FAST_K, self.k0, self.m)):
+        if self.m and n:
+            for rows, idx, d in self.candidates(s, radius, tol, runner_up):
                 take(rows, idx, d, True)
         if redo.any():
             sub = np.flatnonzero(redo)
@@ -343,15 +248,6 @@ class FilterIndex:
             best = np.where(best >= 0, self.orig_index[np.maximum(best, 0)], -1)
             ru = np.where(ru >= 0, self.orig_index[np.maximum(ru, 0)], -1)
         return best, bestd, ru, rud
-
-
-def _shifted_embed(s: np.ndarray, flip: np.ndarray, angle_weight: float) -> np.ndarray:
-    """:func:`embed` with each angle axis cut at 180 degrees where ``flip`` (rows x 3) is set, else at 0."""
-    x = np.empty(s.shape, dtype=float)
-    x[:, 0::2] = s[:, 0::2]
-    u = np.mod(s[:, 1::2] + np.where(flip, 180.0, 0.0), 360.0) * angle_weight
-    x[:, 1::2] = np.where(u >= 360.0 * angle_weight, 0.0, u)
-    return x
 
 
 def best_two(cand_d, cand_g, rank, tol, runner_up, priority=None, index=None):

@@ -386,7 +386,7 @@ class ContextPolicy:
         def radius(d, idx):
             return d.min(axis=1) + margin
 
-        for rows, idx, d in b.full_index().candidates(s, radius):
+        for rows, idx, d in b.full_index().candidates(s, radius, margin):
             ok = idx >= 0
             ic = np.maximum(idx, 0)
             near = ok & (d <= d.min(axis=1)[:, None] + margin)
