@@ -242,8 +242,10 @@ def _validation_stages(spec: Spec, plan_set: dict, root: str, runner_kind: str, 
         suites = pd.read_parquet(staging / "suites.parquet")
         tasks = validation_stages.plan_tasks(suites, variants, vspec)
         traces = validation_stages.trace_sample(suites, vspec.trace_sample, vspec.seed)
-        log.info("validation: %d episodes x %d variants in %d tasks", n, len(variants), len(tasks))
-        kind = "processes" if runner_kind == "threads" else runner_kind
+        runs = sum(len(idx) for _, idx in tasks)
+        kind = "processes" if runner_kind == "threads" and runs > vspec.inline_episodes else runner_kind
+        log.info("validation: %d episodes x %d variants in %d tasks%s", n, len(variants), len(tasks),
+                 " (in this process)" if kind == "threads" else "")
         runner = task_runner(kind, vspec.workers, dask_address)
         done = validate_episodes.with_options(task_runner=runner)(str(staging), tasks, vspec, float(spec.world.cell_px),
                                                                     traces)

@@ -258,6 +258,9 @@ class ValidationSpec(_Section):
     trace_sample: NonNegativeInt = Field(20, description="episodes per variant traced besides every failure")
     chunk_episodes: PositiveInt = Field(40, description="episodes per validation task")
     workers: int = Field(2, ge=1, le=MAX_WORKERS, description="processes for the episodes")
+    inline_episodes: NonNegativeInt = Field(200, description="with the threads runner, a run of at most this many "
+                                                            "episodes (all variants) stays in this process: starting "
+                                                            "worker processes would cost more than it saves")
     max_episodes: PositiveInt = Field(MAX_EPISODES, description="most episodes of one run (spec suites or a --configs file)")
     physics: dict = Field(default_factory=dict, description="overrides of rplan.physics.world.PhysicsParams")
 

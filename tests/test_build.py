@@ -82,6 +82,17 @@ def test_same_spec_gives_identical_bytes(built, tmp_path):
     assert files and files == sorted(p.relative_to(b) for p in b.rglob("*.parquet"))
     for f in files:
         assert (a / f).read_bytes() == (b / f).read_bytes(), f
+    # the session's build validated its few episodes in its own process (validation.inline_episodes),
+    # this one on worker processes (--runner processes): the same episodes either way
+    (ra,) = (data / "validation").glob("*/*/metrics.parquet")
+    (rb,) = (tmp_path / "d2" / "validation").glob("*/*/metrics.parquet")
+    assert ra.parent.parent.name == rb.parent.parent.name  # the same default plan
+    assert ra.read_bytes() == rb.read_bytes()
+    assert "(in this process)" in _log_text(data) and "(in this process)" not in _log_text(tmp_path / "d2")
+
+
+def _log_text(data: Path) -> str:
+    return "\n".join(p.read_text(errors="replace") for p in sorted((data / "logs").glob("*.log")))
 
 
 def test_truncated_parquet_is_a_one_line_error(built, tmp_path):
@@ -148,7 +159,7 @@ def test_long_stages_report_their_progress_in_the_log(built):
     """Search goals, plan variants and validation episodes each end with a done/total line in the run's log
     (a rich bar on a terminal, a Prefect progress artifact under a deployment)."""
     spec, data, _ = built
-    text = "\n".join(p.read_text(errors="replace") for p in sorted((data / "logs").glob("*.log")))
+    text = _log_text(data)
     assert re.search(r"search \+ extract: (\d+)/\1 goals in", text), text[-2000:]
     m = re.search(r"plan variants \(consolidation \+ closed loop\): (\d+)/(\d+) variants in", text)
     assert m and m.group(1) == m.group(2) and int(m.group(1)) >= 2

@@ -29,6 +29,7 @@ chunk_goals = 3
 [extract]
 path_steps = true
 [plan]
+variants = []  # the scikit-learn variants run on the plan stage's own pool, whatever the runner
 closed_loop = { sample = 500, seed = 0 }
 [validation]
 lattice = 4

@@ -252,7 +252,9 @@ def killed_build(tmp_path_factory):
     """``rplan build --spec tiny`` SIGKILLed while it validates (server + process-pool workers up)."""
     d = tmp_path_factory.mktemp("killed")
     env = clean_env(d / "home")
-    p = start(["build", "--spec", "tiny", "--data-dir", d / "data"], env, d / "build.log")
+    # validation.inline_episodes=0: tiny's few episodes on worker processes, as a large run's are
+    p = start(["build", "--spec", "tiny", "--set", "validation.inline_episodes=0", "--data-dir", d / "data"], env,
+              d / "build.log")
     try:
         # the dataset stage has process workers too: wait for the validation stage's (its staging dir)
         in_validation = lambda: any((d / "data").glob("validation/*/.tmp-*"))  # noqa: E731
@@ -284,7 +286,7 @@ def test_sigterm_of_validate_is_one_line_143_no_staging_no_children(killed_build
     assert (data / "plans" / "sets").is_dir(), "the killed build should have published its plans"
     env = clean_env(killed_build["home"])
     log = tmp_path / "validate.log"
-    p = start(["validate", "--preset", "tiny", "--data-dir", data], env, log)
+    p = start(["validate", "--preset", "tiny", "--set", "validation.inline_episodes=0", "--data-dir", data], env, log)
     try:
         wait_for_workers(p, log)
         assert staging(data, p.pid), "a validation staging dir should be open while its workers run"
