@@ -36,11 +36,11 @@ def enumerate_configs(spec: Spec) -> pd.DataFrame:
     if c.mode == "file":
         return configurations.read_file(world, c.file)
     if c.mode == "paper-sample":
-        from rplan.plan import (
-            backtrack,  # the paper's hand-moved sample lives with the plan code
+        from rplan.plan.paper_sample import (
+            paper_sample_configs,  # the paper's hand-moved sample lives with the plan code
         )
 
-        return backtrack.paper_sample_configs(world)
+        return paper_sample_configs(world)
     raise ValueError(f"configurations.mode: unknown mode {c.mode!r}")
 
 

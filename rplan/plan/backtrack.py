@@ -36,20 +36,31 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from rplan.lattice.configurations import COLUMNS, config_ids
 from rplan.lattice.cspace import STATE_COLUMNS, features
-from rplan.lattice.world import BEHAVIOURS, HEADING_DEG, N_HEADINGS, World
+from rplan.lattice.world import BEHAVIOURS, HEADING_DEG, World
+from rplan.plan.backtrack_levels import (
+    LEFTOVER_DANGLING,
+    LEFTOVER_INVALID,
+    LEFTOVER_MAX_LEVELS,
+    LEFTOVER_REASONS,
+    LEFTOVER_UPSTREAM,
+    behaviour_codes,
+    leftover_codes,
+    level_loop,
+    quantise,
+    state_ids,
+)
+from rplan.plan.paper_sample import PAPER_MAP, PAPER_SAMPLE_SCENES, paper_sample_configs
+
+__all__ = [  # the Same-Goal-Check's building blocks and the paper sample are re-exported for existing callers
+    "D_BG", "LEFTOVER_DANGLING", "LEFTOVER_INVALID", "LEFTOVER_MAX_LEVELS", "LEFTOVER_REASONS", "LEFTOVER_UPSTREAM",
+    "NEXT_STATE_COLUMNS", "PAPER_MAP", "PAPER_SAMPLE_SCENES", "BacktrackParams", "BacktrackResult", "backtrack",
+    "behaviour_codes", "empty_interior", "leftover_codes", "level_loop", "paper_sample_configs", "quantise",
+    "replay_runs", "state_ids",
+]
 
 NEXT_STATE_COLUMNS: tuple[str, ...] = tuple(f"next_{c}" for c in STATE_COLUMNS)
 D_BG = STATE_COLUMNS.index("d_bg")
-
-# Leftover reasons (one per unmatched transition).
-LEFTOVER_INVALID = "invalid state (NaN or infinite feature)"
-LEFTOVER_DANGLING = "dangling: next state is no goal and no transition starts there"
-LEFTOVER_UPSTREAM = "upstream leftover: next state only starts transitions that are themselves leftovers"
-LEFTOVER_MAX_LEVELS = "max_levels reached"
-#: Leftover reasons by code (0: matched), as :func:`leftover_codes` numbers them.
-LEFTOVER_REASONS = ("", LEFTOVER_INVALID, LEFTOVER_DANGLING, LEFTOVER_UPSTREAM, LEFTOVER_MAX_LEVELS)
 
 
 @dataclass(frozen=True)
@@ -79,60 +90,6 @@ class BacktrackParams:
             raise ValueError(f"goal_tolerance must be >= 0, got {self.goal_tolerance!r}")
         if self.max_levels is not None and self.max_levels < 1:
             raise ValueError(f"max_levels must be >= 1, got {self.max_levels!r}")
-
-
-def quantise(states: np.ndarray, tolerance: float) -> np.ndarray:
-    """Integer keys: each column rounded to a multiple of ``tolerance``.
-
-    Angles are in (-180, 180] already; -180 is mapped to 180 so the two ends
-    of the wrap quantise to the same key. Non-finite values give key
-    ``INT64_MIN`` (never equal to a real key's neighbourhood but equal to each
-    other; callers flag them separately).
-    """
-    s = np.asarray(states, dtype=float)
-    q = np.rint(s * (1.0 / tolerance))
-    finite = np.isfinite(q)
-    all_finite = bool(finite.all())
-    if not all_finite:
-        q[~finite] = 0.0
-    if q.size and np.abs(q).max() > 2.0**62:
-        raise ValueError("state values too large for the quantisation tolerance")
-    out = q.astype(np.int64)
-    # -180 and 180 are the same angle: give them one key.
-    lo, hi = np.int64(np.rint(-180.0 / tolerance)), np.int64(np.rint(180.0 / tolerance))
-    ang = out[..., 1::2]
-    ang[ang == lo] = hi
-    out[..., 1::2] = ang
-    if not all_finite:
-        out[~finite] = np.iinfo(np.int64).min
-    return out
-
-
-def state_ids(*keys: np.ndarray) -> tuple[list[np.ndarray], int]:
-    """Dense ids for quantised state rows, shared across several arrays.
-
-    Each argument is an ``(n_i, 6)`` int64 key array; returns one id array per
-    argument (equal rows get equal ids) and the number of distinct rows. The
-    hash join is column-wise :func:`pandas.factorize`, combining the running
-    id with the next column's codes (exact, no hash collisions).
-    """
-    sizes = [len(k) for k in keys]
-    allk = np.concatenate([np.asarray(k, dtype=np.int64) for k in keys]) if keys else np.zeros((0, 6), np.int64)
-    if len(allk) == 0:
-        return [np.zeros(0, np.int64) for _ in keys], 0
-    code, uniq = pd.factorize(allk[:, 0])
-    code = code.astype(np.int64)
-    n = len(uniq)
-    for c in range(1, allk.shape[1]):
-        cc, u = pd.factorize(allk[:, c])
-        code, uu = pd.factorize(code * len(u) + cc)
-        code = code.astype(np.int64)
-        n = len(uu)
-    out, o = [], 0
-    for s in sizes:
-        out.append(code[o : o + s])
-        o += s
-    return out, n
 
 
 @dataclass
@@ -302,78 +259,6 @@ def empty_interior() -> pd.DataFrame:
                          **{c: np.zeros(0) for c in STATE_COLUMNS}})
 
 
-def behaviour_codes(col) -> np.ndarray:
-    """Behaviour column (categorical / str names or int codes) -> int8 codes."""
-    s = col if isinstance(col, pd.Series) else pd.Series(col)
-    lut = {b: i for i, b in enumerate(BEHAVIOURS)}
-    if s.dtype == object or pd.api.types.is_string_dtype(s.dtype):
-        s = s.astype("category")
-    if isinstance(s.dtype, pd.CategoricalDtype):
-        cats = [str(c) for c in s.cat.categories]
-        bad = [c for c in cats if c not in lut]
-        if bad:
-            raise ValueError(f"unknown behaviour name(s): {', '.join(bad[:3])}")
-        codes = s.cat.codes.to_numpy()
-        if np.any(codes < 0):
-            raise ValueError("missing behaviour value(s)")
-        return np.array([lut[c] for c in cats], dtype=np.int8)[codes] if cats else np.zeros(len(s), np.int8)
-    v = s.to_numpy()
-    if len(v) and (np.any(v < 0) or np.any(v >= len(BEHAVIOURS))):
-        raise ValueError("behaviour codes must be in 0..2")
-    return v.astype(np.int8)
-
-
-def level_loop(sid: np.ndarray, nid: np.ndarray, valid: np.ndarray, is_goal: np.ndarray, n_states: int,
-               max_levels: int | None) -> tuple[np.ndarray, list[int], np.ndarray, bool]:
-    """The Same-Goal-Check on dense state ids: ``(level per row, level sizes, still queued, capped)``.
-
-    Row indices are int32 when the rows allow it (half the memory of a big dataset's queue).
-    """
-    n = len(sid)
-    level = np.zeros(n, dtype=np.int16)
-    sizes: list[int] = []
-    queue = np.flatnonzero(valid)  # indices still queued
-    if n < 2**31:
-        queue = queue.astype(np.int32)
-    k = 1
-    stopped_by_cap = False
-    frontier = np.zeros(0, dtype=bool)  # the previous level's start states (from level 2 on)
-    while True:
-        m = is_goal[queue] if k == 1 else frontier[nid[queue]]
-        hit = queue[m]
-        if hit.size == 0:
-            break
-        level[hit] = k
-        sizes.append(int(hit.size))
-        queue = queue[~m]
-        if queue.size == 0:
-            break
-        if max_levels is not None and k >= max_levels:
-            stopped_by_cap = True
-            break
-        frontier = np.zeros(n_states, dtype=bool)
-        frontier[sid[hit]] = True
-        k += 1
-    return level, sizes, queue, stopped_by_cap
-
-
-def leftover_codes(sid: np.ndarray, nid: np.ndarray, valid: np.ndarray, queue: np.ndarray, stopped_by_cap: bool,
-                   n_states: int) -> np.ndarray:
-    """Index into :data:`LEFTOVER_REASONS` per row (0: matched)."""
-    reason = np.zeros(len(sid), dtype=np.int8)
-    reason[~valid] = 1
-    if queue.size:
-        if stopped_by_cap:
-            reason[queue] = 4
-        else:
-            starts_any = np.zeros(n_states, dtype=bool)
-            starts_any[sid[valid]] = True
-            dangling = ~starts_any[nid[queue]]
-            reason[queue[dangling]] = 2
-            reason[queue[~dangling]] = 3
-    return reason
-
-
 def replay_runs(world: World, poses: dict[str, np.ndarray], codes: np.ndarray):
     """States inside runs, replayed from their start poses: ``(features, run index, step)``.
 
@@ -440,51 +325,3 @@ def backtrack(transitions: pd.DataFrame, params: BacktrackParams = BacktrackPara
         n_states=n_states,
         timings={"quantise": t1 - t0, "hash_join": t2 - t1, "levels": t3 - t2, "report": t4 - t3},
     )
-
-
-# The paper-sample scenes on the paper's 7 x 5 map lattice:
-# (robot_i, robot_j, box_i, box_j, goal_i, goal_j); each is run with all 8 headings.
-PAPER_SAMPLE_SCENES: tuple[tuple[int, int, int, int, int, int], ...] = (
-    (3, 2, 2, 2, 1, 4),
-    (5, 0, 4, 4, 0, 0),
-    (5, 4, 3, 4, 1, 0),
-)
-PAPER_MAP = (7, 5)
-
-
-def paper_sample_configs(world: World | None = None) -> pd.DataFrame:
-    """A paper-scale sample of initial configurations (the ``paper-sample`` preset).
-
-    The paper collected its data "moving the robot, box and goal positions over
-    the map and rotating the robot's initial heading in 45 degree steps" and
-    got 8 SBMs with 50 DBMs (Table 1). This sample does the same with three
-    scenes (:data:`PAPER_SAMPLE_SCENES`: robot, box and goal in different
-    parts of the map) times all 8 headings = 24 configurations. The scenes
-    were picked among the scenes whose optimal paths have at most 8 behaviour
-    runs for every heading (so the plan has the paper's 8 SBMs), by a seeded
-    search for DBM counts close to the paper's: back-tracking gives
-    4, 6, 6, 8, 5, 10, 3, 8 DBMs (50 in all) against the paper's
-    3, 7, 5, 8, 10, 10, 5, 2.
-
-    On another map size the scene coordinates are scaled to its lattice
-    (rounded; a scene whose robot or goal lands on its box is skipped).
-    Returns the configurations with their ``config_id`` in
-    :func:`rplan.lattice.configurations.enumerate_all` order.
-    """
-
-    world = world or World()
-    nx, ny = world.nx_map, world.ny_map
-    sx = (nx - 1) / (PAPER_MAP[0] - 1)
-    sy = (ny - 1) / (PAPER_MAP[1] - 1)
-    rows = []
-    for ri, rj, bi, bj, gi, gj in PAPER_SAMPLE_SCENES:
-        r = (int(round(ri * sx)), int(round(rj * sy)))
-        b = (int(round(bi * sx)), int(round(bj * sy)))
-        g = (int(round(gi * sx)), int(round(gj * sy)))
-        if r == b or g == b:
-            continue
-        for k in range(N_HEADINGS):
-            rows.append((*r, k, *b, *g))
-    df = pd.DataFrame(rows, columns=list(COLUMNS)).drop_duplicates().astype(np.int16)
-    df.insert(0, "config_id", config_ids(world, df))
-    return df.sort_values("config_id").reset_index(drop=True)

@@ -18,6 +18,7 @@ import rplan.plan.backtrack as bt
 from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.lattice.world import BEHAVIOURS, World
 from rplan.plan.backtrack_keys import first_by_key
+from rplan.plan.backtrack_levels import quantise
 from rplan.plan.partitions import positions, read_partition
 
 POSES = ("robot_i", "robot_j", "heading", "box_i", "box_j", "steps")
@@ -38,7 +39,7 @@ def _partition_groups(r, p, world: World, dbm_keys: np.ndarray, dbm_rows: np.nda
     x, row, j = replayed
     g = r.groups(p)[idx][row]
     drow = dbm_rows[np.searchsorted(dbm_keys, g)]
-    kx = r.keys.keys(bt.quantise(x, r.params.tolerance))
+    kx = r.keys.keys(quantise(x, r.params.tolerance))
     order = (j << np.int64(_POS_BITS)) | positions(c["config_id"], c["segment"])[idx][row]
     (d_u, k_u), first, cnt = first_by_key((drow, kx), order)
     return d_u, k_u, order[first], cnt, x[first]
@@ -67,7 +68,7 @@ def interior_states(r, world: World) -> pd.DataFrame:
     drow, support, x = drow[o], support[o], x[o]
     own = dt[list(STATE_COLUMNS)].to_numpy(float)[drow]
     tol = r.params.tolerance
-    keep = ~(bt.quantise(x, tol) == bt.quantise(own, tol)).all(axis=1)
+    keep = ~(quantise(x, tol) == quantise(own, tol)).all(axis=1)
     out = pd.DataFrame({"sbm": dt.sbm.to_numpy(np.int64)[drow], "dbm": dt.dbm.to_numpy(np.int64)[drow],
                         "behaviour_code": dt.behaviour_code.to_numpy(np.int64)[drow], "support": support})
     for i, c in enumerate(STATE_COLUMNS):

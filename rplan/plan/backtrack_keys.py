@@ -1,6 +1,6 @@
 """Exact 64-bit keys for quantised 6-D states, and small sorted-table helpers.
 
-A quantised state (:func:`rplan.plan.backtrack.quantise`) is six int64s: too
+A quantised state (:func:`rplan.plan.backtrack_levels.quantise`) is six int64s: too
 wide to pack into one int64. Its three sub-space pairs (robot-box,
 robot-goal, box-goal: ``(d, a)`` each) take few distinct values on a lattice
 (324, 404 and 1,517 on the paper's 7 x 5 map), so :class:`StateKeys` gives

@@ -11,7 +11,7 @@ and a provisional id in order of first sight), the behaviour code and
 ``segments_to_go``. The provisional ids are then renumbered as the in-memory
 version's dense state ids (ranked by first appearance in ``(config_id,
 segment)`` order, starts before next states), the level-by-level join runs on
-them (:func:`rplan.plan.backtrack.level_loop`), and the DBM table and the
+them (:func:`rplan.plan.backtrack_levels.level_loop`), and the DBM table and the
 interior states each re-read their columns partition by partition and reduce
 them to one row per group before merging.
 
@@ -35,6 +35,12 @@ from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.lattice.world import BEHAVIOURS, World
 from rplan.plan.backtrack_interior import interior_states
 from rplan.plan.backtrack_keys import Dictionary, StateKeys, first_by_key, first_rows
+from rplan.plan.backtrack_levels import (
+    LEFTOVER_REASONS,
+    leftover_codes,
+    level_loop,
+    quantise,
+)
 from rplan.plan.partitions import (
     Partition,
     partition_files,
@@ -97,8 +103,8 @@ def _scan(files, params: bt.BacktrackParams) -> _Scan:
         sl = slice(o, o + m)
         s.valid[sl] = np.isfinite(start).all(axis=1) & np.isfinite(nxt).all(axis=1)
         s.goal[sl] = s.valid[sl] & (np.abs(nxt[:, bt.D_BG]) <= gtol)
-        s.start_id[sl] = s.ids(bt.quantise(start, params.tolerance), pos, 0)
-        s.next_id[sl] = s.ids(bt.quantise(nxt, params.tolerance), pos, 1)
+        s.start_id[sl] = s.ids(quantise(start, params.tolerance), pos, 0)
+        s.next_id[sl] = s.ids(quantise(nxt, params.tolerance), pos, 1)
         s.codes[sl] = c["behaviour"]
         s.segments_to_go[sl] = c["segments_to_go"]
         o += m
@@ -108,7 +114,7 @@ def _scan(files, params: bt.BacktrackParams) -> _Scan:
 def _dense_ids(s: _Scan) -> int:
     """Renumber the provisional ids (in place) as the in-memory version's dense ids; ``n_states``.
 
-    :func:`rplan.plan.backtrack.state_ids` numbers states by first appearance in
+    :func:`rplan.plan.backtrack_levels.state_ids` numbers states by first appearance in
     ``concat(starts, nexts)``: states that start a transition by their first start row, then the
     states only ever reached, by their first next row.
     """
@@ -136,9 +142,9 @@ def backtrack_dataset(dataset_dir: str | Path, params: bt.BacktrackParams | None
     n_states = _dense_ids(s)
     sid, nid = s.start_id, s.next_id
     t2 = time.perf_counter()
-    level, sizes, queue, capped = bt.level_loop(sid, nid, s.valid, s.goal, n_states, params.max_levels)
+    level, sizes, queue, capped = level_loop(sid, nid, s.valid, s.goal, n_states, params.max_levels)
     t3 = time.perf_counter()
-    reason = bt.leftover_codes(sid, nid, s.valid, queue, capped, n_states)
+    reason = leftover_codes(sid, nid, s.valid, queue, capped, n_states)
     del nid, queue
     t4 = time.perf_counter()
     return StreamBacktrackResult(
@@ -169,9 +175,9 @@ class StreamBacktrackResult:
 
     def leftover_summary(self) -> pd.DataFrame:
         """``reason, count`` of unmatched transitions, most frequent first."""
-        cnt = np.bincount(self.reason, minlength=len(bt.LEFTOVER_REASONS))[1:]
+        cnt = np.bincount(self.reason, minlength=len(LEFTOVER_REASONS))[1:]
         order = [i for i in np.argsort(-cnt, kind="stable") if cnt[i]]
-        return pd.DataFrame({"reason": pd.Series([bt.LEFTOVER_REASONS[i + 1] for i in order], dtype=str),
+        return pd.DataFrame({"reason": pd.Series([LEFTOVER_REASONS[i + 1] for i in order], dtype=str),
                              "count": pd.Series([int(cnt[i]) for i in order], dtype=np.int64)})
 
     def level_vs_segments(self) -> pd.DataFrame:

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
-import rplan.plan.backtrack as bt
+from rplan.plan.backtrack_levels import behaviour_codes
 
 
 @dataclass(frozen=True)
@@ -50,7 +50,7 @@ def read_partition(part: Partition, columns) -> dict[str, np.ndarray]:
     out = {}
     for c in columns:
         col = t.column(c)
-        v = bt.behaviour_codes(col.to_pandas()) if c == "behaviour" else col.to_numpy()
+        v = behaviour_codes(col.to_pandas()) if c == "behaviour" else col.to_numpy()
         out[c] = v if part.perm is None else v[part.perm]
     return out
 
