@@ -37,7 +37,7 @@ from rplan.physics.controller import Executor
 from rplan.physics.decisions import PROVENANCES, agent_provenance, decide
 from rplan.physics.params import PhysicsParams
 from rplan.physics.stepper import BodyIO, stepper
-from rplan.physics.perception import LandmarkFilter, LatticePerception, robot_view
+from rplan.physics.perception import LandmarkFilter, LatticePerception, noisy_state, robot_view
 from rplan.physics.world import (
     FORWARD,
     TURN_LEFT,
@@ -45,7 +45,6 @@ from rplan.physics.world import (
     VALID_CODES,
     EpisodeConfig,
     build_world,
-    noisy_state,
 )
 
 SUITES = ("unseen", "lattice", "outside_map", "robustness")

@@ -1,5 +1,6 @@
 """Perception of the physics scene for a lattice plan: the nearest lattice configuration in a goal-anchored
-frame (:class:`LatticePerception`), the robot's own view of it, and the landmark filter under sensor noise.
+frame (:class:`LatticePerception`), the robot's own view of it, the landmark filter under sensor noise, and
+the sensor noise itself (:func:`noisy_state`).
 
 See :mod:`rplan.physics.controller` for the execution semantics these serve.
 """
@@ -232,3 +233,15 @@ class LandmarkFilter:
     def new_decision(self) -> None:
         """A decision was taken: the box estimate starts afresh."""
         self.b = [0.0, 0.0, 0.0]
+
+
+def noisy_state(state: np.ndarray, rng: np.random.Generator, sd: float, sa: float) -> np.ndarray:
+    """Perturb the robot's polar measurements of box and goal, re-derive the rest."""
+    e = rng.standard_normal(4)
+    d_rb = max(0.0, state[0] + sd * e[0])
+    a_rb = math.radians(state[1] + sa * e[1])
+    d_rg = max(0.0, state[2] + sd * e[2])
+    a_rg = math.radians(state[3] + sa * e[3])
+    box = (d_rb * math.cos(a_rb), d_rb * math.sin(a_rb))
+    goal = (d_rg * math.cos(a_rg), d_rg * math.sin(a_rg))
+    return features_one(0.0, 0.0, 0.0, box[0], box[1], goal[0], goal[1])

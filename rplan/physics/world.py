@@ -3,11 +3,13 @@
 The lattice planner reasons about ideal moves (one 20 px step, one 45 degree
 turn). A policy is replayed in a rigid-body world instead, so that a plan is
 judged against contact, friction, inertia and bounded motor force. This
-module holds the world (:class:`EpisodeConfig`, :func:`build_world`, the
-sensor noise) and the episode's outcome (:class:`EpisodeResult`); the
-episode loop below is :class:`rplan.physics.env.BoxPushEnv`
-(``rplan/BoxPush-v0``), :func:`rplan.physics.agents.run_episode` runs a
-policy in it, and the parameters are :mod:`rplan.physics.params`.
+module holds the world (:class:`EpisodeConfig`, :func:`build_world`) and
+the episode's outcome (:class:`EpisodeResult`); the episode loop below is
+:class:`rplan.physics.env.BoxPushEnv` (``rplan/BoxPush-v0``),
+:func:`rplan.physics.agents.run_episode` runs a policy in it, the parameters
+are :mod:`rplan.physics.params`, the sensor noise is
+:func:`rplan.physics.perception.noisy_state` and the open-loop baseline
+:class:`rplan.physics.openloop.OpenLoopPolicy`.
 
 Physics model (top-down, zero gravity, units px, s, mass units ``mu``)
 ----------------------------------------------------------------------
@@ -89,13 +91,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping
 
-import numpy as np
 import pandas as pd
 import pymunk
 
-from rplan.lattice.cspace import STATE_COLUMNS, features_one
+from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.lattice.world import (
     BEHAVIOUR_CODES,
     FORWARD,
@@ -104,6 +105,7 @@ from rplan.lattice.world import (
     TURN_LEFT,
     TURN_RIGHT,
 )
+from rplan.physics.openloop import OpenLoopPolicy
 from rplan.physics.params import (
     EXECUTION_MODES,
     NO_REVERSAL_MODES,
@@ -114,8 +116,10 @@ from rplan.physics.params import (
     LimitParams,
     PhysicsParams,
 )
+from rplan.physics.perception import noisy_state
 
-__all__ = [  # the parameters are re-exported from rplan.physics.params for existing callers
+__all__ = [  # re-exported for existing callers: the parameters (rplan.physics.params), OpenLoopPolicy
+    # (rplan.physics.openloop) and noisy_state (rplan.physics.perception)
     "BEHAVIOURS", "DEFAULT_ARENA", "EXECUTION_MODES", "FAILURE_REASONS", "FORWARD",
     "NO_REVERSAL_MODES", "PERCEPTION_MODES", "PUSH_BACKOFF_MODES", "STOP", "TRACE_COLUMNS", "TURN_LEFT",
     "TURN_RIGHT", "VALID_CODES", "BodyParams", "EpisodeConfig", "EpisodeResult", "ExecutionParams",
@@ -308,8 +312,15 @@ def build_world(config: EpisodeConfig, params: PhysicsParams) -> PhysicsWorld:
     space.gravity = (0.0, 0.0)
     space.iterations = params.iterations
     static = space.static_body
+    walls = _add_walls(space, static, config, params)
+    robot, control = _add_robot(space, config, params)
+    box = _add_box(space, static, config, params)
+    return PhysicsWorld(space=space, robot=robot, control=control, box=box, walls=walls)
 
-    # Walls: inner faces on the arena boundary.
+
+def _add_walls(space: pymunk.Space, static: pymunk.Body, config: EpisodeConfig,
+               params: PhysicsParams) -> list[pymunk.Segment]:
+    """Walls: inner faces on the arena boundary (grown by ``wall_margin_px``)."""
     xmin, ymin, xmax, ymax = config.arena
     w = params.wall_thickness
     m = params.wall_margin_px
@@ -322,8 +333,11 @@ def build_world(config: EpisodeConfig, params: PhysicsParams) -> PhysicsWorld:
         seg.elasticity = 0.0
         walls.append(seg)
     space.add(*walls)
+    return walls
 
-    # Robot and its kinematic control body.
+
+def _add_robot(space: pymunk.Space, config: EpisodeConfig, params: PhysicsParams) -> tuple[pymunk.Body, pymunk.Body]:
+    """Robot and its kinematic control body, tied by velocity constraints: ``(robot, control)``."""
     heading = math.radians(config.heading_deg)
     robot = pymunk.Body()
     robot.position = (config.robot_x, config.robot_y)
@@ -343,8 +357,11 @@ def build_world(config: EpisodeConfig, params: PhysicsParams) -> PhysicsWorld:
     gear.max_bias = 0.0
     gear.max_force = params.robot_max_torque
     space.add(pivot, gear)
+    return robot, control
 
-    # Box with ground friction.
+
+def _add_box(space: pymunk.Space, static: pymunk.Body, config: EpisodeConfig, params: PhysicsParams) -> pymunk.Body:
+    """Box with ground friction (velocity constraints to the static body)."""
     box = pymunk.Body()
     box.position = (config.box_x, config.box_y)
     box.angle = math.radians(config.box_angle_deg)
@@ -360,96 +377,4 @@ def build_world(config: EpisodeConfig, params: PhysicsParams) -> PhysicsWorld:
     bgear.max_bias = 0.0
     bgear.max_force = params.box_friction_torque * config.friction_scale
     space.add(bpivot, bgear)
-    return PhysicsWorld(space=space, robot=robot, control=control, box=box, walls=walls)
-
-
-class OpenLoopPolicy:
-    """Replays a fixed behaviour-code sequence, ignoring perception.
-
-    ``params`` must be the episode's parameters. With ``execution =
-    "lattice"`` (``per_decision``) the policy returns one lattice behaviour
-    per decision and the controller executes each exactly as for a plan (the
-    same motion layer: the baseline differs only in not looking at the
-    state when choosing). With ``execution = "tick"`` each lattice behaviour
-    is held for the time of one lattice action: forward ``cell / v``
-    seconds, a turn ``turn_deg / omega_deg`` seconds, rounded to whole
-    control ticks. After the sequence the policy returns :data:`STOP` (the
-    episode then ends with ``stopped`` after ``params.stop_s`` unless the
-    box is on the goal).
-
-    Tick mode only: the lattice world (:mod:`rplan.lattice.world`) moves a diagonal
-    forward by ``(+-1, +-1)``, i.e. ``cell * sqrt(2)``. Pass
-    ``initial_heading_deg`` (a multiple of ``turn_deg``) to replay that
-    faithfully: the policy then tracks the lattice heading through the
-    sequence and a forward at a diagonal heading lasts ``cell * sqrt(2) / v``
-    (rounded to ticks). Without it every forward lasts ``cell / v``. The
-    tick counts are ``ticks_per_forward``, ``ticks_per_diagonal``,
-    ``ticks_per_turn`` and ``duration_s`` whatever the mode.
-    """
-
-    def __init__(
-        self,
-        behaviours: Sequence[int],
-        params: PhysicsParams | None = None,
-        cell: float = 20.0,
-        turn_deg: float = 45.0,
-        initial_heading_deg: float | None = None,
-    ) -> None:
-        params = params or PhysicsParams()
-        codes = [int(b) for b in behaviours]
-        bad = [b for b in codes if b not in BEHAVIOURS]
-        if bad:
-            raise ValueError(f"OpenLoopPolicy: unknown behaviour codes {sorted(set(bad))}")
-        n_fwd = max(1, int(round(cell / params.v * params.control_hz)))
-        n_diag = max(1, int(round(cell * math.sqrt(2.0) / params.v * params.control_hz)))
-        n_turn = max(1, int(round(turn_deg / params.omega_deg * params.control_hz)))
-        k = None
-        if initial_heading_deg is not None:
-            q = initial_heading_deg / turn_deg
-            if abs(q - round(q)) > 1e-9:
-                raise ValueError("OpenLoopPolicy: initial_heading_deg must be a multiple of turn_deg")
-            k = int(round(q))
-        schedule: list[int] = []
-        index: list[int] = []
-        for i, b in enumerate(codes):
-            if b == FORWARD:
-                n = n_diag if (k is not None and k % 2 == 1) else n_fwd
-            else:
-                n = n_turn
-                if k is not None:
-                    k += 1 if b == TURN_LEFT else -1
-            schedule.extend([b] * n)
-            index.extend([i] * n)
-        self.behaviours = tuple(codes)
-        self.ticks_per_forward = n_fwd
-        self.ticks_per_diagonal = n_diag
-        self.ticks_per_turn = n_turn
-        self.duration_s = len(schedule) / params.control_hz
-        self.per_decision = params.execution == "lattice"
-        if self.per_decision:  # the executor runs one lattice action per decision
-            schedule, index = list(codes), list(range(len(codes)))
-        self._schedule = tuple(schedule)
-        self._index = tuple(index)
-        self._k = 0
-
-    def reset(self) -> None:
-        self._k = 0
-
-    def step(self, state: np.ndarray) -> tuple[int, dict[str, Any]]:
-        k = self._k
-        self._k += 1
-        if k < len(self._schedule):
-            return self._schedule[k], {"plan_index": self._index[k]}
-        return STOP, {"plan_index": len(self.behaviours)}
-
-
-def noisy_state(state: np.ndarray, rng: np.random.Generator, sd: float, sa: float) -> np.ndarray:
-    """Perturb the robot's polar measurements of box and goal, re-derive the rest."""
-    e = rng.standard_normal(4)
-    d_rb = max(0.0, state[0] + sd * e[0])
-    a_rb = math.radians(state[1] + sa * e[1])
-    d_rg = max(0.0, state[2] + sd * e[2])
-    a_rg = math.radians(state[3] + sa * e[3])
-    box = (d_rb * math.cos(a_rb), d_rb * math.sin(a_rb))
-    goal = (d_rg * math.cos(a_rg), d_rg * math.sin(a_rg))
-    return features_one(0.0, 0.0, 0.0, box[0], box[1], goal[0], goal[1])
+    return box
