@@ -202,7 +202,6 @@ class Executor:
 
     def start(self, b: int, view: LatticeView) -> None:
         """Plan behaviour ``b`` from the current pose in lattice ``view``."""
-        p = self.p
         self.allow_detour = not (self.blocked and self.detoured)  # a detour that hit something: go straight
         self.detoured = False
         self.blocked = False
@@ -222,48 +221,69 @@ class Executor:
             push = (ti, tj) == (view.bi, view.bj)
         cont = False
         if pend is not None:
-            ux, uy = pend
-            cont = push and abs(math.remainder(view.heading(view.k) - math.atan2(uy, ux), TWO_PI)) < 1e-3
-            if not cont:  # back off to the robot's lattice point first
-                x0, y0 = view.point(view.ri, view.rj)
-                d = (sx - x0) * ux + (sy - y0) * uy
-                if d > p.position_tolerance_px:
-                    self.phases.append((_DRIVE, _BACK, ux, uy, d, x0, y0))
-                    sx, sy = sx - d * ux, sy - d * uy
+            cont, sx, sy = self._back_off(pend, push, view, sx, sy)
         if b == TURN_LEFT or b == TURN_RIGHT:
             self.phases.append(self._turn_to(a, view.heading(view.k + (1 if b == TURN_LEFT else -1))))
             self.kind = "turn"
         elif b == FORWARD and push:
-            x0, y0 = view.point(view.ri, view.rj)
-            ux, uy = math.cos(hk), math.sin(hk)
-            # already on the push line behind the box (e.g. in contact after a push): push from here
-            on_line = (abs((sx - x0) * uy - (sy - y0) * ux) <= p.lateral_tolerance_px
-                       and (sx - x0) * ux + (sy - y0) * uy > -p.position_tolerance_px)
-            if not (cont or on_line):
-                ph, a = self._goto(sx, sy, a, x0, y0)
-                self.phases += ph
-            t = self._turn_to(a, hk)
-            if abs(t[1] - a) > 1e-9:
-                self.phases.append(t)
-            btx, bty = view.point(view.bi + STEP_DI[k], view.bj + STEP_DJ[k])
-            rtx, rty = view.point(ti, tj)
-            self.phases.append((_DRIVE, _PUSH, ux, uy, math.hypot(rtx - x0, rty - y0), btx, bty))
-            if p.push_backoff == "always":
-                self.phases.append((_DRIVE, _BACK, ux, uy, 0.0, rtx, rty))
-            self.kind = "push"
+            self._plan_push(view, k, ti, tj, hk, sx, sy, a, cont)
         elif b == FORWARD:
-            tx, ty = view.point(ti, tj)
-            ph, a = self._goto(sx, sy, a, tx, ty)
-            self.phases += ph
-            t = self._turn_to(a, hk)
-            if abs(t[1] - a) > 1e-9:
-                self.phases.append(t)
-            self.kind = "move"
+            self._plan_move(view, ti, tj, hk, sx, sy, a)
         self.active = bool(self.phases)
         self.phase = None
         if self.active:
             self.primitives += 1
             self._next_phase()
+
+    def _back_off(self, pend: tuple[float, float], push: bool, view: LatticeView, sx: float,
+                  sy: float) -> tuple[bool, float, float]:
+        """After a lazy push along ``pend``: ``(continues the push, start x, start y)``.
+
+        A push straight on continues from where the robot is; anything else
+        first backs off to the robot's lattice point (a phase, when it is
+        farther than ``position_tolerance_px``).
+        """
+        ux, uy = pend
+        cont = push and abs(math.remainder(view.heading(view.k) - math.atan2(uy, ux), TWO_PI)) < 1e-3
+        if not cont:  # back off to the robot's lattice point first
+            x0, y0 = view.point(view.ri, view.rj)
+            d = (sx - x0) * ux + (sy - y0) * uy
+            if d > self.p.position_tolerance_px:
+                self.phases.append((_DRIVE, _BACK, ux, uy, d, x0, y0))
+                sx, sy = sx - d * ux, sy - d * uy
+        return cont, sx, sy
+
+    def _plan_push(self, view: LatticeView, k: int, ti: int, tj: int, hk: float, sx: float, sy: float, a: float,
+                   cont: bool) -> None:
+        """Phases of a push: to the robot's lattice point behind the box, face ``hk``, drive the box one step."""
+        p = self.p
+        x0, y0 = view.point(view.ri, view.rj)
+        ux, uy = math.cos(hk), math.sin(hk)
+        # already on the push line behind the box (e.g. in contact after a push): push from here
+        on_line = (abs((sx - x0) * uy - (sy - y0) * ux) <= p.lateral_tolerance_px
+                   and (sx - x0) * ux + (sy - y0) * uy > -p.position_tolerance_px)
+        if not (cont or on_line):
+            ph, a = self._goto(sx, sy, a, x0, y0)
+            self.phases += ph
+        t = self._turn_to(a, hk)
+        if abs(t[1] - a) > 1e-9:
+            self.phases.append(t)
+        btx, bty = view.point(view.bi + STEP_DI[k], view.bj + STEP_DJ[k])
+        rtx, rty = view.point(ti, tj)
+        self.phases.append((_DRIVE, _PUSH, ux, uy, math.hypot(rtx - x0, rty - y0), btx, bty))
+        if p.push_backoff == "always":
+            self.phases.append((_DRIVE, _BACK, ux, uy, 0.0, rtx, rty))
+        self.kind = "push"
+
+    def _plan_move(self, view: LatticeView, ti: int, tj: int, hk: float, sx: float, sy: float, a: float) -> None:
+        """Phases of a forward without a push: drive to lattice point ``(ti, tj)``, then face ``hk``."""
+        tx, ty = view.point(ti, tj)
+        ph, a = self._goto(sx, sy, a, tx, ty)
+        self.phases += ph
+        t = self._turn_to(a, hk)
+        if abs(t[1] - a) > 1e-9:
+            self.phases.append(t)
+        self.kind = "move"
 
     def _next_phase(self) -> None:
         if not self.phases:
