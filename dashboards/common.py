@@ -3,7 +3,7 @@
 The domain constants come from rplan, never re-declared: the behaviours
 (:data:`rplan.lattice.world.BEHAVIOURS`), the 6-D state (:data:`rplan.lattice.cspace.STATE_COLUMNS`),
 the paper's Table 1 (:data:`rplan.plan.model.PAPER_TABLE1`), the paper's map
-(:data:`rplan.physics.suites.MAP_BOUNDS`), the decision provenances
+(:data:`rplan.physics.configs.MAP_BOUNDS`), the decision provenances
 (:data:`rplan.physics.decisions.PROVENANCES`), the ablation ladder's rungs
 (:data:`rplan.physics.ablation.RUNG_NAMES`) and the temporary-file prefix
 (:data:`rplan.store.artefact.TMP_PREFIX`).
@@ -18,8 +18,9 @@ from typing import Any, Iterable
 from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.lattice.world import BEHAVIOURS, World
 from rplan.physics.ablation import RUNG_NAMES
+from rplan.physics.configs import MAP_BOUNDS
 from rplan.physics.decisions import PROVENANCES
-from rplan.physics.suites import MAP_BOUNDS, wilson_interval
+from rplan.physics.suites import wilson_interval
 from rplan.plan.model import PAPER_TABLE1
 from rplan.store.artefact import TMP_PREFIX
 

@@ -35,7 +35,8 @@ from rplan.physics.params import PhysicsParams
 from rplan.plan import backtrack, closedloop, consolidation, policy
 from rplan.store import artefact
 from rplan.lattice.world import N_HEADINGS, World
-from rplan.physics.suites import EPISODES_PER_MINUTE, NOISE_LEVELS
+from rplan.physics.configs import EPISODES_PER_MINUTE
+from rplan.physics.suites import NOISE_LEVELS
 
 SPEC_DIR = Path(__file__).resolve().parent / "specs"
 DEFAULT_PRESET = "paper"

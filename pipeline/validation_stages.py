@@ -29,7 +29,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from rplan.lattice.world import World
-from rplan.physics import ablation
+from rplan.physics import ablation, configs
 from rplan.physics import suites as validation
 from rplan.physics import world as simulation
 from rplan.physics.oracle import LatticeOracle
@@ -69,7 +69,7 @@ def user_suite(path: str | Path, world: World, params: simulation.PhysicsParams,
                max_rows: int = MAX_EPISODES) -> pd.DataFrame:
     """A ``--configs`` file as a suite; refused (one line naming file and row) before any episode runs."""
     bounds = (0.0, 0.0, float(world.width_px), float(world.height_px))
-    df = validation.load_configs(path, bounds, 40.0, params, max_rows=max_rows, max_rows_key="validation.max_episodes")
+    df = configs.load_configs(path, bounds, 40.0, params, max_rows=max_rows, max_rows_key="validation.max_episodes")
     df = df.copy()
     df["suite"] = "user"
     if "subset" not in df:
