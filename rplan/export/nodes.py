@@ -26,7 +26,7 @@ import numpy as np
 
 from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.lattice.world import BEHAVIOURS
-from rplan.plan.policy import FilterPolicy
+from rplan.plan.filter_policy import FilterPolicy
 
 #: behaviour code -> action node ID (and back)
 ACTION_NODES = ("Forward", "TurnLeft", "TurnRight")

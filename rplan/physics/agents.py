@@ -19,7 +19,7 @@ from rplan.physics.params import PhysicsParams
 from rplan.physics.world import BEHAVIOURS, EpisodeConfig, EpisodeResult
 from rplan.physics.wrappers import LatticeObservation, RecordEpisode
 from rplan.plan import Plan
-from rplan.plan.policy import FilterPolicy, PolicyParams
+from rplan.plan.filter_policy import FilterPolicy, PolicyParams
 
 _INFO_KEYS = ("behaviour", "sbm", "dbm", "distance")
 
@@ -104,7 +104,7 @@ class PolicyAgent:
 
 class PlanAgent(PolicyAgent):
     """A plan as an agent: a :class:`rplan.plan.Plan` (run by a
-    :class:`rplan.plan.policy.FilterPolicy` with ``policy_params``) or an already
+    :class:`rplan.plan.filter_policy.FilterPolicy` with ``policy_params``) or an already
     fitted policy (``FilterPolicy``, ``ContextPolicy``, ...)."""
 
     def __init__(self, plan: Any, policy_params: PolicyParams | None = None) -> None:

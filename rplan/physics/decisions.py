@@ -29,7 +29,7 @@ def guard_reversal(b: int, last: int | None, mode: str) -> int:
 def alternative_behaviour(policy: Any, state: np.ndarray, exclude: set[int]) -> tuple[int, dict] | None:
     """The nearest filter of a DBM whose behaviour is not in ``exclude``.
 
-    For :class:`rplan.plan.policy.FilterPolicy` and :class:`rplan.plan.policy.ContextPolicy`
+    For :class:`rplan.plan.filter_policy.FilterPolicy` and :class:`rplan.plan.policy.ContextPolicy`
     (read-only use of the fitted prototypes, under the plan's distance ``D``);
     ``None`` for any other policy or when nothing is left.
     """
