@@ -13,7 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from rplan.store.catalog import Catalog, PlanSet
+from rplan.store.catalog import Catalog
+from rplan.store.manifests import PlanSet
 
 from .common import EPOCH, short_id, slug
 from .datasets import DatasetInfo, TransitionsView, dataset_info, load_transitions

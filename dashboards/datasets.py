@@ -2,7 +2,7 @@
 
 Read per dataset (``transitions/<dataset_id>/``, through :class:`rplan.store.catalog.Catalog`):
 
-* ``manifest.json`` (:class:`rplan.store.catalog.DatasetManifest`): rows, behaviour mix,
+* ``manifest.json`` (:class:`rplan.store.manifests.DatasetManifest`): rows, behaviour mix,
   segment and cost statistics, the A* audit numbers;
 * the ``configurations`` table, three columns (``status, cost, segments``: one row
   per configuration, about a tenth of the transitions) for the two histograms;
@@ -23,8 +23,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from rplan.store.catalog import Catalog, DatasetManifest, Entry
+from rplan.store.catalog import Catalog, Entry
 from rplan.store.dataset import CSPACE_SUMMARY, PAIRS, read_table, write_cspace_summary
+from rplan.store.manifests import DatasetManifest
 
 from .common import MAX_SCATTER_POINTS, SEED, parse_time
 

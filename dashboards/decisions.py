@@ -1,6 +1,6 @@
 """The Validation section's honesty panels: who made the decisions, and the ablation ladder.
 
-Both read the run's ``summary.json`` through :class:`rplan.store.catalog.ValidationSummary`
+Both read the run's ``summary.json`` through :class:`rplan.store.manifests.ValidationSummary`
 (per variant and suite: ``provenance_counts`` and ``plan_decision_share``, which
 :func:`rplan.physics.metrics.summarise` derives from ``metrics.parquet``'s ``decisions``
 and ``prov_<provenance>`` columns; an ablation run's ``ablation`` and ``rungs``). A run

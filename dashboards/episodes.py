@@ -1,7 +1,7 @@
 """The Validation and Episodes sections' data of one run: stats, heat map, the episodes to draw.
 
 Traces are the files the run's manifest lists (``traces/<variant>/<config_index>.parquet``,
-:attr:`rplan.store.catalog.ValidationManifest.traces`); each is one episode in the
+:attr:`rplan.store.manifests.ValidationManifest.traces`); each is one episode in the
 columns :func:`rplan.physics.suites.run_chunk` records. Episodes are picked with a
 fixed seed, so pages are deterministic.
 """

@@ -1,7 +1,7 @@
 """The Plan section's data: plan manifests for listings, :func:`rplan.plan.load_plan` for the page's plan.
 
 A plan directory is read two ways, both typed: its ``manifest.json``
-(:class:`rplan.store.catalog.PlanManifest`: id, variant, preset, dataset, row counts)
+(:class:`rplan.store.manifests.PlanManifest`: id, variant, preset, dataset, row counts)
 for every listing, and the whole plan (:func:`rplan.plan.load_plan`, which checks
 the files against the manifest) only for the plan a page shows. The variants
 comparison is the plan set's ``comparison`` (what ``comparison.parquet`` holds).
@@ -17,7 +17,8 @@ import numpy as np
 import pandas as pd
 
 from rplan.plan import Plan, load_plan
-from rplan.store.catalog import Entry, PlanManifest, PlanSet
+from rplan.store.catalog import Entry
+from rplan.store.manifests import PlanManifest, PlanSet
 
 from .common import parse_time
 

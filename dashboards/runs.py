@@ -1,7 +1,7 @@
 """Validation runs: typed manifests and summaries for listings and history, metrics for the page's run.
 
 A run (``validation/<plan_id>/<run_id>/``) is read through
-:class:`rplan.store.catalog.ValidationManifest` and :class:`rplan.store.catalog.ValidationSummary`
+:class:`rplan.store.manifests.ValidationManifest` and :class:`rplan.store.manifests.ValidationSummary`
 (``summary.json``: per variant and suite, episodes, successes, Wilson interval,
 times, failures). Only the run a page shows has its ``metrics.parquet`` read
 (one row per episode, in the columns :func:`pipeline.validation_stages.publish`
@@ -18,7 +18,8 @@ import numpy as np
 import pandas as pd
 
 from rplan.physics.params import PhysicsParams
-from rplan.store.catalog import Catalog, Entry, ValidationManifest, ValidationSummary
+from rplan.store.catalog import Catalog, Entry
+from rplan.store.manifests import ValidationManifest, ValidationSummary
 
 from .common import is_baseline, order_variants, parse_time, suite_rank, wilson
 
