@@ -29,7 +29,7 @@ from rplan.lattice import configurations, search, transitions
 from rplan.lattice.world import World
 from rplan.store import dataset
 
-from . import runtime
+from . import children
 
 
 @dataclass(frozen=True)
@@ -136,7 +136,7 @@ def run_jobs(jobs: list[Job], workers: int, on_done: Callable[[dict], None] | No
     todo = deque(enumerate(jobs))
     n_proc = min(workers - 1, len(jobs) - 1)
     ctx = multiprocessing.get_context("spawn")  # never fork a process running Prefect's threads
-    with ProcessPoolExecutor(n_proc, mp_context=ctx, initializer=runtime.die_with_parent) as ex:
+    with ProcessPoolExecutor(n_proc, mp_context=ctx, initializer=children.die_with_parent) as ex:
         pending: dict = {}
 
         def feed() -> None:  # two jobs per worker in flight, from the front of the queue
@@ -150,7 +150,7 @@ def run_jobs(jobs: list[Job], workers: int, on_done: Callable[[dict], None] | No
                 finish(pending.pop(f), f.result())
 
         try:
-            with runtime.light_spawn():  # the workers start at the first submit
+            with children.light_spawn():  # the workers start at the first submit
                 feed()
             while todo:  # this process takes jobs from the back
                 i, j = todo.pop()

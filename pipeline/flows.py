@@ -23,7 +23,7 @@ import pandas as pd
 from rplan.physics.ablation import RUNGS, rung
 from rplan.store import artefact
 
-from . import artifacts, chunks, plan_stages, runtime, stages, validation_stages
+from . import artifacts, children, chunks, plan_stages, runtime, stages, validation_stages
 from .paths import data_root, transitions_dir
 from .spec import DEFAULT_PRESET, Spec, load_spec
 
@@ -76,7 +76,7 @@ def task_runner(kind: RunnerKind, workers: int = 2, address: str | None = None):
     if kind == "threads":
         return ThreadPoolTaskRunner(max_workers=workers)
     if kind == "processes":
-        return ProcessPoolTaskRunner(max_workers=workers, initializer=runtime.die_with_parent)  # no orphans
+        return ProcessPoolTaskRunner(max_workers=workers, initializer=children.die_with_parent)  # no orphans
     if kind == "dask":
         from prefect_dask import DaskTaskRunner
 

@@ -3,7 +3,7 @@
 The variants' units of work (consolidation, plan, closed-loop rows; :func:`rplan.plan.build.run_variant`)
 are independent. :func:`variant_pool` runs them on ``workers`` processes: this one and ``workers - 1``
 *spawned* ones (never forked: this process runs Prefect's threads), each started with
-:func:`pipeline.runtime.die_with_parent`. The spawned ones start, and import rplan, at the pool's entry,
+:func:`pipeline.children.die_with_parent`. The spawned ones start, and import rplan, at the pool's entry,
 so that their start overlaps the caller's work up to the map (back-tracking). In the map this process,
 which has everything imported, takes units from the back of the list while the spawned ones take them
 from the front, one at a time as each finishes; results come back in list order. With one worker it is
@@ -24,7 +24,7 @@ from concurrent.futures import Future, ProcessPoolExecutor, wait
 
 import rplan.plan.build  # noqa: F401  (imported by the spawned workers at their first task, _warm)
 
-from . import runtime
+from . import children
 
 
 def plan_workers(spec) -> int:
@@ -74,8 +74,8 @@ def variant_pool(workers: int) -> Iterator[VariantPool]:
         yield VariantPool(None, 0)
         return
     ctx = multiprocessing.get_context("spawn")  # never fork a process running Prefect's threads
-    with ProcessPoolExecutor(workers - 1, mp_context=ctx, initializer=runtime.die_with_parent) as ex:
-        with runtime.light_spawn():  # the workers start at these first submits
+    with ProcessPoolExecutor(workers - 1, mp_context=ctx, initializer=children.die_with_parent) as ex:
+        with children.light_spawn():  # the workers start at these first submits
             warm = [ex.submit(_warm) for _ in range(workers - 1)]
         try:
             yield VariantPool(ex, workers - 1)
