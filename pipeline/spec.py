@@ -9,34 +9,35 @@ validation, so they are checked the same way.
 
 from __future__ import annotations
 
-import dataclasses
-import math
 import tomllib
-import typing
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Any, Literal
 
 from pydantic import (
-    AfterValidator,
     BaseModel,
-    ConfigDict,
     Field,
     NonNegativeInt,
     PositiveFloat,
     PositiveInt,
     ValidationError,
-    create_model,
     field_validator,
     model_validator,
 )
 
 from rplan.lattice import configurations
-from rplan.physics.params import PhysicsParams
-from rplan.plan import backtrack, closedloop, consolidation, policy
-from rplan.store import artefact
 from rplan.lattice.world import N_HEADINGS, World
 from rplan.physics.configs import EPISODES_PER_MINUTE
+from rplan.physics.params import PhysicsParams
 from rplan.physics.suites import NOISE_LEVELS
+from rplan.store import artefact
+
+from .spec_tables import (
+    PLAN_TABLES,
+    STRICT_CONFIG,
+    NestedError,
+    check_table,
+    error_message,
+)
 
 SPEC_DIR = Path(__file__).resolve().parent / "specs"
 DEFAULT_PRESET = "paper"
@@ -72,8 +73,8 @@ class SpecError(ValueError):
 
 
 class _Section(BaseModel):
-    # strict: ``true`` is not an int and ``"1"`` not a number; no inf or NaN anywhere.
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
+    # strict (STRICT_CONFIG): ``true`` is not an int and ``"1"`` not a number; no inf or NaN anywhere.
+    model_config = STRICT_CONFIG
 
 
 def _gib(n_bytes: float) -> str:
@@ -146,74 +147,6 @@ class ExtractSpec(_Section):
     path_steps: bool = Field(False, description="also write the per-step path table")
 
 
-class _NestedError(ValueError):
-    """A bad key inside a pass-through table; ``loc`` continues the table's dotted path."""
-
-    def __init__(self, loc: tuple, msg: str):
-        super().__init__(f"{'.'.join(str(x) for x in loc)}: {msg}")
-        self.loc, self.msg = loc, msg
-
-
-def _not_nan(x: float) -> float:
-    if math.isnan(x):
-        raise ValueError("input should be a number or inf, not NaN")
-    return x
-
-
-#: PhysicsParams fields that may be ``inf`` (disables the check; see its docstring).
-_INF_OK = ("no_progress_s", "lost_box_margin", "range_robot_box_px", "range_box_goal_px")
-_InfFloat = Annotated[float, Field(allow_inf_nan=True), AfterValidator(_not_nan)]
-#: Bounds the dataclasses do not check themselves (or check only after a crash on a wrong type).
-_CONSTRAINTS: dict[type, dict[str, Any]] = {
-    closedloop.ClosedLoopParams: {"sample": PositiveInt | None, "seed": NonNegativeInt, "step_factor": PositiveFloat,
-                                  "step_slack": NonNegativeInt, "angle_weight": PositiveFloat | None},
-    consolidation.ConsolidationParams: {"cap": PositiveInt | None, "seed": NonNegativeInt, "max_dense": PositiveInt,
-                                        "angle_weight": PositiveFloat},
-    policy.PolicyParams: {"online_cap": PositiveInt, "k_candidates": PositiveInt, "rebuild_every": PositiveInt},
-    backtrack.BacktrackParams: {"max_levels": PositiveInt | None},
-    PhysicsParams: {"iterations": PositiveInt, **{n: _InfFloat for n in _INF_OK}},
-}
-_TABLE_MODELS: dict[type, type[BaseModel]] = {}
-
-
-def _flat_hints(cls: type) -> dict[str, Any]:
-    """Field name -> annotation of a dataclass; fields that are dataclasses (groups) are flattened."""
-    hints = typing.get_type_hints(cls)
-    out: dict[str, Any] = {}
-    for f in dataclasses.fields(cls):
-        t = hints[f.name]
-        out.update(_flat_hints(t) if dataclasses.is_dataclass(t) else {f.name: t})
-    return out
-
-
-def _table_model(cls: type) -> type[BaseModel]:
-    """A strict pydantic model of a domain dataclass's (flat) fields, typed from its annotations."""
-    if cls not in _TABLE_MODELS:
-        extra = _CONSTRAINTS.get(cls, {})
-        fields = {name: (extra.get(name, t), None) for name, t in _flat_hints(cls).items()}
-        _TABLE_MODELS[cls] = create_model(f"{cls.__name__}Table", __config__=_Section.model_config, **fields)
-    return _TABLE_MODELS[cls]
-
-
-def _check_table(cls: type, values: dict) -> dict:
-    """Type-check a pass-through table, then build the dataclass so its own checks apply too."""
-    try:
-        _table_model(cls).model_validate(values)
-    except ValidationError as e:
-        err = e.errors()[0]
-        raise _NestedError(tuple(err["loc"]), _message(err)) from None
-    try:
-        cls(**values)
-    except (TypeError, ValueError) as e:
-        raise ValueError(str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__) from None
-    return values
-
-
-_PLAN_TABLES = {"backtrack": backtrack.BacktrackParams, "consolidation": consolidation.ConsolidationParams,
-                "policy": policy.PolicyParams, "context": policy.ContextParams,
-                "closed_loop": closedloop.ClosedLoopParams}
-
-
 class PlanSpec(_Section):
     """Back-tracking, consolidation, policy and the lattice closed-loop check.
 
@@ -234,10 +167,10 @@ class PlanSpec(_Section):
     context: dict = Field(default_factory=dict)
     closed_loop: dict = Field(default_factory=lambda: {"sample": 10000, "seed": 0})
 
-    @field_validator(*_PLAN_TABLES)
+    @field_validator(*PLAN_TABLES)
     @classmethod
     def _table(cls, v: dict, info):
-        return _check_table(_PLAN_TABLES[info.field_name], v)
+        return check_table(PLAN_TABLES[info.field_name], v)
 
 
 class ValidationSpec(_Section):
@@ -265,7 +198,7 @@ class ValidationSpec(_Section):
     @field_validator("physics")
     @classmethod
     def _physics(cls, v: dict):
-        return _check_table(PhysicsParams, v)
+        return check_table(PhysicsParams, v)
 
     @model_validator(mode="after")
     def _size(self):
@@ -366,26 +299,15 @@ def _apply(d: dict, path: list[str], value: Any) -> None:
     d[path[-1]] = value
 
 
-def _message(err: dict) -> str:
-    """One pydantic error as ``reason (got VALUE)``, in one line."""
-    msg = err["msg"].removeprefix("Value error, ")
-    if err["type"] != "value_error":
-        msg = msg[:1].lower() + msg[1:]
-    if "input" in err and err["type"] not in ("missing", "value_error") and not isinstance(err["input"], dict):
-        got = repr(err["input"])
-        msg += f" (got {got if len(got) <= 60 else got[:57] + '...'})"
-    return msg.replace("\n", " ")
-
-
 def _format(e: ValidationError, source: str) -> str:
     errs = e.errors()
     err = errs[0]
     loc = tuple(err["loc"])
     inner = (err.get("ctx") or {}).get("error")
-    if isinstance(inner, _NestedError):
+    if isinstance(inner, NestedError):
         loc, msg = loc + inner.loc, inner.msg
     else:
-        msg = _message(err)
+        msg = error_message(err)
     where = ".".join(str(x) for x in loc)
     more = f" [+{len(errs) - 1} more]" if len(errs) > 1 else ""
     return f"spec {source}: {where + ': ' if where else ''}{msg}{more}"
