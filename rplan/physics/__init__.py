@@ -3,11 +3,13 @@
 * :mod:`rplan.physics.params` -- the body / execution / limit parameters;
 * :mod:`rplan.physics.world` -- the pymunk bodies, episode configurations and results;
 * :mod:`rplan.physics.controller` -- lattice perception and execution of behaviours;
-* :mod:`rplan.physics.env` -- :class:`~rplan.physics.env.BoxPushEnv` (``rplan/BoxPush-v0``);
+* :mod:`rplan.physics.env` -- :class:`~rplan.physics.env.BoxPushEnv` (``rplan/BoxPush-v0``), run tick by
+  tick by :mod:`rplan.physics.episode`;
 * :mod:`rplan.physics.agents` -- agents on top (a plan or any policy, random) and
   :func:`~rplan.physics.agents.run_episode`;
 * :mod:`rplan.physics.wrappers` -- per-tick tracing;
-* :mod:`rplan.physics.suites` -- the validation suites, their episodes and summaries.
+* :mod:`rplan.physics.suites` -- the validation suites, their episodes and summaries; the configuration
+  tables' columns, arenas and user files are :mod:`rplan.physics.configs`.
 
 The environment is registered when :mod:`rplan` is imported (:data:`rplan.ENV_ID`).
 """
