@@ -34,6 +34,7 @@ from pathlib import Path
 from rich.text import Text
 
 from .children import (
+    PR_SET_PDEATHSIG,
     _DieWithParentPopen,  # noqa: F401  (re-exported: the tests' handle on the server's Popen)
     alive,
     descendants,
@@ -46,7 +47,7 @@ from .children import (
 from .progress import active_console, progress
 
 __all__ = ["progress", "session", "prepare", "describe", "light_spawn", "die_with_parent", "QuietConsoleHandler",
-           "alive", "descendants"]  # the last two re-exported from pipeline.children for existing callers
+           "PR_SET_PDEATHSIG", "alive", "descendants"]  # the last three re-exported from pipeline.children
 
 LOG_ENV = "RPLAN_LOG_FILE"  # the run's log file; unset: QuietConsoleHandler is Prefect's plain console
 VERBOSE_ENV = "RPLAN_VERBOSE"  # "1": the terminal gets every record too
