@@ -18,6 +18,7 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _measure import machine  # noqa: E402
+from _nearest_profile import profile  # noqa: E402
 from _results import record  # noqa: E402
 
 from rplan import plan as PL
@@ -88,6 +89,11 @@ def main(argv=None) -> None:
                     ("uniform random 6-D (not a valid scene)", uniform)):
         _, s = median_run(lambda q=q: pol.predict(q), a.repeat)
         rows.append((f"predict, {name}", f"{len(q) / s:,.0f} states/s", f"{len(q):,} states in {s:.3f} s, median of {a.repeat}"))
+    # where the far states' time goes: boxes the depth-first search opens vs the least any search with this bound opens
+    for name, q in (("continuous scenes", scenes[:500]), ("uniform random 6-D", uniform[:500])):
+        pr = profile(pol._index.kernel, q)
+        rows.append((f"profile, {name}", f"{pr['opened']:.0f} boxes/state",
+                     f"minimum with this bound {pr['minimum']:.0f} of {pr['boxes']:,.0f}; {pr['distances']:.0f} distances/state"))
     ctx = P.ContextPolicy(P.ContextParams(margin=1.0, prefer="lower")).fit(plan)
     _, s = median_run(lambda: ctx.predict_context(noisy, rng.integers(0, 17, a.n)), a.repeat)
     rows.append(("context predict, noisy states", f"{a.n / s:,.0f} states/s", ""))
