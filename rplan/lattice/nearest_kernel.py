@@ -139,10 +139,14 @@ def _push(buf_k, buf_d, nb, k, d, lim):
 
 @njit(cache=True, nogil=True)
 def _query(q, margin, two_groups, nodes, leaf_start, pts, grp, depth, lam, st_node, st_lb, buf_k, buf_d):
-    """Depth-first branch and bound for one query: ``(radius, buffers, n)`` with every prototype within."""
+    """Depth-first branch and bound for one query.
+
+    Returns ``(radius, buffers, n, opened, distances)``: every prototype within the radius is in
+    the buffers' first ``n``; ``opened`` boxes and ``distances`` evaluated are the search's cost.
+    """
     first_leaf = (1 << depth) - 1
     d1, g1, d2 = np.inf, -1, np.inf
-    nb, top = 0, 0
+    nb, top, opened, dists = 0, 0, 0, 0
     st_node[0], st_lb[0] = 0, 0.0
     while top >= 0:
         node, lbn = st_node[top], st_lb[top]
@@ -150,8 +154,10 @@ def _query(q, margin, two_groups, nodes, leaf_start, pts, grp, depth, lam, st_no
         lim = (d2 if two_groups else d1) + margin + SLACK
         if lbn > lim:
             continue
+        opened += 1
         if node >= first_leaf:
             for k in range(leaf_start[node - first_leaf], leaf_start[node - first_leaf + 1]):
+                dists += 1
                 d = _dist(q, pts, k, lam, lim)
                 if d > lim:
                     continue
@@ -176,7 +182,7 @@ def _query(q, margin, two_groups, nodes, leaf_start, pts, grp, depth, lam, st_no
         if la <= lim:
             top += 1
             st_node[top], st_lb[top] = a, la
-    return (d2 if two_groups else d1) + margin, buf_k, buf_d, nb
+    return (d2 if two_groups else d1) + margin, buf_k, buf_d, nb, opened, dists
 
 
 @njit(cache=True, nogil=True)
@@ -184,6 +190,7 @@ def _search(s, margin, two_groups, nodes, leaf_start, pts, grp, depth, lam):
     """Every row's radius, and the leaf-order positions within it (CSR ``offsets``, ``out``)."""
     n = len(s)
     radius = np.empty(n)
+    opened, dists = np.empty(n, np.int64), np.empty(n, np.int64)
     offsets = np.zeros(n + 1, np.int64)
     out = np.empty(max(16, 2 * n), np.int64)
     buf_k, buf_d = np.empty(64, np.int64), np.empty(64)
@@ -195,8 +202,8 @@ def _search(s, margin, two_groups, nodes, leaf_start, pts, grp, depth, lam):
             q[j] = s[i, j]
         for j in range(1, 6, 2):  # angles to [-180, 180): D only sees their differences
             q[j] -= 360.0 * math.floor((q[j] + 180.0) / 360.0)
-        r, buf_k, buf_d, nb = _query(q, margin, two_groups, nodes, leaf_start, pts, grp, depth, lam,
-                                     st_node, st_lb, buf_k, buf_d)
+        r, buf_k, buf_d, nb, opened[i], dists[i] = _query(q, margin, two_groups, nodes, leaf_start, pts, grp,
+                                                          depth, lam, st_node, st_lb, buf_k, buf_d)
         radius[i] = r
         if total + nb > len(out):
             out = _grow(out, total + nb)
@@ -205,13 +212,20 @@ def _search(s, margin, two_groups, nodes, leaf_start, pts, grp, depth, lam):
                 out[total] = buf_k[t]
                 total += 1
         offsets[i + 1] = total
-    return radius, offsets, out[:total]
+    return radius, offsets, out[:total], opened, dists
 
 
-def _run(kt: KernelTree, s: np.ndarray, margin: float, two_groups: bool):
-    radius, offsets, out = _search(s, float(margin), bool(two_groups), kt.nodes, kt.leaf_start, kt.points,
-                                   kt.group, kt.depth, kt.lam)
+def _run(kt: KernelTree, s: np.ndarray, margin: float, two_groups: bool, stats: bool = False):
+    radius, offsets, out, opened, dists = _search(s, float(margin), bool(two_groups), kt.nodes, kt.leaf_start,
+                                                  kt.points, kt.group, kt.depth, kt.lam)
+    if stats:
+        return opened, dists
     return radius, np.diff(offsets), kt.order[out]
+
+
+def search_cost(kt: KernelTree, states: np.ndarray, margin: float = 0.0, two_groups: bool = False):
+    """Per row: ``(boxes opened, distances evaluated)`` by the search, one thread (for profiles)."""
+    return _run(kt, np.ascontiguousarray(states, dtype=float), margin, two_groups, stats=True)
 
 
 def candidate_lists(kt: KernelTree, states: np.ndarray, margin: float, two_groups: bool):
