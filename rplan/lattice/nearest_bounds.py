@@ -25,7 +25,8 @@ def _split_boundaries(m: int, depth: int) -> list[np.ndarray]:
 
 
 class LeafTree:
-    """Boxes over ``points``: ``lo[level]``, ``hi[level]`` per node, ``perm`` the leaf-major point order."""
+    """Boxes over ``points``: ``lo[level]``, ``hi[level]`` per node, ``perm`` the leaf-major point order,
+    ``leaf_start`` where each leaf's points begin in it."""
 
     def __init__(self, points: np.ndarray, angle_weight: float, leaf_size: int = 8) -> None:
         pts = np.asarray(points, dtype=float)
@@ -48,11 +49,7 @@ class LeafTree:
         xp = pts[perm]
         self.lo = [np.minimum.reduceat(xp, b[:-1], axis=0) for b in bounds]
         self.hi = [np.maximum.reduceat(xp, b[:-1], axis=0) for b in bounds]
-        leaf_b = bounds[-1]
-        size = leaf_b[1:] - leaf_b[:-1]
-        width = int(size.max())
-        cols = np.arange(width)
-        self.leaf_idx = np.where(cols < size[:, None], perm[np.minimum(leaf_b[:-1, None] + cols, m - 1)], -1)
+        self.leaf_start = bounds[-1]  # leaf j holds perm[leaf_start[j]:leaf_start[j + 1]]
 
 
 def pad_blocks(n: int, qi: np.ndarray, pi: np.ndarray, d: np.ndarray, budget: int = 1 << 21):

@@ -42,8 +42,7 @@ class KernelTree:
         nodes[:, 0::4], nodes[:, 1::4] = lo[:, 0::2], hi[:, 0::2]
         nodes[:, 2::4], nodes[:, 3::4] = lo[:, 1::2], hi[:, 1::2] - lo[:, 1::2]
         self.nodes = nodes
-        widths = (tree.leaf_idx >= 0).sum(axis=1)
-        self.leaf_start = np.concatenate([[0], np.cumsum(widths)]).astype(np.int64)
+        self.leaf_start = np.ascontiguousarray(tree.leaf_start, dtype=np.int64)
         self.order = np.ascontiguousarray(tree.perm.astype(np.int64))  # leaf-major prototype order
         self.points = np.ascontiguousarray(tree.points[self.order])
         self.group = np.ascontiguousarray(np.asarray(group, dtype=np.int64)[self.order])
