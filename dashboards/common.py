@@ -38,8 +38,10 @@ HEAT_CELL_PX = 20.0
 
 #: Variant names of baselines (not plans; the oracle rungs of the ablation ladder): drawn grey, listed last.
 BASELINES = ("open_loop", "optimal_lattice")
-#: Plan variants, then an ablation run's rungs in ladder order.
-_VARIANT_ORDER = ("radius", "context", "leader", "kmeans", "agglomerative", "dbscan", *RUNG_NAMES)
+#: The plan in charge (the reactive rung) first, then the plan variants, then an ablation run's other rungs
+#: in ladder order.
+_VARIANT_ORDER = ("reactive", "radius", "context", "leader", "kmeans", "agglomerative", "dbscan",
+                  *(r for r in RUNG_NAMES if r != "reactive"))
 SUITE_ORDER = ("lattice", "unseen", "outside_map", "robustness", "user")
 EPOCH = datetime.fromtimestamp(0, tz=timezone.utc)
 

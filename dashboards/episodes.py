@@ -133,9 +133,10 @@ def load_validation(run: RunInfo, max_failures: int = MAX_FAILURE_EPISODES, max_
         return None, err
     stats = run.stats()
     variants = list(dict.fromkeys([s.variant for s in stats] + sorted(m.variant.unique())))
-    # an ablation run's headline is its default execution rung, any other run's its first plan variant
-    primary = "default" if run.is_ablation and "default" in variants else \
-        next((v for v in variants if not is_baseline(v)), variants[0])
+    # the headline is the plan in charge (the reactive rung) where the run has it; else an ablation run's
+    # default execution rung, any other run's first plan variant
+    primary = "reactive" if "reactive" in variants else "default" if run.is_ablation and "default" in variants \
+        else next((v for v in variants if not is_baseline(v)), variants[0])
     idx = trace_index(run)
     rows = list(m.itertuples(index=False))
     fails = [r for r in rows if not r.success]

@@ -27,7 +27,7 @@ from . import artifacts, children, chunks, plan_stages, runtime, stages, validat
 from .paths import data_root, transitions_dir
 from .spec import DEFAULT_PRESET, Spec, load_spec
 
-VALIDATION_STAGE_VERSION = "2"  # 2: the context policy runs the shared subset
+VALIDATION_STAGE_VERSION = "3"  # 2: the context policy runs the shared subset; 3: the reactive rung beside the default
 
 RunnerKind = Literal["threads", "processes", "dask"]
 
@@ -182,7 +182,10 @@ def _validation_variants(spec: Spec, plan_set: dict, root_p: Path, ablation: boo
     plan_dir = plan_set.get("dir") or str(root_p / "plans" / plans[plan_stages.DEFAULT_VARIANT])
     if ablation:
         return validation_stages.ablation_variants(plan_dir, world, spec.angle_weight)
-    variants = [{"name": plan_stages.DEFAULT_VARIANT, "kind": "plan", "policy": "filter", "main": True,
+    fair = validation_stages.ablation_variants(plan_dir, world, spec.angle_weight)
+    # the plan in charge (raw perception, its own decisions and targets) first, beside the default execution
+    variants = [{**next(v for v in fair if v["rung"] == "reactive"), "main": True},
+                {"name": plan_stages.DEFAULT_VARIANT, "kind": "plan", "policy": "filter", "main": True,
                  "plan_dir": plan_dir}]
     if vspec.context_policy:
         # a comparison like the variants: the seeded shared subset (variant_fraction), as the README says
@@ -192,7 +195,6 @@ def _validation_variants(spec: Spec, plan_set: dict, root_p: Path, ablation: boo
             variants.append({"name": name, "kind": "plan", "policy": "filter", "main": False,
                              "plan_dir": str(root_p / "plans" / pid)})
     if vspec.open_loop:
-        fair = validation_stages.ablation_variants(plan_dir, world, spec.angle_weight)
         variants.append({**next(v for v in fair if v["rung"] == "open_loop"), "main": False})
     return variants
 

@@ -34,7 +34,7 @@ from rplan.store import artefact, catalog
 from . import plan_pool, runtime
 from .spec import Spec
 
-PLAN_STAGE_VERSION = "1"
+PLAN_STAGE_VERSION = "2"  # 2: a plan carries its execution parameters (params["execution"])
 DEFAULT_VARIANT = "radius"
 
 

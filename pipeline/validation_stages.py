@@ -90,6 +90,14 @@ def _policy_for(plan_dir: str, kind: str, online: bool):
     return pol.FilterPolicy(pol.PolicyParams(online=online)).fit(p)
 
 
+@lru_cache(maxsize=8)
+def _plan_execution(plan_dir: str) -> dict:
+    """The plan's own execution parameters (``params["execution"]``; none in an older plan)."""
+    from rplan import plan as planmod
+
+    return dict(planmod.load_plan(plan_dir).params.get("execution") or {})
+
+
 @lru_cache(maxsize=4)
 def _oracle_for(world: tuple, angle_weight: float) -> LatticeOracle:
     """One :class:`LatticeOracle` per process and search world (its goal tables are cached)."""
@@ -100,7 +108,8 @@ def variant_agent(variant: dict, vspec) -> tuple[Any, simulation.PhysicsParams]:
     """The agent and parameters of a variant: its ablation rung (``default`` unless given) over the
     spec's physics, the plan's policy for plan rungs, the search world's oracle for the others."""
     r = ablation.rung(variant.get("rung", "default"))
-    params = r.params(physics_params(vspec))
+    plan_execution = _plan_execution(variant["plan_dir"]) if r.plan_execution else None
+    params = r.params(physics_params(vspec), plan_execution)
     if r.agent != "plan":
         return ablation.make_agent(r, oracle=_oracle_for(tuple(variant["world"]), float(variant["angle_weight"]))), params
     policy = _policy_for(variant["plan_dir"], variant.get("policy", "filter"), bool(vspec.online))

@@ -1,4 +1,4 @@
-"""The ablation ladder: one plan, six ways of executing it, on the same episodes and seeds.
+"""The ablation ladder: one plan, seven ways of executing it, on the same episodes and seeds.
 
 Each rung is a parameter set of :class:`rplan.physics.params.ExecutionParams`
 (over the run's own parameters) and an agent choice (:func:`make_agent`),
@@ -7,14 +7,20 @@ never code of its own:
 1. ``paper_execution`` -- the paper's eq. 2 as written: the raw 6-D state
    every control tick, the nearest filter selects, its behaviour is held
    while the same DBM stays nearest (``execution = "tick"``);
-2. ``raw_completion`` -- raw perception, decisions only when a behaviour has
+2. ``reactive`` -- the plan in charge: the raw 6-D state, the nearest filter
+   at each behaviour's completion, every decision the plan's own (no rule
+   rewrites one), and each behaviour a closed loop to its DBM's target (the
+   winning filter state's lattice transition laid on the perceived box and
+   goal, :mod:`rplan.physics.targets`), with the plan's own target parameters
+   (``plan.params["execution"]``, :func:`plan_overrides`);
+3. ``raw_completion`` -- raw perception, decisions only when a behaviour has
    completed its lattice action, no rule rewrites a decision;
-3. ``canonical_no_rules`` -- canonical lattice perception (the goal-anchored
+4. ``canonical_no_rules`` -- canonical lattice perception (the goal-anchored
    lattice), no range clamp and no rule that rewrites decisions;
-4. ``default`` -- the run's execution parameters as they are;
-5. ``open_loop`` -- the fair open loop (:class:`rplan.physics.oracle.FairOpenLoopAgent`):
+5. ``default`` -- the run's execution parameters as they are;
+6. ``open_loop`` -- the fair open loop (:class:`rplan.physics.oracle.FairOpenLoopAgent`):
    the optimal lattice sequence of the first perceived configuration;
-6. ``optimal_lattice`` -- the exact optimal lattice policy executed by the
+7. ``optimal_lattice`` -- the exact optimal lattice policy executed by the
    same layer (:class:`rplan.physics.oracle.OptimalLatticeAgent`): the
    execution layer's reach, not a ceiling of any plan.
 """
@@ -23,7 +29,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, Mapping
 
 from rplan.physics.agents import PlanAgent
 from rplan.physics.oracle import FairOpenLoopAgent, LatticeOracle, OptimalLatticeAgent
@@ -32,6 +38,17 @@ from rplan.physics.params import PhysicsParams
 #: The decision-rewriting rules switched off.
 NO_RULES = {"no_reversal": "off", "blocked_alternative": False}
 AGENTS = ("plan", "open_loop", "optimal_lattice")
+#: A plan's own execution parameters (``plan.params["execution"]``) -> ExecutionParams fields.
+PLAN_EXECUTION_FIELDS = {"box_weight": "target_box_weight", "min_turn_deg": "target_min_turn_deg"}
+
+
+def plan_overrides(plan_execution: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The ExecutionParams a plan's stored execution parameters set (none for an older plan)."""
+    pe = dict(plan_execution or {})
+    unknown = set(pe) - set(PLAN_EXECUTION_FIELDS)
+    if unknown:
+        raise ValueError(f"plan execution parameters: unknown {sorted(unknown)}")
+    return {PLAN_EXECUTION_FIELDS[k]: v for k, v in pe.items()}
 
 
 @dataclass(frozen=True)
@@ -42,10 +59,13 @@ class Rung:
     agent: str
     overrides: dict[str, Any] = field(default_factory=dict)
     measures: str = ""
+    #: The plan's own execution parameters (:func:`plan_overrides`) apply on top of ``overrides``.
+    plan_execution: bool = False
 
-    def params(self, base: PhysicsParams) -> PhysicsParams:
-        """``base`` with this rung's execution overrides."""
-        return PhysicsParams(body=base.body, executor=replace(base.executor, **self.overrides), limits=base.limits)
+    def params(self, base: PhysicsParams, plan_execution: Mapping[str, Any] | None = None) -> PhysicsParams:
+        """``base`` with this rung's execution overrides (and, for a rung that takes them, the plan's)."""
+        ov = {**self.overrides, **(plan_overrides(plan_execution) if self.plan_execution else {})}
+        return PhysicsParams(body=base.body, executor=replace(base.executor, **ov), limits=base.limits)
 
     def describe(self) -> dict[str, Any]:
         """JSON-safe account (infinite ranges as the string ``"inf"``)."""
@@ -56,6 +76,9 @@ class Rung:
 RUNGS: tuple[Rung, ...] = (
     Rung("paper_execution", "plan", {"execution": "tick"},
          "eq. 2 as written: raw 6-D state every tick, nearest filter, behaviour held while its DBM stays nearest"),
+    Rung("reactive", "plan", {"perception": "raw", "target_frame": "prototype", **NO_RULES},
+         "the plan in charge: raw 6-D state, nearest filter at each behaviour's completion, each behaviour a "
+         "closed loop to its DBM's target; no snapping, no rewriting rule", plan_execution=True),
     Rung("raw_completion", "plan", {"perception": "raw", **NO_RULES},
          "raw 6-D state, a decision when the behaviour has completed, no rewriting rule"),
     Rung("canonical_no_rules", "plan", {"range_robot_box_px": math.inf, "range_box_goal_px": math.inf, **NO_RULES},

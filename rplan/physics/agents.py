@@ -21,7 +21,7 @@ from rplan.physics.wrappers import LatticeObservation, RecordEpisode
 from rplan.plan import Plan
 from rplan.plan.filter_policy import FilterPolicy, PolicyParams
 
-_INFO_KEYS = ("behaviour", "sbm", "dbm", "distance")
+_INFO_KEYS = ("behaviour", "sbm", "dbm", "distance", "target")
 
 
 def policy_mode(policy: Any) -> str:
@@ -61,7 +61,8 @@ class PolicyAgent:
     2. ``init_context(1)`` once per episode, then ``predict_context(states
        (1, 6), ctx) -> (codes, ctx)`` (the :mod:`rplan.plan.closedloop` protocol);
     3. ``select(state) -> dict`` with ``behaviour`` (else ``predict`` gives
-       it) and optionally ``sbm``, ``dbm``, ``distance``;
+       it) and optionally ``sbm``, ``dbm``, ``distance``, ``target`` (the
+       filter state that won: see :mod:`rplan.physics.targets`);
     4. ``predict(states (1, 6))[0]``.
 
     :meth:`reset` (call it at each episode start) calls the policy's

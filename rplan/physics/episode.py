@@ -26,6 +26,7 @@ from rplan.physics.perception import (
     robot_view,
 )
 from rplan.physics.stepper import BodyIO, stepper
+from rplan.physics.targets import target_view, turn_index
 from rplan.physics.world import (
     FORWARD,
     TURN_LEFT,
@@ -63,7 +64,7 @@ class Episode:
         self.d_rb0 = math.hypot(self.bx - self.rx, self.by - self.ry)
         self.best_bg_prog, self.best_rb_prog, self.last_prog_tick = d0, self.d_rb0, 0
         self.robot_path = self.box_path = 0.0
-        self.switches = self.decisions = self.stop_run = self.step_i = self.tick = 0
+        self.switches = self.decisions = self.stop_run = self.step_i = self.tick = self.untargeted = 0
         self.prev_b: int | None = None
         self.b, self.requested, self.provenance = -1, None, None
         self.provenance_counts = dict.fromkeys(PROVENANCES, 0)
@@ -167,9 +168,28 @@ class Episode:
             self.b, self.info, self.provenance = b, getattr(action, "info", None), agent_provenance(action)
         else:
             self.b, self.info, self.provenance = decide(action, self.params, self.ex, self.view)
+            self.view = self._behaviour_view(self.b, self.info)
             self.ex.start(self.b, self.view)
         self.provenance_counts[self.provenance] += 1
         self._tick_end(True)
+
+    def _behaviour_view(self, b: int, info: Mapping[str, Any] | None):
+        """The lattice frame behaviour ``b`` runs in: the perceived one, or (``target_frame =
+        "prototype"``) the winning filter state ``info["target"]`` laid on the perceived scene
+        (:mod:`rplan.physics.targets`); the perceived one when there is no lattice target."""
+        e = self.params.executor
+        target = info.get("target") if (e.target_frame == "prototype" and info) else None
+        if target is None:
+            return self.view
+        theta = self.world.robot.angle
+        view = target_view(np.asarray(target, float), self.view.state, self.rx, self.ry, theta, e.lattice_cell_px,
+                           e.target_box_weight)
+        if view is None:
+            self.untargeted += 1
+            return self.view
+        if b == TURN_LEFT or b == TURN_RIGHT:
+            view.k = turn_index(view, theta, 1 if b == TURN_LEFT else -1, e.target_min_turn_deg)
+        return view
 
     def _tick_end(self, decided: bool) -> None:
         b = self.b

@@ -26,6 +26,7 @@ EXECUTION_MODES = ("lattice", "tick")
 PERCEPTION_MODES = ("lattice", "raw")
 PUSH_BACKOFF_MODES = ("lazy", "always", "none")
 NO_REVERSAL_MODES = ("forward", "continue", "off")
+TARGET_FRAMES = ("robot", "prototype")
 
 
 def _check(obj: Any, positive: tuple[str, ...], non_negative: tuple[str, ...]) -> None:
@@ -116,6 +117,12 @@ class ExecutionParams:
     ``phase_timeout_factor`` (a phase overrunning its nominal time that many
     times is blocked), ``no_reversal`` and ``blocked_alternative``: see
     :mod:`rplan.physics.controller`.
+    ``target_frame`` (with ``perception = "raw"``): where a decided behaviour's
+    lattice transition is laid: ``"robot"``, a world-aligned lattice through
+    the robot (:func:`rplan.physics.perception.robot_view`), or
+    ``"prototype"``, the winning filter state's configuration fitted onto the
+    perceived box and goal (:mod:`rplan.physics.targets`, with
+    ``target_box_weight`` and ``target_min_turn_deg``).
     """
 
     execution: str = "lattice"
@@ -137,18 +144,28 @@ class ExecutionParams:
     phase_timeout_factor: float = 2.0
     no_reversal: str = "forward"
     blocked_alternative: bool = True
+    target_frame: str = "robot"
+    target_box_weight: float = 0.5
+    target_min_turn_deg: float = 10.0
 
     def __post_init__(self) -> None:
         _check(self, ("lattice_cell_px", "cell_min_frac", "cell_max_frac", "frame_rot_scale_deg",
                       "frame_scale_scale", "range_robot_box_px", "range_box_goal_px", "position_tolerance_px",
                       "phase_timeout_factor"),
-               ("frame_tolerance_px", "lateral_tolerance_px", "detour_clearance_px"))
+               ("frame_tolerance_px", "lateral_tolerance_px", "detour_clearance_px", "target_min_turn_deg"))
         for name, allowed in (("execution", EXECUTION_MODES), ("perception", PERCEPTION_MODES),
-                              ("push_backoff", PUSH_BACKOFF_MODES), ("no_reversal", NO_REVERSAL_MODES)):
+                              ("push_backoff", PUSH_BACKOFF_MODES), ("no_reversal", NO_REVERSAL_MODES),
+                              ("target_frame", TARGET_FRAMES)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"ExecutionParams.{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if not self.cell_min_frac <= 1.0 <= self.cell_max_frac:
             raise ValueError("ExecutionParams: need cell_min_frac <= 1 <= cell_max_frac")
+        if not 0.0 <= self.target_box_weight <= 1.0:
+            raise ValueError(f"ExecutionParams.target_box_weight must be in [0, 1], got {self.target_box_weight!r}")
+        if not self.target_min_turn_deg < 45.0:
+            raise ValueError(f"ExecutionParams.target_min_turn_deg must be < 45, got {self.target_min_turn_deg!r}")
+        if self.target_frame == "prototype" and self.perception != "raw":
+            raise ValueError("ExecutionParams.target_frame 'prototype' needs perception 'raw'")
 
 
 @dataclass(frozen=True)
@@ -257,6 +274,9 @@ EXECUTION_TUNING: dict[str, tuple[str, str]] = {
     "phase_timeout_factor": ("design: twice the nominal phase time", "-"),
     "no_reversal": ("developed: among its modes by success", "tuning seed 0"),
     "blocked_alternative": ("developed: on vs off by success", "tuning seed 0"),
+    "target_frame": ("reactive rung only: robot vs prototype (bench/reactive_levers.py)", "tuning seed 100"),
+    "target_box_weight": ("tuned: 0 / 0.5 / 1 (bench/reactive_levers.py)", "tuning seed 100"),
+    "target_min_turn_deg": ("tuned: 0 / 10 / 20 (bench/reactive_levers.py)", "tuning seed 100"),
 }
 
 

@@ -14,14 +14,15 @@ import rplan.plan.closedloop as closedloop
 import rplan.plan.consolidation as consolidation
 import rplan.plan.policy as pol
 from rplan.lattice.world import World
-from rplan.plan.model import Plan, jsonable, table1
+from rplan.plan.model import Plan, PlanExecution, jsonable, table1
 
 
 def build_plan(backtracked, consolidated, provenance: dict | None = None, angle_weight: float | None = None,
-               stats: dict | None = None) -> Plan:
+               stats: dict | None = None, execution: PlanExecution | None = None) -> Plan:
     """A plan from a :class:`~rplan.plan.backtrack.BacktrackResult` and a
     :class:`~rplan.plan.consolidation.Consolidated` (the back-tracked DBMs,
-    consolidated or not)."""
+    consolidated or not); ``execution``: its behaviours' target parameters (default
+    :class:`~rplan.plan.model.PlanExecution`)."""
 
     before = backtracked.dbms()
     cons = consolidated
@@ -44,6 +45,7 @@ def build_plan(backtracked, consolidated, provenance: dict | None = None, angle_
         "angle_weight": float(aw),
         "backtrack": jsonable(backtracked.params),
         "consolidation": jsonable(cons.params),
+        "execution": jsonable(execution or PlanExecution()),
     }
     st = {"backtrack_seconds": round(backtracked.seconds, 4), "consolidation_seconds": round(cons.seconds, 4)}
     st.update(stats or {})

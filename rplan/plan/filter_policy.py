@@ -34,6 +34,9 @@ class Selection:
     behaviour_code: int
     distance: float
     runner_up: dict | None  # {"sbm", "dbm", "behaviour", "distance"} of the nearest other DBM
+    #: The filter state that won (a row of ``prototypes_``: the behaviour's target, see
+    #: :mod:`rplan.physics.targets`); ``None`` when an online addition not yet indexed won.
+    target: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -161,9 +164,10 @@ class FilterPolicy:
             self._build()
 
     def _select_idx(self, s: np.ndarray, runner_up: bool):
-        """(best dbm, distance, runner-up dbm, runner-up distance) per row."""
+        """(best dbm, distance, runner-up dbm, runner-up distance, best prototype or -1) per row."""
         self._flush_buffer()
         bi, bd, ri, rd = self._index.query(s, runner_up)
+        best = bi
         bdbm = np.where(bi >= 0, self.prototype_dbm_[np.maximum(bi, 0)], -1)
         rdbm = np.where(ri >= 0, self.prototype_dbm_[np.maximum(ri, 0)], -1)
         if self._buffer_states:  # brute force over the (small) online buffer
@@ -176,8 +180,9 @@ class FilterPolicy:
             if runner_up:
                 cand_d = np.concatenate([cand_d, rd[:, None]], axis=1)
                 cand_g = np.concatenate([cand_g, rdbm[:, None]], axis=1)
-            bdbm, bd, rdbm, rd, _, _ = best_two(cand_d, cand_g, self.dbm_rank_, tol, runner_up)
-        return bdbm, bd, rdbm, rd
+            bdbm, bd, rdbm, rd, col, _ = best_two(cand_d, cand_g, self.dbm_rank_, tol, runner_up)
+            best = np.where(col == 0, bi, -1)  # column 0 is the index's answer, the others the buffer's
+        return bdbm, bd, rdbm, rd, best
 
     def _learn(self, s: np.ndarray, dbm: np.ndarray, dist: np.ndarray) -> None:
         """Online mode: each state joins its chosen filter (cap, no duplicates)."""
@@ -192,7 +197,8 @@ class FilterPolicy:
 
     def select_many(self, states, runner_up: bool = False) -> dict[str, np.ndarray]:
         """Vectorised selection: dict of arrays ``sbm, dbm, dbm_index, behaviour,
-        distance`` (+ ``runner_up_sbm, runner_up_dbm, runner_up_behaviour,
+        distance, prototype`` (the winning row of ``prototypes_``, -1 for an online addition not yet
+        indexed) (+ ``runner_up_sbm, runner_up_dbm, runner_up_behaviour,
         runner_up_distance`` when asked; -1 / inf when there is no other DBM).
 
         In online mode the states are then added to their chosen filters
@@ -200,10 +206,10 @@ class FilterPolicy:
         """
         self._check_fitted()
         s = check_states(states)
-        g, d, rg, rdist = self._select_idx(s, runner_up)
+        g, d, rg, rdist, best = self._select_idx(s, runner_up)
         out = {
             "sbm": self.dbm_sbm_[g], "dbm": self.dbm_dbm_[g], "dbm_index": g,
-            "behaviour": self.dbm_behaviour_[g], "distance": d,
+            "behaviour": self.dbm_behaviour_[g], "distance": d, "prototype": best,
         }
         if runner_up:
             ok = rg >= 0
@@ -232,16 +238,22 @@ class FilterPolicy:
                   "behaviour": BEHAVIOURS[int(r["runner_up_behaviour"][0])],
                   "distance": float(r["runner_up_distance"][0])}
         b = int(r["behaviour"][0])
-        return Selection(int(r["sbm"][0]), int(r["dbm"][0]), BEHAVIOURS[b], b, float(r["distance"][0]), ru)
+        j = int(r["prototype"][0])
+        target = tuple(float(v) for v in self.prototypes_[j]) if j >= 0 else None
+        return Selection(int(r["sbm"][0]), int(r["dbm"][0]), BEHAVIOURS[b], b, float(r["distance"][0]), ru, target)
 
     # --- stateful interface (trivial for a memoryless policy) -----------
     def reset(self) -> None:
         """Start a new episode (no episode state in a memoryless policy)."""
 
     def step(self, state) -> tuple[int, dict]:
+        """``(behaviour, {"sbm", "dbm", "distance", "target"})`` for one state (``target``: as in
+        :class:`Selection`)."""
         r = self.select_many(np.asarray(state, float).reshape(1, -1))
+        j = int(r["prototype"][0])
+        target = tuple(float(v) for v in self.prototypes_[j]) if j >= 0 else None
         return int(r["behaviour"][0]), {"sbm": int(r["sbm"][0]), "dbm": int(r["dbm"][0]),
-                                        "distance": float(r["distance"][0])}
+                                        "distance": float(r["distance"][0]), "target": target}
 
     # --- online results -> a new plan version ----------------------------
     def filters_table(self) -> pd.DataFrame:

@@ -46,6 +46,29 @@ SCHEMA_VERSION = 1
 # provenance keys that never enter the plan_id (volatile by nature)
 VOLATILE_PROVENANCE_KEYS = frozenset({"created_at", "timestamp", "timings", "seconds", "host", "hostname", "user",
                                       "code_version", "git_commit"})
+
+
+@dataclass(frozen=True)
+class PlanExecution:
+    """How the plan's own behaviours reach their targets when the plan is in charge (the ``reactive``
+    rung, :mod:`rplan.physics.targets`): part of the plan (``params["execution"]``, so of its id).
+
+    ``box_weight``: the share of the box-goal distance mismatch that moves the target frame's goal
+    point towards the box (0: the goal exact, 1: the box exact); ``min_turn_deg``: a turn ends at the
+    target frame's first heading at least this far away. Chosen on tuning seeds
+    (``bench/reactive_levers.py``).
+    """
+
+    box_weight: float = 0.5
+    min_turn_deg: float = 10.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.box_weight <= 1.0:
+            raise ValueError(f"PlanExecution.box_weight must be in [0, 1], got {self.box_weight!r}")
+        if not 0.0 <= self.min_turn_deg < 45.0:
+            raise ValueError(f"PlanExecution.min_turn_deg must be in [0, 45), got {self.min_turn_deg!r}")
+
+
 DBM_COLUMNS = ("sbm", "dbm", "behaviour", "behaviour_code", "support", "members", "n_prototypes", "radius", "diameter")
 PROTOTYPE_COLUMNS = ("sbm", "dbm", "support", *STATE_COLUMNS)
 
