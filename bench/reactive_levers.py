@@ -34,12 +34,14 @@ from rplan.plan.io import load_plan
 SUITES = ("unseen", "outside_map", "robustness")
 #: (row, rung, execution overrides after the rung's, plan execution change, selection angle weight, rules)
 LEVERS = (
-    ("reactive (chosen: box weight 0.5, min turn 10 deg)", "reactive", {}, {}, None),
+    ("reactive (chosen: box weight 0.5, min turn 10 deg, min forward 10 px)", "reactive", {}, {}, None),
     ("target frame: the robot's own (= raw_completion)", "raw_completion", {}, {}, None),
     ("box weight 0 (goal exact)", "reactive", {}, {"box_weight": 0.0}, None),
     ("box weight 1 (box exact)", "reactive", {}, {"box_weight": 1.0}, None),
     ("min turn 0 deg", "reactive", {}, {"min_turn_deg": 0.0}, None),
     ("min turn 20 deg", "reactive", {}, {"min_turn_deg": 20.0}, None),
+    ("min forward 0 px", "reactive", {}, {"min_forward_px": 0.0}, None),
+    ("min forward 20 px", "reactive", {}, {"min_forward_px": 20.0}, None),
     ("selection angle weight 2 px/deg (eq. 2 only)", "reactive", {}, {}, 2.0),
     ("+ both rewriting rules (a different rung, not the plan's own)", "reactive",
      {"no_reversal": "forward", "blocked_alternative": True}, {}, None),

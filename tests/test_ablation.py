@@ -112,7 +112,7 @@ def test_each_rung_is_deterministic_and_its_provenance_adds_up(name, small_plan,
     s = summarise(m)["unseen"]
     assert sum(s["provenance_counts"].values()) == s["decisions"] == m.decisions[m.suite == "unseen"].sum()
     assert sum(s["provenance_shares"].values()) == pytest.approx(1.0)
-    if name in ("paper_execution", "raw_completion", "canonical_no_rules"):  # nothing may rewrite a decision
+    if name in ("paper_execution", "reactive", "raw_completion", "canonical_no_rules"):  # nothing may rewrite one
         assert set(s["provenance_counts"]) == set(PROVENANCES) and s["plan_decision_share"] == 1.0
 
 

@@ -39,7 +39,8 @@ from rplan.physics.params import PhysicsParams
 NO_RULES = {"no_reversal": "off", "blocked_alternative": False}
 AGENTS = ("plan", "open_loop", "optimal_lattice")
 #: A plan's own execution parameters (``plan.params["execution"]``) -> ExecutionParams fields.
-PLAN_EXECUTION_FIELDS = {"box_weight": "target_box_weight", "min_turn_deg": "target_min_turn_deg"}
+PLAN_EXECUTION_FIELDS = {"box_weight": "target_box_weight", "min_turn_deg": "target_min_turn_deg",
+                         "min_forward_px": "target_min_forward_px"}
 
 
 def plan_overrides(plan_execution: Mapping[str, Any] | None) -> dict[str, Any]:

@@ -26,7 +26,7 @@ from rplan.physics.perception import (
     robot_view,
 )
 from rplan.physics.stepper import BodyIO, stepper
-from rplan.physics.targets import target_view, turn_index
+from rplan.physics.targets import forward_start, target_view, turn_index
 from rplan.physics.world import (
     FORWARD,
     TURN_LEFT,
@@ -189,6 +189,8 @@ class Episode:
             return self.view
         if b == TURN_LEFT or b == TURN_RIGHT:
             view.k = turn_index(view, theta, 1 if b == TURN_LEFT else -1, e.target_min_turn_deg)
+        elif b == FORWARD:
+            view.ri, view.rj = view.vi, view.vj = forward_start(view, self.rx, self.ry, e.target_min_forward_px)
         return view
 
     def _tick_end(self, decided: bool) -> None:

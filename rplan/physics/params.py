@@ -122,7 +122,7 @@ class ExecutionParams:
     the robot (:func:`rplan.physics.perception.robot_view`), or
     ``"prototype"``, the winning filter state's configuration fitted onto the
     perceived box and goal (:mod:`rplan.physics.targets`, with
-    ``target_box_weight`` and ``target_min_turn_deg``).
+    ``target_box_weight``, ``target_min_turn_deg`` and ``target_min_forward_px``).
     """
 
     execution: str = "lattice"
@@ -147,12 +147,14 @@ class ExecutionParams:
     target_frame: str = "robot"
     target_box_weight: float = 0.5
     target_min_turn_deg: float = 10.0
+    target_min_forward_px: float = 10.0
 
     def __post_init__(self) -> None:
         _check(self, ("lattice_cell_px", "cell_min_frac", "cell_max_frac", "frame_rot_scale_deg",
                       "frame_scale_scale", "range_robot_box_px", "range_box_goal_px", "position_tolerance_px",
                       "phase_timeout_factor"),
-               ("frame_tolerance_px", "lateral_tolerance_px", "detour_clearance_px", "target_min_turn_deg"))
+               ("frame_tolerance_px", "lateral_tolerance_px", "detour_clearance_px", "target_min_turn_deg",
+                "target_min_forward_px"))
         for name, allowed in (("execution", EXECUTION_MODES), ("perception", PERCEPTION_MODES),
                               ("push_backoff", PUSH_BACKOFF_MODES), ("no_reversal", NO_REVERSAL_MODES),
                               ("target_frame", TARGET_FRAMES)):
@@ -277,6 +279,7 @@ EXECUTION_TUNING: dict[str, tuple[str, str]] = {
     "target_frame": ("reactive rung only: robot vs prototype (bench/reactive_levers.py)", "tuning seed 100"),
     "target_box_weight": ("tuned: 0 / 0.5 / 1 (bench/reactive_levers.py)", "tuning seed 100"),
     "target_min_turn_deg": ("tuned: 0 / 10 / 20 (bench/reactive_levers.py)", "tuning seed 100"),
+    "target_min_forward_px": ("tuned: 0 / 10 (bench/reactive_levers.py)", "tuning seed 100"),
 }
 
 

@@ -33,7 +33,7 @@ import math
 
 import numpy as np
 
-from rplan.physics.perception import LatticeView
+from rplan.physics.perception import STEP_DI, STEP_DJ, LatticeView
 
 _R45 = math.sqrt(0.5)
 #: How close to a lattice point a prototype's box and goal must be (in cells) to count as one.
@@ -91,3 +91,22 @@ def turn_index(view: LatticeView, theta: float, direction: int, min_turn_deg: fl
     while direction * (45.0 * m - 45.0 * rel) < min_turn_deg:
         m += direction
     return int(m - direction)
+
+
+def forward_start(view: LatticeView, rx: float, ry: float, min_forward_px: float) -> tuple[int, int]:
+    """The lattice point a forward of ``view`` starts from: the prototype's robot point, moved one step on
+    while the step's end lies less than ``min_forward_px`` ahead of the robot at ``(rx, ry)`` along the
+    frame's heading ``k`` (twice at most), so that a forward never stands still or drives back. A step
+    that reaches the box's point is a push, as on the lattice."""
+    ri, rj = view.ri, view.rj
+    di, dj = STEP_DI[view.k % 8], STEP_DJ[view.k % 8]
+    h = view.heading(view.k)
+    ux, uy = math.cos(h), math.sin(h)
+    for _ in range(2):
+        if (ri + di, rj + dj) == (view.bi, view.bj):
+            break
+        tx, ty = view.point(ri + di, rj + dj)
+        if (tx - rx) * ux + (ty - ry) * uy >= min_forward_px:
+            break
+        ri, rj = ri + di, rj + dj
+    return ri, rj

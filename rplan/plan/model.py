@@ -55,18 +55,22 @@ class PlanExecution:
 
     ``box_weight``: the share of the box-goal distance mismatch that moves the target frame's goal
     point towards the box (0: the goal exact, 1: the box exact); ``min_turn_deg``: a turn ends at the
-    target frame's first heading at least this far away. Chosen on tuning seeds
+    target frame's first heading at least this far away; ``min_forward_px``: a forward whose target point
+    lies less than this ahead of the robot goes one lattice step further. Chosen on tuning seeds
     (``bench/reactive_levers.py``).
     """
 
     box_weight: float = 0.5
     min_turn_deg: float = 10.0
+    min_forward_px: float = 10.0
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.box_weight <= 1.0:
             raise ValueError(f"PlanExecution.box_weight must be in [0, 1], got {self.box_weight!r}")
         if not 0.0 <= self.min_turn_deg < 45.0:
             raise ValueError(f"PlanExecution.min_turn_deg must be in [0, 45), got {self.min_turn_deg!r}")
+        if not 0.0 <= self.min_forward_px <= 100.0:
+            raise ValueError(f"PlanExecution.min_forward_px must be in [0, 100], got {self.min_forward_px!r}")
 
 
 DBM_COLUMNS = ("sbm", "dbm", "behaviour", "behaviour_code", "support", "members", "n_prototypes", "radius", "diameter")
