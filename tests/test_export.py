@@ -1,10 +1,15 @@
-"""Issue 13: the plan as a BehaviorTree.CPP v4 document and a py_trees tree, run by the real engines."""
+"""Issue 13: the plan as a BehaviorTree.CPP v4 document and a py_trees tree, run by the real engines.
+
+Issue 21 (6): the documents carry the plan's selection and execution parameters, the engines return
+the winning filter state with each decision, and the ``reactive`` rung run through them is the same run.
+"""
 
 import importlib.util
 import xml.etree.ElementTree as ET
 
 import numpy as np
 import pandas as pd
+import py_trees
 import pytest
 
 from rplan import plan as PL
@@ -14,7 +19,9 @@ from rplan.export.pytrees import PyTreesAgent, build_tree, tree_text, write_pytr
 from rplan.lattice import search, transitions
 from rplan.lattice.cspace import STATE_COLUMNS, features
 from rplan.lattice.world import World
+from rplan.physics import ablation
 from rplan.physics import suites as validation
+from rplan.physics.params import PhysicsParams
 from rplan.physics.world import EpisodeConfig
 from rplan.plan import backtrack as bt
 from rplan.plan.policy import FilterPolicy
@@ -73,6 +80,48 @@ def test_import_rejects_edits(plan, tmp_path):
     protos.to_parquet(tmp_path / btcpp.SIDECAR_FILE)
     with pytest.raises(ValueError, match="filters_sha256"):
         btcpp.read_btcpp(x)
+    x = btcpp.write_btcpp(plan, tmp_path)
+    text = x.read_text()
+    x.write_text(text.replace('box_weight="0.5"', 'box_weight="0.25"', 1))  # a parameter port edited
+    with pytest.raises(ValueError, match="box_weight=0.25 differ from the plan's box_weight=0.5"):
+        btcpp.read_btcpp(x)
+    x.write_text(text.replace(' min_turn_deg="10.0"', "", 1))  # one dropped, the others kept
+    with pytest.raises(ValueError, match="min_turn_deg=None"):
+        btcpp.read_btcpp(x)
+
+
+def test_document_states_the_plans_parameters(plan, exported, tmp_path):
+    """angle_weight and plan.params["execution"] are ports of the Perceive SubTree (and on the py_trees
+    blackboard); an export from before them still reads, with no execution parameters."""
+    execution = plan.params["execution"]
+    assert set(execution) == set(nodes.EXECUTION_KEYS) == set(ablation.PLAN_EXECUTION_FIELDS)
+    want = {"angle_weight": plan.angle_weight, **execution}
+    perceive = ET.parse(exported).getroot().find(f".//SubTree[@ID='{btcpp.PERCEIVE_TREE}']")
+    assert {k: float(perceive.get(k)) for k in nodes.PARAM_KEYS} == want
+    assert btcpp.document_parameters(exported) == want
+    bt_agent, pt = BTCppAgent(exported), PyTreesAgent(exported)
+    assert bt_agent.parameters == pt.parameters == want and bt_agent.execution == pt.execution == execution
+    robot = py_trees.blackboard.Client(name="robot stack", namespace=pt.namespace)  # what a robot reads
+    for k in nodes.PARAM_KEYS:
+        robot.register_key(k, access=py_trees.common.Access.READ)
+        assert robot.get(k) == want[k]
+    r = ablation.rung("reactive")
+    assert r.params(PhysicsParams(), bt_agent.execution) == r.params(PhysicsParams(), execution)
+    old = tmp_path / btcpp.XML_FILE  # the document as exported before the parameter and target ports
+    root = ET.parse(exported).getroot()
+    gone = (*nodes.PARAM_KEYS, *nodes.TARGET_KEYS)
+    for k in gone:
+        del root.find(f".//SubTree[@ID='{btcpp.PERCEIVE_TREE}']").attrib[k]
+    model = root.find(f"TreeNodesModel/SubTree[@ID='{btcpp.PERCEIVE_TREE}']")
+    for port in [q for q in model if q.get("name") in gone]:
+        model.remove(port)
+    ET.ElementTree(root).write(old)
+    assert btcpp.read_btcpp(old).plan_id == plan.plan_id
+    a, b = BTCppAgent(old), PyTreesAgent(old)
+    assert a.parameters == b.parameters == {} and a.execution is b.execution is None
+    state = plan.prototypes[list(STATE_COLUMNS)].to_numpy()[0]
+    got = a.select(state)
+    assert got["target"] is None and got["dbm"] == b.select(state)["dbm"]  # BT.CPP: no target without the ports
 
 
 def test_xml_well_formed_and_every_node_declared(plan, exported):
@@ -112,7 +161,9 @@ def _states(plan, n, rng):
 
 def test_engines_choose_the_policys_dbm_on_10000_states(plan, exported, bt_agent):
     s = _states(plan, 10_000, np.random.default_rng(HELD_OUT_SEED))
-    want = FilterPolicy().fit(plan).select_many(s)
+    policy = FilterPolicy().fit(plan)
+    want = policy.select_many(s)
+    assert (want["prototype"] >= 0).all()
     assert len(np.unique(want["dbm_index"])) > len(plan.dbms) // 2  # the sample exercises most DBMs
     pt = PyTreesAgent(exported)
     for name, agent in (("btcpp", bt_agent), ("pytrees", pt)):
@@ -121,6 +172,7 @@ def test_engines_choose_the_policys_dbm_on_10000_states(plan, exported, bt_agent
             bad = np.flatnonzero(got[col].to_numpy() != want[col])
             assert not len(bad), f"{name}: {col} differs on {len(bad)} states, first {s[bad[0]]}"
         np.testing.assert_array_equal(got.distance.to_numpy(), want["distance"])
+        np.testing.assert_array_equal(np.array(got.target.tolist()), policy.prototypes_[want["prototype"]])
     assert bt_agent.ticks >= 10_000 and pt.ticks == 10_000
 
 
@@ -148,7 +200,7 @@ def test_physics_episodes_tick_for_tick(plan, bt_agent):
 
 def test_no_dbm_fires_is_an_error(exported):
     agent = BTCppAgent(exported)
-    agent.perception.nearest = lambda state: (999, 1, 0.0)  # no DBM of the tree matches
+    agent.perception.nearest = lambda state: (999, 1, 0.0, None)  # no DBM of the tree matches
     with pytest.raises(nodes.TickFailure, match="no DBM fired"):
         agent.select(np.zeros(6))
 

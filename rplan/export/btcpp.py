@@ -8,8 +8,10 @@ Layout (node semantics: :mod:`rplan.export.nodes`)::
 
     <root BTCPP_format="4" main_tree_to_execute="BMTree">
       <BehaviorTree ID="BMTree">           Sequence: SubTree Perceive, ReactiveFallback over SubTree SBM_s
-      <BehaviorTree ID="Perceive">         PerceiveNearest (ports: state in, sbm_id/dbm_id/distance out,
-                                           plan_id, filters = "inline" or the sidecar Parquet's file name)
+      <BehaviorTree ID="Perceive">         PerceiveNearest (ports: state in, sbm_id/dbm_id/distance and the
+                                           winning filter state target_d_rb..target_a_bg out; literal:
+                                           plan_id, filters = "inline" or the sidecar Parquet's file name,
+                                           angle_weight, box_weight, min_turn_deg)
       <BehaviorTree ID="SBM_s">            ReactiveFallback over SubTree DBM_<Action>, one per DBM, whose
                                            ports hold the DBM's row (sbm, dbm, support, ..., filter states)
       <BehaviorTree ID="DBM_Forward">      Sequence: IsNearestDBM, Forward (and TurnLeft, TurnRight)
@@ -20,6 +22,13 @@ The python bindings of BT.CPP (``behaviortreepy``) register nodes without
 ports, so per-DBM values travel as SubTree ports (literal values land in the
 SubTree's blackboard, ``_autoremap`` reaches the root's keys): the document
 runs unchanged in the engine.
+
+The plan's selection and execution parameters are literal ports of the
+``Perceive`` SubTree: ``angle_weight`` (lambda of eq. 2) and the plan's
+``params["execution"]`` (``box_weight``, ``min_turn_deg``: how a behaviour is
+laid onto the perceived box and goal, :mod:`rplan.physics.targets`), the
+values ``PlanMetadata`` holds, checked against it by :func:`read_btcpp`;
+:func:`document_parameters` reads them.
 """
 
 from __future__ import annotations
@@ -54,7 +63,7 @@ MAIN_TREE = "BMTree"
 PERCEIVE_TREE = "Perceive"
 INLINE = "inline"
 DBM_PORTS = ("sbm", "dbm", "support", "members", "n_prototypes", "radius", "diameter", "filter", "filter_support")
-PERCEIVE_PORTS = ("plan_id", "filters", "filters_sha256")
+PERCEIVE_PORTS = ("plan_id", "filters", "filters_sha256", *N.PARAM_KEYS)
 
 
 def sbm_tree_id(sbm: int) -> str:
@@ -92,10 +101,11 @@ def _sub(parent: ET.Element, tag: str, **attrs) -> ET.Element:
 def _main_tree(root: ET.Element, plan: Plan, filters: str) -> None:
     bt = _sub(root, "BehaviorTree", ID=MAIN_TREE)
     seq = _sub(bt, "Sequence", name="decide")
-    keys = (*N.STATE_KEYS, N.NEAREST_SBM, N.NEAREST_DBM, N.NEAREST_DISTANCE)
+    keys = (*N.STATE_KEYS, N.NEAREST_SBM, N.NEAREST_DBM, N.NEAREST_DISTANCE, *N.TARGET_KEYS)
     ports = {k: f"{{{k}}}" for k in keys}  # remapped to the root blackboard's key of the same name
+    params = {k: _num(v) for k, v in N.plan_parameters(plan).items()}
     _sub(seq, "SubTree", ID=PERCEIVE_TREE, name="perceive nearest filter", plan_id=plan.plan_id, filters=filters,
-         filters_sha256=plan.filters_sha256, **ports)
+         filters_sha256=plan.filters_sha256, **params, **ports)
     fb = _sub(seq, "ReactiveFallback", name="BM tree")
     for sbm in sorted(plan.dbms.sbm.unique()):
         _sub(fb, "SubTree", ID=sbm_tree_id(sbm), name=f"SBM {int(sbm)}", _autoremap="true")
@@ -134,7 +144,8 @@ def _port(parent: ET.Element, direction: str, name: str, typ: str, doc: str) -> 
 def _models(root: ET.Element, plan: Plan) -> None:
     m = _sub(root, "TreeNodesModel")
     a = _sub(m, "Action", ID=N.PERCEIVE)
-    a.text = "nearest filter to the state on the blackboard -> sbm_id, dbm_id, distance"
+    a.text = ("nearest filter to the state on the blackboard (eq. 2 under angle_weight) -> sbm_id, dbm_id, "
+              "distance, target_d_rb..target_a_bg")
     _sub(m, "Condition", ID=N.IS_NEAREST).text = "SUCCESS iff this DBM's (sbm, dbm) is (sbm_id, dbm_id)"
     for action in N.ACTION_NODES:
         _sub(m, "Action", ID=action).text = f"behaviour = {N.BEHAVIOUR_OF_ACTION[action]} (code {N.ACTION_CODE[action]})"
@@ -142,11 +153,18 @@ def _models(root: ET.Element, plan: Plan) -> None:
     _port(p, "input", "plan_id", "std::string", "SHA-256 of the plan")
     _port(p, "input", "filters", "std::string", f"'{INLINE}' (DBM ports) or the sidecar Parquet of filter states")
     _port(p, "input", "filters_sha256", "std::string", "content hash of the filter states")
+    _port(p, "input", N.ANGLE_WEIGHT, "double", "lambda of the distance D (eq. 2), px per degree")
+    _port(p, "input", "box_weight", "double", "plan execution: share of the box-goal distance mismatch that "
+          "moves the target frame's goal point towards the box (0: goal exact, 1: box exact)")
+    _port(p, "input", "min_turn_deg", "double", "plan execution: a turn ends at the target frame's first "
+          "heading at least this far away (deg)")
     for k in N.STATE_KEYS:
         _port(p, "input", k, "double", "perceived state component (px / deg)")
     _port(p, "output", N.NEAREST_SBM, "int", "SBM of the nearest filter")
     _port(p, "output", N.NEAREST_DBM, "int", "DBM of the nearest filter")
     _port(p, "output", N.NEAREST_DISTANCE, "double", "distance D to it")
+    for k, c in zip(N.TARGET_KEYS, N.STATE_KEYS):
+        _port(p, "output", k, "double", f"{c} of the winning filter state (the behaviour's target; NaN: none)")
     for sbm in sorted(plan.dbms.sbm.unique()):
         _sub(m, "SubTree", ID=sbm_tree_id(sbm))
     for action in N.ACTION_NODES:
@@ -236,6 +254,45 @@ def _perceive_ports(root: ET.Element, where: str) -> ET.Element:
     return sub
 
 
+def _parameters(perceive: ET.Element, where: str) -> dict[str, float]:
+    out = {}
+    for k in N.PARAM_KEYS:
+        v = perceive.get(k)
+        if v is None:
+            continue
+        try:
+            out[k] = float(v)
+        except ValueError:
+            raise ValueError(f"{where}: {PERCEIVE_TREE} port {k}={v!r} is not a number") from None
+    return out
+
+
+def document_parameters(path: str | Path) -> dict[str, float]:
+    """The plan parameters the document's ``Perceive`` ports state (:data:`rplan.export.nodes.PARAM_KEYS`
+    present: ``angle_weight`` and, when the plan stores them, ``box_weight`` and ``min_turn_deg``); what
+    a robot stack reads to execute the plan as the ``reactive`` rung does."""
+    p = Path(path)
+    try:
+        root = ET.parse(p).getroot()
+    except (OSError, ET.ParseError) as e:
+        raise ValueError(f"{p}: cannot read the BT.CPP document ({e})") from None
+    return _parameters(_perceive_ports(root, str(p)), str(p))
+
+
+def remaps_targets(path: str | Path) -> bool:
+    """Whether the document's ``Perceive`` SubTree remaps the ``target_*`` ports to the root blackboard
+    (every export since they exist; an older one leaves the target inside the SubTree)."""
+    perceive = _perceive_ports(ET.parse(Path(path)).getroot(), str(path))
+    return all(perceive.get(k) == f"{{{k}}}" for k in N.TARGET_KEYS)
+
+
+def execution_of(params: dict[str, float]) -> dict[str, float] | None:
+    """The plan execution parameters (``plan.params["execution"]``'s form, what
+    :meth:`rplan.physics.ablation.Rung.params` takes) among document parameters; ``None`` if none."""
+    ex = {k: params[k] for k in N.EXECUTION_KEYS if k in params}
+    return ex or None
+
+
 def read_btcpp(path: str | Path) -> Plan:
     """The plan an exported document (and its sidecar) describes; ``ValueError`` on any defect."""
     p = Path(path)
@@ -266,4 +323,9 @@ def read_btcpp(path: str | Path) -> Plan:
     if plan.plan_id != md.get("plan_id") or plan.plan_id != perceive.get("plan_id"):
         raise ValueError(f"{p}: content gives plan_id {plan.plan_id[:12]}..., the document says "
                          f"{str(md.get('plan_id'))[:12]}... (hand-edited?)")
+    ports, want = _parameters(perceive, str(p)), N.plan_parameters(plan)
+    bad = sorted(k for k in set(ports) | (set(want) if ports else set()) if ports.get(k) != want.get(k))
+    if bad:  # an export before these ports has none; otherwise they state exactly the plan's values
+        raise ValueError(f"{p}: {PERCEIVE_TREE} ports {', '.join(f'{k}={ports.get(k)!r}' for k in bad)} differ from "
+                         f"the plan's {', '.join(f'{k}={want.get(k)!r}' for k in bad)} (hand-edited?)")
     return plan

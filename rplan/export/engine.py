@@ -5,7 +5,9 @@ project's nodes registered (:func:`register_nodes`) and ticks it once per
 decision: the 6-D state goes on the root blackboard, the engine walks the
 tree, the behaviour action that fires writes ``behaviour`` back. It speaks
 :func:`rplan.physics.world.run_episode`'s ``select(state)`` protocol, so physics
-runs it like any policy.
+runs it like any policy; with each decision it returns the winning filter
+state (``target``, from the ``target_*`` keys ``PerceiveNearest`` writes), so
+the ``reactive`` rung runs through it as through the plan's ``FilterPolicy``.
 """
 
 from __future__ import annotations
@@ -15,16 +17,18 @@ from pathlib import Path
 import behaviortreepy as bt
 
 from rplan.export import nodes as N
-from rplan.export.btcpp import read_btcpp
+from rplan.export.btcpp import document_parameters, execution_of, read_btcpp, remaps_targets
 
 SUCCESS, FAILURE = bt.NodeStatus.SUCCESS, bt.NodeStatus.FAILURE
+_NAN = float("nan")
 
 
 class _Callbacks:
     """The node callbacks; a raised error is kept (the bindings would only log it)."""
 
-    def __init__(self, perception: N.Perception) -> None:
+    def __init__(self, perception: N.Perception, parameters: dict[str, float] | None = None) -> None:
         self.perception = perception
+        self.parameters = dict(parameters or {})  # the document's Perceive parameter ports, as read from the XML
         self.error: BaseException | None = None
         self._dbm_of: dict[int, tuple[int, int]] = {}  # node uid -> its DBM (literal SubTree ports)
         self._bb: dict[int, object] = {}  # node uid -> its blackboard (config() copies the node's config)
@@ -40,15 +44,23 @@ class _Callbacks:
     def perceive(self, node):
         bb = self._blackboard(node)
         uid = node.uid()
-        if uid not in self._checked:  # the document names the plan the filters belong to
+        if uid not in self._checked:  # the document names the plan the filters belong to, and its parameters
             if bb.get_string("plan_id") != self.perception.plan_id:
                 raise ValueError(f"{node.full_path()}: document plan_id differs from the loaded filters'")
+            seen = {k: bb.get_double(k) for k in self.parameters}  # what the engine's blackboard holds
+            if seen != self.parameters:
+                raise ValueError(f"{node.full_path()}: parameter ports {seen} differ from the document's "
+                                 f"{self.parameters}")
+            if seen.get(N.ANGLE_WEIGHT, self.perception.angle_weight) != self.perception.angle_weight:
+                raise ValueError(f"{node.full_path()}: angle_weight port differs from the loaded filters'")
             self._checked.add(uid)
         state = [bb.get_double(k) for k in N.STATE_KEYS]
-        sbm, dbm, dist = self.perception.nearest(state)
+        sbm, dbm, dist, target = self.perception.nearest(state)
         bb.set_int(N.NEAREST_SBM, sbm)
         bb.set_int(N.NEAREST_DBM, dbm)
         bb.set_double(N.NEAREST_DISTANCE, dist)
+        for k, v in zip(N.TARGET_KEYS, target or (_NAN,) * len(N.TARGET_KEYS)):
+            bb.set_double(k, v)
         return SUCCESS
 
     def _blackboard(self, node):
@@ -94,11 +106,18 @@ def register_nodes(factory: bt.BehaviorTreeFactory, callbacks: _Callbacks) -> No
 class BTCppAgent:
     """A plan document ticked by BehaviorTree.CPP.
 
-    ``select(state)`` -> ``{"behaviour", "sbm", "dbm", "distance"}`` where
-    ``sbm``/``dbm`` are those of the behaviour action that fired (the tree's
-    walk), ``distance`` the nearest filter's. ``base_`` is the filter policy
+    ``select(state)`` -> ``{"behaviour", "sbm", "dbm", "distance", "target"}``
+    where ``sbm``/``dbm`` are those of the behaviour action that fired (the
+    tree's walk), ``distance`` the nearest filter's and ``target`` its winning
+    filter state (6 floats, the ``target_*`` keys of the root blackboard;
+    ``None`` when there is none). ``base_`` is the filter policy
     ``PerceiveNearest`` uses (the controller's ``blocked_alternative`` guard
     reads it; see :func:`rplan.physics.controller.alternative_behaviour`).
+    ``parameters``: the document's ``Perceive`` parameter ports
+    (``angle_weight``, ``box_weight``, ``min_turn_deg``); ``execution``: the
+    execution ones in ``plan.params["execution"]``'s form (``None`` for a
+    document without them), what :meth:`rplan.physics.ablation.Rung.params`
+    takes.
     """
 
     def __init__(self, xml_path: str | Path) -> None:
@@ -106,11 +125,16 @@ class BTCppAgent:
         self.plan = read_btcpp(path)
         self.perception = N.Perception(self.plan)
         self.base_ = self.perception.policy
-        self._cb = _Callbacks(self.perception)
+        self.parameters = document_parameters(path)
+        self.execution = execution_of(self.parameters)
+        self._cb = _Callbacks(self.perception, self.parameters)
         self.factory = bt.BehaviorTreeFactory()
         register_nodes(self.factory, self._cb)
         self.blackboard = bt.Blackboard.create()
         self.tree = self.factory.create_tree_from_text(path.read_text(), self.blackboard)
+        # PerceiveNearest's target reaches the root blackboard only where the document remaps it (every tick
+        # that succeeds has written it: a failed PerceiveNearest fails the tick)
+        self._targets = remaps_targets(path)
         self.ticks = 0
 
     def tick(self, state) -> dict:
@@ -128,7 +152,8 @@ class BTCppAgent:
         if status != SUCCESS:
             raise N.TickFailure(f"BT.CPP tick {self.ticks}: tree returned {status} (no DBM fired)")
         return {"behaviour": bb.get_int(N.BEHAVIOUR_KEY), "sbm": bb.get_int(N.ACTIVE_SBM),
-                "dbm": bb.get_int(N.ACTIVE_DBM), "distance": bb.get_double(N.NEAREST_DISTANCE)}
+                "dbm": bb.get_int(N.ACTIVE_DBM), "distance": bb.get_double(N.NEAREST_DISTANCE),
+                "target": N.target_of(bb.get_double(k) for k in N.TARGET_KEYS) if self._targets else None}
 
     def select(self, state) -> dict:
         return self.tick(state)

@@ -7,8 +7,16 @@ both without memory; ``SubTree`` expanded with its ports; the project's
 leaves as :class:`PerceiveNearest`, :class:`IsNearestDBM`,
 :class:`BehaviourAction`), with the state and the chosen DBM on a py_trees
 blackboard. :class:`PyTreesAgent` ticks it per decision (``select(state)``
-like :class:`rplan.export.engine.BTCppAgent`); :func:`write_pytrees` writes a
-module that builds it; :func:`tree_text` is ``py_trees.display`` output.
+like :class:`rplan.export.engine.BTCppAgent`, the winning filter state
+``target`` included); :func:`write_pytrees` writes a module that builds it;
+:func:`tree_text` is ``py_trees.display`` output.
+
+The blackboard (namespace: :func:`build_tree`'s third value) holds the
+plan's parameters from the ``Perceive`` SubTree's literal ports, written
+once when the tree is built: ``angle_weight``, ``box_weight``,
+``min_turn_deg`` (:data:`rplan.export.nodes.PARAM_KEYS`); per tick the state,
+``sbm_id``, ``dbm_id``, ``distance``, ``target_d_rb`` ... ``target_a_bg``,
+``behaviour``, ``active_sbm``, ``active_dbm``.
 """
 
 from __future__ import annotations
@@ -21,7 +29,7 @@ import py_trees
 from py_trees.common import Access, Status
 
 from rplan.export import nodes as N
-from rplan.export.btcpp import MAIN_TREE, XML_FILE, read_btcpp, write_btcpp
+from rplan.export.btcpp import MAIN_TREE, XML_FILE, document_parameters, execution_of, read_btcpp, write_btcpp
 from rplan.plan import INLINE_LIMIT, Plan
 
 _SEQ = itertools.count()
@@ -36,19 +44,30 @@ class _Leaf(py_trees.behaviour.Behaviour):
 
 
 class PerceiveNearest(_Leaf):
-    """The nearest filter to the blackboard's state -> ``sbm_id, dbm_id, distance``."""
+    """The nearest filter to the blackboard's state -> ``sbm_id, dbm_id, distance`` and its winning
+    filter state ``target_*``; ``parameters`` (the ``Perceive`` ports' plan parameters) go on the
+    blackboard when it is built."""
 
-    def __init__(self, name: str, namespace: str, perception: N.Perception) -> None:
+    def __init__(self, name: str, namespace: str, perception: N.Perception,
+                 parameters: dict[str, float] | None = None) -> None:
+        params = dict(parameters or {})
+        if params.get(N.ANGLE_WEIGHT, perception.angle_weight) != perception.angle_weight:
+            raise ValueError(f"{name}: angle_weight port differs from the loaded filters'")
         keys = {k: Access.READ for k in N.STATE_KEYS}
-        keys.update({k: Access.WRITE for k in (N.NEAREST_SBM, N.NEAREST_DBM, N.NEAREST_DISTANCE)})
+        keys.update({k: Access.WRITE for k in (N.NEAREST_SBM, N.NEAREST_DBM, N.NEAREST_DISTANCE, *N.TARGET_KEYS,
+                                               *params)})
         super().__init__(name, namespace, keys)
         self.perception = perception
+        for k, v in params.items():
+            self.bb.set(k, v)
 
     def update(self) -> Status:
-        sbm, dbm, dist = self.perception.nearest([self.bb.get(k) for k in N.STATE_KEYS])
+        sbm, dbm, dist, target = self.perception.nearest([self.bb.get(k) for k in N.STATE_KEYS])
         self.bb.set(N.NEAREST_SBM, sbm)
         self.bb.set(N.NEAREST_DBM, dbm)
         self.bb.set(N.NEAREST_DISTANCE, dist)
+        for k, v in zip(N.TARGET_KEYS, target or (float("nan"),) * len(N.TARGET_KEYS)):
+            self.bb.set(k, v)
         return Status.SUCCESS
 
 
@@ -102,7 +121,8 @@ class _Builder:
             sub = {k: v for k, v in el.attrib.items() if k not in ("ID", "name") and not k.startswith("_")}
             return self.subtree(el.get("ID"), {**ports, **sub}, el.get("name"))
         if tag == N.PERCEIVE:
-            return PerceiveNearest(name, self.ns, self.perception)
+            params = {k: float(ports[k]) for k in N.PARAM_KEYS if k in ports}
+            return PerceiveNearest(name, self.ns, self.perception, params)
         sbm, dbm = int(ports["sbm"]), int(ports["dbm"])
         if tag == N.IS_NEAREST:
             return IsNearestDBM(f"{tag} {sbm}.{dbm}", self.ns, sbm, dbm)
@@ -124,16 +144,25 @@ def build_tree(xml_path: str | Path, perception: N.Perception | None = None,
 
 
 class PyTreesAgent:
-    """A plan document ticked by py_trees (``select(state)``, ``base_``: as BTCppAgent)."""
+    """A plan document ticked by py_trees (``select(state)``, ``base_``: as BTCppAgent).
+
+    ``parameters`` / ``execution``: the plan parameters as the tree's blackboard holds them
+    (``namespace``), ``execution`` in ``plan.params["execution"]``'s form (as BTCppAgent's).
+    """
 
     def __init__(self, xml_path: str | Path) -> None:
         plan = read_btcpp(xml_path)
         self.perception = N.Perception(plan)
         self.base_ = self.perception.policy
-        self.root, self.plan, ns = build_tree(xml_path, self.perception)
-        self.bb = py_trees.blackboard.Client(name="rplan agent", namespace=ns)
+        self.root, self.plan, self.namespace = build_tree(xml_path, self.perception)
+        self.bb = py_trees.blackboard.Client(name="rplan agent", namespace=self.namespace)
         for k in (*N.STATE_KEYS, N.BEHAVIOUR_KEY, N.ACTIVE_SBM, N.ACTIVE_DBM, N.NEAREST_DISTANCE):
             self.bb.register_key(k, access=Access.WRITE)
+        stated = document_parameters(xml_path)
+        for k in (*N.TARGET_KEYS, *stated):
+            self.bb.register_key(k, access=Access.READ)
+        self.parameters = {k: float(self.bb.get(k)) for k in stated}  # read back from the blackboard
+        self.execution = execution_of(self.parameters)
         self.ticks = 0
 
     def select(self, state) -> dict:
@@ -146,7 +175,8 @@ class PyTreesAgent:
         if self.root.status != Status.SUCCESS:
             raise N.TickFailure(f"py_trees tick {self.ticks}: tree returned {self.root.status} (no DBM fired)")
         return {"behaviour": int(self.bb.get(N.BEHAVIOUR_KEY)), "sbm": int(self.bb.get(N.ACTIVE_SBM)),
-                "dbm": int(self.bb.get(N.ACTIVE_DBM)), "distance": float(self.bb.get(N.NEAREST_DISTANCE))}
+                "dbm": int(self.bb.get(N.ACTIVE_DBM)), "distance": float(self.bb.get(N.NEAREST_DISTANCE)),
+                "target": N.target_of(self.bb.get(k) for k in N.TARGET_KEYS)}
 
 
 def tree_text(root: py_trees.behaviour.Behaviour, unicode: bool = False) -> str:
