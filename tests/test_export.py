@@ -5,6 +5,7 @@ the winning filter state with each decision, and the ``reactive`` rung run throu
 """
 
 import importlib.util
+import time
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -22,6 +23,7 @@ from rplan.lattice.world import World
 from rplan.physics import ablation
 from rplan.physics import suites as validation
 from rplan.physics.params import PhysicsParams
+from rplan.physics.runs import run_chunk
 from rplan.physics.world import EpisodeConfig
 from rplan.plan import backtrack as bt
 from rplan.plan.policy import FilterPolicy
@@ -196,6 +198,65 @@ def test_physics_episodes_tick_for_tick(plan, bt_agent):
         pd.testing.assert_frame_equal(a.trace, b.trace)
         outcomes.append((a.success, a.decisions))
     assert sum(ok for ok, _ in outcomes) >= 10 and sum(d for _, d in outcomes) > 500
+
+
+REACTIVE_EPISODES = 50
+
+
+class _WithoutTarget:
+    """An engine agent whose decisions lose their target (the agents before issue 21): the control."""
+
+    def __init__(self, agent) -> None:
+        self.agent, self.base_ = agent, agent.base_
+
+    def select(self, state) -> dict:
+        return {k: v for k, v in self.agent.select(state).items() if k != "target"}
+
+
+def _assert_same_run(name, want, got):
+    (wm, wt), (gm, gt) = want, got
+    pd.testing.assert_frame_equal(gm, wm, check_exact=True, obj=f"{name} metrics")
+    assert sorted(gt) == sorted(wt) == list(range(len(wm)))
+    for ci in wt:
+        pd.testing.assert_frame_equal(gt[ci], wt[ci], check_exact=True, obj=f"{name} trace of episode {ci}")
+
+
+def test_reactive_rung_through_the_engines_is_the_same_run(plan, exported):
+    """50 unseen episodes (5 noisy) of the headline rung: the plan's FilterPolicy through make_agent, and
+    the exported document ticked by BehaviorTree.CPP and by py_trees, with the execution parameters the
+    document states: equal metrics and traces, tick for tick. Without the target the run differs."""
+    r = ablation.rung("reactive")
+    params = r.params(PhysicsParams(), plan.params.get("execution"))
+    assert params.target_frame == "prototype" and params.perception == "raw"
+    rng = np.random.default_rng(HELD_OUT_SEED)
+    configs = validation.unseen_suite(rng, REACTIVE_EPISODES)
+    configs.loc[configs.index[:5], ["noise_dist_px", "noise_angle_deg"]] = [2.0, 3.0]
+    idx = range(len(configs))
+
+    def run(policy):
+        t = time.perf_counter()
+        out = run_chunk(configs, idx, ablation.make_agent(r, policy), params, HELD_OUT_SEED, record_trace_for=True)
+        return out, time.perf_counter() - t
+
+    (direct, t_direct) = run(plan)
+    m = direct[0]
+    ticks = sum(len(t) for t in direct[1].values())
+    assert 10 <= m.success.sum() < len(m) and m.decisions.sum() > 500 and (m.prov_plan == m.decisions).all()
+    engines = {"btcpp": BTCppAgent(exported), "pytrees": PyTreesAgent(exported)}
+    seconds = {}
+    for name, agent in engines.items():
+        assert r.params(PhysicsParams(), agent.execution) == params  # the document's parameters, the plan's
+        got, seconds[name] = run(agent)
+        _assert_same_run(name, direct, got)
+        assert agent.ticks == m.decisions.sum()
+    (control, _), _ = run(_WithoutTarget(BTCppAgent(exported)))
+    assert not control.equals(m)
+    print(f"\nreactive rung, {len(m)} unseen episodes (seed {HELD_OUT_SEED}, 5 noisy), paper-sample plan "
+          f"({len(plan.dbms)} DBMs; Perceive ports {btcpp.document_parameters(exported)}): "
+          f"{int(m.success.sum())} successes, {int(m.decisions.sum())} decisions, {ticks} trace rows; "
+          f"BehaviorTree.CPP and py_trees equal the direct run tick for tick (direct {t_direct:.1f} s, "
+          f"btcpp {seconds['btcpp']:.1f} s, pytrees {seconds['pytrees']:.1f} s); without the target: "
+          f"{int(control.success.sum())} successes, {int(control.decisions.sum())} decisions")
 
 
 def test_no_dbm_fires_is_an_error(exported):
