@@ -1,10 +1,16 @@
-"""Issue 13: the plan as a BehaviorTree.CPP v4 document and a py_trees tree, run by the real engines."""
+"""Issue 13: the plan as a BehaviorTree.CPP v4 document and a py_trees tree, run by the real engines.
+
+Issue 21 (6): the documents carry the plan's selection and execution parameters, the engines return
+the winning filter state with each decision, and the ``reactive`` rung run through them is the same run.
+"""
 
 import importlib.util
+import time
 import xml.etree.ElementTree as ET
 
 import numpy as np
 import pandas as pd
+import py_trees
 import pytest
 
 from rplan import plan as PL
@@ -14,7 +20,10 @@ from rplan.export.pytrees import PyTreesAgent, build_tree, tree_text, write_pytr
 from rplan.lattice import search, transitions
 from rplan.lattice.cspace import STATE_COLUMNS, features
 from rplan.lattice.world import World
+from rplan.physics import ablation
 from rplan.physics import suites as validation
+from rplan.physics.params import PhysicsParams
+from rplan.physics.runs import run_chunk
 from rplan.physics.world import EpisodeConfig
 from rplan.plan import backtrack as bt
 from rplan.plan.policy import FilterPolicy
@@ -73,6 +82,48 @@ def test_import_rejects_edits(plan, tmp_path):
     protos.to_parquet(tmp_path / btcpp.SIDECAR_FILE)
     with pytest.raises(ValueError, match="filters_sha256"):
         btcpp.read_btcpp(x)
+    x = btcpp.write_btcpp(plan, tmp_path)
+    text = x.read_text()
+    x.write_text(text.replace('box_weight="0.5"', 'box_weight="0.25"', 1))  # a parameter port edited
+    with pytest.raises(ValueError, match="box_weight=0.25 differ from the plan's box_weight=0.5"):
+        btcpp.read_btcpp(x)
+    x.write_text(text.replace(' min_turn_deg="10.0"', "", 1))  # one dropped, the others kept
+    with pytest.raises(ValueError, match="min_turn_deg=None"):
+        btcpp.read_btcpp(x)
+
+
+def test_document_states_the_plans_parameters(plan, exported, tmp_path):
+    """angle_weight and plan.params["execution"] are ports of the Perceive SubTree (and on the py_trees
+    blackboard); an export from before them still reads, with no execution parameters."""
+    execution = plan.params["execution"]
+    assert set(execution) == set(nodes.EXECUTION_KEYS) == set(ablation.PLAN_EXECUTION_FIELDS)
+    want = {"angle_weight": plan.angle_weight, **execution}
+    perceive = ET.parse(exported).getroot().find(f".//SubTree[@ID='{btcpp.PERCEIVE_TREE}']")
+    assert {k: float(perceive.get(k)) for k in nodes.PARAM_KEYS} == want
+    assert btcpp.document_parameters(exported) == want
+    bt_agent, pt = BTCppAgent(exported), PyTreesAgent(exported)
+    assert bt_agent.parameters == pt.parameters == want and bt_agent.execution == pt.execution == execution
+    robot = py_trees.blackboard.Client(name="robot stack", namespace=pt.namespace)  # what a robot reads
+    for k in nodes.PARAM_KEYS:
+        robot.register_key(k, access=py_trees.common.Access.READ)
+        assert robot.get(k) == want[k]
+    r = ablation.rung("reactive")
+    assert r.params(PhysicsParams(), bt_agent.execution) == r.params(PhysicsParams(), execution)
+    old = tmp_path / btcpp.XML_FILE  # the document as exported before the parameter and target ports
+    root = ET.parse(exported).getroot()
+    gone = (*nodes.PARAM_KEYS, *nodes.TARGET_KEYS)
+    for k in gone:
+        del root.find(f".//SubTree[@ID='{btcpp.PERCEIVE_TREE}']").attrib[k]
+    model = root.find(f"TreeNodesModel/SubTree[@ID='{btcpp.PERCEIVE_TREE}']")
+    for port in [q for q in model if q.get("name") in gone]:
+        model.remove(port)
+    ET.ElementTree(root).write(old)
+    assert btcpp.read_btcpp(old).plan_id == plan.plan_id
+    a, b = BTCppAgent(old), PyTreesAgent(old)
+    assert a.parameters == b.parameters == {} and a.execution is b.execution is None
+    state = plan.prototypes[list(STATE_COLUMNS)].to_numpy()[0]
+    got = a.select(state)
+    assert got["target"] is None and got["dbm"] == b.select(state)["dbm"]  # BT.CPP: no target without the ports
 
 
 def test_xml_well_formed_and_every_node_declared(plan, exported):
@@ -112,7 +163,9 @@ def _states(plan, n, rng):
 
 def test_engines_choose_the_policys_dbm_on_10000_states(plan, exported, bt_agent):
     s = _states(plan, 10_000, np.random.default_rng(HELD_OUT_SEED))
-    want = FilterPolicy().fit(plan).select_many(s)
+    policy = FilterPolicy().fit(plan)
+    want = policy.select_many(s)
+    assert (want["prototype"] >= 0).all()
     assert len(np.unique(want["dbm_index"])) > len(plan.dbms) // 2  # the sample exercises most DBMs
     pt = PyTreesAgent(exported)
     for name, agent in (("btcpp", bt_agent), ("pytrees", pt)):
@@ -121,6 +174,7 @@ def test_engines_choose_the_policys_dbm_on_10000_states(plan, exported, bt_agent
             bad = np.flatnonzero(got[col].to_numpy() != want[col])
             assert not len(bad), f"{name}: {col} differs on {len(bad)} states, first {s[bad[0]]}"
         np.testing.assert_array_equal(got.distance.to_numpy(), want["distance"])
+        np.testing.assert_array_equal(np.array(got.target.tolist()), policy.prototypes_[want["prototype"]])
     assert bt_agent.ticks >= 10_000 and pt.ticks == 10_000
 
 
@@ -146,9 +200,68 @@ def test_physics_episodes_tick_for_tick(plan, bt_agent):
     assert sum(ok for ok, _ in outcomes) >= 10 and sum(d for _, d in outcomes) > 500
 
 
+REACTIVE_EPISODES = 50
+
+
+class _WithoutTarget:
+    """An engine agent whose decisions lose their target (the agents before issue 21): the control."""
+
+    def __init__(self, agent) -> None:
+        self.agent, self.base_ = agent, agent.base_
+
+    def select(self, state) -> dict:
+        return {k: v for k, v in self.agent.select(state).items() if k != "target"}
+
+
+def _assert_same_run(name, want, got):
+    (wm, wt), (gm, gt) = want, got
+    pd.testing.assert_frame_equal(gm, wm, check_exact=True, obj=f"{name} metrics")
+    assert sorted(gt) == sorted(wt) == list(range(len(wm)))
+    for ci in wt:
+        pd.testing.assert_frame_equal(gt[ci], wt[ci], check_exact=True, obj=f"{name} trace of episode {ci}")
+
+
+def test_reactive_rung_through_the_engines_is_the_same_run(plan, exported):
+    """50 unseen episodes (5 noisy) of the headline rung: the plan's FilterPolicy through make_agent, and
+    the exported document ticked by BehaviorTree.CPP and by py_trees, with the execution parameters the
+    document states: equal metrics and traces, tick for tick. Without the target the run differs."""
+    r = ablation.rung("reactive")
+    params = r.params(PhysicsParams(), plan.params.get("execution"))
+    assert params.target_frame == "prototype" and params.perception == "raw"
+    rng = np.random.default_rng(HELD_OUT_SEED)
+    configs = validation.unseen_suite(rng, REACTIVE_EPISODES)
+    configs.loc[configs.index[:5], ["noise_dist_px", "noise_angle_deg"]] = [2.0, 3.0]
+    idx = range(len(configs))
+
+    def run(policy):
+        t = time.perf_counter()
+        out = run_chunk(configs, idx, ablation.make_agent(r, policy), params, HELD_OUT_SEED, record_trace_for=True)
+        return out, time.perf_counter() - t
+
+    (direct, t_direct) = run(plan)
+    m = direct[0]
+    ticks = sum(len(t) for t in direct[1].values())
+    assert 10 <= m.success.sum() < len(m) and m.decisions.sum() > 500 and (m.prov_plan == m.decisions).all()
+    engines = {"btcpp": BTCppAgent(exported), "pytrees": PyTreesAgent(exported)}
+    seconds = {}
+    for name, agent in engines.items():
+        assert r.params(PhysicsParams(), agent.execution) == params  # the document's parameters, the plan's
+        got, seconds[name] = run(agent)
+        _assert_same_run(name, direct, got)
+        assert agent.ticks == m.decisions.sum()
+    (control, _), _ = run(_WithoutTarget(BTCppAgent(exported)))
+    assert not control.equals(m)
+    print(f"\nreactive rung, {len(m)} unseen episodes (seed {HELD_OUT_SEED}, 5 noisy), paper-sample plan "
+          f"({len(plan.dbms)} DBMs; Perceive ports {btcpp.document_parameters(exported)}): "
+          f"{int(m.success.sum())} successes, {int(m.decisions.sum())} decisions, {ticks} trace rows; "
+          f"BehaviorTree.CPP and py_trees equal the direct run tick for tick (direct {t_direct:.1f} s, "
+          f"btcpp {seconds['btcpp']:.1f} s, pytrees {seconds['pytrees']:.1f} s); without the target: "
+          f"{int(control.success.sum())} successes, {int(control.decisions.sum())} decisions")
+
+
 def test_no_dbm_fires_is_an_error(exported):
     agent = BTCppAgent(exported)
-    agent.perception.nearest = lambda state: (999, 1, 0.0)  # no DBM of the tree matches
+    agent.perception.nearest = lambda state: (999, 1, 0.0, None)  # no DBM of the tree matches
     with pytest.raises(nodes.TickFailure, match="no DBM fired"):
         agent.select(np.zeros(6))
 
