@@ -163,3 +163,16 @@ def test_reactive_runs_every_behaviour_to_its_target_and_beats_the_robot_frame(s
                      seed=1000)[0]
     assert (react.prov_plan == react.decisions).all()
     assert react.success.mean() >= 0.8 and react.success.sum() > base.success.sum() + 5
+
+
+def test_a_state_learnt_online_keeps_the_target_it_was_matched_to(small_plan):
+    pol = FilterPolicy(PolicyParams(online=True, rebuild_every=4)).fit(small_plan)
+    n0 = len(pol.prototypes_)
+    rng = np.random.default_rng(3)
+    states = [cspace.features_one(*rng.uniform(0, 40, 2), rng.uniform(-180, 180), *rng.uniform(0, 40, 4))
+              for _ in range(12)]
+    first = [pol.step(s)[1]["target"] for s in states]        # each joins the filter that won it
+    assert pol.n_online_added_ > 4 and len(pol.prototypes_) > n0  # some merged into the index already
+    assert (pol.target_index_ < n0).all()                       # every target is one of the plan's states
+    again = [pol.step(s)[1]["target"] for s in states]        # now each state's own copy wins (distance 0)
+    assert again == first

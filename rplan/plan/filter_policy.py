@@ -34,8 +34,8 @@ class Selection:
     behaviour_code: int
     distance: float
     runner_up: dict | None  # {"sbm", "dbm", "behaviour", "distance"} of the nearest other DBM
-    #: The filter state that won (a row of ``prototypes_``: the behaviour's target, see
-    #: :mod:`rplan.physics.targets`); ``None`` when an online addition not yet indexed won.
+    #: The behaviour's target (see :mod:`rplan.physics.targets`): the filter state that won, or for a
+    #: state added online the plan's filter state it was matched to.
     target: tuple[float, ...] | None = None
 
 
@@ -126,6 +126,10 @@ class FilterPolicy:
         self.n_online_added_ = 0
         self._buffer_states: list[np.ndarray] = []
         self._buffer_dbm: list[int] = []
+        # the filter state whose lattice configuration is each state's target: itself for the plan's,
+        # for an online addition the state it was matched to (so a learnt state keeps a lattice target)
+        self.target_index_ = np.arange(len(self.prototypes_), dtype=np.int64)
+        self._buffer_target: list[int] = []
         self._build()
         return self
 
@@ -160,11 +164,12 @@ class FilterPolicy:
         if self._buffer_states and (force or len(self._buffer_states) >= self.params.rebuild_every):
             self.prototypes_ = np.concatenate([self.prototypes_, np.asarray(self._buffer_states)])
             self.prototype_dbm_ = np.concatenate([self.prototype_dbm_, np.asarray(self._buffer_dbm, np.int64)])
-            self._buffer_states, self._buffer_dbm = [], []
+            self.target_index_ = np.concatenate([self.target_index_, np.asarray(self._buffer_target, np.int64)])
+            self._buffer_states, self._buffer_dbm, self._buffer_target = [], [], []
             self._build()
 
     def _select_idx(self, s: np.ndarray, runner_up: bool):
-        """(best dbm, distance, runner-up dbm, runner-up distance, best prototype or -1) per row."""
+        """(best dbm, distance, runner-up dbm, runner-up distance, the winner's target state) per row."""
         self._flush_buffer()
         bi, bd, ri, rd = self._index.query(s, runner_up)
         best = bi
@@ -181,24 +186,28 @@ class FilterPolicy:
                 cand_d = np.concatenate([cand_d, rd[:, None]], axis=1)
                 cand_g = np.concatenate([cand_g, rdbm[:, None]], axis=1)
             bdbm, bd, rdbm, rd, col, _ = best_two(cand_d, cand_g, self.dbm_rank_, tol, runner_up)
-            best = np.where(col == 0, bi, -1)  # column 0 is the index's answer, the others the buffer's
-        return bdbm, bd, rdbm, rd, best
+            buf_target = np.asarray(self._buffer_target, np.int64)
+            # column 0 is the index's answer, the others the buffer's
+            best = np.where(col == 0, bi, buf_target[np.clip(col - 1, 0, len(buf_target) - 1)])
+        return bdbm, bd, rdbm, rd, np.where(best >= 0, self.target_index_[np.maximum(best, 0)], -1)
 
-    def _learn(self, s: np.ndarray, dbm: np.ndarray, dist: np.ndarray) -> None:
-        """Online mode: each state joins its chosen filter (cap, no duplicates)."""
+    def _learn(self, s: np.ndarray, dbm: np.ndarray, dist: np.ndarray, target: np.ndarray) -> None:
+        """Online mode: each state joins its chosen filter (cap, no duplicates), keeping the target
+        (``target_index_``) of the filter state it was matched to."""
         cap = self.params.online_cap
-        for state, g, d in zip(s, dbm, dist):
+        for state, g, d, t in zip(s, dbm, dist, target):
             if g < 0 or d <= self.params.tie_tolerance or self.filter_size_[g] >= cap:
                 continue
             self._buffer_states.append(np.array(state, dtype=float))
             self._buffer_dbm.append(int(g))
+            self._buffer_target.append(int(t))
             self.filter_size_[g] += 1
             self.n_online_added_ += 1
 
     def select_many(self, states, runner_up: bool = False) -> dict[str, np.ndarray]:
         """Vectorised selection: dict of arrays ``sbm, dbm, dbm_index, behaviour,
-        distance, prototype`` (the winning row of ``prototypes_``, -1 for an online addition not yet
-        indexed) (+ ``runner_up_sbm, runner_up_dbm, runner_up_behaviour,
+        distance, prototype`` (the row of ``prototypes_`` whose lattice configuration is the behaviour's
+        target: the winning filter state, or for an online addition the state it was matched to) (+ ``runner_up_sbm, runner_up_dbm, runner_up_behaviour,
         runner_up_distance`` when asked; -1 / inf when there is no other DBM).
 
         In online mode the states are then added to their chosen filters
@@ -221,7 +230,7 @@ class FilterPolicy:
                 "runner_up_distance": rdist,
             })
         if self.params.online:
-            self._learn(s, g, d)
+            self._learn(s, g, d, best)
         return out
 
     def predict(self, states) -> np.ndarray:
