@@ -11,7 +11,7 @@ Layout (node semantics: :mod:`rplan.export.nodes`)::
       <BehaviorTree ID="Perceive">         PerceiveNearest (ports: state in, sbm_id/dbm_id/distance and the
                                            winning filter state target_d_rb..target_a_bg out; literal:
                                            plan_id, filters = "inline" or the sidecar Parquet's file name,
-                                           angle_weight, box_weight, min_turn_deg)
+                                           angle_weight, box_weight, min_turn_deg, min_forward_px)
       <BehaviorTree ID="SBM_s">            ReactiveFallback over SubTree DBM_<Action>, one per DBM, whose
                                            ports hold the DBM's row (sbm, dbm, support, ..., filter states)
       <BehaviorTree ID="DBM_Forward">      Sequence: IsNearestDBM, Forward (and TurnLeft, TurnRight)
@@ -25,7 +25,7 @@ runs unchanged in the engine.
 
 The plan's selection and execution parameters are literal ports of the
 ``Perceive`` SubTree: ``angle_weight`` (lambda of eq. 2) and the plan's
-``params["execution"]`` (``box_weight``, ``min_turn_deg``: how a behaviour is
+``params["execution"]`` (``box_weight``, ``min_turn_deg``, ``min_forward_px``: how a behaviour is
 laid onto the perceived box and goal, :mod:`rplan.physics.targets`), the
 values ``PlanMetadata`` holds, checked against it by :func:`read_btcpp`;
 :func:`document_parameters` reads them.
@@ -154,10 +154,8 @@ def _models(root: ET.Element, plan: Plan) -> None:
     _port(p, "input", "filters", "std::string", f"'{INLINE}' (DBM ports) or the sidecar Parquet of filter states")
     _port(p, "input", "filters_sha256", "std::string", "content hash of the filter states")
     _port(p, "input", N.ANGLE_WEIGHT, "double", "lambda of the distance D (eq. 2), px per degree")
-    _port(p, "input", "box_weight", "double", "plan execution: share of the box-goal distance mismatch that "
-          "moves the target frame's goal point towards the box (0: goal exact, 1: box exact)")
-    _port(p, "input", "min_turn_deg", "double", "plan execution: a turn ends at the target frame's first "
-          "heading at least this far away (deg)")
+    for k in N.EXECUTION_KEYS:
+        _port(p, "input", k, "double", N.EXECUTION_DOC[k])
     for k in N.STATE_KEYS:
         _port(p, "input", k, "double", "perceived state component (px / deg)")
     _port(p, "output", N.NEAREST_SBM, "int", "SBM of the nearest filter")

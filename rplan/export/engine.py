@@ -114,7 +114,7 @@ class BTCppAgent:
     ``PerceiveNearest`` uses (the controller's ``blocked_alternative`` guard
     reads it; see :func:`rplan.physics.controller.alternative_behaviour`).
     ``parameters``: the document's ``Perceive`` parameter ports
-    (``angle_weight``, ``box_weight``, ``min_turn_deg``); ``execution``: the
+    (``angle_weight`` and the plan's execution parameters); ``execution``: the
     execution ones in ``plan.params["execution"]``'s form (``None`` for a
     document without them), what :meth:`rplan.physics.ablation.Rung.params`
     takes.

@@ -23,18 +23,21 @@ so exactly one DBM sequence succeeds per tick; the caller (the physics
 executor, through an agent adapter) reads ``behaviour`` and carries it out:
 under reactive execution (the ``reactive`` rung) as a closed loop to the
 target state laid onto the perceived box and goal with the plan's execution
-parameters ``box_weight`` and ``min_turn_deg``. Those and ``angle_weight``
+parameters (``box_weight``, ``min_turn_deg``, ``min_forward_px``). Those and ``angle_weight``
 are constants of the plan: literal ports of the ``Perceive`` SubTree in the
 BT.CPP document, keys of the py_trees blackboard (:data:`PARAM_KEYS`).
 """
 
 from __future__ import annotations
 
+from dataclasses import fields
+
 import numpy as np
 
 from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.lattice.world import BEHAVIOURS
 from rplan.plan.filter_policy import FilterPolicy
+from rplan.plan.model import PlanExecution
 
 #: behaviour code -> action node ID (and back)
 ACTION_NODES = ("Forward", "TurnLeft", "TurnRight")
@@ -53,10 +56,19 @@ TARGET_KEYS = tuple(f"target_{k}" for k in STATE_COLUMNS)
 NO_DBM = -1
 
 #: the plan's selection and execution parameters: ``angle_weight`` (lambda of eq. 2, px/deg) and
-#: ``plan.params["execution"]`` (:class:`rplan.plan.model.PlanExecution`: ``box_weight``, ``min_turn_deg``)
+#: ``plan.params["execution"]`` (the fields of :class:`rplan.plan.model.PlanExecution`)
 ANGLE_WEIGHT = "angle_weight"
-EXECUTION_KEYS = ("box_weight", "min_turn_deg")
+EXECUTION_KEYS = tuple(f.name for f in fields(PlanExecution))
 PARAM_KEYS = (ANGLE_WEIGHT, *EXECUTION_KEYS)
+#: what each execution parameter means, for the document's port descriptions
+EXECUTION_DOC = {
+    "box_weight": "plan execution: share of the box-goal distance mismatch that moves the target frame's goal "
+                  "point towards the box (0: goal exact, 1: box exact)",
+    "min_turn_deg": "plan execution: a turn ends at the target frame's first heading at least this far away (deg)",
+    "min_forward_px": "plan execution: a forward whose target point lies less than this ahead of the robot goes "
+                      "one lattice step further (px)",
+}
+assert set(EXECUTION_DOC) == set(EXECUTION_KEYS)
 
 assert len(ACTION_NODES) == len(BEHAVIOURS)
 

@@ -14,7 +14,7 @@ like :class:`rplan.export.engine.BTCppAgent`, the winning filter state
 The blackboard (namespace: :func:`build_tree`'s third value) holds the
 plan's parameters from the ``Perceive`` SubTree's literal ports, written
 once when the tree is built: ``angle_weight``, ``box_weight``,
-``min_turn_deg`` (:data:`rplan.export.nodes.PARAM_KEYS`); per tick the state,
+``min_turn_deg``, ``min_forward_px`` (:data:`rplan.export.nodes.PARAM_KEYS`); per tick the state,
 ``sbm_id``, ``dbm_id``, ``distance``, ``target_d_rb`` ... ``target_a_bg``,
 ``behaviour``, ``active_sbm``, ``active_dbm``.
 """
