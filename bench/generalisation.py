@@ -1,7 +1,7 @@
 """Generalisation and plan size: plans from N sampled configurations of the paper map, judged outside each sample.
 
     .venv/bin/python bench/generalisation.py [--sizes paper,100,324,1000,3237,all] [--episodes 500]
-        [--lattice-episodes 300] [--outside-episodes 300] [--lattice-test 10000] [--seed 1000]
+        [--lattice-episodes 200] [--outside-episodes 200] [--lattice-test 10000] [--seed 1000]
         [--workers 2] [--quick] [--out bench/generalisation.md] [--json bench/generalisation.json]
 
 For each size a plan set is built in memory the way ``rplan build --spec paper`` builds one (the
@@ -347,11 +347,25 @@ def dbms_table(rows: list[dict], sizes) -> str:
 
 
 def size_curve(rows: list[dict]) -> str:
-    out = ["| DBMs after consolidation | training configurations | variant | reactive unseen | lattice held-out |",
-           "|---|---|---|---|---|"]
+    out = ["| DBMs after consolidation | filter states | training configurations | variant | reactive unseen | "
+           "lattice held-out |", "|---|---|---|---|---|---|"]
     for r in sorted(rows, key=lambda r: (r["dbms_after"], VARIANTS.index(r["variant"]))):
-        out.append(f"| {r['dbms_after']:,} | {size_label(r['size'])} | {r['variant']} | "
+        out.append(f"| {r['dbms_after']:,} | {r['filter_states']:,} | {size_label(r['size'])} | {r['variant']} | "
                    f"{_cell(r['physics'].get('unseen'))} | {_cell(r['lattice_held_out'])} |")
+    return "\n".join(out)
+
+
+def failures_table(rows: list[dict], sizes) -> str:
+    """The lattice held-out closed loop's failures by kind (:mod:`rplan.plan.closedloop`)."""
+    head = ["training configurations"] + list(VARIANTS)
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    by = {(r["size"], r["variant"]): r for r in rows}
+    for s in sizes:
+        cells = [size_label(s)]
+        for v in VARIANTS:
+            h = by[(s, v)]["lattice_held_out"]
+            cells.append("—" if h is None else f"{h['dead_ends']:,} / {h['loops']:,} / {h['timeouts']:,}")
+        out.append("| " + " | ".join(cells) + " |")
     return "\n".join(out)
 
 
@@ -368,35 +382,36 @@ def _name(r: dict) -> str:
     return f"{size_label(r['size'])} / {r['variant']} ({r['dbms_after']:,} DBMs)"
 
 
+def _verdict(x: float, target: float) -> str:
+    if not np.isfinite(x):
+        return "—"
+    return f"{'met' if x >= target - 1e-12 else 'missed'} by {100 * abs(x - target):.1f} points"
+
+
 def targets(rows: list[dict]) -> str:
-    lines = []
+    """Issue 21's targets, met or missed and by how much, per variant."""
+    out = ["| target | plan | figure | verdict |", "|---|---|---|---|"]
     by = {(r["size"], r["variant"]): r for r in rows}
-    if any(s == TARGET_SIZE for s, _ in by):
+    for what, get, goal in (("lattice held-out", lambda r: r["lattice_held_out"], TARGET_LATTICE),
+                            ("reactive unseen", lambda r: r["physics"].get("unseen"), TARGET_REACTIVE)):
         for v in VARIANTS:
-            r = by[(TARGET_SIZE, v)]
-            lat = (r["lattice_held_out"] or {}).get("success_rate")
-            rea = _rate(r)
-            lat_s = "—" if lat is None else (f"{_pct(lat)}%: {'met' if lat >= TARGET_LATTICE else 'missed'} by "
-                                            f"{100 * abs(lat - TARGET_LATTICE):.1f} points")
-            rea_s = "—" if not np.isfinite(rea) else (f"{_pct(rea)}%: {'met' if rea >= TARGET_REACTIVE else 'missed'}"
-                                                     f" by {100 * abs(rea - TARGET_REACTIVE):.1f} points")
-            lines.append(f"| {TARGET_SIZE} configurations, {v} | lattice held-out >= {_pct(TARGET_LATTICE)}%: "
-                         f"{lat_s} | reactive unseen >= {_pct(TARGET_REACTIVE)}%: {rea_s} |")
-    else:
-        lines.append(f"| {TARGET_SIZE} configurations | not run (size not in --sizes) | |")
+            r = by.get((TARGET_SIZE, v))
+            fig = get(r) if r else None
+            x = fig["success_rate"] if fig and fig.get("n") else float("nan")
+            out.append(f"| {what} >= {_pct(goal)}% from {int(TARGET_SIZE):,} configurations | "
+                       f"{_name(r) if r else f'{TARGET_SIZE} / {v}: not run'} | {_cell(fig)} | {_verdict(x, goal)} |")
     best, _, floor = best_and_smallest(rows)
-    small = [r for r in rows if r["dbms_after"] <= TARGET_DBMS and np.isfinite(_rate(r))]
-    if small:
+    what = f"<= {TARGET_DBMS} DBMs and reactive unseen >= {_pct(floor)}%"
+    for v in VARIANTS:
+        small = [r for r in rows if r["variant"] == v and r["dbms_after"] <= TARGET_DBMS and np.isfinite(_rate(r))]
+        if not small:
+            out.append(f"| {what} | {v}: no plan of <= {TARGET_DBMS} DBMs | — | missed |")
+            continue
         top = max(small, key=lambda r: (_rate(r), -r["dbms_after"]))
-        gap = _rate(top) - floor
-        verdict = f"met by {100 * gap:.1f} points" if gap >= -1e-12 else f"missed by {100 * -gap:.1f} points"
-        lines.append(f"| a plan of <= {TARGET_DBMS} DBMs within {100 * TARGET_POINTS:.0f} points of the best "
-                     f"({_name(best)}: {_pct(_rate(best))}%, so >= {_pct(floor)}%) | best such plan: {_name(top)}, "
-                     f"{_pct(_rate(top))}% | {verdict} |")
-    else:
-        lines.append(f"| a plan of <= {TARGET_DBMS} DBMs within {100 * TARGET_POINTS:.0f} points of the best | "
-                     f"no plan of <= {TARGET_DBMS} DBMs | missed |")
-    return "| target | | |\n|---|---|---|\n" + "\n".join(lines)
+        out.append(f"| {what} | {_name(top)} | {_cell(top['physics'].get('unseen'))} | {_verdict(_rate(top), floor)} |")
+    return (f"The best reactive unseen success is {_name(best)}'s {_pct(_rate(best))}%; within "
+            f"{100 * TARGET_POINTS:.0f} points of it is >= {_pct(floor)}%. Per variant, its best plan from "
+            f"{int(TARGET_SIZE):,} configurations and its best plan of <= {TARGET_DBMS} DBMs:\n\n" + "\n".join(out))
 
 
 def report(rows: list[dict], sizes, meta: dict) -> str:
@@ -437,6 +452,11 @@ def report(rows: list[dict], sizes, meta: dict) -> str:
              curve_table(rows, sizes), "",
              "### Lattice closed loop in-sample (training configurations)\n",
              metric_table(rows, sizes, lambda r: r["lattice_in_sample"]), "",
+             "### Lattice closed loop held-out: failures (dead ends / loops / timeouts)\n",
+             f"Of the {n_test:,} held-out configurations: a dead end is a behaviour that would take robot or box "
+             f"out of the lattice world, a loop a revisited world state (certain for a memoryless policy), a "
+             f"timeout more than 3x the optimal steps + 20.\n",
+             failures_table(rows, sizes), "",
              "### Reactive rung, lattice suite held-out († in-sample: every configuration is in the `all` sample)\n",
              metric_table(rows, sizes, lambda r: r["physics"].get("lattice"), mark_all=" †"), "",
              "### Reactive rung, outside_map suite\n",
@@ -444,6 +464,9 @@ def report(rows: list[dict], sizes, meta: dict) -> str:
              "### Plans: transitions, SBMs, DBMs before and after consolidation (filter states)\n",
              dbms_table(rows, sizes), "",
              "### Plan-size curve: DBMs after consolidation against reactive success (unseen), every plan\n",
+             "Filter states are what the nearest filter compares a perceived state with (condensed prototypes: "
+             "every variant keeps the states at which it would otherwise decide differently from the "
+             "unconsolidated plan); DBMs count the behaviour modules they are grouped into.\n",
              size_curve(rows), "",
              f"### Table 1 beside the paper's: the smallest plan within {100 * TARGET_POINTS:.0f} points of the "
              f"best reactive success\n",
@@ -499,8 +522,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sizes", default=",".join(DEFAULT_SIZES),
                     help="training sizes: 'paper' (the paper's 24), N, or 'all' (comma-separated)")
     ap.add_argument("--episodes", type=int, default=500, help="unseen-suite episodes per plan")
-    ap.add_argument("--lattice-episodes", type=int, default=300, help="held-out lattice-suite episodes per plan")
-    ap.add_argument("--outside-episodes", type=int, default=300, help="outside_map episodes per plan")
+    ap.add_argument("--lattice-episodes", type=int, default=200, help="held-out lattice-suite episodes per plan")
+    ap.add_argument("--outside-episodes", type=int, default=200, help="outside_map episodes per plan")
     ap.add_argument("--lattice-test", type=int, default=10_000, help="held-out configurations of the lattice closed loop")
     ap.add_argument("--seed", type=int, default=1000, help="test draws and episodes (>= 1000: not a tuning seed)")
     ap.add_argument("--workers", type=int, default=2)
