@@ -74,6 +74,50 @@ def ladder(summary: dict, suite: str) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+SUITE_SHORT = {"lattice": "lattice starts (in-sample)", "unseen": "unseen starts", "outside_map": "outside-map starts",
+               "robustness": "robustness (noise, mass, friction, kick)"}
+#: What a robot needs for a rung's figure to count as the plan's own (its headline): every decision the plan's.
+TARGETS = {"unseen": 0.90, "outside_map": 0.85, "robustness": 0.85}
+
+
+def overview(summary: dict, suites: list[str]) -> pd.DataFrame:
+    """One row per rung, one column per suite: success (95% CI) and, below 100%, the plan-made share."""
+    rows = []
+    for i, r in enumerate(RUNGS, 1):
+        v = summary["variants"].get(r.name, {}).get("suites", {})
+        if not v:
+            continue
+        row = {"rung": f"{i} `{r.name}`"}
+        for s in suites:
+            d = v.get(s)
+            if d is None:
+                row[SUITE_SHORT[s]] = "-"
+                continue
+            lo, hi = d["success_ci95"]
+            cell = f"{100 * d['success_rate']:.1f}% ({100 * lo:.1f}-{100 * hi:.1f})"
+            share = d.get("plan_decision_share")
+            if share is not None and share < 0.9995:
+                cell += f", {100 * share:.1f}% plan-made"
+            row[SUITE_SHORT[s]] = cell
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def verdicts(summary: dict) -> pd.DataFrame:
+    """The reactive rung against its targets: met or missed, by how many points."""
+    rows = []
+    for s, t in TARGETS.items():
+        d = summary["variants"].get("reactive", {}).get("suites", {}).get(s)
+        if d is None:
+            continue
+        lo, hi = d["success_ci95"]
+        gap = 100 * (d["success_rate"] - t)
+        rows.append({"suite": s, "target": f">= {100 * t:.0f}%",
+                     "reactive": f"{100 * d['success_rate']:.1f}% ({100 * lo:.1f}-{100 * hi:.1f})",
+                     "verdict": f"met by {gap:.1f} points" if gap >= 0 else f"missed by {-gap:.1f} points"})
+    return pd.DataFrame(rows)
+
+
 def report(run: Path) -> str:
     summary = json.loads((run / "summary.json").read_text())
     seed = summary["seed"]
@@ -89,6 +133,9 @@ def report(run: Path) -> str:
               "plan.", ""]
     suites = [s for s in ("lattice", "unseen", "outside_map", "robustness")
               if s in summary["variants"].get("default", {}).get("suites", {})]
+    lines += ["### Success by rung and suite", "", markdown(overview(summary, suites)), ""]
+    if "reactive" in summary["variants"]:
+        lines += ["### The plan in charge against its targets", "", markdown(verdicts(summary)), ""]
     for s in suites:
         lines += [f"### {SUITE_TEXT[s]}", "", markdown(ladder(summary, s)), ""]
     lines += ["### How the execution parameters were chosen", "",

@@ -184,3 +184,42 @@ def test_no_diary_in_headings_or_prose(page: Path):
         if re.search(r"\bissue\s*#?\d+|\bcommit\s+[0-9a-f]{7,40}\b|\(issue:", words, re.I):
             bad.append(f"{page.name}:{n}: {line.strip()}")
     assert not bad, "\n".join(bad)
+
+
+#: ``<!-- quote bench/FILE.md "HEADING" -->`` before a table: the table is the first one under that heading
+#: of the script's output file, verbatim (so a figure copied into the docs cannot drift from what printed it).
+QUOTE = re.compile(r'<!-- quote (\S+) "([^"]+)" -->')
+
+
+def _first_table(lines: list[str], start: int) -> list[str]:
+    i = start
+    while i < len(lines) and not lines[i].startswith("|"):
+        i += 1
+    out = []
+    while i < len(lines) and lines[i].startswith("|"):
+        out.append(lines[i].rstrip())
+        i += 1
+    return out
+
+
+def _quotes():
+    for page in PAGES:
+        lines = page.read_text(encoding="utf-8").splitlines()
+        for n, line in enumerate(lines):
+            m = QUOTE.search(line)
+            if m:
+                yield pytest.param(page, lines, n, m.group(1), m.group(2), id=f"{page.name}:{n + 1}")
+
+
+@pytest.mark.parametrize("page, lines, n, source, heading", list(_quotes()))
+def test_quoted_tables_are_the_scripts_output(page, lines, n, source, heading):
+    src = (REPO / source).read_text(encoding="utf-8").splitlines()
+    at = [i for i, s in enumerate(src) if s.lstrip("#").strip() == heading]
+    assert at, f"{page.name}:{n + 1}: {source} has no heading {heading!r}"
+    want = _first_table(src, at[0] + 1)
+    assert want, f"{source}: no table under {heading!r}"
+    assert _first_table(lines, n + 1) == want, f"{page.name}:{n + 1}: the table differs from {source} ({heading})"
+
+
+def test_the_results_page_quotes_its_scripts():
+    assert len(list(_quotes())) >= 3
