@@ -16,23 +16,27 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from types import SimpleNamespace
 
 import numpy as np
 
-from bench._measure import machine, median_of
-from bench._results import record
-from pipeline.validation_stages import make_suites
-from rplan.lattice.cspace import features_one
-from rplan.lattice.world import FORWARD, TURN_LEFT, World
-from rplan.physics.ablation import make_agent, rung
-from rplan.physics.params import PhysicsParams
-from rplan.physics.runs import run_chunk
-from rplan.physics.targets import forward_start, target_view, turn_index
-from rplan.plan.filter_policy import FilterPolicy, PolicyParams
-from rplan.plan.io import load_plan
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # the bench helpers, as the other scripts
+from _measure import machine, median_of  # noqa: E402
+from _results import record  # noqa: E402
+
+from pipeline.validation_stages import make_suites  # noqa: E402
+from rplan.lattice.cspace import features_one  # noqa: E402
+from rplan.lattice.world import FORWARD, TURN_LEFT, World  # noqa: E402
+from rplan.physics.ablation import make_agent, rung  # noqa: E402
+from rplan.physics.params import PhysicsParams  # noqa: E402
+from rplan.physics.runs import run_chunk  # noqa: E402
+from rplan.physics.targets import forward_start, target_view, turn_index  # noqa: E402
+from rplan.plan.filter_policy import FilterPolicy, PolicyParams  # noqa: E402
+from rplan.plan.io import load_plan  # noqa: E402
 
 
 def _suite(n: int, seed: int = 1000):

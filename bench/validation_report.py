@@ -118,6 +118,25 @@ def verdicts(summary: dict) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+#: The farthest box-goal distance the paper map holds (its diagonal, 144 px), rounded up to the range limit.
+PLAN_RANGE_PX = 145.0
+
+
+def failure_ranges(run: Path) -> pd.DataFrame:
+    """The reactive rung's failures per suite: how many started with the box beyond the plan's range."""
+    m = pd.read_parquet(run / "metrics.parquet", columns=["variant", "suite", "success", "initial_distance"])
+    m = m[m.variant == "reactive"]
+    rows = []
+    for suite, g in m.groupby("suite", sort=False):
+        f = g[~g.success.astype(bool)]
+        far = int((f.initial_distance > PLAN_RANGE_PX).sum())
+        rows.append({"suite": suite, "episodes": len(g), "failures": len(f),
+                     f"of them, box started > {PLAN_RANGE_PX:.0f} px from the goal": far,
+                     f"episodes with the box > {PLAN_RANGE_PX:.0f} px from the goal":
+                         int((g.initial_distance > PLAN_RANGE_PX).sum())})
+    return pd.DataFrame(rows)
+
+
 def report(run: Path) -> str:
     summary = json.loads((run / "summary.json").read_text())
     seed = summary["seed"]
@@ -135,7 +154,10 @@ def report(run: Path) -> str:
               if s in summary["variants"].get("default", {}).get("suites", {})]
     lines += ["### Success by rung and suite", "", markdown(overview(summary, suites)), ""]
     if "reactive" in summary["variants"]:
-        lines += ["### The plan in charge against its targets", "", markdown(verdicts(summary)), ""]
+        lines += ["### The plan in charge against its targets", "", markdown(verdicts(summary)), "",
+                  "### Where the plan in charge fails: the box beyond the plan's range", "",
+                  f"The paper map's diagonal is 144 px: no filter state holds a box farther than that from the goal.",
+                  "", markdown(failure_ranges(run)), ""]
     for s in suites:
         lines += [f"### {SUITE_TEXT[s]}", "", markdown(ladder(summary, s)), ""]
     lines += ["### How the execution parameters were chosen", "",
