@@ -23,13 +23,13 @@ from rplan.export.pytrees import PyTreesAgent
 from rplan.lattice import search, transitions
 from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.lattice.world import World
-from rplan.plan import backtrack as bt
-from rplan.plan.policy import FilterPolicy
+from rplan.plan.filter_policy import FilterPolicy
+from rplan.plan.paper_sample import paper_sample_configs
 
 
 def paper_sample_plan() -> PL.Plan:
     w = World()
-    df = pd.concat([transitions.transitions_table(p).to_pandas() for p in search.solve(w, bt.paper_sample_configs(w))])
+    df = pd.concat([transitions.transitions_table(p).to_pandas() for p in search.solve(w, paper_sample_configs(w))])
     return PL.make_plan(df, w, provenance={"spec": "paper-sample"})
 
 

@@ -29,6 +29,7 @@ from rplan.plan import backtrack as bt
 from rplan.plan import closedloop as cl
 from rplan.plan import consolidation as C
 from rplan.plan import policy as P
+from rplan.plan.filter_policy import FilterPolicy
 
 
 def median_run(fn, repeat):
@@ -69,7 +70,7 @@ def main(argv=None) -> None:
     c2, s = median_run(lambda: C.consolidate(d, C.ConsolidationParams(prototypes="maximin", cap=16)), a.repeat)
     rows.append(("consolidation (leader, maximin cap 16)", f"{s:.2f} s", f"{len(c2.dbms):,} DBMs, {len(c2.prototypes):,} filter states"))
     plan = PL.build_plan(r, c)
-    pol, s = median_run(lambda: P.FilterPolicy().fit(plan), a.repeat)
+    pol, s = median_run(lambda: FilterPolicy().fit(plan), a.repeat)
     rows.append(("policy fit (KD-tree)", f"{s:.3f} s", f"{len(pol.prototypes_):,} prototypes"))
 
     rng = np.random.default_rng(0)

@@ -72,10 +72,11 @@ PLAN_DIR: str | None = None
 def _plan_policy(kind: str):
     """Loaded and fitted once per process (a plan has ~19,000 filter states)."""
     from rplan import plan as planmod
-    from rplan.plan import policy as pol
+    from rplan.plan.filter_policy import FilterPolicy
+    from rplan.plan.policy import ContextPolicy
 
     p = planmod.load_plan(PLAN_DIR)
-    return (pol.ContextPolicy() if kind == "context" else pol.FilterPolicy()).fit(p)
+    return (ContextPolicy() if kind == "context" else FilterPolicy()).fit(p)
 
 
 def make_policy(name: str):

@@ -20,8 +20,8 @@ from rplan.physics.agents import run_episode
 from rplan.physics.params import PhysicsParams
 from rplan.physics.suites import episode_seed, unseen_suite, wilson_interval
 from rplan.physics.world import EpisodeConfig
+from rplan.plan.filter_policy import FilterPolicy, PolicyParams
 from rplan.plan.io import load_plan
-from rplan.plan.policy import FilterPolicy, PolicyParams
 
 ROWS = {1: ("paper_execution", PhysicsParams(perception="raw", execution="tick")),
         2: ("raw_completion", PhysicsParams(perception="raw"))}

@@ -21,7 +21,7 @@ from rplan import plan as planmod
 from rplan.export import btcpp, pytrees
 from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.lattice.world import BEHAVIOURS
-from rplan.plan import policy as pol
+from rplan.plan.filter_policy import FilterPolicy
 from rplan.store import artefact, dataset
 from rplan.store.catalog import Catalog
 
@@ -117,7 +117,7 @@ def _plan_explain(a, p: planmod.Plan) -> int:
         raise CLIError(f"--state {a.state!r}: expected six numbers d_rb,a_rb,d_rg,a_rg,d_bg,a_bg") from None
     if len(state) != len(STATE_COLUMNS):
         raise CLIError(f"--state: expected {len(STATE_COLUMNS)} values, got {len(state)}")
-    sel = pol.FilterPolicy().fit(p).select(state)
+    sel = FilterPolicy().fit(p).select(state)
     print(json.dumps({k: (v.item() if hasattr(v, "item") else v) for k, v in sel.__dict__.items()}, indent=2,
                      default=str))
     return 0
@@ -155,7 +155,7 @@ def _read_states(f: Path) -> pd.DataFrame:
 
 def _plan_predict(a, p: planmod.Plan, dest: Path) -> int:
     df = _read_states(Path(a.states))
-    sel = pol.FilterPolicy().fit(p).select_many(df[list(STATE_COLUMNS)].to_numpy(float))
+    sel = FilterPolicy().fit(p).select_many(df[list(STATE_COLUMNS)].to_numpy(float))
     out = df.copy()
     out["behaviour"] = [BEHAVIOURS[int(b)] for b in sel["behaviour"]]
     out["sbm"], out["dbm"], out["distance"] = sel["sbm"], sel["dbm"], sel["distance"]

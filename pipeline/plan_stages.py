@@ -29,6 +29,7 @@ from rplan.lattice import configurations
 from rplan.plan import backtrack, backtrack_stream, closedloop, consolidation
 from rplan.plan import build as pbuild
 from rplan.plan import policy as pol
+from rplan.plan.filter_policy import PolicyParams
 from rplan.store import artefact, catalog
 
 from . import plan_pool, runtime
@@ -103,7 +104,7 @@ def _comparison(spec: Spec, world, optimal: pd.DataFrame | None = None) -> pbuil
     cl_params, configs = _closed_loop_configs(spec, world)
     if optimal is None:
         optimal = closedloop.optimal_outcomes(world, configs, spec.angle_weight)
-    return pbuild.Comparison(world, configs, cl_params, optimal, pol.PolicyParams(**spec.plan.policy),
+    return pbuild.Comparison(world, configs, cl_params, optimal, PolicyParams(**spec.plan.policy),
                              pol.ContextParams(**spec.plan.context))
 
 

@@ -31,6 +31,7 @@ from pydantic import (
 
 from rplan.physics.params import PhysicsParams
 from rplan.plan import backtrack, closedloop, consolidation, policy
+from rplan.plan.filter_policy import PolicyParams
 
 # strict: ``true`` is not an int and ``"1"`` not a number; no inf or NaN anywhere.
 STRICT_CONFIG = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
@@ -59,7 +60,7 @@ _CONSTRAINTS: dict[type, dict[str, Any]] = {
                                   "step_slack": NonNegativeInt, "angle_weight": PositiveFloat | None},
     consolidation.ConsolidationParams: {"cap": PositiveInt | None, "seed": NonNegativeInt, "max_dense": PositiveInt,
                                         "angle_weight": PositiveFloat},
-    policy.PolicyParams: {"online_cap": PositiveInt, "k_candidates": PositiveInt, "rebuild_every": PositiveInt},
+    PolicyParams: {"online_cap": PositiveInt, "k_candidates": PositiveInt, "rebuild_every": PositiveInt},
     backtrack.BacktrackParams: {"max_levels": PositiveInt | None},
     PhysicsParams: {"iterations": PositiveInt, **{n: _InfFloat for n in _INF_OK}},
 }
@@ -101,7 +102,7 @@ def check_table(cls: type, values: dict) -> dict:
 
 #: The plan's pass-through tables: spec key -> the rplan dataclass it goes to.
 PLAN_TABLES = {"backtrack": backtrack.BacktrackParams, "consolidation": consolidation.ConsolidationParams,
-               "policy": policy.PolicyParams, "context": policy.ContextParams,
+               "policy": PolicyParams, "context": policy.ContextParams,
                "closed_loop": closedloop.ClosedLoopParams}
 
 

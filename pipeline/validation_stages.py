@@ -82,12 +82,13 @@ def user_suite(path: str | Path, world: World, params: simulation.PhysicsParams,
 @lru_cache(maxsize=8)
 def _policy_for(plan_dir: str, kind: str, online: bool):
     from rplan import plan as planmod
-    from rplan.plan import policy as pol
+    from rplan.plan.filter_policy import FilterPolicy, PolicyParams
+    from rplan.plan.policy import ContextPolicy
 
     p = planmod.load_plan(plan_dir)
     if kind == "context":
-        return pol.ContextPolicy(policy_params=pol.PolicyParams(online=online)).fit(p)
-    return pol.FilterPolicy(pol.PolicyParams(online=online)).fit(p)
+        return ContextPolicy(policy_params=PolicyParams(online=online)).fit(p)
+    return FilterPolicy(PolicyParams(online=online)).fit(p)
 
 
 @lru_cache(maxsize=4)

@@ -8,6 +8,15 @@ from rplan.lattice import configurations, search, transitions
 from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.lattice.world import World
 from rplan.plan import backtrack as bt
+from rplan.plan.backtrack_levels import (
+    LEFTOVER_DANGLING,
+    LEFTOVER_INVALID,
+    LEFTOVER_MAX_LEVELS,
+    LEFTOVER_UPSTREAM,
+    quantise,
+    state_ids,
+)
+from rplan.plan.paper_sample import paper_sample_configs
 
 NEXT = [f"next_{c}" for c in STATE_COLUMNS]
 
@@ -56,7 +65,7 @@ def test_hand_built_levels(hand):
     assert r.level_sizes == [2, 3, 4]
     assert r.n_levels == 3
     lo = r.leftover_summary().set_index("reason")["count"].to_dict()
-    assert lo == {bt.LEFTOVER_DANGLING: 1, bt.LEFTOVER_UPSTREAM: 1}
+    assert lo == {LEFTOVER_DANGLING: 1, LEFTOVER_UPSTREAM: 1}
     s = r.summary()
     assert s["leftovers"] == 2 and s["sbms"] == 3
     # level vs segments_to_go: row 4 (5 -> 3) and the leftovers (3, 4 -> 0) differ
@@ -86,9 +95,9 @@ def test_invalid_rows_and_max_levels(hand):
     h = hand.copy()
     h.loc[0, "d_rb"] = np.nan
     r = bt.backtrack(h)
-    assert r.transitions.leftover_reason[0] == bt.LEFTOVER_INVALID
+    assert r.transitions.leftover_reason[0] == LEFTOVER_INVALID
     r2 = bt.backtrack(hand, bt.BacktrackParams(max_levels=2))
-    assert (r2.transitions.leftover_reason == bt.LEFTOVER_MAX_LEVELS).sum() == 6  # everything still queued
+    assert (r2.transitions.leftover_reason == LEFTOVER_MAX_LEVELS).sum() == 6  # everything still queued
     with pytest.raises(ValueError):
         bt.BacktrackParams(tolerance=0)
     with pytest.raises(ValueError, match="lack column"):
@@ -98,10 +107,10 @@ def test_invalid_rows_and_max_levels(hand):
 def test_tolerance_and_wrap():
     a = np.array([[10.0, 180.0, 5.0, -180.0, 1.0, 0.0]])
     b = np.array([[10.0 + 1e-8, -180.0, 5.0, 180.0, 1.0, 1e-9]])
-    qa, qb = bt.quantise(a, 1e-6), bt.quantise(b, 1e-6)
+    qa, qb = quantise(a, 1e-6), quantise(b, 1e-6)
     assert (qa == qb).all()
-    assert not (bt.quantise(a, 1e-9) == bt.quantise(b, 1e-9)).all()
-    (ia, ib), n = bt.state_ids(qa, qb)
+    assert not (quantise(a, 1e-9) == quantise(b, 1e-9)).all()
+    (ia, ib), n = state_ids(qa, qb)
     assert ia[0] == ib[0] and n == 1
 
 
@@ -132,8 +141,8 @@ def test_interior_states(small_data):
     it = r.interior_states(w)
     # every interior state is a state some path passes through inside one run
     steps = pd.concat([transitions.path_steps_table(p).to_pandas() for p in search.solve(w, cfg)])
-    (ki, ks), _ = bt.state_ids(bt.quantise(it[list(STATE_COLUMNS)].to_numpy(), 1e-6),
-                               bt.quantise(steps[list(STATE_COLUMNS)].to_numpy(), 1e-6))
+    (ki, ks), _ = state_ids(quantise(it[list(STATE_COLUMNS)].to_numpy(), 1e-6),
+                               quantise(steps[list(STATE_COLUMNS)].to_numpy(), 1e-6))
     assert np.isin(ki, ks).all()
     # support: runs of n steps contribute n - 1 interior states (before de-duplication)
     assert it.support.sum() <= int((df.steps - 1).clip(lower=0).sum())
@@ -144,7 +153,7 @@ def test_interior_states(small_data):
 
 def test_paper_sample_configs():
     w = World()
-    c = bt.paper_sample_configs(w)
+    c = paper_sample_configs(w)
     assert len(c) == 24
     assert c.groupby(["robot_i", "robot_j", "box_i", "box_j", "goal_i", "goal_j"]).heading.nunique().eq(8).all()
     assert (c.config_id.to_numpy() == configurations.config_ids(w, c)).all()
@@ -154,5 +163,5 @@ def test_paper_sample_configs():
     r = bt.backtrack(df)
     assert r.n_levels == 8
     assert r.dbm_counts().tolist() == [4, 6, 6, 8, 5, 10, 3, 8]
-    small = bt.paper_sample_configs(World(40, 40, 20, 1))
+    small = paper_sample_configs(World(40, 40, 20, 1))
     assert len(small) > 0

@@ -11,6 +11,7 @@ from rplan.lattice.world import World
 from rplan.plan import backtrack as bt
 from rplan.plan import backtrack_keys as bk
 from rplan.plan import backtrack_stream as bs
+from rplan.plan.backtrack_levels import LEFTOVER_DANGLING, LEFTOVER_INVALID, state_ids
 from rplan.store import dataset
 from tests.test_backtrack import G1, G2, A, B, C, D, E, X, Y, frame, st
 
@@ -76,7 +77,7 @@ def test_perturbed_dataset_equal(small_df, tmp_path):
     write_dataset(df, tmp_path)
     a, b = assert_same(tmp_path, WORLD)
     reasons = set(a.leftover_summary().reason)
-    assert {bt.LEFTOVER_INVALID, bt.LEFTOVER_DANGLING} <= reasons
+    assert {LEFTOVER_INVALID, LEFTOVER_DANGLING} <= reasons
     assert any(p.perm is not None for p in b.parts)
     assert_same(tmp_path, WORLD, bt.BacktrackParams(max_levels=3))
     assert_same(tmp_path, None, bt.BacktrackParams(tolerance=1e-3))
@@ -100,7 +101,7 @@ def test_state_keys_exact():
     k1 = keys.keys(q[:2500])
     k2 = keys.keys(q[2500:])
     k = np.concatenate([k1, k2])
-    (ids,), n = bt.state_ids(q)
+    (ids,), n = state_ids(q)
     assert len(np.unique(k)) == n
     # equal keys exactly when equal rows
     pairs = pd.DataFrame({"k": k, "id": ids}).drop_duplicates()

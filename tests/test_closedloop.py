@@ -9,6 +9,7 @@ from rplan.lattice import configurations, search, transitions
 from rplan.lattice.world import World
 from rplan.plan import closedloop as cl
 from rplan.plan import policy as P
+from rplan.plan.filter_policy import FilterPolicy
 
 # measured: World(40, 40, 20, 1), every configuration (4,608): memoryless plan 0.9931,
 # context ('lower', margin 1) 0.9931, memoryless optimal-behaviour table (ceiling) 0.9800
@@ -36,7 +37,7 @@ class Const:
 
 def test_plan_policy_floor(setup):
     w, cfg, plan, opt = setup
-    r = cl.run(P.FilterPolicy().fit(plan), w, cfg, optimal=opt)
+    r = cl.run(FilterPolicy().fit(plan), w, cfg, optimal=opt)
     s = r.summary()
     assert s["configurations"] == len(cfg)
     assert s["success_rate"] >= FLOOR_PLAN
@@ -83,9 +84,9 @@ def test_failure_modes(setup):
 
 def test_sample_and_budget(setup):
     w, cfg, plan, opt = setup
-    r = cl.run(P.FilterPolicy().fit(plan), w, cfg, cl.ClosedLoopParams(sample=500, seed=3), optimal=opt)
+    r = cl.run(FilterPolicy().fit(plan), w, cfg, cl.ClosedLoopParams(sample=500, seed=3), optimal=opt)
     assert len(r.episodes) == 500
-    r2 = cl.run(P.FilterPolicy().fit(plan), w, cfg, cl.ClosedLoopParams(sample=500, seed=3), optimal=opt)
+    r2 = cl.run(FilterPolicy().fit(plan), w, cfg, cl.ClosedLoopParams(sample=500, seed=3), optimal=opt)
     assert r.episodes.config_id.tolist() == r2.episodes.config_id.tolist()
     assert (r.episodes.steps <= 3 * r.episodes.optimal_steps + 20).all()
 
@@ -96,5 +97,5 @@ def test_behaviour_purity(setup):
     w, cfg, plan, opt = setup
     df = pd.concat([transitions.transitions_table(p).to_pandas() for p in search.solve(w, cfg.iloc[:400])])
     r = bt.backtrack(df)
-    pur = cl.behaviour_purity(P.FilterPolicy().fit(plan), r.dbms())
+    pur = cl.behaviour_purity(FilterPolicy().fit(plan), r.dbms())
     assert 0.9 < pur <= 1.0

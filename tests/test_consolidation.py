@@ -11,7 +11,7 @@ from rplan.lattice.world import World
 from rplan.plan import backtrack as bt
 from rplan.plan import clustering as CL
 from rplan.plan import consolidation as C
-from rplan.plan import policy as P
+from rplan.plan.filter_policy import FilterPolicy
 
 AW = 20.0 / 45.0
 
@@ -88,8 +88,8 @@ def test_condensed_reproduces_unconsolidated_decisions(data):
         assert c.condense_info["disagreements"] == 0
         plan = PL.build_plan(r, c)
         x = d[list(STATE_COLUMNS)].to_numpy()
-        a = P.FilterPolicy().fit(base).select_many(x)
-        b = P.FilterPolicy().fit(plan).select_many(x)
+        a = FilterPolicy().fit(base).select_many(x)
+        b = FilterPolicy().fit(plan).select_many(x)
         assert (a["sbm"] == b["sbm"]).all() and (a["behaviour"] == b["behaviour"]).all()
         assert len(plan.prototypes) <= len(d)
     assert len(C.consolidate(d, C.ConsolidationParams(rho=1e4)).dbms) == groups(d)

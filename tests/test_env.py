@@ -31,7 +31,7 @@ from rplan.physics.world import (
     PhysicsParams,
 )
 from rplan.physics.wrappers import RecordEpisode
-from rplan.plan.policy import FilterPolicy
+from rplan.plan.filter_policy import FilterPolicy
 
 STRAIGHT = EpisodeConfig(robot_x=0.0, robot_y=40.0, heading_deg=0.0, box_x=20.0, box_y=40.0, goal_x=100.0, goal_y=40.0)
 

@@ -16,8 +16,8 @@ from rplan.lattice.cspace import STATE_COLUMNS, features
 from rplan.lattice.world import World
 from rplan.physics import suites as validation
 from rplan.physics.world import EpisodeConfig
-from rplan.plan import backtrack as bt
-from rplan.plan.policy import FilterPolicy
+from rplan.plan.filter_policy import FilterPolicy
+from rplan.plan.paper_sample import paper_sample_configs
 
 try:  # the physics refactor moves the episode runner
     from rplan.physics.agents import run_episode
@@ -31,7 +31,7 @@ HELD_OUT_SEED = 913  # the pipeline's validation suites use seed 0
 @pytest.fixture(scope="module")
 def plan():
     w = World()
-    df = pd.concat([transitions.transitions_table(p).to_pandas() for p in search.solve(w, bt.paper_sample_configs(w))])
+    df = pd.concat([transitions.transitions_table(p).to_pandas() for p in search.solve(w, paper_sample_configs(w))])
     return PL.make_plan(df, w, provenance={"spec": "paper-sample", "preset": "paper-sample", "variant": "radius"})
 
 

@@ -10,8 +10,8 @@ import pytest
 from rplan import plan as PL
 from rplan.lattice import configurations, search, transitions
 from rplan.lattice.world import World
-from rplan.plan import backtrack as bt
 from rplan.plan import consolidation as C
+from rplan.plan.paper_sample import paper_sample_configs
 
 PROV = {"spec": "small", "spec_hash": "abc", "transitions_dataset_id": "ds-1", "method": "leader",
         "code_version": "0.1.0", "created_at": "2026-01-01T00:00:00Z"}
@@ -173,7 +173,7 @@ def test_views(plan):
 
 def test_paper_sample_plan_table1(tmp_path):
     w = World()
-    cfg = bt.paper_sample_configs(w)
+    cfg = paper_sample_configs(w)
     df = pd.concat([transitions.transitions_table(p).to_pandas() for p in search.solve(w, cfg)])
     plan = PL.make_plan(df, w, provenance={"spec": "paper-sample"})
     t = plan.table1

@@ -12,6 +12,7 @@ from rplan import plan as PL
 from rplan.lattice import cspace
 from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.plan import policy as P
+from rplan.plan.filter_policy import FilterPolicy, PolicyParams
 
 AW = 20.0 / 45.0
 
@@ -67,7 +68,7 @@ def test_select_many_matches_brute_force(seed, m, k0):
     q = np.concatenate([s[rng.integers(0, m, 5)], s[rng.integers(0, m, 5)] + rng.normal(0, 2, (5, 6))])
     q[:, 1::2] = cspace.wrap_deg(q[:, 1::2] + rng.choice([0, 359.0, -359.0], (len(q), 3)))
     q[:, 0::2] = np.abs(q[:, 0::2])
-    pol = P.FilterPolicy(P.PolicyParams(k_candidates=k0)).fit(plan)
+    pol = FilterPolicy(PolicyParams(k_candidates=k0)).fit(plan)
     got = pol.select_many(q, runner_up=True)
     for i, (sb, db, dist, ru) in enumerate(brute(plan, q)):
         assert got["distance"][i] == pytest.approx(dist, abs=1e-9)
@@ -80,7 +81,7 @@ def test_select_many_matches_brute_force(seed, m, k0):
 def test_wrap_around_nearest():
     s = np.array([[50.0, 179.0, 50.0, 0.0, 10.0, 0.0], [50.0, 150.0, 50.0, 0.0, 10.0, 0.0]])
     plan = make_plan(s, [1, 1], [1, 2], [1, 2])
-    pol = P.FilterPolicy().fit(plan)
+    pol = FilterPolicy().fit(plan)
     r = pol.select([50.0, -179.0, 50.0, 0.0, 10.0, 0.0])
     assert (r.sbm, r.dbm, r.behaviour) == (1, 1, "turn_left")
     assert r.distance == pytest.approx(2.0 * AW)
@@ -90,7 +91,7 @@ def test_wrap_around_nearest():
 def test_ties_go_to_lower_sbm():
     s = np.array([[30.0, 10.0, 40.0, 0.0, 10.0, -10.0]] * 3)
     plan = make_plan(s, [3, 1, 2], [1, 1, 1], [2, 0, 1])
-    pol = P.FilterPolicy().fit(plan)
+    pol = FilterPolicy().fit(plan)
     r = pol.select(s[0])
     assert (r.sbm, r.behaviour, r.distance) == (1, "forward", 0.0)
     assert r.runner_up["sbm"] == 2 and r.runner_up["distance"] == 0.0
@@ -100,13 +101,13 @@ def test_ties_go_to_lower_sbm():
 
 def test_input_checks():
     plan = make_plan(np.zeros((1, 6)) + 1, [1], [1], [0])
-    pol = P.FilterPolicy().fit(plan)
+    pol = FilterPolicy().fit(plan)
     with pytest.raises(ValueError):
         pol.predict(np.zeros((2, 5)))
     with pytest.raises(ValueError):
         pol.predict(np.full((1, 6), np.nan))
     with pytest.raises(RuntimeError):
-        P.FilterPolicy().predict(np.zeros((1, 6)))
+        FilterPolicy().predict(np.zeros((1, 6)))
 
 
 def test_online_mode_cap_and_no_mutation():
@@ -114,7 +115,7 @@ def test_online_mode_cap_and_no_mutation():
     plan, s = random_plan(rng, 20)
     before = plan.prototypes.copy()
     pid = plan.plan_id
-    pol = P.FilterPolicy(P.PolicyParams(online=True, online_cap=3, rebuild_every=4)).fit(plan)
+    pol = FilterPolicy(PolicyParams(online=True, online_cap=3, rebuild_every=4)).fit(plan)
     q = s[rng.integers(0, 20, 200)] + rng.normal(0, 1.0, (200, 6))
     q[:, 0::2] = np.abs(q[:, 0::2])
     for i in range(0, 100):
@@ -132,7 +133,7 @@ def test_online_mode_cap_and_no_mutation():
     assert new.plan_id != pid and new.provenance["parent_plan_id"] == pid
     assert len(new.prototypes) == len(before) + pol.n_online_added_
     # an offline policy never learns
-    off = P.FilterPolicy().fit(plan)
+    off = FilterPolicy().fit(plan)
     off.predict(q)
     assert off.n_online_added_ == 0 and len(off.prototypes_) == len(before)
 
@@ -140,7 +141,7 @@ def test_online_mode_cap_and_no_mutation():
 def test_online_learned_state_is_found_at_distance_zero():
     s = np.array([[50.0, 0.0, 50.0, 0.0, 10.0, 0.0], [50.0, 90.0, 50.0, 0.0, 10.0, 0.0]])
     plan = make_plan(s, [1, 1], [1, 2], [0, 1])
-    pol = P.FilterPolicy(P.PolicyParams(online=True)).fit(plan)
+    pol = FilterPolicy(PolicyParams(online=True)).fit(plan)
     x = np.array([50.0, 30.0, 50.0, 0.0, 10.0, 0.0])
     r1 = pol.select(x)
     r2 = pol.select(x)
@@ -152,7 +153,7 @@ def test_pickle_round_trip():
     plan, s = random_plan(rng, 30)
     q = s + rng.normal(0, 3, s.shape)
     q[:, 0::2] = np.abs(q[:, 0::2])
-    for pol in (P.FilterPolicy().fit(plan), P.ContextPolicy().fit(plan)):
+    for pol in (FilterPolicy().fit(plan), P.ContextPolicy().fit(plan)):
         again = pickle.loads(pickle.dumps(pol))
         assert (again.predict(q) == pol.predict(q)).all()
 
@@ -169,7 +170,7 @@ def test_context_policy_prefers_its_sbm():
     codes, new = low.predict_context(x, ctx)
     assert new.tolist() == [1, 1, 2, 3]
     # no context: the memoryless choice
-    assert (cur.predict(x) == P.FilterPolicy().fit(plan).predict(x)).all()
+    assert (cur.predict(x) == FilterPolicy().fit(plan).predict(x)).all()
     cur.reset()
     b, info = cur.step(s[3])
     assert info["sbm"] == 4
@@ -183,7 +184,7 @@ def test_context_policy_prefers_its_sbm():
 def test_context_margin_exactness():
     rng = np.random.default_rng(11)
     plan, s = random_plan(rng, 50)
-    pol = P.ContextPolicy(P.ContextParams(margin=5.0, prefer="current-then-lower"), P.PolicyParams(k_candidates=1)).fit(plan)
+    pol = P.ContextPolicy(P.ContextParams(margin=5.0, prefer="current-then-lower"), PolicyParams(k_candidates=1)).fit(plan)
     q = s + rng.normal(0, 2, s.shape)
     q[:, 0::2] = np.abs(q[:, 0::2])
     ctx = rng.integers(0, 5, len(q))

@@ -755,7 +755,7 @@ def small_plan():
     from rplan import plan as PL
     from rplan.lattice import configurations, search, transitions
     from rplan.lattice.world import World
-    from rplan.plan.policy import FilterPolicy
+    from rplan.plan.filter_policy import FilterPolicy
 
     w = World(40, 40, 20, 1)
     cfg = configurations.enumerate_all(w)

@@ -8,7 +8,7 @@ from rplan import plan as PL
 from rplan.lattice import configurations, cspace, search, transitions
 from rplan.lattice.world import World
 from rplan.plan import teacher as T
-from rplan.plan.policy import FilterPolicy
+from rplan.plan.filter_policy import FilterPolicy
 
 
 @pytest.fixture(scope="module")

@@ -39,25 +39,16 @@ import pandas as pd
 from rplan.lattice.cspace import STATE_COLUMNS, features
 from rplan.lattice.world import BEHAVIOURS, HEADING_DEG, World
 from rplan.plan.backtrack_levels import (
-    LEFTOVER_DANGLING,
-    LEFTOVER_INVALID,
-    LEFTOVER_MAX_LEVELS,
     LEFTOVER_REASONS,
-    LEFTOVER_UPSTREAM,
     behaviour_codes,
     leftover_codes,
     level_loop,
     quantise,
     state_ids,
 )
-from rplan.plan.paper_sample import PAPER_MAP, PAPER_SAMPLE_SCENES, paper_sample_configs
 
-__all__ = [  # the Same-Goal-Check's building blocks and the paper sample are re-exported for existing callers
-    "D_BG", "LEFTOVER_DANGLING", "LEFTOVER_INVALID", "LEFTOVER_MAX_LEVELS", "LEFTOVER_REASONS", "LEFTOVER_UPSTREAM",
-    "NEXT_STATE_COLUMNS", "PAPER_MAP", "PAPER_SAMPLE_SCENES", "BacktrackParams", "BacktrackResult", "backtrack",
-    "behaviour_codes", "empty_interior", "leftover_codes", "level_loop", "paper_sample_configs", "quantise",
-    "replay_runs", "state_ids",
-]
+__all__ = ["D_BG", "NEXT_STATE_COLUMNS", "BacktrackParams", "BacktrackResult", "backtrack", "empty_interior",
+           "replay_runs"]
 
 NEXT_STATE_COLUMNS: tuple[str, ...] = tuple(f"next_{c}" for c in STATE_COLUMNS)
 D_BG = STATE_COLUMNS.index("d_bg")

@@ -14,6 +14,7 @@ import rplan.plan.closedloop as closedloop
 import rplan.plan.consolidation as consolidation
 import rplan.plan.policy as pol
 from rplan.lattice.world import World
+from rplan.plan.filter_policy import FilterPolicy, PolicyParams
 from rplan.plan.model import Plan, jsonable, table1
 
 
@@ -143,13 +144,13 @@ class Comparison:
     configs: pd.DataFrame
     closed_loop: closedloop.ClosedLoopParams
     optimal: pd.DataFrame
-    policy: pol.PolicyParams
+    policy: PolicyParams
     context: pol.ContextParams
 
 
 def comparison_rows(plan: Plan, v: Variant, before: pd.DataFrame, cmp: Comparison, with_context: bool) -> list[dict]:
     """One row per policy of a variant's plan (nearest filter; with ``with_context`` the context policy too)."""
-    policies = {v.name: pol.FilterPolicy(cmp.policy).fit(plan)}
+    policies = {v.name: FilterPolicy(cmp.policy).fit(plan)}
     if with_context:
         policies["context"] = pol.ContextPolicy(cmp.context, cmp.policy).fit(plan)
     rows = []

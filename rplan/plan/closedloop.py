@@ -38,7 +38,7 @@ from scipy.spatial import cKDTree
 
 from rplan.lattice import configurations, cspace, search
 from rplan.lattice.world import HEADING_DEG, World
-from rplan.plan.backtrack import quantise, state_ids
+from rplan.plan.backtrack_levels import quantise, state_ids
 
 SUCCESS, DEAD_END, LOOP, TIMEOUT = "success", "dead_end", "loop", "timeout"
 OUTCOMES = (SUCCESS, DEAD_END, LOOP, TIMEOUT)

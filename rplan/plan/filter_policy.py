@@ -5,8 +5,8 @@ perception filter holds the state nearest under ``D`` (exactly, via
 :class:`rplan.lattice.nearest.FilterIndex`); its parameters are
 :class:`PolicyParams`, one choice with its runner-up a :class:`Selection`.
 Online mode and the memoryless index are described in
-:mod:`rplan.plan.policy`, which re-exports these names beside the stateful
-:class:`rplan.plan.policy.ContextPolicy`.
+:mod:`rplan.plan.policy`, the home of the stateful
+:class:`rplan.plan.policy.ContextPolicy` built on these.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Action selection with a BM-tree plan (the paper's section 3.4, eq. 2).
 
-:class:`FilterPolicy` (:mod:`rplan.plan.filter_policy`, re-exported here with
-:class:`PolicyParams` and :class:`Selection`) picks, for a perceived 6-D
+:class:`~rplan.plan.filter_policy.FilterPolicy` (:mod:`rplan.plan.filter_policy`, with its
+:class:`~rplan.plan.filter_policy.PolicyParams` and :class:`~rplan.plan.filter_policy.Selection`) picks, for a perceived 6-D
 state, the DBM whose perception filter holds the state nearest under the
 project's distance ``D`` (:func:`rplan.lattice.cspace.distance`, wrap-aware
 and lambda-weighted), across all SBMs; ties (within ``tie_tolerance``) go to
@@ -32,11 +32,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from rplan.lattice.nearest import check_states
-from rplan.plan.filter_policy import FilterPolicy, PolicyParams, Selection
+from rplan.plan.filter_policy import FilterPolicy, PolicyParams
 
-__all__ = [  # the memoryless policy (rplan.plan.filter_policy) is re-exported for existing callers
-    "ContextParams", "ContextPolicy", "FilterPolicy", "PolicyParams", "Selection",
-]
+__all__ = ["ContextParams", "ContextPolicy"]
 
 
 @dataclass(frozen=True)

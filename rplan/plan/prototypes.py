@@ -9,7 +9,7 @@ import pandas as pd
 from rplan.lattice import cspace
 from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.lattice.nearest import FilterIndex
-from rplan.plan.backtrack import quantise, state_ids
+from rplan.plan.backtrack_levels import quantise, state_ids
 from rplan.plan.clustering import dense_d
 
 _MEDOID_MAX = 4096  # medoid / diameter computed exactly up to this many members
