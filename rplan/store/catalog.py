@@ -11,7 +11,7 @@ Pure (stdlib, :mod:`rplan.store.artefact` and :mod:`rplan.store.manifests` only)
     exports/<plan_id>/<format>/         ``rplan plan export PLAN --format F``'s default output (:data:`EXPORT_FORMATS`)
     dashboard/                          the static pages
 
-The models (:mod:`rplan.store.manifests`, re-exported here) name the fields the stages write
+The models (:mod:`rplan.store.manifests`) name the fields the stages write
 (:func:`pipeline.stages.stage_publish`, :func:`pipeline.plan_stages.build_plan_set`,
 :func:`pipeline.validation_stages.publish`) and allow extra ones, so a stage adding a field
 breaks no reader.
@@ -29,26 +29,17 @@ from typing import Generic, Literal
 
 from rplan.store.artefact import MANIFEST, TMP_PREFIX, code_version, tree_fingerprint
 from rplan.store.manifests import (
-    AstarAudit,
     DatasetManifest,
-    DatasetSummary,
     M,
     PlanManifest,
     PlanSet,
-    Stats,
-    SuiteSummary,
     ValidationManifest,
     ValidationSummary,
-    VariantSummary,
     read_model,
 )
 
-__all__ = [  # the manifests' models and read_model (rplan.store.manifests) are re-exported for existing callers
-    "EXPORT_FORMATS", "KINDS", "SETS_DIR", "SUMMARY", "AstarAudit", "Catalog", "DatasetManifest", "DatasetSummary",
-    "Entry", "Kind", "PlanManifest", "PlanSet", "Stats", "SuiteSummary", "ValidationManifest", "ValidationSummary",
-    "VariantSummary", "default_plan_id", "latest_set", "match_id", "plan_sets", "read_model", "sets_dir",
-    "variant_of",
-]
+__all__ = ["EXPORT_FORMATS", "KINDS", "SETS_DIR", "SUMMARY", "Catalog", "Entry", "Kind", "default_plan_id",
+           "latest_set", "match_id", "plan_sets", "sets_dir", "variant_of"]
 
 #: Where the plan sets live, relative to the data dir.
 SETS_DIR = Path("plans") / "sets"

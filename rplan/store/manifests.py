@@ -4,7 +4,7 @@ Pure (stdlib and pydantic only). The models name the fields the stages write
 (:func:`pipeline.stages.stage_publish`, :func:`pipeline.plan_stages.build_plan_set`,
 :func:`pipeline.validation_stages.publish`) and allow extra ones, so a stage
 adding a field breaks no reader. Where each file lives is
-:mod:`rplan.store.catalog`, which re-exports these names.
+:mod:`rplan.store.catalog`.
 """
 
 from __future__ import annotations
