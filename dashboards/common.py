@@ -20,7 +20,7 @@ from rplan.lattice.world import BEHAVIOURS, World
 from rplan.physics.ablation import RUNG_NAMES
 from rplan.physics.configs import MAP_BOUNDS
 from rplan.physics.decisions import PROVENANCES
-from rplan.physics.suites import wilson_interval
+from rplan.physics.metrics import wilson_interval
 from rplan.plan.model import PAPER_TABLE1
 from rplan.store.artefact import TMP_PREFIX
 

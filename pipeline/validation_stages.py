@@ -30,9 +30,11 @@ import pyarrow.parquet as pq
 
 from rplan.lattice.world import World
 from rplan.physics import ablation, configs
-from rplan.physics import suites as validation
-from rplan.physics import world as simulation
+from rplan.physics.metrics import summarise
 from rplan.physics.oracle import LatticeOracle
+from rplan.physics.params import PhysicsParams
+from rplan.physics.runs import run_chunk
+from rplan.physics.suites import lattice_suite, outside_map_suite, robustness_suite, unseen_suite
 from rplan.store import artefact
 
 from .spec import MAX_EPISODES
@@ -40,8 +42,8 @@ from .spec import MAX_EPISODES
 WORK = "_work"
 
 
-def physics_params(vspec) -> simulation.PhysicsParams:
-    return simulation.PhysicsParams(**vspec.physics)
+def physics_params(vspec) -> PhysicsParams:
+    return PhysicsParams(**vspec.physics)
 
 
 def make_suites(vspec, world: World) -> pd.DataFrame:
@@ -50,14 +52,14 @@ def make_suites(vspec, world: World) -> pd.DataFrame:
     bounds = (0.0, 0.0, float(world.width_px), float(world.height_px))
     parts = []
     if vspec.lattice > 0:
-        parts.append(validation.lattice_suite(rng, vspec.lattice, cell=world.cell, map_bounds=bounds))
+        parts.append(lattice_suite(rng, vspec.lattice, cell=world.cell, map_bounds=bounds))
     if vspec.unseen > 0:
-        parts.append(validation.unseen_suite(rng, vspec.unseen, map_bounds=bounds))
+        parts.append(unseen_suite(rng, vspec.unseen, map_bounds=bounds))
     if vspec.outside_map > 0:
         half = vspec.outside_map // 2
-        parts.append(validation.outside_map_suite(rng, vspec.outside_map - half, half, map_bounds=bounds))
+        parts.append(outside_map_suite(rng, vspec.outside_map - half, half, map_bounds=bounds))
     if vspec.robustness > 0:
-        parts.append(validation.robustness_suite(rng, vspec.robustness, map_bounds=bounds))
+        parts.append(robustness_suite(rng, vspec.robustness, map_bounds=bounds))
     if not parts:
         raise ValueError("validation: every suite size is 0")
     df = pd.concat(parts, ignore_index=True)
@@ -65,7 +67,7 @@ def make_suites(vspec, world: World) -> pd.DataFrame:
     return df
 
 
-def user_suite(path: str | Path, world: World, params: simulation.PhysicsParams,
+def user_suite(path: str | Path, world: World, params: PhysicsParams,
                max_rows: int = MAX_EPISODES) -> pd.DataFrame:
     """A ``--configs`` file as a suite; refused (one line naming file and row) before any episode runs."""
     bounds = (0.0, 0.0, float(world.width_px), float(world.height_px))
@@ -97,7 +99,7 @@ def _oracle_for(world: tuple, angle_weight: float) -> LatticeOracle:
     return LatticeOracle(World(*world), angle_weight)
 
 
-def variant_agent(variant: dict, vspec) -> tuple[Any, simulation.PhysicsParams]:
+def variant_agent(variant: dict, vspec) -> tuple[Any, PhysicsParams]:
     """The agent and parameters of a variant: its ablation rung (``default`` unless given) over the
     spec's physics, the plan's policy for plan rungs, the search world's oracle for the others."""
     r = ablation.rung(variant.get("rung", "default"))
@@ -119,7 +121,7 @@ def stage_validate_chunk(staging: str | Path, variant: dict, indices: list[int],
     name = variant["name"]
     want = set(trace_sample)
     agent, params = variant_agent(variant, vspec)
-    metrics, traces = validation.run_chunk(suites, indices, agent, params, vspec.seed, record_trace_for=True)
+    metrics, traces = run_chunk(suites, indices, agent, params, vspec.seed, record_trace_for=True)
     metrics.insert(0, "variant", name)
     failed = set(metrics.config_index[~metrics.success.astype(bool)].astype(int))
     tdir = staging / "traces" / name
@@ -142,12 +144,12 @@ def ablation_variants(plan_dir: str, world: World, angle_weight: float) -> list[
              "world": w, "angle_weight": float(angle_weight)} for r in ablation.RUNGS]
 
 
-def summarise(metrics: pd.DataFrame) -> dict[str, Any]:
+def summarise_by_variant(metrics: pd.DataFrame) -> dict[str, Any]:
     """Per variant: per suite, plus per robustness subset."""
     out: dict[str, Any] = {}
     for v, m in metrics.groupby("variant", sort=True):
-        out[v] = {"suites": validation.summarise(m, by=("suite",)),
-                  "subsets": validation.summarise(m, by=("suite", "subset"))}
+        out[v] = {"suites": summarise(m, by=("suite",)),
+                  "subsets": summarise(m, by=("suite", "subset"))}
     return out
 
 
@@ -197,7 +199,7 @@ def publish(staging: Path, final: Path, manifest: dict, plan_ids: dict[str, str]
     for p in (staging / WORK).glob("*"):
         p.unlink()
     (staging / WORK).rmdir()
-    summary = summarise(metrics)
+    summary = summarise_by_variant(metrics)
     manifest = {**manifest, "rows": {"metrics": int(len(metrics)), "suites": int(len(suites))},
                 "traces": sorted(str(p.relative_to(staging)) for p in (staging / "traces").rglob("*.parquet"))
                 if (staging / "traces").is_dir() else [],

@@ -14,15 +14,12 @@ from rplan.export.pytrees import PyTreesAgent, build_tree, tree_text, write_pytr
 from rplan.lattice import search, transitions
 from rplan.lattice.cspace import STATE_COLUMNS, features
 from rplan.lattice.world import World
-from rplan.physics import suites as validation
+from rplan.physics.agents import run_episode
+from rplan.physics.runs import episode_seed
+from rplan.physics.suites import lattice_suite, unseen_suite
 from rplan.physics.world import EpisodeConfig
 from rplan.plan.filter_policy import FilterPolicy
 from rplan.plan.paper_sample import paper_sample_configs
-
-try:  # the physics refactor moves the episode runner
-    from rplan.physics.agents import run_episode
-except ImportError:
-    from rplan.physics.world import run_episode
 
 BUILTIN = {"Sequence", "ReactiveFallback", "SubTree"}
 HELD_OUT_SEED = 913  # the pipeline's validation suites use seed 0
@@ -99,7 +96,7 @@ def test_xml_well_formed_and_every_node_declared(plan, exported):
 def _states(plan, n, rng):
     """n/3 lattice states, n/3 noisy lattice states, the rest off the state manifold."""
     k = n // 3
-    cfg = validation.lattice_suite(rng, k)
+    cfg = lattice_suite(rng, k)
     lat = features(cfg[["robot_x", "robot_y"]].to_numpy(), cfg.heading_deg.to_numpy(),
                    cfg[["box_x", "box_y"]].to_numpy(), cfg[["goal_x", "goal_y"]].to_numpy())
     noisy = lat + rng.normal(0, [3, 8, 3, 8, 3, 8], lat.shape)
@@ -126,8 +123,8 @@ def test_engines_choose_the_policys_dbm_on_10000_states(plan, exported, bt_agent
 
 def _held_out_configs(n):
     rng = np.random.default_rng(HELD_OUT_SEED)
-    a = validation.lattice_suite(rng, n // 2)
-    b = validation.unseen_suite(rng, n - n // 2)
+    a = lattice_suite(rng, n // 2)
+    b = unseen_suite(rng, n - n // 2)
     b.loc[b.index[:5], ["noise_dist_px", "noise_angle_deg"]] = [2.0, 3.0]  # a few noisy episodes
     return pd.concat([a, b], ignore_index=True)
 
@@ -137,7 +134,7 @@ def test_physics_episodes_tick_for_tick(plan, bt_agent):
     outcomes = []
     for i, row in _held_out_configs(50).iterrows():
         cfg = EpisodeConfig.from_mapping(row)
-        seed = validation.episode_seed(HELD_OUT_SEED, i)
+        seed = episode_seed(HELD_OUT_SEED, i)
         a = run_episode(cfg, direct, rng=np.random.default_rng(seed), record_trace=True)
         b = run_episode(cfg, bt_agent, rng=np.random.default_rng(seed), record_trace=True)
         assert a.to_record() == b.to_record(), f"episode {i}"

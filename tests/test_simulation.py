@@ -11,26 +11,13 @@ import pandas as pd
 import pytest
 
 from rplan.lattice.cspace import STATE_COLUMNS, features, wrap_deg
+from rplan.lattice.world import FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from rplan.physics.agents import run_episode
 from rplan.physics.decisions import guard_reversal
-from rplan.physics.perception import LandmarkFilter, LatticePerception
-from rplan.physics.world import (
-    DEFAULT_ARENA,
-    FAILURE_REASONS,
-    FORWARD,
-    STOP,
-    TRACE_COLUMNS,
-    TURN_LEFT,
-    TURN_RIGHT,
-    BodyParams,
-    EpisodeConfig,
-    ExecutionParams,
-    LimitParams,
-    OpenLoopPolicy,
-    PhysicsParams,
-    build_world,
-    noisy_state,
-)
+from rplan.physics.openloop import OpenLoopPolicy
+from rplan.physics.params import BodyParams, ExecutionParams, LimitParams, PhysicsParams
+from rplan.physics.perception import LandmarkFilter, LatticePerception, noisy_state
+from rplan.physics.world import DEFAULT_ARENA, FAILURE_REASONS, TRACE_COLUMNS, EpisodeConfig, build_world
 
 # --------------------------------------------------------------------------
 # Test fixtures: policies

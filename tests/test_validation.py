@@ -14,28 +14,27 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.stats import norm
 
-from rplan.physics.suites import (
+from rplan.physics.configs import (
     ARENA_COLUMNS,
     CONFIG_COLUMNS,
     MAP_BOUNDS,
-    METRIC_COLUMNS,
-    MIN_BOX_GOAL,
-    MIN_ROBOT_BOX,
     SUITE_COLUMNS,
     arena_for,
-    episode_seed,
-    lattice_suite,
     load_configs,
-    outside_map_suite,
-    robustness_suite,
-    run_chunk,
-    run_suite,
-    summarise,
-    unseen_suite,
-    wilson_interval,
     with_arenas,
 )
-from rplan.physics.world import FAILURE_REASONS, PhysicsParams
+from rplan.physics.metrics import summarise, wilson_interval
+from rplan.physics.params import PhysicsParams
+from rplan.physics.runs import METRIC_COLUMNS, episode_seed, run_chunk, run_suite
+from rplan.physics.suites import (
+    MIN_BOX_GOAL,
+    MIN_ROBOT_BOX,
+    lattice_suite,
+    outside_map_suite,
+    robustness_suite,
+    unseen_suite,
+)
+from rplan.physics.world import FAILURE_REASONS
 
 
 class ChaseBox:
@@ -414,12 +413,8 @@ def test_summarise():
 
 
 def test_summarise_accepts_object_success_column():
-    import pandas as pd
-
-    from rplan.physics import suites as validation
-
     m = pd.DataFrame({"suite": ["a"] * 3, "success": pd.Series([True, False, True], dtype=object),
                       "failure": ["", "timeout", ""], "time_s": [1.0, 60.0, 2.0], "robot_path_px": [1.0] * 3,
                       "box_path_px": [1.0] * 3, "final_distance": [1.0] * 3, "switches": [1] * 3})
-    s = validation.summarise(m)["a"]
+    s = summarise(m)["a"]
     assert s["successes"] == 2 and s["failures"] == {"timeout": 1}

@@ -13,10 +13,11 @@ from typing import Any, Mapping
 import gymnasium as gym
 import numpy as np
 
+from rplan.lattice.world import BEHAVIOUR_CODES
 from rplan.physics import ENV_ID
 from rplan.physics.decisions import Decision, alternative_behaviour
 from rplan.physics.params import PhysicsParams
-from rplan.physics.world import BEHAVIOURS, EpisodeConfig, EpisodeResult
+from rplan.physics.world import EpisodeConfig, EpisodeResult
 from rplan.physics.wrappers import LatticeObservation, RecordEpisode
 from rplan.plan import Plan
 from rplan.plan.filter_policy import FilterPolicy, PolicyParams
@@ -123,7 +124,7 @@ class RandomAgent:
         """No episode state."""
 
     def act(self, obs: Any) -> int:
-        return int(BEHAVIOURS[int(self.rng.integers(len(BEHAVIOURS)))])
+        return int(BEHAVIOUR_CODES[int(self.rng.integers(len(BEHAVIOUR_CODES)))])
 
 
 def as_agent(policy_or_agent: Any) -> Any:

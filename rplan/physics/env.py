@@ -32,15 +32,14 @@ import numpy as np
 from gymnasium import spaces
 
 from rplan.lattice.cspace import features_one, wrap_deg
-from rplan.physics import suites as validation
+from rplan.physics.configs import MAP_BOUNDS
 from rplan.physics.episode import Episode
 from rplan.physics.params import PhysicsParams
+from rplan.physics.suites import lattice_suite, outside_map_suite, robustness_suite, unseen_suite
 from rplan.physics.world import EpisodeConfig
 
-__all__ = [  # Episode (rplan.physics.episode) is re-exported for existing callers
-    "ARENA_LIMIT_PX", "POSE_COLUMNS", "SUITES", "TERMINAL_FAILURES", "BoxPushEnv", "Episode", "as_config",
-    "draw_config", "frame",
-]
+__all__ = ["ARENA_LIMIT_PX", "POSE_COLUMNS", "SUITES", "TERMINAL_FAILURES", "BoxPushEnv", "as_config", "draw_config",
+           "frame"]
 
 SUITES = ("unseen", "lattice", "outside_map", "robustness")
 TERMINAL_FAILURES = ("left_arena", "lost_box")
@@ -65,13 +64,13 @@ def draw_config(suite: str, rng: np.random.Generator, map_bounds, cell: float) -
     """One configuration of a :mod:`rplan.physics.suites` suite, drawn with ``rng`` (a row of a draw of
     every subset: robot / robot and box outside the map, each robustness perturbation)."""
     if suite == "lattice":
-        df = validation.lattice_suite(rng, 1, cell=cell, map_bounds=map_bounds)
+        df = lattice_suite(rng, 1, cell=cell, map_bounds=map_bounds)
     elif suite == "unseen":
-        df = validation.unseen_suite(rng, 1, map_bounds=map_bounds)
+        df = unseen_suite(rng, 1, map_bounds=map_bounds)
     elif suite == "outside_map":
-        df = validation.outside_map_suite(rng, 1, 1, map_bounds=map_bounds)
+        df = outside_map_suite(rng, 1, 1, map_bounds=map_bounds)
     else:
-        df = validation.robustness_suite(rng, 1, map_bounds=map_bounds)
+        df = robustness_suite(rng, 1, map_bounds=map_bounds)
     return EpisodeConfig.from_mapping(df.iloc[int(rng.integers(len(df)))])
 
 
@@ -88,7 +87,7 @@ class BoxPushEnv(gym.Env):
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 20}
 
     def __init__(self, config: EpisodeConfig | Mapping[str, Any] | None = None, params: PhysicsParams | None = None,
-                 suite: str = "unseen", map_bounds=validation.MAP_BOUNDS, world_poses: bool = False,
+                 suite: str = "unseen", map_bounds=MAP_BOUNDS, world_poses: bool = False,
                  render_mode: str | None = None, record_ticks: bool = False) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}")

@@ -16,6 +16,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from rplan.lattice.cspace import STATE_COLUMNS, features_one, wrap_deg
+from rplan.lattice.world import FORWARD, TURN_LEFT, TURN_RIGHT
 from rplan.physics.controller import Executor
 from rplan.physics.decisions import PROVENANCES, agent_provenance, decide
 from rplan.physics.params import PhysicsParams
@@ -26,14 +27,7 @@ from rplan.physics.perception import (
     robot_view,
 )
 from rplan.physics.stepper import BodyIO, stepper
-from rplan.physics.world import (
-    FORWARD,
-    TURN_LEFT,
-    TURN_RIGHT,
-    VALID_CODES,
-    EpisodeConfig,
-    build_world,
-)
+from rplan.physics.world import VALID_CODES, EpisodeConfig, build_world
 
 
 class Episode:

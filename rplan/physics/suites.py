@@ -18,8 +18,7 @@ The columns, the arenas (:func:`arena_for`, :func:`with_arenas`) and
 (:mod:`rplan.physics.runs`) simulate rows with per-episode seeds derived
 from ``(seed, config_index)`` through :class:`numpy.random.SeedSequence`, so
 a row's result does not depend on how the frame is chunked or ordered;
-``summarise`` (:mod:`rplan.physics.metrics`) summarises their metrics. All
-are re-exported here.
+``summarise`` (:mod:`rplan.physics.metrics`) summarises their metrics.
 """
 
 from __future__ import annotations
@@ -30,31 +29,9 @@ import numpy as np
 import pandas as pd
 
 from rplan.lattice.cspace import wrap_deg
-from rplan.physics.configs import (
-    ARENA_COLUMNS,
-    CELL,
-    CONFIG_COLUMNS,
-    EPISODES_PER_MINUTE,
-    LABEL_COLUMNS,
-    MAP_BOUNDS,
-    NAN_OK_COLUMNS,
-    OPTIONAL_COLUMNS,
-    PERTURBATION_COLUMNS,
-    ROOM,
-    SUITE_COLUMNS,
-    arena_for,
-    load_configs,
-    with_arenas,
-)
-from rplan.physics.metrics import summarise, wilson_interval
-from rplan.physics.runs import METRIC_COLUMNS, episode_seed, run_chunk, run_suite
+from rplan.physics.configs import CELL, CONFIG_COLUMNS, MAP_BOUNDS, ROOM, SUITE_COLUMNS, with_arenas
 
-# with the rest of rplan.physics.configs (CELL, ROOM, the other column groups), re-exported for existing callers
-__all__ = ["ARENA_COLUMNS", "CELL", "CONFIG_COLUMNS", "EPISODES_PER_MINUTE", "LABEL_COLUMNS", "MAP_BOUNDS",
-           "METRIC_COLUMNS", "MIN_BOX_GOAL", "MIN_ROBOT_BOX", "NAN_OK_COLUMNS", "OPTIONAL_COLUMNS",
-           "PERTURBATION_COLUMNS", "ROOM", "SUITE_COLUMNS", "arena_for", "episode_seed", "lattice_suite",
-           "load_configs", "outside_map_suite", "robustness_suite", "run_chunk", "run_suite", "summarise",
-           "unseen_suite", "wilson_interval", "with_arenas"]
+__all__ = ["MIN_BOX_GOAL", "MIN_ROBOT_BOX", "lattice_suite", "outside_map_suite", "robustness_suite", "unseen_suite"]
 
 #: Minimum start separations of the continuous suites (px). Robot-box: one
 #: cell, the lattice minimum, and above the contact distance 7 + 16/sqrt(2) =

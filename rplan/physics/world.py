@@ -97,36 +97,12 @@ import pandas as pd
 import pymunk
 
 from rplan.lattice.cspace import STATE_COLUMNS
-from rplan.lattice.world import (
-    BEHAVIOUR_CODES,
-    FORWARD,
-    PAPER_ARENA,
-    STOP,
-    TURN_LEFT,
-    TURN_RIGHT,
-)
-from rplan.physics.openloop import OpenLoopPolicy
-from rplan.physics.params import (
-    EXECUTION_MODES,
-    NO_REVERSAL_MODES,
-    PERCEPTION_MODES,
-    PUSH_BACKOFF_MODES,
-    BodyParams,
-    ExecutionParams,
-    LimitParams,
-    PhysicsParams,
-)
-from rplan.physics.perception import noisy_state
+from rplan.lattice.world import BEHAVIOUR_CODES, PAPER_ARENA, STOP
+from rplan.physics.params import PhysicsParams
 
-__all__ = [  # re-exported for existing callers: the parameters (rplan.physics.params), OpenLoopPolicy
-    # (rplan.physics.openloop) and noisy_state (rplan.physics.perception)
-    "BEHAVIOURS", "DEFAULT_ARENA", "EXECUTION_MODES", "FAILURE_REASONS", "FORWARD",
-    "NO_REVERSAL_MODES", "PERCEPTION_MODES", "PUSH_BACKOFF_MODES", "STOP", "TRACE_COLUMNS", "TURN_LEFT",
-    "TURN_RIGHT", "VALID_CODES", "BodyParams", "EpisodeConfig", "EpisodeResult", "ExecutionParams",
-    "LimitParams", "OpenLoopPolicy", "PhysicsParams", "PhysicsWorld", "build_world", "noisy_state",
-]
+__all__ = ["DEFAULT_ARENA", "FAILURE_REASONS", "TRACE_COLUMNS", "VALID_CODES", "EpisodeConfig",
+           "EpisodeResult", "PhysicsWorld", "build_world"]
 
-BEHAVIOURS = BEHAVIOUR_CODES  # the policy protocol speaks codes (names: rplan.lattice.world.BEHAVIOURS)
 VALID_CODES = frozenset((STOP, *BEHAVIOUR_CODES))
 
 FAILURE_REASONS = ("", "timeout", "no_progress", "lost_box", "left_arena", "stopped")
