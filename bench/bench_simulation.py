@@ -37,10 +37,10 @@ from _results import record  # noqa: E402
 
 from rplan.lattice.cspace import features  # noqa: E402
 from rplan.physics.agents import run_episode  # noqa: E402
-from rplan.physics.suites import unseen_suite  # noqa: E402
-from rplan.physics.runs import run_chunk  # noqa: E402
-from rplan.physics.world import EpisodeConfig, build_world  # noqa: E402
+from rplan.physics.bodies import EpisodeConfig, build_world  # noqa: E402
 from rplan.physics.params import PhysicsParams  # noqa: E402
+from rplan.physics.runs import run_chunk  # noqa: E402
+from rplan.physics.suites import unseen_suite  # noqa: E402
 
 # Full-length episodes: tau = 0 (never exactly on the goal), no early stops.
 BENCH_PARAMS = PhysicsParams(tau=0.0, no_progress_s=math.inf, lost_box_margin=math.inf)

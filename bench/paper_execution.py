@@ -17,11 +17,11 @@ from collections import Counter
 import numpy as np
 
 from rplan.physics.agents import run_episode
+from rplan.physics.bodies import EpisodeConfig
 from rplan.physics.metrics import wilson_interval
 from rplan.physics.params import PhysicsParams
 from rplan.physics.runs import episode_seed
 from rplan.physics.suites import unseen_suite
-from rplan.physics.world import EpisodeConfig
 from rplan.plan.filter_policy import FilterPolicy, PolicyParams
 from rplan.plan.io import load_plan
 

@@ -196,7 +196,7 @@ class ValidationSpec(_Section):
                                                             "episodes (all variants) stays in this process: starting "
                                                             "worker processes would cost more than it saves")
     max_episodes: PositiveInt = Field(MAX_EPISODES, description="most episodes of one run (spec suites or a --configs file)")
-    physics: dict = Field(default_factory=dict, description="overrides of rplan.physics.world.PhysicsParams")
+    physics: dict = Field(default_factory=dict, description="overrides of rplan.physics.bodies.PhysicsParams")
 
     @field_validator("physics")
     @classmethod

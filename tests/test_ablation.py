@@ -15,6 +15,7 @@ from rplan.lattice import configurations, search, transitions
 from rplan.lattice.world import World
 from rplan.physics import ablation
 from rplan.physics.agents import PlanAgent, run_agent_episode
+from rplan.physics.bodies import EpisodeConfig
 from rplan.physics.decisions import PROVENANCES
 from rplan.physics.env import BoxPushEnv
 from rplan.physics.metrics import summarise
@@ -22,7 +23,6 @@ from rplan.physics.oracle import FairOpenLoopAgent, LatticeOracle
 from rplan.physics.params import REPORT_SEEDS, TUNING_SEEDS, ExecutionParams, PhysicsParams, tuning_table
 from rplan.physics.runs import PROVENANCE_COLUMNS, run_suite
 from rplan.physics.suites import lattice_suite, outside_map_suite, unseen_suite
-from rplan.physics.world import EpisodeConfig
 
 WORLD = World(40, 40, 20, 1)
 BOUNDS = (0.0, 0.0, 40.0, 40.0)

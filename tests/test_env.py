@@ -17,13 +17,13 @@ from rplan.lattice.cspace import features
 from rplan.lattice.world import FORWARD, STOP, TURN_LEFT, TURN_RIGHT, World
 from rplan.physics import ENV_ID
 from rplan.physics.agents import PlanAgent, PolicyAgent, RandomAgent, run_episode
+from rplan.physics.bodies import FAILURE_REASONS, EpisodeConfig
 from rplan.physics.decisions import Decision
 from rplan.physics.env import BoxPushEnv, draw_config
 from rplan.physics.openloop import OpenLoopPolicy
 from rplan.physics.params import PhysicsParams
 from rplan.physics.runs import episode_seed
 from rplan.physics.suites import unseen_suite
-from rplan.physics.world import FAILURE_REASONS, EpisodeConfig
 from rplan.physics.wrappers import RecordEpisode
 from rplan.plan.filter_policy import FilterPolicy
 

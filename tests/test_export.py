@@ -15,9 +15,9 @@ from rplan.lattice import search, transitions
 from rplan.lattice.cspace import STATE_COLUMNS, features
 from rplan.lattice.world import World
 from rplan.physics.agents import run_episode
+from rplan.physics.bodies import EpisodeConfig
 from rplan.physics.runs import episode_seed
 from rplan.physics.suites import lattice_suite, unseen_suite
-from rplan.physics.world import EpisodeConfig
 from rplan.plan.filter_policy import FilterPolicy
 from rplan.plan.paper_sample import paper_sample_configs
 

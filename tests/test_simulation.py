@@ -1,4 +1,4 @@
-"""Tests of the pymunk validation world (rplan.physics.world)."""
+"""Tests of the pymunk validation world (rplan.physics.bodies)."""
 
 from __future__ import annotations
 
@@ -13,11 +13,11 @@ import pytest
 from rplan.lattice.cspace import STATE_COLUMNS, features, wrap_deg
 from rplan.lattice.world import FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from rplan.physics.agents import run_episode
+from rplan.physics.bodies import DEFAULT_ARENA, FAILURE_REASONS, TRACE_COLUMNS, EpisodeConfig, build_world
 from rplan.physics.decisions import guard_reversal
 from rplan.physics.openloop import OpenLoopPolicy
 from rplan.physics.params import BodyParams, ExecutionParams, LimitParams, PhysicsParams
 from rplan.physics.perception import LandmarkFilter, LatticePerception, noisy_state
-from rplan.physics.world import DEFAULT_ARENA, FAILURE_REASONS, TRACE_COLUMNS, EpisodeConfig, build_world
 
 # --------------------------------------------------------------------------
 # Test fixtures: policies

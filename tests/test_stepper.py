@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pymunk
 
+from rplan.physics.bodies import EpisodeConfig, build_world
 from rplan.physics.params import PhysicsParams
 from rplan.physics.stepper import BodyIO, stepper
-from rplan.physics.world import EpisodeConfig, build_world
 
 
 def _world():

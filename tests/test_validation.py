@@ -14,6 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.stats import norm
 
+from rplan.physics.bodies import FAILURE_REASONS
 from rplan.physics.configs import (
     ARENA_COLUMNS,
     CONFIG_COLUMNS,
@@ -34,7 +35,6 @@ from rplan.physics.suites import (
     robustness_suite,
     unseen_suite,
 )
-from rplan.physics.world import FAILURE_REASONS
 
 
 class ChaseBox:

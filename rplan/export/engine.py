@@ -4,7 +4,7 @@
 project's nodes registered (:func:`register_nodes`) and ticks it once per
 decision: the 6-D state goes on the root blackboard, the engine walks the
 tree, the behaviour action that fires writes ``behaviour`` back. It speaks
-:func:`rplan.physics.world.run_episode`'s ``select(state)`` protocol, so physics
+:func:`rplan.physics.bodies.run_episode`'s ``select(state)`` protocol, so physics
 runs it like any policy.
 """
 

@@ -1,7 +1,7 @@
 """The physics layer: the pymunk world, its executor, the Gymnasium environment, validation suites.
 
 * :mod:`rplan.physics.params` -- the body / execution / limit parameters;
-* :mod:`rplan.physics.world` -- the pymunk bodies, episode configurations and results;
+* :mod:`rplan.physics.bodies` -- the pymunk bodies, episode configurations and results;
 * :mod:`rplan.physics.controller` -- lattice perception and execution of behaviours;
 * :mod:`rplan.physics.env` -- :class:`~rplan.physics.env.BoxPushEnv` (``rplan/BoxPush-v0``), run tick by
   tick by :mod:`rplan.physics.episode`;

@@ -15,9 +15,9 @@ import numpy as np
 
 from rplan.lattice.world import BEHAVIOUR_CODES
 from rplan.physics import ENV_ID
+from rplan.physics.bodies import EpisodeConfig, EpisodeResult
 from rplan.physics.decisions import Decision, alternative_behaviour
 from rplan.physics.params import PhysicsParams
-from rplan.physics.world import EpisodeConfig, EpisodeResult
 from rplan.physics.wrappers import LatticeObservation, RecordEpisode
 from rplan.plan import Plan
 from rplan.plan.filter_policy import FilterPolicy, PolicyParams
@@ -147,7 +147,7 @@ def run_episode(
     The state the policy gets is the perceived one (see
     :mod:`rplan.physics.env`). ``rng`` draws the sensor noise (required only
     when noise is on; one draw per tick). Behaviour codes: 0 forward, 1 turn
-    left, 2 turn right, -1 (:data:`~rplan.physics.world.STOP`) stand still;
+    left, 2 turn right, -1 (:data:`~rplan.physics.bodies.STOP`) stand still;
     anything else raises ``ValueError``. Deterministic for equal inputs.
     ``record_trace``: the per-tick trace (:class:`RecordEpisode`).
     """

@@ -17,8 +17,8 @@ import numpy as np
 import pandas as pd
 
 from rplan.lattice.world import PAPER_CELL_PX, PAPER_MAP_BOUNDS
+from rplan.physics.bodies import EpisodeConfig
 from rplan.physics.params import PhysicsParams
-from rplan.physics.world import EpisodeConfig
 
 CELL = float(PAPER_CELL_PX)
 #: The paper's 120 x 80 px map as (xmin, ymin, xmax, ymax).

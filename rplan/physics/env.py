@@ -1,7 +1,7 @@
 """``rplan/BoxPush-v0``: the pymunk world as a Gymnasium environment.
 
 :class:`rplan.physics.episode.Episode` is the tick engine of one episode (the
-protocol of :mod:`rplan.physics.world`). :class:`BoxPushEnv` exposes it one
+protocol of :mod:`rplan.physics.bodies`). :class:`BoxPushEnv` exposes it one
 *decision* per ``step``: the action, a behaviour (``Discrete(3)``: forward, left, right;
 ``STOP = -1`` is accepted too), runs to completion at the configured
 execution (``"lattice"``: its lattice transition; ``"tick"``: one tick).
@@ -32,11 +32,11 @@ import numpy as np
 from gymnasium import spaces
 
 from rplan.lattice.cspace import features_one, wrap_deg
+from rplan.physics.bodies import EpisodeConfig
 from rplan.physics.configs import MAP_BOUNDS
 from rplan.physics.episode import Episode
 from rplan.physics.params import PhysicsParams
 from rplan.physics.suites import lattice_suite, outside_map_suite, robustness_suite, unseen_suite
-from rplan.physics.world import EpisodeConfig
 
 __all__ = ["ARENA_LIMIT_PX", "POSE_COLUMNS", "SUITES", "TERMINAL_FAILURES", "BoxPushEnv", "as_config", "draw_config",
            "frame"]
@@ -159,7 +159,7 @@ class BoxPushEnv(gym.Env):
         return out
 
     def episode_stats(self) -> dict[str, Any]:
-        """The current episode's :class:`rplan.physics.world.EpisodeResult` fields."""
+        """The current episode's :class:`rplan.physics.bodies.EpisodeResult` fields."""
         if self.episode is None:
             raise RuntimeError("BoxPushEnv.episode_stats before reset")
         return self.episode.stats()

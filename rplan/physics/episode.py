@@ -1,10 +1,10 @@
 """The tick engine of one ``rplan/BoxPush-v0`` episode (:class:`Episode`).
 
-One episode's pymunk world (:func:`rplan.physics.world.build_world`), its
+One episode's pymunk world (:func:`rplan.physics.bodies.build_world`), its
 lattice executor and perception (:mod:`rplan.physics.controller`,
 :mod:`rplan.physics.perception`) and its counters, advanced tick by tick:
 observe, (decide), act, then one control period of physics steps. The
-termination rules are those of :mod:`rplan.physics.world`;
+termination rules are those of :mod:`rplan.physics.bodies`;
 :class:`rplan.physics.env.BoxPushEnv` asks the agent at each decision.
 """
 
@@ -17,6 +17,7 @@ import numpy as np
 
 from rplan.lattice.cspace import STATE_COLUMNS, features_one, wrap_deg
 from rplan.lattice.world import FORWARD, TURN_LEFT, TURN_RIGHT
+from rplan.physics.bodies import VALID_CODES, EpisodeConfig, build_world
 from rplan.physics.controller import Executor
 from rplan.physics.decisions import PROVENANCES, agent_provenance, decide
 from rplan.physics.params import PhysicsParams
@@ -27,7 +28,6 @@ from rplan.physics.perception import (
     robot_view,
 )
 from rplan.physics.stepper import BodyIO, stepper
-from rplan.physics.world import VALID_CODES, EpisodeConfig, build_world
 
 
 class Episode:
@@ -177,7 +177,7 @@ class Episode:
         self.tick += 1
 
     def _row(self, decided: bool) -> tuple:
-        """This tick's trace row, in :data:`rplan.physics.world.TRACE_COLUMNS` order."""
+        """This tick's trace row, in :data:`rplan.physics.bodies.TRACE_COLUMNS` order."""
         bvel = self.world.box.velocity
         inf = self.info or {}
         dist = inf.get("distance")
@@ -224,7 +224,7 @@ class Episode:
         self.step_i, self.best2 = step_i, best2
 
     def stats(self) -> dict[str, Any]:
-        """The :class:`rplan.physics.world.EpisodeResult` fields (no trace)."""
+        """The :class:`rplan.physics.bodies.EpisodeResult` fields (no trace)."""
         c = self.config
         return {"success": bool(self.success), "failure": self.failure,
                 "time_s": float((self.success_step if self.success else self.step_i) * self.params.dt),

@@ -1,7 +1,7 @@
 """The open-loop baseline policy: a fixed behaviour-code sequence, replayed without looking at the state.
 
 :class:`OpenLoopPolicy` speaks the policy protocol of
-:mod:`rplan.physics.world` (``reset()``, ``step(state) -> (code, info)``) and
+:mod:`rplan.physics.bodies` (``reset()``, ``step(state) -> (code, info)``) and
 is timed for either execution of :class:`rplan.physics.params.ExecutionParams`.
 """
 

@@ -40,7 +40,7 @@ def _check(obj: Any, positive: tuple[str, ...], non_negative: tuple[str, ...]) -
 
 @dataclass(frozen=True)
 class BodyParams:
-    """The rigid-body world (see :mod:`rplan.physics.world`).
+    """The rigid-body world (see :mod:`rplan.physics.bodies`).
 
     ``dt`` is the physics step and ``control_hz`` the control rate (a whole
     number of steps per tick). ``v`` / ``omega_deg`` bound the robot's speed
@@ -158,7 +158,7 @@ class LimitParams:
     ``time_limit_s``; success when the box centre is within ``tau`` px of the
     goal; ``no_progress_s`` without ``progress_eps`` px of progress;
     ``lost_box_margin`` px beyond the initial robot-box distance; ``stop_s``
-    of :data:`rplan.physics.world.STOP`. ``no_progress_s`` and
+    of :data:`rplan.physics.bodies.STOP`. ``no_progress_s`` and
     ``lost_box_margin`` may be ``math.inf``. ``noise_dist_px`` /
     ``noise_angle_deg``: Gaussian sensor noise (a configuration may override).
     """

@@ -13,9 +13,9 @@ import numpy as np
 import pandas as pd
 
 from rplan.physics.agents import run_episode
+from rplan.physics.bodies import EpisodeConfig, EpisodeResult
 from rplan.physics.decisions import PROVENANCES
 from rplan.physics.params import PhysicsParams
-from rplan.physics.world import EpisodeConfig, EpisodeResult
 
 #: Per-episode counts of each decision provenance (they add up to ``decisions``).
 PROVENANCE_COLUMNS = tuple(f"prov_{p}" for p in PROVENANCES)

@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pandas as pd
 
-from rplan.physics.world import TRACE_COLUMNS
+from rplan.physics.bodies import TRACE_COLUMNS
 
 
 class RecordEpisode(gym.Wrapper):
@@ -16,7 +16,7 @@ class RecordEpisode(gym.Wrapper):
 
     Turns on the environment's ``record_ticks`` and collects the rows of
     every step's ``info["ticks_log"]``: one row per control tick, the columns
-    of :data:`rplan.physics.world.TRACE_COLUMNS` (poses, box velocity, the
+    of :data:`rplan.physics.bodies.TRACE_COLUMNS` (poses, box velocity, the
     perceived state, the behaviour, the DBM, whether a decision was taken,
     the perceived lattice).
     """
