@@ -7,6 +7,8 @@ import math
 import numpy as np
 from matplotlib.patches import Circle, Rectangle
 
+from rplan.physics.configs import MAP_BOUNDS
+
 from .chart_base import (
     BOX_COLOUR,
     GOAL_COLOUR,
@@ -16,7 +18,7 @@ from .chart_base import (
     chart,
     new_figure,
 )
-from .common import MAP_BOUNDS, MAX_PATH_POINTS
+from .common import MAX_PATH_POINTS
 from .episodes import Episode
 
 

@@ -9,6 +9,9 @@ import numpy as np
 import pandas as pd
 from matplotlib.patches import FancyArrowPatch, FancyBboxPatch, Rectangle
 
+from rplan.lattice.world import BEHAVIOURS
+from rplan.plan.model import PAPER_TABLE1
+
 from .chart_base import (
     BEHAVIOUR_COLOURS,
     Chart,
@@ -19,7 +22,7 @@ from .chart_base import (
     short_behaviour,
     variant_colours,
 )
-from .common import BEHAVIOURS, PAPER_TABLE1, short_id
+from .common import short_id
 from .plans import PlanInfo
 
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import matplotlib
 import numpy as np
 
+from rplan.lattice.world import BEHAVIOURS
+
 from .chart_base import (
     BEHAVIOUR_COLOURS,
     RASTER_POINTS,
@@ -13,7 +15,6 @@ from .chart_base import (
     chart,
     new_figure,
 )
-from .common import BEHAVIOURS
 from .datasets import TransitionsView
 
 

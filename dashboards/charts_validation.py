@@ -6,6 +6,9 @@ import matplotlib
 import numpy as np
 from matplotlib.patches import Rectangle
 
+from rplan.physics.configs import MAP_BOUNDS
+from rplan.physics.decisions import PROVENANCES
+
 from .chart_base import (
     FAILURE_COLOURS,
     VARIANT_COLOURS,
@@ -15,7 +18,7 @@ from .chart_base import (
     new_figure,
     variant_colours,
 )
-from .common import MAP_BOUNDS, PROVENANCES, fmt_time, is_baseline, suite_rank
+from .common import fmt_time, is_baseline, suite_rank
 from .runs import HistoryPoint, SuiteStat
 
 

@@ -1,12 +1,11 @@
 """Constants and small helpers every dashboard module shares (nothing here reads artefacts).
 
-The domain constants come from rplan, never re-declared: the behaviours
-(:data:`rplan.lattice.world.BEHAVIOURS`), the 6-D state (:data:`rplan.lattice.cspace.STATE_COLUMNS`),
-the paper's Table 1 (:data:`rplan.plan.model.PAPER_TABLE1`), the paper's map
+The domain constants are rplan's, never re-declared here, and each dashboard module imports them
+from where rplan defines them: the behaviours (:data:`rplan.lattice.world.BEHAVIOURS`), the
+paper's Table 1 (:data:`rplan.plan.model.PAPER_TABLE1`), the paper's map
 (:data:`rplan.physics.configs.MAP_BOUNDS`), the decision provenances
 (:data:`rplan.physics.decisions.PROVENANCES`), the ablation ladder's rungs
-(:data:`rplan.physics.ablation.RUNG_NAMES`) and the temporary-file prefix
-(:data:`rplan.store.artefact.TMP_PREFIX`).
+(:data:`rplan.physics.ablation.RUNG_NAMES`).
 """
 
 from __future__ import annotations
@@ -15,17 +14,11 @@ import re
 from datetime import datetime, timezone
 from typing import Any, Iterable
 
-from rplan.lattice.cspace import STATE_COLUMNS
-from rplan.lattice.world import BEHAVIOURS, World
+from rplan.lattice.world import World
 from rplan.physics.ablation import RUNG_NAMES
-from rplan.physics.configs import MAP_BOUNDS
-from rplan.physics.decisions import PROVENANCES
 from rplan.physics.metrics import wilson_interval
-from rplan.plan.model import PAPER_TABLE1
-from rplan.store.artefact import TMP_PREFIX
 
-__all__ = ["BEHAVIOURS", "MAP_BOUNDS", "PAPER_TABLE1", "PROVENANCES", "RUNG_NAMES", "STATE_COLUMNS", "TMP_PREFIX",
-           "fmt_time", "is_baseline", "order_variants", "parse_time", "short_id", "slug", "wilson", "world_bounds"]
+__all__ = ["fmt_time", "is_baseline", "order_variants", "parse_time", "short_id", "slug", "wilson", "world_bounds"]
 
 SEED = 0
 #: Limits that keep a page small however large the data.

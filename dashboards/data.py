@@ -3,7 +3,7 @@
 Every read goes through :class:`rplan.store.catalog.Catalog` and its typed manifests
 (:mod:`dashboards.datasets`, :mod:`dashboards.plans`, :mod:`dashboards.runs`,
 :mod:`dashboards.episodes` hold the per-section readers). Rendering
-(:mod:`dashboards.html`, :mod:`dashboards.charts`) only sees the objects built
+(:mod:`dashboards.html`, the ``dashboards.charts_*`` modules) only sees the objects built
 here. A missing artefact is ``None`` (a "not run yet" panel); an unreadable one
 carries a one-line error the page shows; nothing raises out of :func:`preset_view`.
 """
@@ -16,13 +16,13 @@ from pathlib import Path
 from rplan.store.catalog import Catalog
 from rplan.store.manifests import PlanSet
 
-from .common import EPOCH, short_id, slug
+from .common import EPOCH, slug
 from .datasets import DatasetInfo, TransitionsView, dataset_info, load_transitions
 from .episodes import ValidationView, load_validation
 from .plans import PlanInfo, plan_info, with_plan
 from .runs import HistoryPoint, RunInfo, load_history, run_info
 
-__all__ = ["Catalogue", "PresetView", "catalogue", "preset_view", "choose_plan", "short_id", "slug"]
+__all__ = ["Catalogue", "PresetView", "catalogue", "preset_view", "choose_plan"]
 
 #: Presets listed first on the index (then the rest by name).
 FIRST_PRESETS = ("paper", "paper-sample")

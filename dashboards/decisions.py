@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import pandas as pd
 
-from . import charts
-from .common import PROVENANCES, order_variants
+from rplan.physics.decisions import PROVENANCES
+
+from .charts_validation import provenance_chart
+from .common import order_variants
 from .runs import RunInfo, SuiteStat
 from .tables import pct, tbl
 
@@ -34,7 +36,7 @@ def provenance_context(stats: list[SuiteStat]) -> dict:
     df = pd.DataFrame([{"variant": s.variant, "suite": s.suite, "decisions": sum(s.provenance.values()),
                         **{("plan-made" if p == "plan" else p): _share(s, p) for p in names}} for s in rows],
                       dtype=object)
-    return {"in_run": True, "chart": charts.provenance_chart(rows), "table": tbl(df, left=["variant", "suite"])}
+    return {"in_run": True, "chart": provenance_chart(rows), "table": tbl(df, left=["variant", "suite"])}
 
 
 def _rung_order(run: RunInfo, stats: list[SuiteStat]) -> list[str]:

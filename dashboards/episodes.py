@@ -15,16 +15,9 @@ from pathlib import PurePosixPath
 import numpy as np
 import pandas as pd
 
-from .common import (
-    HEAT_CELL_PX,
-    MAP_BOUNDS,
-    MAX_FAILURE_EPISODES,
-    MAX_SAMPLE_EPISODES,
-    SEED,
-    is_baseline,
-    suite_rank,
-    world_bounds,
-)
+from rplan.physics.configs import MAP_BOUNDS
+
+from .common import HEAT_CELL_PX, MAX_FAILURE_EPISODES, MAX_SAMPLE_EPISODES, SEED, is_baseline, suite_rank, world_bounds
 from .runs import RunInfo, SuiteStat, load_metrics
 
 TRACE_COLUMNS = ("t", "robot_x", "robot_y", "heading_deg", "box_x", "box_y", "behaviour", "sbm", "dbm", "distance")

@@ -1,7 +1,8 @@
 """Page assembly: jinja2 templates (``dashboards/templates/``, autoescaped) fed with plain context.
 
 Nothing here reads artefacts: it turns the views of :mod:`dashboards.data`
-into template context, calling :mod:`dashboards.charts` for the figures.
+into template context, calling the chart modules (``dashboards.charts_*``, on
+:mod:`dashboards.chart_base`) for the figures.
 """
 
 from __future__ import annotations
@@ -15,17 +16,17 @@ import numpy as np
 import pandas as pd
 from jinja2 import Environment, FileSystemLoader, StrictUndefined
 
-from . import charts
+from rplan.lattice.world import BEHAVIOURS
+from rplan.physics.configs import MAP_BOUNDS
+from rplan.plan.model import PAPER_TABLE1
+
 from .assets import CSS, REPLAY_JS
-from .common import (
-    BEHAVIOURS,
-    MAP_BOUNDS,
-    MAX_TRACE_FRAMES,
-    PAPER_TABLE1,
-    fmt_time,
-    short_id,
-    slug,
-)
+from .chart_base import BEHAVIOUR_COLOURS, Chart
+from .charts_episodes import episodes_chart
+from .charts_plan import bm_tree, comparison_chart, table1_chart
+from .charts_transitions import audit_chart, behaviour_mix, cost_chart, cspace_chart, segments_chart
+from .charts_validation import failures_chart, heatmap_chart, history_chart, success_chart, time_chart
+from .common import MAX_TRACE_FRAMES, fmt_time, short_id, slug
 from .data import Catalogue, PresetView
 from .decisions import ladder_context, provenance_context
 from .episodes import Episode, ValidationView
@@ -86,11 +87,11 @@ def plan_context(pv: PresetView, root: Path, page_dir: Path) -> dict | None:
         "cards": [("plan id", short_id(p.plan_id)), ("variant", label), ("created", fmt_time(p.created)),
                   ("SBMs", fmt_cell(p.n_sbms)), ("DBMs", fmt_cell(p.n_dbms)), ("filter states", fmt_cell(p.n_filter_states)),
                   ("dataset", p.dataset_id or "–"), ("code version", p.code_version or "–")],
-        "tree": charts.bm_tree(p) if loaded else None,
+        "tree": bm_tree(p) if loaded else None,
         "table1": tbl(_table1_rows(p), left=["SBM"]) if loaded else None,
-        "table1_chart": charts.table1_chart(p) if loaded else None,
+        "table1_chart": table1_chart(p) if loaded else None,
         "comparison": tbl(comp.head(50), left=[comp.columns[0]]) if comp is not None and len(comp) else None,
-        "comparison_chart": charts.comparison_chart(comp) if comp is not None and len(comp) else None,
+        "comparison_chart": comparison_chart(comp) if comp is not None and len(comp) else None,
         "variants": _variant_rows(pv), "set_id": (pv.plan_set.set_id if pv.plan_set else None) or "–",
         "exports": exports_context(p.plan_id, pv.exports, root, page_dir),
         "blocks": [("plan parameters", _dump(p.params)), ("plan provenance", _dump(p.provenance)),
@@ -111,21 +112,21 @@ def transitions_context(pv: PresetView) -> dict | None:
     if a.n:
         items += [("A* suboptimal", f"{a.suboptimal} of {a.n} ({pct(a.suboptimal_rate)})"),
                   ("A* max excess", pct(a.max_excess))]
-    figs = [charts.behaviour_mix(tv) if tv.behaviour_mix else None,
-            charts.segments_chart(tv) if tv.segments is not None and len(tv.segments) else None,
-            charts.cost_chart(tv) if tv.cost_hist is not None else None, charts.audit_chart(tv)]
+    figs = [behaviour_mix(tv) if tv.behaviour_mix else None,
+            segments_chart(tv) if tv.segments is not None and len(tv.segments) else None,
+            cost_chart(tv) if tv.cost_hist is not None else None, audit_chart(tv)]
     audit = pd.DataFrame([{"audited": a.n, "suboptimal": a.suboptimal, "suboptimal rate": pct(a.suboptimal_rate),
                            "max excess": pct(a.max_excess),
                            "mean excess when suboptimal": pct(a.mean_excess_when_suboptimal),
                            "mean expansions": a.mean_expansions, "seconds": a.seconds}])
     return {"cards": items, "errors": tv.errors, "charts": [f for f in figs if f is not None],
-            "cspace": charts.cspace_chart(tv) if tv.cspace else None, "cspace_source": tv.cspace_source,
+            "cspace": cspace_chart(tv) if tv.cspace else None, "cspace_source": tv.cspace_source,
             "audit": tbl(audit) if a.n else None,
             "blocks": [("dataset spec", _dump(m.spec)), ("dataset timings (s)", _dump(m.timings_s))]}
 
 
-def _history(pv: PresetView, variant: str) -> tuple[charts.Chart | None, dict]:
-    c = charts.history_chart(pv.history, variant)
+def _history(pv: PresetView, variant: str) -> tuple[Chart | None, dict]:
+    c = history_chart(pv.history, variant)
     rows = [{"run": short_id(h.run_id), "plan": short_id(h.plan_id), "started": fmt_time(h.started),
              "episodes": sum(s.n for s in h.stats if s.variant == variant),
              **{s.suite: pct(s.rate) for s in h.stats if s.variant == variant}} for h in pv.history[::-1]]
@@ -156,8 +157,8 @@ def validation_context(pv: PresetView) -> dict | None:
                         "failures": ", ".join(f"{k} {v}" for k, v in sorted(s.failures.items())) or "–"}
                        for s in vv.stats], dtype=object)
     out["suites"] = tbl(df, left=["variant", "suite", "failures"])
-    figs = [charts.success_chart(vv.stats, vv.variants), charts.failures_chart(vv.stats, vv.variants),
-            charts.heatmap_chart(vv.heat, vv.primary) if vv.heat else None, charts.time_chart(vv.metrics, vv.primary)]
+    figs = [success_chart(vv.stats, vv.variants), failures_chart(vv.stats, vv.variants),
+            heatmap_chart(vv.heat, vv.primary) if vv.heat else None, time_chart(vv.metrics, vv.primary)]
     out["charts"], out["no_heat"] = [f for f in figs if f is not None], not vv.heat
     return out
 
@@ -183,12 +184,12 @@ def _episode_json(ep: Episode, tau: float, box: float, r: float) -> dict:
             "sbm": [int(v) for v in s.sbm], "dbm": [int(v) for v in s.dbm], "d": dist, "frames_total": ep.frames_total}
 
 
-def _episode_charts(vv: ValidationView, tau: float, box: float, r: float) -> list[charts.Chart]:
+def _episode_charts(vv: ValidationView, tau: float, box: float, r: float) -> list[Chart]:
     samples = [x for x in vv.episodes if x.success]
     fails = [x for x in vv.episodes if not x.success]
     out = []
     if samples:
-        out.append(charts.episodes_chart(
+        out.append(episodes_chart(
             "episodes-sample", samples, f"Sample successful episodes ({len(samples)} of "
             f"{int(vv.metrics.success.sum())} successes, seeded)",
             "Like the paper's Fig. 7: robot path (blue), box path (brown), goal (green star, circle: success "
@@ -196,7 +197,7 @@ def _episode_charts(vv: ValidationView, tau: float, box: float, r: float) -> lis
             tau, box, r))
     if fails:
         more = f" (first {len(fails)} of {vv.failures_traced} traced)" if vv.failures_traced > len(fails) else ""
-        out.append(charts.episodes_chart(
+        out.append(episodes_chart(
             "episodes-failures", fails, f"Failed episodes{more}: {vv.failures_total} failures in the run",
             "Every traced failure: where the robot lost the box, got stuck against a wall or circled. "
             "Replay one below to see which DBM fired.", tau, box, r))
@@ -217,7 +218,7 @@ def episodes_context(pv: PresetView) -> dict | None:
             "no_failures": vv.failures_total == 0, "limit": vv.failures_shown,
             "untraced": tbl(un.head(500), left=["variant", "suite", "failure"]) if len(un) else None,
             "initial": next((i for i, x in enumerate(vv.episodes) if not x.success), 0),
-            "chips": [(b, charts.BEHAVIOUR_COLOURS[b]) for b in BEHAVIOURS],
+            "chips": [(b, BEHAVIOUR_COLOURS[b]) for b in BEHAVIOURS],
             "json": json.dumps(data, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")}
 
 

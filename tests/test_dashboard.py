@@ -28,6 +28,7 @@ import pytest
 from conftest import copy_data
 
 from dashboards import build, data
+from dashboards.common import short_id
 from dashboards.datasets import dataset_info, load_transitions
 from dashboards.screenshot import CHROMIUM_ARGS, find_chromium
 from pipeline import plan_stages
@@ -371,7 +372,7 @@ def test_page_shows_the_default_variant_even_when_variants_are_newer(tiny, tmp_p
     html = page.read_text()
     block = html[html.index("Other variants of plan set"):]
     for name, pid in variants.items():  # each variant under its own name, in the variants table
-        assert re.search(rf"<td[^>]*>{name}</td><td[^>]*>{data.short_id(pid)}</td>", block), name
+        assert re.search(rf"<td[^>]*>{name}</td><td[^>]*>{short_id(pid)}</td>", block), name
     pv = data.preset_view(data.catalogue(root), "tiny", heavy=False)
     assert pv.plan.variant == "radius" and set(pv.variants) == set(variants)
     assert pv.run is not None and pv.plan.matches(pv.run.plan_id)  # the validation run beside it is its own
