@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.paths import data_root, transitions_dir
+from pipeline.data_dir import data_root, transitions_dir
 from pipeline.spec import load_spec
 from rplan.lattice import cspace
 from rplan.store import dataset

@@ -6,6 +6,6 @@
 charts from matplotlib, an inline replay script.
 """
 
-from .build import build, preset_page
+from .pages import build, preset_page
 
 __all__ = ["build", "preset_page"]

@@ -7,7 +7,7 @@ import os
 import sys
 from pathlib import Path
 
-from .build import build
+from .pages import build
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -19,7 +19,7 @@ from .chart_base import (
     new_figure,
 )
 from .common import MAX_PATH_POINTS
-from .episodes import Episode
+from .episodes import TracedEpisode
 
 
 def _thin(a: np.ndarray, k: int = MAX_PATH_POINTS) -> np.ndarray:
@@ -29,7 +29,7 @@ def _thin(a: np.ndarray, k: int = MAX_PATH_POINTS) -> np.ndarray:
     return a[idx]
 
 
-def _draw_episode(ax, ep: Episode, tau: float, box_side: float, robot_r: float) -> None:
+def _draw_episode(ax, ep: TracedEpisode, tau: float, box_side: float, robot_r: float) -> None:
     t = ep.trace
     xa0, ya0, xa1, ya1 = ep.arena
     ax.add_patch(Rectangle((xa0, ya0), xa1 - xa0, ya1 - ya0, fill=False, ec="#444", lw=1.0))
@@ -64,8 +64,8 @@ def _draw_episode(ax, ep: Episode, tau: float, box_side: float, robot_r: float) 
                  color="#1a7f37" if ep.success else "#b42318", fontweight="normal")
 
 
-def episodes_chart(name: str, eps: list[Episode], title: str, caption: str, tau: float = 5.0, box_side: float = 16.0,
-                   robot_r: float = 7.0, ncols: int = 4) -> Chart:
+def episodes_chart(name: str, eps: list[TracedEpisode], title: str, caption: str, tau: float = 5.0,
+                   box_side: float = 16.0, robot_r: float = 7.0, ncols: int = 4) -> Chart:
     n = len(eps)
     ncols = max(1, min(ncols, n))
     nrows = math.ceil(n / ncols)

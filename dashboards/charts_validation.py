@@ -19,7 +19,7 @@ from .chart_base import (
     variant_colours,
 )
 from .common import fmt_time, is_baseline, suite_rank
-from .runs import HistoryPoint, SuiteStat
+from .validation_runs import HistoryPoint, SuiteStat
 
 
 def success_chart(stats: list[SuiteStat], variants: list[str]) -> Chart:

@@ -1,7 +1,7 @@
 """What one page shows: every artefact of a data dir, and per preset the plan, its data and its runs.
 
 Every read goes through :class:`rplan.store.catalog.Catalog` and its typed manifests
-(:mod:`dashboards.datasets`, :mod:`dashboards.plans`, :mod:`dashboards.runs`,
+(:mod:`dashboards.datasets`, :mod:`dashboards.plans`, :mod:`dashboards.validation_runs`,
 :mod:`dashboards.episodes` hold the per-section readers). Rendering
 (:mod:`dashboards.html`, the ``dashboards.charts_*`` modules) only sees the objects built
 here. A missing artefact is ``None`` (a "not run yet" panel); an unreadable one
@@ -20,16 +20,18 @@ from .common import EPOCH, slug
 from .datasets import DatasetInfo, TransitionsView, dataset_info, load_transitions
 from .episodes import ValidationView, load_validation
 from .plans import PlanInfo, plan_info, with_plan
-from .runs import HistoryPoint, RunInfo, load_history, run_info
+from .validation_runs import HistoryPoint, RunInfo, load_history, run_info
 
-__all__ = ["Catalogue", "PresetView", "catalogue", "preset_view", "choose_plan"]
+__all__ = ["DataDirView", "PresetView", "data_dir_view", "preset_view", "choose_plan"]
 
 #: Presets listed first on the index (then the rest by name).
 FIRST_PRESETS = ("paper", "paper-sample")
 
 
 @dataclass
-class Catalogue:
+class DataDirView:
+    """What the index page shows of a data dir: its readable artefacts (read through ``catalog``)."""
+
     catalog: Catalog
     datasets: list[DatasetInfo]
     plans: list[PlanInfo]
@@ -47,14 +49,14 @@ class Catalogue:
                                             else 0, n))
 
 
-def catalogue(root: Path) -> Catalogue:
+def data_dir_view(root: Path) -> DataDirView:
     cat = Catalog(root)
     errors = [e.error for e in [*cat.datasets(), *cat.plans(), *cat.runs(), *cat.sets()] if e.error]
     errors += [f"{d}: not a complete plan (no manifest.json)" for d in cat.incomplete_plans()]
     ds = [dataset_info(e) for e in cat.datasets() if e.manifest]
     plans = [plan_info(e) for e in cat.plans() if e.manifest]
     runs = sorted((run_info(cat, e) for e in cat.runs() if e.manifest), key=lambda r: (r.started or EPOCH, r.run_id))
-    return Catalogue(cat, ds, plans, runs, errors)
+    return DataDirView(cat, ds, plans, runs, errors)
 
 
 @dataclass
@@ -86,11 +88,11 @@ def _newest(items):
     return max(items, key=lambda x: x.created or EPOCH) if items else None
 
 
-def _plan_by_id(cat: Catalogue, plan_id: str) -> PlanInfo | None:
+def _plan_by_id(cat: DataDirView, plan_id: str) -> PlanInfo | None:
     return next((p for p in cat.plans if p.plan_id == plan_id), None)
 
 
-def choose_plan(cat: Catalogue, preset: str) -> tuple[PlanInfo | None, PlanSet | None, dict, str | None]:
+def choose_plan(cat: DataDirView, preset: str) -> tuple[PlanInfo | None, PlanSet | None, dict, str | None]:
     """``(plan, plan_set, variants, note)``: the plan ``rplan plan show latest --preset P`` shows.
 
     That is the default variant of the preset's newest plan set
@@ -111,7 +113,7 @@ def choose_plan(cat: Catalogue, preset: str) -> tuple[PlanInfo | None, PlanSet |
     return plan, s, variants, note
 
 
-def preset_view(cat: Catalogue, preset: str, heavy: bool = True) -> PresetView:
+def preset_view(cat: DataDirView, preset: str, heavy: bool = True) -> PresetView:
     """The plan ``rplan plan show latest`` shows for ``preset``, its dataset and validation runs.
 
     ``heavy=False`` (the index) reads manifests and summaries only; ``True``

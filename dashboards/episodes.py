@@ -18,13 +18,15 @@ import pandas as pd
 from rplan.physics.configs import MAP_BOUNDS
 
 from .common import HEAT_CELL_PX, MAX_FAILURE_EPISODES, MAX_SAMPLE_EPISODES, SEED, is_baseline, suite_rank, world_bounds
-from .runs import RunInfo, SuiteStat, load_metrics
+from .validation_runs import RunInfo, SuiteStat, load_metrics
 
 TRACE_COLUMNS = ("t", "robot_x", "robot_y", "heading_deg", "box_x", "box_y", "behaviour", "sbm", "dbm", "distance")
 
 
 @dataclass
-class Episode:
+class TracedEpisode:
+    """One validation episode as the page draws it: its metrics row and its recorded trace."""
+
     key: str
     variant: str
     config_index: int
@@ -47,7 +49,7 @@ class ValidationView:
     primary: str
     stats: list[SuiteStat]
     heat: dict | None
-    episodes: list[Episode]
+    episodes: list[TracedEpisode]
     failures_total: int
     failures_traced: int
     failures_shown: int
@@ -74,15 +76,15 @@ def _arena(t: pd.DataFrame, goal: tuple[float, float]) -> tuple[float, float, fl
     return tuple(float(v) for v in a)
 
 
-def load_episode(run: RunInfo, rel: str, row) -> Episode:
+def load_episode(run: RunInfo, rel: str, row) -> TracedEpisode:
     t = pd.read_parquet(run.dir / rel, columns=list(TRACE_COLUMNS))
     # no plan behind an open-loop episode: its sbm and dbm (and a stop's behaviour) are null
     t[["behaviour", "sbm", "dbm"]] = t[["behaviour", "sbm", "dbm"]].fillna(-1).astype(np.int64)
     goal = (float(row.goal_x), float(row.goal_y))
     ts = float(row.time_s) if math.isfinite(row.time_s) else None
     key = f"{row.variant}:{row.suite}:{int(row.config_index)}"
-    return Episode(key, row.variant, int(row.config_index), row.suite, row.subset, bool(row.success), row.failure,
-                   ts, goal, _arena(t, goal), t, len(t))
+    return TracedEpisode(key, row.variant, int(row.config_index), row.suite, row.subset, bool(row.success),
+                         row.failure, ts, goal, _arena(t, goal), t, len(t))
 
 
 def heat(m: pd.DataFrame, cell: float = HEAT_CELL_PX) -> dict | None:

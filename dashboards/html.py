@@ -27,9 +27,9 @@ from .charts_plan import bm_tree, comparison_chart, table1_chart
 from .charts_transitions import audit_chart, behaviour_mix, cost_chart, cspace_chart, segments_chart
 from .charts_validation import failures_chart, heatmap_chart, history_chart, success_chart, time_chart
 from .common import MAX_TRACE_FRAMES, fmt_time, short_id, slug
-from .data import Catalogue, PresetView
-from .decisions import ladder_context, provenance_context
-from .episodes import Episode, ValidationView
+from .data import DataDirView, PresetView
+from .decision_panels import ladder_context, provenance_context
+from .episodes import TracedEpisode, ValidationView
 from .exports import exports_context
 from .tables import fmt_cell, pct, tbl
 
@@ -163,7 +163,7 @@ def validation_context(pv: PresetView) -> dict | None:
     return out
 
 
-def _episode_json(ep: Episode, tau: float, box: float, r: float) -> dict:
+def _episode_json(ep: TracedEpisode, tau: float, box: float, r: float) -> dict:
     t, n = ep.trace, len(ep.trace)
     idx = np.arange(n)
     if n > MAX_TRACE_FRAMES:
@@ -269,7 +269,7 @@ def _index_row(pv: PresetView, built: set[str]) -> dict:
     }
 
 
-def render_index(cat: Catalogue, views: list[PresetView], built: set[str], built_by: str = "") -> str:
+def render_index(cat: DataDirView, views: list[PresetView], built: set[str], built_by: str = "") -> str:
     runs = pd.DataFrame([{"run": short_id(r.run_id), "plan": short_id(r.plan_id), "preset": r.preset or "–",
                           "started": fmt_time(r.started), "finished": fmt_time(r.finished)} for r in cat.runs[::-1]])
     return ENV.get_template("index.html.j2").render(

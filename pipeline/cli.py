@@ -17,7 +17,7 @@ from rplan.store.catalog import EXPORT_FORMATS
 from . import runtime
 from .cli_artefacts import cmd_plan, cmd_transitions, cmd_verify
 from .cli_common import CLIError, os_error
-from .paths import data_root, ensure_writable
+from .data_dir import data_root, ensure_writable
 from .spec import DEFAULT_PRESET, SpecError, load_spec
 
 

@@ -27,7 +27,7 @@ from rplan.store.catalog import Catalog
 
 from . import plan_stages, stages
 from .cli_common import CLIError, os_error
-from .paths import data_root
+from .data_dir import data_root
 from .spec import DEFAULT_PRESET, load_spec
 
 

@@ -123,7 +123,7 @@ def build_deployments(data_dir: str | os.PathLike | None = None, schedules: bool
     from prefect.types.entrypoint import EntrypointType
 
     from . import flows
-    from .paths import data_root
+    from .data_dir import data_root
     from .spec import SPEC_DIR
 
     root = str(data_root(data_dir))
@@ -193,7 +193,7 @@ def serve(data_dir: str | os.PathLike | None = None, schedules: bool = True) -> 
     """
     from prefect import serve as prefect_serve
 
-    from .paths import data_root, ensure_writable
+    from .data_dir import data_root, ensure_writable
 
     url = _api_url()
     _check_server(url)

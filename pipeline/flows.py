@@ -24,7 +24,7 @@ from rplan.physics.ablation import RUNGS, rung
 from rplan.store import artefact
 
 from . import artifacts, children, chunks, plan_stages, runtime, stages, validation_stages
-from .paths import data_root, transitions_dir
+from .data_dir import data_root, transitions_dir
 from .spec import DEFAULT_PRESET, Spec, load_spec
 
 VALIDATION_STAGE_VERSION = "2"  # 2: the context policy runs the shared subset

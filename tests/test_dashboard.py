@@ -301,7 +301,7 @@ def _copy_root(src: Path, dst: Path) -> Path:
 
 def test_a_run_without_start_positions_is_refused_not_guessed(artefacts, tmp_path):
     root = _copy_root(artefacts["root"], tmp_path / "data")
-    run = data.catalogue(root).runs[-1].dir
+    run = data.data_dir_view(root).runs[-1].dir
     m = pd.read_parquet(run / "metrics.parquet").drop(columns=["robot_x"])
     m.to_parquet(run / "metrics.parquet")  # a metrics table in another format: named, not adapted to
     page = (build(root, presets=[PRESET]).parent / f"{PRESET}.html").read_text()
@@ -311,7 +311,7 @@ def test_a_run_without_start_positions_is_refused_not_guessed(artefacts, tmp_pat
 
 def test_broken_artefacts_render_as_errors_not_crashes(artefacts, tmp_path):
     root = _copy_root(artefacts["root"], tmp_path / "data")
-    run = data.catalogue(root).runs[-1].dir  # the latest run, the one the page shows
+    run = data.data_dir_view(root).runs[-1].dir  # the latest run, the one the page shows
     (run / "metrics.parquet").write_bytes(b"PAR1 not really")
     (root / "plans" / "deadbeef").mkdir()
     (root / "plans" / "deadbeef" / "plan.json").write_text("{ truncated")
@@ -373,7 +373,7 @@ def test_page_shows_the_default_variant_even_when_variants_are_newer(tiny, tmp_p
     block = html[html.index("Other variants of plan set"):]
     for name, pid in variants.items():  # each variant under its own name, in the variants table
         assert re.search(rf"<td[^>]*>{name}</td><td[^>]*>{short_id(pid)}</td>", block), name
-    pv = data.preset_view(data.catalogue(root), "tiny", heavy=False)
+    pv = data.preset_view(data.data_dir_view(root), "tiny", heavy=False)
     assert pv.plan.variant == "radius" and set(pv.variants) == set(variants)
     assert pv.run is not None and pv.plan.matches(pv.run.plan_id)  # the validation run beside it is its own
 
@@ -516,7 +516,7 @@ def test_a_run_without_decision_provenance_says_not_in_this_run(artefacts, built
     assert 'data-chart="provenance"' in page and 'data-missing="provenance"' not in page
     assert 'data-missing="ladder"' in page and 'data-table="ladder"' not in page
     root = _copy_root(artefacts["root"], tmp_path / "data")
-    run = data.catalogue(root).runs[-1].dir
+    run = data.data_dir_view(root).runs[-1].dir
     s = json.loads((run / "summary.json").read_text())
     for v in s["variants"].values():  # as a run written before the provenance counts
         for d in [*v["suites"].values(), *v["subsets"].values()]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 
 import dashboards
-from dashboards.build import BUILD_KEY, _unchanged
+from dashboards.pages import BUILD_KEY, _unchanged
 from rplan.store.catalog import Catalog
 
 from conftest import copy_data

@@ -56,13 +56,13 @@ def build(root: Path, out: Path | None = None, presets: list[str] | None = None,
     """
     root = Path(root)
     out = Path(out) if out is not None else root / "dashboard"
-    cat = None if presets else data.catalogue(root)
+    cat = None if presets else data.data_dir_view(root)
     wanted = list(dict.fromkeys(presets)) if presets else (cat.presets() or ["paper"])
     index = out / "index.html"
     key = _key(Catalog(root), wanted, out)
     if not force and _unchanged(out, key, [out / f"{slug(n)}.html" for n in wanted] + [index]):
         return index
-    cat = cat or data.catalogue(root)
+    cat = cat or data.data_dir_view(root)
     known = cat.presets()
     built_by = f"rplan {code_version()}"
     for name in wanted:

@@ -15,7 +15,7 @@ from rplan.physics.decisions import PROVENANCES
 
 from .charts_validation import provenance_chart
 from .common import order_variants
-from .runs import RunInfo, SuiteStat
+from .validation_runs import RunInfo, SuiteStat
 from .tables import pct, tbl
 
 NOT_IN_RUN = "not in this run"
