@@ -7,7 +7,7 @@ no-op). The kernel sends it when the *thread* that started the child ends:
 the server is started from the main thread, the pool workers from Prefect's
 resolver threads, which are shut down only after the workers. The rest of a
 command's process plumbing (signals, logging, the session) is
-:mod:`pipeline.runtime`, which re-exports these names.
+:mod:`pipeline.runtime`.
 
 Nothing here imports Prefect at module level (see :mod:`pipeline.runtime`).
 """

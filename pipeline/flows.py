@@ -23,8 +23,9 @@ import pandas as pd
 from rplan.physics.ablation import RUNGS, rung
 from rplan.store import artefact
 
-from . import artifacts, children, chunks, plan_stages, runtime, stages, validation_stages
+from . import artifacts, children, chunks, plan_stages, stages, validation_stages
 from .data_dir import data_root, transitions_dir
+from .progress import progress
 from .spec import DEFAULT_PRESET, Spec, load_spec
 
 VALIDATION_STAGE_VERSION = "2"  # 2: the context policy runs the shared subset
@@ -44,7 +45,7 @@ def t_search_extract(spec: Spec, staging: str) -> list:
     jobs = stages.dataset_jobs(spec, Path(staging))
     workers = min(spec.runner.workers, os.cpu_count() or 1)
     log.info("search + extract: %d goals on %d processes", len(jobs), workers)
-    with runtime.progress(len(jobs), "search + extract", unit="goals", log=log.info) as advance:
+    with progress(len(jobs), "search + extract", unit="goals", log=log.info) as advance:
         return chunks.run_jobs(jobs, workers, lambda _r: advance())
 
 
@@ -106,7 +107,7 @@ def _dataset_stages(spec: Spec, root: str, runner_kind: str = "threads") -> str:
     with artefact.building(final) as staging:
         if runner_kind == "dask":
             jobs = stages.dataset_jobs(spec, staging, spec.search.chunk_goals)
-            with runtime.progress(len(jobs), "search + extract", unit="chunks", log=log.info) as advance:
+            with progress(len(jobs), "search + extract", unit="chunks", log=log.info) as advance:
                 futures = [t_chunk.submit(j) for j in jobs]
                 results = []
                 for f in futures:
@@ -167,7 +168,7 @@ def validate_episodes(staging: str, tasks: list, vspec, cell: float, traces: lis
     position = {id(f): i for i, f in enumerate(futures)}
     out: list = [None] * len(futures)
     total = sum(len(idx) for _, idx in tasks)
-    with runtime.progress(total, "validation", unit="episodes", log=get_run_logger().info) as advance:
+    with progress(total, "validation", unit="episodes", log=get_run_logger().info) as advance:
         for f in as_completed(futures):
             out[position[id(f)]] = r = f.result()
             advance(r["episodes"])

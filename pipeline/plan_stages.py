@@ -32,7 +32,8 @@ from rplan.plan import policy as pol
 from rplan.plan.filter_policy import PolicyParams
 from rplan.store import artefact, catalog
 
-from . import plan_pool, runtime
+from . import plan_pool
+from .progress import progress
 from .spec import Spec
 
 PLAN_STAGE_VERSION = "1"
@@ -153,7 +154,7 @@ def build_plan_set(spec: Spec, dataset_dir: Path, root: Path, log=print) -> dict
         base = consolidation.ConsolidationParams(**{"angle_weight": spec.angle_weight, **spec.plan.consolidation})
         variants = pbuild.variant_params(base, spec.plan.variants, DEFAULT_VARIANT)
         cmp = _comparison(spec, world, optimal.result())
-        with runtime.progress(len(variants), "plan variants (consolidation + closed loop)", unit="variants",
+        with progress(len(variants), "plan variants (consolidation + closed loop)", unit="variants",
                               log=log) as advance:
             plans, comparison, seconds = pbuild.build_variants(
                 bt, variants, DEFAULT_VARIANT, cmp, plan_provenance(spec, dataset_id, set_id), spec.angle_weight,

@@ -1,8 +1,8 @@
-"""Progress of the long stages a person can read (re-exported as ``pipeline.runtime.progress``).
+"""Progress of the long stages a person can read.
 
-    from pipeline import runtime
+    from pipeline.progress import progress
 
-    with runtime.progress(len(jobs), "search + extract", unit="goals") as advance:
+    with progress(len(jobs), "search + extract", unit="goals") as advance:
         for job in jobs:
             ...
             advance()          # or advance(n)

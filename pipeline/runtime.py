@@ -1,6 +1,6 @@
 """Process plumbing of the commands that run Prefect flows (``rplan build``, ``rplan validate``).
 
-* **Children die with their parent** (:mod:`pipeline.children`, re-exported here).
+* **Children die with their parent** (:mod:`pipeline.children`).
   Prefect's temporary API server (a uvicorn subprocess) and the process-pool workers
   ask the kernel for ``SIGKILL`` when the process that started them goes, even by
   ``SIGKILL`` (Linux ``prctl(PR_SET_PDEATHSIG)``; elsewhere a no-op).
@@ -33,21 +33,10 @@ from pathlib import Path
 
 from rich.text import Text
 
-from .children import (
-    PR_SET_PDEATHSIG,
-    _DieWithParentPopen,  # noqa: F401  (re-exported: the tests' handle on the server's Popen)
-    alive,
-    descendants,
-    die_with_parent,
-    kill_children,
-    kill_workers,
-    light_spawn,
-    patch_ephemeral_server,
-)
-from .progress import active_console, progress
+from .children import kill_children, kill_workers, patch_ephemeral_server
+from .progress import active_console
 
-__all__ = ["progress", "session", "prepare", "describe", "light_spawn", "die_with_parent", "QuietConsoleHandler",
-           "PR_SET_PDEATHSIG", "alive", "descendants"]  # the last three re-exported from pipeline.children
+__all__ = ["session", "prepare", "describe", "QuietConsoleHandler"]
 
 LOG_ENV = "RPLAN_LOG_FILE"  # the run's log file; unset: QuietConsoleHandler is Prefect's plain console
 VERBOSE_ENV = "RPLAN_VERBOSE"  # "1": the terminal gets every record too

@@ -19,6 +19,7 @@ from rplan.physics.bodies import EpisodeConfig
 from rplan.physics.runs import episode_seed
 from rplan.physics.suites import lattice_suite, unseen_suite
 from rplan.plan.filter_policy import FilterPolicy
+from rplan.plan.io import INLINE_LIMIT
 from rplan.plan.paper_sample import paper_sample_configs
 
 BUILTIN = {"Sequence", "ReactiveFallback", "SubTree"}
@@ -42,7 +43,7 @@ def bt_agent(exported):
     return BTCppAgent(exported)
 
 
-@pytest.mark.parametrize("inline_limit", [btcpp.INLINE_LIMIT, 0])
+@pytest.mark.parametrize("inline_limit", [INLINE_LIMIT, 0])
 def test_export_import_same_plan_id(plan, tmp_path, inline_limit):
     x = btcpp.write_btcpp(plan, tmp_path, inline_limit=inline_limit)
     sidecar = tmp_path / btcpp.SIDECAR_FILE

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import pytest
 
-from pipeline import runtime
+from pipeline import children, runtime
 from pipeline.cli import build_parser
 
 REPO = Path(__file__).resolve().parent.parent
@@ -44,7 +44,7 @@ def marked(env: dict) -> list[int]:
     for d in Path("/proc").iterdir():
         if d.name.isdigit() and int(d.name) != os.getpid():
             with contextlib.suppress(OSError):
-                if needle in (d / "environ").read_bytes().split(b"\0") and runtime.alive(int(d.name)):
+                if needle in (d / "environ").read_bytes().split(b"\0") and children.alive(int(d.name)):
                     out.append(int(d.name))
     return out
 
@@ -81,7 +81,7 @@ def wait_for_workers(p: subprocess.Popen, log: Path, n: int = 1, timeout: float 
                      also=lambda: True) -> list[int]:
     """Poll until the command runs its temporary API server and ``n`` process-pool workers (and ``also()``)."""
     def ready():
-        kids = runtime.descendants(p.pid)
+        kids = children.descendants(p.pid)
         cmds = [cmdline(k) for k in kids]
         ok = any("uvicorn" in c for c in cmds) and sum("multiprocessing.spawn" in c for c in cmds) >= n
         return kids if ok and also() else None
@@ -136,17 +136,17 @@ def test_startup_timeout_is_prefects_own_setting_and_the_users_value_wins(tmp_pa
 
 PARENT = """
 import concurrent.futures, multiprocessing, os, subprocess, sys, time
-from pipeline import runtime
+from pipeline import children
 
 def pid():
     return os.getpid()
 
 if __name__ == "__main__":
     sleeper = [sys.executable, "-c", "import time; time.sleep(300)", "uvicorn"]
-    server = runtime._DieWithParentPopen(sleeper)  # the temporary server's Popen
+    server = children._DieWithParentPopen(sleeper)  # the temporary server's Popen
     control = subprocess.Popen(sleeper)  # a plain child: must survive, or the test proves nothing
     pool = concurrent.futures.ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),
-                                                  initializer=runtime.die_with_parent)
+                                                  initializer=children.die_with_parent)
     worker = pool.submit(pid).result()
     print(server.pid, control.pid, worker, flush=True)
     time.sleep(300)
@@ -164,9 +164,9 @@ def test_server_and_pool_children_die_with_a_sigkilled_parent(tmp_path):
         assert "time.sleep(300)" in cmdline(server)  # the shim exec'd the real command in the same process
         os.kill(p.pid, signal.SIGKILL)
         p.wait(30)
-        assert poll(lambda: not runtime.alive(server) and not runtime.alive(worker), 60), \
+        assert poll(lambda: not children.alive(server) and not children.alive(worker), 60), \
             [(q, cmdline(q)) for q in marked(env)]
-        assert runtime.alive(control), "the plain child died too: the check cannot tell"
+        assert children.alive(control), "the plain child died too: the check cannot tell"
     finally:
         reap_all(env)
         p.stdout.close()
