@@ -86,5 +86,5 @@ def suite_rank(s: str) -> int:
 
 
 def wilson(k: int, n: int) -> tuple[float, float]:
-    """95 % Wilson score interval (:func:`rplan.physics.suites.wilson_interval`; (0, 1) when n <= 0)."""
+    """95 % Wilson score interval (:func:`rplan.physics.metrics.wilson_interval`; (0, 1) when n <= 0)."""
     return wilson_interval(int(k), int(n)) if n > 0 else (0.0, 1.0)

@@ -2,7 +2,7 @@
 
 Traces are the files the run's manifest lists (``traces/<variant>/<config_index>.parquet``,
 :attr:`rplan.store.manifests.ValidationManifest.traces`); each is one episode in the
-columns :func:`rplan.physics.suites.run_chunk` records. Episodes are picked with a
+columns :func:`rplan.physics.runs.run_chunk` records. Episodes are picked with a
 fixed seed, so pages are deterministic.
 """
 

@@ -42,7 +42,7 @@ class PlanInfo:
 
     @property
     def dbms(self) -> pd.DataFrame:
-        """``sbm, dbm, behaviour, support, n_prototypes, ...`` (:data:`rplan.plan.DBM_COLUMNS`)."""
+        """``sbm, dbm, behaviour, support, n_prototypes, ...`` (:data:`rplan.plan.model.DBM_COLUMNS`)."""
         return self.plan.dbms if self.plan is not None else pd.DataFrame(
             {c: pd.Series([], dtype=np.int64) for c in ("sbm", "dbm", "support", "n_prototypes")}
         ).assign(behaviour=pd.Series([], dtype=object))

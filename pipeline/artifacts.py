@@ -1,5 +1,10 @@
 """Prefect artifacts of a build: stable keys per preset, one version per run.
 
+Two words, on purpose: an *artifact* (American spelling, Prefect's) is a record in Prefect's
+API shown on its UI's Artifacts page, made here; an *artefact* (ours) is a file tree in the
+data dir (a dataset, a plan, a validation run: :mod:`rplan.store.artefact`, laid out by
+:mod:`rplan.store.catalog`). The artifacts only summarise artefacts and point at them.
+
 Each function publishes one artifact (or two) under a key made from the
 preset name, e.g. ``paper-transitions-summary``; every flow run adds a new
 version under the same key, so ``prefect artifact inspect paper-transitions-summary``
@@ -238,7 +243,7 @@ def _validation_rows(summary: Mapping[str, Mapping[str, Any]]) -> list[dict[str,
 def publish_validation(preset: str, summary: Mapping[str, Mapping[str, Any]]) -> list[UUID] | None:
     """Table ``<preset>-validation-metrics`` and markdown ``<preset>-validation-report``.
 
-    ``summary``: per suite, the dict of :func:`rplan.physics.suites.summarise`
+    ``summary``: per suite, the dict of :func:`rplan.physics.metrics.summarise`
     (``n``, ``successes``, ``success_rate``, ``success_ci95``, ``failures``, ...).
     """
     from prefect.artifacts import create_markdown_artifact, create_table_artifact

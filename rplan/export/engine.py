@@ -4,7 +4,7 @@
 project's nodes registered (:func:`register_nodes`) and ticks it once per
 decision: the 6-D state goes on the root blackboard, the engine walks the
 tree, the behaviour action that fires writes ``behaviour`` back. It speaks
-:func:`rplan.physics.bodies.run_episode`'s ``select(state)`` protocol, so physics
+:func:`rplan.physics.agents.run_episode`'s ``select(state)`` protocol, so physics
 runs it like any policy.
 """
 
@@ -98,7 +98,7 @@ class BTCppAgent:
     ``sbm``/``dbm`` are those of the behaviour action that fired (the tree's
     walk), ``distance`` the nearest filter's. ``base_`` is the filter policy
     ``PerceiveNearest`` uses (the controller's ``blocked_alternative`` guard
-    reads it; see :func:`rplan.physics.controller.alternative_behaviour`).
+    reads it; see :func:`rplan.physics.decisions.alternative_behaviour`).
     """
 
     def __init__(self, xml_path: str | Path) -> None:

@@ -1,7 +1,7 @@
 """Agents for :class:`rplan.physics.env.BoxPushEnv`, and :func:`run_episode`.
 
 An agent maps an observation to an action: :class:`PolicyAgent` wraps any
-policy of the protocols below and answers :class:`rplan.physics.controller.Decision`
+policy of the protocols below and answers :class:`rplan.physics.decisions.Decision`
 (the behaviour, the DBM that fired and the plan's alternatives);
 :class:`PlanAgent` is one on a plan; :class:`RandomAgent` draws behaviours.
 """
@@ -67,9 +67,9 @@ class PolicyAgent:
 
     :meth:`reset` (call it at each episode start) calls the policy's
     ``reset()`` when present. :meth:`act` returns a
-    :class:`~rplan.physics.controller.Decision` whose alternatives are the plan's
+    :class:`~rplan.physics.decisions.Decision` whose alternatives are the plan's
     nearest filters of other behaviours (none unless the policy has fitted
-    prototypes, see :func:`rplan.physics.controller.alternative_behaviour`).
+    prototypes, see :func:`rplan.physics.decisions.alternative_behaviour`).
     """
 
     def __init__(self, policy: Any) -> None:

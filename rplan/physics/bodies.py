@@ -241,7 +241,7 @@ class EpisodeResult:
     tick's, ``decisions`` the policy queries, ``blocked`` the behaviours a
     wall (or anything) stopped before completion (lattice execution);
     ``prov_<p>`` the decisions of each provenance of
-    :data:`rplan.physics.controller.PROVENANCES` (they add up to ``decisions``).
+    :data:`rplan.physics.decisions.PROVENANCES` (they add up to ``decisions``).
     """
 
     success: bool

@@ -13,9 +13,9 @@ execution (``"lattice"``: its lattice transition; ``"tick"``: one tick).
   ``left_arena``, ``lost_box``; ``truncated``: the other failures.
 * ``info``: ``success``, ``failure``, ``t``, ``ticks``, ``decisions``; of the
   last decision ``requested`` / ``behaviour`` (asked / executed),
-  ``provenance`` (:func:`rplan.physics.controller.decide`; the episode's counts per
+  ``provenance`` (:func:`rplan.physics.decisions.decide`; the episode's counts per
   provenance are :meth:`~rplan.physics.episode.Episode.stats`' ``prov_<provenance>``), ``sbm``, ``dbm``,
-  ``distance`` (the agent's :class:`~rplan.physics.controller.Decision`), ``clamped``,
+  ``distance`` (the agent's :class:`~rplan.physics.decisions.Decision`), ``clamped``,
   ``blocked``; ``ticks_log`` (trace rows) with ``record_ticks``.
 * ``reset(seed=, options={"config": EpisodeConfig | row})``; else the
   constructor's configuration, else a draw from ``suite`` with ``np_random``

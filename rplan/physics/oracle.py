@@ -1,7 +1,7 @@
 """Agents that know the optimal lattice policy: the fair open loop and the lattice oracle.
 
 Both read the configuration the executor itself perceives (the
-:class:`~rplan.physics.controller.LatticeView` of ``perception = "lattice"``,
+:class:`~rplan.physics.perception.LatticeView` of ``perception = "lattice"``,
 given by :class:`rplan.physics.wrappers.LatticeObservation`): robot, heading
 and box on the goal-anchored, rotated and rescaled lattice of that view, the
 goal at its origin. :class:`LatticeOracle` places that relative configuration

@@ -124,7 +124,7 @@ class ValidationManifest(_Model):
 
 
 class SuiteSummary(_Model):
-    """One (variant, suite) of ``summary.json`` (:func:`rplan.physics.suites.summarise`)."""
+    """One (variant, suite) of ``summary.json`` (:func:`rplan.physics.metrics.summarise`)."""
 
     n: int
     successes: int = 0
