@@ -14,6 +14,13 @@ import shutil
 import sys
 from pathlib import Path
 
+from PIL import Image
+
+try:  # optional: the screenshot needs it, the rest of the dashboard does not
+    from playwright.sync_api import sync_playwright
+except ImportError:
+    sync_playwright = None
+
 #: Flags for a sandbox-less, network-quiet headless run (CI runs as root).
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]
@@ -31,8 +38,8 @@ def find_chromium() -> str | None:
 def screenshot(page: Path, out: Path, width: int = 1400, height: int = 900, full_page: bool = True,
                wait_ms: int = 600, palette: bool = True) -> list[str]:
     """Save a screenshot of ``page``; returns the console errors seen."""
-    from playwright.sync_api import sync_playwright
-
+    if sync_playwright is None:
+        raise RuntimeError("no playwright: pip install playwright (the system Chromium is used, no 'playwright install')")
     exe = find_chromium()
     if exe is None:
         raise RuntimeError("no Chromium found: apt-get install -y chromium (or set RPLAN_CHROMIUM)")
@@ -50,8 +57,6 @@ def screenshot(page: Path, out: Path, width: int = 1400, height: int = 900, full
         finally:
             b.close()
     if palette:  # 256-colour PNG: a third of the bytes, fine for charts on white
-        from PIL import Image
-
         with Image.open(out) as im:
             q = im.convert("RGB").quantize(colors=256, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE)
         q.save(out, optimize=True)

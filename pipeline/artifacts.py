@@ -40,6 +40,12 @@ from pathlib import Path
 from typing import Any, Callable, TypeVar
 from uuid import UUID
 
+from prefect.artifacts import create_link_artifact, create_markdown_artifact, create_table_artifact
+from prefect.context import FlowRunContext, TaskRunContext
+from prefect.logging import get_logger, get_run_logger
+
+from rplan.store import artefact
+
 KEY_RE = re.compile(r"^[a-z0-9]+(-[a-z0-9]+)*$")  # Prefect: lowercase letters, numbers and dashes
 TABLE1_COLUMNS = ("sbm", "dbms_before", "dbms_after", "paper")
 F = TypeVar("F", bound=Callable[..., Any])
@@ -59,19 +65,13 @@ def artifact_key(preset: str, what: str) -> str:
 
 def in_run() -> bool:
     """True inside a flow or task run (where an artifact belongs to that run)."""
-    from prefect.context import FlowRunContext, TaskRunContext
-
     return FlowRunContext.get() is not None or TaskRunContext.get() is not None
 
 
 def _log():
-    from prefect.logging import get_run_logger
-
     try:
         return get_run_logger()
     except Exception:  # noqa: BLE001 - no run context
-        from prefect.logging import get_logger
-
         return get_logger("rplan.artifacts")
 
 
@@ -154,8 +154,6 @@ def _numeric(rows, col) -> bool:
 def _manifest(dataset: str | Path | Mapping) -> tuple[dict, str]:
     if isinstance(dataset, Mapping):
         return dict(dataset), str(dataset.get("dataset_id", "?"))
-    from rplan.store import artefact
-
     return artefact.read_manifest(dataset), str(Path(dataset))
 
 
@@ -166,8 +164,6 @@ def publish_transitions_summary(preset: str, dataset: str | Path | Mapping) -> U
 
     ``dataset``: the dataset directory (its manifest is read) or the manifest dict.
     """
-    from prefect.artifacts import create_table_artifact
-
     m, where = _manifest(dataset)
     rows: list[dict[str, Any]] = [
         {"section": "dataset", "metric": "dataset_id", "value": m.get("dataset_id")},
@@ -194,8 +190,6 @@ def publish_table1(preset: str, table1, note: str = "") -> UUID | None:
     ``table1``: a DataFrame with columns ``sbm, dbms_before, dbms_after, paper``
     (further columns are shown after them).
     """
-    from prefect.artifacts import create_markdown_artifact
-
     missing = [c for c in TABLE1_COLUMNS if c not in table1.columns]
     if missing:
         raise ValueError(f"table1 lacks column(s) {', '.join(missing)} (has {', '.join(map(str, table1.columns))})")
@@ -216,8 +210,6 @@ def publish_table1(preset: str, table1, note: str = "") -> UUID | None:
 @_never_fails
 def publish_variants(preset: str, variants, description: str = "") -> UUID | None:
     """Table ``<preset>-variants``: one row per variant (a DataFrame, columns as given)."""
-    from prefect.artifacts import create_table_artifact
-
     return create_table_artifact(table=_records(variants), key=artifact_key(preset, "variants"),
                                  description=description or f"Variant comparison of {preset!r}")
 
@@ -246,8 +238,6 @@ def publish_validation(preset: str, summary: Mapping[str, Mapping[str, Any]]) ->
     ``summary``: per suite, the dict of :func:`rplan.physics.metrics.summarise`
     (``n``, ``successes``, ``success_rate``, ``success_ci95``, ``failures``, ...).
     """
-    from prefect.artifacts import create_markdown_artifact, create_table_artifact
-
     rows = _validation_rows(summary)
     t = create_table_artifact(table=rows, key=artifact_key(preset, "validation-metrics"),
                               description=f"Validation metrics of {preset!r}, per suite")
@@ -269,8 +259,6 @@ def publish_validation(preset: str, summary: Mapping[str, Mapping[str, Any]]) ->
 @_never_fails
 def publish_dashboard_link(preset: str, path: str | Path, text: str | None = None) -> UUID | None:
     """Link ``<preset>-dashboard`` to the dashboard (a local path becomes a ``file://`` URI; URLs are kept)."""
-    from prefect.artifacts import create_link_artifact
-
     p = str(path)
     link = p if re.match(r"^[a-z][a-z0-9+.-]*://", p) else Path(p).expanduser().resolve().as_uri()
     # the path is in the text too: browsers may refuse to open file:// links from the Prefect UI's page

@@ -101,6 +101,7 @@ def patch_ephemeral_server() -> None:
     """Make Prefect's temporary API server die with this process (it is started without a preexec hook)."""
     if _libc() is None:
         return
+    # deferred: Prefect is imported only once the CLI has set its environment (pipeline.runtime)
     from prefect.server.api import server
 
     if not isinstance(getattr(server, "subprocess", None), _ServerSubprocess):

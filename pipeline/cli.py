@@ -14,11 +14,11 @@ from pathlib import Path
 
 from rplan.store.catalog import EXPORT_FORMATS
 
-from . import runtime
+from . import plan_stages, runtime, validation_stages
 from .cli_artefacts import cmd_plan, cmd_transitions, cmd_verify
 from .cli_common import CLIError, os_error
 from .data_dir import data_root, ensure_writable
-from .spec import DEFAULT_PRESET, SpecError, load_spec
+from .spec import DEFAULT_PRESET, SpecError, load_spec, parse_override
 
 
 def _add_common(p: argparse.ArgumentParser) -> None:
@@ -146,7 +146,7 @@ def _run_flow(a, root: Path, what: str, flow_name: str, **params):
     with runtime.session(root, verbose=getattr(a, "verbose", False)) as log:
         try:  # Prefect is imported (and its logging configured) inside the session
             runtime.prepare()
-            from . import flows
+            from . import flows  # deferred: flows imports Prefect, which must see the session's environment
 
             return getattr(flows, flow_name)(**params)
         except OSError as e:
@@ -160,8 +160,6 @@ def _run_flow(a, root: Path, what: str, flow_name: str, **params):
 
 
 def _pairs(overrides):
-    from .spec import parse_override
-
     for o in overrides:
         keys, value = parse_override(o)
         yield ".".join(keys), value
@@ -179,8 +177,6 @@ def cmd_spec(a) -> int:
 
 
 def cmd_validate(a) -> int:
-    from . import plan_stages, validation_stages
-
     spec = load_spec(a.spec or a.preset, a.overrides)
     root = data_root(a.data_dir)
     if a.configs:  # every row checked before anything is written or simulated
@@ -200,7 +196,7 @@ def cmd_validate(a) -> int:
 
 
 def cmd_dashboard(a) -> int:
-    import dashboards
+    import dashboards  # deferred: matplotlib and jinja2 (0.4 s) only for the command that draws pages
 
     root = data_root(a.data_dir)
     _check_writable(root)
@@ -210,7 +206,7 @@ def cmd_dashboard(a) -> int:
 
 
 def cmd_serve(a) -> int:
-    from . import deployments
+    from . import deployments  # deferred: Prefect (~1 s to import) only for `rplan serve`
 
     return deployments.serve(data_dir=a.data_dir, schedules=not a.no_schedules)
 

@@ -46,6 +46,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import httpx
+from prefect import serve as prefect_serve
+from prefect.client.schemas.schedules import CronSchedule
+from prefect.logging import get_logger
+from prefect.settings import get_current_settings
+from prefect.types.entrypoint import EntrypointType
+
+from . import flows
+from .data_dir import data_root, ensure_writable
+from .spec import SPEC_DIR
+
 BUILD_CRON_ENV = "RPLAN_BUILD_CRON"
 VALIDATE_CRON_ENV = "RPLAN_VALIDATE_CRON"
 TZ_ENV = "RPLAN_SCHEDULE_TZ"
@@ -94,15 +105,11 @@ DEPLOYMENTS: tuple[DeploymentDef, ...] = (
 
 
 def _logger():
-    from prefect.logging import get_logger
-
     return get_logger("rplan.serve")
 
 
 def schedule_for(d: DeploymentDef) -> list:
     """The deployment's schedules from the environment ([] when ``off``)."""
-    from prefect.client.schemas.schedules import CronSchedule
-
     cron = os.environ.get(d.cron_env, "").strip() or d.default_cron
     if cron.lower() in ("off", "none", "-"):
         return []
@@ -120,12 +127,6 @@ def build_deployments(data_dir: str | os.PathLike | None = None, schedules: bool
 
     Nothing here talks to the server: ``to_deployment`` only builds objects.
     """
-    from prefect.types.entrypoint import EntrypointType
-
-    from . import flows
-    from .data_dir import data_root
-    from .spec import SPEC_DIR
-
     root = str(data_root(data_dir))
     out, skipped = [], []
     for d in defs:
@@ -154,8 +155,6 @@ def build_deployments(data_dir: str | os.PathLike | None = None, schedules: bool
 
 
 def _api_url() -> str:
-    from prefect.settings import get_current_settings
-
     url = get_current_settings().api.url
     if not url:
         raise ServeError("PREFECT_API_URL is not set: start a server (prefect server start --host 127.0.0.1) "
@@ -164,8 +163,6 @@ def _api_url() -> str:
 
 
 def _check_server(url: str, timeout: float = 10.0) -> None:
-    import httpx
-
     try:
         httpx.get(f"{url}/health", timeout=timeout)
     except httpx.TransportError as e:  # an HTTP status (e.g. Cloud's 401 without a key) is left to Prefect
@@ -191,10 +188,6 @@ def serve(data_dir: str | os.PathLike | None = None, schedules: bool = True) -> 
     Returns the exit code (0 after SIGINT / SIGTERM). Raises :class:`ServeError`
     (a ``ValueError``, printed by the CLI as one line) when it cannot start.
     """
-    from prefect import serve as prefect_serve
-
-    from .data_dir import data_root, ensure_writable
-
     url = _api_url()
     _check_server(url)
     root = data_root(data_dir)

@@ -13,13 +13,16 @@ import time
 from pathlib import Path
 from typing import Any, Literal
 
+import pandas as pd
 from prefect import flow, get_run_logger, task
 from prefect.cache_policies import NO_CACHE
+from prefect.context import FlowRunContext
 from prefect.futures import as_completed
 from prefect.task_runners import ProcessPoolTaskRunner, ThreadPoolTaskRunner
+from prefect_dask import DaskTaskRunner
 
-import pandas as pd
-
+import dashboards
+from rplan import plan as planmod
 from rplan.physics.ablation import RUNGS, rung
 from rplan.store import artefact
 
@@ -63,8 +66,6 @@ def share_api_url() -> None:
     """Point process / Dask workers at this run's API server (else each starts a temporary one)."""
     if os.environ.get("PREFECT_API_URL"):
         return
-    from prefect.context import FlowRunContext
-
     ctx = FlowRunContext.get()
     url = getattr(getattr(ctx, "client", None), "api_url", None)
     if url:
@@ -79,8 +80,6 @@ def task_runner(kind: RunnerKind, workers: int = 2, address: str | None = None):
     if kind == "processes":
         return ProcessPoolTaskRunner(max_workers=workers, initializer=children.die_with_parent)  # no orphans
     if kind == "dask":
-        from prefect_dask import DaskTaskRunner
-
         if address:
             return DaskTaskRunner(address=address)
         return DaskTaskRunner(cluster_kwargs={"n_workers": workers, "threads_per_worker": 1, "processes": True,
@@ -265,13 +264,9 @@ def _validation_stages(spec: Spec, plan_set: dict, root: str, runner_kind: str, 
 
 
 def _publish_reports(spec: Spec, result: dict) -> None:
-    import json
-
-    import pandas as pd
 
     if "plans" in result:
         s = result["plans"]
-        from rplan import plan as planmod
 
         p = planmod.load_plan(Path(result["root"]) / "plans" / s["default"])
         artifacts.publish_table1(spec.name, p.table1)
@@ -286,8 +281,6 @@ def _publish_reports(spec: Spec, result: dict) -> None:
 
 @_task("dashboard")
 def t_dashboard(root: str, preset: str) -> str:
-    import dashboards
-
     dashboards.build(Path(root), presets=[preset])
     return str(dashboards.preset_page(Path(root), preset))
 

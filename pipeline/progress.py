@@ -49,7 +49,7 @@ def _deployment_run() -> bool:
     if "prefect" not in sys.modules:
         return False
     try:
-        from prefect.context import FlowRunContext
+        from prefect.context import FlowRunContext  # deferred: only if Prefect is loaded already
 
         ctx = FlowRunContext.get()
     except Exception:  # noqa: BLE001 - no context, no artifact
@@ -61,6 +61,7 @@ class _Artifact:
     """Prefect's progress artifact of the current deployment run (percent done)."""
 
     def __init__(self, description: str):
+        # deferred: Prefect is imported only once the CLI has set its environment (pipeline.runtime)
         from prefect.artifacts import create_progress_artifact
 
         self.id = create_progress_artifact(progress=0.0, description=description)
@@ -70,6 +71,7 @@ class _Artifact:
         now = time.monotonic()
         if not final and now - self.last < ARTIFACT_EVERY_S:
             return
+        # deferred: Prefect is imported only once the CLI has set its environment (pipeline.runtime)
         from prefect.artifacts import update_progress_artifact
 
         self.last = now

@@ -105,6 +105,7 @@ def _watch_prefect_bridge() -> None:
     """Prefect swaps in its own SIGTERM handler while a flow runs (raising TerminationSignal, which code on
     the way can turn into an ordinary failure): wrap it so the signal is noted (:func:`note_termination`)."""
     try:
+        # deferred: Prefect is imported only once the CLI has set its environment (pipeline.runtime)
         from prefect.utilities import engine
     except ImportError:
         return
@@ -131,6 +132,7 @@ class QuietConsoleHandler(logging.Handler):
 
     def __init__(self, level: int | str = logging.NOTSET, **console_kw):
         super().__init__(level)
+        # deferred: Prefect is imported only once the CLI has set its environment (pipeline.runtime)
         from prefect.logging.handlers import PrefectConsoleHandler
 
         self.console = PrefectConsoleHandler(**console_kw)
@@ -238,7 +240,7 @@ def prepare(timeout: float = 10.0) -> None:
     if not url:
         patch_ephemeral_server()
         return
-    import httpx
+    import httpx  # deferred: CLI start-up (0.2 s), only for a command that checks a Prefect server
 
     try:
         httpx.get(f"{url}/health", timeout=timeout)

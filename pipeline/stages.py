@@ -18,6 +18,7 @@ import pyarrow.parquet as pq
 
 from rplan.lattice import configurations, search, transitions
 from rplan.lattice.world import BEHAVIOURS, World
+from rplan.plan.paper_sample import paper_sample_configs
 from rplan.store import artefact, dataset
 
 from .chunks import Job
@@ -36,10 +37,6 @@ def enumerate_configs(spec: Spec) -> pd.DataFrame:
     if c.mode == "file":
         return configurations.read_file(world, c.file)
     if c.mode == "paper-sample":
-        from rplan.plan.paper_sample import (
-            paper_sample_configs,  # the paper's hand-moved sample lives with the plan code
-        )
-
         return paper_sample_configs(world)
     raise ValueError(f"configurations.mode: unknown mode {c.mode!r}")
 

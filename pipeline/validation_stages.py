@@ -28,6 +28,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from rplan import plan as planmod
 from rplan.lattice.world import World
 from rplan.physics import ablation, configs
 from rplan.physics.metrics import summarise
@@ -35,6 +36,8 @@ from rplan.physics.oracle import LatticeOracle
 from rplan.physics.params import PhysicsParams
 from rplan.physics.runs import run_chunk
 from rplan.physics.suites import lattice_suite, outside_map_suite, robustness_suite, unseen_suite
+from rplan.plan.filter_policy import FilterPolicy, PolicyParams
+from rplan.plan.policy import ContextPolicy
 from rplan.store import artefact
 
 from .spec import MAX_EPISODES
@@ -83,10 +86,6 @@ def user_suite(path: str | Path, world: World, params: PhysicsParams,
 
 @lru_cache(maxsize=8)
 def _policy_for(plan_dir: str, kind: str, online: bool):
-    from rplan import plan as planmod
-    from rplan.plan.filter_policy import FilterPolicy, PolicyParams
-    from rplan.plan.policy import ContextPolicy
-
     p = planmod.load_plan(plan_dir)
     if kind == "context":
         return ContextPolicy(policy_params=PolicyParams(online=online)).fit(p)

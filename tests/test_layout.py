@@ -1,15 +1,26 @@
-"""The shape of rplan: layers whose imports point down, no cycle, imports at the top of modules."""
+"""The shape of the project: layers whose imports point down, no cycle, imports at the top of modules,
+one home per name, one module per file name."""
 
 import ast
 import graphlib
+import re
 import subprocess
 import sys
+from collections import Counter
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 RPLAN = REPO / "rplan"
+#: Every package of the project; bench/ and tests/ are code too: they import names from their homes as well.
+PACKAGES = ("rplan", "pipeline", "dashboards", "bench", "tests")
+#: The project's packages as layers: rplan imports neither of the others, dashboards imports rplan only.
+PACKAGE_LAYERS = {"rplan": 0, "dashboards": 1, "pipeline": 2}
+#: File names any number of packages may have.
+SHARED_FILE_NAMES = {"__init__.py", "__main__.py", "conftest.py"}
+#: How a function-level import in pipeline/ says why it is not at the top (on its line or the line above).
+DEFERRED = "# deferred:"
 #: Lower layers never import higher ones (rplan/__init__ is the root: it imports no layer).
 LAYERS = {"lattice": 0, "store": 1, "plan": 2, "physics": 3, "export": 4}
 
@@ -78,3 +89,129 @@ def test_rplan_never_imports_prefect_pipeline_or_dashboards():
             names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
                 [node.module or ""] if isinstance(node, ast.ImportFrom) else []
             assert not any(n.split(".")[0] in ("prefect", "pipeline", "dashboards") for n in names), mod
+
+
+# --- the whole project: pipeline/ and dashboards/ beside rplan ---------------------------------------
+
+
+def _project_modules() -> dict[str, Path]:
+    return {_module(p): p for pkg in PACKAGES for p in sorted((REPO / pkg).rglob("*.py"))}
+
+
+PROJECT = _project_modules()
+
+
+def _is_package(mod: str) -> bool:
+    return PROJECT[mod].name == "__init__.py"
+
+
+def _source(mod: str, node: ast.ImportFrom) -> str:
+    """The absolute module an ``ImportFrom`` in ``mod`` names (relative imports resolved)."""
+    if not node.level:
+        return node.module or ""
+    base = mod.split(".") if _is_package(mod) else mod.split(".")[:-1]
+    base = base[: len(base) - (node.level - 1)]
+    return ".".join(base + ([node.module] if node.module else []))
+
+
+def _defined(tree: ast.Module) -> set[str]:
+    """Names a module binds at its top level other than by importing them (defs, classes, assignments)."""
+    names, todo = set(), list(tree.body)
+    while todo:
+        n = todo.pop()
+        if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            names.add(n.name)
+        elif isinstance(n, (ast.Assign, ast.AnnAssign, ast.AugAssign)):
+            for t in n.targets if isinstance(n, ast.Assign) else [n.target]:
+                names.update(x.id for x in ast.walk(t) if isinstance(x, ast.Name))
+        elif isinstance(n, (ast.If, ast.Try, ast.With)):
+            todo += [*n.body, *getattr(n, "orelse", []), *getattr(n, "finalbody", []),
+                     *(b for h in getattr(n, "handlers", []) for b in h.body)]
+    return names
+
+
+TREES = {m: ast.parse(p.read_text()) for m, p in PROJECT.items()}
+DEFINED = {m: _defined(t) for m, t in TREES.items()}
+
+
+def _uses(mod: str) -> list[tuple[int, str, str]]:
+    """(line, module, name) of every name ``mod`` takes from a project module: ``from M import name`` and
+    ``M.name`` on a module imported at the top (unless the alias is rebound somewhere in the file)."""
+    tree, out, aliases = TREES[mod], [], {}
+    for n in ast.walk(tree):
+        if isinstance(n, ast.ImportFrom) and (src := _source(mod, n)).split(".")[0] in PACKAGES:
+            for a in n.names:
+                if f"{src}.{a.name}" in PROJECT:
+                    aliases[a.asname or a.name] = f"{src}.{a.name}"
+                else:
+                    out.append((n.lineno, src, a.name))
+        elif isinstance(n, ast.Import):
+            aliases.update({a.asname: a.name for a in n.names if a.asname and a.name in PROJECT})
+    rebound = {x.id for x in ast.walk(tree) if isinstance(x, ast.Name) and isinstance(x.ctx, ast.Store)} | \
+        {x.arg for x in ast.walk(tree) if isinstance(x, ast.arg)}
+    out += [(x.lineno, aliases[x.value.id], x.attr) for x in ast.walk(tree)
+            if isinstance(x, ast.Attribute) and isinstance(x.value, ast.Name) and x.value.id in aliases
+            and x.value.id not in rebound and f"{aliases[x.value.id]}.{x.attr}" not in PROJECT]
+    return out
+
+
+@pytest.mark.parametrize("mod", sorted(PROJECT))
+def test_every_name_is_imported_from_the_module_that_defines_it(mod):
+    """No relays: a module exports only the names it defines (a package's __init__ may gather its API)."""
+    relayed = [f"line {line}: {name} through {src}" for line, src, name in _uses(mod)
+               if src in PROJECT and not _is_package(src) and name not in DEFINED[src]]
+    assert not relayed, f"{mod} imports names through modules that do not define them: {relayed}"
+
+
+def _package_deps(mod: str) -> set[str]:
+    """Absolute module names ``mod`` imports (anywhere in the file)."""
+    deps = set()
+    for n in ast.walk(TREES[mod]):
+        if isinstance(n, ast.ImportFrom):
+            src = _source(mod, n)
+            deps.update(f"{src}.{a.name}" if f"{src}.{a.name}" in PROJECT else src for a in n.names)
+        elif isinstance(n, ast.Import):
+            deps.update(a.name for a in n.names)
+    return deps
+
+
+@pytest.mark.parametrize("mod", sorted(m for m in PROJECT if m.split(".")[0] in PACKAGE_LAYERS))
+def test_packages_import_down_only(mod):
+    """rplan imports neither dashboards nor pipeline; dashboards may import rplan, never pipeline."""
+    mine = PACKAGE_LAYERS[mod.split(".")[0]]
+    up = sorted(d for d in _package_deps(mod) if PACKAGE_LAYERS.get(d.split(".")[0], -1) > mine)
+    assert not up, f"{mod} imports a higher package: {up}"
+
+
+def test_no_import_cycle_in_the_project():
+    graph = {m: {d for d in _package_deps(m) if d in PROJECT and d != m and not _is_package(d)}
+             for m in PROJECT if m.split(".")[0] in PACKAGE_LAYERS}
+    graphlib.TopologicalSorter(graph).prepare()  # raises CycleError naming the cycle
+
+
+def _nested_imports(mod: str) -> list[ast.stmt]:
+    return sorted({n for f in ast.walk(TREES[mod]) if isinstance(f, (ast.FunctionDef, ast.AsyncFunctionDef))
+                   for n in ast.walk(f) if isinstance(n, (ast.Import, ast.ImportFrom))}, key=lambda n: n.lineno)
+
+
+@pytest.mark.parametrize("mod", sorted(m for m in PROJECT if m.startswith("dashboards")))
+def test_dashboards_import_at_the_top(mod):
+    nested = [n.lineno for n in _nested_imports(mod)]
+    assert not nested, f"{mod}: imports inside functions at lines {nested}"
+
+
+@pytest.mark.parametrize("mod", sorted(m for m in PROJECT if m.startswith("pipeline")))
+def test_pipeline_defers_an_import_only_saying_why(mod):
+    """An import inside a function must buy something a user feels (the CLI's start-up, Prefect seeing the
+    environment the CLI set up); a ``# deferred:`` comment on its line or the line above says what."""
+    lines = PROJECT[mod].read_text().splitlines()
+    silent = [n.lineno for n in _nested_imports(mod)
+              if DEFERRED not in lines[n.lineno - 1] and DEFERRED not in lines[n.lineno - 2]]
+    assert not silent, f"{mod}: imports inside functions without a '{DEFERRED}' reason at lines {silent}"
+
+
+def test_no_two_modules_share_a_file_name():
+    names = Counter(p.name for p in PROJECT.values() if p.name not in SHARED_FILE_NAMES)
+    twice = {n: sorted(str(p.relative_to(REPO)) for p in PROJECT.values() if p.name == n)
+             for n, c in names.items() if c > 1}
+    assert not twice, f"file names used by more than one module: {twice}"
