@@ -18,10 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.data_dir import data_root, transitions_dir
+from pipeline.data_dir import data_root
 from pipeline.spec import load_spec
 from rplan.lattice import cspace
 from rplan.store import dataset
+from rplan.store.catalog import Catalog
 
 TOL = 1e-6
 
@@ -61,7 +62,7 @@ def independent_costs(world, gi, gj, lam):
 
 def main() -> None:
     spec = load_spec("paper")
-    d = Path(sys.argv[1]) if len(sys.argv) > 1 else transitions_dir(data_root(), spec.dataset_id())
+    d = Path(sys.argv[1]) if len(sys.argv) > 1 else Catalog(data_root()).dataset_dir(spec.dataset_id())
     world, lam = spec.world.build(), spec.angle_weight
     cf = dataset.read_table(d, "configurations")
     t = time.perf_counter()

@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from rplan.store.artefact import MANIFEST
 from rplan.store.catalog import Catalog
 from rplan.store.manifests import PlanSet
 
@@ -52,7 +53,7 @@ class DataDirView:
 def data_dir_view(root: Path) -> DataDirView:
     cat = Catalog(root)
     errors = [e.error for e in [*cat.datasets(), *cat.plans(), *cat.runs(), *cat.sets()] if e.error]
-    errors += [f"{d}: not a complete plan (no manifest.json)" for d in cat.incomplete_plans()]
+    errors += [f"{d}: not a complete plan (no {MANIFEST})" for d in cat.incomplete_plans()]
     ds = [dataset_info(e) for e in cat.datasets() if e.manifest]
     plans = [plan_info(e) for e in cat.plans() if e.manifest]
     runs = sorted((run_info(cat, e) for e in cat.runs() if e.manifest), key=lambda r: (r.started or EPOCH, r.run_id))

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from rplan.store.catalog import Catalog, Entry
+from rplan.store.catalog import ASTAR_AUDIT, Catalog, Entry
 from rplan.store.dataset import CSPACE_SUMMARY, PAIRS, read_table, write_cspace_summary
 from rplan.store.manifests import DatasetManifest
 
@@ -127,11 +127,11 @@ def load_transitions(cat: Catalog, info: DatasetInfo, max_points: int = MAX_SCAT
     except Exception as e:  # noqa: BLE001
         errors.append(f"configuration-space summary: {e}")
     excess = None
-    p = info.dir / "astar_audit.parquet"
+    p = info.dir / ASTAR_AUDIT
     if m.astar_audit.n and p.is_file():
         try:
             excess = pd.read_parquet(p, columns=["excess"]).excess.to_numpy(float)
         except Exception as e:  # noqa: BLE001
-            errors.append(f"astar_audit.parquet: {e}")
+            errors.append(f"{ASTAR_AUDIT}: {e}")
     mix = {k: float(v) for k, v in m.summary.behaviour_mix.items()}
     return TransitionsView(info, mix, segments, cost_hist, n_solved, cs, excess, source, errors)

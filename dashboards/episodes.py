@@ -16,6 +16,7 @@ import numpy as np
 import pandas as pd
 
 from rplan.physics.configs import MAP_BOUNDS
+from rplan.store.catalog import TRACES
 
 from .common import HEAT_CELL_PX, MAX_FAILURE_EPISODES, MAX_SAMPLE_EPISODES, SEED, is_baseline, suite_rank, world_bounds
 from .validation_runs import RunInfo, SuiteStat, load_metrics
@@ -62,7 +63,7 @@ def trace_index(run: RunInfo) -> dict[tuple[str, int], str]:
     out = {}
     for rel in run.manifest.traces:
         p = PurePosixPath(rel)
-        if len(p.parts) == 3 and p.parts[0] == "traces" and p.stem.isdigit():
+        if len(p.parts) == 3 and p.parts[0] == TRACES and p.stem.isdigit():
             out[(p.parts[1], int(p.stem))] = rel
     return out
 

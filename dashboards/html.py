@@ -19,6 +19,7 @@ from jinja2 import Environment, FileSystemLoader, StrictUndefined
 from rplan.lattice.world import BEHAVIOURS
 from rplan.physics.configs import MAP_BOUNDS
 from rplan.plan.model import PAPER_TABLE1
+from rplan.store.catalog import SUMMARY
 
 from .assets import CSS, REPLAY_JS
 from .chart_base import BEHAVIOUR_COLOURS, Chart
@@ -142,7 +143,7 @@ def validation_context(pv: PresetView) -> dict | None:
     hist, hist_table = _history(pv, primary)
     out = {"errors": errors + (vv.errors if vv else []), "cards": None, "suites": None, "charts": [],
            "no_heat": False, "history": hist, "history_table": hist_table,
-           "blocks": [("run summary.json", _dump(r.summary))],
+           "blocks": [(f"run {SUMMARY}", _dump(r.summary))],
            "provenance": provenance_context(r.stats()), "ladder": ladder_context(r, r.stats())}
     if vv is None:
         return out

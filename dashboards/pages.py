@@ -3,11 +3,9 @@
 from __future__ import annotations
 
 import json
-import os
-import uuid
 from pathlib import Path
 
-from rplan.store.artefact import TMP_PREFIX, code_version
+from rplan.store.artefact import atomic_file, code_version
 from rplan.store.catalog import Catalog
 
 from . import data, html
@@ -15,16 +13,15 @@ from .common import slug
 
 
 def _write(path: Path, text: str) -> None:
-    """Atomic write: a reader sees the old page or the new one, never half."""
+    """A reader sees the old page or the new one, never half (:func:`rplan.store.artefact.atomic_file`)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{TMP_PREFIX}{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
+    with atomic_file(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
 
 
 def preset_page(root: Path, preset: str, out: Path | None = None) -> Path:
     """Where :func:`build` writes the page of ``preset`` (``<out>/<slug>.html``)."""
-    out = Path(out) if out is not None else Path(root) / "dashboard"
+    out = Path(out) if out is not None else Catalog(root).dashboard_dir
     return out / f"{slug(preset)}.html"
 
 
@@ -55,7 +52,7 @@ def build(root: Path, out: Path | None = None, presets: list[str] | None = None,
     (:meth:`rplan.store.catalog.Catalog.fingerprint`), the pages are kept as they are, unless ``force``.
     """
     root = Path(root)
-    out = Path(out) if out is not None else root / "dashboard"
+    out = Path(out) if out is not None else Catalog(root).dashboard_dir
     cat = None if presets else data.data_dir_view(root)
     wanted = list(dict.fromkeys(presets)) if presets else (cat.presets() or ["paper"])
     index = out / "index.html"

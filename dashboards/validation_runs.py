@@ -18,12 +18,11 @@ import numpy as np
 import pandas as pd
 
 from rplan.physics.params import PhysicsParams
-from rplan.store.catalog import Catalog, Entry
+from rplan.store.catalog import METRICS, Catalog, Entry
 from rplan.store.manifests import ValidationManifest, ValidationSummary
 
 from .common import is_baseline, order_variants, parse_time, suite_rank, wilson
 
-METRICS = "metrics.parquet"
 METRIC_COLUMNS = ("variant", "config_index", "suite", "subset", "success", "failure", "time_s", "robot_x", "robot_y",
                   "heading_deg", "box_x", "box_y", "goal_x", "goal_y")
 

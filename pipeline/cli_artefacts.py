@@ -23,7 +23,7 @@ from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.lattice.world import BEHAVIOURS
 from rplan.plan.filter_policy import FilterPolicy
 from rplan.store import artefact, dataset
-from rplan.store.catalog import Catalog
+from rplan.store.catalog import COMPARISON, Catalog, latest_set
 
 from . import plan_stages, stages
 from .cli_common import CLIError, os_error
@@ -74,7 +74,7 @@ def _plan_dir(a) -> Path:
     root = data_root(a.data_dir)
     if a.plan != "latest":
         return plan_stages.resolve_plan_dir(root, a.plan)
-    s = plan_stages.latest_set(root, a.preset)
+    s = latest_set(root, a.preset)
     if s is None:
         raise CLIError(f"no plan of preset {a.preset!r} under {root / 'plans'} (run 'rplan build --spec {a.preset}')")
     if a.variant not in s["variants"]:
@@ -103,7 +103,7 @@ def _plan_show(a, p: planmod.Plan, d: Path) -> int:
     print(p.tree_text(max_dbms=None if a.all else 12))
     print()
     print(p.table1_markdown())
-    cmp_file = d / "comparison.parquet"
+    cmp_file = d / COMPARISON
     if cmp_file.is_file():
         print()
         print(planmod.frame_markdown(pd.read_parquet(cmp_file), index=False))

@@ -17,10 +17,6 @@ def data_root(data_dir: str | os.PathLike | None = None) -> Path:
     return (REPO / "data").resolve()
 
 
-def transitions_dir(root: Path, dataset_id: str) -> Path:
-    return root / "transitions" / dataset_id
-
-
 def ensure_writable(root: Path, error: type[Exception] = ValueError) -> None:
     """Create the data root if needed; raise ``error`` with one line naming it if it cannot be written."""
     try:

@@ -25,9 +25,10 @@ import dashboards
 from rplan import plan as planmod
 from rplan.physics.ablation import RUNGS, rung
 from rplan.store import artefact
+from rplan.store.catalog import SUITES, SUMMARY, Catalog
 
 from . import artifacts, children, chunks, plan_stages, stages, validation_stages
-from .data_dir import data_root, transitions_dir
+from .data_dir import data_root
 from .progress import progress
 from .spec import DEFAULT_PRESET, Spec, load_spec
 
@@ -96,7 +97,7 @@ def _dataset_stages(spec: Spec, root: str, runner_kind: str = "threads") -> str:
     """
     log = get_run_logger()
     root_p = Path(root)
-    final = transitions_dir(root_p, spec.dataset_id())
+    final = Catalog(root_p).dataset_dir(spec.dataset_id())
     if final.exists():  # reused only when sound; a damaged one fails naming the file (stages.open_dataset)
         stages.open_dataset(final)
         log.info("transitions %s: reused (inputs unchanged)", final.name)
@@ -179,7 +180,8 @@ def _validation_variants(spec: Spec, plan_set: dict, root_p: Path, ablation: boo
     the fair open loop."""
     vspec, plans = spec.validation, dict(plan_set["variants"])
     world = spec.world.build()
-    plan_dir = plan_set.get("dir") or str(root_p / "plans" / plans[plan_stages.DEFAULT_VARIANT])
+    cat = Catalog(root_p)
+    plan_dir = plan_set.get("dir") or str(cat.plan_dir(plans[plan_stages.DEFAULT_VARIANT]))
     if ablation:
         return validation_stages.ablation_variants(plan_dir, world, spec.angle_weight)
     variants = [{"name": plan_stages.DEFAULT_VARIANT, "kind": "plan", "policy": "filter", "main": True,
@@ -190,7 +192,7 @@ def _validation_variants(spec: Spec, plan_set: dict, root_p: Path, ablation: boo
     for name, pid in plans.items():
         if name != plan_stages.DEFAULT_VARIANT:
             variants.append({"name": name, "kind": "plan", "policy": "filter", "main": False,
-                             "plan_dir": str(root_p / "plans" / pid)})
+                             "plan_dir": str(cat.plan_dir(pid))})
     if vspec.open_loop:
         fair = validation_stages.ablation_variants(plan_dir, world, spec.angle_weight)
         variants.append({**next(v for v in fair if v["rung"] == "open_loop"), "main": False})
@@ -222,7 +224,7 @@ def _validation_stages(spec: Spec, plan_set: dict, root: str, runner_kind: str, 
     ablation = vspec.ablation if ablation is None else bool(ablation)
     plans = dict(plan_set["variants"])
     key = _validation_key(spec, plans, suite, configs, ablation)
-    base = root_p / "validation" / plan_set["default"]
+    base = Catalog(root_p).runs_dir(plan_set["default"])
     if reuse and out is None and base.is_dir():
         for d in sorted(base.iterdir(), reverse=True):
             if artefact.is_complete(d) and artefact.read_manifest(d).get("key") == key:
@@ -239,7 +241,7 @@ def _validation_stages(spec: Spec, plan_set: dict, root: str, runner_kind: str, 
     variants = _validation_variants(spec, plan_set, root_p, ablation)
     with artefact.building(final) as staging:
         n = t_prepare_validation(str(staging), configs, spec, suite)
-        suites = pd.read_parquet(staging / "suites.parquet")
+        suites = pd.read_parquet(staging / SUITES)
         tasks = validation_stages.plan_tasks(suites, variants, vspec)
         traces = validation_stages.trace_sample(suites, vspec.trace_sample, vspec.seed)
         runs = sum(len(idx) for _, idx in tasks)
@@ -268,11 +270,11 @@ def _publish_reports(spec: Spec, result: dict) -> None:
     if "plans" in result:
         s = result["plans"]
 
-        p = planmod.load_plan(Path(result["root"]) / "plans" / s["default"])
+        p = planmod.load_plan(Catalog(result["root"]).plan_dir(s["default"]))
         artifacts.publish_table1(spec.name, p.table1)
         artifacts.publish_variants(spec.name, pd.DataFrame(s["comparison"]))
     if "validation" in result:
-        summ = json.loads((Path(result["validation"]["run_dir"]) / "summary.json").read_text())
+        summ = json.loads((Path(result["validation"]["run_dir"]) / SUMMARY).read_text())
         main = summ["variants"].get(plan_stages.DEFAULT_VARIANT, {}).get("suites", {})
         artifacts.publish_validation(spec.name, main)
     if "dashboard" in result:
@@ -323,7 +325,7 @@ def build_plan(
 def _brief(result: dict) -> dict:
     out = {k: result[k] for k in ("spec", "spec_hash", "transitions", "dashboard") if k in result}
     if "plans" in result:
-        out["plans"] = {k: str(Path(result["root"]) / "plans" / v) for k, v in result["plans"]["variants"].items()}
+        out["plans"] = {k: str(Catalog(result["root"]).plan_dir(v)) for k, v in result["plans"]["variants"].items()}
     if "validation" in result:
         out["validation"] = result["validation"]["run_dir"]
     return out
@@ -355,7 +357,7 @@ def validate_plan(
     plan_set = plan_stages.resolve_plan_set(root, plan, preset)
     result = _validation_stages(s, plan_set, str(root), runner or s.runner.kind, s.runner.address, suite=suite,
                                 configs=configs, reuse=False, out=out, ablation=ablation)
-    summ = json.loads((Path(result["run_dir"]) / "summary.json").read_text())["variants"]
+    summ = json.loads((Path(result["run_dir"]) / SUMMARY).read_text())["variants"]
     main = (summ.get(plan_stages.DEFAULT_VARIANT) or summ.get("default") or {}).get("suites", {})
     artifacts.publish_validation(s.name, main)
     return {"run_dir": result["run_dir"], "plan_id": plan_set["default"]}

@@ -30,7 +30,8 @@ from rplan.plan import backtrack, backtrack_stream, closedloop, consolidation
 from rplan.plan import build as pbuild
 from rplan.plan import policy as pol
 from rplan.plan.filter_policy import PolicyParams
-from rplan.store import artefact, catalog
+from rplan.store import artefact
+from rplan.store.catalog import COMPARISON, Catalog, latest_set
 
 from . import plan_pool
 from .progress import progress
@@ -47,10 +48,6 @@ def plan_set_key(spec: Spec, dataset_id: str) -> dict:
 
 def plan_set_id(spec: Spec, dataset_id: str) -> str:
     return artefact.content_hash(plan_set_key(spec, dataset_id))
-
-
-def sets_dir(root: Path) -> Path:
-    return root / "plans" / "sets"
 
 
 def read_set(f: Path) -> dict:
@@ -78,11 +75,11 @@ def load_set(root: Path, set_id: str) -> dict | None:
     its manifest, extra or missing files, no manifest) is a one-line
     ``ValueError`` naming the file: it is never rebuilt over.
     """
-    f = sets_dir(root) / f"{set_id}.json"
+    f = Catalog(root).set_file(set_id)
     if not f.is_file():
         return None
     s = read_set(f)
-    dirs = [root / "plans" / pid for pid in s["variants"].values()]
+    dirs = [Catalog(root).plan_dir(pid) for pid in s["variants"].values()]
     for d in dirs:
         if d.exists():
             artefact.check(d)
@@ -118,14 +115,14 @@ def plan_provenance(spec: Spec, dataset_id: str, set_id: str) -> dict:
 
 def _save_plan(root: Path, spec: Spec, name: str, p: planmod.Plan, set_id: str, dataset_id: str,
                comparison: pd.DataFrame | None) -> None:
-    final = root / "plans" / p.plan_id
+    final = Catalog(root).plan_dir(p.plan_id)
     if final.exists():  # the same plan from another set: reuse it once it checks out
         artefact.check(final)
         return
     with artefact.building(final) as tmp:
         planmod.save_plan(p, tmp)
         if comparison is not None:
-            pq.write_table(pa.Table.from_pandas(comparison, preserve_index=False), tmp / "comparison.parquet")
+            pq.write_table(pa.Table.from_pandas(comparison, preserve_index=False), tmp / COMPARISON)
         artefact.publish(tmp, final, {"kind": "plan", "plan_id": p.plan_id, "variant": name,
                                       "preset": spec.name, "dataset_id": dataset_id, "plan_set": set_id,
                                       "code_version": artefact.code_version(),
@@ -167,14 +164,10 @@ def build_plan_set(spec: Spec, dataset_dir: Path, root: Path, log=print) -> dict
          "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "seconds": round(time.perf_counter() - t0, 2),
          "consolidation_seconds": seconds, "backtrack": planmod.jsonable(bt.summary()),
          "comparison": comparison.to_dict(orient="records")}
-    sets_dir(root).mkdir(parents=True, exist_ok=True)
-    artefact.write_json(sets_dir(root) / f"{set_id}.json", s)
+    f = Catalog(root).set_file(set_id)
+    f.parent.mkdir(parents=True, exist_ok=True)
+    artefact.write_json(f, s)
     return s
-
-
-def latest_set(root: Path, preset: str) -> dict | None:
-    """The newest plan set of ``preset`` (:func:`rplan.store.catalog.latest_set`, shared with the dashboard)."""
-    return catalog.latest_set(root, preset)
 
 
 def resolve_plan_set(root: Path, ref: str, preset: str) -> dict:
@@ -188,11 +181,12 @@ def resolve_plan_set(root: Path, ref: str, preset: str) -> dict:
     if ref == "latest":
         s = latest_set(root, preset)
         if s is None:
-            raise ValueError(f"no plan of preset {preset!r} under {root / 'plans'} (run 'rplan build --spec {preset}')")
+            raise ValueError(f"no plan of preset {preset!r} under {Catalog(root).plans_root} "
+                             f"(run 'rplan build --spec {preset}')")
         return s
     d = resolve_plan_dir(root, ref)
     pid = planmod.load_plan(d).plan_id  # a damaged plan fails here, not in a worker
-    if d.parent.resolve() != (root / "plans").resolve():
+    if d.parent.resolve() != Catalog(root).plans_root.resolve():
         m = artefact.read_manifest(d) if (d / artefact.MANIFEST).exists() else {}
         return {"set_id": None, "preset": m.get("preset", preset), "default": pid, "variants": {DEFAULT_VARIANT: pid},
                 "dir": str(d.resolve())}
@@ -211,4 +205,4 @@ def resolve_plan_dir(root: Path, ref: str) -> Path:
         raise ValueError(f"{ref}: not a plan directory (no {planmod.PLAN_FILE})")
     if not p.is_dir() and ("/" in ref or "\\" in ref or ref.startswith(".")):
         raise ValueError(f"{ref}: no such plan directory")
-    return catalog.Catalog(root).resolve("plan", ref)
+    return Catalog(root).resolve("plan", ref)

@@ -20,11 +20,14 @@ from rplan.lattice import configurations, search, transitions
 from rplan.lattice.world import BEHAVIOURS, World
 from rplan.plan.paper_sample import paper_sample_configs
 from rplan.store import artefact, dataset
+from rplan.store.catalog import ASTAR_AUDIT
 
 from .chunks import Job
 from .spec import Spec
 
 WORK = "_work"
+#: The configurations, in the staging dir's working directory while the dataset is built (not a dataset file).
+CONFIGS = "configs.parquet"
 
 
 def enumerate_configs(spec: Spec) -> pd.DataFrame:
@@ -46,14 +49,14 @@ def stage_enumerate(spec: Spec, staging: Path) -> list[list[tuple[int, int]]]:
     cf = enumerate_configs(spec)
     work = staging / WORK
     work.mkdir(parents=True, exist_ok=True)
-    pq.write_table(pa.Table.from_pandas(cf, preserve_index=False), work / "configs.parquet")
+    pq.write_table(pa.Table.from_pandas(cf, preserve_index=False), work / CONFIGS)
     goals = sorted({(int(a), int(b)) for a, b in zip(cf.goal_i, cf.goal_j)})
     k = spec.search.chunk_goals
     return [goals[i : i + k] for i in range(0, len(goals), k)]
 
 
 def _configs_for(staging: Path, goals: list[tuple[int, int]]) -> pd.DataFrame:
-    cf = pd.read_parquet(staging / WORK / "configs.parquet")
+    cf = pd.read_parquet(staging / WORK / CONFIGS)
     key = cf.goal_i.astype(np.int64) * 10_000 + cf.goal_j.astype(np.int64)
     want = [gi * 10_000 + gj for gi, gj in goals]
     return cf[key.isin(want)]
@@ -116,7 +119,7 @@ def stage_audit(spec: Spec, staging: Path) -> dict:
         return {"n": 0}
     t = time.perf_counter()
     world = spec.world.build()
-    cf = pd.read_parquet(staging / WORK / "configs.parquet")
+    cf = pd.read_parquet(staging / WORK / CONFIGS)
     pick = cf.iloc[_audit_positions(spec, len(cf))]
     df = search.audit_astar(world, pick, spec.angle_weight, spec.search.tie_tolerance, spec.search.heuristic)
     return write_audit(staging, df, time.perf_counter() - t)
@@ -129,7 +132,7 @@ def _audit_positions(spec: Spec, population: int) -> np.ndarray:
 
 
 def write_audit(staging: Path, df: pd.DataFrame, seconds: float) -> dict:
-    pq.write_table(pa.Table.from_pandas(df, preserve_index=False), staging / "astar_audit.parquet")
+    pq.write_table(pa.Table.from_pandas(df, preserve_index=False), staging / ASTAR_AUDIT)
     subopt = df.excess > 1e-9
     return {
         "n": int(len(df)),
@@ -158,7 +161,7 @@ def dataset_jobs(spec: Spec, staging: Path, goals_per_job: int = 1) -> list[Job]
         configs_file = None
     else:
         cf = enumerate_configs(spec)
-        configs_file = str(work / "configs.parquet")
+        configs_file = str(work / CONFIGS)
         pq.write_table(pa.Table.from_pandas(cf, preserve_index=False), configs_file)
         goals = sorted({(int(a), int(b)) for a, b in zip(cf.goal_i, cf.goal_j)})
         pos = _audit_positions(spec, len(cf)) if spec.search.astar_audit else np.zeros(0, np.int64)
@@ -206,7 +209,7 @@ def summarise_dataset(directory: Path) -> dict:
 def _behaviour_counts(directory: Path) -> np.ndarray:
     """Transitions per behaviour code, one partition at a time (never the whole table)."""
     out = np.zeros(len(BEHAVIOURS), np.int64)
-    for f in sorted((directory / "transitions").glob("goal_i=*/goal_j=*/part-0.parquet")):
+    for f in dataset.partition_files(directory, "transitions"):
         for chunk in pq.read_table(f, columns=["behaviour"]).column("behaviour").chunks:
             names = chunk.dictionary.to_pylist()
             codes = np.bincount(chunk.indices.to_numpy(zero_copy_only=False), minlength=len(names))

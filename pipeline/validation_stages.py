@@ -39,6 +39,7 @@ from rplan.physics.suites import lattice_suite, outside_map_suite, robustness_su
 from rplan.plan.filter_policy import FilterPolicy, PolicyParams
 from rplan.plan.policy import ContextPolicy
 from rplan.store import artefact
+from rplan.store.catalog import METRICS, SUITES, SUMMARY, TRACES, trace_file
 
 from .spec import MAX_EPISODES
 
@@ -116,19 +117,19 @@ def stage_validate_chunk(staging: str | Path, variant: dict, indices: list[int],
     """Run one chunk of episodes for one variant; results go to the staging dir."""
     t = time.perf_counter()
     staging = Path(staging)
-    suites = pd.read_parquet(staging / "suites.parquet")
+    suites = pd.read_parquet(staging / SUITES)
     name = variant["name"]
     want = set(trace_sample)
     agent, params = variant_agent(variant, vspec)
     metrics, traces = run_chunk(suites, indices, agent, params, vspec.seed, record_trace_for=True)
     metrics.insert(0, "variant", name)
     failed = set(metrics.config_index[~metrics.success.astype(bool)].astype(int))
-    tdir = staging / "traces" / name
     kept = 0
     for ci, tr in traces.items():
         if ci in want or ci in failed:
-            tdir.mkdir(parents=True, exist_ok=True)
-            pq.write_table(pa.Table.from_pandas(tr.reset_index(drop=True), preserve_index=False), tdir / f"{ci}.parquet")
+            f = trace_file(staging, name, ci)
+            f.parent.mkdir(parents=True, exist_ok=True)
+            pq.write_table(pa.Table.from_pandas(tr.reset_index(drop=True), preserve_index=False), f)
             kept += 1
     (staging / WORK).mkdir(exist_ok=True)
     out = staging / WORK / f"metrics-{name}-{indices[0]:06d}.parquet"
@@ -177,7 +178,7 @@ def trace_sample(suites: pd.DataFrame, n: int, seed: int) -> list[int]:
 
 def prepare(staging: Path, suites: pd.DataFrame) -> None:
     staging.mkdir(parents=True, exist_ok=True)
-    pq.write_table(pa.Table.from_pandas(suites, preserve_index=False), staging / "suites.parquet")
+    pq.write_table(pa.Table.from_pandas(suites, preserve_index=False), staging / SUITES)
     (staging / WORK).mkdir(exist_ok=True)
 
 
@@ -191,19 +192,19 @@ def publish(staging: Path, final: Path, manifest: dict, plan_ids: dict[str, str]
     metrics["plan_id"] = metrics.variant.map(lambda v: plan_ids.get(v, ""))
     metrics = metrics.sort_values(["variant", "config_index"], key=lambda s: s.map(order) if s.name == "variant" else s,
                                   kind="stable").reset_index(drop=True)
-    suites = pd.read_parquet(staging / "suites.parquet")
+    suites = pd.read_parquet(staging / SUITES)
     cols = ["config_index", "robot_x", "robot_y", "heading_deg", "box_x", "box_y", "goal_x", "goal_y"]
     metrics = metrics.merge(suites[cols], on="config_index", how="left")
-    pq.write_table(pa.Table.from_pandas(metrics, preserve_index=False), staging / "metrics.parquet")
+    pq.write_table(pa.Table.from_pandas(metrics, preserve_index=False), staging / METRICS)
     for p in (staging / WORK).glob("*"):
         p.unlink()
     (staging / WORK).rmdir()
     summary = summarise_by_variant(metrics)
     manifest = {**manifest, "rows": {"metrics": int(len(metrics)), "suites": int(len(suites))},
-                "traces": sorted(str(p.relative_to(staging)) for p in (staging / "traces").rglob("*.parquet"))
-                if (staging / "traces").is_dir() else [],
+                "traces": sorted(str(p.relative_to(staging)) for p in (staging / TRACES).rglob("*.parquet"))
+                if (staging / TRACES).is_dir() else [],
                 "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
-    artefact.write_json(staging / "summary.json", {"plan_ids": plan_ids, "variants": summary,
+    artefact.write_json(staging / SUMMARY, {"plan_ids": plan_ids, "variants": summary,
                                                    "spec": manifest.get("validation_spec"), "seed": manifest.get("seed"),
                                                    "code_version": manifest.get("code_version"),
                                                    "started": manifest.get("started"), "finished": manifest["finished"],

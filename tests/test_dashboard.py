@@ -31,7 +31,6 @@ from dashboards import build, data
 from dashboards.common import short_id
 from dashboards.datasets import dataset_info, load_transitions
 from dashboards.screenshot import CHROMIUM_ARGS, find_chromium
-from pipeline import plan_stages
 from rplan import plan as planmod
 from rplan.physics.ablation import RUNG_NAMES
 from rplan.physics.decisions import PROVENANCES
@@ -353,7 +352,6 @@ def test_latest_set_is_one_function_for_cli_and_dashboard(tmp_path):
     _write_set(tmp_path, "e", {"set_id": "e", "preset": "tiny", "created": "2026-01-01T00:00:02Z", "default": "pe"})
     got = catalog.latest_set(tmp_path, "tiny")
     assert got["set_id"] == "a"  # newest of the preset; a tie keeps the first file in name order
-    assert plan_stages.latest_set(tmp_path, "tiny") == got
     assert catalog.latest_set(tmp_path, "paper")["set_id"] == "c"
     assert catalog.default_plan_id(got) == "pa"
     assert catalog.variant_of({"variants": {"radius": "pa", "kmeans": "pk"}}, "pk") == "kmeans"

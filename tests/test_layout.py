@@ -11,6 +11,11 @@ from pathlib import Path
 
 import pytest
 
+from rplan.plan.io import FILTERS_FILE, PLAN_FILE
+from rplan.store import catalog
+from rplan.store.artefact import MANIFEST
+from rplan.store.dataset import CSPACE_SUMMARY
+
 REPO = Path(__file__).resolve().parent.parent
 RPLAN = REPO / "rplan"
 #: Every package of the project; bench/ and tests/ are code too: they import names from their homes as well.
@@ -215,3 +220,25 @@ def test_no_two_modules_share_a_file_name():
     twice = {n: sorted(str(p.relative_to(REPO)) for p in PROJECT.values() if p.name == n)
              for n, c in names.items() if c > 1}
     assert not twice, f"file names used by more than one module: {twice}"
+
+
+#: The names of the files inside artefacts; their one spelling is a constant of rplan (rplan.store, rplan.plan.io).
+ARTEFACT_FILES = (MANIFEST, PLAN_FILE, FILTERS_FILE, CSPACE_SUMMARY, catalog.SUMMARY, catalog.METRICS, catalog.SUITES,
+                  catalog.ASTAR_AUDIT, catalog.COMPARISON)
+
+
+def _docstrings(tree: ast.Module) -> set[ast.AST]:
+    return {n.body[0].value for n in ast.walk(tree)
+            if isinstance(n, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and n.body
+            and isinstance(n.body[0], ast.Expr) and isinstance(n.body[0].value, ast.Constant)}
+
+
+@pytest.mark.parametrize("mod", sorted(m for m in PROJECT if m.startswith(("pipeline", "dashboards"))))
+def test_artefact_file_names_come_from_rplan(mod):
+    """Writers and readers name an artefact's files by rplan's constants (rplan.store.catalog and the
+    rplan.store / rplan.plan.io ones it points to), never by a literal of their own."""
+    pattern = re.compile(r"(?<![\w.-])(" + "|".join(map(re.escape, ARTEFACT_FILES)) + r")(?![\w.-])")
+    docs = _docstrings(TREES[mod])
+    found = [f"line {n.lineno}: {n.value!r}" for n in ast.walk(TREES[mod])
+             if isinstance(n, ast.Constant) and isinstance(n.value, str) and n not in docs and pattern.search(n.value)]
+    assert not found, f"{mod} spells artefact file names itself: {found}"

@@ -1,13 +1,21 @@
 """The data dir's layout, its manifests as typed models, and id resolution.
 
+Every path of an artefact, and the name of every file in one, comes from here (:class:`Catalog`
+and the constants below), for the stages that write artefacts and the readers alike; the
+names of the files that other modules of :mod:`rplan.store` own are theirs
+(:data:`rplan.store.artefact.MANIFEST`, :data:`rplan.store.dataset.CSPACE_SUMMARY`, the
+dataset's tables) and :mod:`rplan.plan.io`'s (``plan.json``, ``filters.parquet``).
+
 Pure (stdlib, :mod:`rplan.store.artefact` and :mod:`rplan.store.manifests` only). ``root`` is the data dir::
 
     transitions/<dataset_id>/           a dataset (``manifest.json``: :class:`DatasetManifest`;
-                                        optional ``cspace_summary.parquet``)
-    plans/<plan_id>/                    a plan (``manifest.json``: :class:`PlanManifest`)
+                                        ``astar_audit.parquet``; optional ``cspace_summary.parquet``)
+    plans/<plan_id>/                    a plan (``manifest.json``: :class:`PlanManifest`; ``plan.json``,
+                                        ``filters.parquet``; optional ``comparison.parquet``)
     plans/sets/<set_id>.json            which plans one build made (:class:`PlanSet`)
     validation/<plan_id>/<run_id>/      a validation run (``manifest.json``: :class:`ValidationManifest`,
-                                        ``summary.json``: :class:`ValidationSummary`)
+                                        ``summary.json``: :class:`ValidationSummary`; ``suites.parquet``,
+                                        ``metrics.parquet``, ``traces/<variant>/<config_index>.parquet``)
     exports/<plan_id>/<format>/         ``rplan plan export PLAN --format F``'s default output (:data:`EXPORT_FORMATS`)
     dashboard/                          the static pages
 
@@ -38,13 +46,22 @@ from rplan.store.manifests import (
     read_model,
 )
 
-__all__ = ["EXPORT_FORMATS", "KINDS", "SETS_DIR", "SUMMARY", "Catalog", "Entry", "Kind", "default_plan_id",
-           "latest_set", "match_id", "plan_sets", "sets_dir", "variant_of"]
+__all__ = ["ASTAR_AUDIT", "COMPARISON", "EXPORT_FORMATS", "KINDS", "METRICS", "SETS_DIR", "SUITES", "SUMMARY",
+           "TRACES", "Catalog", "Entry", "Kind", "default_plan_id", "latest_set", "match_id", "plan_sets", "sets_dir",
+           "trace_file", "variant_of"]
 
 #: Where the plan sets live, relative to the data dir.
 SETS_DIR = Path("plans") / "sets"
+#: A dataset's audit of A* against the exact search (one row per audited configuration).
+ASTAR_AUDIT = "astar_audit.parquet"
+#: A plan's closed-loop comparison of its variants (written with the default variant's plan).
+COMPARISON = "comparison.parquet"
+#: A validation run's files: its summary, its episode configurations, its per-episode metrics and the
+#: directory of its traces (:func:`trace_file`).
 SUMMARY = "summary.json"
-#: A dataset's configuration-space summary (one row per sub-space and distinct start state), if written.
+SUITES = "suites.parquet"
+METRICS = "metrics.parquet"
+TRACES = "traces"
 #: The ``--format`` choices of ``rplan plan export``; each writes into ``exports/<plan_id>/<format>/``.
 EXPORT_FORMATS: tuple[str, ...] = ("btcpp", "pytrees")
 Kind = Literal["dataset", "plan", "set", "run"]
@@ -266,6 +283,11 @@ class Catalog:
 
     def run(self, ref: str | Path) -> ValidationManifest:
         return read_model(self.resolve("run", ref) / MANIFEST, ValidationManifest)
+
+
+def trace_file(run_dir: Path, variant: str, config_index: int) -> Path:
+    """The trace of one episode of a validation run (written for a seeded sample and every failure)."""
+    return Path(run_dir) / TRACES / variant / f"{int(config_index)}.parquet"
 
 
 # --- the functions the CLI and the plan stage call (plain dicts, as the set files hold) ---

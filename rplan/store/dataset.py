@@ -132,6 +132,11 @@ def partition_path(root: str | Path, name: str, goal_i: int, goal_j: int) -> Pat
     return Path(root) / name / f"goal_i={int(goal_i)}" / f"goal_j={int(goal_j)}" / "part-0.parquet"
 
 
+def partition_files(dataset_dir: str | Path, name: str) -> list[Path]:
+    """Every goal partition of one table of a dataset, in path order."""
+    return sorted((Path(dataset_dir) / name).glob("goal_i=*/goal_j=*/part-0.parquet"))
+
+
 def write_partition(table: pa.Table, root: str | Path, name: str, goal_i: int, goal_j: int) -> Path:
     """Write one goal's table; deterministic bytes for the same rows."""
     p = partition_path(root, name, goal_i, goal_j)
@@ -258,7 +263,7 @@ def write_cspace_summary(dataset_dir: str | Path, out: str | Path) -> Path:
     base = Path(dataset_dir) / "transitions"
     cols = [c for p in PAIRS.values() for c in p]
     counts = []
-    for f in sorted(base.glob("goal_i=*/goal_j=*/part-0.parquet")):
+    for f in partition_files(dataset_dir, "transitions"):
         t = pq.read_table(f, columns=["behaviour", *cols])
         codes = pd.Categorical(t.column("behaviour").to_pandas().astype(str), categories=list(BEHAVIOURS)).codes
         counts.append(cspace_counts(codes, {c: t.column(c).to_numpy() for c in cols}))
