@@ -1,13 +1,13 @@
-"""Continuous filter states labelled through the lattice plan (rplan.plan.teacher)."""
+"""Continuous filter states labelled through the lattice plan (bench.experiments.teacher, an experiment)."""
 
 import numpy as np
 import pandas as pd
 import pytest
 
+from bench.experiments import teacher as T
 from rplan import plan as PL
 from rplan.lattice import configurations, cspace, search, transitions
 from rplan.lattice.world import World
-from rplan.plan import teacher as T
 from rplan.plan.filter_policy import FilterPolicy
 
 

@@ -1,0 +1,1 @@
+"""Experiments tried and set aside: code kept runnable beside the benchmarks, not part of rplan."""
