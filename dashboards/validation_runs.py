@@ -14,7 +14,6 @@ from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from rplan.physics.params import PhysicsParams
@@ -127,8 +126,3 @@ class HistoryPoint:
 def load_history(runs: list[RunInfo]) -> list[HistoryPoint]:
     """Every run's per-suite numbers, from its ``summary.json`` (no metrics read)."""
     return [HistoryPoint(r.run_id, r.plan_id, r.started, st) for r in runs if (st := r.stats())]
-
-
-def time_values(m: pd.DataFrame) -> np.ndarray:
-    t = m.loc[m.success, "time_s"].to_numpy(float)
-    return t[np.isfinite(t)]

@@ -66,7 +66,6 @@ DEFAULT_BUILD_CRON = "0 2 * * *"      # nightly regeneration, 02:00
 DEFAULT_VALIDATE_CRON = "0 4 * * *"   # nightly validation, 04:00 (after the build)
 DEFAULT_TZ = "UTC"
 DEFAULT_LIMIT = 1
-TEST_POLL_FREQUENCY = 1               # suggested PREFECT_RUNNER_POLL_FREQUENCY for tests (s)
 
 
 class ServeError(ValueError):

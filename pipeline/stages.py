@@ -16,8 +16,8 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from rplan.lattice import configurations, search, transitions
-from rplan.lattice.world import BEHAVIOURS, World
+from rplan.lattice import configurations, search
+from rplan.lattice.world import BEHAVIOURS
 from rplan.plan.paper_sample import paper_sample_configs
 from rplan.store import artefact, dataset
 from rplan.store.catalog import ASTAR_AUDIT
@@ -42,87 +42,6 @@ def enumerate_configs(spec: Spec) -> pd.DataFrame:
     if c.mode == "paper-sample":
         return paper_sample_configs(world)
     raise ValueError(f"configurations.mode: unknown mode {c.mode!r}")
-
-
-def stage_enumerate(spec: Spec, staging: Path) -> list[list[tuple[int, int]]]:
-    """Write the configurations to the staging dir; return goal chunks."""
-    cf = enumerate_configs(spec)
-    work = staging / WORK
-    work.mkdir(parents=True, exist_ok=True)
-    pq.write_table(pa.Table.from_pandas(cf, preserve_index=False), work / CONFIGS)
-    goals = sorted({(int(a), int(b)) for a, b in zip(cf.goal_i, cf.goal_j)})
-    k = spec.search.chunk_goals
-    return [goals[i : i + k] for i in range(0, len(goals), k)]
-
-
-def _configs_for(staging: Path, goals: list[tuple[int, int]]) -> pd.DataFrame:
-    cf = pd.read_parquet(staging / WORK / CONFIGS)
-    key = cf.goal_i.astype(np.int64) * 10_000 + cf.goal_j.astype(np.int64)
-    want = [gi * 10_000 + gj for gi, gj in goals]
-    return cf[key.isin(want)]
-
-
-def _chunk_name(goals) -> str:
-    return "chunk-" + "_".join(f"{gi}-{gj}" for gi, gj in goals)
-
-
-def stage_search(spec: Spec, staging: Path, goals: list[tuple[int, int]]) -> dict:
-    """Solve one chunk of goals; paths go to ``_work/<chunk>.npz``."""
-    t = time.perf_counter()
-    world = spec.world.build()
-    cf = _configs_for(staging, goals)
-    parts = search.solve(world, cf, spec.search.solver, spec.angle_weight, spec.search.tie_tolerance,
-                         spec.search.heuristic, spec.search.max_expansions)
-    arrays = {}
-    for n, p in enumerate(parts):
-        for k, v in p.to_arrays().items():
-            arrays[f"{n}/{k}"] = v
-    out = staging / WORK / f"{_chunk_name(goals)}.npz"
-    np.savez(out, **arrays)
-    return {"goals": goals, "configs": int(len(cf)), "seconds": time.perf_counter() - t, "file": str(out)}
-
-
-def _load_paths(world: World, file: str | Path) -> list[search.Paths]:
-    z = np.load(file, allow_pickle=False)
-    n = len({k.split("/")[0] for k in z.files})
-    return [search.Paths.from_arrays(world, {k.split("/")[1]: z[k] for k in z.files if k.startswith(f"{i}/")})
-            for i in range(n)]
-
-
-def stage_extract(spec: Spec, staging: Path, goals: list[tuple[int, int]]) -> dict:
-    """Transitions (and configurations, optional path steps) per goal partition."""
-    t = time.perf_counter()
-    world = spec.world.build()
-    cf = _configs_for(staging, goals)
-    files: dict[str, int] = {}
-    for p in _load_paths(world, staging / WORK / f"{_chunk_name(goals)}.npz"):
-        gi, gj = int(p.goal_i[0]), int(p.goal_j[0])
-        sub = cf[(cf.goal_i == gi) & (cf.goal_j == gj)]
-        tables = {
-            "transitions": transitions.transitions_table(p),
-            "configurations": pa.Table.from_pandas(
-                transitions.configurations_table(sub, p, spec.search.solver), preserve_index=False),
-        }
-        if spec.extract.path_steps:
-            tables["paths"] = transitions.path_steps_table(p)
-        for name, tab in tables.items():
-            f = dataset.write_partition(tab, staging, name, gi, gj)
-            files[f.relative_to(staging).as_posix()] = tab.num_rows
-    return {"goals": goals, "files": files, "seconds": time.perf_counter() - t}
-
-
-def stage_audit(spec: Spec, staging: Path) -> dict:
-    """Re-solve a seeded sample with the paper's A* and compare with the optimum (on its own;
-    the flow audits inside the search jobs instead, on the graphs they have built)."""
-    n = spec.search.astar_audit
-    if n == 0:
-        return {"n": 0}
-    t = time.perf_counter()
-    world = spec.world.build()
-    cf = pd.read_parquet(staging / WORK / CONFIGS)
-    pick = cf.iloc[_audit_positions(spec, len(cf))]
-    df = search.audit_astar(world, pick, spec.angle_weight, spec.search.tie_tolerance, spec.search.heuristic)
-    return write_audit(staging, df, time.perf_counter() - t)
 
 
 def _audit_positions(spec: Spec, population: int) -> np.ndarray:
@@ -224,11 +143,6 @@ def _stats(s: pd.Series) -> dict:
     q = s.quantile([0.5, 0.95]).to_numpy()
     return {"mean": round(float(s.mean()), 4), "min": round(float(s.min()), 4), "median": round(float(q[0]), 4),
             "p95": round(float(q[1]), 4), "max": round(float(s.max()), 4)}
-
-
-def stage_cspace_summary(staging: Path) -> str:
-    """The small per-state summary the dashboard draws (:func:`rplan.store.dataset.write_cspace_summary`)."""
-    return str(dataset.write_cspace_summary(staging, staging / dataset.CSPACE_SUMMARY))
 
 
 def stage_publish(spec: Spec, staging: Path, final: Path, extract_results: list[dict], search_results: list[dict],

@@ -1,4 +1,4 @@
-"""The streamed dataset stage (pipeline.chunks) equals the stage functions byte for byte; its parts."""
+"""The streamed dataset stage (pipeline.chunks): the same bytes however its goals are split; its parts."""
 
 import hashlib
 import logging
@@ -18,14 +18,10 @@ def _digests(d: Path) -> dict[str, str]:
     return {p.relative_to(d).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(d.rglob("*.parquet"))}
 
 
-def _old_way(spec, final: Path) -> Path:
+def _streamed(spec, final: Path, workers: int, goals_per_job: int) -> Path:
     st = artefact.staging_dir(final)
-    ch = stages.stage_enumerate(spec, st)
-    s = [stages.stage_search(spec, st, c) for c in ch]
-    e = [stages.stage_extract(spec, st, c) for c in ch]
-    audit = stages.stage_audit(spec, st)
-    dataset.write_cspace_summary(st, st / dataset.CSPACE_SUMMARY)
-    return stages.stage_publish(spec, st, final, e, s, audit, 0.0)
+    res = chunks.run_jobs(stages.dataset_jobs(spec, st, goals_per_job), workers)
+    return stages.stage_publish_results(spec, st, final, res, 0.0)
 
 
 def test_enumerate_goal_is_the_goal_slice_of_enumerate_all():
@@ -36,15 +32,16 @@ def test_enumerate_goal_is_the_goal_slice_of_enumerate_all():
         pd.testing.assert_frame_equal(configurations.enumerate_goal(w, gi, gj), want)
 
 
-def test_streamed_dataset_is_byte_identical_to_the_stage_functions(tmp_path):
-    for preset, workers in (("tiny", 2), ("paper-sample", 1)):
+def test_streamed_dataset_is_the_same_bytes_however_the_goals_are_split(tmp_path):
+    """One goal per job on two processes (the threads and processes runners) or three goals per job in
+    one (a Dask chunk): the same dataset, and the same cspace summary as the whole table's."""
+    for preset in ("tiny", "paper-sample"):
         spec = load_spec(preset)
-        old = _old_way(spec, tmp_path / preset / "old" / spec.dataset_id())
-        final = tmp_path / preset / "new" / spec.dataset_id()
-        st = artefact.staging_dir(final)
-        res = chunks.run_jobs(stages.dataset_jobs(spec, st), workers)
-        new = stages.stage_publish_results(spec, st, final, res, 0.0)
+        old = _streamed(spec, tmp_path / preset / "chunked" / spec.dataset_id(), 1, 3)
+        new = _streamed(spec, tmp_path / preset / "per-goal" / spec.dataset_id(), 2, 1)
         assert _digests(new) == _digests(old) and len(_digests(new)) > 3
+        whole = dataset.write_cspace_summary(new, tmp_path / preset / dataset.CSPACE_SUMMARY)
+        assert whole.read_bytes() == (new / dataset.CSPACE_SUMMARY).read_bytes()
         mo, mn = artefact.read_manifest(old), artefact.read_manifest(new)
         assert mo["summary"] == mn["summary"] and mo["rows"] == mn["rows"]
         assert {k: v for k, v in mo["astar_audit"].items() if k != "seconds"} == \

@@ -54,7 +54,6 @@ MAIN_TREE = "BMTree"
 PERCEIVE_TREE = "Perceive"
 INLINE = "inline"
 DBM_PORTS = ("sbm", "dbm", "support", "members", "n_prototypes", "radius", "diameter", "filter", "filter_support")
-PERCEIVE_PORTS = ("plan_id", "filters", "filters_sha256")
 
 
 def sbm_tree_id(sbm: int) -> str:

@@ -19,8 +19,6 @@ import math
 import numpy as np
 
 STATE_COLUMNS: tuple[str, ...] = ("d_rb", "a_rb", "d_rg", "a_rg", "d_bg", "a_bg")
-DISTANCE_COLUMNS = (0, 2, 4)
-ANGLE_COLUMNS = (1, 3, 5)
 # Feature values are rounded to this many decimals so that lattice states built
 # along different paths compare exactly (atan2 of lattice offsets is not exact).
 FEATURE_DECIMALS = 9

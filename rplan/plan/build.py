@@ -121,11 +121,6 @@ def consolidate_variant(before: pd.DataFrame, name: str, prm: consolidation.Cons
     return Variant(name, prm, c, time.perf_counter() - t, use is not None)
 
 
-def consolidate_variants(before: pd.DataFrame, variants: dict, interior: pd.DataFrame | None = None) -> list[Variant]:
-    """Consolidate the back-tracked DBMs once per variant (:func:`consolidate_variant`), one after the other."""
-    return [consolidate_variant(before, name, prm, interior) for name, prm in variants.items()]
-
-
 def variant_plan(backtracked, v: Variant, provenance: dict, angle_weight: float, n_interior: int) -> Plan:
     """The plan of one variant (its provenance names the variant and method)."""
     p = build_plan(backtracked, v.consolidated, {**provenance, "variant": v.name, "method": v.params.method},

@@ -26,7 +26,6 @@ naming the file and what is wrong.
 """
 from __future__ import annotations
 
-import copy
 import hashlib
 import json
 import math
@@ -185,14 +184,6 @@ class Plan:
             if max_dbms is not None and len(rows) > max_dbms:
                 lines.append(f"  ... {len(rows) - max_dbms} more DBMs")
         return "\n".join(lines)
-
-    def with_provenance(self, **extra) -> "Plan":
-        """A copy with provenance entries added (a new plan version)."""
-        prov = dict(self.provenance)
-        prov.update(extra)
-        return Plan(self.dbms.copy(), self.prototypes.copy(), copy.deepcopy(self.params), prov, self.table1.copy(),
-                    copy.deepcopy(self.summary), dict(self.stats))
-
 
 def frame_markdown(df: pd.DataFrame, index: bool = True) -> str:
     """A small GitHub-markdown table (no extra dependency)."""

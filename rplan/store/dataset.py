@@ -32,7 +32,6 @@ from rplan.lattice.transitions import (
 from rplan.lattice.world import BEHAVIOURS
 from rplan.store import artefact
 
-TABLES = ("configurations", "transitions", "paths")
 #: Per sub-space and distinct start state, the transitions there and their main behaviour (small; the dashboard's chart).
 CSPACE_SUMMARY = "cspace_summary.parquet"
 #: The three 2-D sub-spaces of the 6-D state: (distance column, angle column).

@@ -46,10 +46,6 @@ class Paths:
         so, ao = self.state_offsets, self.action_offsets
         return self.states[so[n] : so[n + 1]], self.actions[ao[n] : ao[n + 1]]
 
-    def features_of(self, flat_index: np.ndarray) -> np.ndarray:
-        """6-D features of path states given by their index into ``states``."""
-        return np.stack(self.feature_columns(flat_index), axis=-1)
-
     def feature_columns(self, flat_index: np.ndarray) -> list[np.ndarray]:
         """The six feature columns (contiguous) of path states given by their index into ``states``."""
         if not len(self.config_ids):
