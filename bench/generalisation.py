@@ -49,7 +49,7 @@ from pipeline.spec import load_spec  # noqa: E402
 from pipeline.validation_stages import make_suites  # noqa: E402
 from rplan.lattice import configurations, search, transitions  # noqa: E402
 from rplan.lattice.world import HEADING_DEG, World  # noqa: E402
-from rplan.physics import suites as validation  # noqa: E402
+from rplan.physics.suites import lattice_suite  # noqa: E402
 from rplan.physics.ablation import make_agent, rung  # noqa: E402
 from rplan.physics.metrics import summarise, wilson_interval  # noqa: E402
 from rplan.physics.params import TUNING_SEEDS, PhysicsParams  # noqa: E402
@@ -121,10 +121,10 @@ def lattice_held_out(world: World, n: int, excluded: np.ndarray, seed: int) -> t
     bounds = (0.0, 0.0, float(world.width_px), float(world.height_px))
     total = configurations.population_size(world)
     if n == 0:
-        return validation.lattice_suite(np.random.default_rng([seed, 1]), 0, world.cell, bounds), np.zeros(0, np.int64)
+        return lattice_suite(np.random.default_rng([seed, 1]), 0, world.cell, bounds), np.zeros(0, np.int64)
     k = min(total, int(n * 1.1) + 64)
     while True:
-        s = validation.lattice_suite(np.random.default_rng([seed, 1]), k, world.cell, bounds)
+        s = lattice_suite(np.random.default_rng([seed, 1]), k, world.cell, bounds)
         ids = lattice_suite_ids(world, s)
         keep = ~np.isin(ids, excluded)
         if keep.sum() >= n or k == total:

@@ -6,6 +6,9 @@ import matplotlib
 import numpy as np
 from matplotlib.patches import Rectangle
 
+from rplan.physics.configs import MAP_BOUNDS
+from rplan.physics.decisions import PROVENANCES
+
 from .chart_base import (
     FAILURE_COLOURS,
     VARIANT_COLOURS,
@@ -15,8 +18,8 @@ from .chart_base import (
     new_figure,
     variant_colours,
 )
-from .common import MAP_BOUNDS, PROVENANCES, fmt_time, is_baseline, suite_rank
-from .runs import HistoryPoint, SuiteStat
+from .common import fmt_time, is_baseline, suite_rank
+from .validation_runs import HistoryPoint, SuiteStat
 
 
 def success_chart(stats: list[SuiteStat], variants: list[str]) -> Chart:

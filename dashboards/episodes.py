@@ -2,7 +2,7 @@
 
 Traces are the files the run's manifest lists (``traces/<variant>/<config_index>.parquet``,
 :attr:`rplan.store.manifests.ValidationManifest.traces`); each is one episode in the
-columns :func:`rplan.physics.suites.run_chunk` records. Episodes are picked with a
+columns :func:`rplan.physics.runs.run_chunk` records. Episodes are picked with a
 fixed seed, so pages are deterministic.
 """
 
@@ -15,23 +15,19 @@ from pathlib import PurePosixPath
 import numpy as np
 import pandas as pd
 
-from .common import (
-    HEAT_CELL_PX,
-    MAP_BOUNDS,
-    MAX_FAILURE_EPISODES,
-    MAX_SAMPLE_EPISODES,
-    SEED,
-    is_baseline,
-    suite_rank,
-    world_bounds,
-)
-from .runs import RunInfo, SuiteStat, load_metrics
+from rplan.physics.configs import MAP_BOUNDS
+from rplan.store.catalog import TRACES
+
+from .common import HEAT_CELL_PX, MAX_FAILURE_EPISODES, MAX_SAMPLE_EPISODES, SEED, is_baseline, suite_rank, world_bounds
+from .validation_runs import RunInfo, SuiteStat, load_metrics
 
 TRACE_COLUMNS = ("t", "robot_x", "robot_y", "heading_deg", "box_x", "box_y", "behaviour", "sbm", "dbm", "distance")
 
 
 @dataclass
-class Episode:
+class TracedEpisode:
+    """One validation episode as the page draws it: its metrics row and its recorded trace."""
+
     key: str
     variant: str
     config_index: int
@@ -54,7 +50,7 @@ class ValidationView:
     primary: str
     stats: list[SuiteStat]
     heat: dict | None
-    episodes: list[Episode]
+    episodes: list[TracedEpisode]
     failures_total: int
     failures_traced: int
     failures_shown: int
@@ -67,7 +63,7 @@ def trace_index(run: RunInfo) -> dict[tuple[str, int], str]:
     out = {}
     for rel in run.manifest.traces:
         p = PurePosixPath(rel)
-        if len(p.parts) == 3 and p.parts[0] == "traces" and p.stem.isdigit():
+        if len(p.parts) == 3 and p.parts[0] == TRACES and p.stem.isdigit():
             out[(p.parts[1], int(p.stem))] = rel
     return out
 
@@ -81,15 +77,15 @@ def _arena(t: pd.DataFrame, goal: tuple[float, float]) -> tuple[float, float, fl
     return tuple(float(v) for v in a)
 
 
-def load_episode(run: RunInfo, rel: str, row) -> Episode:
+def load_episode(run: RunInfo, rel: str, row) -> TracedEpisode:
     t = pd.read_parquet(run.dir / rel, columns=list(TRACE_COLUMNS))
     # no plan behind an open-loop episode: its sbm and dbm (and a stop's behaviour) are null
     t[["behaviour", "sbm", "dbm"]] = t[["behaviour", "sbm", "dbm"]].fillna(-1).astype(np.int64)
     goal = (float(row.goal_x), float(row.goal_y))
     ts = float(row.time_s) if math.isfinite(row.time_s) else None
     key = f"{row.variant}:{row.suite}:{int(row.config_index)}"
-    return Episode(key, row.variant, int(row.config_index), row.suite, row.subset, bool(row.success), row.failure,
-                   ts, goal, _arena(t, goal), t, len(t))
+    return TracedEpisode(key, row.variant, int(row.config_index), row.suite, row.subset, bool(row.success),
+                         row.failure, ts, goal, _arena(t, goal), t, len(t))
 
 
 def heat(m: pd.DataFrame, cell: float = HEAT_CELL_PX) -> dict | None:

@@ -7,7 +7,7 @@ no-op). The kernel sends it when the *thread* that started the child ends:
 the server is started from the main thread, the pool workers from Prefect's
 resolver threads, which are shut down only after the workers. The rest of a
 command's process plumbing (signals, logging, the session) is
-:mod:`pipeline.runtime`, which re-exports these names.
+:mod:`pipeline.runtime`.
 
 Nothing here imports Prefect at module level (see :mod:`pipeline.runtime`).
 """
@@ -101,6 +101,7 @@ def patch_ephemeral_server() -> None:
     """Make Prefect's temporary API server die with this process (it is started without a preexec hook)."""
     if _libc() is None:
         return
+    # deferred: Prefect is imported only once the CLI has set its environment (pipeline.runtime)
     from prefect.server.api import server
 
     if not isinstance(getattr(server, "subprocess", None), _ServerSubprocess):

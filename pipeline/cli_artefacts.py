@@ -21,13 +21,13 @@ from rplan import plan as planmod
 from rplan.export import btcpp, pytrees
 from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.lattice.world import BEHAVIOURS
-from rplan.plan import policy as pol
+from rplan.plan.filter_policy import FilterPolicy
 from rplan.store import artefact, dataset
-from rplan.store.catalog import Catalog
+from rplan.store.catalog import COMPARISON, Catalog, latest_set
 
 from . import plan_stages, stages
 from .cli_common import CLIError, os_error
-from .paths import data_root
+from .data_dir import data_root
 from .spec import DEFAULT_PRESET, load_spec
 
 
@@ -74,7 +74,7 @@ def _plan_dir(a) -> Path:
     root = data_root(a.data_dir)
     if a.plan != "latest":
         return plan_stages.resolve_plan_dir(root, a.plan)
-    s = plan_stages.latest_set(root, a.preset)
+    s = latest_set(root, a.preset)
     if s is None:
         raise CLIError(f"no plan of preset {a.preset!r} under {root / 'plans'} (run 'rplan build --spec {a.preset}')")
     if a.variant not in s["variants"]:
@@ -103,7 +103,7 @@ def _plan_show(a, p: planmod.Plan, d: Path) -> int:
     print(p.tree_text(max_dbms=None if a.all else 12))
     print()
     print(p.table1_markdown())
-    cmp_file = d / "comparison.parquet"
+    cmp_file = d / COMPARISON
     if cmp_file.is_file():
         print()
         print(planmod.frame_markdown(pd.read_parquet(cmp_file), index=False))
@@ -117,7 +117,7 @@ def _plan_explain(a, p: planmod.Plan) -> int:
         raise CLIError(f"--state {a.state!r}: expected six numbers d_rb,a_rb,d_rg,a_rg,d_bg,a_bg") from None
     if len(state) != len(STATE_COLUMNS):
         raise CLIError(f"--state: expected {len(STATE_COLUMNS)} values, got {len(state)}")
-    sel = pol.FilterPolicy().fit(p).select(state)
+    sel = FilterPolicy().fit(p).select(state)
     print(json.dumps({k: (v.item() if hasattr(v, "item") else v) for k, v in sel.__dict__.items()}, indent=2,
                      default=str))
     return 0
@@ -155,7 +155,7 @@ def _read_states(f: Path) -> pd.DataFrame:
 
 def _plan_predict(a, p: planmod.Plan, dest: Path) -> int:
     df = _read_states(Path(a.states))
-    sel = pol.FilterPolicy().fit(p).select_many(df[list(STATE_COLUMNS)].to_numpy(float))
+    sel = FilterPolicy().fit(p).select_many(df[list(STATE_COLUMNS)].to_numpy(float))
     out = df.copy()
     out["behaviour"] = [BEHAVIOURS[int(b)] for b in sel["behaviour"]]
     out["sbm"], out["dbm"], out["distance"] = sel["sbm"], sel["dbm"], sel["distance"]

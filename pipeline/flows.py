@@ -13,18 +13,23 @@ import time
 from pathlib import Path
 from typing import Any, Literal
 
+import pandas as pd
 from prefect import flow, get_run_logger, task
 from prefect.cache_policies import NO_CACHE
+from prefect.context import FlowRunContext
 from prefect.futures import as_completed
 from prefect.task_runners import ProcessPoolTaskRunner, ThreadPoolTaskRunner
+from prefect_dask import DaskTaskRunner
 
-import pandas as pd
-
+import dashboards
+from rplan import plan as planmod
 from rplan.physics.ablation import RUNGS, rung
 from rplan.store import artefact
+from rplan.store.catalog import SUITES, SUMMARY, Catalog
 
-from . import artifacts, children, chunks, plan_stages, runtime, stages, validation_stages
-from .paths import data_root, transitions_dir
+from . import artifacts, children, chunks, plan_stages, stages, validation_stages
+from .data_dir import data_root
+from .progress import progress
 from .spec import DEFAULT_PRESET, Spec, load_spec
 
 VALIDATION_STAGE_VERSION = "3"  # 2: the context policy runs the shared subset; 3: the reactive rung beside the default
@@ -44,7 +49,7 @@ def t_search_extract(spec: Spec, staging: str) -> list:
     jobs = stages.dataset_jobs(spec, Path(staging))
     workers = min(spec.runner.workers, os.cpu_count() or 1)
     log.info("search + extract: %d goals on %d processes", len(jobs), workers)
-    with runtime.progress(len(jobs), "search + extract", unit="goals", log=log.info) as advance:
+    with progress(len(jobs), "search + extract", unit="goals", log=log.info) as advance:
         return chunks.run_jobs(jobs, workers, lambda _r: advance())
 
 
@@ -62,8 +67,6 @@ def share_api_url() -> None:
     """Point process / Dask workers at this run's API server (else each starts a temporary one)."""
     if os.environ.get("PREFECT_API_URL"):
         return
-    from prefect.context import FlowRunContext
-
     ctx = FlowRunContext.get()
     url = getattr(getattr(ctx, "client", None), "api_url", None)
     if url:
@@ -78,8 +81,6 @@ def task_runner(kind: RunnerKind, workers: int = 2, address: str | None = None):
     if kind == "processes":
         return ProcessPoolTaskRunner(max_workers=workers, initializer=children.die_with_parent)  # no orphans
     if kind == "dask":
-        from prefect_dask import DaskTaskRunner
-
         if address:
             return DaskTaskRunner(address=address)
         return DaskTaskRunner(cluster_kwargs={"n_workers": workers, "threads_per_worker": 1, "processes": True,
@@ -96,7 +97,7 @@ def _dataset_stages(spec: Spec, root: str, runner_kind: str = "threads") -> str:
     """
     log = get_run_logger()
     root_p = Path(root)
-    final = transitions_dir(root_p, spec.dataset_id())
+    final = Catalog(root_p).dataset_dir(spec.dataset_id())
     if final.exists():  # reused only when sound; a damaged one fails naming the file (stages.open_dataset)
         stages.open_dataset(final)
         log.info("transitions %s: reused (inputs unchanged)", final.name)
@@ -106,7 +107,7 @@ def _dataset_stages(spec: Spec, root: str, runner_kind: str = "threads") -> str:
     with artefact.building(final) as staging:
         if runner_kind == "dask":
             jobs = stages.dataset_jobs(spec, staging, spec.search.chunk_goals)
-            with runtime.progress(len(jobs), "search + extract", unit="chunks", log=log.info) as advance:
+            with progress(len(jobs), "search + extract", unit="chunks", log=log.info) as advance:
                 futures = [t_chunk.submit(j) for j in jobs]
                 results = []
                 for f in futures:
@@ -167,7 +168,7 @@ def validate_episodes(staging: str, tasks: list, vspec, cell: float, traces: lis
     position = {id(f): i for i, f in enumerate(futures)}
     out: list = [None] * len(futures)
     total = sum(len(idx) for _, idx in tasks)
-    with runtime.progress(total, "validation", unit="episodes", log=get_run_logger().info) as advance:
+    with progress(total, "validation", unit="episodes", log=get_run_logger().info) as advance:
         for f in as_completed(futures):
             out[position[id(f)]] = r = f.result()
             advance(r["episodes"])
@@ -179,7 +180,8 @@ def _validation_variants(spec: Spec, plan_set: dict, root_p: Path, ablation: boo
     the fair open loop."""
     vspec, plans = spec.validation, dict(plan_set["variants"])
     world = spec.world.build()
-    plan_dir = plan_set.get("dir") or str(root_p / "plans" / plans[plan_stages.DEFAULT_VARIANT])
+    cat = Catalog(root_p)
+    plan_dir = plan_set.get("dir") or str(cat.plan_dir(plans[plan_stages.DEFAULT_VARIANT]))
     if ablation:
         return validation_stages.ablation_variants(plan_dir, world, spec.angle_weight)
     fair = validation_stages.ablation_variants(plan_dir, world, spec.angle_weight)
@@ -193,7 +195,7 @@ def _validation_variants(spec: Spec, plan_set: dict, root_p: Path, ablation: boo
     for name, pid in plans.items():
         if name != plan_stages.DEFAULT_VARIANT:
             variants.append({"name": name, "kind": "plan", "policy": "filter", "main": False,
-                             "plan_dir": str(root_p / "plans" / pid)})
+                             "plan_dir": str(cat.plan_dir(pid))})
     if vspec.open_loop:
         variants.append({**next(v for v in fair if v["rung"] == "open_loop"), "main": False})
     return variants
@@ -224,7 +226,7 @@ def _validation_stages(spec: Spec, plan_set: dict, root: str, runner_kind: str, 
     ablation = vspec.ablation if ablation is None else bool(ablation)
     plans = dict(plan_set["variants"])
     key = _validation_key(spec, plans, suite, configs, ablation)
-    base = root_p / "validation" / plan_set["default"]
+    base = Catalog(root_p).runs_dir(plan_set["default"])
     if reuse and out is None and base.is_dir():
         for d in sorted(base.iterdir(), reverse=True):
             if artefact.is_complete(d) and artefact.read_manifest(d).get("key") == key:
@@ -241,7 +243,7 @@ def _validation_stages(spec: Spec, plan_set: dict, root: str, runner_kind: str, 
     variants = _validation_variants(spec, plan_set, root_p, ablation)
     with artefact.building(final) as staging:
         n = t_prepare_validation(str(staging), configs, spec, suite)
-        suites = pd.read_parquet(staging / "suites.parquet")
+        suites = pd.read_parquet(staging / SUITES)
         tasks = validation_stages.plan_tasks(suites, variants, vspec)
         traces = validation_stages.trace_sample(suites, vspec.trace_sample, vspec.seed)
         runs = sum(len(idx) for _, idx in tasks)
@@ -266,19 +268,15 @@ def _validation_stages(spec: Spec, plan_set: dict, root: str, runner_kind: str, 
 
 
 def _publish_reports(spec: Spec, result: dict) -> None:
-    import json
-
-    import pandas as pd
 
     if "plans" in result:
         s = result["plans"]
-        from rplan import plan as planmod
 
-        p = planmod.load_plan(Path(result["root"]) / "plans" / s["default"])
+        p = planmod.load_plan(Catalog(result["root"]).plan_dir(s["default"]))
         artifacts.publish_table1(spec.name, p.table1)
         artifacts.publish_variants(spec.name, pd.DataFrame(s["comparison"]))
     if "validation" in result:
-        summ = json.loads((Path(result["validation"]["run_dir"]) / "summary.json").read_text())
+        summ = json.loads((Path(result["validation"]["run_dir"]) / SUMMARY).read_text())
         main = summ["variants"].get(plan_stages.DEFAULT_VARIANT, {}).get("suites", {})
         artifacts.publish_validation(spec.name, main)
     if "dashboard" in result:
@@ -287,8 +285,6 @@ def _publish_reports(spec: Spec, result: dict) -> None:
 
 @_task("dashboard")
 def t_dashboard(root: str, preset: str) -> str:
-    import dashboards
-
     dashboards.build(Path(root), presets=[preset])
     return str(dashboards.preset_page(Path(root), preset))
 
@@ -331,7 +327,7 @@ def build_plan(
 def _brief(result: dict) -> dict:
     out = {k: result[k] for k in ("spec", "spec_hash", "transitions", "dashboard") if k in result}
     if "plans" in result:
-        out["plans"] = {k: str(Path(result["root"]) / "plans" / v) for k, v in result["plans"]["variants"].items()}
+        out["plans"] = {k: str(Catalog(result["root"]).plan_dir(v)) for k, v in result["plans"]["variants"].items()}
     if "validation" in result:
         out["validation"] = result["validation"]["run_dir"]
     return out
@@ -363,7 +359,7 @@ def validate_plan(
     plan_set = plan_stages.resolve_plan_set(root, plan, preset)
     result = _validation_stages(s, plan_set, str(root), runner or s.runner.kind, s.runner.address, suite=suite,
                                 configs=configs, reuse=False, out=out, ablation=ablation)
-    summ = json.loads((Path(result["run_dir"]) / "summary.json").read_text())["variants"]
+    summ = json.loads((Path(result["run_dir"]) / SUMMARY).read_text())["variants"]
     main = (summ.get(plan_stages.DEFAULT_VARIANT) or summ.get("default") or {}).get("suites", {})
     artifacts.publish_validation(s.name, main)
     return {"run_dir": result["run_dir"], "plan_id": plan_set["default"]}

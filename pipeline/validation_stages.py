@@ -28,20 +28,26 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from rplan import plan as planmod
 from rplan.lattice.world import World
 from rplan.physics import ablation, configs
-from rplan.physics import suites as validation
-from rplan.physics import world as simulation
+from rplan.physics.metrics import summarise
 from rplan.physics.oracle import LatticeOracle
+from rplan.physics.params import PhysicsParams
+from rplan.physics.runs import run_chunk
+from rplan.physics.suites import lattice_suite, outside_map_suite, robustness_suite, unseen_suite
+from rplan.plan.filter_policy import FilterPolicy, PolicyParams
+from rplan.plan.policy import ContextPolicy
 from rplan.store import artefact
+from rplan.store.catalog import METRICS, SUITES, SUMMARY, TRACES, trace_file
 
 from .spec import MAX_EPISODES
 
 WORK = "_work"
 
 
-def physics_params(vspec) -> simulation.PhysicsParams:
-    return simulation.PhysicsParams(**vspec.physics)
+def physics_params(vspec) -> PhysicsParams:
+    return PhysicsParams(**vspec.physics)
 
 
 def make_suites(vspec, world: World) -> pd.DataFrame:
@@ -50,14 +56,14 @@ def make_suites(vspec, world: World) -> pd.DataFrame:
     bounds = (0.0, 0.0, float(world.width_px), float(world.height_px))
     parts = []
     if vspec.lattice > 0:
-        parts.append(validation.lattice_suite(rng, vspec.lattice, cell=world.cell, map_bounds=bounds))
+        parts.append(lattice_suite(rng, vspec.lattice, cell=world.cell, map_bounds=bounds))
     if vspec.unseen > 0:
-        parts.append(validation.unseen_suite(rng, vspec.unseen, map_bounds=bounds))
+        parts.append(unseen_suite(rng, vspec.unseen, map_bounds=bounds))
     if vspec.outside_map > 0:
         half = vspec.outside_map // 2
-        parts.append(validation.outside_map_suite(rng, vspec.outside_map - half, half, map_bounds=bounds))
+        parts.append(outside_map_suite(rng, vspec.outside_map - half, half, map_bounds=bounds))
     if vspec.robustness > 0:
-        parts.append(validation.robustness_suite(rng, vspec.robustness, map_bounds=bounds))
+        parts.append(robustness_suite(rng, vspec.robustness, map_bounds=bounds))
     if not parts:
         raise ValueError("validation: every suite size is 0")
     df = pd.concat(parts, ignore_index=True)
@@ -65,7 +71,7 @@ def make_suites(vspec, world: World) -> pd.DataFrame:
     return df
 
 
-def user_suite(path: str | Path, world: World, params: simulation.PhysicsParams,
+def user_suite(path: str | Path, world: World, params: PhysicsParams,
                max_rows: int = MAX_EPISODES) -> pd.DataFrame:
     """A ``--configs`` file as a suite; refused (one line naming file and row) before any episode runs."""
     bounds = (0.0, 0.0, float(world.width_px), float(world.height_px))
@@ -81,20 +87,15 @@ def user_suite(path: str | Path, world: World, params: simulation.PhysicsParams,
 
 @lru_cache(maxsize=8)
 def _policy_for(plan_dir: str, kind: str, online: bool):
-    from rplan import plan as planmod
-    from rplan.plan import policy as pol
-
     p = planmod.load_plan(plan_dir)
     if kind == "context":
-        return pol.ContextPolicy(policy_params=pol.PolicyParams(online=online)).fit(p)
-    return pol.FilterPolicy(pol.PolicyParams(online=online)).fit(p)
+        return ContextPolicy(policy_params=PolicyParams(online=online)).fit(p)
+    return FilterPolicy(PolicyParams(online=online)).fit(p)
 
 
 @lru_cache(maxsize=8)
 def _plan_execution(plan_dir: str) -> dict:
     """The plan's own execution parameters (``params["execution"]``; none in an older plan)."""
-    from rplan import plan as planmod
-
     return dict(planmod.load_plan(plan_dir).params.get("execution") or {})
 
 
@@ -104,7 +105,7 @@ def _oracle_for(world: tuple, angle_weight: float) -> LatticeOracle:
     return LatticeOracle(World(*world), angle_weight)
 
 
-def variant_agent(variant: dict, vspec) -> tuple[Any, simulation.PhysicsParams]:
+def variant_agent(variant: dict, vspec) -> tuple[Any, PhysicsParams]:
     """The agent and parameters of a variant: its ablation rung (``default`` unless given) over the
     spec's physics, the plan's policy for plan rungs, the search world's oracle for the others."""
     r = ablation.rung(variant.get("rung", "default"))
@@ -123,19 +124,19 @@ def stage_validate_chunk(staging: str | Path, variant: dict, indices: list[int],
     """Run one chunk of episodes for one variant; results go to the staging dir."""
     t = time.perf_counter()
     staging = Path(staging)
-    suites = pd.read_parquet(staging / "suites.parquet")
+    suites = pd.read_parquet(staging / SUITES)
     name = variant["name"]
     want = set(trace_sample)
     agent, params = variant_agent(variant, vspec)
-    metrics, traces = validation.run_chunk(suites, indices, agent, params, vspec.seed, record_trace_for=True)
+    metrics, traces = run_chunk(suites, indices, agent, params, vspec.seed, record_trace_for=True)
     metrics.insert(0, "variant", name)
     failed = set(metrics.config_index[~metrics.success.astype(bool)].astype(int))
-    tdir = staging / "traces" / name
     kept = 0
     for ci, tr in traces.items():
         if ci in want or ci in failed:
-            tdir.mkdir(parents=True, exist_ok=True)
-            pq.write_table(pa.Table.from_pandas(tr.reset_index(drop=True), preserve_index=False), tdir / f"{ci}.parquet")
+            f = trace_file(staging, name, ci)
+            f.parent.mkdir(parents=True, exist_ok=True)
+            pq.write_table(pa.Table.from_pandas(tr.reset_index(drop=True), preserve_index=False), f)
             kept += 1
     (staging / WORK).mkdir(exist_ok=True)
     out = staging / WORK / f"metrics-{name}-{indices[0]:06d}.parquet"
@@ -150,12 +151,12 @@ def ablation_variants(plan_dir: str, world: World, angle_weight: float) -> list[
              "world": w, "angle_weight": float(angle_weight)} for r in ablation.RUNGS]
 
 
-def summarise(metrics: pd.DataFrame) -> dict[str, Any]:
+def summarise_by_variant(metrics: pd.DataFrame) -> dict[str, Any]:
     """Per variant: per suite, plus per robustness subset."""
     out: dict[str, Any] = {}
     for v, m in metrics.groupby("variant", sort=True):
-        out[v] = {"suites": validation.summarise(m, by=("suite",)),
-                  "subsets": validation.summarise(m, by=("suite", "subset"))}
+        out[v] = {"suites": summarise(m, by=("suite",)),
+                  "subsets": summarise(m, by=("suite", "subset"))}
     return out
 
 
@@ -184,7 +185,7 @@ def trace_sample(suites: pd.DataFrame, n: int, seed: int) -> list[int]:
 
 def prepare(staging: Path, suites: pd.DataFrame) -> None:
     staging.mkdir(parents=True, exist_ok=True)
-    pq.write_table(pa.Table.from_pandas(suites, preserve_index=False), staging / "suites.parquet")
+    pq.write_table(pa.Table.from_pandas(suites, preserve_index=False), staging / SUITES)
     (staging / WORK).mkdir(exist_ok=True)
 
 
@@ -198,19 +199,19 @@ def publish(staging: Path, final: Path, manifest: dict, plan_ids: dict[str, str]
     metrics["plan_id"] = metrics.variant.map(lambda v: plan_ids.get(v, ""))
     metrics = metrics.sort_values(["variant", "config_index"], key=lambda s: s.map(order) if s.name == "variant" else s,
                                   kind="stable").reset_index(drop=True)
-    suites = pd.read_parquet(staging / "suites.parquet")
+    suites = pd.read_parquet(staging / SUITES)
     cols = ["config_index", "robot_x", "robot_y", "heading_deg", "box_x", "box_y", "goal_x", "goal_y"]
     metrics = metrics.merge(suites[cols], on="config_index", how="left")
-    pq.write_table(pa.Table.from_pandas(metrics, preserve_index=False), staging / "metrics.parquet")
+    pq.write_table(pa.Table.from_pandas(metrics, preserve_index=False), staging / METRICS)
     for p in (staging / WORK).glob("*"):
         p.unlink()
     (staging / WORK).rmdir()
-    summary = summarise(metrics)
+    summary = summarise_by_variant(metrics)
     manifest = {**manifest, "rows": {"metrics": int(len(metrics)), "suites": int(len(suites))},
-                "traces": sorted(str(p.relative_to(staging)) for p in (staging / "traces").rglob("*.parquet"))
-                if (staging / "traces").is_dir() else [],
+                "traces": sorted(str(p.relative_to(staging)) for p in (staging / TRACES).rglob("*.parquet"))
+                if (staging / TRACES).is_dir() else [],
                 "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
-    artefact.write_json(staging / "summary.json", {"plan_ids": plan_ids, "variants": summary,
+    artefact.write_json(staging / SUMMARY, {"plan_ids": plan_ids, "variants": summary,
                                                    "spec": manifest.get("validation_spec"), "seed": manifest.get("seed"),
                                                    "code_version": manifest.get("code_version"),
                                                    "started": manifest.get("started"), "finished": manifest["finished"],

@@ -28,9 +28,9 @@ import pytest
 from conftest import copy_data
 
 from dashboards import build, data
+from dashboards.common import short_id
 from dashboards.datasets import dataset_info, load_transitions
 from dashboards.screenshot import CHROMIUM_ARGS, find_chromium
-from pipeline import plan_stages
 from rplan import plan as planmod
 from rplan.physics.ablation import RUNG_NAMES
 from rplan.physics.decisions import PROVENANCES
@@ -300,7 +300,7 @@ def _copy_root(src: Path, dst: Path) -> Path:
 
 def test_a_run_without_start_positions_is_refused_not_guessed(artefacts, tmp_path):
     root = _copy_root(artefacts["root"], tmp_path / "data")
-    run = data.catalogue(root).runs[-1].dir
+    run = data.data_dir_view(root).runs[-1].dir
     m = pd.read_parquet(run / "metrics.parquet").drop(columns=["robot_x"])
     m.to_parquet(run / "metrics.parquet")  # a metrics table in another format: named, not adapted to
     page = (build(root, presets=[PRESET]).parent / f"{PRESET}.html").read_text()
@@ -310,7 +310,7 @@ def test_a_run_without_start_positions_is_refused_not_guessed(artefacts, tmp_pat
 
 def test_broken_artefacts_render_as_errors_not_crashes(artefacts, tmp_path):
     root = _copy_root(artefacts["root"], tmp_path / "data")
-    run = data.catalogue(root).runs[-1].dir  # the latest run, the one the page shows
+    run = data.data_dir_view(root).runs[-1].dir  # the latest run, the one the page shows
     (run / "metrics.parquet").write_bytes(b"PAR1 not really")
     (root / "plans" / "deadbeef").mkdir()
     (root / "plans" / "deadbeef" / "plan.json").write_text("{ truncated")
@@ -352,7 +352,6 @@ def test_latest_set_is_one_function_for_cli_and_dashboard(tmp_path):
     _write_set(tmp_path, "e", {"set_id": "e", "preset": "tiny", "created": "2026-01-01T00:00:02Z", "default": "pe"})
     got = catalog.latest_set(tmp_path, "tiny")
     assert got["set_id"] == "a"  # newest of the preset; a tie keeps the first file in name order
-    assert plan_stages.latest_set(tmp_path, "tiny") == got
     assert catalog.latest_set(tmp_path, "paper")["set_id"] == "c"
     assert catalog.default_plan_id(got) == "pa"
     assert catalog.variant_of({"variants": {"radius": "pa", "kmeans": "pk"}}, "pk") == "kmeans"
@@ -371,8 +370,8 @@ def test_page_shows_the_default_variant_even_when_variants_are_newer(tiny, tmp_p
     html = page.read_text()
     block = html[html.index("Other variants of plan set"):]
     for name, pid in variants.items():  # each variant under its own name, in the variants table
-        assert re.search(rf"<td[^>]*>{name}</td><td[^>]*>{data.short_id(pid)}</td>", block), name
-    pv = data.preset_view(data.catalogue(root), "tiny", heavy=False)
+        assert re.search(rf"<td[^>]*>{name}</td><td[^>]*>{short_id(pid)}</td>", block), name
+    pv = data.preset_view(data.data_dir_view(root), "tiny", heavy=False)
     assert pv.plan.variant == "radius" and set(pv.variants) == set(variants)
     assert pv.run is not None and pv.plan.matches(pv.run.plan_id)  # the validation run beside it is its own
 
@@ -515,7 +514,7 @@ def test_a_run_without_decision_provenance_says_not_in_this_run(artefacts, built
     assert 'data-chart="provenance"' in page and 'data-missing="provenance"' not in page
     assert 'data-missing="ladder"' in page and 'data-table="ladder"' not in page
     root = _copy_root(artefacts["root"], tmp_path / "data")
-    run = data.catalogue(root).runs[-1].dir
+    run = data.data_dir_view(root).runs[-1].dir
     s = json.loads((run / "summary.json").read_text())
     for v in s["variants"].values():  # as a run written before the provenance counts
         for d in [*v["suites"].values(), *v["subsets"].values()]:

@@ -1,4 +1,4 @@
-"""Tests of the pymunk validation world (rplan.physics.world)."""
+"""Tests of the pymunk validation world (rplan.physics.bodies)."""
 
 from __future__ import annotations
 
@@ -11,26 +11,13 @@ import pandas as pd
 import pytest
 
 from rplan.lattice.cspace import STATE_COLUMNS, features, wrap_deg
+from rplan.lattice.world import FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from rplan.physics.agents import run_episode
+from rplan.physics.bodies import DEFAULT_ARENA, FAILURE_REASONS, TRACE_COLUMNS, EpisodeConfig, build_world
 from rplan.physics.decisions import guard_reversal
-from rplan.physics.perception import LandmarkFilter, LatticePerception
-from rplan.physics.world import (
-    DEFAULT_ARENA,
-    FAILURE_REASONS,
-    FORWARD,
-    STOP,
-    TRACE_COLUMNS,
-    TURN_LEFT,
-    TURN_RIGHT,
-    BodyParams,
-    EpisodeConfig,
-    ExecutionParams,
-    LimitParams,
-    OpenLoopPolicy,
-    PhysicsParams,
-    build_world,
-    noisy_state,
-)
+from rplan.physics.openloop import OpenLoopPolicy
+from rplan.physics.params import BodyParams, ExecutionParams, LimitParams, PhysicsParams
+from rplan.physics.perception import LandmarkFilter, LatticePerception, noisy_state
 
 # --------------------------------------------------------------------------
 # Test fixtures: policies
@@ -755,7 +742,7 @@ def small_plan():
     from rplan import plan as PL
     from rplan.lattice import configurations, search, transitions
     from rplan.lattice.world import World
-    from rplan.plan.policy import FilterPolicy
+    from rplan.plan.filter_policy import FilterPolicy
 
     w = World(40, 40, 20, 1)
     cfg = configurations.enumerate_all(w)

@@ -63,7 +63,6 @@ MAIN_TREE = "BMTree"
 PERCEIVE_TREE = "Perceive"
 INLINE = "inline"
 DBM_PORTS = ("sbm", "dbm", "support", "members", "n_prototypes", "radius", "diameter", "filter", "filter_support")
-PERCEIVE_PORTS = ("plan_id", "filters", "filters_sha256", *N.PARAM_KEYS)
 
 
 def sbm_tree_id(sbm: int) -> str:

@@ -4,7 +4,7 @@
 project's nodes registered (:func:`register_nodes`) and ticks it once per
 decision: the 6-D state goes on the root blackboard, the engine walks the
 tree, the behaviour action that fires writes ``behaviour`` back. It speaks
-:func:`rplan.physics.world.run_episode`'s ``select(state)`` protocol, so physics
+:func:`rplan.physics.agents.run_episode`'s ``select(state)`` protocol, so physics
 runs it like any policy; with each decision it returns the winning filter
 state (``target``, from the ``target_*`` keys ``PerceiveNearest`` writes), so
 the ``reactive`` rung runs through it as through the plan's ``FilterPolicy``.
@@ -112,7 +112,7 @@ class BTCppAgent:
     filter state (6 floats, the ``target_*`` keys of the root blackboard;
     ``None`` when there is none). ``base_`` is the filter policy
     ``PerceiveNearest`` uses (the controller's ``blocked_alternative`` guard
-    reads it; see :func:`rplan.physics.controller.alternative_behaviour`).
+    reads it; see :func:`rplan.physics.decisions.alternative_behaviour`).
     ``parameters``: the document's ``Perceive`` parameter ports
     (``angle_weight`` and the plan's execution parameters); ``execution``: the
     execution ones in ``plan.params["execution"]``'s form (``None`` for a

@@ -1,7 +1,7 @@
 """Agents for :class:`rplan.physics.env.BoxPushEnv`, and :func:`run_episode`.
 
 An agent maps an observation to an action: :class:`PolicyAgent` wraps any
-policy of the protocols below and answers :class:`rplan.physics.controller.Decision`
+policy of the protocols below and answers :class:`rplan.physics.decisions.Decision`
 (the behaviour, the DBM that fired and the plan's alternatives);
 :class:`PlanAgent` is one on a plan; :class:`RandomAgent` draws behaviours.
 """
@@ -13,10 +13,11 @@ from typing import Any, Mapping
 import gymnasium as gym
 import numpy as np
 
+from rplan.lattice.world import BEHAVIOUR_CODES
 from rplan.physics import ENV_ID
+from rplan.physics.bodies import EpisodeConfig, EpisodeResult
 from rplan.physics.decisions import Decision, alternative_behaviour
 from rplan.physics.params import PhysicsParams
-from rplan.physics.world import BEHAVIOURS, EpisodeConfig, EpisodeResult
 from rplan.physics.wrappers import LatticeObservation, RecordEpisode
 from rplan.plan import Plan
 from rplan.plan.filter_policy import FilterPolicy, PolicyParams
@@ -67,9 +68,9 @@ class PolicyAgent:
 
     :meth:`reset` (call it at each episode start) calls the policy's
     ``reset()`` when present. :meth:`act` returns a
-    :class:`~rplan.physics.controller.Decision` whose alternatives are the plan's
+    :class:`~rplan.physics.decisions.Decision` whose alternatives are the plan's
     nearest filters of other behaviours (none unless the policy has fitted
-    prototypes, see :func:`rplan.physics.controller.alternative_behaviour`).
+    prototypes, see :func:`rplan.physics.decisions.alternative_behaviour`).
     """
 
     def __init__(self, policy: Any) -> None:
@@ -124,7 +125,7 @@ class RandomAgent:
         """No episode state."""
 
     def act(self, obs: Any) -> int:
-        return int(BEHAVIOURS[int(self.rng.integers(len(BEHAVIOURS)))])
+        return int(BEHAVIOUR_CODES[int(self.rng.integers(len(BEHAVIOUR_CODES)))])
 
 
 def as_agent(policy_or_agent: Any) -> Any:
@@ -147,7 +148,7 @@ def run_episode(
     The state the policy gets is the perceived one (see
     :mod:`rplan.physics.env`). ``rng`` draws the sensor noise (required only
     when noise is on; one draw per tick). Behaviour codes: 0 forward, 1 turn
-    left, 2 turn right, -1 (:data:`~rplan.physics.world.STOP`) stand still;
+    left, 2 turn right, -1 (:data:`~rplan.physics.bodies.STOP`) stand still;
     anything else raises ``ValueError``. Deterministic for equal inputs.
     ``record_trace``: the per-tick trace (:class:`RecordEpisode`).
     """

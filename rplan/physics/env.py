@@ -1,7 +1,7 @@
 """``rplan/BoxPush-v0``: the pymunk world as a Gymnasium environment.
 
 :class:`rplan.physics.episode.Episode` is the tick engine of one episode (the
-protocol of :mod:`rplan.physics.world`). :class:`BoxPushEnv` exposes it one
+protocol of :mod:`rplan.physics.bodies`). :class:`BoxPushEnv` exposes it one
 *decision* per ``step``: the action, a behaviour (``Discrete(3)``: forward, left, right;
 ``STOP = -1`` is accepted too), runs to completion at the configured
 execution (``"lattice"``: its lattice transition; ``"tick"``: one tick).
@@ -13,9 +13,9 @@ execution (``"lattice"``: its lattice transition; ``"tick"``: one tick).
   ``left_arena``, ``lost_box``; ``truncated``: the other failures.
 * ``info``: ``success``, ``failure``, ``t``, ``ticks``, ``decisions``; of the
   last decision ``requested`` / ``behaviour`` (asked / executed),
-  ``provenance`` (:func:`rplan.physics.controller.decide`; the episode's counts per
+  ``provenance`` (:func:`rplan.physics.decisions.decide`; the episode's counts per
   provenance are :meth:`~rplan.physics.episode.Episode.stats`' ``prov_<provenance>``), ``sbm``, ``dbm``,
-  ``distance`` (the agent's :class:`~rplan.physics.controller.Decision`), ``clamped``,
+  ``distance`` (the agent's :class:`~rplan.physics.decisions.Decision`), ``clamped``,
   ``blocked``; ``ticks_log`` (trace rows) with ``record_ticks``.
 * ``reset(seed=, options={"config": EpisodeConfig | row})``; else the
   constructor's configuration, else a draw from ``suite`` with ``np_random``
@@ -32,15 +32,14 @@ import numpy as np
 from gymnasium import spaces
 
 from rplan.lattice.cspace import features_one, wrap_deg
-from rplan.physics import suites as validation
+from rplan.physics.bodies import EpisodeConfig
+from rplan.physics.configs import MAP_BOUNDS
 from rplan.physics.episode import Episode
 from rplan.physics.params import PhysicsParams
-from rplan.physics.world import EpisodeConfig
+from rplan.physics.suites import lattice_suite, outside_map_suite, robustness_suite, unseen_suite
 
-__all__ = [  # Episode (rplan.physics.episode) is re-exported for existing callers
-    "ARENA_LIMIT_PX", "POSE_COLUMNS", "SUITES", "TERMINAL_FAILURES", "BoxPushEnv", "Episode", "as_config",
-    "draw_config", "frame",
-]
+__all__ = ["ARENA_LIMIT_PX", "POSE_COLUMNS", "SUITES", "TERMINAL_FAILURES", "BoxPushEnv", "as_config", "draw_config",
+           "frame"]
 
 SUITES = ("unseen", "lattice", "outside_map", "robustness")
 TERMINAL_FAILURES = ("left_arena", "lost_box")
@@ -65,13 +64,13 @@ def draw_config(suite: str, rng: np.random.Generator, map_bounds, cell: float) -
     """One configuration of a :mod:`rplan.physics.suites` suite, drawn with ``rng`` (a row of a draw of
     every subset: robot / robot and box outside the map, each robustness perturbation)."""
     if suite == "lattice":
-        df = validation.lattice_suite(rng, 1, cell=cell, map_bounds=map_bounds)
+        df = lattice_suite(rng, 1, cell=cell, map_bounds=map_bounds)
     elif suite == "unseen":
-        df = validation.unseen_suite(rng, 1, map_bounds=map_bounds)
+        df = unseen_suite(rng, 1, map_bounds=map_bounds)
     elif suite == "outside_map":
-        df = validation.outside_map_suite(rng, 1, 1, map_bounds=map_bounds)
+        df = outside_map_suite(rng, 1, 1, map_bounds=map_bounds)
     else:
-        df = validation.robustness_suite(rng, 1, map_bounds=map_bounds)
+        df = robustness_suite(rng, 1, map_bounds=map_bounds)
     return EpisodeConfig.from_mapping(df.iloc[int(rng.integers(len(df)))])
 
 
@@ -88,7 +87,7 @@ class BoxPushEnv(gym.Env):
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 20}
 
     def __init__(self, config: EpisodeConfig | Mapping[str, Any] | None = None, params: PhysicsParams | None = None,
-                 suite: str = "unseen", map_bounds=validation.MAP_BOUNDS, world_poses: bool = False,
+                 suite: str = "unseen", map_bounds=MAP_BOUNDS, world_poses: bool = False,
                  render_mode: str | None = None, record_ticks: bool = False) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}")
@@ -160,7 +159,7 @@ class BoxPushEnv(gym.Env):
         return out
 
     def episode_stats(self) -> dict[str, Any]:
-        """The current episode's :class:`rplan.physics.world.EpisodeResult` fields."""
+        """The current episode's :class:`rplan.physics.bodies.EpisodeResult` fields."""
         if self.episode is None:
             raise RuntimeError("BoxPushEnv.episode_stats before reset")
         return self.episode.stats()

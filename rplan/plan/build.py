@@ -14,6 +14,7 @@ import rplan.plan.closedloop as closedloop
 import rplan.plan.consolidation as consolidation
 import rplan.plan.policy as pol
 from rplan.lattice.world import World
+from rplan.plan.filter_policy import FilterPolicy, PolicyParams
 from rplan.plan.model import Plan, PlanExecution, jsonable, table1
 
 
@@ -122,11 +123,6 @@ def consolidate_variant(before: pd.DataFrame, name: str, prm: consolidation.Cons
     return Variant(name, prm, c, time.perf_counter() - t, use is not None)
 
 
-def consolidate_variants(before: pd.DataFrame, variants: dict, interior: pd.DataFrame | None = None) -> list[Variant]:
-    """Consolidate the back-tracked DBMs once per variant (:func:`consolidate_variant`), one after the other."""
-    return [consolidate_variant(before, name, prm, interior) for name, prm in variants.items()]
-
-
 def variant_plan(backtracked, v: Variant, provenance: dict, angle_weight: float, n_interior: int) -> Plan:
     """The plan of one variant (its provenance names the variant and method)."""
     p = build_plan(backtracked, v.consolidated, {**provenance, "variant": v.name, "method": v.params.method},
@@ -145,13 +141,13 @@ class Comparison:
     configs: pd.DataFrame
     closed_loop: closedloop.ClosedLoopParams
     optimal: pd.DataFrame
-    policy: pol.PolicyParams
+    policy: PolicyParams
     context: pol.ContextParams
 
 
 def comparison_rows(plan: Plan, v: Variant, before: pd.DataFrame, cmp: Comparison, with_context: bool) -> list[dict]:
     """One row per policy of a variant's plan (nearest filter; with ``with_context`` the context policy too)."""
-    policies = {v.name: pol.FilterPolicy(cmp.policy).fit(plan)}
+    policies = {v.name: FilterPolicy(cmp.policy).fit(plan)}
     if with_context:
         policies["context"] = pol.ContextPolicy(cmp.context, cmp.policy).fit(plan)
     rows = []

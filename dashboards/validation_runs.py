@@ -14,16 +14,14 @@ from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from rplan.physics.params import PhysicsParams
-from rplan.store.catalog import Catalog, Entry
+from rplan.store.catalog import METRICS, Catalog, Entry
 from rplan.store.manifests import ValidationManifest, ValidationSummary
 
 from .common import is_baseline, order_variants, parse_time, suite_rank, wilson
 
-METRICS = "metrics.parquet"
 METRIC_COLUMNS = ("variant", "config_index", "suite", "subset", "success", "failure", "time_s", "robot_x", "robot_y",
                   "heading_deg", "box_x", "box_y", "goal_x", "goal_y")
 
@@ -128,8 +126,3 @@ class HistoryPoint:
 def load_history(runs: list[RunInfo]) -> list[HistoryPoint]:
     """Every run's per-suite numbers, from its ``summary.json`` (no metrics read)."""
     return [HistoryPoint(r.run_id, r.plan_id, r.started, st) for r in runs if (st := r.stats())]
-
-
-def time_values(m: pd.DataFrame) -> np.ndarray:
-    t = m.loc[m.success, "time_s"].to_numpy(float)
-    return t[np.isfinite(t)]
