@@ -1,6 +1,8 @@
 """Reactive rung speed: one decision through the plan's filters and its target, and validation episodes.
 
-    .venv/bin/python bench/bench_reactive.py PLAN_DIR [--episodes 400] [--states 2000]
+    .venv/bin/python bench/bench_reactive.py [PLAN_DIR] [--episodes 400] [--states 2000]
+
+``PLAN_DIR`` defaults to the default plan of the newest ``paper`` build under ``data/`` (``make run``'s).
 
 Section ``reactive`` of bench/results.{json,md}:
 
@@ -37,6 +39,9 @@ from rplan.physics.runs import run_chunk  # noqa: E402
 from rplan.physics.targets import forward_start, target_view, turn_index  # noqa: E402
 from rplan.plan.filter_policy import FilterPolicy, PolicyParams  # noqa: E402
 from rplan.plan.io import load_plan  # noqa: E402
+from rplan.store.catalog import Catalog  # noqa: E402
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def _suite(n: int, seed: int = 1000):
@@ -88,10 +93,16 @@ def throughput(plan_dir: str, n: int, procs: int) -> float:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("plan")
+    ap.add_argument("plan", nargs="?", default=None)
     ap.add_argument("--episodes", type=int, default=400)
     ap.add_argument("--states", type=int, default=2000)
     a = ap.parse_args(argv)
+    if a.plan is None:
+        cat = Catalog(os.path.join(REPO, "data"))
+        plans = cat.latest_set("paper")
+        if plans is None:
+            raise SystemExit("bench_reactive: no paper build under data/ (run `make run` first) and no PLAN_DIR")
+        a.plan = str(cat.plan_dir(plans.default))
     mach = machine()
     plan = load_plan(a.plan)
     med, p95 = decision_latency(plan, a.states)
