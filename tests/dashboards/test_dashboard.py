@@ -25,7 +25,7 @@ from urllib.request import url2pathname
 
 import pandas as pd
 import pytest
-from conftest import copy_data
+from conftest import REPO, copy_data
 
 from dashboards import build, data
 from dashboards.common import short_id
@@ -39,7 +39,6 @@ from rplan.store.catalog import EXPORT_FORMATS, Catalog
 from rplan.store.dataset import CSPACE_SUMMARY
 from tests.fixtures import demo
 
-REPO = Path(__file__).resolve().parent.parent
 ARTIFACTS = REPO / "test-artifacts"
 PRESET = "paper-sample"
 

@@ -11,10 +11,10 @@ import duckdb
 import pandas as pd
 import pyarrow.dataset as pads
 import pytest
+from conftest import REPO
 
 from rplan.store import artefact
 
-REPO = Path(__file__).resolve().parent.parent
 TINY = (REPO / "pipeline" / "specs" / "tiny.toml").read_text()
 
 

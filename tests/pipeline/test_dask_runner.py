@@ -14,8 +14,8 @@ import textwrap
 from pathlib import Path
 
 import pytest
+from conftest import REPO
 
-REPO = Path(__file__).resolve().parent.parent
 SPEC = """
 name = "tiny-dask"
 [world]

@@ -24,10 +24,10 @@ from pathlib import Path
 
 import httpx
 import pytest
+from conftest import REPO
 
 from rplan.store import artefact
 
-REPO = Path(__file__).resolve().parent.parent
 SPEC = """
 name = "small-faults"
 # ~3.5 s of stages: long enough for two builds started together to overlap

@@ -22,8 +22,8 @@ from pathlib import Path
 
 import httpx
 import pytest
+from conftest import REPO
 
-REPO = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent
 PREFECT = str(BIN / "prefect")
 

@@ -22,11 +22,11 @@ import uuid
 from pathlib import Path
 
 import pytest
+from conftest import REPO
 
 from pipeline import children, runtime
 from pipeline.cli import build_parser
 
-REPO = Path(__file__).resolve().parent.parent
 MARK = "RPLAN_TEST_MARK"
 
 

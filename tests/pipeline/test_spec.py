@@ -1,13 +1,12 @@
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
+from conftest import REPO
 
 from pipeline.spec import SpecError, load_spec, preset_names
 
-REPO = Path(__file__).resolve().parent.parent
 RPLAN = [sys.executable, "-m", "pipeline.cli"]
 
 

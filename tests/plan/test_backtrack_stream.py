@@ -13,7 +13,7 @@ from rplan.plan import backtrack_keys as bk
 from rplan.plan import backtrack_stream as bs
 from rplan.plan.backtrack_levels import LEFTOVER_DANGLING, LEFTOVER_INVALID, state_ids
 from rplan.store import dataset
-from tests.test_backtrack import G1, G2, A, B, C, D, E, X, Y, frame, st
+from tests.plan.test_backtrack import G1, G2, A, B, C, D, E, X, Y, frame, st
 
 NEXT = [f"next_{c}" for c in STATE_COLUMNS]
 WORLD = World(40, 40, 20, 1)

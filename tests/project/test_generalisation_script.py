@@ -7,16 +7,15 @@ import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import REPO as ROOT
 
 from rplan.lattice import configurations
 from rplan.lattice.world import World
 from rplan.plan.paper_sample import paper_sample_configs
 
-ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 import bench.generalisation as G  # noqa: E402
 

@@ -8,11 +8,12 @@ on, and when a plan began to carry its execution parameters (``params["execution
 """
 
 import json
-from pathlib import Path
+
+from conftest import REPO
 
 from bench.check_golden import compare
 
-GOLDEN = Path(__file__).resolve().parent / "golden"
+GOLDEN = REPO / "tests" / "golden"
 
 
 def test_tiny_artefacts_are_byte_for_byte_the_golden_ones(tiny_data):

@@ -10,13 +10,13 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
+from conftest import REPO
 
 from rplan.plan.io import FILTERS_FILE, PLAN_FILE
 from rplan.store import catalog
 from rplan.store.artefact import MANIFEST
 from rplan.store.dataset import CSPACE_SUMMARY
 
-REPO = Path(__file__).resolve().parent.parent
 RPLAN = REPO / "rplan"
 #: Every package of the project; bench/ and tests/ are code too: they import names from their homes as well.
 PACKAGES = ("rplan", "pipeline", "dashboards", "bench", "tests")

@@ -18,11 +18,11 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
+from conftest import REPO
 
 from rplan import plan as planmod
 from rplan.store import artefact
 
-REPO = Path(__file__).resolve().parent.parent
 TINY = REPO / "pipeline" / "specs" / "tiny.toml"
 ENV = {**os.environ, "PREFECT_SERVER_ANALYTICS_ENABLED": "false"}
 
