@@ -93,16 +93,16 @@ def exact_solver() -> dict:
 def astar_vs_networkx(n: int, seed: int) -> dict:
     spec = load_spec("paper")
     world = spec.world.build()
-    lam = spec.angle_weight
+    angle_weight = spec.angle_weight
     cf = configurations.enumerate_all(world)
     rng = np.random.default_rng(seed)
     pick = cf.iloc[np.sort(rng.choice(len(cf), n, replace=False))]
     t_ours = t_nx = t_dj = t_graph = 0.0
     agree = subopt = 0
     for (gi, gj), grp in pick.groupby(["goal_i", "goal_j"]):
-        g = search.goal_graph(world, int(gi), int(gj), lam)
-        ag = search.AstarGraph(g, lam)
-        h = search.heuristic_values(g, lam)
+        g = search.goal_graph(world, int(gi), int(gj), angle_weight)
+        ag = search.AstarGraph(g, angle_weight)
+        h = search.heuristic_values(g, angle_weight)
         v = search.cost_to_go(g)
         tg = time.perf_counter()
         G = nx.DiGraph()

@@ -27,7 +27,7 @@ from rplan.store.catalog import Catalog
 TOL = 1e-6
 
 
-def independent_costs(world, gi, gj, lam):
+def independent_costs(world, gi, gj, angle_weight):
     poses = [(ri, rj, k, bi, bj) for ri in range(-world.margin, world.nx_map + world.margin)
              for rj in range(-world.margin, world.ny_map + world.margin) for k in range(8)
              for bi in range(-world.margin, world.nx_map + world.margin)
@@ -42,7 +42,7 @@ def independent_costs(world, gi, gj, lam):
         nxt = np.stack(nxt, axis=1)
         not_done = ~((arr[:, 3] == gi) & (arr[:, 4] == gj))
         ok &= not_done
-        c = cspace.distance(f0, feat(nxt), lam)
+        c = cspace.distance(f0, feat(nxt), angle_weight)
         for src, dst, w in zip(map(tuple, arr[ok]), map(tuple, nxt[ok]), c[ok]):
             preds[dst].append((src, w))
     dist = {p: 0.0 for p in poses if (p[3], p[4]) == (gi, gj)}
@@ -63,12 +63,12 @@ def independent_costs(world, gi, gj, lam):
 def main() -> None:
     spec = load_spec("paper")
     d = Path(sys.argv[1]) if len(sys.argv) > 1 else Catalog(data_root()).dataset_dir(spec.dataset_id())
-    world, lam = spec.world.build(), spec.angle_weight
+    world, angle_weight = spec.world.build(), spec.angle_weight
     cf = dataset.read_table(d, "configurations")
     t = time.perf_counter()
     worst, n = 0.0, 0
     for (gi, gj), grp in cf.groupby(["goal_i", "goal_j"]):
-        dist = independent_costs(world, int(gi), int(gj), lam)
+        dist = independent_costs(world, int(gi), int(gj), angle_weight)
         ref = np.array([dist.get((r.robot_i, r.robot_j, r.heading, r.box_i, r.box_j), np.inf)
                         for r in grp.itertuples()])
         both_inf = np.isinf(ref) & np.isinf(grp.cost.to_numpy())

@@ -243,7 +243,7 @@ class Spec(_Section):
     # --- derived -----------------------------------------------------
     @property
     def angle_weight(self) -> float:
-        return self.search.angle_weight if self.search.angle_weight is not None else self.world.cell_px / 45.0
+        return self.search.angle_weight if self.search.angle_weight is not None else self.world.build().default_angle_weight
 
     def section(self, *names: str) -> dict:
         d = self.model_dump(mode="json")

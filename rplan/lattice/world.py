@@ -48,10 +48,6 @@ PAPER_MAP_BOUNDS = (0.0, 0.0, float(PAPER_WIDTH_PX), float(PAPER_HEIGHT_PX))
 #: The paper's world (map plus margin) as (xmin, ymin, xmax, ymax) px: the default physics arena.
 PAPER_ARENA = (-float(PAPER_MARGIN * PAPER_CELL_PX), -float(PAPER_MARGIN * PAPER_CELL_PX),
                float(PAPER_WIDTH_PX + PAPER_MARGIN * PAPER_CELL_PX), float(PAPER_HEIGHT_PX + PAPER_MARGIN * PAPER_CELL_PX))
-#: The default lambda of the distance D (px per degree): a 45 deg turn weighs like one lattice step.
-PAPER_ANGLE_WEIGHT = PAPER_CELL_PX / HEADING_DEG
-
-
 @dataclass(frozen=True)
 class World:
     """Geometry of the lattice world (all sizes in px)."""
@@ -93,6 +89,11 @@ class World:
     @property
     def n_states(self) -> int:
         return self.n_cells * N_HEADINGS * self.n_cells
+
+    @property
+    def default_angle_weight(self) -> float:
+        """The default lambda of the distance D (px per degree): a 45 deg turn weighs like one lattice step."""
+        return self.cell / HEADING_DEG
 
     # --- encoding ------------------------------------------------------
     def cell_index(self, i, j) -> np.ndarray:

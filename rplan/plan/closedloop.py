@@ -149,7 +149,7 @@ class _LockStep:
         self.outcome[active[over]] = np.where(self.revisited[active[over]], LOOP, TIMEOUT)
         return ~(done | over)
 
-    def step(self, active: np.ndarray, cur: np.ndarray, codes: np.ndarray, t: int, aw: float):
+    def step(self, active: np.ndarray, cur: np.ndarray, codes: np.ndarray, t: int, angle_weight: float):
         """Apply one behaviour per active episode: ``(ok, seen, next features of the ok ones)``."""
         w = self.world
         nri, nrj, nk, nbi, nbj, ok = w.step(self.ri[active], self.rj[active], self.k[active], self.bi[active],
@@ -158,7 +158,7 @@ class _LockStep:
         a = active[ok]
         self.ri[a], self.rj[a], self.k[a], self.bi[a], self.bj[a] = nri[ok], nrj[ok], nk[ok], nbi[ok], nbj[ok]
         nxt = self.features(a)
-        self.cost[a] += cspace.distance(cur[ok], nxt, aw)
+        self.cost[a] += cspace.distance(cur[ok], nxt, angle_weight)
         self.steps[a] += 1
         code = w.encode(self.ri[a], self.rj[a], self.k[a], self.bi[a], self.bj[a])
         in_hist = t + 1 <= self.tmax
@@ -194,7 +194,7 @@ def run(policy, world: World, configs: pd.DataFrame, params: ClosedLoopParams = 
     dropped (there is nothing to compare against).
     """
     t0 = time.perf_counter()
-    aw = world.cell / HEADING_DEG if params.angle_weight is None else params.angle_weight
+    aw = world.default_angle_weight if params.angle_weight is None else params.angle_weight
     if params.sample is not None and params.sample < len(configs):
         configs = configurations.subsample(configs, params.sample, np.random.default_rng(params.seed))
         configs = configs.reset_index(drop=True)
@@ -267,7 +267,7 @@ def ceiling_policy(world: World, angle_weight: float | None = None, tie_toleranc
     solution votes its optimal (greedy, forward < left < right on ties)
     behaviour for its quantised 6-D state; the majority wins (ties: lower code).
     """
-    aw = world.cell / HEADING_DEG if angle_weight is None else angle_weight
+    aw = world.default_angle_weight if angle_weight is None else angle_weight
     feats, acts = [], []
     for gi_ in range(world.nx_map):
         for gj_ in range(world.ny_map):

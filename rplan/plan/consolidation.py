@@ -39,7 +39,7 @@ import numpy as np
 import pandas as pd
 
 from rplan.lattice.cspace import STATE_COLUMNS
-from rplan.lattice.world import BEHAVIOURS, PAPER_ANGLE_WEIGHT
+from rplan.lattice.world import BEHAVIOURS, World
 from rplan.plan.clustering import (
     DENSE_MAX,
     leader_clusters,
@@ -83,7 +83,7 @@ class ConsolidationParams:
 
     rho: float = 40.0
     cap: int | None = None
-    angle_weight: float = PAPER_ANGLE_WEIGHT
+    angle_weight: float = World().default_angle_weight  # the paper's world
     method: str = "leader"
     prototypes: str = "condensed"
     seed: int = 0
@@ -156,7 +156,7 @@ class _Columns(dict):
         return out.astype(dtype) if dtype is not None else out
 
 
-def _group(sbm: int, b: int, grp: pd.DataFrame, lab: np.ndarray, cap: int | None, aw: float,
+def _group(sbm: int, b: int, grp: pd.DataFrame, lab: np.ndarray, cap: int | None, angle_weight: float,
            D: _Columns, P: _Columns, A: _Columns) -> int:
     """Merge one group's DBMs by ``lab``: append merged DBMs to ``D``, their ordered prototypes to
     ``P``, each source DBM's assignment to ``A``; returns the cluster count."""
@@ -175,7 +175,7 @@ def _group(sbm: int, b: int, grp: pd.DataFrame, lab: np.ndarray, cap: int | None
           source_dbm=ids[sm])
     for c in np.flatnonzero(~single):
         mem = order[bounds[c]:bounds[c + 1]]
-        po, radius[c], diameter[c] = prototype_order(x[mem], w[mem].astype(float), cap, aw)
+        po, radius[c], diameter[c] = prototype_order(x[mem], w[mem].astype(float), cap, angle_weight)
         nproto[c] = len(po)
         pm = mem[po]
         P.add(sbm=np.full(len(pm), sbm), _first=np.full(len(pm), first[c]), _rank=np.arange(len(pm)), support=w[pm],

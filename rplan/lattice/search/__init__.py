@@ -44,7 +44,7 @@ from rplan.lattice.search.graph import (
     start_states,
 )
 from rplan.lattice.search.paths import PATH_FIELDS, Paths
-from rplan.lattice.world import HEADING_DEG, World
+from rplan.lattice.world import World
 
 __all__ = ["AstarGraph", "CUTOFF", "GoalGraph", "NO_SOLUTION", "PATH_FIELDS", "Paths", "SOLVED", "astar_one",
            "audit_astar", "audit_goal", "cost_to_go", "finish_audit", "goal_graph", "greedy_actions", "heuristic_values", "solve", "solve_astar",
@@ -64,7 +64,7 @@ def solve_goal(world: World, goal_i: int, goal_j: int, configs: pd.DataFrame, so
     """One goal's configurations solved; with ``audit`` (configurations of this goal), also their
     A* audit rows (:func:`audit_goal`) on the same graph and cost-to-go."""
     if angle_weight is None:
-        angle_weight = world.cell / HEADING_DEG
+        angle_weight = world.default_angle_weight
     if solver not in ("exact", "astar"):
         raise ValueError(f"unknown solver {solver!r} (expected 'exact' or 'astar')")
     g = goal_graph(world, goal_i, goal_j, angle_weight)
