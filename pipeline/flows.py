@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -23,7 +24,7 @@ from prefect_dask import DaskTaskRunner
 
 import dashboards
 from rplan import plan as planmod
-from rplan.physics.ablation import RUNGS, rung
+from rplan.physics.ablation import RUNGS, Variant
 from rplan.store import artefact
 from rplan.store.catalog import SUITES, SUMMARY, Catalog
 
@@ -158,7 +159,7 @@ def t_prepare_validation(staging: str, suites_file: str | None, spec: Spec, suit
 
 
 @_task("validate-episodes")
-def t_validate_chunk(staging: str, variant: dict, indices: list, vspec, cell: float, traces: list) -> dict:
+def t_validate_chunk(staging: str, variant: Variant, indices: list, vspec, cell: float, traces: list) -> dict:
     return validation_stages.stage_validate_chunk(staging, variant, indices, vspec, cell, traces)
 
 
@@ -175,7 +176,7 @@ def validate_episodes(staging: str, tasks: list, vspec, cell: float, traces: lis
     return out  # in task order
 
 
-def _validation_variants(spec: Spec, plan_set: dict, root_p: Path, ablation: bool) -> list[dict]:
+def _validation_variants(spec: Spec, plan_set: dict, root_p: Path, ablation: bool) -> list[Variant]:
     """The ablation rungs (``ablation``), else the default plan, its context policy, the variants and
     the fair open loop."""
     vspec, plans = spec.validation, dict(plan_set["variants"])
@@ -186,26 +187,24 @@ def _validation_variants(spec: Spec, plan_set: dict, root_p: Path, ablation: boo
         return validation_stages.ablation_variants(plan_dir, world, spec.angle_weight)
     fair = validation_stages.ablation_variants(plan_dir, world, spec.angle_weight)
     # the plan in charge (raw perception, its own decisions and targets) first, beside the default execution
-    variants = [{**next(v for v in fair if v["rung"] == "reactive"), "main": True},
-                {"name": plan_stages.DEFAULT_VARIANT, "kind": "plan", "policy": "filter", "main": True,
-                 "plan_dir": plan_dir}]
+    variants = [replace(next(v for v in fair if v.rung == "reactive"), main=True),
+                Variant(plan_stages.DEFAULT_VARIANT, "plan", plan_dir, policy="filter", main=True)]
     if vspec.context_policy:
         # a comparison like the variants: the seeded shared subset (variant_fraction), as the README says
-        variants.append({"name": "context", "kind": "plan", "policy": "context", "main": False, "plan_dir": plan_dir})
+        variants.append(Variant("context", "plan", plan_dir, policy="context", main=False))
     for name, pid in plans.items():
         if name != plan_stages.DEFAULT_VARIANT:
-            variants.append({"name": name, "kind": "plan", "policy": "filter", "main": False,
-                             "plan_dir": str(cat.plan_dir(pid))})
+            variants.append(Variant(name, "plan", str(cat.plan_dir(pid)), policy="filter", main=False))
     if vspec.open_loop:
-        variants.append({**next(v for v in fair if v["rung"] == "open_loop"), "main": False})
+        variants.append(replace(next(v for v in fair if v.rung == "open_loop"), main=False))
     return variants
 
 
-def _variant_plan_id(variant: dict, plans: dict) -> str:
+def _variant_plan_id(variant: Variant, plans: dict) -> str:
     """The plan a variant runs ("" for the oracle rungs, which use none)."""
-    if variant["kind"] == "rung" and rung(variant["rung"]).agent != "plan":
+    if variant.kind == "rung" and not variant.uses_plan:
         return ""
-    return plans.get(variant["name"], plans[plan_stages.DEFAULT_VARIANT])
+    return plans.get(variant.name, plans[plan_stages.DEFAULT_VARIANT])
 
 
 def _validation_key(spec: Spec, plans: dict, suite: str | None, configs: str | None, ablation: bool) -> str:
@@ -253,7 +252,7 @@ def _validation_stages(spec: Spec, plan_set: dict, root: str, runner_kind: str, 
         runner = task_runner(kind, vspec.workers, dask_address)
         done = validate_episodes.with_options(task_runner=runner)(str(staging), tasks, vspec, float(spec.world.cell_px),
                                                                     traces)
-        plan_ids = {v["name"]: _variant_plan_id(v, plans) for v in variants}
+        plan_ids = {v.name: _variant_plan_id(v, plans) for v in variants}
         manifest = {"kind": "validation-run", "run_id": final.name, "key": key, "preset": spec.name,
                     "plan_id": plan_set["default"], "plan_set": plan_set.get("set_id"), "plan_ids": plan_ids,
                     "validation_spec": spec.section("validation")["validation"], "seed": vspec.seed,

@@ -31,6 +31,7 @@ import pyarrow.parquet as pq
 from rplan import plan as planmod
 from rplan.lattice.world import World
 from rplan.physics import ablation, configs
+from rplan.physics.ablation import Variant
 from rplan.physics.metrics import summarise
 from rplan.physics.oracle import LatticeOracle
 from rplan.physics.params import PhysicsParams
@@ -105,27 +106,29 @@ def _oracle_for(world: tuple, angle_weight: float) -> LatticeOracle:
     return LatticeOracle(World(*world), angle_weight)
 
 
-def variant_agent(variant: dict, vspec) -> tuple[Any, PhysicsParams]:
-    """The agent and parameters of a variant: its ablation rung (``default`` unless given) over the
-    spec's physics, the plan's policy for plan rungs, the search world's oracle for the others."""
-    r = ablation.rung(variant.get("rung", "default"))
-    plan_execution = _plan_execution(variant["plan_dir"]) if r.plan_execution else None
+def variant_agent(variant: Variant, vspec) -> tuple[Any, PhysicsParams]:
+    """The agent and parameters of a variant: its ablation rung over the spec's physics, the plan's
+    policy for plan rungs, the search world's oracle for the others."""
+    r = ablation.rung(variant.rung)
+    plan_execution = _plan_execution(variant.plan_dir) if r.plan_execution else None
     params = r.params(physics_params(vspec), plan_execution)
     if r.agent != "plan":
-        return ablation.make_agent(r, oracle=_oracle_for(tuple(variant["world"]), float(variant["angle_weight"]))), params
-    policy = _policy_for(variant["plan_dir"], variant.get("policy", "filter"), bool(vspec.online))
+        if variant.world is None or variant.angle_weight is None:
+            raise ValueError(f"variant {variant.name}: rung {r.name} needs a search world and angle_weight")
+        return ablation.make_agent(r, oracle=_oracle_for(tuple(variant.world), float(variant.angle_weight))), params
+    policy = _policy_for(variant.plan_dir, variant.policy, bool(vspec.online))
     if bool(vspec.online):
         policy = copy.deepcopy(policy)  # online learning must not leak across chunks
     return ablation.make_agent(r, policy), params
 
 
-def stage_validate_chunk(staging: str | Path, variant: dict, indices: list[int], vspec, world_cell: float,
+def stage_validate_chunk(staging: str | Path, variant: Variant, indices: list[int], vspec, world_cell: float,
                          trace_sample: list[int]) -> dict:
     """Run one chunk of episodes for one variant; results go to the staging dir."""
     t = time.perf_counter()
     staging = Path(staging)
     suites = pd.read_parquet(staging / SUITES)
-    name = variant["name"]
+    name = variant.name
     want = set(trace_sample)
     agent, params = variant_agent(variant, vspec)
     metrics, traces = run_chunk(suites, indices, agent, params, vspec.seed, record_trace_for=True)
@@ -144,11 +147,9 @@ def stage_validate_chunk(staging: str | Path, variant: dict, indices: list[int],
     return {"variant": name, "episodes": int(len(metrics)), "traces": kept, "seconds": time.perf_counter() - t}
 
 
-def ablation_variants(plan_dir: str, world: World, angle_weight: float) -> list[dict]:
+def ablation_variants(plan_dir: str, world: World, angle_weight: float) -> list[Variant]:
     """One variant per rung of :data:`rplan.physics.ablation.RUNGS`, all on every episode."""
-    w = [int(world.width_px), int(world.height_px), int(world.cell), int(world.margin)]
-    return [{"name": r.name, "rung": r.name, "kind": "rung", "main": True, "plan_dir": plan_dir, "policy": "filter",
-             "world": w, "angle_weight": float(angle_weight)} for r in ablation.RUNGS]
+    return [Variant.of_rung(r, plan_dir, world, angle_weight) for r in ablation.RUNGS]
 
 
 def summarise_by_variant(metrics: pd.DataFrame) -> dict[str, Any]:
@@ -160,7 +161,7 @@ def summarise_by_variant(metrics: pd.DataFrame) -> dict[str, Any]:
     return out
 
 
-def plan_tasks(suites: pd.DataFrame, variants: list[dict], vspec) -> list[tuple[dict, list[int]]]:
+def plan_tasks(suites: pd.DataFrame, variants: list[Variant], vspec) -> list[tuple[Variant, list[int]]]:
     """(variant, episode positions) chunks. Main variants run every episode;
     the others a seeded subset, the same one for each, so all compare on
     shared episodes."""
@@ -170,7 +171,7 @@ def plan_tasks(suites: pd.DataFrame, variants: list[dict], vspec) -> list[tuple[
     shared = np.sort(rng.choice(n, size=min(k, n), replace=False)) if n else np.zeros(0, int)
     tasks = []
     for v in variants:
-        pos = np.arange(n) if v.get("main") else shared
+        pos = np.arange(n) if v.main else shared
         for i in range(0, len(pos), vspec.chunk_episodes):
             tasks.append((v, [int(x) for x in pos[i:i + vspec.chunk_episodes]]))
     return tasks

@@ -31,6 +31,7 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Any, Mapping
 
+from rplan.lattice.world import World
 from rplan.physics.agents import PlanAgent
 from rplan.physics.oracle import FairOpenLoopAgent, LatticeOracle, OptimalLatticeAgent
 from rplan.physics.params import PhysicsParams
@@ -110,3 +111,54 @@ def make_agent(r: Rung, policy: Any = None, oracle: LatticeOracle | None = None)
     if oracle is None:
         raise ValueError(f"rung {r.name}: needs a LatticeOracle")
     return FairOpenLoopAgent(oracle) if r.agent == "open_loop" else OptimalLatticeAgent(oracle)
+
+
+#: What a variant is: an ablation rung (``rung``) or a plan variant (the ``default`` rung over a plan).
+VARIANT_KINDS = ("rung", "plan")
+#: A plan variant's policy: the plan's filters or its context policy.
+POLICY_KINDS = ("filter", "context")
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One validation variant, built once where the run is planned and handed as it is to every chunk
+    (a frozen dataclass of primitives: it pickles to worker processes and Dask).
+
+    ``rung`` (:data:`RUNG_NAMES`) is the execution, ``policy`` (:data:`POLICY_KINDS`) the plan's policy
+    for a plan rung, ``plan_dir`` the plan; ``main`` variants run every episode, the others the shared
+    subset. The oracle rungs search ``world`` (``width_px, height_px, cell, margin``) under ``angle_weight``.
+    """
+
+    name: str
+    kind: str
+    plan_dir: str
+    rung: str = "default"
+    policy: str = "filter"
+    main: bool = False
+    world: tuple[int, int, int, int] | None = None
+    angle_weight: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in VARIANT_KINDS:
+            raise ValueError(f"variant {self.name}: unknown kind {self.kind!r} (kinds: {', '.join(VARIANT_KINDS)})")
+        if self.policy not in POLICY_KINDS:
+            raise ValueError(f"variant {self.name}: unknown policy {self.policy!r} (policies: {', '.join(POLICY_KINDS)})")
+        rung(self.rung)  # an unknown rung fails here, not in a worker
+
+    @classmethod
+    def of_rung(cls, r: Rung, plan_dir: str, world: World, angle_weight: float, main: bool = True) -> Variant:
+        """Rung ``r`` as a variant of its own name: over ``plan_dir``'s filter policy, or the oracle of
+        ``world`` (a :class:`rplan.lattice.world.World`) under ``angle_weight``."""
+        w = (int(world.width_px), int(world.height_px), int(world.cell), int(world.margin))
+        return cls(r.name, "rung", str(plan_dir), r.name, "filter", bool(main), w, float(angle_weight))
+
+    @property
+    def uses_plan(self) -> bool:
+        """Whether the variant runs a plan (the oracle rungs run none)."""
+        return rung(self.rung).agent == "plan"
+
+    def search_world(self) -> World:
+        """The oracle's search world."""
+        if self.world is None:
+            raise ValueError(f"variant {self.name}: no search world")
+        return World(*self.world)
