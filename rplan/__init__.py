@@ -19,7 +19,8 @@ __version__ = "0.1.0"
 
 #: The Gymnasium id of the physics world (:class:`rplan.physics.env.BoxPushEnv`).
 ENV_ID = "rplan/BoxPush-v0"
-ENV_ENTRY_POINT = "rplan.physics.env:BoxPushEnv"
+#: Made by the suites (the default start distribution: the ``unseen`` suite), not by the env itself.
+ENV_ENTRY_POINT = "rplan.physics.suites:make_env"
 
 if ENV_ID not in registry:
     register(id=ENV_ID, entry_point=ENV_ENTRY_POINT)

@@ -19,11 +19,11 @@ from rplan.physics import ENV_ID
 from rplan.physics.agents import PlanAgent, PolicyAgent, RandomAgent, run_episode
 from rplan.physics.bodies import FAILURE_REASONS, EpisodeConfig
 from rplan.physics.decisions import Decision
-from rplan.physics.env import BoxPushEnv, draw_config
+from rplan.physics.env import BoxPushEnv
 from rplan.physics.openloop import OpenLoopPolicy
 from rplan.physics.params import PhysicsParams
 from rplan.physics.runs import episode_seed
-from rplan.physics.suites import unseen_suite
+from rplan.physics.suites import draw_config, make_env, unseen_suite
 from rplan.physics.wrappers import RecordEpisode
 from rplan.plan.filter_policy import FilterPolicy
 
@@ -112,7 +112,7 @@ def test_errors():
     with pytest.raises(ValueError, match="behaviour"):
         env.step(7)
     with pytest.raises(ValueError, match="suite"):
-        BoxPushEnv(suite="nowhere")
+        make_env(suite="nowhere")
     with pytest.raises(ValueError, match="arena"):
         BoxPushEnv(config=EpisodeConfig(0, 0, 0, 30, 0, 60, 0, arena=(-1e6, -10, 100, 10)))
     done = BoxPushEnv(config=EpisodeConfig(0.0, 0.0, 0.0, 40.0, 0.0, 42.0, 0.0))  # box already on the goal

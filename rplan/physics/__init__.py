@@ -8,8 +8,9 @@
 * :mod:`rplan.physics.agents` -- agents on top (a plan or any policy, random) and
   :func:`~rplan.physics.agents.run_episode`;
 * :mod:`rplan.physics.wrappers` -- per-tick tracing;
-* :mod:`rplan.physics.suites` -- the validation suites; their episodes run in :mod:`rplan.physics.runs`,
-  their summaries are :mod:`rplan.physics.metrics`, and the configuration tables' columns, arenas and
+* :mod:`rplan.physics.suites` -- the validation suites, and the env's start distributions
+  (:func:`~rplan.physics.suites.make_env` makes ``rplan/BoxPush-v0``); their episodes run in
+  :mod:`rplan.physics.runs`, their summaries are :mod:`rplan.physics.metrics`, and the configuration tables' columns, arenas and
   user files :mod:`rplan.physics.configs`.
 
 The environment is registered when :mod:`rplan` is imported (:data:`rplan.ENV_ID`).

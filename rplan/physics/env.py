@@ -18,14 +18,17 @@ execution (``"lattice"``: its lattice transition; ``"tick"``: one tick).
   ``distance`` (the agent's :class:`~rplan.physics.decisions.Decision`), ``clamped``,
   ``blocked``; ``ticks_log`` (trace rows) with ``record_ticks``.
 * ``reset(seed=, options={"config": EpisodeConfig | row})``; else the
-  constructor's configuration, else a draw from ``suite`` with ``np_random``
-  (which also draws the sensor noise).
+  constructor's configuration, else a draw from the start distribution
+  ``starts`` (``rng -> EpisodeConfig``) with ``np_random`` (which also draws
+  the sensor noise). The env knows no suite: ``rplan/BoxPush-v0`` is made by
+  :func:`rplan.physics.suites.make_env`, whose default start distribution is
+  the ``unseen`` suite.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any, ClassVar, Mapping
+from typing import Any, Callable, ClassVar, Mapping
 
 import gymnasium as gym
 import numpy as np
@@ -33,15 +36,14 @@ from gymnasium import spaces
 
 from rplan.lattice.cspace import features_one, wrap_deg
 from rplan.physics.bodies import EpisodeConfig
-from rplan.physics.configs import MAP_BOUNDS
 from rplan.physics.episode import Episode
 from rplan.physics.params import PhysicsParams
-from rplan.physics.suites import lattice_suite, outside_map_suite, robustness_suite, unseen_suite
 
-__all__ = ["ARENA_LIMIT_PX", "POSE_COLUMNS", "SUITES", "TERMINAL_FAILURES", "BoxPushEnv", "as_config", "draw_config",
+__all__ = ["ARENA_LIMIT_PX", "POSE_COLUMNS", "TERMINAL_FAILURES", "BoxPushEnv", "StartDistribution", "as_config",
            "frame"]
 
-SUITES = ("unseen", "lattice", "outside_map", "robustness")
+#: A start distribution: ``rng -> EpisodeConfig`` (the env's ``np_random`` is passed).
+StartDistribution = Callable[[np.random.Generator], EpisodeConfig]
 TERMINAL_FAILURES = ("left_arena", "lost_box")
 POSE_COLUMNS = ("robot_x", "robot_y", "heading_deg", "box_x", "box_y", "goal_x", "goal_y")
 #: Arenas must lie within +-ARENA_LIMIT_PX: distances (also lattice-perceived, up to 1.25x) then
@@ -60,26 +62,11 @@ def as_config(config: EpisodeConfig | Mapping[str, Any]) -> EpisodeConfig:
     return config
 
 
-def draw_config(suite: str, rng: np.random.Generator, map_bounds, cell: float) -> EpisodeConfig:
-    """One configuration of a :mod:`rplan.physics.suites` suite, drawn with ``rng`` (a row of a draw of
-    every subset: robot / robot and box outside the map, each robustness perturbation)."""
-    if suite == "lattice":
-        df = lattice_suite(rng, 1, cell=cell, map_bounds=map_bounds)
-    elif suite == "unseen":
-        df = unseen_suite(rng, 1, map_bounds=map_bounds)
-    elif suite == "outside_map":
-        df = outside_map_suite(rng, 1, 1, map_bounds=map_bounds)
-    else:
-        df = robustness_suite(rng, 1, map_bounds=map_bounds)
-    return EpisodeConfig.from_mapping(df.iloc[int(rng.integers(len(df)))])
-
-
 class BoxPushEnv(gym.Env):
     """The box-pushing world, one behaviour per step (see the module docstring).
 
     ``config``: a fixed configuration (``EpisodeConfig`` or row) for every
-    reset, else ``suite`` (``"unseen"``, ``"lattice"``, ``"outside_map"``,
-    ``"robustness"``) on ``map_bounds`` is drawn from. ``params``: the
+    reset, else ``starts`` (:data:`StartDistribution`) is drawn from. ``params``: the
     :class:`PhysicsParams`. ``world_poses``: add the world poses to the
     observation. ``render_mode="rgb_array"``: :meth:`render` returns a frame.
     """
@@ -87,15 +74,15 @@ class BoxPushEnv(gym.Env):
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 20}
 
     def __init__(self, config: EpisodeConfig | Mapping[str, Any] | None = None, params: PhysicsParams | None = None,
-                 suite: str = "unseen", map_bounds=MAP_BOUNDS, world_poses: bool = False,
+                 starts: StartDistribution | None = None, world_poses: bool = False,
                  render_mode: str | None = None, record_ticks: bool = False) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}")
-        if suite not in SUITES:
-            raise ValueError(f"suite must be one of {SUITES}, got {suite!r}")
+        if starts is not None and not callable(starts):
+            raise ValueError(f"starts must be a callable rng -> EpisodeConfig, got {type(starts).__name__}")
         self.params = params or PhysicsParams()
         self.config = None if config is None else as_config(config)
-        self.suite, self.map_bounds = suite, tuple(float(x) for x in map_bounds)
+        self.starts = starts
         self.world_poses, self.render_mode, self.record_ticks = bool(world_poses), render_mode, bool(record_ticks)
         self.action_space = spaces.Discrete(3)
         state_space = spaces.Box(low=_LOW, high=_HIGH, dtype=np.float64)
@@ -112,8 +99,10 @@ class BoxPushEnv(gym.Env):
             config = as_config(options["config"])
         elif self.config is not None:
             config = self.config
+        elif self.starts is not None:
+            config = as_config(self.starts(self.np_random))
         else:
-            config = draw_config(self.suite, self.np_random, self.map_bounds, self.params.lattice_cell_px)
+            raise ValueError("BoxPushEnv.reset: no configuration (pass config, starts or options={'config': ...})")
         ep = self.episode = Episode(config, self.params, self.np_random, self.record_ticks)
         ep.advance()
         return self._obs(), self._info()

@@ -23,15 +23,20 @@ a row's result does not depend on how the frame is chunked or ordered;
 
 from __future__ import annotations
 
+from functools import partial
 from typing import Sequence
 
 import numpy as np
 import pandas as pd
 
 from rplan.lattice.cspace import wrap_deg
+from rplan.physics.bodies import EpisodeConfig
 from rplan.physics.configs import CELL, CONFIG_COLUMNS, MAP_BOUNDS, ROOM, SUITE_COLUMNS, with_arenas
+from rplan.physics.env import BoxPushEnv, StartDistribution
+from rplan.physics.params import PhysicsParams
 
-__all__ = ["MIN_BOX_GOAL", "MIN_ROBOT_BOX", "lattice_suite", "outside_map_suite", "robustness_suite", "unseen_suite"]
+__all__ = ["MIN_BOX_GOAL", "MIN_ROBOT_BOX", "SUITES", "draw_config", "lattice_suite", "make_env", "outside_map_suite",
+           "robustness_suite", "suite_starts", "unseen_suite"]
 
 #: Minimum start separations of the continuous suites (px). Robot-box: one
 #: cell, the lattice minimum, and above the contact distance 7 + 16/sqrt(2) =
@@ -238,3 +243,42 @@ def robustness_suite(
     df["subset"] = "kick"
     parts.append(df)
     return _finish(pd.concat(parts, ignore_index=True), "robustness", map_bounds, room)
+
+
+# --------------------------------------------------------------------------
+# Start distributions of the Gymnasium environment
+# --------------------------------------------------------------------------
+
+#: The suites an environment can draw its starts from.
+SUITES = ("unseen", "lattice", "outside_map", "robustness")
+
+
+def draw_config(suite: str, rng: np.random.Generator, map_bounds, cell: float) -> EpisodeConfig:
+    """One configuration of a suite, drawn with ``rng`` (a row of a draw of every subset: robot /
+    robot and box outside the map, each robustness perturbation)."""
+    if suite == "lattice":
+        df = lattice_suite(rng, 1, cell=cell, map_bounds=map_bounds)
+    elif suite == "unseen":
+        df = unseen_suite(rng, 1, map_bounds=map_bounds)
+    elif suite == "outside_map":
+        df = outside_map_suite(rng, 1, 1, map_bounds=map_bounds)
+    else:
+        df = robustness_suite(rng, 1, map_bounds=map_bounds)
+    return EpisodeConfig.from_mapping(df.iloc[int(rng.integers(len(df)))])
+
+
+def suite_starts(suite: str = "unseen", map_bounds=MAP_BOUNDS, cell: float = CELL) -> StartDistribution:
+    """The start distribution (``rng -> EpisodeConfig``) of ``suite`` (:data:`SUITES`) on ``map_bounds``."""
+    if suite not in SUITES:
+        raise ValueError(f"suite must be one of {SUITES}, got {suite!r}")
+    bounds = tuple(float(x) for x in map_bounds)
+    return partial(draw_config, suite, map_bounds=bounds, cell=float(cell))
+
+
+def make_env(config=None, params: PhysicsParams | None = None, suite: str = "unseen", map_bounds=MAP_BOUNDS,
+             **kwargs) -> BoxPushEnv:
+    """``rplan/BoxPush-v0``'s entry point: a :class:`BoxPushEnv` whose starts are drawn from ``suite``
+    (default ``unseen``) on ``map_bounds`` (the lattice suite at the parameters' lattice cell)."""
+    params = params or PhysicsParams()
+    starts = suite_starts(suite, map_bounds, params.lattice_cell_px)
+    return BoxPushEnv(config=config, params=params, starts=starts, **kwargs)
