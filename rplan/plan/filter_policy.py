@@ -247,9 +247,12 @@ class FilterPolicy:
                   "behaviour": BEHAVIOURS[int(r["runner_up_behaviour"][0])],
                   "distance": float(r["runner_up_distance"][0])}
         b = int(r["behaviour"][0])
-        j = int(r["prototype"][0])
-        target = tuple(float(v) for v in self.prototypes_[j]) if j >= 0 else None
+        target = self._target(int(r["prototype"][0]))
         return Selection(int(r["sbm"][0]), int(r["dbm"][0]), BEHAVIOURS[b], b, float(r["distance"][0]), ru, target)
+
+    def _target(self, j: int) -> tuple[float, ...] | None:
+        """The behaviour's target state: row ``j`` of ``prototypes_`` (``None`` for -1)."""
+        return tuple(float(v) for v in self.prototypes_[j]) if j >= 0 else None
 
     # --- stateful interface (trivial for a memoryless policy) -----------
     def reset(self) -> None:
@@ -259,8 +262,7 @@ class FilterPolicy:
         """``(behaviour, {"sbm", "dbm", "distance", "target"})`` for one state (``target``: as in
         :class:`Selection`)."""
         r = self.select_many(np.asarray(state, float).reshape(1, -1))
-        j = int(r["prototype"][0])
-        target = tuple(float(v) for v in self.prototypes_[j]) if j >= 0 else None
+        target = self._target(int(r["prototype"][0]))
         return int(r["behaviour"][0]), {"sbm": int(r["sbm"][0]), "dbm": int(r["dbm"][0]),
                                         "distance": float(r["distance"][0]), "target": target}
 
