@@ -1,7 +1,7 @@
 """The Plan section's exported documents: links to what ``rplan plan export`` wrote, else the command that writes it.
 
 The files come from :meth:`rplan.store.catalog.Catalog.exports` (the default output
-``exports/<plan_id>/<format>/`` of every format of :data:`rplan.store.catalog.EXPORT_FORMATS`);
+``exports/<plan_id>/<format>/`` of every format of :data:`rplan.store.formats.EXPORT_FORMATS`);
 links are relative to the page, so they open from disk wherever the data dir is.
 """
 
@@ -11,7 +11,7 @@ import os
 from pathlib import Path
 from urllib.parse import quote
 
-from rplan.store.catalog import EXPORT_FORMATS
+from rplan.store.formats import EXPORT_FORMATS
 
 #: What each format's documents are (the files themselves are whatever the export wrote).
 FORMAT_TITLES = {"btcpp": "BehaviorTree.CPP v4 XML", "pytrees": "py_trees module"}

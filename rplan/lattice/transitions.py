@@ -10,13 +10,17 @@ runs left including this one, so the last run of every path has
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import pandas as pd
 import pyarrow as pa
 
 from rplan.lattice.cspace import STATE_COLUMNS
-from rplan.lattice.search import Paths
 from rplan.lattice.world import BEHAVIOURS
+
+if TYPE_CHECKING:  # annotations only: reading a dataset (rplan.store.dataset) needs no search code (scipy)
+    from rplan.lattice.search import Paths
 
 NEXT_STATE_COLUMNS = tuple(f"next_{c}" for c in STATE_COLUMNS)
 POSE_COLUMNS = ("robot_i", "robot_j", "heading", "box_i", "box_j")

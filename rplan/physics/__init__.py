@@ -13,7 +13,7 @@
   :mod:`rplan.physics.runs`, their summaries are :mod:`rplan.physics.metrics`, and the configuration tables' columns, arenas and
   user files :mod:`rplan.physics.configs`.
 
-The environment is registered when :mod:`rplan` is imported (:data:`rplan.ENV_ID`).
+The environment is registered with Gymnasium by :mod:`rplan` (:data:`rplan.ENV_ID`).
 """
 
 from rplan import ENV_ID

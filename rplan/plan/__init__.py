@@ -6,9 +6,13 @@ Modules: :mod:`~rplan.plan.backtrack` (the paper's Fig. 5), :mod:`~rplan.plan.co
 plan and its variants), :mod:`~rplan.plan.policy` (nearest-filter selection, eq. 2, from
 :mod:`~rplan.plan.filter_policy`, and the BM-tree context policy) and
 :mod:`~rplan.plan.closedloop` (lattice closed loops). The names below are the plan's public API.
+
+``build_plan`` and ``make_plan`` load :mod:`rplan.plan.build` (and so scikit-learn, ~1 s) on first
+use: reading and showing a plan does not need it.
 """
 
-from rplan.plan.build import build_plan, make_plan
+import importlib
+
 from rplan.plan.io import (
            FILTERS_FILE,
            INLINE_LIMIT,
@@ -21,3 +25,12 @@ from rplan.plan.model import PAPER_TABLE1, Plan, frame_markdown, jsonable, table
 
 __all__ = ["FILTERS_FILE", "INLINE_LIMIT", "PAPER_TABLE1", "PLAN_FILE", "Plan", "build_plan", "frame_markdown",
            "jsonable", "load_plan", "make_plan", "plan_document", "save_plan", "table1"]
+
+_BUILD_NAMES = ("build_plan", "make_plan")
+
+
+def __getattr__(name: str):
+    """``rplan.plan.build_plan`` / ``make_plan``, imported from :mod:`rplan.plan.build` when first asked for."""
+    if name in _BUILD_NAMES:
+        return getattr(importlib.import_module("rplan.plan.build"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

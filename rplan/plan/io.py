@@ -29,6 +29,7 @@ from rplan.plan.model import (
     table1_records,
 )
 from rplan.store import artefact
+from rplan.store.catalog import Catalog
 
 PLAN_FILE = "plan.json"
 FILTERS_FILE = "filters.parquet"
@@ -120,23 +121,26 @@ def load_plan(directory: str | Path) -> Plan:
 
     A published plan (a directory with ``manifest.json``) first has every
     file's size and SHA-256 checked against its manifest
-    (:func:`rplan.store.artefact.check`); a bare :func:`save_plan` directory relies on
-    the plan's own content hashes. JSON nested too deeply for Python's
+    (:func:`rplan.store.artefact.check`): its ``plan.json`` is then byte for byte the document
+    :func:`plan_document` wrote, so the JSON-schema pass (0.65 s of a 19,590-state plan's 0.8 s
+    load) is skipped. A bare :func:`save_plan` directory is checked against the schema and relies
+    on the plan's own content hashes. JSON nested too deeply for Python's
     recursion limit (e.g. a 200,000-deep list) is an error naming the file,
     not a ``RecursionError``.
     """
     d = Path(directory)
     path = d / PLAN_FILE
-    if (d / artefact.MANIFEST).exists():
+    published = (d / artefact.MANIFEST).exists()
+    if published:
         artefact.check(d)
     try:
-        return _load_plan(d, path)
+        return _load_plan(d, path, schema=not published)
     except RecursionError:
         raise ValueError(f"{path}: nested too deeply to be a plan (corrupt or hand-edited?)") from None
 
 
-def _read_document(path: Path) -> dict:
-    """``plan.json`` parsed and checked against the schema."""
+def _read_document(path: Path, schema: bool = True) -> dict:
+    """``plan.json`` parsed and (``schema``) checked against the schema."""
     if not path.is_file():
         raise ValueError(f"{path}: plan file not found")
     try:
@@ -151,7 +155,7 @@ def _read_document(path: Path) -> dict:
         raise ValueError(f"{path}: JSON nested too deeply to be a plan (corrupt or hand-edited?)") from None
     if isinstance(doc, dict) and doc.get("schema_version") not in (None, SCHEMA_VERSION) and isinstance(doc.get("schema_version"), int):
         raise ValueError(f"{path}: unsupported schema_version {doc['schema_version']} (this code reads {SCHEMA_VERSION})")
-    err = _schema_error(doc, str(path))
+    err = _schema_error(doc, str(path)) if schema else None
     if err:
         raise ValueError(err)
     if list(doc["state_columns"]) != list(STATE_COLUMNS):
@@ -180,8 +184,8 @@ def _parquet_filters(d: Path, path: Path, filt: dict) -> pd.DataFrame:
     return protos
 
 
-def _load_plan(d: Path, path: Path) -> Plan:
-    doc = _read_document(path)
+def _load_plan(d: Path, path: Path, schema: bool = True) -> Plan:
+    doc = _read_document(path, schema)
     rows = []
     inline_protos = []
     for s in doc["sbms"]:
@@ -253,3 +257,13 @@ def _check_tree(dbms: pd.DataFrame, doc: dict, path: Path) -> None:
         sup = sum(e["support"] for e in s["dbms"])
         if sup != s["support"]:
             raise ValueError(f"{path}: SBM {s['sbm']}: support {s['support']} is not the sum of its DBMs' ({sup})")
+
+
+def resolve_plan_dir(root: Path, ref: str) -> Path:
+    """A plan directory from a path, a plan id or a unique prefix of one under ``root/plans``."""
+    p = Path(ref)
+    if p.is_dir() and not (p / PLAN_FILE).is_file():
+        raise ValueError(f"{ref}: not a plan directory (no {PLAN_FILE})")
+    if not p.is_dir() and ("/" in ref or "\\" in ref or ref.startswith(".")):
+        raise ValueError(f"{ref}: no such plan directory")
+    return Catalog(root).resolve("plan", ref)

@@ -35,7 +35,8 @@ from rplan import plan as planmod
 from rplan.physics.ablation import RUNG_NAMES
 from rplan.physics.decisions import PROVENANCES
 from rplan.store import catalog
-from rplan.store.catalog import EXPORT_FORMATS, Catalog
+from rplan.store.catalog import Catalog
+from rplan.store.formats import EXPORT_FORMATS
 from rplan.store.dataset import CSPACE_SUMMARY
 from tests.fixtures import demo
 

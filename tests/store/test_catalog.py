@@ -7,7 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from rplan.store.catalog import EXPORT_FORMATS, Catalog, latest_set, plan_sets, variant_of
+from rplan.store.catalog import Catalog, latest_set, plan_sets, variant_of
+from rplan.store.formats import EXPORT_FORMATS
 from rplan.store.manifests import DatasetManifest, PlanSet, ValidationManifest, ValidationSummary, read_model
 
 PID = "ab" * 32
