@@ -29,7 +29,7 @@ from pathlib import Path
 PR_SET_PDEATHSIG = 1
 
 # run in the temporary server's interpreter before uvicorn: die with the parent, then become uvicorn
-_DEATHSIG_SHIM = (
+DEATHSIG_SHIM = (
     "import ctypes, os, sys\n"
     f"ctypes.CDLL(None).prctl({PR_SET_PDEATHSIG}, {int(signal.SIGKILL)}, 0, 0, 0)\n"
     "os.getppid() == int(sys.argv[1]) or os._exit(1)\n"
@@ -44,6 +44,11 @@ def _libc():
         return ctypes.CDLL(None, use_errno=True)
     except OSError:
         return None
+
+
+def deathsig_supported() -> bool:
+    """Whether children can ask for PR_SET_PDEATHSIG here (Linux)."""
+    return _libc() is not None
 
 
 def die_with_parent() -> None:
@@ -84,7 +89,7 @@ class _DieWithParentPopen(subprocess.Popen):
 
     def __init__(self, args, *a, **kw):
         if isinstance(args, (list, tuple)) and list(args[:1]) == [sys.executable] and "uvicorn" in args:
-            args = [sys.executable, "-c", _DEATHSIG_SHIM, str(os.getpid()), *map(str, args)]
+            args = [sys.executable, "-c", DEATHSIG_SHIM, str(os.getpid()), *map(str, args)]
         super().__init__(args, *a, **kw)
 
 

@@ -2,23 +2,24 @@
 
 Every command fails with ONE line ``rplan: error: ...`` naming what is wrong
 and a non-zero exit; specs are validated before anything is written.
+
+The parser needs only the standard library (and stdlib-only name modules); a command's module
+(:mod:`pipeline.cli_build`, :mod:`pipeline.cli_artefacts`) is imported once it is chosen.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import sys
 import traceback
-from pathlib import Path
 
-from rplan.store.catalog import EXPORT_FORMATS
+from rplan.store.formats import EXPORT_FORMATS
 
-from . import plan_stages, runtime, validation_stages
-from .cli_artefacts import cmd_plan, cmd_transitions, cmd_verify
-from .cli_common import CLIError, os_error
-from .data_dir import data_root, ensure_writable
-from .spec import DEFAULT_PRESET, SpecError, load_spec, parse_override
+from .cli_common import CLIError, Terminated
+from .data_dir import data_root
+from .presets import DEFAULT_PRESET, override_dict
 
 
 def _add_common(p: argparse.ArgumentParser) -> None:
@@ -42,6 +43,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_common(b)
     b.add_argument("--runner", choices=["threads", "processes", "dask"], default=None, help="task runner (default: spec)")
     b.add_argument("--dask-address", default=None, help="address of an existing Dask scheduler")
+    b.add_argument("--run-flow", action="store_true",
+                   help="run the flow even when every artefact of this build exists and verifies (default: exit at once)")
 
     _add_transitions(sub)
     _add_spec_cmd(sub)
@@ -112,12 +115,14 @@ def _add_plan(sub) -> None:
         if name == "export":
             x.add_argument("--format", required=True, choices=list(EXPORT_FORMATS), help="target engine")
             x.add_argument("--out", default=None, help="directory (default: <data>/exports/<plan_id>/<format>)")
+            x.add_argument("--force", action="store_true", help="replace the files of an earlier export in --out")
         if name == "explain":
             x.add_argument("--state", required=True, help="d_rb,a_rb,d_rg,a_rg,d_bg,a_bg")
         if name == "predict":
             x.add_argument("--states", required=True, help="CSV or Parquet with d_rb, a_rb, d_rg, a_rg, d_bg, a_bg")
             x.add_argument("--out", required=True, help="output Parquet (never overwritten without --force)")
-            x.add_argument("--force", action="store_true", help="overwrite an existing --out file (never the --states file)")
+            x.add_argument("--force", action="store_true",
+                           help="replace an --out file an earlier predict wrote (never the --states file)")
 
 
 def _accept_verbose_after(sub) -> None:
@@ -129,99 +134,45 @@ def _accept_verbose_after(sub) -> None:
                 _accept_verbose_after(action)
 
 
-# --- commands -------------------------------------------------------------
-def cmd_build(a) -> int:
-    spec = load_spec(a.spec, a.overrides)  # validate before Prefect starts or anything is written
-    root = data_root(a.data_dir)
-    _check_writable(root)
-    overrides = dict(_pairs(a.overrides))
-    result = _run_flow(a, root, "build", "build_plan", spec=spec.source, overrides=overrides, data_dir=str(root),
-                       runner=a.runner, dask_address=a.dask_address)
+# --- commands: "module:function", imported only for the command that runs ---------------
+COMMANDS = {"build": "cli_build:cmd_build", "spec": "cli_build:cmd_spec", "validate": "cli_build:cmd_validate",
+            "dashboard": "cli_build:cmd_dashboard", "serve": "cli_build:cmd_serve",
+            "transitions": "cli_artefacts:cmd_transitions", "verify": "cli_artefacts:cmd_verify",
+            "plan list": "cli_plans:cmd_list", "plan show": "cli_plans:cmd_show",
+            "plan explain": "cli_apply:cmd_explain", "plan predict": "cli_apply:cmd_predict",
+            "plan export": "cli_apply:cmd_export"}
+
+
+def _command(a: argparse.Namespace):
+    module, func = COMMANDS[a.cmd if a.cmd != "plan" else f"plan {a.pcmd}"].split(":")
+    # deferred: `rplan --help` and a typo cost no numpy, pandas, Prefect or pymunk (0.1 s, not 2.7 s)
+    return getattr(importlib.import_module(f"{__package__}.{module}"), func)
+
+
+def _up_to_date(a) -> int | None:
+    """``rplan build``, everything built and sound: the recorded result, no flow run (:mod:`pipeline.uptodate`)."""
+    # deferred: the check needs the store (numpy, pyarrow), not the build's Prefect and search modules
+    from . import uptodate
+
+    result = uptodate.check(data_root(a.data_dir), uptodate.build_key(a.spec, override_dict(a.overrides)))
+    if result is None:
+        return None
+    print("rplan: build: up to date (every artefact exists and verifies; no flow run, --run-flow runs it)",
+          file=sys.stderr)
     print(json.dumps(result, indent=2))
     return 0
-
-
-def _run_flow(a, root: Path, what: str, flow_name: str, **params):
-    """Run a flow of :mod:`pipeline.flows` in a :func:`runtime.session`; every failure is one line."""
-    with runtime.session(root, verbose=getattr(a, "verbose", False)) as log:
-        try:  # Prefect is imported (and its logging configured) inside the session
-            runtime.prepare()
-            from . import flows  # deferred: flows imports Prefect, which must see the session's environment
-
-            return getattr(flows, flow_name)(**params)
-        except OSError as e:
-            raise CLIError(str(os_error(e, root)) + runtime.log_hint(log)) from e
-        except (CLIError, SpecError):
-            raise
-        except ValueError as e:
-            raise CLIError((str(e).strip().splitlines() or [type(e).__name__])[0] + runtime.log_hint(log)) from e
-        except Exception as e:  # SIGTERM / Ctrl-C are BaseExceptions: the session stops the children
-            raise CLIError(runtime.describe(e, what, log)) from e
-
-
-def _pairs(overrides):
-    for o in overrides:
-        keys, value = parse_override(o)
-        yield ".".join(keys), value
-
-
-def _check_writable(root: Path) -> None:
-    ensure_writable(root, CLIError)
-
-
-def cmd_spec(a) -> int:
-    s = load_spec(a.spec, a.overrides)
-    print(json.dumps({"source": s.source, "spec_hash": s.spec_hash(), "dataset_id": s.dataset_id(),
-                      "spec": s.model_dump(mode="json")}, indent=2))
-    return 0
-
-
-def cmd_validate(a) -> int:
-    spec = load_spec(a.spec or a.preset, a.overrides)
-    root = data_root(a.data_dir)
-    if a.configs:  # every row checked before anything is written or simulated
-        validation_stages.user_suite(a.configs, spec.world.build(), validation_stages.physics_params(spec.validation),
-                                     max_rows=spec.validation.max_episodes)
-    plan_set = plan_stages.resolve_plan_set(root, a.plan, a.preset)  # fail fast on an unknown plan
-    if a.out and Path(a.out).exists():
-        raise CLIError(f"{a.out}: already exists (a validation run is never overwritten)")
-    _check_writable(root)
-    plan = plan_set.get("dir") or a.plan  # a plan directory is used where it is
-    r = _run_flow(a, root, "validation", "validate_plan", plan=plan, preset=a.preset, spec=spec.source, overrides=dict(_pairs(a.overrides)),
-                      suite=a.suite, configs=str(Path(a.configs).resolve()) if a.configs else None,
-                      out=str(Path(a.out).resolve()) if a.out else None, data_dir=str(root), runner=a.runner,
-                      ablation=a.ablation)
-    print(json.dumps(r, indent=2))
-    return 0
-
-
-def cmd_dashboard(a) -> int:
-    import dashboards  # deferred: matplotlib and jinja2 (0.4 s) only for the command that draws pages
-
-    root = data_root(a.data_dir)
-    _check_writable(root)
-    index = dashboards.build(root, presets=[a.preset] if a.preset else None, force=a.force)
-    print(dashboards.preset_page(root, a.preset) if a.preset else index)
-    return 0
-
-
-def cmd_serve(a) -> int:
-    from . import deployments  # deferred: Prefect (~1 s to import) only for `rplan serve`
-
-    return deployments.serve(data_dir=a.data_dir, schedules=not a.no_schedules)
-
-
-COMMANDS = {"build": cmd_build, "transitions": cmd_transitions, "spec": cmd_spec, "serve": cmd_serve,
-            "plan": cmd_plan, "validate": cmd_validate, "dashboard": cmd_dashboard,
-            "verify": cmd_verify}
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = build_parser()
     a = ap.parse_args(argv)
     try:
-        return COMMANDS[a.cmd](a)
-    except (CLIError, SpecError, ValueError) as e:
+        if a.cmd == "build" and not a.run_flow:
+            done = _up_to_date(a)
+            if done is not None:
+                return done
+        return _command(a)(a)
+    except (CLIError, ValueError) as e:  # a SpecError is a ValueError
         msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         return _fail(a, msg)
     except BrokenPipeError:  # output piped into head & co: not an error
@@ -230,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as e:
         where = f"{e.filename}: " if getattr(e, "filename", None) else ""
         return _fail(a, f"{where}{e.strerror or e}")
-    except runtime.Terminated as e:
+    except Terminated as e:
         return _fail(a, f"stopped by {e}; unfinished output removed, child processes killed", 128 + e.signum)
     except KeyboardInterrupt:
         print("rplan: interrupted", file=sys.stderr)

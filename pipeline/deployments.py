@@ -55,7 +55,7 @@ from prefect.types.entrypoint import EntrypointType
 
 from . import flows
 from .data_dir import data_root, ensure_writable
-from .spec import SPEC_DIR
+from .presets import SPEC_DIR
 
 BUILD_CRON_ENV = "RPLAN_BUILD_CRON"
 VALIDATE_CRON_ENV = "RPLAN_VALIDATE_CRON"

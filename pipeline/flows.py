@@ -28,10 +28,11 @@ from rplan.physics.ablation import RUNGS, Variant
 from rplan.store import artefact
 from rplan.store.catalog import SUITES, SUMMARY, Catalog
 
-from . import artifacts, children, chunks, plan_stages, stages, validation_stages
+from . import artifacts, children, chunks, plan_stages, stages, uptodate, validation_stages
 from .data_dir import data_root
 from .progress import progress
-from .spec import DEFAULT_PRESET, Spec, load_spec
+from .presets import DEFAULT_PRESET
+from .spec import Spec, load_spec
 
 VALIDATION_STAGE_VERSION = "3"  # 2: the context policy runs the shared subset; 3: the reactive rung beside the default
 
@@ -320,7 +321,18 @@ def build_plan(
     result = inner(s, str(data_root(data_dir)), kind, address)
     artifacts.publish_transitions_summary(s.name, result["transitions"])
     _publish_reports(s, result)
-    return _brief(result)
+    brief = _brief(result)
+    uptodate.record(data_root(data_dir), uptodate.build_key(spec, overrides), brief, _named_files(s, result))
+    return brief
+
+
+def _named_files(spec: Spec, result: dict) -> list[str]:
+    """Files a build's result depends on beyond its artefacts: the spec's configurations file, the plan set."""
+    files = [spec.configurations.file] if spec.configurations.mode == "file" and spec.configurations.file else []
+    set_id = (result.get("plans") or {}).get("set_id")
+    if set_id:
+        files.append(str(Catalog(result["root"]).set_file(set_id)))
+    return files
 
 
 def _brief(result: dict) -> dict:

@@ -31,7 +31,7 @@ from rplan.plan import build as pbuild
 from rplan.plan import policy as pol
 from rplan.plan.filter_policy import PolicyParams
 from rplan.store import artefact
-from rplan.store.catalog import COMPARISON, Catalog, latest_set
+from rplan.store.catalog import COMPARISON, Catalog, latest_set, read_plan_set
 
 from . import plan_pool
 from .progress import progress
@@ -50,23 +50,6 @@ def plan_set_id(spec: Spec, dataset_id: str) -> str:
     return artefact.content_hash(plan_set_key(spec, dataset_id))
 
 
-def read_set(f: Path) -> dict:
-    """A plan-set file, parsed and checked for shape; one-line ``ValueError`` naming it otherwise."""
-    try:
-        s = json.loads(f.read_text())
-    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as e:
-        raise ValueError(f"{f}: unreadable plan set ({_first_line(e)}; delete it to rebuild the plans)") from None
-    ok = isinstance(s, dict) and isinstance(s.get("variants"), dict) and s.get("default") in s["variants"].values()
-    if not ok or not all(isinstance(v, str) and v for v in s["variants"].values()):
-        raise ValueError(f"{f}: not a plan set (needs 'variants' naming plan ids and a 'default' among them)")
-    return s
-
-
-def _first_line(e: Exception) -> str:
-    text = str(e).strip()
-    return text.splitlines()[0] if text else type(e).__name__
-
-
 def load_set(root: Path, set_id: str) -> dict | None:
     """The plan set ``set_id`` if it can be reused, ``None`` if it must be built.
 
@@ -78,7 +61,7 @@ def load_set(root: Path, set_id: str) -> dict | None:
     f = Catalog(root).set_file(set_id)
     if not f.is_file():
         return None
-    s = read_set(f)
+    s = read_plan_set(f)
     dirs = [Catalog(root).plan_dir(pid) for pid in s["variants"].values()]
     for d in dirs:
         if d.exists():
@@ -184,7 +167,7 @@ def resolve_plan_set(root: Path, ref: str, preset: str) -> dict:
             raise ValueError(f"no plan of preset {preset!r} under {Catalog(root).plans_root} "
                              f"(run 'rplan build --spec {preset}')")
         return s
-    d = resolve_plan_dir(root, ref)
+    d = planmod.resolve_plan_dir(root, ref)
     pid = planmod.load_plan(d).plan_id  # a damaged plan fails here, not in a worker
     if d.parent.resolve() != Catalog(root).plans_root.resolve():
         m = artefact.read_manifest(d) if (d / artefact.MANIFEST).exists() else {}
@@ -196,13 +179,3 @@ def resolve_plan_set(root: Path, ref: str, preset: str) -> dict:
     if s is not None and s["default"] == d.name:
         return s
     return {"set_id": None, "preset": m.get("preset", preset), "default": d.name, "variants": {DEFAULT_VARIANT: d.name}}
-
-
-def resolve_plan_dir(root: Path, ref: str) -> Path:
-    """A plan directory from a path, a plan id or a unique prefix of one under ``root/plans``."""
-    p = Path(ref)
-    if p.is_dir() and not (p / planmod.PLAN_FILE).is_file():
-        raise ValueError(f"{ref}: not a plan directory (no {planmod.PLAN_FILE})")
-    if not p.is_dir() and ("/" in ref or "\\" in ref or ref.startswith(".")):
-        raise ValueError(f"{ref}: no such plan directory")
-    return Catalog(root).resolve("plan", ref)

@@ -21,6 +21,7 @@ before Prefect is imported (its logging is configured at import).
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import logging
 import os
@@ -34,7 +35,9 @@ from pathlib import Path
 from rich.text import Text
 
 from .children import kill_children, kill_workers, patch_ephemeral_server
+from .cli_common import Terminated
 from .progress import active_console
+from .temp_server import ServerFailed, TemporaryServer
 
 __all__ = ["session", "prepare", "describe", "QuietConsoleHandler"]
 
@@ -55,17 +58,6 @@ TERMINAL_HIDDEN = ("Starting temporary server", "Stopping temporary server", "Fi
 
 # Prefect's own INFO lines of every task run: log file only (a stage's progress bar says it better)
 TASK_RUN_CHATTER = ("Finished in state", "Created task run", "Submitted task run", "Executing ")
-
-
-class Terminated(BaseException):
-    """Raised in the main thread by SIGTERM; like KeyboardInterrupt, not an ordinary failure."""
-
-    def __init__(self, signum: int = signal.SIGTERM):
-        super().__init__(signum)
-        self.signum = signum
-
-    def __str__(self) -> str:
-        return signal.Signals(self.signum).name
 
 
 class Unavailable(Exception):
@@ -171,9 +163,13 @@ def for_terminal(record: logging.LogRecord) -> bool:
             and str(record.msg).startswith(TASK_RUN_CHATTER):
         return False
     try:
-        return not str(record.getMessage()).startswith(TERMINAL_HIDDEN)
+        text = str(record.getMessage())
     except Exception:  # noqa: BLE001
         return True
+    server = _SERVER["server"]
+    if server is not None and text.startswith(f"View at {server.address}/"):
+        return False  # a UI link into the temporary server, which serves no UI and stops with the command
+    return not text.startswith(TERMINAL_HIDDEN)
 
 
 def new_log_file(root: Path) -> Path | None:
@@ -233,9 +229,52 @@ def _set_env(key: str, value: str | None) -> None:
         os.environ[key] = value
 
 
+_SERVER: dict[str, TemporaryServer | None] = {"server": None}  # this command's temporary server (api_server)
+
+
+@contextlib.contextmanager
+def api_server() -> Iterator[None]:
+    """The command's temporary Prefect API server (:mod:`pipeline.temp_server`), started now unless
+    ``PREFECT_API_URL`` names a server or this process has one running already.
+
+    Enter it before importing Prefect: the server starts on the other core meanwhile, and Prefect
+    and the workers see ``PREFECT_API_URL`` while the block runs; :func:`prepare` waits until it
+    answers. As Prefect's own, the server stops when the process exits (``atexit``, registered
+    before Prefect's, so after Prefect has sent its last queued logs and events), or dies with it.
+    """
+    if os.environ.get(API_URL_ENV, "").strip():
+        yield
+        return
+    server = _SERVER["server"]
+    if server is None or server.process.poll() is not None:
+        server = _SERVER["server"] = TemporaryServer().start()
+        atexit.register(server.stop)
+    os.environ[API_URL_ENV] = server.api_url
+    try:
+        yield
+    finally:
+        os.environ.pop(API_URL_ENV, None)
+
+
+def _wait_for_server(server: TemporaryServer) -> None:
+    timeout = float(os.environ.get(STARTUP_ENV) or 150)
+    logging.getLogger("prefect.rplan").info("Starting temporary server on http://127.0.0.1:%s "
+                                             "(rplan's, started with the command)", server.port)
+    try:
+        server.wait_ready(timeout)
+    except ServerFailed as e:
+        raise Unavailable(f"Prefect's temporary API server did not start within {timeout:g} s ({e}); raise "
+                          f"{STARTUP_ENV}, or run 'make server' and set {API_URL_ENV}=http://127.0.0.1:4200/api") from None
+
+
 def prepare(timeout: float = 10.0) -> None:
-    """Before a flow: check ``PREFECT_API_URL`` answers, or make the temporary server die with us."""
+    """Before a flow: wait for this command's temporary server, or check ``PREFECT_API_URL`` answers, or
+    (no URL, no :func:`api_server`) make Prefect's own temporary server die with us."""
     _watch_prefect_bridge()
+    server = _SERVER["server"]
+    if server is not None and os.environ.get(API_URL_ENV) == server.api_url:
+        _wait_for_server(server)
+        return
     url = os.environ.get(API_URL_ENV, "").strip().rstrip("/")
     if not url:
         patch_ephemeral_server()

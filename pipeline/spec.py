@@ -31,6 +31,7 @@ from rplan.physics.params import PhysicsParams
 from rplan.physics.suites import NOISE_LEVELS
 from rplan.store import artefact
 
+from .presets import DEFAULT_PRESET, preset_names, spec_file, split_override
 from .spec_tables import (
     PLAN_TABLES,
     STRICT_CONFIG,
@@ -39,8 +40,6 @@ from .spec_tables import (
     error_message,
 )
 
-SPEC_DIR = Path(__file__).resolve().parent / "specs"
-DEFAULT_PRESET = "paper"
 
 
 # --- limits (each refusal states the limit and the estimated cost) ---------
@@ -269,29 +268,18 @@ class Spec(_Section):
 DATASET_STAGE_VERSION = "1"
 
 
-def preset_names() -> list[str]:
-    return sorted(p.stem for p in SPEC_DIR.glob("*.toml"))
-
-
 def resolve(spec: str) -> Path:
-    p = Path(spec)
-    if p.suffix == ".toml" or p.exists():
+    p = spec_file(spec)
+    if p is not None:
         return p
-    cand = SPEC_DIR / f"{spec}.toml"
-    if cand.is_file():
-        return cand
     raise SpecError(f"unknown spec {spec!r}: not a file, and no preset of that name (presets: {', '.join(preset_names())})")
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:
-    if "=" not in text:
+    pair = split_override(text)
+    if pair is None:
         raise SpecError(f"override {text!r}: expected section.key=value")
-    key, raw = text.split("=", 1)
-    try:
-        value = tomllib.loads(f"v = {raw}")["v"]
-    except tomllib.TOMLDecodeError:
-        value = raw  # bare strings need no quotes
-    return key.strip().split("."), value
+    return pair
 
 
 def _apply(d: dict, path: list[str], value: Any) -> None:

@@ -16,8 +16,9 @@ Pure (stdlib, :mod:`rplan.store.artefact` and :mod:`rplan.store.manifests` only)
     validation/<plan_id>/<run_id>/      a validation run (``manifest.json``: :class:`ValidationManifest`,
                                         ``summary.json``: :class:`ValidationSummary`; ``suites.parquet``,
                                         ``metrics.parquet``, ``traces/<variant>/<config_index>.parquet``)
-    exports/<plan_id>/<format>/         ``rplan plan export PLAN --format F``'s default output (:data:`EXPORT_FORMATS`)
+    exports/<plan_id>/<format>/         ``rplan plan export PLAN --format F``'s default output (:data:`rplan.store.formats.EXPORT_FORMATS`)
     dashboard/                          the static pages
+    builds/<key>.json                   ``rplan build``'s up-to-date records (:meth:`Catalog.build_record`)
 
 The models (:mod:`rplan.store.manifests`) name the fields the stages write
 (:func:`pipeline.stages.stage_publish`, :func:`pipeline.plan_stages.build_plan_set`,
@@ -31,11 +32,13 @@ string order is time order); on a tie the first file in name order wins.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Generic, Literal
 
 from rplan.store.artefact import MANIFEST, TMP_PREFIX, code_version, tree_fingerprint
+from rplan.store.formats import EXPORT_FORMATS
 from rplan.store.manifests import (
     DatasetManifest,
     M,
@@ -46,7 +49,7 @@ from rplan.store.manifests import (
     read_model,
 )
 
-__all__ = ["ASTAR_AUDIT", "COMPARISON", "EXPORT_FORMATS", "KINDS", "METRICS", "SETS_DIR", "SUITES", "SUMMARY",
+__all__ = ["ASTAR_AUDIT", "COMPARISON", "KINDS", "METRICS", "SETS_DIR", "SUITES", "SUMMARY", "read_plan_set",
            "TRACES", "Catalog", "Entry", "Kind", "default_plan_id", "latest_set", "match_id", "plan_sets", "sets_dir",
            "trace_file", "variant_of"]
 
@@ -63,7 +66,6 @@ SUITES = "suites.parquet"
 METRICS = "metrics.parquet"
 TRACES = "traces"
 #: The ``--format`` choices of ``rplan plan export``; each writes into ``exports/<plan_id>/<format>/``.
-EXPORT_FORMATS: tuple[str, ...] = ("btcpp", "pytrees")
 Kind = Literal["dataset", "plan", "set", "run"]
 KINDS: tuple[str, ...] = ("dataset", "plan", "set", "run")
 
@@ -135,6 +137,14 @@ class Catalog:
     def set_file(self, set_id: str) -> Path:
         return self.sets_root / f"{set_id}.json"
 
+    def build_record(self, key: str) -> Path:
+        """What one ``rplan build`` input published (:mod:`pipeline.uptodate`; a cache, not an artefact)."""
+        return self.builds_root / f"{key}.json"
+
+    @property
+    def builds_root(self) -> Path:
+        return self.root / "builds"
+
     def runs_dir(self, plan_id: str) -> Path:
         return self.validation_root / plan_id
 
@@ -148,6 +158,23 @@ class Catalog:
     def export_dir(self, plan_id: str, fmt: str) -> Path:
         """Where ``rplan plan export PLAN --format FMT`` writes by default."""
         return self.exports_root / plan_id / fmt
+
+    def layout_dirs(self) -> list[Path]:
+        """The directories this data dir's stages and commands own (the artefacts, pages, records, logs)."""
+        return [self.transitions_root, self.plans_root, self.validation_root, self.exports_root, self.dashboard_dir,
+                self.builds_root, self.root / "logs"]
+
+    def owning_dir(self, path: str | Path) -> Path | None:
+        """The layout directory ``path`` lands in once symlinks are resolved (None: outside the layout).
+
+        A command's output must not land there (``rplan plan predict --out``, ``export --out``): it
+        would damage a published artefact or the catalog's index of them.
+        """
+        p = Path(path).resolve()
+        for d in self.layout_dirs():
+            if p.is_relative_to(d.resolve()):
+                return d
+        return None
 
     # --- listing ------------------------------------------------------------
     def _dirs(self, parent: Path, skip: tuple[str, ...] = ()) -> list[Path]:
@@ -186,7 +213,7 @@ class Catalog:
                 for e in self._entries("run", dirs, ValidationManifest)]
 
     def exports(self, plan_id: str) -> dict[str, list[Path]]:
-        """The exported files of ``plan_id`` per format of :data:`EXPORT_FORMATS` that has any, in name order."""
+        """The exported files of ``plan_id`` per format of :data:`~rplan.store.formats.EXPORT_FORMATS` that has any, in name order."""
         out = {}
         for fmt in EXPORT_FORMATS:
             d = self.export_dir(plan_id, fmt)
@@ -315,3 +342,17 @@ def variant_of(plan_set: dict | PlanSet, plan_id: str) -> str | None:
     """The variant name under which ``plan_set`` lists ``plan_id`` (``None`` if it does not)."""
     s = plan_set if isinstance(plan_set, PlanSet) else PlanSet.model_validate({"default": "", **plan_set})
     return s.variant_of(plan_id)
+
+
+def read_plan_set(f: Path) -> dict:
+    """A plan-set file, parsed and checked for shape; one-line ``ValueError`` naming it otherwise."""
+    try:
+        s = json.loads(f.read_text())
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as e:
+        text = str(e).strip()
+        why = text.splitlines()[0] if text else type(e).__name__
+        raise ValueError(f"{f}: unreadable plan set ({why}; delete it to rebuild the plans)") from None
+    ok = isinstance(s, dict) and isinstance(s.get("variants"), dict) and s.get("default") in s["variants"].values()
+    if not ok or not all(isinstance(v, str) and v for v in s["variants"].values()):
+        raise ValueError(f"{f}: not a plan set (needs 'variants' naming plan ids and a 'default' among them)")
+    return s

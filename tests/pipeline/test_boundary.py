@@ -20,6 +20,7 @@ from rplan import plan as PL
 from rplan.lattice import configurations, search, transitions
 from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.lattice.world import World
+from rplan.plan.io import resolve_plan_dir
 
 PROV = {"spec": "small", "spec_hash": "abc", "transitions_dataset_id": "ds-1", "method": "leader",
         "code_version": "0.1.0", "created_at": "2026-01-01T00:00:00Z"}
@@ -178,7 +179,7 @@ def test_plan_path_is_used_as_a_path(plan_dir, tmp_path):
     s = plan_stages.resolve_plan_set(root, str(plan_dir), "tiny")
     assert s["dir"] == str(plan_dir.resolve())
     assert s["default"] == PL.load_plan(plan_dir).plan_id
-    assert plan_stages.resolve_plan_dir(root, str(plan_dir)) == plan_dir
+    assert resolve_plan_dir(root, str(plan_dir)) == plan_dir
 
 
 BAD_PLANS = [

@@ -5,7 +5,8 @@ import sys
 import pytest
 from conftest import REPO
 
-from pipeline.spec import SpecError, load_spec, preset_names
+from pipeline.presets import preset_names
+from pipeline.spec import SpecError, load_spec
 
 RPLAN = [sys.executable, "-m", "pipeline.cli"]
 

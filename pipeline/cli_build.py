@@ -1,0 +1,96 @@
+"""The ``rplan`` commands that run a flow or a spec: ``build``, ``validate``, ``spec``, ``dashboard``, ``serve``.
+
+Each checks its inputs (the spec, the ``--configs`` rows, the plan, the data dir) before Prefect
+starts or anything is written; :mod:`pipeline.cli` imports this module only for these commands.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from . import plan_stages, runtime, validation_stages
+from .cli_common import CLIError, os_error
+from .data_dir import data_root, ensure_writable
+from .spec import SpecError, load_spec, parse_override
+
+
+def cmd_build(a) -> int:
+    spec = load_spec(a.spec, a.overrides)  # validate before Prefect starts or anything is written
+    root = data_root(a.data_dir)
+    _check_writable(root)
+    overrides = dict(_pairs(a.overrides))
+    result = _run_flow(a, root, "build", "build_plan", spec=spec.source, overrides=overrides, data_dir=str(root),
+                       runner=a.runner, dask_address=a.dask_address)
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+def _run_flow(a, root: Path, what: str, flow_name: str, **params):
+    """Run a flow of :mod:`pipeline.flows` in a :func:`runtime.session`; every failure is one line."""
+    with runtime.session(root, verbose=getattr(a, "verbose", False)) as log, runtime.api_server():
+        try:  # Prefect is imported (and its logging configured) inside the session, while its server starts
+            from . import flows  # deferred: flows imports Prefect, which must see the session's environment
+
+            runtime.prepare()
+            return getattr(flows, flow_name)(**params)
+        except OSError as e:
+            raise CLIError(str(os_error(e, root)) + runtime.log_hint(log)) from e
+        except (CLIError, SpecError):
+            raise
+        except ValueError as e:
+            raise CLIError((str(e).strip().splitlines() or [type(e).__name__])[0] + runtime.log_hint(log)) from e
+        except Exception as e:  # SIGTERM / Ctrl-C are BaseExceptions: the session stops the children
+            raise CLIError(runtime.describe(e, what, log)) from e
+
+
+def _pairs(overrides):
+    for o in overrides:
+        keys, value = parse_override(o)
+        yield ".".join(keys), value
+
+
+def _check_writable(root: Path) -> None:
+    ensure_writable(root, CLIError)
+
+
+def cmd_spec(a) -> int:
+    s = load_spec(a.spec, a.overrides)
+    print(json.dumps({"source": s.source, "spec_hash": s.spec_hash(), "dataset_id": s.dataset_id(),
+                      "spec": s.model_dump(mode="json")}, indent=2))
+    return 0
+
+
+def cmd_validate(a) -> int:
+    spec = load_spec(a.spec or a.preset, a.overrides)
+    root = data_root(a.data_dir)
+    if a.configs:  # every row checked before anything is written or simulated
+        validation_stages.user_suite(a.configs, spec.world.build(), validation_stages.physics_params(spec.validation),
+                                     max_rows=spec.validation.max_episodes)
+    plan_set = plan_stages.resolve_plan_set(root, a.plan, a.preset)  # fail fast on an unknown plan
+    if a.out and Path(a.out).exists():
+        raise CLIError(f"{a.out}: already exists (a validation run is never overwritten)")
+    _check_writable(root)
+    plan = plan_set.get("dir") or a.plan  # a plan directory is used where it is
+    r = _run_flow(a, root, "validation", "validate_plan", plan=plan, preset=a.preset, spec=spec.source, overrides=dict(_pairs(a.overrides)),
+                      suite=a.suite, configs=str(Path(a.configs).resolve()) if a.configs else None,
+                      out=str(Path(a.out).resolve()) if a.out else None, data_dir=str(root), runner=a.runner,
+                      ablation=a.ablation)
+    print(json.dumps(r, indent=2))
+    return 0
+
+
+def cmd_dashboard(a) -> int:
+    import dashboards  # deferred: matplotlib and jinja2 (0.4 s) only for the command that draws pages
+
+    root = data_root(a.data_dir)
+    _check_writable(root)
+    index = dashboards.build(root, presets=[a.preset] if a.preset else None, force=a.force)
+    print(dashboards.preset_page(root, a.preset) if a.preset else index)
+    return 0
+
+
+def cmd_serve(a) -> int:
+    from . import deployments  # deferred: Prefect (~1 s to import) only for `rplan serve`
+
+    return deployments.serve(data_dir=a.data_dir, schedules=not a.no_schedules)

@@ -1,0 +1,45 @@
+"""The spec presets: the TOML files of ``pipeline/specs/`` and the default one.
+
+Stdlib only: the command line's parser names them, and ``rplan build``'s up-to-date check
+(:mod:`pipeline.uptodate`) reads them, before any spec is loaded.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Any
+
+SPEC_DIR = Path(__file__).resolve().parent / "specs"
+DEFAULT_PRESET = "paper"
+
+
+def preset_names() -> list[str]:
+    return sorted(p.stem for p in SPEC_DIR.glob("*.toml"))
+
+
+def spec_file(spec: str) -> Path | None:
+    """The TOML file ``--spec`` names: a path as given (``.toml`` or existing), else a preset's; None if neither."""
+    p = Path(spec)
+    if p.suffix == ".toml" or p.exists():
+        return p
+    cand = SPEC_DIR / f"{spec}.toml"
+    return cand if cand.is_file() else None
+
+
+def split_override(text: str) -> tuple[list[str], Any] | None:
+    """``--set section.key=value`` as (keys, TOML value; a bare string needs no quotes); None without ``=``."""
+    if "=" not in text:
+        return None
+    key, raw = text.split("=", 1)
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return key.strip().split("."), value
+
+
+def override_dict(texts: list[str]) -> dict[str, Any] | None:
+    """``--set`` texts as {dotted key: value}, as the build flow receives them; None if one is malformed."""
+    pairs = [split_override(t) for t in texts]
+    return None if any(p is None for p in pairs) else {".".join(k): v for k, v in pairs}

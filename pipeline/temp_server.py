@@ -1,0 +1,107 @@
+"""Prefect's temporary API server, started by the command as soon as it knows it will run a flow.
+
+Without ``PREFECT_API_URL`` Prefect starts this server itself, inside the first flow call: after the
+command has imported Prefect and the stages, and before the first task, so its start-up (a uvicorn
+subprocess importing Prefect's server, ~7 CPU-seconds) adds to the command's wall time in full.
+:class:`TemporaryServer` runs the same uvicorn command (Prefect's
+``prefect.server.api.server:create_app``, UI off, ephemeral settings) the moment the spec is valid,
+so it starts on the other core while this process imports Prefect and the stages; the command then
+sets ``PREFECT_API_URL`` to it (its workers inherit it), waits for ``/health``, runs the flow and
+stops the server. It listens on 127.0.0.1 on a socket this process binds first (``--fd``), so no
+port is raced for; like every child it dies with the command (:mod:`pipeline.children`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib.util
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+from .children import DEATHSIG_SHIM, deathsig_supported
+
+#: What Prefect sets for its own temporary server (``SubprocessASGIServer._run_uvicorn_command``).
+SERVER_ENV = {"PREFECT_UI_ENABLED": "0", "PREFECT__SERVER_EPHEMERAL": "1", "PREFECT__SERVER_FINAL": "1"}
+
+
+class ServerFailed(RuntimeError):
+    """The temporary server exited or did not answer in time; the message is one line."""
+
+
+class TemporaryServer:
+    """A uvicorn child serving Prefect's API on 127.0.0.1 (``start``, ``wait_ready``, ``stop``)."""
+
+    def __init__(self) -> None:
+        self.process: subprocess.Popen | None = None
+        self.port: int | None = None
+        self._stderr = None
+
+    @property
+    def address(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
+
+    @property
+    def api_url(self) -> str:
+        return f"{self.address}/api"
+
+    def start(self) -> TemporaryServer:
+        sock = socket.create_server(("127.0.0.1", 0))
+        self.port = sock.getsockname()[1]
+        app_dir = Path(importlib.util.find_spec("prefect").origin).parent.parent  # no Prefect import here
+        cmd = [sys.executable, "-m", "uvicorn", "--app-dir", str(app_dir), "--factory",
+               "prefect.server.api.server:create_app", "--fd", str(sock.fileno()), "--log-level", "error",
+               "--lifespan", "on"]
+        if deathsig_supported():
+            cmd = [sys.executable, "-c", DEATHSIG_SHIM, str(os.getpid()), *cmd]
+        self._stderr = tempfile.TemporaryFile()  # not a pipe: a chatty server never blocks on it
+        try:
+            self.process = subprocess.Popen(cmd, env={**os.environ, **SERVER_ENV}, pass_fds=(sock.fileno(),),
+                                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                            stderr=self._stderr)
+        finally:
+            sock.close()  # the child holds it now
+        return self
+
+    def wait_ready(self, timeout: float) -> None:
+        """Until ``/health`` answers; :class:`ServerFailed` if the server exits or ``timeout`` s pass."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            code = self.process.poll()
+            if code is not None:
+                raise ServerFailed(f"exited with code {code}{_last_line(self._stderr)}")
+            try:
+                with urllib.request.urlopen(f"{self.api_url}/health", timeout=0.5) as r:
+                    if r.status == 200:
+                        return
+            except (urllib.error.URLError, OSError, TimeoutError):
+                pass
+            time.sleep(0.05)
+        raise ServerFailed(f"did not answer within {timeout:g} s")
+
+    def stop(self, grace: float = 5.0) -> None:
+        if self.process is None or self.process.poll() is not None:
+            return
+        self.process.terminate()
+        try:
+            self.process.wait(grace)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait()
+        with contextlib.suppress(OSError):
+            self._stderr.close()
+
+
+def _last_line(f) -> str:
+    with contextlib.suppress(OSError, ValueError):
+        f.seek(0)
+        lines = [x for x in f.read().decode(errors="replace").splitlines() if x.strip()]
+        if lines:
+            return f" ({lines[-1].strip()[:200]})"
+    return ""
