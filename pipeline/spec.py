@@ -31,6 +31,20 @@ from rplan.physics.params import PhysicsParams
 from rplan.physics.suites import NOISE_LEVELS
 from rplan.store import artefact
 
+from rplan.physics.bounds import Bound
+
+from .spec_ranges import (
+    COUNT,
+    COUNTS,
+    SEED,
+    check_cross,
+    check_physics_ranges,
+    check_table_ranges,
+    physics_hint,
+    ranged,
+    table_ranges,
+    world_extent,
+)
 from .spec_tables import (
     PLAN_TABLES,
     STRICT_CONFIG,
@@ -66,6 +80,8 @@ MAX_EPISODES = 20_000
 EPISODES_PER_MIN_PER_WORKER = EPISODES_PER_MINUTE / 2
 #: Robustness subsets per ``validation.robustness`` (the noise levels, mass, friction, kick).
 ROBUSTNESS_SUBSETS = len(NOISE_LEVELS) + 3
+#: Ranges of the plan's pass-through tables' keys (pipeline.spec_ranges; docs/operations.md).
+TABLE_RANGES = table_ranges(MAX_STATES, MAX_CONFIGURATIONS, MAX_CONFIGURATIONS * BYTES_PER_CONFIGURATION)
 
 
 class SpecError(ValueError):
@@ -111,6 +127,8 @@ class WorldSpec(_Section):
                 f"(~{_gib(MAX_CONFIGURATIONS * BYTES_PER_CONFIGURATION)})")
         if states > MAX_STATES:
             raise ValueError(f"margin {self.margin} gives ~{states:,.3g} lattice states; limit is {MAX_STATES:,}")
+        if (why := world_extent(self.width_px, self.height_px, self.cell_px, self.margin)) is not None:
+            raise ValueError(why)
         return self
 
     def build(self) -> World:
@@ -120,7 +138,7 @@ class WorldSpec(_Section):
 class ConfigurationsSpec(_Section):
     mode: Literal["all", "sample", "file", "paper-sample"] = "all"
     n: PositiveInt | None = Field(None, description="sample size (mode = sample)")
-    seed: NonNegativeInt = Field(0, description="sampling seed (mode = sample)")
+    seed: ranged(int, SEED) = Field(0, description="sampling seed (mode = sample)")
     file: str | None = Field(None, description="CSV/Parquet with robot_i, robot_j, heading, box_i, box_j, goal_i, goal_j")
 
     @model_validator(mode="after")
@@ -137,10 +155,12 @@ class SearchSpec(_Section):
     angle_weight: PositiveFloat | None = Field(None, description="lambda, px per degree; default cell_px / 45")
     heuristic: Literal["paper", "zero"] = "paper"
     tie_tolerance: float = Field(1e-7, ge=0)
-    max_expansions: PositiveInt = Field(500_000, description="A* expansion cap per configuration")
-    astar_audit: NonNegativeInt = Field(150, description="configurations re-solved with the paper's A* to measure its suboptimality")
-    astar_audit_seed: NonNegativeInt = 0
-    chunk_goals: PositiveInt = Field(5, description="goals per search/extract task")
+    max_expansions: ranged(int, Bound(1, MAX_STATES, "at most the lattice states of the largest admitted world")) = \
+        Field(500_000, description="A* expansion cap per configuration")
+    astar_audit: ranged(int, Bound(0, MAX_CONFIGURATIONS, "at most the configuration cap")) = \
+        Field(150, description="configurations re-solved with the paper's A* to measure its suboptimality")
+    astar_audit_seed: ranged(int, SEED) = 0
+    chunk_goals: ranged(int, COUNT) = Field(5, description="goals per search/extract task")
 
 
 class ExtractSpec(_Section):
@@ -170,14 +190,19 @@ class PlanSpec(_Section):
     @field_validator(*PLAN_TABLES)
     @classmethod
     def _table(cls, v: dict, info):
-        return check_table(PLAN_TABLES[info.field_name], v)
+        bounds = TABLE_RANGES.get(info.field_name, {})
+        try:
+            v = check_table(PLAN_TABLES[info.field_name], v)
+        except NestedError as e:  # a wrong type: say the range as well
+            raise NestedError(e.loc, e.msg + (f"; allowed {bounds[e.loc[0]]}" if e.loc and e.loc[0] in bounds else "")) from None
+        return check_table_ranges(bounds, v)
 
 
 class ValidationSpec(_Section):
     """Physics validation: suite sizes, seed, physics parameters, variants."""
 
     enabled: bool = True
-    seed: NonNegativeInt = Field(0, description="suite generation and per-episode seeds")
+    seed: ranged(int, SEED) = Field(0, description="suite generation and per-episode seeds")
     lattice: NonNegativeInt = Field(250, description="episodes of the lattice suite")
     unseen: NonNegativeInt = Field(250, description="episodes of the unseen (continuous, in-map) suite")
     outside_map: NonNegativeInt = Field(250, description="episodes starting outside the map (half robot, half robot and box)")
@@ -189,19 +214,23 @@ class ValidationSpec(_Section):
                                               "every episode) instead of the plan variants")
     context_policy: bool = Field(True, description="also validate the BM-tree context policy")
     online: bool = Field(False, description="online filter learning during episodes")
-    trace_sample: NonNegativeInt = Field(20, description="episodes per variant traced besides every failure")
-    chunk_episodes: PositiveInt = Field(40, description="episodes per validation task")
+    trace_sample: ranged(int, COUNTS) = Field(20, description="episodes per variant traced besides every failure")
+    chunk_episodes: ranged(int, COUNT) = Field(40, description="episodes per validation task")
     workers: int = Field(2, ge=1, le=MAX_WORKERS, description="processes for the episodes")
-    inline_episodes: NonNegativeInt = Field(200, description="with the threads runner, a run of at most this many "
+    inline_episodes: ranged(int, COUNTS) = Field(200, description="with the threads runner, a run of at most this many "
                                                             "episodes (all variants) stays in this process: starting "
                                                             "worker processes would cost more than it saves")
-    max_episodes: PositiveInt = Field(MAX_EPISODES, description="most episodes of one run (spec suites or a --configs file)")
+    max_episodes: ranged(int, COUNT) = Field(MAX_EPISODES, description="most episodes of one run (spec suites or a --configs file)")
     physics: dict = Field(default_factory=dict, description="overrides of rplan.physics.bodies.PhysicsParams")
 
     @field_validator("physics")
     @classmethod
     def _physics(cls, v: dict):
-        return check_table(PhysicsParams, v)
+        try:
+            v = check_table(PhysicsParams, v)
+        except NestedError as e:  # a wrong type: say the range as well
+            raise NestedError(e.loc, e.msg + physics_hint(e.loc)) from None
+        return check_physics_ranges(v)
 
     @model_validator(mode="after")
     def _size(self):
@@ -233,6 +262,7 @@ class Spec(_Section):
 
     @model_validator(mode="after")
     def _cross(self):
+        check_cross(self)
         world = self.world.build()
         if self.configurations.mode == "sample":
             total = configurations.population_size(world)

@@ -83,7 +83,7 @@ def test_cli_spec_errors_exit_nonzero_and_write_nothing(tmp_path, overrides, fie
 
 @pytest.mark.parametrize("override,line", [
     ("plan.consolidation.rho=abc", "spec paper.toml: plan.consolidation.rho: input should be a valid number (got 'abc')"),
-    ("plan.closed_loop.sample=0", "spec paper.toml: plan.closed_loop.sample: input should be greater than 0 (got 0)"),
+    ("plan.closed_loop.sample=0", "spec paper.toml: plan.closed_loop.sample: input should be greater than 0 (got 0); allowed [1, 16000000]"),
     ("world.cell_px=true", "spec paper.toml: world.cell_px: input should be a valid integer (got True)"),
     ("validation.workers=100000",
      "spec paper.toml: validation.workers: input should be less than or equal to 64 (got 100000)"),
