@@ -18,7 +18,8 @@ import pandas as pd
 
 from rplan.lattice.world import PAPER_CELL_PX, PAPER_MAP_BOUNDS
 from rplan.physics.bodies import EpisodeConfig
-from rplan.physics.params import PhysicsParams
+from rplan.physics.bounds import Bound
+from rplan.physics.params import MAX_MASS_RATIO, PhysicsParams, ranges
 
 CELL = float(PAPER_CELL_PX)
 #: The paper's 120 x 80 px map as (xmin, ymin, xmax, ymax).
@@ -132,6 +133,8 @@ def load_configs(
         fail(f"{len(df):,} rows (~{max(1, round(len(df) / EPISODES_PER_MINUTE)):,} min per plan variant at ~{EPISODES_PER_MINUTE:,} "
              f"episodes/min on 2 processes); limit is {max_rows:,} ({max_rows_key}; raise it to run more)")
     _check_numbers(df, fail)
+    _check_ranges(df, column_ranges(params, map_bounds, room), fail)
+    _check_kicks(df, params, fail)
     _check_starts(df, params, fail)
     if not all(c in df for c in ARENA_COLUMNS):
         df = with_arenas(df, map_bounds, room)
@@ -209,6 +212,69 @@ def _check_numbers(df: pd.DataFrame, fail) -> None:
             i = int(np.flatnonzero(dup)[0])
             first = int(np.flatnonzero(ci == ci[i])[0])
             fail(f"column config_index row {i}: duplicate {int(ci[i])} (first at row {first})")
+
+
+#: Largest integer a float64 column holds exactly (``config_index`` is read as float).
+MAX_EXACT_INT = 2**53
+
+
+def column_ranges(params: PhysicsParams, map_bounds: Sequence[float] = MAP_BOUNDS,
+                  room: float = ROOM) -> dict[str, Bound]:
+    """The meaningful range of every numeric column of a configurations file (NaN is checked apart).
+
+    Positions: the map grown by its larger side, the outside-map suite's reach (its arenas: by
+    ``room`` more). Angles within one turn either way. Scales and noise: the ranges of the physics
+    parameters they scale or override (:func:`rplan.physics.params.ranges`). Kick times inside the
+    episode; the kick's size is checked per row (:func:`_check_kicks`).
+    """
+    b, pr = params.body, ranges(params)
+    reach = max(map_bounds[2] - map_bounds[0], map_bounds[3] - map_bounds[1])
+    why = "the map grown by its larger side (the outside-map suite's reach)"
+    x = Bound(map_bounds[0] - reach, map_bounds[2] + reach, why, "px")
+    y = Bound(map_bounds[1] - reach, map_bounds[3] + reach, why, "px")
+    ax = Bound(x.lo - room, x.hi + room, why + " and the room around it", "px")
+    ay = Bound(y.lo - room, y.hi + room, why + " and the room around it", "px")
+    turn = Bound(-360.0, 360.0, "one turn either way", "deg")
+    friction = min(pr["body"]["box_friction_force"].hi / b.box_friction_force if b.box_friction_force else np.inf,
+                   pr["body"]["box_friction_torque"].hi / b.box_friction_torque if b.box_friction_torque else np.inf)
+    return {
+        "robot_x": x, "box_x": x, "goal_x": x, "robot_y": y, "box_y": y, "goal_y": y,
+        "arena_xmin": ax, "arena_xmax": ax, "arena_ymin": ay, "arena_ymax": ay,
+        "heading_deg": turn, "box_angle_deg": turn,
+        "box_mass_scale": Bound(b.robot_mass / (MAX_MASS_RATIO * b.box_mass), MAX_MASS_RATIO * b.robot_mass / b.box_mass,
+                                "the box's mass within two decades of the robot's (solver convergence)"),
+        "friction_scale": Bound(0.0, friction, "the box's friction within what one physics step can hold"),
+        "kick_t_s": Bound(0.0, params.limits.time_limit_s, "inside the episode (time_limit_s)", "s"),
+        "noise_dist_px": pr["limits"]["noise_dist_px"], "noise_angle_deg": pr["limits"]["noise_angle_deg"],
+        "config_index": Bound(0, MAX_EXACT_INT, "an integer float64 holds exactly"),
+    }
+
+
+def _check_ranges(df: pd.DataFrame, bounds: dict[str, Bound], fail) -> None:
+    """Every value of a column with a range inside it (NaN, "none", passes: :func:`_check_numbers` ruled)."""
+    for c, bound in bounds.items():
+        if c not in df:
+            continue
+        vals = df[c].to_numpy(dtype=float)
+        ok = np.isnan(vals) | np.array([bound.contains(v) for v in vals], dtype=bool)
+        if not ok.all():
+            i = int(np.flatnonzero(~ok)[0])
+            fail(f"column {c} row {i}: {bound.refusal(float(vals[i]))}")
+
+
+def _check_kicks(df: pd.DataFrame, params: PhysicsParams, fail) -> None:
+    """A kick moves the box at most half its side in one physics step (no tunnelling through a wall)."""
+    if "kick_ix" not in df and "kick_iy" not in df:
+        return
+    b = params.body
+    size = np.hypot(df.get("kick_ix", 0.0), df.get("kick_iy", 0.0)).to_numpy(dtype=float)
+    mass = b.box_mass * (df["box_mass_scale"].to_numpy(dtype=float) if "box_mass_scale" in df else 1.0)
+    hi = 0.5 * b.box_side * mass / b.dt * np.ones(len(df))
+    bad = size > hi
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        bound = Bound(0.0, float(hi[i]), "one physics step moves the box at most half its side", "mu px/s")
+        fail(f"columns kick_ix, kick_iy row {i}: impulse {bound.refusal(float(size[i]))}")
 
 
 def _check_starts(df: pd.DataFrame, params: PhysicsParams, fail) -> None:
