@@ -9,12 +9,16 @@ REPO = Path(__file__).resolve().parent.parent
 
 
 def data_root(data_dir: str | os.PathLike | None = None) -> Path:
+    """The artefact root; ``ValueError`` (one line) if it exists and is not a directory."""
     if data_dir:
-        return Path(data_dir).expanduser().resolve()
-    env = os.environ.get("RPLAN_DATA_DIR")
-    if env:
-        return Path(env).expanduser().resolve()
-    return (REPO / "data").resolve()
+        root, how = Path(data_dir).expanduser().resolve(), "--data-dir"
+    elif os.environ.get("RPLAN_DATA_DIR"):
+        root, how = Path(os.environ["RPLAN_DATA_DIR"]).expanduser().resolve(), "RPLAN_DATA_DIR"
+    else:
+        root, how = (REPO / "data").resolve(), "the default data directory"
+    if root.exists() and not root.is_dir():
+        raise ValueError(f"{root}: not a directory ({how} must name a directory of artefacts, or a new one)")
+    return root
 
 
 def ensure_writable(root: Path, error: type[Exception] = ValueError) -> None:
