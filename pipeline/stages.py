@@ -8,6 +8,7 @@ directory, never through the Prefect API.
 
 from __future__ import annotations
 
+import logging
 import time
 from pathlib import Path
 
@@ -17,6 +18,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from rplan.lattice import configurations, search
+from rplan.lattice.search.graph import NO_SOLUTION
 from rplan.lattice.world import BEHAVIOURS
 from rplan.plan.paper_sample import paper_sample_configs
 from rplan.store import artefact, dataset
@@ -166,7 +168,7 @@ def stage_publish(spec: Spec, staging: Path, final: Path, extract_results: list[
         "rows": counts,
         "files": {rel: {"rows": n} for rel, n in sorted(files.items())},  # publish() adds bytes and SHA-256
         "astar_audit": audit,
-        "summary": summarise_dataset(staging),
+        "summary": (summary := summarise_dataset(staging)),
         "timings_s": {
             "search": round(sum(r["seconds"] for r in search_results), 3),
             "extract": round(sum(r["seconds"] for r in extract_results), 3),
@@ -174,7 +176,21 @@ def stage_publish(spec: Spec, staging: Path, final: Path, extract_results: list[
         },
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
+    if (warning := no_solution_warning(summary)) is not None:
+        logging.getLogger(__name__).warning("dataset %s: %s", final.name, warning)
     return artefact.publish(staging, final, manifest)
+
+
+def no_solution_warning(summary: dict) -> str | None:
+    """The warning for a dataset whose configurations are mostly (more than half) ``no_solution``, else None.
+
+    A parameter-free rule: more unsolvable configurations than solvable ones means the world
+    (``world.margin``) or the distance (``search.angle_weight``) no longer fits the task."""
+    n, bad = summary.get("configurations", 0), summary.get("status", {}).get(NO_SOLUTION, 0)
+    if not n or bad * 2 <= n:
+        return None
+    return (f"{bad:,} of {n:,} configurations ({bad / n:.1%}) have no solution (more than half); "
+            "published anyway: check world.margin and search.angle_weight")
 
 
 def open_dataset(directory: Path) -> dict:
