@@ -261,3 +261,107 @@ def test_predict_failed_write_leaves_no_temporary(capsys, plan_dir, states, monk
     refused(capsys, _predict(plan_dir, states, out), "No space left")
     assert _listing(states.parent) == ["s.csv"]
     assert np.array_equal(pd.read_csv(states).to_numpy().shape, (2, 6))
+
+
+# --- ranges (issue 19 part 4) through the command line ------------------------------------
+OUT_OF_RANGE_CLI = [
+    (["build", "--spec", "tiny", "--set", "search.angle_weight=1e308"],
+     ["search.angle_weight", "1e+308", "[0.000444444, 444.444] px/deg"]),
+    (["build", "--spec", "tiny", "--set", "plan.closed_loop.step_factor=1e300"],
+     ["plan.closed_loop.step_factor", "1e+300", "[1, 100]"]),
+    (["build", "--spec", "tiny", "--set", "search.tie_tolerance=1e300"], ["search.tie_tolerance", "1e+300", "[0, "]),
+    (["build", "--spec", "tiny", "--set", "world.width_px=1000000000000", "--set", "world.height_px=1000000000000",
+      "--set", "world.cell_px=1000000000000", "--set", "world.margin=0"], ["world:", "diagonal", "[0, 4096] px"]),
+    (["validate", "--preset", "tiny", "--suite", "lattice", "--set", "validation.physics.tau=1e9"],
+     ["validation.physics.tau", "1e+09", "[0, 8) px"]),
+    (["validate", "--preset", "tiny", "--set", "validation.physics.iterations=2000000000"],
+     ["validation.physics.iterations", "2000000000", "[1, 1000]"]),
+    (["validate", "--preset", "tiny", "--set", "validation.physics.noise_dist_px=1e300"],
+     ["validation.physics.noise_dist_px", "1e+300", "[0, 20] px"]),
+]
+
+
+@pytest.mark.parametrize("argv,needles", OUT_OF_RANGE_CLI, ids=[" ".join(a[3:]) for a, _ in OUT_OF_RANGE_CLI])
+def test_out_of_range_spec_value_refused_before_anything_is_written(capsys, tmp_path, argv, needles):
+    data = tmp_path / "data"
+    refused(capsys, [*argv, "--data-dir", data], *needles)
+    assert nothing_under(data)
+
+
+BAD_RANGES = [
+    ("negative_kick_time", _rows(kick_t_s=-5.0), ["column kick_t_s row 0", "-5 ", "[0, 60] s"]),
+    ("kick_after_the_episode", _rows(kick_t_s=61.0), ["column kick_t_s row 0", "61", "[0, 60] s"]),
+    ("huge_kick", _rows(kick_t_s=1.0, kick_ix=1e12, kick_iy=1e12), ["kick_ix, kick_iy row 0", "1.41421e+12",
+                                                                      "[0, 960] mu px/s"]),
+    ("huge_heading", _rows(heading_deg=1e300), ["column heading_deg row 0", "1e+300", "[-360, 360] deg"]),
+    ("huge_noise", _rows(noise_dist_px=1e300), ["column noise_dist_px row 0", "1e+300", "[0, 20] px"]),
+    ("far_robot", _rows(robot_x=1e9), ["column robot_x row 0", "1e+09", "[-60, 120] px"]),
+    ("far_goal", _rows(2, goal_y=[20.0, -1e9]), ["column goal_y row 1", "-1e+09", "[-60, 100] px"]),
+    ("huge_mass_scale", _rows(box_mass_scale=1e9), ["column box_mass_scale row 0", "1e+09", "[0.05, 500]"]),
+    ("huge_friction_scale", _rows(friction_scale=1e9), ["column friction_scale row 0", "1e+09", "[0, "]),
+]
+
+
+@pytest.mark.parametrize("name,df,needles", BAD_RANGES, ids=[c[0] for c in BAD_RANGES])
+def test_configs_values_out_of_range_refused_before_any_work(capsys, tmp_path, name, df, needles):
+    f = tmp_path / f"{name}.csv"
+    df.to_csv(f, index=False)
+    data = tmp_path / "data"
+    refused(capsys, ["validate", "--preset", "tiny", "--configs", f, "--data-dir", data], f.name, *needles)
+    assert not data.exists()
+
+
+def test_configs_within_ranges_pass_the_pre_check(tmp_path):
+    from pipeline import validation_stages
+    f = tmp_path / "ok.csv"
+    _rows(2, kick_t_s=[60.0, math.nan], kick_ix=[600.0, 0.0], kick_iy=[-700.0, 0.0], heading_deg=[-360.0, 360.0],
+          noise_dist_px=[20.0, math.nan], robot_x=[-60.0, 0.0]).to_csv(f, index=False)
+    s = load_spec("tiny")
+    df = validation_stages.user_suite(f, s.world.build(), validation_stages.physics_params(s.validation))
+    assert len(df) == 2
+
+
+@pytest.mark.parametrize("how", ["flag", "env"])
+def test_a_data_dir_that_is_a_file_is_one_line_and_non_zero(tmp_path, how):
+    """Through the real command line (a new process), as a user runs it."""
+    from conftest import rplan_cli
+    f = tmp_path / "not-a-dir"
+    f.write_text("x")
+    r = (rplan_cli("plan", "list", data=f, timeout=120) if how == "flag"
+         else rplan_cli("verify", env={"RPLAN_DATA_DIR": str(f)}, timeout=120))
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1, r.stderr
+    assert lines[0].startswith("rplan: error:") and str(f) in lines[0] and "not a directory" in lines[0]
+    assert f.read_text() == "x"
+
+
+def test_out_of_range_through_the_real_command_line(tmp_path):
+    """One case end to end in a new process: ``validate --suite lattice --set validation.physics.tau=1e9``."""
+    from conftest import rplan_cli
+    data = tmp_path / "data"
+    r = rplan_cli("validate", "--preset", "tiny", "--suite", "lattice", "--set", "validation.physics.tau=1e9",
+                  data=data, timeout=120)
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1, r.stderr
+    assert "validation.physics.tau: 1e+09 is not in [0, 8) px" in lines[0]
+    assert nothing_under(data)
+
+
+def test_no_solution_warning_is_a_parameter_free_majority_rule():
+    from pipeline.stages import no_solution_warning
+    assert no_solution_warning({"configurations": 10, "status": {"no_solution": 5, "solved": 5}}) is None
+    assert no_solution_warning({"configurations": 0, "status": {}}) is None
+    w = no_solution_warning({"configurations": 11_616, "status": {"no_solution": 8_272, "solved": 3_344}})
+    assert "8,272 of 11,616" in w and "71.2%" in w and "\n" not in w
+
+
+def test_a_mostly_unsolvable_dataset_is_published_with_one_warning_line(tmp_path):
+    """tiny with margin 0: 71.2% of its configurations have no solution (through the real command line)."""
+    from conftest import rplan_cli
+    data = tmp_path / "data"
+    r = rplan_cli("build", "--spec", "tiny", "--set", "world.margin=0", "--set", "plan.enabled=false",
+                  "--set", "validation.enabled=false", data=data, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    warned = [ln for ln in r.stderr.splitlines() if "have no solution" in ln]
+    assert len(warned) == 1 and "WARNING" in warned[0] and "8,272 of 11,616 configurations (71.2%)" in warned[0]
+    assert any((data / "transitions").iterdir())

@@ -92,3 +92,87 @@ def test_pass_through_and_strict_errors_read_as_one_dotted_line(override, line):
     with pytest.raises(SpecError) as e:
         load_spec("paper", [override])
     assert str(e.value) == line
+
+
+# --- ranges (issue 19 part 4): finite, typed and meaningless values -------------------
+#: (override, key, value as printed, allowed range as printed)
+OUT_OF_RANGE = [
+    ("validation.physics.tau=1e9", "validation.physics.tau", "1e+09", "[0, 8) px"),
+    ("validation.physics.tau=8.0", "validation.physics.tau", "8 ", "[0, 8) px"),
+    ("search.angle_weight=1e308", "search.angle_weight", "1e+308", "[0.000444444, 444.444] px/deg"),
+    ("search.angle_weight=1e-4", "search.angle_weight", "0.0001", "[0.000444444, 444.444] px/deg"),
+    ("plan.closed_loop.step_factor=1e300", "plan.closed_loop.step_factor", "1e+300", "[1, 100]"),
+    ("plan.closed_loop.step_factor=0.5", "plan.closed_loop.step_factor", "0.5", "[1, 100]"),
+    ("plan.closed_loop.step_slack=100000", "plan.closed_loop.step_slack", "100000", "[0, 10000]"),
+    ("plan.closed_loop.angle_weight=1e3", "plan.closed_loop.angle_weight", "1000", "[0.000444444, 444.444]"),
+    ("plan.consolidation.cap=1000000000000000000000000000000", "plan.consolidation.cap",
+     "1000000000000000000000000000000", "[1, 4000000]"),
+    ("plan.consolidation.cap=1e30", "plan.consolidation.cap", "1e+30", "[1, 4000000]"),
+    ("plan.consolidation.seed=4294967296", "plan.consolidation.seed", "4294967296", "[0, 4294967295]"),
+    ("plan.consolidation.rho=1e9", "plan.consolidation.rho", "1e+09", "[0, "),
+    ("plan.consolidation.max_dense=1000000000", "plan.consolidation.max_dense", "1000000000", "[1, "),
+    ("plan.backtrack.tolerance=1", "plan.backtrack.tolerance", "1 ", "[1e-09, 0.0001]"),
+    ("plan.backtrack.goal_tolerance=10.0", "plan.backtrack.goal_tolerance", "10 ", "[0, 10) px"),
+    ("plan.backtrack.max_levels=40000", "plan.backtrack.max_levels", "40000", "[1, 32767]"),
+    ("plan.policy.tie_tolerance=1.0", "plan.policy.tie_tolerance", "1 ", "[0, 0.0001] px"),
+    ("plan.context.margin=1e12", "plan.context.margin", "1e+12", "[0, "),
+    ("search.tie_tolerance=1e300", "search.tie_tolerance", "1e+300", "[0, 1.98847) px"),
+    ("search.max_expansions=5000000", "search.max_expansions", "5000000", "[1, 4000000]"),
+    ("search.astar_audit=100000000", "search.astar_audit", "100000000", "[0, 16000000]"),
+    ("search.chunk_goals=3000000000", "search.chunk_goals", "3000000000", "[1, 2147483647]"),
+    ("configurations.seed=4294967296", "configurations.seed", "4294967296", "[0, 4294967295]"),
+    ("validation.seed=4294967296", "validation.seed", "4294967296", "[0, 4294967295]"),
+    ("validation.max_episodes=3000000000", "validation.max_episodes", "3000000000", "[1, 2147483647]"),
+    ("validation.physics.iterations=1e12", "validation.physics.iterations", "1000000000000.0", "[1, 1000]"),
+    ("validation.physics.iterations=1000000000000", "validation.physics.iterations", "1000000000000", "[1, 1000]"),
+    ("validation.physics.iterations=2000000000", "validation.physics.iterations", "2000000000", "[1, 1000]"),
+    ("validation.physics.noise_dist_px=1e300", "validation.physics.noise_dist_px", "1e+300", "[0, 20] px"),
+    ("validation.physics.noise_angle_deg=90.0", "validation.physics.noise_angle_deg", "90 ", "[0, 45] deg"),
+    ("validation.physics.robot_radius=1e9", "validation.physics.robot_radius", "1e+09", "(0, 8.68629) px"),
+    ("validation.physics.v=1e6", "validation.physics.v", "1e+06", "(0, 420] px/s"),
+    ("validation.physics.robot_max_force=1e12", "validation.physics.robot_max_force", "1e+12", "(0, 252000]"),
+    ("validation.physics.box_mass=1e6", "validation.physics.box_mass", "1e+06", "[0.1, 1000] mu"),
+    ("validation.physics.dt=1e-6", "validation.physics.dt", "1e-06", "[0.000166667, 0.05] s"),
+    ("validation.physics.time_limit_s=1e9", "validation.physics.time_limit_s", "1e+09", "(0, 6000] s"),
+    ("validation.physics.no_progress_s=100.0", "validation.physics.no_progress_s", "100 ", "(0, 60] s"),
+    ("validation.physics.frame_tolerance_px=15.0", "validation.physics.frame_tolerance_px", "15 ", "[0, 10) px"),
+    ("validation.physics.lattice_cell_px=1e9", "validation.physics.lattice_cell_px", "1e+09", "(18.3137, 4096] px"),
+    ("world.cell_px=10", "world.cell_px", "10", "[16, 26] px"),
+]
+
+
+@pytest.mark.parametrize("override,key,value,allowed", OUT_OF_RANGE, ids=[c[0] for c in OUT_OF_RANGE])
+def test_out_of_range_is_one_line_with_key_value_and_range(override, key, value, allowed):
+    with pytest.raises(SpecError) as e:
+        load_spec("tiny", [override])
+    msg = str(e.value)
+    assert "\n" not in msg and msg.startswith(f"spec tiny.toml: {key}: "), msg
+    assert value in msg and allowed in msg, msg
+
+
+def test_a_huge_world_of_huge_cells_is_refused_with_its_extent():
+    big = ["world.width_px=1000000000000", "world.height_px=1000000000000", "world.cell_px=1000000000000",
+           "world.margin=0"]
+    for extra in ([], ["validation.enabled=false"]):
+        with pytest.raises(SpecError) as e:
+            load_spec("tiny", big + extra)
+        assert "world:" in str(e.value) and "diagonal 1.41421e+12" in str(e.value) and "[0, 4096] px" in str(e.value)
+
+
+@pytest.mark.parametrize("overrides", [
+    ["validation.physics.tau=7.99"], ["search.angle_weight=444.444"], ["search.angle_weight=0.000445"],
+    ["plan.closed_loop.step_factor=100.0", "plan.closed_loop.step_slack=10000"], ["plan.closed_loop.step_factor=1.0"],
+    ["validation.physics.iterations=1000"], ["validation.physics.noise_dist_px=20.0"], ["search.tie_tolerance=0.99"],
+    ["world.cell_px=20", "world.margin=0"], ["validation.enabled=false", "world.cell_px=10"],
+    ["validation.physics.no_progress_s=inf"], ["plan.consolidation.cap=4000000"], ["plan.backtrack.max_levels=32767"],
+], ids=lambda o: " ".join(o))
+def test_range_edges_are_allowed(overrides):
+    load_spec("tiny", overrides)
+
+
+def test_every_preset_is_within_its_ranges_and_keeps_its_ids():
+    """Ranges refuse nothing a preset holds, and change no hash (the golden ids of tests/golden)."""
+    for name in preset_names():
+        load_spec(name)
+    assert load_spec("paper").dataset_id() == "87beec5c553e61e4"
+    assert load_spec("paper").spec_hash() == "c3cf9a27aa1462dc"
