@@ -142,7 +142,22 @@ BAD_CONFIGS = [
 ]
 
 
-@pytest.mark.parametrize("name,df,needles", BAD_CONFIGS, ids=[c[0] for c in BAD_CONFIGS])
+#: Values of the right type outside their range (issue 19 part 4).
+BAD_RANGES = [
+    ("negative_kick_time", _rows(kick_t_s=-5.0), ["column kick_t_s row 0", "-5 ", "[0, 60] s"]),
+    ("kick_after_the_episode", _rows(kick_t_s=61.0), ["column kick_t_s row 0", "61", "[0, 60] s"]),
+    ("huge_kick", _rows(kick_t_s=1.0, kick_ix=1e12, kick_iy=1e12), ["kick_ix, kick_iy row 0", "1.41421e+12",
+                                                                      "[0, 960] mu px/s"]),
+    ("huge_heading", _rows(heading_deg=1e300), ["column heading_deg row 0", "1e+300", "[-360, 360] deg"]),
+    ("huge_noise", _rows(noise_dist_px=1e300), ["column noise_dist_px row 0", "1e+300", "[0, 20] px"]),
+    ("far_robot", _rows(robot_x=1e9), ["column robot_x row 0", "1e+09", "[-60, 120] px"]),
+    ("far_goal", _rows(2, goal_y=[20.0, -1e9]), ["column goal_y row 1", "-1e+09", "[-60, 100] px"]),
+    ("huge_mass_scale", _rows(box_mass_scale=1e9), ["column box_mass_scale row 0", "1e+09", "[0.05, 500]"]),
+    ("huge_friction_scale", _rows(friction_scale=1e9), ["column friction_scale row 0", "1e+09", "[0, "]),
+]
+
+
+@pytest.mark.parametrize("name,df,needles", BAD_CONFIGS + BAD_RANGES, ids=[c[0] for c in BAD_CONFIGS + BAD_RANGES])
 def test_bad_configs_file_refused_before_any_work(capsys, tmp_path, name, df, needles):
     f = tmp_path / f"{name}.csv"
     df.to_csv(f, index=False)
@@ -286,29 +301,6 @@ def test_out_of_range_spec_value_refused_before_anything_is_written(capsys, tmp_
     data = tmp_path / "data"
     refused(capsys, [*argv, "--data-dir", data], *needles)
     assert nothing_under(data)
-
-
-BAD_RANGES = [
-    ("negative_kick_time", _rows(kick_t_s=-5.0), ["column kick_t_s row 0", "-5 ", "[0, 60] s"]),
-    ("kick_after_the_episode", _rows(kick_t_s=61.0), ["column kick_t_s row 0", "61", "[0, 60] s"]),
-    ("huge_kick", _rows(kick_t_s=1.0, kick_ix=1e12, kick_iy=1e12), ["kick_ix, kick_iy row 0", "1.41421e+12",
-                                                                      "[0, 960] mu px/s"]),
-    ("huge_heading", _rows(heading_deg=1e300), ["column heading_deg row 0", "1e+300", "[-360, 360] deg"]),
-    ("huge_noise", _rows(noise_dist_px=1e300), ["column noise_dist_px row 0", "1e+300", "[0, 20] px"]),
-    ("far_robot", _rows(robot_x=1e9), ["column robot_x row 0", "1e+09", "[-60, 120] px"]),
-    ("far_goal", _rows(2, goal_y=[20.0, -1e9]), ["column goal_y row 1", "-1e+09", "[-60, 100] px"]),
-    ("huge_mass_scale", _rows(box_mass_scale=1e9), ["column box_mass_scale row 0", "1e+09", "[0.05, 500]"]),
-    ("huge_friction_scale", _rows(friction_scale=1e9), ["column friction_scale row 0", "1e+09", "[0, "]),
-]
-
-
-@pytest.mark.parametrize("name,df,needles", BAD_RANGES, ids=[c[0] for c in BAD_RANGES])
-def test_configs_values_out_of_range_refused_before_any_work(capsys, tmp_path, name, df, needles):
-    f = tmp_path / f"{name}.csv"
-    df.to_csv(f, index=False)
-    data = tmp_path / "data"
-    refused(capsys, ["validate", "--preset", "tiny", "--configs", f, "--data-dir", data], f.name, *needles)
-    assert not data.exists()
 
 
 def test_configs_within_ranges_pass_the_pre_check(tmp_path):
