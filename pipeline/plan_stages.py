@@ -30,6 +30,7 @@ from rplan.plan import backtrack, backtrack_stream, closedloop, consolidation
 from rplan.plan import build as pbuild
 from rplan.plan import policy as pol
 from rplan.plan.filter_policy import PolicyParams
+from rplan.plan.io import resolve_plan_dir
 from rplan.store import artefact
 from rplan.store.catalog import COMPARISON, Catalog, latest_set, read_plan_set
 
@@ -167,7 +168,7 @@ def resolve_plan_set(root: Path, ref: str, preset: str) -> dict:
             raise ValueError(f"no plan of preset {preset!r} under {Catalog(root).plans_root} "
                              f"(run 'rplan build --spec {preset}')")
         return s
-    d = planmod.resolve_plan_dir(root, ref)
+    d = resolve_plan_dir(root, ref)
     pid = planmod.load_plan(d).plan_id  # a damaged plan fails here, not in a worker
     if d.parent.resolve() != Catalog(root).plans_root.resolve():
         m = artefact.read_manifest(d) if (d / artefact.MANIFEST).exists() else {}

@@ -28,12 +28,16 @@ RECORD_VERSION = "1"
 
 
 def build_key(spec: str, overrides: dict[str, Any] | None) -> str | None:
-    """The record key of ``rplan build --spec spec --set ...`` (None when the spec names no file)."""
+    """The record key of ``rplan build --spec spec --set ...``; None when there can be no record (the spec
+    names no readable file, an override is malformed or not JSON: the spec check then says what is wrong)."""
     f = spec_file(spec)
-    if f is None or not f.is_file():
+    if f is None or overrides is None:
         return None
-    return artefact.content_hash({"spec_file": artefact.file_hash(f, 64), "overrides": dict(sorted((overrides or {}).items())),
-                                  "code": artefact.code_version(), "record": RECORD_VERSION}, 32)
+    try:
+        return artefact.content_hash({"spec_file": artefact.file_hash(f, 64), "overrides": overrides,
+                                      "code": artefact.code_version(), "record": RECORD_VERSION}, 32)
+    except (OSError, ValueError, TypeError):
+        return None
 
 
 def record(root: Path, key: str | None, result: dict, files: list[str]) -> None:

@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
@@ -254,16 +255,25 @@ def test_predict_never_overwrites(capsys, plan_dir, states, name, out, extra, ne
     assert {p: p.read_bytes() for p in before} == before
 
 
-def test_predict_writes_new_file_and_overwrites_only_with_force(capsys, plan_dir, states):
+def test_predict_writes_new_file_and_overwrites_only_its_own_with_force(capsys, plan_dir, states):
     out = states.parent / "d.parquet"
     assert main([str(x) for x in _predict(plan_dir, states, out)]) == 0
     first = pq.read_table(out).to_pandas()
     assert list(first.behaviour) and set(first.behaviour) <= {"forward", "turn_left", "turn_right"}
     refused(capsys, _predict(plan_dir, states, out), "already exists")
-    out.write_bytes(b"stale")
-    assert main([str(x) for x in _predict(plan_dir, states, out, "--force")]) == 0
+    assert main([str(x) for x in _predict(plan_dir, states, out, "--force")]) == 0  # its own earlier output
     pd.testing.assert_frame_equal(pq.read_table(out).to_pandas(), first)
+    for foreign in (b"stale", pq_bytes(first)):  # not Parquet; Parquet that predict did not write
+        out.write_bytes(foreign)
+        refused(capsys, _predict(plan_dir, states, out, "--force"), "not written by 'rplan plan predict'")
+        assert out.read_bytes() == foreign
     assert not [p for p in states.parent.iterdir() if p.name.startswith(".tmp-")]
+
+
+def pq_bytes(df: pd.DataFrame) -> bytes:
+    buf = pa.BufferOutputStream()
+    pq.write_table(pa.Table.from_pandas(df, preserve_index=False), buf)
+    return buf.getvalue().to_pybytes()
 
 
 def test_predict_failed_write_leaves_no_temporary(capsys, plan_dir, states, monkeypatch):
