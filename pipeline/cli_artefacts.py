@@ -59,12 +59,20 @@ def _print_summary(d: Path, m: dict, s: dict) -> None:
     for name in ("segments_per_path", "steps_per_path", "cost"):
         row = s[name]
         label = name.replace("_", " ") + (" (px)" if name == "cost" else "")
-        t.add_row(label, *(f"{row.get(k, float('nan')):.2f}" for k in cols))
+        t.add_row(label, *(_fmt((row or {}).get(k), ".2f") for k in cols))
     c.print(t)
-    au = m.get("astar_audit", {})
+    au = m.get("astar_audit") or {}
     if au.get("n"):
-        c.print(f"paper A* audit: {au['suboptimal']} of {au['n']} suboptimal ({au['suboptimal_rate']:.1%}), "
-                f"max excess {au['max_excess']:.3%}, mean expansions {au['mean_expansions']:.0f}")
+        c.print(f"paper A* audit: {_fmt(au.get('suboptimal'), 'd')} of {_fmt(au.get('n'), 'd')} suboptimal "
+                f"({_fmt(au.get('suboptimal_rate'), '.1%')}), max excess {_fmt(au.get('max_excess'), '.3%')}, "
+                f"mean expansions {_fmt(au.get('mean_expansions'), '.0f')}")
+
+
+def _fmt(v, spec: str) -> str:
+    """A manifest number as ``spec`` formats it; ``-`` where the manifest holds none (null, absent)."""
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        return "-"
+    return format(int(v) if spec == "d" else v, spec)
 
 
 # --- verify ------------------------------------------------------------------------

@@ -41,5 +41,8 @@ def split_override(text: str) -> tuple[list[str], Any] | None:
 
 def override_dict(texts: list[str]) -> dict[str, Any] | None:
     """``--set`` texts as {dotted key: value}, as the build flow receives them; None if one is malformed."""
-    pairs = [split_override(t) for t in texts]
+    try:
+        pairs = [split_override(t) for t in texts]
+    except RecursionError:
+        return None
     return None if any(p is None for p in pairs) else {".".join(k): v for k, v in pairs}

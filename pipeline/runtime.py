@@ -53,7 +53,7 @@ _LAST_SESSION: tuple[str | None, bool] | None = None
 STOP_GRACE_S = 30.0  # after SIGTERM, a command still running this long is killed outright (exit 143)
 _TERM: dict[str, int | None] = {"signum": None}  # the SIGTERM this process's session received
 # log file only: the temporary server's start-up chatter, and failure narratives (the final error line says it)
-TERMINAL_HIDDEN = ("Starting temporary server", "Stopping temporary server", "Finished in state Failed",
+TERMINAL_HIDDEN = ("Starting temporary server", "Stopping temporary server", "temporary server ready", "Finished in state Failed",
                    "Finished in state Crashed", "Crash detected!")
 
 # Prefect's own INFO lines of every task run: log file only (a stage's progress bar says it better)
@@ -260,8 +260,12 @@ def _wait_for_server(server: TemporaryServer) -> None:
     timeout = float(os.environ.get(STARTUP_ENV) or 150)
     logging.getLogger("prefect.rplan").info("Starting temporary server on http://127.0.0.1:%s "
                                              "(rplan's, started with the command)", server.port)
+    waited = time.monotonic()
     try:
         server.wait_ready(timeout)
+        logging.getLogger("prefect.rplan").info(
+            "temporary server ready: %.1f s after its start, %.1f s waited for (the command's imports ran meanwhile)",
+            time.monotonic() - server.started, time.monotonic() - waited)
     except ServerFailed as e:
         raise Unavailable(f"Prefect's temporary API server did not start within {timeout:g} s ({e}); raise "
                           f"{STARTUP_ENV}, or run 'make server' and set {API_URL_ENV}=http://127.0.0.1:4200/api") from None

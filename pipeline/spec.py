@@ -304,8 +304,11 @@ def resolve(spec: str) -> Path:
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:
-    pair = split_override(text)
-    if pair is None:
+    try:
+        pair = split_override(text)
+    except RecursionError:
+        raise SpecError(f"override {text[:40]!r}...: value nested too deeply") from None
+    if pair is None or not all(pair[0]):
         raise SpecError(f"override {text!r}: expected section.key=value")
     return pair
 
@@ -340,6 +343,8 @@ def load_spec(spec: str = DEFAULT_PRESET, overrides: list[str] | dict | None = N
         data = tomllib.loads(path.read_text())
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise SpecError(f"spec {path}: not valid TOML ({e})") from None
+    except RecursionError:
+        raise SpecError(f"spec {path}: nested too deeply to be a spec (arrays or tables within arrays)") from None
     if isinstance(overrides, dict):
         items = [(k.split("."), v) for k, v in overrides.items()]
     else:

@@ -41,6 +41,7 @@ class TemporaryServer:
     def __init__(self) -> None:
         self.process: subprocess.Popen | None = None
         self.port: int | None = None
+        self.started = 0.0  # time.monotonic() at start
         self._stderr = None
 
     @property
@@ -60,6 +61,7 @@ class TemporaryServer:
                "--lifespan", "on"]
         if deathsig_supported():
             cmd = [sys.executable, "-c", DEATHSIG_SHIM, str(os.getpid()), *cmd]
+        self.started = time.monotonic()
         self._stderr = tempfile.TemporaryFile()  # not a pipe: a chatty server never blocks on it
         try:
             self.process = subprocess.Popen(cmd, env={**os.environ, **SERVER_ENV}, pass_fds=(sock.fileno(),),

@@ -64,8 +64,8 @@ def test_rerun_reuses_and_summary_prints(built):
     spec, data, _ = built
     ds = _dataset(data)
     before = {p: p.stat().st_mtime_ns for p in ds.rglob("*")}
-    r = rplan("build", "--spec", str(spec), data=data)
-    assert r.returncode == 0 and "reused" in (r.stdout + r.stderr)
+    r = rplan("build", "--spec", str(spec), "--run-flow", data=data)  # the flow itself, not the up-to-date exit
+    assert r.returncode == 0 and "reused" in (r.stdout + r.stderr) and "up to date" not in r.stderr
     assert before == {p: p.stat().st_mtime_ns for p in ds.rglob("*")}
     s = rplan("transitions", "summary", ds.name[:6], data=data)
     assert s.returncode == 0, s.stderr

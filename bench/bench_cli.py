@@ -1,0 +1,157 @@
+"""Benchmark: the command line as a user feels it, whole processes, beside the bare solve in the same run.
+
+Run: .venv/bin/python bench/bench_cli.py [--pairs 3] [--repeat 5]
+
+* ``rplan --help``, ``rplan plan export --help``: median of ``--repeat`` runs (target < 0.3 s);
+* read-only commands on the paper dataset this script builds (``plan show`` on the plan ``make run``
+  left in data/ when there is one): ``transitions summary ID``, ``verify ID``, ``plan list`` (target < 1 s);
+* the dataset command, ``rplan build --spec paper --set plan.enabled=false --set validation.enabled=false``,
+  in a fresh data dir, alternating ``--pairs`` times with the bare solve (``bench/bare_solve.py``: the
+  exact cost of every configuration with scipy's Dijkstra, one process); medians of wall time, CPU
+  time (the process tree's user + system) and peak memory, their ratios (target: wall <= 1.5x the bare
+  solve), and the dataset stage inside the command (its "written (X s)" line; target <= 0.5x);
+* the same command again in the last data dir: every artefact exists and verifies, so it runs no flow
+  (target < 2 s); ``--run-flow`` beside it (the flow runs and reuses every stage).
+
+Nothing here changes an artefact. Section ``cli`` of bench/results.json and bench/results.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from _measure import PeakMemory, machine  # noqa: E402
+from _results import record  # noqa: E402
+
+REPO = HERE.parent
+PYTHON = str(REPO / ".venv" / "bin" / "python")
+RPLAN = [str(REPO / ".venv" / "bin" / "rplan")]  # the console script a user types
+DATASET = ["build", "--spec", "paper", "--set", "plan.enabled=false", "--set", "validation.enabled=false"]
+
+
+def timed(cmd: list[str]) -> dict:
+    """One process to completion: wall s, CPU s of its tree (reaped children included), peak tree RSS."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t = time.perf_counter()
+    p = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    with PeakMemory(p.pid) as mem:
+        out, err = p.communicate(timeout=3600)
+    wall = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    if p.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd)}: exit {p.returncode}: {err[-800:]}")
+    return {"wall": wall, "cpu": cpu, "peak_mib": mem.peak / 2**20, "stdout": out, "stderr": err}
+
+
+def median(rows: list[dict], key: str) -> float:
+    return statistics.median(r[key] for r in rows)
+
+
+#: The log lines that mark the phases of one dataset command (the profile in docs/benchmarks.md).
+MARKS = (("imports and spec done; waiting for the server", "Starting temporary server on"),
+         ("server ready, flow starts", "Beginning flow run"),
+         ("search starts (workers spawned)", "search + extract: 35 goals on"),
+         ("search + extraction + Parquet done", "search + extract: 35/35 goals in"),
+         ("dataset published", ": written ("),
+         ("dashboard page written", "Task run 'dashboard"),
+         ("flow finished", "Flow run '"))
+
+
+def phases(data_dir: Path, t0_wall: float, t1_wall: float) -> list[tuple[str, float]]:
+    """Seconds from the command's start to each mark in its log (wall-clock stamps), then to its exit."""
+    lines = "\n".join(f.read_text() for f in sorted((data_dir / "logs").glob("*.log"))).splitlines()
+    day = time.strftime("%Y-%m-%d", time.localtime(t0_wall))
+    out = []
+    for label, needle in MARKS:
+        hits = [ln for ln in lines if needle in ln and (needle != "Flow run '" or "Finished in state" in ln)]
+        if hits:
+            stamp = time.mktime(time.strptime(f"{day} {hits[-1][:8]}", "%Y-%m-%d %H:%M:%S")) + float(hits[-1][8:12])
+            out.append((label, stamp - t0_wall))
+    out.append(("process exits (server stopped)", t1_wall - t0_wall))
+    return out
+
+
+def stage_seconds(data_dir: Path) -> float:
+    """The dataset stage's own time, from the build's log: 'transitions <id>: written (X s)'."""
+    text = "\n".join(f.read_text() for f in sorted((data_dir / "logs").glob("*.log")))
+    m = re.findall(r"transitions \w+: written \(([\d.]+) s\)", text)
+    return float(m[-1]) if m else float("nan")
+
+
+def dataset_pairs(pairs: int) -> tuple[list[dict], list[dict], Path, tempfile.TemporaryDirectory]:
+    bare, cmd = [], []
+    keep = tempfile.TemporaryDirectory()
+    for i in range(pairs):
+        bare.append(timed([PYTHON, str(HERE / "bare_solve.py")]))
+        d = Path(keep.name) / f"data{i}"
+        t0 = time.time()
+        r = timed([*RPLAN, *DATASET, "--data-dir", str(d)])
+        r["stage"], r["phases"] = stage_seconds(d), phases(d, t0, time.time())
+        cmd.append(r)
+    return bare, cmd, d, keep
+
+
+def repeat(argv: list[str], n: int) -> float:
+    return statistics.median(timed([*RPLAN, *argv])["wall"] for _ in range(n))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--pairs", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=5)
+    a = ap.parse_args()
+    m = machine()
+    bare, cmd, last, keep = dataset_pairs(a.pairs)
+    with keep:
+        ds = json.loads(cmd[-1]["stdout"])["transitions"].rsplit("/", 1)[1]
+        noop = [timed([*RPLAN, *DATASET, "--data-dir", str(last)]) for _ in range(a.pairs)]
+        assert all("up to date" in r["stderr"] for r in noop), noop[-1]["stderr"][-500:]
+        forced = timed([*RPLAN, *DATASET, "--data-dir", str(last), "--run-flow"])
+        ro = {name: repeat([*argv, "--data-dir", str(last)], a.repeat) for name, argv in (
+            ("transitions summary ID", ["transitions", "summary", ds]), ("verify ID (the dataset)", ["verify", ds]),
+            ("plan list", ["plan", "list"]))}
+    paper = REPO / "data"
+    if any((paper / "plans" / "sets").glob("*.json")):
+        ro["plan show latest (paper)"] = repeat(["plan", "show", "latest", "--data-dir", str(paper)], a.repeat)
+    helps = {h: repeat(h.split()[1:], a.repeat) for h in ("rplan --help", "rplan plan export --help")}
+    bw, cw = median(bare, "wall"), median(cmd, "wall")
+    bc, cc = median(bare, "cpu"), median(cmd, "cpu")
+    stage = statistics.median(r["stage"] for r in cmd)
+    rows = [(h, f"{t:.2f} s", f"median of {a.repeat}; target < 0.3 s") for h, t in helps.items()]
+    rows += [(f"rplan {k}", f"{t:.2f} s", f"median of {a.repeat}; target < 1 s") for k, t in ro.items()]
+    rows += [
+        ("bare solve (bench/bare_solve.py)", f"{bw:.2f} s wall, {bc:.2f} s CPU",
+         f"exact cost of all 323,680 configurations, scipy Dijkstra, 1 process; peak {median(bare, 'peak_mib'):.0f} MiB"),
+        ("dataset command, fresh data dir", f"{cw:.2f} s wall, {cc:.2f} s CPU",
+         f"{' '.join(DATASET)}; peak {median(cmd, 'peak_mib'):.0f} MiB; median of {a.pairs}, alternating with the bare solve"),
+        ("dataset command / bare solve", f"{cw / bw:.2f}x wall, {cc / bc:.2f}x CPU", "target <= 1.5x wall"),
+        ("dataset stage inside the command", f"{stage:.2f} s = {stage / bw:.2f}x the bare solve",
+         "search + extraction + Parquet + audit + publish on 2 processes; target <= 0.5x"),
+        ("rebuild, every artefact sound (no flow)", f"{median(noop, 'wall'):.2f} s",
+         f"median of {a.pairs}; target < 2 s"),
+        ("same with --run-flow (every stage reused)", f"{forced['wall']:.2f} s", "the flow runs; nothing is computed"),
+    ]
+    prof = cmd[len(cmd) // 2]["phases"]  # of one run (the middle one)
+    rows += [(f"profile: {label}", f"{t:.1f} s", "from the dataset command's start (one run's log)") for label, t in prof]
+    data = {"helps": helps, "profile": prof, "read_only": ro, "bare": [{k: r[k] for k in ("wall", "cpu", "peak_mib")} for r in bare],
+            "command": [{k: r[k] for k in ("wall", "cpu", "peak_mib", "stage")} for r in cmd],
+            "noop": [r["wall"] for r in noop], "run_flow": forced["wall"]}
+    record("cli", m, rows, data)
+    for r in rows:
+        print(" | ".join(r))
+
+
+if __name__ == "__main__":
+    main()
