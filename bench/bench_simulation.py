@@ -122,20 +122,20 @@ def breakdown(n_episodes: int = 20, params: PhysicsParams | None = None) -> dict
     """Seconds per 60 s episode of each component, measured in isolation."""
     p = params or BENCH_PARAMS
     cfg = EpisodeConfig(10.0, 10.0, 30.0, 60.0, 40.0, 100.0, 20.0)
-    n_steps = int(round(p.time_limit_s / p.dt))
-    n_ticks = int(round(p.time_limit_s * p.control_hz))
+    n_steps = int(round(p.limits.time_limit_s / p.body.dt))
+    n_ticks = int(round(p.limits.time_limit_s * p.body.control_hz))
     res = {}
     t0 = time.perf_counter()
     for _ in range(n_episodes):
         build_world(cfg, p)
     res["build world"] = (time.perf_counter() - t0) / n_episodes
     w = build_world(cfg, p)
-    w.control.velocity = (p.v, 0.0)
+    w.control.velocity = (p.body.v, 0.0)
     step = w.space.step
     t0 = time.perf_counter()
     for _ in range(n_episodes):
         for _ in range(n_steps):
-            step(p.dt)
+            step(p.body.dt)
     res[f"space.step x{n_steps}"] = (time.perf_counter() - t0) / n_episodes
     state = features((10.0, 10.0), 30.0, (60.0, 40.0), (100.0, 20.0))
     t0 = time.perf_counter()
@@ -170,8 +170,8 @@ def main(argv=None) -> None:
     PLAN_DIR = args.plan
     params = PhysicsParams(**{**BENCH_PARAMS.to_dict(), "execution": args.execution})
     configs = unseen_suite(np.random.default_rng(0), args.episodes)
-    print(f"pymunk world benchmark: {args.episodes} episodes of {params.time_limit_s:g} simulated s, "
-          f"dt = {params.dt:.4g} s, {params.control_hz:g} Hz control, {params.execution} execution, "
+    print(f"pymunk world benchmark: {args.episodes} episodes of {params.limits.time_limit_s:g} simulated s, "
+          f"dt = {params.body.dt:.4g} s, {params.body.control_hz:g} Hz control, {params.executor.execution} execution, "
           f"{os.cpu_count()} CPUs")
     print("episodes/min = wall-clock throughput; per-CPU = episodes per CPU-minute of the workers "
           "(insensitive to other load on the machine); x N = per-CPU * N dedicated cores")
@@ -187,7 +187,7 @@ def main(argv=None) -> None:
                     for _ in range(args.repeat)]
             n, sim = runs[0][0], runs[0][1]
             wall, cpu = float(np.median([r[2] for r in runs])), float(np.median([r[3] for r in runs]))
-            eps = sim / params.time_limit_s
+            eps = sim / params.limits.time_limit_s
             print(f"{name:<14} {workers:>5} {n:>8} {wall:>7.2f} {cpu:>7.2f} {sim / wall:>12.0f} "
                   f"{eps / wall * 60:>12.0f} {eps / cpu * 60:>11.0f} {eps / cpu * 60 * workers:>9.0f}")
             rows.append((f"{name}, {workers} process{'es' if workers > 1 else ''}",

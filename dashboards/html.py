@@ -212,7 +212,7 @@ def episodes_context(pv: PresetView) -> dict | None:
     if not vv.episodes:
         return {"data": [], "run_id": vv.run.run_id}
     ph = vv.run.physics
-    tau, box, r = float(ph.tau), float(ph.box_side), float(ph.robot_radius)
+    tau, box, r = float(ph.limits.tau), float(ph.body.box_side), float(ph.body.robot_radius)
     data = [_episode_json(x, tau, box, r) for x in vv.episodes]
     un = vv.untraced_failures
     return {"data": data, "run_id": vv.run.run_id, "charts": _episode_charts(vv, tau, box, r),

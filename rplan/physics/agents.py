@@ -166,8 +166,8 @@ def run_agent_episode(
     ``needs_lattice_view`` gets the :class:`~rplan.physics.wrappers.LatticeObservation`."""
     params = params or PhysicsParams()
     config.validate(params)
-    sd = params.noise_dist_px if config.noise_dist_px is None else config.noise_dist_px
-    sa = params.noise_angle_deg if config.noise_angle_deg is None else config.noise_angle_deg
+    sd = params.limits.noise_dist_px if config.noise_dist_px is None else config.noise_dist_px
+    sa = params.limits.noise_angle_deg if config.noise_angle_deg is None else config.noise_angle_deg
     if (sd > 0 or sa > 0) and rng is None:
         raise ValueError("run_episode: sensor noise is on but no rng was given")
     agent.reset()

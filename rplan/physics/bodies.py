@@ -213,17 +213,17 @@ class EpisodeConfig:
         if not all(math.isfinite(v) for v in vals):
             raise ValueError(f"non-finite value in episode config {self}")
         xmin, ymin, xmax, ymax = self.arena
-        r = params.robot_radius
+        r = params.body.robot_radius
         th = math.radians(self.box_angle_deg)
-        h = 0.5 * params.box_side * (abs(math.cos(th)) + abs(math.sin(th)))  # half extent of the box's AABB
+        h = 0.5 * params.body.box_side * (abs(math.cos(th)) + abs(math.sin(th)))  # half extent of the box's AABB
         if not (xmin + r <= self.robot_x <= xmax - r and ymin + r <= self.robot_y <= ymax - r):
             raise ValueError(f"robot start ({self.robot_x}, {self.robot_y}) not inside arena {self.arena}")
         if not (xmin + h <= self.box_x <= xmax - h and ymin + h <= self.box_y <= ymax - h):
             raise ValueError(f"box start ({self.box_x}, {self.box_y}) not inside arena {self.arena}")
-        if math.hypot(self.box_x - self.robot_x, self.box_y - self.robot_y) < params.contact_distance:
+        if math.hypot(self.box_x - self.robot_x, self.box_y - self.robot_y) < params.body.contact_distance:
             raise ValueError(
                 f"robot and box overlap at start: centres {math.hypot(self.box_x - self.robot_x, self.box_y - self.robot_y):.3g} px "
-                f"apart, need >= {params.contact_distance:.3g}"
+                f"apart, need >= {params.body.contact_distance:.3g}"
             )
         if not (self.box_mass_scale > 0 and self.friction_scale >= 0):
             raise ValueError("box_mass_scale must be > 0 and friction_scale >= 0")
@@ -286,7 +286,7 @@ def build_world(config: EpisodeConfig, params: PhysicsParams) -> PhysicsWorld:
     space.threads = 1
     space.solver_mode = pymunk.SolverMode.BASELINE
     space.gravity = (0.0, 0.0)
-    space.iterations = params.iterations
+    space.iterations = params.body.iterations
     static = space.static_body
     walls = _add_walls(space, static, config, params)
     robot, control = _add_robot(space, config, params)
@@ -298,14 +298,14 @@ def _add_walls(space: pymunk.Space, static: pymunk.Body, config: EpisodeConfig,
                params: PhysicsParams) -> list[pymunk.Segment]:
     """Walls: inner faces on the arena boundary (grown by ``wall_margin_px``)."""
     xmin, ymin, xmax, ymax = config.arena
-    w = params.wall_thickness
-    m = params.wall_margin_px
+    w = params.body.wall_thickness
+    m = params.body.wall_margin_px
     xmin, ymin, xmax, ymax = xmin - m, ymin - m, xmax + m, ymax + m
     corners = [(xmin - w, ymin - w), (xmax + w, ymin - w), (xmax + w, ymax + w), (xmin - w, ymax + w)]
     walls = []
     for a, b in zip(corners, corners[1:] + corners[:1]):
         seg = pymunk.Segment(static, a, b, w)
-        seg.friction = params.shape_friction
+        seg.friction = params.body.shape_friction
         seg.elasticity = 0.0
         walls.append(seg)
     space.add(*walls)
@@ -318,9 +318,9 @@ def _add_robot(space: pymunk.Space, config: EpisodeConfig, params: PhysicsParams
     robot = pymunk.Body()
     robot.position = (config.robot_x, config.robot_y)
     robot.angle = heading
-    rshape = pymunk.Circle(robot, params.robot_radius)
-    rshape.mass = params.robot_mass
-    rshape.friction = params.shape_friction
+    rshape = pymunk.Circle(robot, params.body.robot_radius)
+    rshape.mass = params.body.robot_mass
+    rshape.friction = params.body.shape_friction
     rshape.elasticity = 0.0
     control = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
     control.position = robot.position
@@ -328,10 +328,10 @@ def _add_robot(space: pymunk.Space, config: EpisodeConfig, params: PhysicsParams
     space.add(robot, rshape, control)
     pivot = pymunk.PivotJoint(control, robot, (0.0, 0.0), (0.0, 0.0))
     pivot.max_bias = 0.0
-    pivot.max_force = params.robot_max_force
+    pivot.max_force = params.body.robot_max_force
     gear = pymunk.GearJoint(control, robot, 0.0, 1.0)
     gear.max_bias = 0.0
-    gear.max_force = params.robot_max_torque
+    gear.max_force = params.body.robot_max_torque
     space.add(pivot, gear)
     return robot, control
 
@@ -341,16 +341,16 @@ def _add_box(space: pymunk.Space, static: pymunk.Body, config: EpisodeConfig, pa
     box = pymunk.Body()
     box.position = (config.box_x, config.box_y)
     box.angle = math.radians(config.box_angle_deg)
-    bshape = pymunk.Poly.create_box(box, (params.box_side, params.box_side), 0.0)
-    bshape.mass = params.box_mass * config.box_mass_scale
-    bshape.friction = params.shape_friction
+    bshape = pymunk.Poly.create_box(box, (params.body.box_side, params.body.box_side), 0.0)
+    bshape.mass = params.body.box_mass * config.box_mass_scale
+    bshape.friction = params.body.shape_friction
     bshape.elasticity = 0.0
     space.add(box, bshape)
     bpivot = pymunk.PivotJoint(static, box, (0.0, 0.0), (0.0, 0.0))
     bpivot.max_bias = 0.0
-    bpivot.max_force = params.box_friction_force * config.friction_scale
+    bpivot.max_force = params.body.box_friction_force * config.friction_scale
     bgear = pymunk.GearJoint(static, box, 0.0, 1.0)
     bgear.max_bias = 0.0
-    bgear.max_force = params.box_friction_torque * config.friction_scale
+    bgear.max_force = params.body.box_friction_torque * config.friction_scale
     space.add(bpivot, bgear)
     return box

@@ -280,11 +280,11 @@ def _check_kicks(df: pd.DataFrame, params: PhysicsParams, fail) -> None:
 def _check_starts(df: pd.DataFrame, params: PhysicsParams, fail) -> None:
     """Robot clear of the box; box not already within the success radius of its goal."""
     d = np.hypot(df["box_x"] - df["robot_x"], df["box_y"] - df["robot_y"]).to_numpy()
-    if (d < params.contact_distance).any():
-        i = int(np.flatnonzero(d < params.contact_distance)[0])
-        fail(f"row {i}: robot and box overlap (centres {d[i]:.3g} px apart, need >= {params.contact_distance:.3g})")
+    if (d < params.body.contact_distance).any():
+        i = int(np.flatnonzero(d < params.body.contact_distance)[0])
+        fail(f"row {i}: robot and box overlap (centres {d[i]:.3g} px apart, need >= {params.body.contact_distance:.3g})")
     g = np.hypot(df["goal_x"] - df["box_x"], df["goal_y"] - df["box_y"]).to_numpy()
-    if (g <= params.tau).any():
-        i = int(np.flatnonzero(g <= params.tau)[0])
-        fail(f"row {i}: box already on the goal ({g[i]:.3g} px apart, success radius tau = {params.tau:.3g} px): "
+    if (g <= params.limits.tau).any():
+        i = int(np.flatnonzero(g <= params.limits.tau)[0])
+        fail(f"row {i}: box already on the goal ({g[i]:.3g} px apart, success radius tau = {params.limits.tau:.3g} px): "
              "a success at t = 0")

@@ -12,8 +12,8 @@ against a 15 px contact distance, diagonal steps that clip the box). This
 module makes physics execute the lattice semantics instead; it is used by
 :class:`rplan.physics.env.BoxPushEnv` when ``execution == "lattice"`` (the
 default). The parameters are :class:`rplan.physics.params.ExecutionParams`
-(plus the body's speeds and geometry), read flat from
-:class:`rplan.physics.params.PhysicsParams`.
+(plus the body's speeds and geometry), read through the ``executor`` and
+``body`` groups of :class:`rplan.physics.params.PhysicsParams`.
 
 Perception (:class:`LatticePerception`, ``perception = "lattice"``)
     The perceived 6-D state is relative, so every configuration is a lattice
@@ -120,11 +120,11 @@ class Executor:
         self.p = params
         self.robot, self.control, self.box = robot, control, box
         self._rio, self._cio, self._bio = BodyIO(robot), BodyIO(control), BodyIO(box)
-        self.v = params.v
-        self.omega = math.radians(params.omega_deg)
-        self.dt = params.dt
-        self.half = 0.5 * params.box_side
-        self.brake = 0.5 * params.robot_max_force / params.robot_mass  # px/s^2, half the traction limit
+        self.v = params.body.v
+        self.omega = math.radians(params.body.omega_deg)
+        self.dt = params.body.dt
+        self.half = 0.5 * params.body.box_side
+        self.brake = 0.5 * params.body.robot_max_force / params.body.robot_mass  # px/s^2, half the traction limit
         self.b = STOP  # behaviour of the current / last primitive
         self.active = False
         self.phases: list = []
@@ -149,13 +149,14 @@ class Executor:
         """Phases from ``(sx, sy)`` heading ``a`` to ``(tx, ty)``; returns (phases, final heading)."""
         p = self.p
         out: list = []
-        if math.hypot(tx - sx, ty - sy) < p.position_tolerance_px:
+        if math.hypot(tx - sx, ty - sy) < p.executor.position_tolerance_px:
             return out, a
         ux, uy = math.cos(a), math.sin(a)
         along = (tx - sx) * ux + (ty - sy) * uy
         lateral = abs((tx - sx) * uy - (ty - sy) * ux)
-        use_detour = p.detour and self.allow_detour
-        if lateral <= p.lateral_tolerance_px and (along < 0 or not use_detour or self._detour(sx, sy, tx, ty) is None):
+        use_detour = p.executor.detour and self.allow_detour
+        if (lateral <= p.executor.lateral_tolerance_px
+                and (along < 0 or not use_detour or self._detour(sx, sy, tx, ty) is None)):
             # on the line of the heading: straight, forward or back, no turning
             out.append((_DRIVE, _MOVE if along > 0 else _BACK, ux, uy, abs(along), tx, ty))
             return out, a
@@ -178,7 +179,7 @@ class Executor:
     def _detour(self, sx: float, sy: float, tx: float, ty: float):
         """A waypoint keeping the robot ``detour_clearance_px`` clear of the box, or None (straight is clear)."""
         p = self.p
-        need = p.robot_radius + p.detour_clearance_px
+        need = p.body.robot_radius + p.executor.detour_clearance_px
         bp = self.box.position
         ca, sa = math.cos(self.box.angle), math.sin(self.box.angle)
         h = self.half
@@ -248,7 +249,7 @@ class Executor:
         if not cont:  # back off to the robot's lattice point first
             x0, y0 = view.point(view.ri, view.rj)
             d = (sx - x0) * ux + (sy - y0) * uy
-            if d > self.p.position_tolerance_px:
+            if d > self.p.executor.position_tolerance_px:
                 self.phases.append((_DRIVE, _BACK, ux, uy, d, x0, y0))
                 sx, sy = sx - d * ux, sy - d * uy
         return cont, sx, sy
@@ -260,8 +261,8 @@ class Executor:
         x0, y0 = view.point(view.ri, view.rj)
         ux, uy = math.cos(hk), math.sin(hk)
         # already on the push line behind the box (e.g. in contact after a push): push from here
-        on_line = (abs((sx - x0) * uy - (sy - y0) * ux) <= p.lateral_tolerance_px
-                   and (sx - x0) * ux + (sy - y0) * uy > -p.position_tolerance_px)
+        on_line = (abs((sx - x0) * uy - (sy - y0) * ux) <= p.executor.lateral_tolerance_px
+                   and (sx - x0) * ux + (sy - y0) * uy > -p.executor.position_tolerance_px)
         if not (cont or on_line):
             ph, a = self._goto(sx, sy, a, x0, y0)
             self.phases += ph
@@ -271,7 +272,7 @@ class Executor:
         btx, bty = view.point(view.bi + STEP_DI[k], view.bj + STEP_DJ[k])
         rtx, rty = view.point(ti, tj)
         self.phases.append((_DRIVE, _PUSH, ux, uy, math.hypot(rtx - x0, rty - y0), btx, bty))
-        if p.push_backoff == "always":
+        if p.executor.push_backoff == "always":
             self.phases.append((_DRIVE, _BACK, ux, uy, 0.0, rtx, rty))
         self.kind = "push"
 
@@ -295,12 +296,12 @@ class Executor:
         if ph[0] == _TURN:
             dur = abs(ph[1] - self.robot.angle) / self.omega
         elif ph[1] == _PUSH:
-            dur = (ph[4] + 0.5 * self.p.lattice_cell_px) / self.v  # the step plus closing the contact gap
+            dur = (ph[4] + 0.5 * self.p.executor.lattice_cell_px) / self.v  # the step plus closing the contact gap
         else:
             pos = self.robot.position
             dur = math.hypot(ph[5] - pos.x, ph[6] - pos.y) / self.v
         self.phase_steps = 0
-        self.max_steps = int(math.ceil(self.p.phase_timeout_factor * dur / self.dt)) + 6
+        self.max_steps = int(math.ceil(self.p.executor.phase_timeout_factor * dur / self.dt)) + 6
 
     # --- running it ---------------------------------------------------
     def command(self) -> None:
@@ -342,7 +343,7 @@ class Executor:
                 vnow = -vnow
                 sign = -1.0
             if rem <= 1e-3:
-                if mode == _PUSH and self.p.push_backoff == "lazy":
+                if mode == _PUSH and self.p.executor.push_backoff == "lazy":
                     self.pending_back = (ux, uy)
                 self._next_phase()
                 continue

@@ -98,12 +98,12 @@ def decide(action: int, params, ex, view: LatticeView) -> tuple[int, Mapping[str
     b = int(action)
     info = getattr(action, "info", None)
     last = ex.b if ex.primitives else None
-    guarded = guard_reversal(b, last, params.no_reversal)
+    guarded = guard_reversal(b, last, params.executor.no_reversal)
     own = agent_provenance(action)
     clamp = "perception_clamp" if view.clamped and own == "plan" else own
     provenance = "reversal_guard" if guarded != b else clamp
     b = guarded
-    if params.blocked_alternative and ex.blocked and not ex.detoured and b == ex.b and b != STOP:
+    if params.executor.blocked_alternative and ex.blocked and not ex.detoured and b == ex.b and b != STOP:
         alternatives = getattr(action, "alternatives", None)
         alt = alternatives({b}) if alternatives is not None else None
         if alt is not None:

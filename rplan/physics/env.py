@@ -137,7 +137,7 @@ class BoxPushEnv(gym.Env):
     def _info(self) -> dict[str, Any]:
         ep = self.episode
         inf = ep.info or {}
-        out = {"success": bool(ep.success), "failure": ep.failure, "t": ep.step_i * self.params.dt,
+        out = {"success": bool(ep.success), "failure": ep.failure, "t": ep.step_i * self.params.body.dt,
                "ticks": ep.tick, "decisions": ep.decisions, "requested": ep.requested,
                "behaviour": ep.b if ep.decisions else None, "provenance": ep.provenance,
                "sbm": inf.get("sbm"), "dbm": inf.get("dbm"), "distance": inf.get("distance"),
@@ -166,7 +166,7 @@ _COLOURS = {"floor": (245, 245, 240), "wall": (90, 90, 90), "goal": (60, 170, 80
 def frame(ep: Episode, scale: float = 3.0) -> np.ndarray:
     """An RGB frame (uint8, H x W x 3, y up) of the episode's world: walls, goal, box, robot."""
     p, c, w = ep.params, ep.config, ep.world
-    m = p.wall_margin_px + p.wall_thickness
+    m = p.body.wall_margin_px + p.body.wall_thickness
     xmin, ymin, xmax, ymax = c.arena
     xmin, ymin, xmax, ymax = xmin - m, ymin - m, xmax + m, ymax + m
     width, height = int(math.ceil((xmax - xmin) * scale)), int(math.ceil((ymax - ymin) * scale))
@@ -175,16 +175,17 @@ def frame(ep: Episode, scale: float = 3.0) -> np.ndarray:
     X, Y = np.meshgrid(xs, ys)
     img = np.empty((height, width, 3), dtype=np.uint8)
     img[:] = _COLOURS["wall"]
-    inner = p.wall_margin_px
+    inner = p.body.wall_margin_px
     img[(X >= c.arena[0] - inner) & (X <= c.arena[2] + inner) & (Y >= c.arena[1] - inner)
         & (Y <= c.arena[3] + inner)] = _COLOURS["floor"]
-    img[np.hypot(X - c.goal_x, Y - c.goal_y) <= max(p.tau, 1.0 / scale)] = _COLOURS["goal"]
+    img[np.hypot(X - c.goal_x, Y - c.goal_y) <= max(p.limits.tau, 1.0 / scale)] = _COLOURS["goal"]
     b = w.box
     ca, sa = math.cos(b.angle), math.sin(b.angle)
     u, v = (X - b.position.x) * ca + (Y - b.position.y) * sa, -(X - b.position.x) * sa + (Y - b.position.y) * ca
-    img[(np.abs(u) <= p.box_side / 2) & (np.abs(v) <= p.box_side / 2)] = _COLOURS["box"]
+    img[(np.abs(u) <= p.body.box_side / 2) & (np.abs(v) <= p.body.box_side / 2)] = _COLOURS["box"]
     r = w.robot
-    img[np.hypot(X - r.position.x, Y - r.position.y) <= p.robot_radius] = _COLOURS["robot"]
-    nose = (r.position.x + 0.6 * p.robot_radius * math.cos(r.angle), r.position.y + 0.6 * p.robot_radius * math.sin(r.angle))
-    img[np.hypot(X - nose[0], Y - nose[1]) <= 0.3 * p.robot_radius] = _COLOURS["nose"]
+    img[np.hypot(X - r.position.x, Y - r.position.y) <= p.body.robot_radius] = _COLOURS["robot"]
+    rr = p.body.robot_radius
+    nose = (r.position.x + 0.6 * rr * math.cos(r.angle), r.position.y + 0.6 * rr * math.sin(r.angle))
+    img[np.hypot(X - nose[0], Y - nose[1]) <= 0.3 * p.body.robot_radius] = _COLOURS["nose"]
     return img

@@ -39,17 +39,17 @@ class Episode:
         config.validate(params)
         p = self.params = params
         self.config = config
-        self.sd = p.noise_dist_px if config.noise_dist_px is None else config.noise_dist_px
-        self.sa = p.noise_angle_deg if config.noise_angle_deg is None else config.noise_angle_deg
+        self.sd = p.limits.noise_dist_px if config.noise_dist_px is None else config.noise_dist_px
+        self.sa = p.limits.noise_angle_deg if config.noise_angle_deg is None else config.noise_angle_deg
         self.noisy = self.sd > 0 or self.sa > 0
         if self.noisy and rng is None:
             raise ValueError("Episode: sensor noise is on but no rng was given")
         self.rng = rng
         self.world = w = build_world(config, p)
-        lattice = p.execution == "lattice"
+        lattice = p.executor.execution == "lattice"
         self.ex = Executor(p, w.robot, w.control, w.box) if lattice else None
-        self.perc = LatticePerception(p) if (lattice and p.perception == "lattice") else None
-        self.lf = LandmarkFilter(self.sd, self.sa) if (lattice and self.noisy and p.landmark_filter) else None
+        self.perc = LatticePerception(p) if (lattice and p.executor.perception == "lattice") else None
+        self.lf = LandmarkFilter(self.sd, self.sa) if (lattice and self.noisy and p.executor.landmark_filter) else None
         self.record = record
         self._limits(config, p)
         self.rx, self.ry, self.bx, self.by = config.robot_x, config.robot_y, config.box_x, config.box_y
@@ -72,17 +72,17 @@ class Episode:
         self.rows: list[tuple] = []
 
     def _limits(self, config: EpisodeConfig, p: PhysicsParams) -> None:
-        self.dt, self.spt, self.omega = p.dt, p.steps_per_tick, math.radians(p.omega_deg)
-        self.tau2 = p.tau * p.tau
-        wm = p.wall_margin_px + 1.0  # tunnelling: a centre 1 px beyond the walls' inner faces
+        self.dt, self.spt, self.omega = p.body.dt, p.body.steps_per_tick, math.radians(p.body.omega_deg)
+        self.tau2 = p.limits.tau * p.limits.tau
+        wm = p.body.wall_margin_px + 1.0  # tunnelling: a centre 1 px beyond the walls' inner faces
         xmin, ymin, xmax, ymax = config.arena
         self.walls_box = (xmin - wm, ymin - wm, xmax + wm, ymax + wm)
-        self.max_ticks = int(math.ceil(p.time_limit_s * p.control_hz - 1e-9))
-        self.no_prog_ticks = p.no_progress_s * p.control_hz
-        self.stop_ticks = int(round(p.stop_s * p.control_hz))
+        self.max_ticks = int(math.ceil(p.limits.time_limit_s * p.body.control_hz - 1e-9))
+        self.no_prog_ticks = p.limits.no_progress_s * p.body.control_hz
+        self.stop_ticks = int(round(p.limits.stop_s * p.body.control_hz))
         self.kick_step = None
         if config.kick_t_s is not None:
-            self.kick_step = max(0, int(math.ceil(config.kick_t_s / p.dt - 1e-9)))
+            self.kick_step = max(0, int(math.ceil(config.kick_t_s / p.body.dt - 1e-9)))
 
     # --- one tick: observe, (decide), act ----------------------------------
     def advance(self) -> None:
@@ -109,12 +109,12 @@ class Episode:
         if not (wxmin <= rx <= wxmax and wymin <= ry <= wymax and wxmin <= bx <= wxmax and wymin <= by <= wymax):
             return "left_arena"
         d_rb = math.hypot(bx - rx, by - ry)
-        if d_rb > self.d_rb0 + p.lost_box_margin:
+        if d_rb > self.d_rb0 + p.limits.lost_box_margin:
             return "lost_box"
         d_bg = math.hypot(bx - c.goal_x, by - c.goal_y)
-        if d_bg < self.best_bg_prog - p.progress_eps:
+        if d_bg < self.best_bg_prog - p.limits.progress_eps:
             self.best_bg_prog, self.last_prog_tick = d_bg, self.tick
-        if d_rb < self.best_rb_prog - p.progress_eps:
+        if d_rb < self.best_rb_prog - p.limits.progress_eps:
             self.best_rb_prog, self.last_prog_tick = d_rb, self.tick
         if self.stop_run >= self.stop_ticks:
             return "stopped"
@@ -147,7 +147,7 @@ class Episode:
         if self.perc is not None:
             self.view = self.perc.view(state, self.rx, self.ry, theta)
         else:
-            self.view = robot_view(state, self.rx, self.ry, theta, self.params.lattice_cell_px)
+            self.view = robot_view(state, self.rx, self.ry, theta, self.params.executor.lattice_cell_px)
         self.obs = self.view.state
         return True
 
@@ -206,7 +206,7 @@ class Episode:
         v = self.view
         lat = ((float(v.ri), float(v.rj), float(v.k), float(v.bi), float(v.bj), float(v.c),
                 float(math.degrees(v.phi))) if v is not None else (np.nan,) * 7)
-        return (self.step_i * self.params.dt, self.rx, self.ry, float(wrap_deg(self.heading)), self.bx, self.by,
+        return (self.step_i * self.params.body.dt, self.rx, self.ry, float(wrap_deg(self.heading)), self.bx, self.by,
                 bvel.x, bvel.y, *(float(self.state[j]) for j in range(len(STATE_COLUMNS))), self.b,
                 inf.get("sbm"), inf.get("dbm"), np.nan if dist is None else float(dist), decided, *lat)
 
@@ -220,7 +220,8 @@ class Episode:
             control.angular_velocity = omega if b == TURN_LEFT else (-omega if b == TURN_RIGHT else 0.0)
             if b != FORWARD:
                 control.velocity = (0.0, 0.0)
-        gx, gy, dt, v, tau2, kick_step = self.config.goal_x, self.config.goal_y, self.dt, p.v, self.tau2, self.kick_step
+        gx, gy, dt, tau2, kick_step = self.config.goal_x, self.config.goal_y, self.dt, self.tau2, self.kick_step
+        v = p.body.v
         step_i, best2 = self.step_i, self.best2
         for _ in range(self.spt):
             if kick_step is not None and not self.kicked and step_i >= kick_step:
@@ -249,7 +250,7 @@ class Episode:
         """The :class:`rplan.physics.bodies.EpisodeResult` fields (no trace)."""
         c = self.config
         return {"success": bool(self.success), "failure": self.failure,
-                "time_s": float((self.success_step if self.success else self.step_i) * self.params.dt),
+                "time_s": float((self.success_step if self.success else self.step_i) * self.params.body.dt),
                 "final_distance": float(math.hypot(self.bx - c.goal_x, self.by - c.goal_y)),
                 "best_distance": float(math.sqrt(self.best2)), "initial_distance": float(self.d0),
                 "robot_path_px": float(self.robot_path), "box_path_px": float(self.box_path),

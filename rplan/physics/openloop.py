@@ -53,9 +53,9 @@ class OpenLoopPolicy:
         bad = [b for b in codes if b not in BEHAVIOUR_CODES]
         if bad:
             raise ValueError(f"OpenLoopPolicy: unknown behaviour codes {sorted(set(bad))}")
-        n_fwd = max(1, int(round(cell / params.v * params.control_hz)))
-        n_diag = max(1, int(round(cell * math.sqrt(2.0) / params.v * params.control_hz)))
-        n_turn = max(1, int(round(turn_deg / params.omega_deg * params.control_hz)))
+        n_fwd = max(1, int(round(cell / params.body.v * params.body.control_hz)))
+        n_diag = max(1, int(round(cell * math.sqrt(2.0) / params.body.v * params.body.control_hz)))
+        n_turn = max(1, int(round(turn_deg / params.body.omega_deg * params.body.control_hz)))
         k = None
         if initial_heading_deg is not None:
             q = initial_heading_deg / turn_deg
@@ -77,8 +77,8 @@ class OpenLoopPolicy:
         self.ticks_per_forward = n_fwd
         self.ticks_per_diagonal = n_diag
         self.ticks_per_turn = n_turn
-        self.duration_s = len(schedule) / params.control_hz
-        self.per_decision = params.execution == "lattice"
+        self.duration_s = len(schedule) / params.body.control_hz
+        self.per_decision = params.executor.execution == "lattice"
         if self.per_decision:  # the executor runs one lattice action per decision
             schedule, index = list(codes), list(range(len(codes)))
         self._schedule = tuple(schedule)

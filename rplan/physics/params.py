@@ -10,15 +10,15 @@ Three frozen groups, each checking its own values:
 
 :class:`PhysicsParams` bundles one of each. It is still built flat, as
 before (``PhysicsParams(v=30, execution="tick")`` routes every keyword to its
-group; unknown keywords raise ``TypeError``), reads flat (``params.v``) and
-``to_dict()`` is flat, so specs and callers need no change. The scale is
+group; unknown keywords raise ``TypeError``) and ``to_dict()`` is flat, so
+specs need no change; it reads through its groups only (``params.body.v``,
+``params.executor.execution``, ``params.limits.tau``). The scale is
 1 px = 1 cm: a 14 cm robot, a 16 cm box, a 1.2 m x 0.8 m map.
 """
 
 from __future__ import annotations
 
 import math
-import operator
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
@@ -211,7 +211,7 @@ class PhysicsParams:
 
     ``PhysicsParams(body=..., executor=..., limits=..., **flat)``: groups
     default to their defaults; flat keywords override fields of their group.
-    Every group field also reads flat (``params.v is params.body.v``).
+    Fields read through their group (``params.body.v``), never flat.
     """
 
     body: BodyParams = field(default_factory=BodyParams)
@@ -233,21 +233,11 @@ class PhysicsParams:
             obj = cls(**per[g]) if base is None else (replace(base, **per[g]) if per[g] else base)
             object.__setattr__(self, g, obj)
 
-    steps_per_tick = property(operator.attrgetter("body.steps_per_tick"), doc="Physics steps per control tick.")
-    control_period = property(operator.attrgetter("body.control_period"), doc="Seconds per control tick.")
-    contact_distance = property(operator.attrgetter("body.contact_distance"),
-                                doc="Robot-box centre distance below which the shapes may overlap.")
-
     def to_dict(self) -> dict[str, Any]:
         """Every field, flat (the keywords that rebuild these parameters)."""
         flat = {**asdict(self.body), **asdict(self.executor), **asdict(self.limits)}
         return {k: flat[k] for k in FLAT_KEYS}
 
-
-for _name, _group in _FLAT.items():  # flat read access: params.<field> of its group
-    setattr(PhysicsParams, _name, property(operator.attrgetter(f"{_group}.{_name}"),
-                                           doc=f"``{_group}.{_name}``"))
-del _name, _group
 
 
 

@@ -88,7 +88,7 @@ class LatticePerception:
 
     def __init__(self, params) -> None:
         self.p = params
-        self.cell = float(params.lattice_cell_px)
+        self.cell = float(params.executor.lattice_cell_px)
         self.frame: tuple[float, float] | None = None  # (phi, c)
         self.n_frames = 0  # frames chosen so far (diagnostic)
 
@@ -97,14 +97,14 @@ class LatticePerception:
         p = self.p
         cell = self.cell
         n = math.hypot(vx, vy)
-        lo, hi = p.cell_min_frac * cell, p.cell_max_frac * cell
+        lo, hi = p.executor.cell_min_frac * cell, p.executor.cell_max_frac * cell
         if self.frame is not None and n >= lo and lo <= self.frame[1] <= hi:
             phi, c = self.frame
             cp, sp = math.cos(phi), math.sin(phi)
             x = (cp * vx + sp * vy) / c
             y = (-sp * vx + cp * vy) / c
             i, j = int(round(x)), int(round(y))
-            if (i or j) and math.hypot(x - i, y - j) * c <= p.frame_tolerance_px:
+            if (i or j) and math.hypot(x - i, y - j) * c <= p.executor.frame_tolerance_px:
                 return i, j, phi, c
         if n < lo:  # box close to the goal: one small cell along the nearest lattice direction
             i, j, phi, c = _nearest_direction(vx, vy)
@@ -112,7 +112,7 @@ class LatticePerception:
             best = (i, j, phi, max(n, 0.25 * cell) / math.hypot(i, j))
         else:
             va = math.atan2(vy, vx)
-            rot_scale = math.radians(p.frame_rot_scale_deg)
+            rot_scale = math.radians(p.executor.frame_rot_scale_deg)
             m = int(math.ceil(n / lo)) + 1
             cx, cy = vx / cell, vy / cell
             found = None
@@ -124,7 +124,7 @@ class LatticePerception:
                     if not lo <= c <= hi:
                         continue
                     phi = math.remainder(va - math.atan2(j, i), TWO_PI)
-                    cost = abs(phi) / rot_scale + abs(c / cell - 1.0) / p.frame_scale_scale
+                    cost = abs(phi) / rot_scale + abs(c / cell - 1.0) / p.executor.frame_scale_scale
                     if found is None or cost < found[0] - 1e-12:
                         found = (cost, i, j, phi, c)
             best = found[1:] if found is not None else _nearest_direction(vx, vy)
@@ -143,13 +143,13 @@ class LatticePerception:
         gx, gy = d_rg * math.cos(heading + a_rg), d_rg * math.sin(heading + a_rg)
         dbg = math.hypot(gx - bx, gy - by)
         clamped: tuple[str, ...] = ()
-        if dbg > p.range_box_goal_px:  # a goal beyond range: at the range limit, seen from the box
-            s = p.range_box_goal_px / dbg
+        if dbg > p.executor.range_box_goal_px:  # a goal beyond range: at the range limit, seen from the box
+            s = p.executor.range_box_goal_px / dbg
             gx, gy = bx + (gx - bx) * s, by + (gy - by) * s
             clamped = ("box_goal",)
         px, py = 0.0, 0.0  # where the robot is perceived (the state only)
-        if d_rb > p.range_robot_box_px:
-            s = 1.0 - p.range_robot_box_px / d_rb
+        if d_rb > p.executor.range_robot_box_px:
+            s = 1.0 - p.executor.range_robot_box_px / d_rb
             px, py = bx * s, by * s
             clamped = ("robot_box",) + clamped
         i, j, phi, c = self.choose_frame(bx - gx, by - gy)

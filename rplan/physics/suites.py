@@ -280,5 +280,5 @@ def make_env(config=None, params: PhysicsParams | None = None, suite: str = "uns
     """``rplan/BoxPush-v0``'s entry point: a :class:`BoxPushEnv` whose starts are drawn from ``suite``
     (default ``unseen``) on ``map_bounds`` (the lattice suite at the parameters' lattice cell)."""
     params = params or PhysicsParams()
-    starts = suite_starts(suite, map_bounds, params.lattice_cell_px)
+    starts = suite_starts(suite, map_bounds, params.executor.lattice_cell_px)
     return BoxPushEnv(config=config, params=params, starts=starts, **kwargs)

@@ -59,7 +59,7 @@ class LatticeObservation(gym.ObservationWrapper):
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
         p = env.unwrapped.params
-        if p.execution != "lattice" or p.perception != "lattice":
+        if p.executor.execution != "lattice" or p.executor.perception != "lattice":
             raise ValueError("LatticeObservation needs execution = 'lattice' and perception = 'lattice'")
         lattice = gym.spaces.Box(low=-np.inf, high=np.inf, shape=(7,), dtype=np.float64)
         self.observation_space = gym.spaces.Dict({"state": env.observation_space, "lattice": lattice})

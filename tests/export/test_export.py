@@ -224,7 +224,7 @@ def test_reactive_rung_through_the_engines_is_the_same_run(plan, exported):
     document states: equal metrics and traces, tick for tick. Without the target the run differs."""
     r = ablation.rung("reactive")
     params = r.params(PhysicsParams(), plan.params.get("execution"))
-    assert params.target_frame == "prototype" and params.perception == "raw"
+    assert params.executor.target_frame == "prototype" and params.executor.perception == "raw"
     rng = np.random.default_rng(HELD_OUT_SEED)
     configs = unseen_suite(rng, REACTIVE_EPISODES)
     configs.loc[configs.index[:5], ["noise_dist_px", "noise_angle_deg"]] = [2.0, 3.0]

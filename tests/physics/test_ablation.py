@@ -108,11 +108,13 @@ def test_each_rung_is_deterministic_and_its_provenance_adds_up(name, small_plan,
 
 def test_rung_parameters():
     base = PhysicsParams(v=30.0, range_robot_box_px=120.0)
-    assert ablation.rung("paper_execution").params(base).execution == "tick"
+    assert ablation.rung("paper_execution").params(base).executor.execution == "tick"
     raw = ablation.rung("raw_completion").params(base)
-    assert (raw.perception, raw.execution, raw.no_reversal, raw.blocked_alternative) == ("raw", "lattice", "off", False)
+    rx = raw.executor
+    assert (rx.perception, rx.execution, rx.no_reversal, rx.blocked_alternative) == ("raw", "lattice", "off", False)
     canon = ablation.rung("canonical_no_rules").params(base)
-    assert canon.perception == "lattice" and canon.range_robot_box_px == float("inf") and canon.v == 30.0
+    assert canon.executor.perception == "lattice" and canon.executor.range_robot_box_px == float("inf")
+    assert canon.body.v == 30.0
     assert ablation.rung("default").params(base) == base
     json.dumps([r.describe() for r in ablation.RUNGS])
     with pytest.raises(ValueError, match="unknown rung"):

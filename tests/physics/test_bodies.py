@@ -131,14 +131,14 @@ STRAIGHT = EpisodeConfig(robot_x=0.0, robot_y=40.0, heading_deg=0.0, box_x=20.0,
 
 def test_params_defaults_and_validation():
     p = PhysicsParams()
-    assert p.dt == pytest.approx(1 / 60) and p.control_hz == 20 and p.steps_per_tick == 3
-    assert p.robot_radius == 7 and p.box_side == 16 and p.time_limit_s == 60 and p.tau == 5
+    assert p.body.dt == pytest.approx(1 / 60) and p.body.control_hz == 20 and p.body.steps_per_tick == 3
+    assert p.body.robot_radius == 7 and p.body.box_side == 16 and p.limits.time_limit_s == 60 and p.limits.tau == 5
     # one lattice step and one 45 deg turn take comparable time
-    assert 20.0 / p.v == pytest.approx(45.0 / p.omega_deg)
-    assert p.robot_max_force > p.box_friction_force  # the robot can push the box
-    assert p.noise_dist_px == 0 and p.noise_angle_deg == 0
-    assert p.execution == "lattice" and p.perception == "lattice" and p.lattice_cell_px == 20
-    assert p.wall_margin_px == p.box_side / 2
+    assert 20.0 / p.body.v == pytest.approx(45.0 / p.body.omega_deg)
+    assert p.body.robot_max_force > p.body.box_friction_force  # the robot can push the box
+    assert p.limits.noise_dist_px == 0 and p.limits.noise_angle_deg == 0
+    assert p.executor.execution == "lattice" and p.executor.perception == "lattice" and p.executor.lattice_cell_px == 20
+    assert p.body.wall_margin_px == p.body.box_side / 2
     with pytest.raises(ValueError):
         PhysicsParams(control_hz=7.0)  # 60/7 steps per tick
     with pytest.raises(ValueError):
@@ -148,9 +148,11 @@ def test_params_defaults_and_validation():
                 {"phase_timeout_factor": 0.0}, {"wall_margin_px": -1.0}):
         with pytest.raises(ValueError):
             PhysicsParams(**bad)
-    assert PhysicsParams(range_robot_box_px=math.inf).range_robot_box_px == math.inf
+    assert PhysicsParams(range_robot_box_px=math.inf).executor.range_robot_box_px == math.inf
     with pytest.raises(dataclass_frozen_error()):
-        p.v = 3.0  # type: ignore[misc]
+        p.body = BodyParams(v=3.0)  # type: ignore[misc]
+    with pytest.raises(dataclass_frozen_error()):
+        p.body.v = 3.0  # type: ignore[misc]
 
 
 def dataclass_frozen_error():
@@ -161,7 +163,10 @@ def test_params_split_into_groups_with_flat_construction():
     p = PhysicsParams(v=30.0, execution="tick", time_limit_s=9.0)
     assert p.body == BodyParams(v=30.0) and p.executor == ExecutionParams(execution="tick")
     assert p.limits == LimitParams(time_limit_s=9.0)
-    assert (p.v, p.execution, p.time_limit_s, p.contact_distance) == (30.0, "tick", 9.0, p.body.contact_distance)
+    assert (p.body.v, p.executor.execution, p.limits.time_limit_s) == (30.0, "tick", 9.0)
+    # fields read through their group only: no flat aliases
+    assert not any(hasattr(p, k) for k in p.to_dict())
+    assert not hasattr(p, "steps_per_tick") and not hasattr(p, "contact_distance")
     # every flat key round-trips, in the historical order
     assert PhysicsParams(**p.to_dict()) == p
     assert list(PhysicsParams().to_dict())[:3] == ["dt", "control_hz", "robot_radius"]
@@ -169,7 +174,7 @@ def test_params_split_into_groups_with_flat_construction():
                                              for f in dataclasses.fields(g)}
     # groups plus flat overrides of them; dataclasses.replace works the same way
     q = PhysicsParams(body=BodyParams(v=30.0), omega_deg=45.0)
-    assert (q.v, q.omega_deg) == (30.0, 45.0)
+    assert (q.body.v, q.body.omega_deg) == (30.0, 45.0)
     assert dataclasses.replace(p, omega_deg=45.0).body == BodyParams(v=30.0, omega_deg=45.0)
     assert pickle.loads(pickle.dumps(p)) == p and hash(p) == hash(PhysicsParams(**p.to_dict()))
     with pytest.raises(TypeError, match="unexpected keyword argument 'bogus'"):
@@ -283,9 +288,9 @@ def test_turn_in_place(code, sign):
     r = run_episode(cfg, Constant(code), p, record_trace=True)
     t = r.trace
     # heading after t seconds ~ heading0 + omega * t (one physics step of lag)
-    expected = wrap_deg(10.0 + sign * p.omega_deg * t["t"].to_numpy())
+    expected = wrap_deg(10.0 + sign * p.body.omega_deg * t["t"].to_numpy())
     err = wrap_deg(t["heading_deg"].to_numpy() - expected)
-    assert np.max(np.abs(err)) <= p.omega_deg * p.dt + 1e-6
+    assert np.max(np.abs(err)) <= p.body.omega_deg * p.body.dt + 1e-6
     assert np.allclose(t["robot_x"], 60.0) and np.allclose(t["robot_y"], 40.0)
     assert r.robot_path_px == pytest.approx(0.0, abs=1e-9)
 
@@ -472,7 +477,7 @@ def test_open_loop_lattice_diagonals():
     for p, tol in ((TICK, 1.0), (PhysicsParams(), 0.05)):
         pol = OpenLoopPolicy(seq, p, initial_heading_deg=45.0)
         assert pol.ticks_per_diagonal == 14
-        assert pol.duration_s == pytest.approx((14 + 10 + 10 + 10 + 14) / p.control_hz)
+        assert pol.duration_s == pytest.approx((14 + 10 + 10 + 10 + 14) / p.body.control_hz)
         r = run_episode(cfg, pol, p, record_trace=True)
         t = r.trace
         assert t["robot_x"].iloc[-1] == pytest.approx(40.0, abs=tol)
@@ -680,8 +685,8 @@ def test_lattice_perception_of_continuous_states():
         assert v.point(0, 0) == pytest.approx(tuple(goal), abs=1e-9)
         assert v.point(v.bi, v.bj) == pytest.approx(tuple(box), abs=1e-9)
         assert (v.ri, v.rj) != (v.bi, v.bj)
-        if np.hypot(*(goal - box)) >= p.cell_min_frac * 20:
-            assert p.cell_min_frac * 20 - 1e-9 <= v.c <= p.cell_max_frac * 20 + 1e-9
+        if np.hypot(*(goal - box)) >= p.executor.cell_min_frac * 20:
+            assert p.executor.cell_min_frac * 20 - 1e-9 <= v.c <= p.executor.cell_max_frac * 20 + 1e-9
             # the robot snaps to its nearest lattice point (half a diagonal at most)
             assert math.dist(v.point(v.ri, v.rj), robot) <= v.c / math.sqrt(2) + 1e-9
         assert abs(wrap_deg(h - math.degrees(v.heading(v.k)))) <= 22.5 + 1e-9
@@ -695,7 +700,7 @@ def test_range_limit_keeps_far_objects_in_the_plans_range():
     robot, box, goal = np.array([-100.0, 0.0]), np.array([150.0, 40.0]), np.array([60.0, 60.0])
     s = features(robot, 0.0, box, goal)
     v = LatticePerception(p).view(s, robot[0], robot[1], 0.0)
-    assert v.state[0] <= p.range_robot_box_px + 20.0  # within range, up to the snap
+    assert v.state[0] <= p.executor.range_robot_box_px + 20.0  # within range, up to the snap
     assert v.state[1] == pytest.approx(s[1], abs=10.0)  # same direction, up to the snap
     # motion targets still come from where the robot really is
     assert math.dist(v.point(v.ri, v.rj), robot) <= v.c

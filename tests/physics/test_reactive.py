@@ -113,11 +113,12 @@ def test_the_plan_carries_its_execution_parameters(small_plan):
     assert small_plan.params["execution"] == {"box_weight": 0.5, "min_turn_deg": 10.0, "min_forward_px": 10.0}
     r = ablation.rung("reactive")
     p = r.params(PhysicsParams(v=30.0), small_plan.params["execution"])
-    assert (p.perception, p.target_frame, p.no_reversal, p.blocked_alternative, p.v) == \
+    e = p.executor
+    assert (e.perception, e.target_frame, e.no_reversal, e.blocked_alternative, p.body.v) == \
         ("raw", "prototype", "off", False, 30.0)
-    p = r.params(PhysicsParams(), {"box_weight": 0.0, "min_turn_deg": 20.0, "min_forward_px": 5.0})
-    assert (p.target_box_weight, p.target_min_turn_deg, p.target_min_forward_px) == (0.0, 20.0, 5.0)
-    assert ablation.rung("raw_completion").params(PhysicsParams(), {"box_weight": 0.0}).target_box_weight == 0.5
+    e = r.params(PhysicsParams(), {"box_weight": 0.0, "min_turn_deg": 20.0, "min_forward_px": 5.0}).executor
+    assert (e.target_box_weight, e.target_min_turn_deg, e.target_min_forward_px) == (0.0, 20.0, 5.0)
+    assert ablation.rung("raw_completion").params(PhysicsParams(), {"box_weight": 0.0}).executor.target_box_weight == 0.5
     with pytest.raises(ValueError, match="unknown"):
         ablation.plan_overrides({"commitment": 3.0})
     with pytest.raises(ValueError, match="box_weight"):

@@ -22,7 +22,7 @@ def _state(w):
 
 def test_direct_steps_equal_space_step_bit_for_bit():
     a, b = _world(), _world()
-    dt = PhysicsParams().dt
+    dt = PhysicsParams().body.dt
     assert stepper(a.space) == a.space.step, "new bodies are checked by pymunk's own step"
     a.space.step(dt)  # the first step clears the newly added bodies' checks
     b.space.step(dt)
@@ -39,7 +39,7 @@ def test_direct_steps_equal_space_step_bit_for_bit():
 
 def test_pending_work_or_callbacks_fall_back_to_space_step():
     w = _world()
-    w.space.step(PhysicsParams().dt)
+    w.space.step(PhysicsParams().body.dt)
     w.space.add_post_step_callback(lambda s, k: None, "k")
     assert stepper(w.space) == w.space.step
     s = pymunk.Space(threaded=True)
@@ -48,7 +48,7 @@ def test_pending_work_or_callbacks_fall_back_to_space_step():
 
 def test_body_io_reads_and_writes_what_the_properties_do():
     w = _world()
-    w.space.step(PhysicsParams().dt)
+    w.space.step(PhysicsParams().body.dt)
     io = BodyIO(w.robot)
     assert (io.pos().x, io.pos().y) == tuple(w.robot.position)
     assert (io.vel().x, io.vel().y) == tuple(w.robot.velocity)

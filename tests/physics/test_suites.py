@@ -283,7 +283,7 @@ def test_run_suite_metrics(small_suite):
     assert m["success"].dtype == bool
     assert set(m["failure"]) <= set(FAILURE_REASONS)
     assert ((m["failure"] == "") == m["success"]).all()
-    assert (m["time_s"] <= SHORT.time_limit_s + 1e-9).all()
+    assert (m["time_s"] <= SHORT.limits.time_limit_s + 1e-9).all()
     assert (m["best_distance"] <= m["final_distance"] + 1e-9).all()
     assert (m["best_distance"] <= m["initial_distance"] + 1e-9).all()
     assert sorted(traces) == [0, 5]
