@@ -46,25 +46,13 @@ the robot's polar measurements of box and goal (``d_rb, a_rb, d_rg, a_rg``)
 and ``d_bg, a_bg`` are re-derived from the noisy measurements, so the
 perceived state stays geometrically consistent (this is the trace's state).
 Success is checked every physics step. How the policy's behaviours are
-executed is ``execution`` (:class:`rplan.physics.params.ExecutionParams`):
-
-``"lattice"`` (default; :mod:`rplan.physics.controller`)
-    The policy is asked only when the previous behaviour has completed, and
-    each behaviour is executed as the lattice transition it stands for: a
-    turn rotates exactly to the next 45 deg lattice heading, a forward drives
-    to the next lattice point, a push moves the *box* to its next lattice
-    point and then backs off to the robot's lattice point. With ``perception
-    = "lattice"`` the policy is given the state of the nearest lattice
-    configuration (a lattice anchored at the goal, scaled and rotated so that
-    the box is a lattice point too; objects beyond the plan's range at the
-    range limit; noisy measurements averaged). See :mod:`rplan.physics.controller`.
-``"tick"``
-    The behaviour the policy returns is held for one control period
-    (``steps_per_tick`` physics steps) and the policy is asked every tick:
-    forward sets the control velocity to ``v`` along the robot's current
-    heading every physics step, turns rotate at ``+/- omega_deg``. Plans
-    built on the lattice chatter at decision boundaries this way (kept for
-    hand-written reactive controllers and for comparison).
+executed is ``execution``, ``"lattice"`` (the default: a turn rotates
+exactly to the next 45 deg lattice heading, a forward drives to the next
+lattice point, a push moves the *box* to its next lattice point;
+:mod:`rplan.physics.controller`) or ``"tick"`` (one control period of
+``steps_per_tick`` physics steps per decision); what each mode means is
+:attr:`rplan.physics.params.ExecutionParams.decides_per_behaviour` (and
+``perceives_lattice``, ``filters_landmarks``).
 
 Termination (checked at control ticks, in this order; ``failure`` is ``""``
 on success):

@@ -10,10 +10,12 @@ Replaying such a plan in rigid-body physics tick by tick chatters (a turn
 that is 20 deg under way is a state no filter holds) and drifts (20 px steps
 against a 15 px contact distance, diagonal steps that clip the box). This
 module makes physics execute the lattice semantics instead; it is used by
-:class:`rplan.physics.env.BoxPushEnv` when ``execution == "lattice"`` (the
-default). The parameters are :class:`rplan.physics.params.ExecutionParams`
-(plus the body's speeds and geometry), read through the ``executor`` and
-``body`` groups of :class:`rplan.physics.params.PhysicsParams`.
+:class:`rplan.physics.env.BoxPushEnv` when
+:attr:`rplan.physics.params.ExecutionParams.decides_per_behaviour`
+(``execution = "lattice"``, the default). The parameters are
+:class:`rplan.physics.params.ExecutionParams` (plus the body's speeds and
+geometry), read through the ``executor`` and ``body`` groups of
+:class:`rplan.physics.params.PhysicsParams`.
 
 Perception (:class:`LatticePerception`, ``perception = "lattice"``)
     The perceived 6-D state is relative, so every configuration is a lattice

@@ -46,10 +46,10 @@ class Episode:
             raise ValueError("Episode: sensor noise is on but no rng was given")
         self.rng = rng
         self.world = w = build_world(config, p)
-        lattice = p.executor.execution == "lattice"
-        self.ex = Executor(p, w.robot, w.control, w.box) if lattice else None
-        self.perc = LatticePerception(p) if (lattice and p.executor.perception == "lattice") else None
-        self.lf = LandmarkFilter(self.sd, self.sa) if (lattice and self.noisy and p.executor.landmark_filter) else None
+        e = p.executor
+        self.ex = Executor(p, w.robot, w.control, w.box) if e.decides_per_behaviour else None
+        self.perc = LatticePerception(p) if e.perceives_lattice else None
+        self.lf = LandmarkFilter(self.sd, self.sa) if (self.noisy and e.filters_landmarks) else None
         self.record = record
         self._limits(config, p)
         self.rx, self.ry, self.bx, self.by = config.robot_x, config.robot_y, config.box_x, config.box_y

@@ -78,7 +78,7 @@ class OpenLoopPolicy:
         self.ticks_per_diagonal = n_diag
         self.ticks_per_turn = n_turn
         self.duration_s = len(schedule) / params.body.control_hz
-        self.per_decision = params.executor.execution == "lattice"
+        self.per_decision = params.executor.decides_per_behaviour
         if self.per_decision:  # the executor runs one lattice action per decision
             schedule, index = list(codes), list(range(len(codes)))
         self._schedule = tuple(schedule)

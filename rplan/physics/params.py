@@ -5,15 +5,14 @@ Three frozen groups, each checking its own values:
 * :class:`BodyParams` -- the rigid-body world and its clock: time step,
   control rate, geometry, masses, motor and friction limits, walls.
 * :class:`ExecutionParams` -- how a plan's behaviours are perceived, decided
-  and executed (:mod:`rplan.physics.controller`).
+  and executed (the modes: :attr:`ExecutionParams.decides_per_behaviour`).
 * :class:`LimitParams` -- when an episode ends, and the default sensor noise.
 
-:class:`PhysicsParams` bundles one of each. It is still built flat, as
-before (``PhysicsParams(v=30, execution="tick")`` routes every keyword to its
-group; unknown keywords raise ``TypeError``) and ``to_dict()`` is flat, so
-specs need no change; it reads through its groups only (``params.body.v``,
-``params.executor.execution``, ``params.limits.tau``). The scale is
-1 px = 1 cm: a 14 cm robot, a 16 cm box, a 1.2 m x 0.8 m map.
+:class:`PhysicsParams` bundles one of each. It is built flat, as specs write it
+(``PhysicsParams(v=30, execution="tick")`` routes every keyword to its group;
+unknown keywords raise ``TypeError``), ``to_dict()`` is flat, and it reads
+through its groups only (``params.body.v``, ``params.limits.tau``). The scale
+is 1 px = 1 cm: a 14 cm robot, a 16 cm box, a 1.2 m x 0.8 m map.
 """
 
 from __future__ import annotations
@@ -102,10 +101,12 @@ class BodyParams:
 
 @dataclass(frozen=True)
 class ExecutionParams:
-    """Perception, decision and execution semantics (see :mod:`rplan.physics.controller`).
+    """Perception, decision and execution semantics.
 
-    ``execution``: ``"lattice"`` (decide when a behaviour has completed, run
-    it as its lattice transition) or ``"tick"`` (hold it one control tick).
+    What the modes mean has one home, :attr:`decides_per_behaviour` (``execution``),
+    :attr:`perceives_lattice`, :attr:`filters_landmarks`: the episode, the wrappers and the
+    open loop read them. How a lattice behaviour moves the robot: :mod:`rplan.physics.controller`.
+
     ``perception``: ``"lattice"`` (the nearest lattice configuration, spacing
     within ``[cell_min_frac, cell_max_frac] * lattice_cell_px``, the frame of
     least ``|rotation| / frame_rot_scale_deg + |spacing / cell - 1| /
@@ -171,6 +172,27 @@ class ExecutionParams:
         if self.target_frame == "prototype" and self.perception != "raw":
             raise ValueError("ExecutionParams.target_frame 'prototype' needs perception 'raw'")
 
+    @property
+    def decides_per_behaviour(self) -> bool:
+        """``execution = "lattice"``: the policy is asked when the previous behaviour has completed,
+        each runs as its lattice transition (:class:`rplan.physics.controller.Executor`). ``"tick"``:
+        a behaviour is held one control tick (forward at ``v``, turns at ``+- omega_deg``), the
+        policy asked every tick, no executor, no lattice view (lattice plans chatter this way)."""
+        return self.execution == "lattice"
+
+    @property
+    def perceives_lattice(self) -> bool:
+        """Lattice execution with ``perception = "lattice"``: the policy gets the nearest lattice
+        configuration's state (:class:`rplan.physics.perception.LatticePerception`), not the raw
+        state seen from the robot (:func:`rplan.physics.perception.robot_view`)."""
+        return self.decides_per_behaviour and self.perception == "lattice"
+
+    @property
+    def filters_landmarks(self) -> bool:
+        """Lattice execution with ``landmark_filter``: noisy goal and box measurements are averaged
+        (:class:`rplan.physics.perception.LandmarkFilter`)."""
+        return self.decides_per_behaviour and self.landmark_filter
+
 
 @dataclass(frozen=True)
 class LimitParams:
@@ -210,8 +232,8 @@ class PhysicsParams:
     """Body, execution and limit parameters of an episode (see the module docstring).
 
     ``PhysicsParams(body=..., executor=..., limits=..., **flat)``: groups
-    default to their defaults; flat keywords override fields of their group.
-    Fields read through their group (``params.body.v``), never flat.
+    default to their defaults; flat keywords override fields of their group;
+    fields read through their group only (``params.body.v``).
     """
 
     body: BodyParams = field(default_factory=BodyParams)

@@ -52,14 +52,15 @@ class LatticeObservation(gym.ObservationWrapper):
     The observation becomes ``{"state": <the env's>, "lattice": array}`` with
     :data:`rplan.physics.oracle.LATTICE_FIELDS`: the perceived robot point and
     heading and the box point on the view's goal-anchored lattice, and the
-    perceived goal's world position (px). Needs ``execution = "lattice"`` and
-    ``perception = "lattice"`` (the frame the view is anchored at the goal in).
+    perceived goal's world position (px). Needs
+    :attr:`rplan.physics.params.ExecutionParams.perceives_lattice` (the frame
+    the view is anchored at the goal in).
     """
 
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
         p = env.unwrapped.params
-        if p.executor.execution != "lattice" or p.executor.perception != "lattice":
+        if not p.executor.perceives_lattice:
             raise ValueError("LatticeObservation needs execution = 'lattice' and perception = 'lattice'")
         lattice = gym.spaces.Box(low=-np.inf, high=np.inf, shape=(7,), dtype=np.float64)
         self.observation_space = gym.spaces.Dict({"state": env.observation_space, "lattice": lattice})

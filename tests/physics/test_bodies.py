@@ -159,6 +159,13 @@ def dataclass_frozen_error():
     return dataclasses.FrozenInstanceError
 
 
+def test_execution_modes_have_one_meaning():
+    modes = [(e.decides_per_behaviour, e.perceives_lattice, e.filters_landmarks) for e in (
+        ExecutionParams(), ExecutionParams(perception="raw"), ExecutionParams(landmark_filter=False),
+        ExecutionParams(execution="tick"))]
+    assert modes == [(True, True, True), (True, False, True), (True, True, False), (False, False, False)]
+
+
 def test_params_split_into_groups_with_flat_construction():
     p = PhysicsParams(v=30.0, execution="tick", time_limit_s=9.0)
     assert p.body == BodyParams(v=30.0) and p.executor == ExecutionParams(execution="tick")
