@@ -65,7 +65,7 @@ def cmd_validate(a) -> int:
     spec = load_spec(a.spec or a.preset, a.overrides)
     root = data_root(a.data_dir)
     if a.configs:  # every row checked before anything is written or simulated
-        validation_stages.user_suite(a.configs, spec.world.build(), validation_stages.physics_params(spec.validation),
+        validation_stages.user_suite(a.configs, spec.world.build(), spec.validation.physics_params,
                                      max_rows=spec.validation.max_episodes)
     plan_set = plan_stages.resolve_plan_set(root, a.plan, a.preset)  # fail fast on an unknown plan
     if a.out and Path(a.out).exists():

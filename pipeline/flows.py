@@ -146,7 +146,7 @@ def t_prepare_validation(staging: str, suites_file: str | None, spec: Spec, suit
     world = spec.world.build()
     vspec = spec.validation
     if suites_file:
-        suites = validation_stages.user_suite(suites_file, world, validation_stages.physics_params(vspec),
+        suites = validation_stages.user_suite(suites_file, world, vspec.physics_params,
                                               max_rows=vspec.max_episodes)
     else:
         suites = validation_stages.make_suites(vspec, world)

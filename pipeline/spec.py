@@ -19,6 +19,7 @@ from pydantic import (
     NonNegativeInt,
     PositiveFloat,
     PositiveInt,
+    PrivateAttr,
     ValidationError,
     field_validator,
     model_validator,
@@ -49,7 +50,9 @@ from .spec_tables import (
     PLAN_TABLES,
     STRICT_CONFIG,
     NestedError,
+    build_table,
     check_table,
+    check_types,
     error_message,
 )
 
@@ -219,15 +222,34 @@ class ValidationSpec(_Section):
                                                             "worker processes would cost more than it saves")
     max_episodes: ranged(int, COUNT) = Field(MAX_EPISODES, description="most episodes of one run (spec suites or a --configs file)")
     physics: dict = Field(default_factory=dict, description="overrides of rplan.physics.bodies.PhysicsParams")
+    _physics_params: PhysicsParams = PrivateAttr()
 
     @field_validator("physics")
     @classmethod
     def _physics(cls, v: dict):
         try:
-            v = check_table(PhysicsParams, v)
+            return check_types(PhysicsParams, v)
         except NestedError as e:  # a wrong type: say the range as well
             raise NestedError(e.loc, e.msg + physics_hint(e.loc)) from None
-        return check_physics_ranges(v)
+
+    @model_validator(mode="after")
+    def _build_physics(self):
+        """Build ``physics`` into PhysicsParams once, here at the boundary (:attr:`physics_params`)."""
+        try:
+            params = build_table(PhysicsParams, self.physics)
+        except ValueError as e:
+            raise NestedError(("physics",), str(e)) from None
+        try:
+            check_physics_ranges(self.physics, params)
+        except NestedError as e:
+            raise NestedError(("physics", *e.loc), e.msg) from None
+        self._physics_params = params
+        return self
+
+    @property
+    def physics_params(self) -> PhysicsParams:
+        """``physics`` as :class:`PhysicsParams`, built once, when the spec was validated."""
+        return self._physics_params
 
     @model_validator(mode="after")
     def _size(self):

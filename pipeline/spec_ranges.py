@@ -100,9 +100,9 @@ def check_table_ranges(bounds: dict[str, Bound], values: dict) -> dict:
     return values
 
 
-def check_physics_ranges(values: dict) -> dict:
-    """Every physics parameter within :func:`rplan.physics.params.ranges`; the keys given first."""
-    p = PhysicsParams(**values)
+def check_physics_ranges(values: dict, p: PhysicsParams) -> dict:
+    """Every physics parameter of ``p`` (built from ``values``) within :func:`rplan.physics.params.ranges`;
+    the keys given first."""
     bounds = {k: (g, b) for g, group in ranges(p).items() for k, b in group.items()}
     for key in [*values, *(k for k in bounds if k not in values)]:
         if key in bounds:
@@ -153,7 +153,7 @@ def check_cross(spec: Any) -> None:
     check("plan.consolidation.rho", plan.consolidation.get("rho"), d_max)
     check("plan.context.margin", plan.context.get("margin"), d_max)
     if spec.validation.enabled:
-        e = PhysicsParams(**spec.validation.physics).executor
+        e = spec.validation.physics_params.executor
         check("world.cell_px", w.cell_px, Bound(
             e.cell_min_frac * e.lattice_cell_px, e.cell_max_frac * e.lattice_cell_px, "the lattice spacings "
             "the physics perceives (cell_min_frac, cell_max_frac x validation.physics.lattice_cell_px)", "px"))

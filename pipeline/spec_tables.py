@@ -2,9 +2,11 @@
 
 A table such as ``[plan.backtrack]`` or ``[validation.physics]`` is handed
 to the rplan dataclass of the same role (:data:`PLAN_TABLES`,
-:class:`rplan.physics.params.PhysicsParams`) after :func:`check_table` has
+:class:`rplan.physics.params.PhysicsParams`) after :func:`check_types` has
 checked it against a strict pydantic model of the dataclass's fields
-(:data:`STRICT_CONFIG`, the spec sections' own configuration). A bad key
+(:data:`STRICT_CONFIG`, the spec sections' own configuration);
+:func:`build_table` builds the dataclass (``[validation.physics]``: once, kept
+by the spec), :func:`check_table` does both and keeps the table. A bad key
 inside a table is a :class:`NestedError`; :func:`error_message` turns a
 pydantic error into one line. :mod:`pipeline.spec` builds the spec from
 these.
@@ -86,17 +88,27 @@ def _table_model(cls: type) -> type[BaseModel]:
     return _TABLE_MODELS[cls]
 
 
-def check_table(cls: type, values: dict) -> dict:
-    """Type-check a pass-through table, then build the dataclass so its own checks apply too."""
+def check_types(cls: type, values: dict) -> dict:
+    """Type-check a pass-through table strictly against the dataclass's fields; the values as given."""
     try:
         _table_model(cls).model_validate(values)
     except ValidationError as e:
         err = e.errors()[0]
         raise NestedError(tuple(err["loc"]), error_message(err)) from None
+    return values
+
+
+def build_table(cls: type, values: dict) -> Any:
+    """The dataclass of a type-checked table, its own checks applied (a failure in one line)."""
     try:
-        cls(**values)
+        return cls(**values)
     except (TypeError, ValueError) as e:
         raise ValueError(str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__) from None
+
+
+def check_table(cls: type, values: dict) -> dict:
+    """Type-check a pass-through table, then build the dataclass so its own checks apply too."""
+    build_table(cls, check_types(cls, values))
     return values
 
 

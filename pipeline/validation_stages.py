@@ -47,10 +47,6 @@ from .spec import MAX_EPISODES
 WORK = "_work"
 
 
-def physics_params(vspec) -> PhysicsParams:
-    return PhysicsParams(**vspec.physics)
-
-
 def make_suites(vspec, world: World) -> pd.DataFrame:
     """Every suite of the spec in one frame; ``config_index`` is the row position."""
     rng = np.random.default_rng(vspec.seed)
@@ -111,7 +107,7 @@ def variant_agent(variant: Variant, vspec) -> tuple[Any, PhysicsParams]:
     policy for plan rungs, the search world's oracle for the others."""
     r = ablation.rung(variant.rung)
     plan_execution = _plan_execution(variant.plan_dir) if r.plan_execution else None
-    params = r.params(physics_params(vspec), plan_execution)
+    params = r.params(vspec.physics_params, plan_execution)
     if r.agent != "plan":
         if variant.world is None or variant.angle_weight is None:
             raise ValueError(f"variant {variant.name}: rung {r.name} needs a search world and angle_weight")

@@ -320,7 +320,7 @@ def test_configs_within_ranges_pass_the_pre_check(tmp_path):
     _rows(2, kick_t_s=[60.0, math.nan], kick_ix=[600.0, 0.0], kick_iy=[-700.0, 0.0], heading_deg=[-360.0, 360.0],
           noise_dist_px=[20.0, math.nan], robot_x=[-60.0, 0.0]).to_csv(f, index=False)
     s = load_spec("tiny")
-    df = validation_stages.user_suite(f, s.world.build(), validation_stages.physics_params(s.validation))
+    df = validation_stages.user_suite(f, s.world.build(), s.validation.physics_params)
     assert len(df) == 2
 
 

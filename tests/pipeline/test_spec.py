@@ -1,4 +1,5 @@
 import os
+import pickle
 import subprocess
 import sys
 
@@ -7,6 +8,7 @@ from conftest import REPO
 
 from pipeline.presets import preset_names
 from pipeline.spec import SpecError, load_spec
+from rplan.physics.params import PhysicsParams
 
 RPLAN = [sys.executable, "-m", "pipeline.cli"]
 
@@ -177,3 +179,14 @@ def test_every_preset_is_within_its_ranges_and_keeps_its_ids():
         load_spec(name)
     assert load_spec("paper").dataset_id() == "87beec5c553e61e4"
     assert load_spec("paper").spec_hash() == "c3cf9a27aa1462dc"
+
+
+def test_the_spec_builds_physics_params_once_and_hands_them_on():
+    """``[validation.physics]`` is built into PhysicsParams when the spec is validated; the spec keeps
+    the built object (through pickling, as to worker processes) and its table as given."""
+    v = load_spec("tiny", ["validation.physics.v=30.0", 'validation.physics.execution="tick"']).validation
+    assert isinstance(v.physics_params, PhysicsParams)
+    assert v.physics_params == PhysicsParams(v=30.0, execution="tick")
+    assert v.physics == {"v": 30.0, "execution": "tick"}
+    assert pickle.loads(pickle.dumps(v)).physics_params == v.physics_params
+    assert load_spec("tiny").validation.physics_params == PhysicsParams()
