@@ -46,25 +46,13 @@ the robot's polar measurements of box and goal (``d_rb, a_rb, d_rg, a_rg``)
 and ``d_bg, a_bg`` are re-derived from the noisy measurements, so the
 perceived state stays geometrically consistent (this is the trace's state).
 Success is checked every physics step. How the policy's behaviours are
-executed is ``execution`` (:class:`rplan.physics.params.ExecutionParams`):
-
-``"lattice"`` (default; :mod:`rplan.physics.controller`)
-    The policy is asked only when the previous behaviour has completed, and
-    each behaviour is executed as the lattice transition it stands for: a
-    turn rotates exactly to the next 45 deg lattice heading, a forward drives
-    to the next lattice point, a push moves the *box* to its next lattice
-    point and then backs off to the robot's lattice point. With ``perception
-    = "lattice"`` the policy is given the state of the nearest lattice
-    configuration (a lattice anchored at the goal, scaled and rotated so that
-    the box is a lattice point too; objects beyond the plan's range at the
-    range limit; noisy measurements averaged). See :mod:`rplan.physics.controller`.
-``"tick"``
-    The behaviour the policy returns is held for one control period
-    (``steps_per_tick`` physics steps) and the policy is asked every tick:
-    forward sets the control velocity to ``v`` along the robot's current
-    heading every physics step, turns rotate at ``+/- omega_deg``. Plans
-    built on the lattice chatter at decision boundaries this way (kept for
-    hand-written reactive controllers and for comparison).
+executed is ``execution``, ``"lattice"`` (the default: a turn rotates
+exactly to the next 45 deg lattice heading, a forward drives to the next
+lattice point, a push moves the *box* to its next lattice point;
+:mod:`rplan.physics.controller`) or ``"tick"`` (one control period of
+``steps_per_tick`` physics steps per decision); what each mode means is
+:attr:`rplan.physics.params.ExecutionParams.decides_per_behaviour` (and
+``perceives_lattice``, ``filters_landmarks``).
 
 Termination (checked at control ticks, in this order; ``failure`` is ``""``
 on success):
@@ -213,17 +201,17 @@ class EpisodeConfig:
         if not all(math.isfinite(v) for v in vals):
             raise ValueError(f"non-finite value in episode config {self}")
         xmin, ymin, xmax, ymax = self.arena
-        r = params.robot_radius
+        r = params.body.robot_radius
         th = math.radians(self.box_angle_deg)
-        h = 0.5 * params.box_side * (abs(math.cos(th)) + abs(math.sin(th)))  # half extent of the box's AABB
+        h = 0.5 * params.body.box_side * (abs(math.cos(th)) + abs(math.sin(th)))  # half extent of the box's AABB
         if not (xmin + r <= self.robot_x <= xmax - r and ymin + r <= self.robot_y <= ymax - r):
             raise ValueError(f"robot start ({self.robot_x}, {self.robot_y}) not inside arena {self.arena}")
         if not (xmin + h <= self.box_x <= xmax - h and ymin + h <= self.box_y <= ymax - h):
             raise ValueError(f"box start ({self.box_x}, {self.box_y}) not inside arena {self.arena}")
-        if math.hypot(self.box_x - self.robot_x, self.box_y - self.robot_y) < params.contact_distance:
+        if math.hypot(self.box_x - self.robot_x, self.box_y - self.robot_y) < params.body.contact_distance:
             raise ValueError(
                 f"robot and box overlap at start: centres {math.hypot(self.box_x - self.robot_x, self.box_y - self.robot_y):.3g} px "
-                f"apart, need >= {params.contact_distance:.3g}"
+                f"apart, need >= {params.body.contact_distance:.3g}"
             )
         if not (self.box_mass_scale > 0 and self.friction_scale >= 0):
             raise ValueError("box_mass_scale must be > 0 and friction_scale >= 0")
@@ -286,7 +274,7 @@ def build_world(config: EpisodeConfig, params: PhysicsParams) -> PhysicsWorld:
     space.threads = 1
     space.solver_mode = pymunk.SolverMode.BASELINE
     space.gravity = (0.0, 0.0)
-    space.iterations = params.iterations
+    space.iterations = params.body.iterations
     static = space.static_body
     walls = _add_walls(space, static, config, params)
     robot, control = _add_robot(space, config, params)
@@ -298,14 +286,14 @@ def _add_walls(space: pymunk.Space, static: pymunk.Body, config: EpisodeConfig,
                params: PhysicsParams) -> list[pymunk.Segment]:
     """Walls: inner faces on the arena boundary (grown by ``wall_margin_px``)."""
     xmin, ymin, xmax, ymax = config.arena
-    w = params.wall_thickness
-    m = params.wall_margin_px
+    w = params.body.wall_thickness
+    m = params.body.wall_margin_px
     xmin, ymin, xmax, ymax = xmin - m, ymin - m, xmax + m, ymax + m
     corners = [(xmin - w, ymin - w), (xmax + w, ymin - w), (xmax + w, ymax + w), (xmin - w, ymax + w)]
     walls = []
     for a, b in zip(corners, corners[1:] + corners[:1]):
         seg = pymunk.Segment(static, a, b, w)
-        seg.friction = params.shape_friction
+        seg.friction = params.body.shape_friction
         seg.elasticity = 0.0
         walls.append(seg)
     space.add(*walls)
@@ -318,9 +306,9 @@ def _add_robot(space: pymunk.Space, config: EpisodeConfig, params: PhysicsParams
     robot = pymunk.Body()
     robot.position = (config.robot_x, config.robot_y)
     robot.angle = heading
-    rshape = pymunk.Circle(robot, params.robot_radius)
-    rshape.mass = params.robot_mass
-    rshape.friction = params.shape_friction
+    rshape = pymunk.Circle(robot, params.body.robot_radius)
+    rshape.mass = params.body.robot_mass
+    rshape.friction = params.body.shape_friction
     rshape.elasticity = 0.0
     control = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
     control.position = robot.position
@@ -328,10 +316,10 @@ def _add_robot(space: pymunk.Space, config: EpisodeConfig, params: PhysicsParams
     space.add(robot, rshape, control)
     pivot = pymunk.PivotJoint(control, robot, (0.0, 0.0), (0.0, 0.0))
     pivot.max_bias = 0.0
-    pivot.max_force = params.robot_max_force
+    pivot.max_force = params.body.robot_max_force
     gear = pymunk.GearJoint(control, robot, 0.0, 1.0)
     gear.max_bias = 0.0
-    gear.max_force = params.robot_max_torque
+    gear.max_force = params.body.robot_max_torque
     space.add(pivot, gear)
     return robot, control
 
@@ -341,16 +329,16 @@ def _add_box(space: pymunk.Space, static: pymunk.Body, config: EpisodeConfig, pa
     box = pymunk.Body()
     box.position = (config.box_x, config.box_y)
     box.angle = math.radians(config.box_angle_deg)
-    bshape = pymunk.Poly.create_box(box, (params.box_side, params.box_side), 0.0)
-    bshape.mass = params.box_mass * config.box_mass_scale
-    bshape.friction = params.shape_friction
+    bshape = pymunk.Poly.create_box(box, (params.body.box_side, params.body.box_side), 0.0)
+    bshape.mass = params.body.box_mass * config.box_mass_scale
+    bshape.friction = params.body.shape_friction
     bshape.elasticity = 0.0
     space.add(box, bshape)
     bpivot = pymunk.PivotJoint(static, box, (0.0, 0.0), (0.0, 0.0))
     bpivot.max_bias = 0.0
-    bpivot.max_force = params.box_friction_force * config.friction_scale
+    bpivot.max_force = params.body.box_friction_force * config.friction_scale
     bgear = pymunk.GearJoint(static, box, 0.0, 1.0)
     bgear.max_bias = 0.0
-    bgear.max_force = params.box_friction_torque * config.friction_scale
+    bgear.max_force = params.body.box_friction_torque * config.friction_scale
     space.add(bpivot, bgear)
     return box
