@@ -2,7 +2,9 @@
 
 Every read goes through :class:`rplan.store.catalog.Catalog` and its typed manifests
 (:mod:`dashboards.datasets`, :mod:`dashboards.plans`, :mod:`dashboards.validation_runs`,
-:mod:`dashboards.episodes` hold the per-section readers). Rendering
+:mod:`dashboards.episodes` hold the per-section readers), and only verified artefacts are
+read: the catalog's listings with ``verify=True`` check every file against its sealed
+manifest first, so a damaged artefact is one error line on the page, never its numbers. Rendering
 (:mod:`dashboards.html`, the ``dashboards.charts_*`` modules) only sees the objects built
 here. A missing artefact is ``None`` (a "not run yet" panel); an unreadable one
 carries a one-line error the page shows; nothing raises out of :func:`preset_view`.
@@ -14,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from rplan.store.artefact import MANIFEST
-from rplan.store.catalog import Catalog
+from rplan.store.catalog import Catalog, Entry
 from rplan.store.manifests import PlanSet
 
 from .common import EPOCH, slug
@@ -37,7 +39,8 @@ class DataDirView:
     datasets: list[DatasetInfo]
     plans: list[PlanInfo]
     runs: list[RunInfo]  # by start time
-    errors: list[str]  # artefacts that could not be read, one line each
+    errors: list[str]  # artefacts that could not be read or are damaged, one line each
+    entries: list[Entry] = field(default_factory=list)  # every artefact as listed (verified), sound or not
 
     @property
     def root(self) -> Path:
@@ -51,13 +54,16 @@ class DataDirView:
 
 
 def data_dir_view(root: Path) -> DataDirView:
+    """Every artefact of ``root``, each checked against its manifest (a damaged one is only an error)."""
     cat = Catalog(root)
-    errors = [e.error for e in [*cat.datasets(), *cat.plans(), *cat.runs(), *cat.sets()] if e.error]
+    dsets, plan_entries, run_entries = cat.datasets(verify=True), cat.plans(verify=True), cat.runs(verify=True)
+    entries = [*dsets, *plan_entries, *run_entries, *cat.sets()]
+    errors = [e.error for e in entries if e.error]
     errors += [f"{d}: not a complete plan (no {MANIFEST})" for d in cat.incomplete_plans()]
-    ds = [dataset_info(e) for e in cat.datasets() if e.manifest]
-    plans = [plan_info(e) for e in cat.plans() if e.manifest]
-    runs = sorted((run_info(cat, e) for e in cat.runs() if e.manifest), key=lambda r: (r.started or EPOCH, r.run_id))
-    return DataDirView(cat, ds, plans, runs, errors)
+    ds = [dataset_info(e) for e in dsets if e.manifest]
+    plans = [plan_info(e) for e in plan_entries if e.manifest]
+    runs = sorted((run_info(cat, e) for e in run_entries if e.manifest), key=lambda r: (r.started or EPOCH, r.run_id))
+    return DataDirView(cat, ds, plans, runs, errors, entries)
 
 
 @dataclass
@@ -78,6 +84,8 @@ class PresetView:
     plan_note: str | None = None
     #: the plan's exported files by format (:meth:`rplan.store.catalog.Catalog.exports`)
     exports: dict[str, list[Path]] = field(default_factory=dict)
+    #: the data dir's artefacts left out because they are damaged or unreadable, one line each
+    damaged: list[str] = field(default_factory=list)
 
     @property
     def slug(self) -> str:
@@ -137,4 +145,4 @@ def preset_view(cat: DataDirView, preset: str, heavy: bool = True) -> PresetView
             vv, verr = load_validation(run)
     exports = cat.catalog.exports(plan.plan_id) if plan is not None else {}
     return PresetView(preset, dataset, tv, plan, vv, verr, run, load_history(runs), runs, plan_set, variants, note,
-                      exports)
+                      exports, list(cat.errors))

@@ -75,7 +75,7 @@ def _cspace_table(cat: Catalog, info: DatasetInfo) -> tuple[pd.DataFrame, str]:
     own = info.dir / CSPACE_SUMMARY
     if own.is_file():
         return pd.read_parquet(own), f"{CSPACE_SUMMARY} of the dataset"
-    cached = cat.dashboard_dir / "cache" / f"cspace-{info.dataset_id}.parquet"
+    cached = cat.dashboard_cache / f"cspace-{info.dataset_id}.parquet"
     if not cached.is_file():
         write_cspace_summary(info.dir, cached)
     return pd.read_parquet(cached), "computed once from the transitions table (the dataset has no summary)"

@@ -245,7 +245,7 @@ def render_preset(pv: PresetView, root: Path, page_dir: Path, built_by: str = ""
     return ENV.get_template("preset.html.j2").render(
         title=f"rplan dashboard · {pv.name}", css=CSS, nav=NAV, name=pv.name, ids=ids, plan=plan,
         plan_note=pv.plan_note, transitions=transitions_context(pv), validation=validation_context(pv),
-        episodes=episodes_context(pv), replay_js=REPLAY_JS, built_by=built_by)
+        episodes=episodes_context(pv), replay_js=REPLAY_JS, built_by=built_by, damaged=pv.damaged)
 
 
 def _index_row(pv: PresetView, built: set[str]) -> dict:

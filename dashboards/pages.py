@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Callable
 
-from rplan.store.artefact import atomic_file, code_version
+from rplan.store.artefact import code_version, write_text
 from rplan.store.catalog import Catalog
 
 from . import data, html
@@ -13,10 +14,10 @@ from .common import slug
 
 
 def _write(path: Path, text: str) -> None:
-    """A reader sees the old page or the new one, never half (:func:`rplan.store.artefact.atomic_file`)."""
+    """A reader sees the old page or the new one, never half (:func:`rplan.store.artefact.write_text`: a failed
+    write leaves no temporary file and names the page)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_file(path) as tmp:
-        tmp.write_text(text, encoding="utf-8")
+    write_text(path, text)
 
 
 def preset_page(root: Path, preset: str, out: Path | None = None) -> Path:
@@ -28,8 +29,9 @@ def preset_page(root: Path, preset: str, out: Path | None = None) -> Path:
 BUILD_KEY = ".build-key.json"
 
 
-def _key(cat: Catalog, wanted: list[str], out: Path) -> str:
-    return json.dumps({"artefacts": cat.fingerprint(), "presets": wanted, "out": str(out.resolve())})
+def _key(view: data.DataDirView, wanted: list[str], out: Path) -> str:
+    return json.dumps({"artefacts": view.catalog.fingerprint(view.entries), "errors": view.errors, "presets": wanted,
+                       "out": str(out.resolve())})
 
 
 def _unchanged(out: Path, key: str, pages: list[Path]) -> bool:
@@ -42,24 +44,28 @@ def _unchanged(out: Path, key: str, pages: list[Path]) -> bool:
         return False
 
 
-def build(root: Path, out: Path | None = None, presets: list[str] | None = None, force: bool = False) -> Path:
+def build(root: Path, out: Path | None = None, presets: list[str] | None = None, force: bool = False,
+          warn: Callable[[str], None] | None = None) -> Path:
     """Render the dashboard of data dir ``root``; return the path of its ``index.html``.
 
     Writes ``<out>/index.html`` (every preset some artefact on disk names) and ``<out>/<preset>.html`` for each of
     ``presets`` (default: all known). ``out`` defaults to ``<root>/dashboard``.
     Missing artefacts render as "not run yet" panels; nothing here raises for
-    missing or partial data. When no artefact file changed since the last build of the same pages
-    (:meth:`rplan.store.catalog.Catalog.fingerprint`), the pages are kept as they are, unless ``force``.
+    missing or partial data. Every artefact is verified first (:func:`dashboards.data.data_dir_view`): a damaged
+    one is left out, shown as its one-line error and passed to ``warn``. When no artefact changed since the last
+    build of the same pages (by content: :meth:`rplan.store.catalog.Catalog.fingerprint` of the verified
+    artefacts), the pages are kept as they are, unless ``force``.
     """
     root = Path(root)
     out = Path(out) if out is not None else Catalog(root).dashboard_dir
-    cat = None if presets else data.data_dir_view(root)
+    cat = data.data_dir_view(root)
+    for line in cat.errors if warn else []:
+        warn(line)
     wanted = list(dict.fromkeys(presets)) if presets else (cat.presets() or ["paper"])
     index = out / "index.html"
-    key = _key(Catalog(root), wanted, out)
+    key = _key(cat, wanted, out)
     if not force and _unchanged(out, key, [out / f"{slug(n)}.html" for n in wanted] + [index]):
         return index
-    cat = cat or data.data_dir_view(root)
     known = cat.presets()
     built_by = f"rplan {code_version()}"
     for name in wanted:

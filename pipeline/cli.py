@@ -200,7 +200,8 @@ def cmd_dashboard(a) -> int:
 
     root = data_root(a.data_dir)
     _check_writable(root)
-    index = dashboards.build(root, presets=[a.preset] if a.preset else None, force=a.force)
+    index = dashboards.build(root, presets=[a.preset] if a.preset else None, force=a.force,
+                             warn=lambda line: print(f"rplan: warning: left out of the dashboard: {line}", file=sys.stderr))
     print(dashboards.preset_page(root, a.preset) if a.preset else index)
     return 0
 

@@ -202,9 +202,10 @@ def cmd_plan(a) -> int:
 # --- verify ------------------------------------------------------------------------
 def _artefact_problems(d: Path) -> list[str]:
     problems = artefact.verify(d)
-    if not problems and d.parent.name == "transitions":
+    deep = {"transitions": dataset.verify, "plans": planmod.load_plan}.get(d.parent.name)
+    if not problems and deep is not None:
         try:
-            dataset.verify(d)  # the partitions' row counts too
+            deep(d)  # a dataset's partitions' row counts; a plan's id recomputed from its content
         except ValueError as e:
             problems = [str(e)]
     return problems

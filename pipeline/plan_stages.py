@@ -14,7 +14,6 @@ reuses the plans; a changed radius gives a new set from back-tracking on.
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -31,7 +30,7 @@ from rplan.plan import build as pbuild
 from rplan.plan import policy as pol
 from rplan.plan.filter_policy import PolicyParams
 from rplan.store import artefact
-from rplan.store.catalog import COMPARISON, Catalog, latest_set
+from rplan.store.catalog import COMPARISON, Catalog, latest_set, read_set_file
 
 from . import plan_pool
 from .progress import progress
@@ -51,20 +50,16 @@ def plan_set_id(spec: Spec, dataset_id: str) -> str:
 
 
 def read_set(f: Path) -> dict:
-    """A plan-set file, parsed and checked for shape; one-line ``ValueError`` naming it otherwise."""
+    """A plan-set file, sealed, at its address (:func:`rplan.store.catalog.read_set_file`) and checked for
+    shape; one-line ``ValueError`` naming it otherwise."""
     try:
-        s = json.loads(f.read_text())
-    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as e:
-        raise ValueError(f"{f}: unreadable plan set ({_first_line(e)}; delete it to rebuild the plans)") from None
+        s = read_set_file(f)
+    except ValueError as e:
+        raise ValueError(f"{e}; delete it to rebuild the plans") from None
     ok = isinstance(s, dict) and isinstance(s.get("variants"), dict) and s.get("default") in s["variants"].values()
     if not ok or not all(isinstance(v, str) and v for v in s["variants"].values()):
         raise ValueError(f"{f}: not a plan set (needs 'variants' naming plan ids and a 'default' among them)")
     return s
-
-
-def _first_line(e: Exception) -> str:
-    text = str(e).strip()
-    return text.splitlines()[0] if text else type(e).__name__
 
 
 def load_set(root: Path, set_id: str) -> dict | None:
@@ -166,7 +161,7 @@ def build_plan_set(spec: Spec, dataset_dir: Path, root: Path, log=print) -> dict
          "comparison": comparison.to_dict(orient="records")}
     f = Catalog(root).set_file(set_id)
     f.parent.mkdir(parents=True, exist_ok=True)
-    artefact.write_json(f, s)
+    artefact.write_sealed(f, s)
     return s
 
 

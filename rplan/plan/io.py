@@ -121,18 +121,24 @@ def load_plan(directory: str | Path) -> Plan:
     A published plan (a directory with ``manifest.json``) first has every
     file's size and SHA-256 checked against its manifest
     (:func:`rplan.store.artefact.check`); a bare :func:`save_plan` directory relies on
-    the plan's own content hashes. JSON nested too deeply for Python's
+    the plan's own content hashes. A published plan proves its address too: the id its content
+    gives is its directory's name. JSON nested too deeply for Python's
     recursion limit (e.g. a 200,000-deep list) is an error naming the file,
     not a ``RecursionError``.
     """
     d = Path(directory)
     path = d / PLAN_FILE
-    if (d / artefact.MANIFEST).exists():
+    published = (d / artefact.MANIFEST).exists()
+    if published:
         artefact.check(d)
     try:
-        return _load_plan(d, path)
+        plan = _load_plan(d, path)
     except RecursionError:
         raise ValueError(f"{path}: nested too deeply to be a plan (corrupt or hand-edited?)") from None
+    if published and plan.plan_id != d.name:
+        raise ValueError(f"{path}: plan {plan.plan_id[:12]}... is not the plan its directory names "
+                         f"({d.name[:12]}...; copied in from another plan?)")
+    return plan
 
 
 def _read_document(path: Path) -> dict:

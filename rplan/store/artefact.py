@@ -17,10 +17,22 @@ extra one such as a copied-in partition, a size or a SHA-256 mismatch) and
 Every reuse hashes every file in full, with no cache: SHA-256 runs at about
 0.8 GB/s on one core here (100 MB in 0.12 s), and the ``paper`` dataset is
 about 25 MB, so a cache keyed by mtime would save ~30 ms and could be fooled
-by a same-size edit that keeps the mtime. A damaged artefact is never
+by a same-size edit that keeps the mtime.
+
+Each manifest (and each plan-set file) also checks itself: :func:`seal` stores in it
+``self_sha256``, the SHA-256 of the canonical JSON of every other field, and
+:func:`read_sealed` refuses a document whose content no longer gives it (a same-size edit
+of a number, say). A manifest also proves its address (:data:`ADDRESSES`): the id it
+records is the directory's name and, where the manifest holds the id's inputs (a
+dataset's ``dataset_key``), their hash. The self-digest enters no id. A damaged artefact is never
 repaired or overwritten: the caller fails, naming the file, and the user
 deletes the directory (it is content-addressed, so the next run rebuilds it)
 after looking at it, e.g. with ``rplan verify``.
+
+Staging: every temporary name (:func:`atomic_file`'s files, :func:`staging_dir`'s directories)
+is ``.tmp-<final name>.`` followed by its owner's pid and a random part; a failed write
+removes it, and the next writer into the same directory removes every one whose owner is
+dead (:func:`clean_stale`). A write that fails names the path it was writing.
 """
 
 from __future__ import annotations
@@ -29,6 +41,7 @@ import contextlib
 import hashlib
 import json
 import os
+import re
 import shutil
 import subprocess
 import uuid
@@ -42,6 +55,14 @@ from rplan import __version__
 
 MANIFEST = "manifest.json"
 TMP_PREFIX = ".tmp-"
+#: The field of a sealed document (:func:`seal`) that holds the SHA-256 of the rest of it.
+SELF_DIGEST = "self_sha256"
+#: Per manifest ``kind``: the field holding the artefact's id (its directory's name) and the field whose
+#: :func:`content_hash` the id is (``None``: the id's inputs are elsewhere, e.g. a plan's in ``plan.json``).
+ADDRESSES: dict[str, tuple[str, str | None]] = {"transitions-dataset": ("dataset_id", "dataset_key"),
+                                                "plan": ("plan_id", None), "validation-run": ("run_id", None)}
+#: A staging file ``.tmp-<name>.<pid>.<8 hex>`` or directory ``.tmp-<name>.<8 hex>.<pid>.d``.
+_STAGING = re.compile(r"^\.tmp-.+\.(?:(\d+)\.[0-9a-f]{8}|[0-9a-f]{8}\.(\d+)\.d)$")
 
 
 def _default(o: Any) -> Any:
@@ -66,11 +87,8 @@ def content_hash(obj: Any, length: int = 16) -> str:
 
 
 def file_hash(path: str | Path, length: int = 16) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()[:length]
+    """A short hash of a file's bytes (the start of :func:`file_sha256`)."""
+    return file_sha256(path)[:length]
 
 
 @lru_cache(maxsize=1)
@@ -98,17 +116,31 @@ def json_safe(obj: Any) -> Any:
     return obj
 
 
+def _naming_the_path(e: OSError, path: Path) -> OSError:
+    """``e`` as an ``OSError`` that names ``path`` (a full disk raises one that names no file)."""
+    if e.filename and not Path(e.filename).name.startswith(TMP_PREFIX):
+        return e
+    out = OSError(e.errno, e.strerror or str(e), str(path))
+    out.__cause__ = e
+    return out
+
+
 @contextlib.contextmanager
 def atomic_file(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on success it is fsynced and renamed to ``path``
-    in one step, on failure removed. The one way rplan writes a single file."""
+    in one step, on failure removed (an ``OSError`` then names ``path``). The dead owners'
+    leftovers beside it go first (:func:`clean_stale`). The one way rplan writes a single file."""
     path = Path(path)
+    clean_stale(path.parent)
     tmp = path.with_name(f"{TMP_PREFIX}{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}")
     try:
         yield tmp
         with open(tmp, "rb+") as f:
             os.fsync(f.fileno())
         os.replace(tmp, path)
+    except OSError as e:
+        tmp.unlink(missing_ok=True)
+        raise _naming_the_path(e, path) from None
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
@@ -122,17 +154,83 @@ def write_json(path: str | Path, obj: Any) -> None:
         f.write("\n")
 
 
+def write_text(path: str | Path, text: str) -> None:
+    """Write a text file (UTF-8) atomically (:func:`atomic_file`)."""
+    with atomic_file(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+
+
+# --- documents that check themselves, artefacts that prove their address ---
+def _self_digest(doc: dict) -> str:
+    body = json.loads(canonical_json({k: v for k, v in doc.items() if k != SELF_DIGEST}))  # as a reader parses it
+    return hashlib.sha256(canonical_json(body).encode()).hexdigest()
+
+
+def seal(doc: dict) -> dict:
+    """``doc`` (JSON-safe) with :data:`SELF_DIGEST`: the SHA-256 of the canonical JSON of its other fields."""
+    doc = json_safe({k: v for k, v in doc.items() if k != SELF_DIGEST})
+    return {**doc, SELF_DIGEST: _self_digest(doc)}
+
+
+def write_sealed(path: str | Path, doc: dict) -> None:
+    """Write :func:`seal` of ``doc`` as JSON, atomically."""
+    write_json(path, seal(doc))
+
+
+def read_sealed(path: str | Path) -> dict:
+    """A JSON object written by :func:`write_sealed` whose content still gives its digest; a one-line
+    ``ValueError`` naming the file otherwise (unreadable, not an object, no digest, edited)."""
+    p = Path(path)
+    try:
+        doc = json.loads(p.read_text())
+    except (OSError, ValueError, RecursionError) as e:
+        raise ValueError(f"{p}: unreadable ({_first_line(e)})") from None
+    if not isinstance(doc, dict):
+        raise ValueError(f"{p}: unreadable (not a JSON object)")
+    if not isinstance(doc.get(SELF_DIGEST), str):
+        raise ValueError(f"{p}: records no {SELF_DIGEST} (written by an older rplan, so it cannot be checked)")
+    try:
+        digest = _self_digest(doc)
+    except (ValueError, TypeError, RecursionError) as e:
+        raise ValueError(f"{p}: unreadable ({_first_line(e)})") from None
+    if digest != doc[SELF_DIGEST]:
+        raise ValueError(f"{p}: content differs from its {SELF_DIGEST} (edited since it was written)")
+    return doc
+
+
+def _first_line(e: Exception) -> str:
+    text = str(e).strip()
+    return text.splitlines()[0] if text else type(e).__name__
+
+
+def address_problem(where: Path, name: str, doc: dict, id_field: str, key_field: str | None = None) -> str | None:
+    """Why ``doc`` (read from ``where``) is not the artefact named ``name``: its ``id_field`` is another
+    id, or it is not the :func:`content_hash` of ``doc[key_field]``. ``None`` when it is."""
+    claimed = doc.get(id_field)
+    if claimed != name:
+        return (f"{where}: {id_field} {str(claimed)[:16]!r} is not its name {name[:16]!r} "
+                "(another artefact copied or moved here?)")
+    try:
+        derived = content_hash(doc.get(key_field), len(name)) if key_field else name
+    except (TypeError, ValueError):
+        derived = None
+    if derived != name:
+        return f"{where}: {id_field} {name[:16]} is not the hash of its {key_field} (edited?)"
+    return None
+
+
 def read_manifest(directory: str | Path) -> dict:
-    """The manifest of a complete artefact; one-line ValueError otherwise."""
-    p = Path(directory) / MANIFEST
+    """The manifest of a complete artefact: sealed (:func:`read_sealed`) and, for a content-addressed
+    kind (:data:`ADDRESSES`), at its address; one-line ValueError otherwise."""
+    d = Path(directory)
+    p = d / MANIFEST
     if not p.is_file():
         raise ValueError(f"{directory}: not a complete artefact (no {MANIFEST})")
-    try:
-        m = json.loads(p.read_text())
-    except (OSError, ValueError, RecursionError) as e:
-        raise ValueError(f"{p}: unreadable manifest ({e})") from None
-    if not isinstance(m, dict):
-        raise ValueError(f"{p}: unreadable manifest (not a JSON object)")
+    m = read_sealed(p)
+    rule = ADDRESSES.get(m.get("kind"))  # type: ignore[arg-type]
+    problem = address_problem(p, d.name, m, *rule) if rule else None
+    if problem:
+        raise ValueError(problem)
     return m
 
 
@@ -142,22 +240,6 @@ def is_complete(directory: str | Path) -> bool:
         return True
     except ValueError:
         return False
-
-
-def tree_fingerprint(roots: list[Path], salt: str = "") -> str:
-    """A digest of every file's relative path, size and modification time under ``roots`` (``.tmp-*``
-    skipped): it changes whenever a file is added, removed, rewritten or damaged, without reading any."""
-    h = hashlib.sha256(salt.encode())
-    for root in roots:
-        for dirpath, dirnames, filenames in os.walk(root):
-            dirnames[:] = sorted(d for d in dirnames if not d.startswith(TMP_PREFIX))
-            for f in sorted(filenames):
-                if f.startswith(TMP_PREFIX):
-                    continue
-                p = Path(dirpath) / f
-                st = p.stat()
-                h.update(f"{p.relative_to(root.parent).as_posix()}\0{st.st_size}\0{st.st_mtime_ns}\n".encode())
-    return h.hexdigest()[:32]
 
 
 def file_sha256(path: str | Path) -> str:
@@ -257,31 +339,39 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
+def staging_owner(name: str) -> int | None:
+    """The pid in a staging name (:func:`atomic_file`, :func:`staging_dir`); ``None`` for any other name."""
+    m = _STAGING.match(name)
+    return int(m.group(1) or m.group(2)) if m else None
+
+
 def clean_stale(parent: str | Path) -> list[Path]:
-    """Remove temporary directories of runs whose process is gone."""
+    """Remove the staging files and directories in ``parent`` whose owner process is gone."""
     parent = Path(parent)
-    removed = []
-    if not parent.is_dir():
+    removed: list[Path] = []
+    try:
+        entries = list(parent.iterdir()) if parent.is_dir() else []
+    except OSError:
         return removed
-    for d in parent.iterdir():
-        if not d.name.startswith(TMP_PREFIX):
-            continue
-        try:
-            pid = int(d.name.split(".")[-2])
-        except (ValueError, IndexError):
-            continue
-        if pid != os.getpid() and not _pid_alive(pid):
-            shutil.rmtree(d, ignore_errors=True) if d.is_dir() else d.unlink(missing_ok=True)
+    for d in entries:
+        pid = staging_owner(d.name)
+        if pid is not None and pid != os.getpid() and not _pid_alive(pid):
+            shutil.rmtree(d, ignore_errors=True) if d.is_dir() and not d.is_symlink() else d.unlink(missing_ok=True)
             removed.append(d)
     return removed
 
 
 def staging_dir(final: str | Path) -> Path:
-    """A fresh temporary directory beside ``final`` (same filesystem)."""
+    """A fresh temporary directory beside ``final`` (same filesystem); the dead owners' leftovers
+    beside it go first (:func:`clean_stale`)."""
     final = Path(final)
     final.parent.mkdir(parents=True, exist_ok=True)
+    clean_stale(final.parent)
     tmp = final.parent / f"{TMP_PREFIX}{final.name}.{uuid.uuid4().hex[:8]}.{os.getpid()}.d"
-    tmp.mkdir()
+    try:
+        tmp.mkdir()
+    except OSError as e:
+        raise _naming_the_path(e, final) from None
     return tmp
 
 
@@ -297,7 +387,7 @@ def publish(tmp: str | Path, final: str | Path, manifest: dict) -> Path:
     ``ValueError``.
     """
     tmp, final = Path(tmp), Path(final)
-    write_json(tmp / MANIFEST, {**manifest, "files": files_map(tmp, manifest.get("files"))})
+    write_sealed(tmp / MANIFEST, {**manifest, "files": files_map(tmp, manifest.get("files"))})
     _fsync_dir(tmp)
     try:
         os.rename(tmp, final)
@@ -325,10 +415,14 @@ def _fsync_dir(d: Path) -> None:
 
 @contextlib.contextmanager
 def building(final: str | Path) -> Iterator[Path]:
-    """Context manager: yields a staging dir; removes it if the block fails."""
+    """Context manager: yields a staging dir (:func:`staging_dir`); removes it if the block fails (an
+    ``OSError`` that names no file then names ``final``)."""
     tmp = staging_dir(final)
     try:
         yield tmp
+    except OSError as e:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise (e if e.filename else _naming_the_path(e, Path(final))) from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -19,6 +19,12 @@ Pure (stdlib, :mod:`rplan.store.artefact` and :mod:`rplan.store.manifests` only)
     exports/<plan_id>/<format>/         ``rplan plan export PLAN --format F``'s default output (:data:`EXPORT_FORMATS`)
     dashboard/                          the static pages
 
+Every manifest and plan-set file is read sealed and at its address
+(:func:`rplan.store.artefact.read_manifest`, :func:`read_set_file`): an edited one is an entry
+with a one-line error, never a model. The listings with ``verify=True`` also check every
+file against the manifest (:func:`rplan.store.artefact.check`): what a reader that renders
+the data (the dashboard) lists.
+
 The models (:mod:`rplan.store.manifests`) name the fields the stages write
 (:func:`pipeline.stages.stage_publish`, :func:`pipeline.plan_stages.build_plan_set`,
 :func:`pipeline.validation_stages.publish`) and allow extra ones, so a stage adding a field
@@ -31,11 +37,23 @@ string order is time order); on a tie the first file in name order wins.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Generic, Literal
+from typing import Generic, Iterable, Literal
 
-from rplan.store.artefact import MANIFEST, TMP_PREFIX, code_version, tree_fingerprint
+from rplan.store.artefact import (
+    MANIFEST,
+    SELF_DIGEST,
+    TMP_PREFIX,
+    address_problem,
+    check,
+    clean_stale,
+    code_version,
+    file_sha256,
+    read_manifest,
+    read_sealed,
+)
 from rplan.store.manifests import (
     DatasetManifest,
     M,
@@ -43,12 +61,13 @@ from rplan.store.manifests import (
     PlanSet,
     ValidationManifest,
     ValidationSummary,
+    parse_model,
     read_model,
 )
 
 __all__ = ["ASTAR_AUDIT", "COMPARISON", "EXPORT_FORMATS", "KINDS", "METRICS", "SETS_DIR", "SUITES", "SUMMARY",
-           "TRACES", "Catalog", "Entry", "Kind", "default_plan_id", "latest_set", "match_id", "plan_sets", "sets_dir",
-           "trace_file", "variant_of"]
+           "TRACES", "Catalog", "Entry", "Kind", "default_plan_id", "latest_set", "match_id", "plan_sets",
+           "read_set_file", "sets_dir", "trace_file", "variant_of"]
 
 #: Where the plan sets live, relative to the data dir.
 SETS_DIR = Path("plans") / "sets"
@@ -78,9 +97,29 @@ class Entry(Generic[M]):
     manifest: M | None = None
     error: str | None = None
 
+    @property
+    def digest(self) -> str | None:
+        """The manifest's own digest (:data:`rplan.store.artefact.SELF_DIGEST`), ``None`` if unreadable."""
+        return None if self.manifest is None else getattr(self.manifest, SELF_DIGEST, None)
+
 
 def _visible(p: Path) -> bool:
     return not p.name.startswith((TMP_PREFIX, "."))
+
+
+def read_set_file(f: Path) -> dict:
+    """A plan-set file's dict: sealed, and named by its ``set_id``, the hash of its ``key``; a one-line
+    ``ValueError`` naming the file otherwise."""
+    s = read_sealed(f)
+    problem = address_problem(f, f.stem, s, "set_id", "key")
+    if problem:
+        raise ValueError(problem)
+    return s
+
+
+def _manifest(d: Path, model: type[M], verify: bool) -> M:
+    """The manifest of ``d`` as ``model``: sealed, at its address, and with ``verify`` every file checked."""
+    return parse_model(check(d) if verify else read_manifest(d), model, d / MANIFEST)
 
 
 def match_id(kind: str, ref: str, ids: list[str], root: Path, alt=None) -> str:
@@ -126,6 +165,11 @@ class Catalog:
     def dashboard_dir(self) -> Path:
         return self.root / "dashboard"
 
+    @property
+    def dashboard_cache(self) -> Path:
+        """What the dashboard computes once per content-addressed artefact (e.g. a dataset's cspace summary)."""
+        return self.dashboard_dir / "cache"
+
     def dataset_dir(self, dataset_id: str) -> Path:
         return self.transitions_root / dataset_id
 
@@ -158,32 +202,33 @@ class Catalog:
     def _complete(self, parent: Path, skip: tuple[str, ...] = ()) -> list[Path]:
         return [d for d in self._dirs(parent, skip) if (d / MANIFEST).is_file()]
 
-    def _entries(self, kind: str, dirs: list[Path], model: type[M]) -> list[Entry[M]]:
+    def _entries(self, kind: str, dirs: list[Path], model: type[M], verify: bool = False) -> list[Entry[M]]:
         out = []
         for d in dirs:
             try:
-                out.append(Entry(kind, d.name, d, read_model(d / MANIFEST, model)))
+                out.append(Entry(kind, d.name, d, _manifest(d, model, verify)))
             except ValueError as e:
                 out.append(Entry(kind, d.name, d, None, str(e)))
         return out
 
-    def datasets(self) -> list[Entry[DatasetManifest]]:
-        """Every complete dataset (a ``manifest.json``; ``.tmp-*`` skipped), in id order."""
-        return self._entries("dataset", self._complete(self.transitions_root), DatasetManifest)
+    def datasets(self, verify: bool = False) -> list[Entry[DatasetManifest]]:
+        """Every complete dataset (a ``manifest.json``; ``.tmp-*`` skipped), in id order; with ``verify``
+        a dataset with any file off its manifest is an entry with that error."""
+        return self._entries("dataset", self._complete(self.transitions_root), DatasetManifest, verify)
 
-    def plans(self) -> list[Entry[PlanManifest]]:
-        return self._entries("plan", self._complete(self.plans_root, ("sets",)), PlanManifest)
+    def plans(self, verify: bool = False) -> list[Entry[PlanManifest]]:
+        return self._entries("plan", self._complete(self.plans_root, ("sets",)), PlanManifest, verify)
 
     def incomplete_plans(self) -> list[Path]:
         """Plan directories without a manifest (not ``.tmp-*``): never published, or damaged."""
         return [d for d in self._dirs(self.plans_root, ("sets",)) if not (d / MANIFEST).is_file()]
 
-    def runs(self, plan_id: str | None = None) -> list[Entry[ValidationManifest]]:
+    def runs(self, plan_id: str | None = None, verify: bool = False) -> list[Entry[ValidationManifest]]:
         """Complete validation runs (of ``plan_id``, else of every plan), in (plan, run id) order."""
         parents = [self.runs_dir(plan_id)] if plan_id else self._dirs(self.validation_root)
         dirs = [d for p in parents for d in self._complete(p)]
         return [Entry("run", f"{e.path.parent.name}/{e.id}", e.path, e.manifest, e.error)
-                for e in self._entries("run", dirs, ValidationManifest)]
+                for e in self._entries("run", dirs, ValidationManifest, verify)]
 
     def exports(self, plan_id: str) -> dict[str, list[Path]]:
         """The exported files of ``plan_id`` per format of :data:`EXPORT_FORMATS` that has any, in name order."""
@@ -205,7 +250,7 @@ class Catalog:
         out = []
         for f in files:
             try:
-                out.append(Entry("set", f.stem, f, read_model(f, PlanSet)))
+                out.append(Entry("set", f.stem, f, parse_model(read_set_file(f), PlanSet, f)))
             except ValueError as e:
                 out.append(Entry("set", f.stem, f, None, str(e)))
         return out
@@ -243,11 +288,25 @@ class Catalog:
         runs = [d for p in self._dirs(self.validation_root) for d in self._dirs(p)]
         return sorted(self._dirs(self.transitions_root) + self._dirs(self.plans_root, ("sets",)) + runs)
 
-    def fingerprint(self) -> str:
-        """Changes whenever any artefact file (datasets, plans and sets, runs, exports) is added, removed
-        or altered (:func:`rplan.store.artefact.tree_fingerprint`): what a page built from them depends on."""
-        return tree_fingerprint([self.transitions_root, self.plans_root, self.validation_root, self.exports_root],
-                                code_version())
+    def fingerprint(self, entries: Iterable[Entry]) -> str:
+        """What a page built from ``entries`` depends on: each one's kind, path and manifest digest (or its
+        error), the bytes of every exported file, the code version. Content, not modification times:
+        with the listings' ``verify=True`` a same-size edit that keeps the mtime changes it too."""
+        h = hashlib.sha256(code_version().encode())
+        for e in sorted(entries, key=lambda e: (e.kind, str(e.path))):
+            h.update(f"{e.kind}\0{e.path}\0{e.digest or e.error}\n".encode())
+        for d in self._dirs(self.exports_root):
+            for f in (f for files in self.exports(d.name).values() for f in files):
+                h.update(f"{f}\0{file_sha256(f)}\n".encode())
+        return h.hexdigest()[:32]
+
+    def clean_staging(self) -> list[Path]:
+        """Remove the staging leftovers of dead processes anywhere in the layout
+        (:func:`rplan.store.artefact.clean_stale`), e.g. before a build that may reuse everything."""
+        parents = [self.transitions_root, self.plans_root, self.sets_root, self.validation_root,
+                   *self._dirs(self.validation_root), self.dashboard_dir, self.dashboard_cache,
+                   *(f for d in self._dirs(self.exports_root) for f in self._dirs(d))]
+        return [p for d in parents for p in clean_stale(d)]
 
     def resolve(self, kind: Kind, ref: str | Path) -> Path:
         """The artefact of ``kind`` that ``ref`` names: an existing path, an id or a unique id prefix.
@@ -272,17 +331,18 @@ class Catalog:
         cands = {str(d.relative_to(self.root)): d for d in self.artefact_dirs()}
         return cands[match_id("artefact", str(ref), list(cands), self.root, lambda k: k.rsplit("/", 1)[-1])]
 
-    def dataset(self, ref: str | Path) -> DatasetManifest:
-        return read_model(self.resolve("dataset", ref) / MANIFEST, DatasetManifest)
+    def dataset(self, ref: str | Path, verify: bool = False) -> DatasetManifest:
+        return _manifest(self.resolve("dataset", ref), DatasetManifest, verify)
 
-    def plan(self, ref: str | Path) -> PlanManifest:
-        return read_model(self.resolve("plan", ref) / MANIFEST, PlanManifest)
+    def plan(self, ref: str | Path, verify: bool = False) -> PlanManifest:
+        return _manifest(self.resolve("plan", ref), PlanManifest, verify)
 
     def plan_set(self, ref: str | Path) -> PlanSet:
-        return read_model(self.resolve("set", ref), PlanSet)
+        f = self.resolve("set", ref)
+        return parse_model(read_set_file(f), PlanSet, f)
 
-    def run(self, ref: str | Path) -> ValidationManifest:
-        return read_model(self.resolve("run", ref) / MANIFEST, ValidationManifest)
+    def run(self, ref: str | Path, verify: bool = False) -> ValidationManifest:
+        return _manifest(self.resolve("run", ref), ValidationManifest, verify)
 
 
 def trace_file(run_dir: Path, variant: str, config_index: int) -> Path:

@@ -171,12 +171,20 @@ def _one_line(e: Exception) -> str:
     return text.splitlines()[0] if text else type(e).__name__
 
 
+def parse_model(obj: Any, model: type[M], where: Path | str) -> M:
+    """``obj`` (parsed JSON, read from ``where``) as ``model``; a one-line ``ValueError`` naming ``where`` otherwise."""
+    try:
+        return model.model_validate(obj)
+    except (ValueError, RecursionError) as e:
+        raise ValueError(f"{where}: not a valid {model.__name__} ({_one_line(e)})") from None
+
+
 def read_model(path: Path, model: type[M]) -> M:
     """``path`` parsed as ``model``; a one-line ``ValueError`` naming the file otherwise."""
     try:
         obj = json.loads(Path(path).read_text())
-        return model.model_validate(obj)
     except FileNotFoundError:
         raise ValueError(f"{path}: missing") from None
     except (OSError, UnicodeDecodeError, ValueError, RecursionError) as e:
         raise ValueError(f"{path}: not a valid {model.__name__} ({_one_line(e)})") from None
+    return parse_model(obj, model, path)

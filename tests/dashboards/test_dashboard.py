@@ -34,7 +34,7 @@ from dashboards.screenshot import CHROMIUM_ARGS, find_chromium
 from rplan import plan as planmod
 from rplan.physics.ablation import RUNG_NAMES
 from rplan.physics.decisions import PROVENANCES
-from rplan.store import catalog
+from rplan.store import artefact, catalog
 from rplan.store.catalog import EXPORT_FORMATS, Catalog
 from rplan.store.dataset import CSPACE_SUMMARY
 from tests.fixtures import demo
@@ -302,6 +302,7 @@ def test_a_run_without_start_positions_is_refused_not_guessed(artefacts, tmp_pat
     run = data.data_dir_view(root).runs[-1].dir
     m = pd.read_parquet(run / "metrics.parquet").drop(columns=["robot_x"])
     m.to_parquet(run / "metrics.parquet")  # a metrics table in another format: named, not adapted to
+    demo.republish(run)  # as published (not damage: a damaged run is left out, see below)
     page = (build(root, presets=[PRESET]).parent / f"{PRESET}.html").read_text()
     assert "metrics.parquet: unreadable" in page and "robot_x" in page
     assert 'data-chart="history"' in page  # history comes from the runs' summary.json, still there
@@ -315,7 +316,8 @@ def test_broken_artefacts_render_as_errors_not_crashes(artefacts, tmp_path):
     (root / "plans" / "deadbeef" / "plan.json").write_text("{ truncated")
     index = build(root)
     page = (index.parent / f"{PRESET}.html").read_text()
-    assert "unreadable" in page  # the latest run's metrics
+    left_out = page[page.index('id="damaged"'):page.index('id="plan"')]
+    assert str(run / "metrics.parquet") in left_out and "bytes" in left_out  # the latest run: off its manifest
     assert 'data-chart="history"' in page  # the older run still counts
     assert "deadbeef" in index.read_text()
 
@@ -336,22 +338,29 @@ def test_scatter_is_sampled_when_large(artefacts):
 # --------------------------------------------------------------------------
 
 
-def _write_set(root: Path, name: str, obj) -> None:
+def _write_set(root: Path, name: str, obj) -> str:
+    """A plan-set file as a build writes it (sealed, named by the hash of its key); returns its id."""
     d = root / "plans" / "sets"
     d.mkdir(parents=True, exist_ok=True)
-    (d / f"{name}.json").write_text(obj if isinstance(obj, str) else json.dumps(obj))
+    if isinstance(obj, str):
+        (d / f"{name}.json").write_text(obj)
+        return name
+    set_id = artefact.content_hash({"name": name})
+    artefact.write_sealed(d / f"{set_id}.json", {**obj, "set_id": set_id, "key": {"name": name}})
+    return set_id
 
 
 def test_latest_set_is_one_function_for_cli_and_dashboard(tmp_path):
     assert catalog.latest_set(tmp_path, "tiny") is None  # no plans/sets at all
-    _write_set(tmp_path, "a", {"set_id": "a", "preset": "tiny", "created": "2026-01-01T00:00:02Z", "default": "pa"})
-    _write_set(tmp_path, "b", {"set_id": "b", "preset": "tiny", "created": "2026-01-01T00:00:01Z", "default": "pb"})
-    _write_set(tmp_path, "c", {"set_id": "c", "preset": "paper", "created": "2027-01-01T00:00:00Z", "default": "pc"})
+    a = _write_set(tmp_path, "a", {"preset": "tiny", "created": "2026-01-01T00:00:02Z", "default": "pa"})
+    _write_set(tmp_path, "b", {"preset": "tiny", "created": "2026-01-01T00:00:01Z", "default": "pb"})
+    c = _write_set(tmp_path, "c", {"preset": "paper", "created": "2027-01-01T00:00:00Z", "default": "pc"})
     _write_set(tmp_path, "d", "{ truncated")
-    _write_set(tmp_path, "e", {"set_id": "e", "preset": "tiny", "created": "2026-01-01T00:00:02Z", "default": "pe"})
+    e = _write_set(tmp_path, "e", {"preset": "tiny", "created": "2026-01-01T00:00:02Z", "default": "pe"})
     got = catalog.latest_set(tmp_path, "tiny")
-    assert got["set_id"] == "a"  # newest of the preset; a tie keeps the first file in name order
-    assert catalog.latest_set(tmp_path, "paper")["set_id"] == "c"
+    assert got["set_id"] == min(a, e)  # newest of the preset; a tie keeps the first file in name order
+    assert catalog.latest_set(tmp_path, "paper")["set_id"] == c
+    got = next(s for s in catalog.plan_sets(tmp_path) if s["set_id"] == a)
     assert catalog.default_plan_id(got) == "pa"
     assert catalog.variant_of({"variants": {"radius": "pa", "kmeans": "pk"}}, "pk") == "kmeans"
 
@@ -361,9 +370,9 @@ def test_page_shows_the_default_variant_even_when_variants_are_newer(tiny, tmp_p
     default = latest_plan_id(root)
     variants = {n: pid for n, pid in tiny["set"]["variants"].items() if pid != default}
     assert default == tiny["set"]["variants"]["radius"] and variants
-    for pid in variants.values():  # the variants written well after the default plan (manifests are not checksummed)
-        m = root / "plans" / pid / "manifest.json"
-        m.write_text(json.dumps({**json.loads(m.read_text()), "created": "2099-01-01T00:00:00Z"}))
+    for pid in variants.values():  # the variants written well after the default plan
+        d = root / "plans" / pid
+        artefact.write_sealed(d / artefact.MANIFEST, {**artefact.read_manifest(d), "created": "2099-01-01T00:00:00Z"})
     page = build(root, presets=["tiny"]).parent / "tiny.html"
     assert page_plan_id(page) == default
     html = page.read_text()
@@ -523,6 +532,7 @@ def test_a_run_without_decision_provenance_says_not_in_this_run(artefacts, built
                 d.pop(k)
     s.pop("ablation"), s.pop("rungs")
     (run / "summary.json").write_text(json.dumps(s))
+    demo.republish(run)
     html = (build(root, presets=[PRESET]).parent / f"{PRESET}.html").read_text()
     sec = html[html.index('id="validation"'):html.index('id="episodes"')]
     assert 'data-missing="provenance"' in sec and "Decision provenance: not in this run" in sec

@@ -16,6 +16,8 @@ from pathlib import Path
 import pytest
 from conftest import REPO
 
+from rplan.store.artefact import SELF_DIGEST
+
 SPEC = """
 name = "tiny-dask"
 [world]
@@ -42,7 +44,7 @@ chunk_episodes = 4
 kind = "threads"
 workers = 2
 """
-VOLATILE = {"created", "timings_s"}  # wall-clock fields of the manifest
+VOLATILE = {"created", "timings_s", SELF_DIGEST}  # wall-clock fields of the manifest (and its digest of them)
 
 
 def _stable(m: dict) -> dict:

@@ -7,23 +7,37 @@ from pathlib import Path
 
 import pytest
 
+from rplan.store.artefact import SELF_DIGEST, content_hash, write_sealed
 from rplan.store.catalog import EXPORT_FORMATS, Catalog, latest_set, plan_sets, variant_of
 from rplan.store.manifests import DatasetManifest, PlanSet, ValidationManifest, ValidationSummary, read_model
 
 PID = "ab" * 32
+#: content-addressed names: a dataset's id and a plan set's id are the hashes of their keys
+D1_KEY = {"world": "d1"}
+D1 = content_hash(D1_KEY)
 
 
 def _write(path: Path, obj) -> Path:
+    """A manifest or set file as rplan writes it (sealed); a string as it is."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(obj if isinstance(obj, str) else json.dumps(obj))
+    write_sealed(path, obj) if isinstance(obj, dict) else path.write_text(obj)
     return path
+
+
+def _set(c: Catalog, name: str, **fields) -> str:
+    """A plan set named by the hash of its key (``name``); returns its id."""
+    key = {"name": name}
+    set_id = content_hash(key)
+    _write(c.set_file(set_id), {"set_id": set_id, "key": key, **fields})
+    return set_id
 
 
 @pytest.fixture
 def root(tmp_path) -> Path:
     r = tmp_path / "data"
-    _write(r / "transitions" / "d1" / "manifest.json",
-           {"kind": "transitions-dataset", "dataset_id": "d1", "spec": {"name": "tiny"}, "rows": {"transitions": 5},
+    _write(r / "transitions" / D1 / "manifest.json",
+           {"kind": "transitions-dataset", "dataset_id": D1, "dataset_key": D1_KEY, "spec": {"name": "tiny"},
+            "rows": {"transitions": 5},
             "summary": {"solved": 3, "behaviour_mix": {"forward": 0.5}, "cost": {"median": 40.0}},
             "files": {"x": {"bytes": 1, "sha256": "0"}}, "new_field": [1, 2]})
     _write(r / "transitions" / ".tmp-d2.abc.1.d" / "manifest.json", {"dataset_id": "d2"})  # staging: skipped
@@ -31,8 +45,7 @@ def root(tmp_path) -> Path:
     for pid, variant in ((PID, "radius"), ("abcd" + "0" * 60, "kmeans"), ("ff" * 32, "dbscan")):
         _write(r / "plans" / pid / "manifest.json", {"kind": "plan", "plan_id": pid, "variant": variant,
                                                      "preset": "tiny", "rows": {"dbms": 7}})
-    _write(r / "plans" / "sets" / "s1.json", {"set_id": "s1", "preset": "tiny", "default": PID,
-                                             "created": "2026-01-01T00:00:00Z", "variants": {"radius": PID}})
+    _set(Catalog(r), "s1", preset="tiny", default=PID, created="2026-01-01T00:00:00Z", variants={"radius": PID})
     _write(r / "validation" / PID / "20260101T000000Z-aa" / "manifest.json",
            {"kind": "validation-run", "run_id": "20260101T000000Z-aa", "plan_id": PID, "preset": "tiny",
             "traces": ["traces/radius/1.parquet"]})
@@ -81,7 +94,7 @@ def test_summary_models_the_provenance_and_ablation_keys():
 def test_listing_reads_typed_manifests_and_skips_staging(root):
     c = Catalog(root)
     (ds,) = c.datasets()
-    assert ds.id == "d1" and isinstance(ds.manifest, DatasetManifest)
+    assert ds.id == D1 and isinstance(ds.manifest, DatasetManifest)
     m = ds.manifest
     assert m.preset == "tiny" and m.summary.solved == 3 and m.summary.cost.median == 40.0
     assert m.new_field == [1, 2] and m.files["x"]["bytes"] == 1  # extra fields are kept, not refused
@@ -106,8 +119,9 @@ def test_resolve_by_id_prefix_and_path(root):
     assert c.resolve("plan", PID) == root / "plans" / PID
     assert c.resolve("plan", "ff") == root / "plans" / ("ff" * 32)
     assert c.resolve("plan", str(root / "plans" / PID)) == root / "plans" / PID
-    assert c.resolve("dataset", "d") == root / "transitions" / "d1"  # d3 is incomplete, .tmp-d2 staging
-    assert c.resolve("set", "s") == root / "plans" / "sets" / "s1.json"
+    assert c.resolve("dataset", D1[:3]) == root / "transitions" / D1  # d3 is incomplete, .tmp-d2 staging
+    s1 = content_hash({"name": "s1"})
+    assert c.resolve("set", s1[:4]) == root / "plans" / "sets" / f"{s1}.json"
     assert c.resolve("run", "20260101") == root / "validation" / PID / "20260101T000000Z-aa"
     assert c.run("2026").plan_id == PID
     with pytest.raises(ValueError, match=r"plan prefix 'ab' is ambiguous \(2 match"):
@@ -120,14 +134,16 @@ def test_resolve_by_id_prefix_and_path(root):
 
 def test_latest_set_newest_created_first_file_on_a_tie(root):
     c = Catalog(root)
-    _write(c.set_file("s0"), {"set_id": "s0", "preset": "tiny", "default": "p0", "created": "2026-01-01T00:00:00Z"})
-    _write(c.set_file("s2"), {"set_id": "s2", "preset": "tiny", "default": "p2", "created": "2025-12-31T00:00:00Z"})
+    s1 = content_hash({"name": "s1"})  # the fixture's, created 2026-01-01T00:00:00Z
+    s0 = _set(c, "s0", preset="tiny", default="p0", created="2026-01-01T00:00:00Z")  # a tie with s1
+    s2 = _set(c, "s2", preset="tiny", default="p2", created="2025-12-31T00:00:00Z")
     _write(c.set_file("s3"), "{ truncated")
-    _write(c.set_file("s4"), {"set_id": "s4", "preset": "paper", "default": "p4", "created": "2027-01-01T00:00:00Z"})
-    assert c.latest_set("tiny").set_id == "s0"
+    s4 = _set(c, "s4", preset="paper", default="p4", created="2027-01-01T00:00:00Z")
+    first = min(s0, s1)  # on a tie the first file in name order wins
+    assert c.latest_set("tiny").set_id == first
     assert isinstance(c.latest_set("paper"), PlanSet) and c.latest_set("nothing") is None
-    assert latest_set(root, "tiny") == {"set_id": "s0", "preset": "tiny", "default": "p0",
-                                        "created": "2026-01-01T00:00:00Z"}  # the file's dict, nothing added
-    assert [s["set_id"] for s in plan_sets(root)] == ["s0", "s1", "s2", "s4"]
+    got = latest_set(root, "tiny")  # the file's dict, nothing added
+    assert got == json.loads(c.set_file(first).read_text()) and SELF_DIGEST in got
+    assert [s["set_id"] for s in plan_sets(root)] == sorted([s0, s1, s2, s4])
     assert "s3" in next(e.error for e in c.sets() if e.id == "s3")
     assert variant_of({"variants": {"radius": "a", "kmeans": "b"}}, "b") == "kmeans"

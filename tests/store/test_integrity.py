@@ -20,6 +20,7 @@ import pyarrow.parquet as pq
 import pytest
 from conftest import REPO
 
+from pipeline import plan_stages
 from rplan import plan as planmod
 from rplan.store import artefact
 
@@ -196,7 +197,7 @@ def test_deeply_nested_plan_json_is_one_line(copy, tmp_path):
     victim.write_text(_deep_plan_json(200_000))
     m = artefact.read_manifest(p)
     m["files"][planmod.PLAN_FILE].update(bytes=victim.stat().st_size, sha256=artefact.file_sha256(victim))
-    (p / "manifest.json").write_text(json.dumps(m))
+    artefact.write_sealed(p / "manifest.json", m)
     r = rplan("plan", "show", p, data=copy)
     line = one_error_line(r)
     assert str(victim) in line and "nested too deeply" in line and "RecursionError" not in r.stderr
@@ -270,12 +271,17 @@ def test_publish_records_and_verify_detects(small):
 
 def test_legacy_and_hostile_manifests(small):
     m = artefact.read_manifest(small)
-    (small / "manifest.json").write_text(json.dumps({**m, "files": {"a.bin": 500}}))
+    artefact.write_sealed(small / "manifest.json", {**m, "files": {"a.bin": 500}})  # hostile, yet sealed
     assert "records no checksums" in artefact.verify(small)[0]
-    (small / "manifest.json").write_text(json.dumps({**m, "files": {**m["files"], "../x": m["files"]["a.bin"]}}))
+    artefact.write_sealed(small / "manifest.json", {**m, "files": {**m["files"], "../x": m["files"]["a.bin"]}})
     assert "outside the artefact" in artefact.verify(small)[0]
     (small / "manifest.json").write_text("[1, 2]")
     assert "not a JSON object" in artefact.verify(small)[0]
+    legacy = {k: v for k, v in m.items() if k != artefact.SELF_DIGEST}  # written before manifests were sealed
+    (small / "manifest.json").write_text(json.dumps(legacy))
+    assert "records no self_sha256 (written by an older rplan" in artefact.verify(small)[0]
+    with pytest.raises(ValueError, match="records no self_sha256.*delete it to rebuild it"):
+        artefact.check(small)
 
 
 def test_publish_never_replaces_a_damaged_artefact(small):
@@ -287,3 +293,145 @@ def test_publish_never_replaces_a_damaged_artefact(small):
     assert (small / "a.bin").read_bytes() == b"alpha" * 100 and not tmp.exists()
     with pytest.raises(ValueError, match="listed for the manifest but not in the artefact"):
         artefact.files_map(small, {"nope.bin": {"rows": 1}})
+
+
+# --- manifests that check themselves (issue 19 part 2) ---------------------
+def plan_dirs(data: Path) -> dict[str, Path]:
+    """``{variant: plan dir}`` of the build's plan set."""
+    (f,) = (data / "plans" / "sets").glob("*.json")
+    return {name: data / "plans" / pid for name, pid in json.loads(f.read_text())["variants"].items()}
+
+
+def same_size_edit(p: Path, old: str, new: str) -> None:
+    text = p.read_text()
+    assert len(old) == len(new) and text.count(old) == 1, (old, p)
+    p.write_text(text.replace(old, new))
+
+
+def test_every_byte_of_every_manifest_and_set_file_is_checked(built, tmp_path):
+    """Any one byte changed (same size) makes the document refuse itself: the rows, the file list, the
+    checksums, the digest itself, a space."""
+    docs = [d / "manifest.json" for d in [dataset_dir(built), *plan_dirs(built).values(),
+                                          *(built / "validation").glob("*/*")]]
+    docs += list((built / "plans" / "sets").glob("*.json"))
+    assert len(docs) == 7
+    for doc in docs:
+        raw = doc.read_bytes()
+        victim = tmp_path / doc.parent.name / doc.name  # read_sealed needs only the file (no address here)
+        victim.parent.mkdir(exist_ok=True)
+        artefact.read_sealed(doc)  # sound as built
+        every = doc.parent == plan_dirs(built)["radius"]  # every byte of one manifest, a sample of the others
+        positions = range(len(raw)) if every else range(0, len(raw), max(1, len(raw) // 200))
+        for at in positions:
+            b = bytearray(raw)
+            b[at] ^= 0x01
+            victim.write_bytes(bytes(b))
+            with pytest.raises(ValueError) as e:
+                artefact.read_sealed(victim)
+            assert str(victim) in str(e.value) and "\n" not in str(e.value), (doc, at)
+
+
+def test_same_size_manifest_edits_are_one_line_from_every_reader(copy):
+    radius = plan_dirs(copy)["radius"]
+    m = radius / "manifest.json"
+    dbms = artefact.read_manifest(radius)["rows"]["dbms"]
+    same_size_edit(m, f'"dbms": {dbms}', f'"dbms": {str(dbms + 1)[-len(str(dbms)):]}')  # 759 -> 760, say
+    line = one_error_line(rplan("plan", "show", "latest", "--preset", "tiny", data=copy))
+    assert str(m) in line and "self_sha256" in line
+    ds = dataset_dir(copy)
+    audit = artefact.read_manifest(ds)["astar_audit"]["suboptimal"]
+    same_size_edit(ds / "manifest.json", f'"suboptimal": {audit},', f'"suboptimal": {(audit + 9) % 10},')
+    line = one_error_line(rplan("transitions", "summary", ds.name, data=copy))
+    assert str(ds / "manifest.json") in line and "self_sha256" in line
+    (run,) = (copy / "validation").glob("*/*")
+    same_size_edit(run / "manifest.json", '"kind": "validation-run"', '"kind": "validation-ruN"')
+    (setf,) = (copy / "plans" / "sets").glob("*.json")
+    same_size_edit(setf, f'"default": "{radius.name[:8]}', f'"default": "{radius.name[:7]}x')
+    r = rplan("verify", data=copy)
+    assert r.returncode == 1
+    bad = {ln.split(": BAD: ")[0]: ln for ln in r.stdout.splitlines() if ": BAD: " in ln}
+    assert set(bad) == {f"plans/{radius.name}", f"transitions/{ds.name}", str(run.relative_to(copy)),
+                        str(setf.relative_to(copy))}, r.stdout
+    assert all("self_sha256" in ln for ln in bad.values()), r.stdout
+
+
+def test_reuse_refuses_an_edited_plan_manifest_or_set(copy):
+    """The build's reuse check of a plan set (what a warm build runs first for the plans), in-process."""
+    (setf,) = (copy / "plans" / "sets").glob("*.json")
+    assert plan_stages.load_set(copy, setf.stem) is not None  # sound: reused
+    kmeans = plan_dirs(copy)["kmeans"]
+    rows = artefact.read_manifest(kmeans)["rows"]["filter_states"]
+    same_size_edit(kmeans / "manifest.json", f'"filter_states": {rows}', f'"filter_states": {"9" * len(str(rows))}')
+    with pytest.raises(ValueError, match="self_sha256") as e:
+        plan_stages.load_set(copy, setf.stem)
+    assert str(kmeans / "manifest.json") in str(e.value)
+    shutil.rmtree(kmeans)  # a missing plan is rebuilt; an edited set is not reused
+    text = setf.read_text()
+    setf.write_text(text.replace('"preset": "tiny"', '"preset": "tinY"'))
+    with pytest.raises(ValueError, match=f"{setf}: content differs"):
+        plan_stages.load_set(copy, setf.stem)
+
+
+# --- content-addressed artefacts prove their address -----------------------
+def test_a_plan_directory_holding_another_plan_fails_verify_and_show(copy):
+    dirs = plan_dirs(copy)
+    radius, kmeans = dirs["radius"], dirs["kmeans"]
+    shutil.rmtree(radius)
+    shutil.copytree(kmeans, radius)  # the kmeans plan's files (manifest too) under the radius plan's name
+    r = rplan("verify", radius.name[:12], data=copy)
+    assert r.returncode == 1 and "plan_id" in r.stdout and "is not its name" in r.stdout, r.stdout
+    line = one_error_line(rplan("plan", "show", "latest", "--preset", "tiny", data=copy))
+    assert str(radius / "manifest.json") in line and "is not its name" in line
+    # a manifest made to agree (the radius id, sealed again): the plan's content still names the kmeans plan
+    artefact.write_sealed(radius / "manifest.json", {**artefact.read_manifest(kmeans), "plan_id": radius.name})
+    assert artefact.verify(radius) == []  # the files are those the manifest lists ...
+    r = rplan("verify", radius.name[:12], data=copy)  # ... but verify recomputes the plan's id
+    assert r.returncode == 1 and str(radius / planmod.PLAN_FILE) in r.stdout and kmeans.name[:12] in r.stdout
+    line = one_error_line(rplan("plan", "show", radius.name[:12], data=copy))
+    assert str(radius / planmod.PLAN_FILE) in line and "not the plan its directory names" in line
+
+
+def test_a_dataset_or_set_under_another_name_fails(copy):
+    ds = dataset_dir(copy)
+    other = ds.parent / ("0" * len(ds.name))
+    shutil.copytree(ds, other)
+    assert "is not its name" in artefact.verify(other)[0]
+    line = one_error_line(rplan("transitions", "summary", other.name, data=copy))
+    assert str(other / "manifest.json") in line and "is not its name" in line
+    # the id is the hash of the manifest's dataset_key: an edited key, sealed again, is still refused
+    m = artefact.read_manifest(ds)
+    m["dataset_key"]["search"] = {**m["dataset_key"]["search"], "edited": True}
+    artefact.write_sealed(ds / "manifest.json", m)
+    assert "not the hash of its dataset_key" in artefact.verify(ds)[0]
+    (setf,) = (copy / "plans" / "sets").glob("*.json")
+    moved = setf.with_name("0" * len(setf.stem) + ".json")
+    setf.rename(moved)
+    r = rplan("verify", data=copy)
+    assert f"{moved.relative_to(copy)}: BAD: {moved}: set_id" in r.stdout, r.stdout
+
+
+def test_build_never_reuses_a_plan_directory_that_holds_another_plan(copy):
+    dirs = plan_dirs(copy)
+    shutil.rmtree(dirs["radius"])
+    shutil.copytree(dirs["kmeans"], dirs["radius"])
+    r = rplan("build", "--spec", TINY, data=copy)
+    assert r.returncode == 2, r.stderr[-3000:]
+    errors = [ln for ln in r.stderr.splitlines() if ln.startswith("rplan: error:")]
+    assert len(errors) == 1 and str(dirs["radius"] / "manifest.json") in errors[0], r.stderr[-3000:]
+    assert "reused (set" not in r.stdout + r.stderr
+
+
+def test_dashboard_force_shows_no_byte_of_a_damaged_artefact(copy):
+    ds = dataset_dir(copy)
+    victim = ds / "cspace_summary.parquet"
+    flip_byte(victim, victim.stat().st_size // 2)
+    (run,) = (copy / "validation").glob("*/*")
+    flip_byte(run / "metrics.parquet", 100)
+    r = rplan("dashboard", "--force", data=copy)
+    assert r.returncode == 0, r.stderr
+    warnings = r.stderr.splitlines()
+    assert len(warnings) == 2 and all(w.startswith("rplan: warning: left out of the dashboard: ") for w in warnings)
+    assert str(victim) in r.stderr and str(run / "metrics.parquet") in r.stderr
+    page = (copy / "dashboard" / "tiny.html").read_text()
+    assert 'id="damaged"' in page and str(victim) in page
+    assert 'data-missing="transitions"' in page and 'data-missing="validation"' in page  # neither rendered
