@@ -291,6 +291,7 @@ def t_dashboard(root: str, preset: str) -> str:
 @flow(name="build-stages", log_prints=True)
 def build_stages(spec: Spec, root: str, runner_kind: str = "threads", dask_address: str | None = None) -> dict[str, Any]:
     result: dict[str, Any] = {"spec": spec.name, "spec_hash": spec.spec_hash(), "root": root}
+    Catalog(root).clean_staging()  # dead runs' leftovers go even when every stage is reused
     result["transitions"] = _dataset_stages(spec, root, runner_kind)
     if spec.plan.enabled:
         result["plans"] = _plan_stages(spec, result["transitions"], root)

@@ -56,6 +56,7 @@ from rplan.plan.model import (
     jsonable,
     table1_records,
 )
+from rplan.store import artefact
 
 XML_FILE = "bt_plan.xml"
 SIDECAR_FILE = "bt_filters.parquet"
@@ -202,7 +203,8 @@ def btcpp_document(plan: Plan, inline_limit: int = INLINE_LIMIT, created_at: str
 
 def write_btcpp(plan: Plan, out_dir: str | Path, inline_limit: int = INLINE_LIMIT,
                 created_at: str | None = None) -> Path:
-    """Write ``bt_plan.xml`` (+ ``bt_filters.parquet`` when large) into ``out_dir``; returns the XML path."""
+    """Write ``bt_plan.xml`` (+ ``bt_filters.parquet`` when large) into ``out_dir``; returns the XML path.
+    Each file is written atomically (:func:`rplan.store.artefact.atomic_file`): a failed write leaves none."""
     d = Path(out_dir)
     d.mkdir(parents=True, exist_ok=True)
     text, inline = btcpp_document(plan, inline_limit, created_at)
@@ -210,9 +212,10 @@ def write_btcpp(plan: Plan, out_dir: str | Path, inline_limit: int = INLINE_LIMI
         (d / SIDECAR_FILE).unlink(missing_ok=True)
     else:
         tbl = pa.Table.from_pandas(plan.prototypes.reset_index(drop=True), preserve_index=False)
-        pq.write_table(tbl, d / SIDECAR_FILE, compression="zstd")
+        with artefact.atomic_file(d / SIDECAR_FILE) as tmp:
+            pq.write_table(tbl, tmp, compression="zstd")
     path = d / XML_FILE
-    path.write_text(text)
+    artefact.write_text(path, text)
     return path
 
 

@@ -31,6 +31,7 @@ from py_trees.common import Access, Status
 from rplan.export import nodes as N
 from rplan.export.btcpp import MAIN_TREE, XML_FILE, document_parameters, execution_of, read_btcpp, write_btcpp
 from rplan.plan import INLINE_LIMIT, Plan
+from rplan.store import artefact
 
 _SEQ = itertools.count()
 
@@ -218,7 +219,7 @@ def write_pytrees(plan: Plan, out_dir: str | Path, inline_limit: int = INLINE_LI
     d = Path(out_dir)
     xml = write_btcpp(plan, d, inline_limit, created_at)
     mod = d / MODULE_FILE
-    mod.write_text(_MODULE.format(plan_id=plan.plan_id, xml=XML_FILE))
+    artefact.write_text(mod, _MODULE.format(plan_id=plan.plan_id, xml=XML_FILE))
     root, _, _ = build_tree(xml)
-    (d / TEXT_FILE).write_text(tree_text(root) + "\n")
+    artefact.write_text(d / TEXT_FILE, tree_text(root) + "\n")
     return mod
