@@ -14,7 +14,6 @@ reuses the plans; a changed radius gives a new set from back-tracking on.
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -150,7 +149,7 @@ def build_plan_set(spec: Spec, dataset_dir: Path, root: Path, log=print) -> dict
          "comparison": comparison.to_dict(orient="records")}
     f = Catalog(root).set_file(set_id)
     f.parent.mkdir(parents=True, exist_ok=True)
-    artefact.write_json(f, s)
+    artefact.write_sealed(f, s)
     return s
 
 

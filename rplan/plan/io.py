@@ -124,7 +124,8 @@ def load_plan(directory: str | Path) -> Plan:
     (:func:`rplan.store.artefact.check`): its ``plan.json`` is then byte for byte the document
     :func:`plan_document` wrote, so the JSON-schema pass (0.65 s of a 19,590-state plan's 0.8 s
     load) is skipped. A bare :func:`save_plan` directory is checked against the schema and relies
-    on the plan's own content hashes. JSON nested too deeply for Python's
+    on the plan's own content hashes. A published plan proves its address too: the id its content
+    gives is its directory's name. JSON nested too deeply for Python's
     recursion limit (e.g. a 200,000-deep list) is an error naming the file,
     not a ``RecursionError``.
     """
@@ -134,9 +135,13 @@ def load_plan(directory: str | Path) -> Plan:
     if published:
         artefact.check(d)
     try:
-        return _load_plan(d, path, schema=not published)
+        plan = _load_plan(d, path, schema=not published)
     except RecursionError:
         raise ValueError(f"{path}: nested too deeply to be a plan (corrupt or hand-edited?)") from None
+    if published and plan.plan_id != d.name:
+        raise ValueError(f"{path}: plan {plan.plan_id[:12]}... is not the plan its directory names "
+                         f"({d.name[:12]}...; copied in from another plan?)")
+    return plan
 
 
 def _read_document(path: Path, schema: bool = True) -> dict:
