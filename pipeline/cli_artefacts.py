@@ -12,11 +12,12 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
-from rplan.store import artefact, dataset
+from rplan.store import dataset
 from rplan.store.catalog import Catalog, read_plan_set
 
 from .cli_common import CLIError
 from .data_dir import data_root
+from .verification import artefact_problems
 from .presets import DEFAULT_PRESET
 
 
@@ -76,17 +77,6 @@ def _fmt(v, spec: str) -> str:
 
 
 # --- verify ------------------------------------------------------------------------
-def _artefact_problems(d: Path) -> list[str]:
-    problems = artefact.verify(d)
-    deep = {"transitions": dataset.verify, "plans": planmod.load_plan}.get(d.parent.name)
-    if not problems and deep is not None:
-        try:
-            deep(d)  # a dataset's partitions' row counts; a plan's id recomputed from its content
-        except ValueError as e:
-            problems = [str(e)]
-    return problems
-
-
 def _set_problems(f: Path, cat: Catalog) -> list[str]:
     try:
         s = read_plan_set(f)
@@ -105,7 +95,7 @@ def cmd_verify(a) -> int:
         print(f"no artefacts under {cat.root}")
         return 0
     bad = 0
-    checks = [(d, _artefact_problems) for d in targets] + [(f, lambda f: _set_problems(f, cat)) for f in sets]
+    checks = [(d, artefact_problems) for d in targets] + [(f, lambda f: _set_problems(f, cat)) for f in sets]
     for path, problems_of in checks:
         problems = problems_of(path)
         label = path.relative_to(cat.root) if path.is_relative_to(cat.root) else path

@@ -5,8 +5,8 @@ Like ``make``, the check runs before anything starts. Each successful ``build-pl
 keyed by what its artefact ids are computed from (the spec file's bytes, the ``--set`` overrides, the
 code version), it lists the artefacts the run published or reused, the SHA-256 of every file the
 spec names (``configurations.file``) and of the dashboard page. The next ``rplan build`` with the
-same key re-verifies every listed artefact in full (each file's size and SHA-256 against its
-manifest, as ``rplan verify``), re-hashes the named files and the page, and if all hold prints the
+same key clears dead runs' staging leftovers (as a flow run does first), re-verifies every listed artefact in full, as ``rplan verify`` does
+(:mod:`pipeline.verification`), re-hashes the named files and the page, and if all hold prints the
 record's result and exits without importing Prefect. Anything else (no record, a changed spec file,
 another commit, a damaged or missing artefact, a rebuilt page) runs the flow, which reuses what it
 can as before; ``rplan build --run-flow`` always runs it. Records are a cache, not artefacts: they
@@ -19,10 +19,11 @@ import json
 from pathlib import Path
 from typing import Any
 
-from rplan.store import artefact, dataset
+from rplan.store import artefact
 from rplan.store.catalog import Catalog
 
 from .presets import spec_file
+from .verification import artefact_problems
 
 RECORD_VERSION = "1"
 
@@ -69,6 +70,7 @@ def check(root: Path, key: str | None) -> dict | None:
         return None
     if doc.get("key") != key or not _sound(root, result):
         return None
+    Catalog(root).clean_staging()  # dead runs' leftovers go, as at the start of every flow run
     try:
         if any(artefact.file_hash(p, 64) != sha for p, sha in files.items()):
             return None
@@ -100,10 +102,7 @@ def _sound(root: Path, result: dict) -> bool:
     """Every artefact directory of a build's result exists and verifies in full."""
     dirs = [result.get("transitions"), *(result.get("plans") or {}).values(), result.get("validation")]
     dirs = [Path(d) for d in dirs if d]
-    if not dirs or not all(d.is_dir() and not artefact.verify(d) for d in dirs):
-        return False
     try:
-        dataset.verify(result["transitions"])  # the partitions' row counts too
-    except (ValueError, OSError):
+        return bool(dirs) and all(d.is_dir() and not artefact_problems(d) for d in dirs)
+    except OSError:
         return False
-    return True

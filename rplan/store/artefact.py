@@ -146,12 +146,16 @@ def atomic_file(path: str | Path) -> Iterator[Path]:
         raise
 
 
+def _json_text(obj: Any) -> str:
+    """The one text form of every JSON document rplan writes (sorted keys, 2-space indent)."""
+    return json.dumps(obj, indent=2, sort_keys=True, default=_default, allow_nan=False) + "\n"
+
+
 def write_json(path: str | Path, obj: Any) -> None:
     """Write JSON atomically (:func:`atomic_file`). NaN and infinite floats are written as ``null``."""
-    obj = json_safe(obj)
-    with atomic_file(path) as tmp, open(tmp, "w") as f:
-        json.dump(obj, f, indent=2, sort_keys=True, default=_default, allow_nan=False)
-        f.write("\n")
+    text = _json_text(json_safe(obj))
+    with atomic_file(path) as tmp:
+        tmp.write_text(text)
 
 
 def write_text(path: str | Path, text: str) -> None:
@@ -182,7 +186,8 @@ def read_sealed(path: str | Path) -> dict:
     ``ValueError`` naming the file otherwise (unreadable, not an object, no digest, edited)."""
     p = Path(path)
     try:
-        doc = json.loads(p.read_text())
+        text = p.read_text()
+        doc = json.loads(text)
     except (OSError, ValueError, RecursionError) as e:
         raise ValueError(f"{p}: unreadable ({_first_line(e)})") from None
     if not isinstance(doc, dict):
@@ -195,6 +200,8 @@ def read_sealed(path: str | Path) -> dict:
         raise ValueError(f"{p}: unreadable ({_first_line(e)})") from None
     if digest != doc[SELF_DIGEST]:
         raise ValueError(f"{p}: content differs from its {SELF_DIGEST} (edited since it was written)")
+    if _json_text(doc) != text:  # an edit that parses to the same values (a float's 18th digit, spacing)
+        raise ValueError(f"{p}: bytes differ from the form rplan writes (edited since it was written)")
     return doc
 
 

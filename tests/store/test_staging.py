@@ -124,7 +124,8 @@ def test_validate_out_clears_a_killed_run_beside_it(tiny_data, tmp_path):
     assert leftovers(out) == [] and artefact.verify(out / "run2") == []
 
 
-def test_a_fully_reused_build_clears_dead_runs_leftovers(tiny_build, tmp_path):
+@pytest.mark.parametrize("run_flow", [False, True], ids=["up-to-date", "run-flow"])
+def test_a_fully_reused_build_clears_dead_runs_leftovers(tiny_build, tmp_path, run_flow):
     data = copy_data(tiny_build.data, tmp_path / "data")
     cat = Catalog(data)
     gone = dead_pid()
@@ -133,7 +134,10 @@ def test_a_fully_reused_build_clears_dead_runs_leftovers(tiny_build, tmp_path):
                cat.sets_root / f".tmp-s.json.{gone}.abcdef12", run.path.parent / f".tmp-r.abcdef12.{gone}.d"]
     for p in planted:
         p.mkdir() if p.name.endswith(".d") else p.write_text("{")
-    r = rplan_cli("build", "--spec", str(tiny_build.spec), data=data)
+    r = rplan_cli("build", "--spec", str(tiny_build.spec), *(["--run-flow"] if run_flow else []), data=data)
     assert r.returncode == 0, r.stderr[-3000:]
-    assert (r.stdout + r.stderr).count("reused") >= 3  # dataset, plans, validation: nothing rebuilt
+    if run_flow:
+        assert (r.stdout + r.stderr).count("reused") >= 3  # dataset, plans, validation: nothing rebuilt
+    else:
+        assert "up to date" in r.stderr, r.stderr[-2000:]  # no flow at all
     assert not [p for p in planted if p.exists()]
