@@ -30,6 +30,7 @@ from rplan.plan import closedloop as cl
 from rplan.plan import consolidation as C
 from rplan.plan import policy as P
 from rplan.plan.filter_policy import FilterPolicy
+from rplan.plan.plan_params import ConsolidationParams, ContextParams
 
 
 def median_run(fn, repeat):
@@ -63,11 +64,11 @@ def main(argv=None) -> None:
     rows.append(("DBMs before consolidation", "", f"{len(d):,}"))
     it, s = median_run(lambda: r.interior_states(w), a.repeat)
     rows.append(("interior states", f"{s:.2f} s", f"{len(it):,} states"))
-    cp = C.ConsolidationParams()
+    cp = ConsolidationParams()
     c, s = median_run(lambda: C.consolidate(d, cp, interior=it), a.repeat)
     rows.append((f"consolidation (leader rho={cp.rho:g}, condensed)", f"{s:.2f} s",
                  f"{len(c.dbms):,} DBMs, {len(c.prototypes):,} filter states"))
-    c2, s = median_run(lambda: C.consolidate(d, C.ConsolidationParams(prototypes="maximin", cap=16)), a.repeat)
+    c2, s = median_run(lambda: C.consolidate(d, ConsolidationParams(prototypes="maximin", cap=16)), a.repeat)
     rows.append(("consolidation (leader, maximin cap 16)", f"{s:.2f} s", f"{len(c2.dbms):,} DBMs, {len(c2.prototypes):,} filter states"))
     plan = PL.build_plan(r, c)
     pol, s = median_run(lambda: FilterPolicy().fit(plan), a.repeat)
@@ -95,7 +96,7 @@ def main(argv=None) -> None:
         pr = profile(pol._index.kernel, q)
         rows.append((f"profile, {name}", f"{pr['opened']:.0f} boxes/state",
                      f"minimum with this bound {pr['minimum']:.0f} of {pr['boxes']:,.0f}; {pr['distances']:.0f} distances/state"))
-    ctx = P.ContextPolicy(P.ContextParams(margin=1.0, prefer="lower")).fit(plan)
+    ctx = P.ContextPolicy(ContextParams(margin=1.0, prefer="lower")).fit(plan)
     _, s = median_run(lambda: ctx.predict_context(noisy, rng.integers(0, 17, a.n)), a.repeat)
     rows.append(("context predict, noisy states", f"{a.n / s:,.0f} states/s", ""))
     one = noisy[:1000]

@@ -37,8 +37,9 @@ from rplan.physics.ablation import make_agent, rung  # noqa: E402
 from rplan.physics.params import PhysicsParams  # noqa: E402
 from rplan.physics.runs import run_chunk  # noqa: E402
 from rplan.physics.targets import forward_start, target_view, turn_index  # noqa: E402
-from rplan.plan.filter_policy import FilterPolicy, PolicyParams  # noqa: E402
+from rplan.plan.filter_policy import FilterPolicy  # noqa: E402
 from rplan.plan.io import load_plan  # noqa: E402
+from rplan.plan.plan_params import PolicyParams  # noqa: E402
 from rplan.store.catalog import Catalog  # noqa: E402
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

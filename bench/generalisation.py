@@ -56,10 +56,11 @@ from rplan.physics.params import TUNING_SEEDS, PhysicsParams  # noqa: E402
 from rplan.physics.runs import run_chunk  # noqa: E402
 from rplan.plan import backtrack as bt  # noqa: E402
 from rplan.plan import build as pbuild  # noqa: E402
-from rplan.plan import closedloop, consolidation  # noqa: E402
-from rplan.plan.filter_policy import FilterPolicy, PolicyParams  # noqa: E402
+from rplan.plan import closedloop  # noqa: E402
+from rplan.plan.filter_policy import FilterPolicy  # noqa: E402
 from rplan.plan.model import PAPER_TABLE1, frame_markdown  # noqa: E402
 from rplan.plan.paper_sample import paper_sample_configs  # noqa: E402
+from rplan.plan.plan_params import BacktrackParams, ClosedLoopParams, ConsolidationParams, PolicyParams  # noqa: E402
 
 PRESET = "paper"
 DEFAULT_SIZES = ("paper", "100", "324", "1000", "3237", "all")
@@ -159,7 +160,7 @@ def _optimal(parts) -> pd.DataFrame:
 
 
 def _closed_loop(policy, world: World, configs: pd.DataFrame, optimal: pd.DataFrame) -> dict:
-    s = closedloop.run(policy, world, configs, closedloop.ClosedLoopParams(), optimal=optimal).summary()
+    s = closedloop.run(policy, world, configs, ClosedLoopParams(), optimal=optimal).summary()
     n, k = int(s["configurations"]), int(s["successes"])
     return {"n": n, "successes": k, "success_rate": k / n if n else None, "ci95": list(wilson_interval(k, n)),
             "dead_ends": s["dead_ends"], "loops": s["loops"], "timeouts": s["timeouts"],
@@ -180,12 +181,12 @@ def build_size(job: dict) -> dict:
     tr = pd.concat([transitions.transitions_table(p).to_pandas() for p in parts], ignore_index=True)
     tr = tr.sort_values(["config_id", "segment"], kind="stable").reset_index(drop=True)
     t_data = time.perf_counter() - t0
-    r = bt.backtrack(tr, bt.BacktrackParams(**spec.plan.backtrack))
+    r = bt.backtrack(tr, BacktrackParams(**spec.plan.backtrack))
     interior = r.interior_states(world) if spec.plan.interior_states else None
     n_transitions = len(tr)
     del tr
     t_bt = time.perf_counter() - t0 - t_data
-    base = consolidation.ConsolidationParams(**{"angle_weight": aw, **spec.plan.consolidation})
+    base = ConsolidationParams(**{"angle_weight": aw, **spec.plan.consolidation})
     variants = pbuild.variant_params(base, [v for v in VARIANTS if v != DEFAULT_VARIANT], DEFAULT_VARIANT)
     train_opt = _optimal(parts)
     ins = train if len(train) <= job["in_sample_max"] else configurations.subsample(

@@ -27,8 +27,9 @@ from rplan.physics.ablation import make_agent, rung
 from rplan.physics.metrics import wilson_interval
 from rplan.physics.params import PhysicsParams
 from rplan.physics.runs import run_chunk
-from rplan.plan.filter_policy import FilterPolicy, PolicyParams
+from rplan.plan.filter_policy import FilterPolicy
 from rplan.plan.io import load_plan
+from rplan.plan.plan_params import PolicyParams
 
 
 def _suite(name: str, seed: int, n: int) -> pd.DataFrame:

@@ -28,8 +28,9 @@ from rplan.physics.ablation import make_agent, rung
 from rplan.physics.metrics import summarise
 from rplan.physics.params import TUNING_SEEDS, PhysicsParams
 from rplan.physics.runs import run_chunk
-from rplan.plan.filter_policy import FilterPolicy, PolicyParams
+from rplan.plan.filter_policy import FilterPolicy
 from rplan.plan.io import load_plan
+from rplan.plan.plan_params import PolicyParams
 
 SUITES = ("unseen", "outside_map", "robustness")
 #: (row, rung, execution overrides after the rung's, plan execution change, selection angle weight, rules)

@@ -26,11 +26,10 @@ import pyarrow.parquet as pq
 
 from rplan import plan as planmod
 from rplan.lattice import configurations
-from rplan.plan import backtrack, backtrack_stream, closedloop, consolidation
+from rplan.plan import backtrack_stream, closedloop
 from rplan.plan import build as pbuild
-from rplan.plan import policy as pol
-from rplan.plan.filter_policy import PolicyParams
 from rplan.plan.io import resolve_plan_dir
+from rplan.plan.plan_params import BacktrackParams, ClosedLoopParams, ConsolidationParams, ContextParams, PolicyParams
 from rplan.store import artefact
 from rplan.store.catalog import COMPARISON, Catalog, latest_set, read_plan_set
 
@@ -70,9 +69,9 @@ def load_set(root: Path, set_id: str) -> dict | None:
     return s if all(d.exists() for d in dirs) else None
 
 
-def _closed_loop_configs(spec: Spec, world) -> tuple[closedloop.ClosedLoopParams, pd.DataFrame]:
+def _closed_loop_configs(spec: Spec, world) -> tuple[ClosedLoopParams, pd.DataFrame]:
     """The variants' lattice closed loop: its parameters and a seeded sample of every configuration of the world."""
-    cl_params = closedloop.ClosedLoopParams(**spec.plan.closed_loop)
+    cl_params = ClosedLoopParams(**spec.plan.closed_loop)
     configs = configurations.enumerate_all(world)
     if cl_params.sample is not None and cl_params.sample < len(configs):
         configs = configurations.subsample(configs, cl_params.sample, np.random.default_rng(cl_params.seed))
@@ -87,7 +86,7 @@ def _comparison(spec: Spec, world, optimal: pd.DataFrame | None = None) -> pbuil
     if optimal is None:
         optimal = closedloop.optimal_outcomes(world, configs, spec.angle_weight)
     return pbuild.Comparison(world, configs, cl_params, optimal, PolicyParams(**spec.plan.policy),
-                             pol.ContextParams(**spec.plan.context))
+                             ContextParams(**spec.plan.context))
 
 
 def plan_provenance(spec: Spec, dataset_id: str, set_id: str) -> dict:
@@ -128,11 +127,11 @@ def build_plan_set(spec: Spec, dataset_dir: Path, root: Path, log=print) -> dict
         optimal = pool.submit(closedloop.optimal_outcomes, world, _closed_loop_configs(spec, world)[1],
                               spec.angle_weight)
         # streamed by goal partition: the transitions table is never held whole (issue 12)
-        bt = backtrack_stream.backtrack_dataset(dataset_dir, backtrack.BacktrackParams(**spec.plan.backtrack))
+        bt = backtrack_stream.backtrack_dataset(dataset_dir, BacktrackParams(**spec.plan.backtrack))
         log(f"back-tracking: {bt.summary()['sbms']} SBMs, {len(bt.dbms()):,} DBMs ({bt.seconds:.1f} s)")
         # States inside each behaviour run, offered to the run's DBM filter (see rplan.plan.build.make_plan).
         interior = bt.interior_states(world) if spec.plan.interior_states else None
-        base = consolidation.ConsolidationParams(**{"angle_weight": spec.angle_weight, **spec.plan.consolidation})
+        base = ConsolidationParams(**{"angle_weight": spec.angle_weight, **spec.plan.consolidation})
         variants = pbuild.variant_params(base, spec.plan.variants, DEFAULT_VARIANT)
         cmp = _comparison(spec, world, optimal.result())
         with progress(len(variants), "plan variants (consolidation + closed loop)", unit="variants",

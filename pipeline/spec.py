@@ -167,10 +167,9 @@ class ExtractSpec(_Section):
 class PlanSpec(_Section):
     """Back-tracking, consolidation, policy and the lattice closed-loop check.
 
-    Each table passes through to the rplan dataclass of the same role
-    (``rplan.plan.backtrack.BacktrackParams``, ``rplan.plan.consolidation.ConsolidationParams``,
-    ``rplan.plan.policy.PolicyParams`` / ``ContextParams``, ``rplan.plan.closedloop.ClosedLoopParams``),
-    type-checked strictly against its fields first.
+    Each table passes through to the rplan dataclass of the same role (``BacktrackParams``,
+    ``ConsolidationParams``, ``PolicyParams`` / ``ContextParams``, ``ClosedLoopParams``, all in
+    ``rplan.plan.plan_params``), type-checked strictly against its fields first.
     """
 
     enabled: bool = True

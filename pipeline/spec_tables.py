@@ -30,8 +30,7 @@ from pydantic import (
 )
 
 from rplan.physics.params import PhysicsParams
-from rplan.plan import backtrack, closedloop, consolidation, policy
-from rplan.plan.filter_policy import PolicyParams
+from rplan.plan.plan_params import BacktrackParams, ClosedLoopParams, ConsolidationParams, ContextParams, PolicyParams
 
 # strict: ``true`` is not an int and ``"1"`` not a number; no inf or NaN anywhere.
 STRICT_CONFIG = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
@@ -56,12 +55,12 @@ _INF_OK = ("no_progress_s", "lost_box_margin", "range_robot_box_px", "range_box_
 _InfFloat = Annotated[float, Field(allow_inf_nan=True), AfterValidator(_not_nan)]
 #: Bounds the dataclasses do not check themselves (or check only after a crash on a wrong type).
 _CONSTRAINTS: dict[type, dict[str, Any]] = {
-    closedloop.ClosedLoopParams: {"sample": PositiveInt | None, "seed": NonNegativeInt, "step_factor": PositiveFloat,
-                                  "step_slack": NonNegativeInt, "angle_weight": PositiveFloat | None},
-    consolidation.ConsolidationParams: {"cap": PositiveInt | None, "seed": NonNegativeInt, "max_dense": PositiveInt,
-                                        "angle_weight": PositiveFloat},
+    ClosedLoopParams: {"sample": PositiveInt | None, "seed": NonNegativeInt, "step_factor": PositiveFloat,
+                       "step_slack": NonNegativeInt, "angle_weight": PositiveFloat | None},
+    ConsolidationParams: {"cap": PositiveInt | None, "seed": NonNegativeInt, "max_dense": PositiveInt,
+                          "angle_weight": PositiveFloat},
     PolicyParams: {"online_cap": PositiveInt, "k_candidates": PositiveInt, "rebuild_every": PositiveInt},
-    backtrack.BacktrackParams: {"max_levels": PositiveInt | None},
+    BacktrackParams: {"max_levels": PositiveInt | None},
     PhysicsParams: {"iterations": PositiveInt, **{n: _InfFloat for n in _INF_OK}},
 }
 _TABLE_MODELS: dict[type, type[BaseModel]] = {}
@@ -101,9 +100,8 @@ def check_table(cls: type, values: dict) -> dict:
 
 
 #: The plan's pass-through tables: spec key -> the rplan dataclass it goes to.
-PLAN_TABLES = {"backtrack": backtrack.BacktrackParams, "consolidation": consolidation.ConsolidationParams,
-               "policy": PolicyParams, "context": policy.ContextParams,
-               "closed_loop": closedloop.ClosedLoopParams}
+PLAN_TABLES = {"backtrack": BacktrackParams, "consolidation": ConsolidationParams, "policy": PolicyParams,
+               "context": ContextParams, "closed_loop": ClosedLoopParams}
 
 
 def error_message(err: dict) -> str:

@@ -37,7 +37,8 @@ from rplan.physics.oracle import LatticeOracle
 from rplan.physics.params import PhysicsParams
 from rplan.physics.runs import run_chunk
 from rplan.physics.suites import lattice_suite, outside_map_suite, robustness_suite, unseen_suite
-from rplan.plan.filter_policy import FilterPolicy, PolicyParams
+from rplan.plan.filter_policy import FilterPolicy
+from rplan.plan.plan_params import PolicyParams
 from rplan.plan.policy import ContextPolicy
 from rplan.store import artefact
 from rplan.store.catalog import METRICS, SUITES, SUMMARY, TRACES, trace_file

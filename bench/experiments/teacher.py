@@ -55,8 +55,9 @@ from rplan.lattice import cspace
 from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.lattice.nearest import FilterIndex
 from rplan.lattice.world import STEP_DI, STEP_DJ
-from rplan.plan.filter_policy import FilterPolicy, PolicyParams
+from rplan.plan.filter_policy import FilterPolicy
 from rplan.plan.model import Plan
+from rplan.plan.plan_params import PolicyParams
 
 FORWARD, TURN_LEFT, TURN_RIGHT = 0, 1, 2
 #: Box lattice points the frame may put the box on: on the goal's x axis or its diagonal (the

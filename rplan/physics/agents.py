@@ -20,7 +20,8 @@ from rplan.physics.decisions import Decision, alternative_behaviour
 from rplan.physics.params import PhysicsParams
 from rplan.physics.wrappers import LatticeObservation, RecordEpisode
 from rplan.plan import Plan
-from rplan.plan.filter_policy import FilterPolicy, PolicyParams
+from rplan.plan.filter_policy import FilterPolicy
+from rplan.plan.plan_params import PolicyParams
 
 _INFO_KEYS = ("behaviour", "sbm", "dbm", "distance", "target")
 

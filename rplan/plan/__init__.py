@@ -5,7 +5,8 @@ Modules: :mod:`~rplan.plan.backtrack` (the paper's Fig. 5), :mod:`~rplan.plan.co
 :mod:`~rplan.plan.io` (``plan.json`` / ``filters.parquet``), :mod:`~rplan.plan.build` (assembling a
 plan and its variants), :mod:`~rplan.plan.policy` (nearest-filter selection, eq. 2, from
 :mod:`~rplan.plan.filter_policy`, and the BM-tree context policy) and
-:mod:`~rplan.plan.closedloop` (lattice closed loops). The names below are the plan's public API.
+:mod:`~rplan.plan.closedloop` (lattice closed loops); their parameter dataclasses are in
+:mod:`~rplan.plan.plan_params`. The names below are the plan's public API.
 
 ``build_plan`` and ``make_plan`` load :mod:`rplan.plan.build` (and so scikit-learn, ~1 s) on first
 use: reading and showing a plan does not need it.

@@ -46,41 +46,12 @@ from rplan.plan.backtrack_levels import (
     quantise,
     state_ids,
 )
+from rplan.plan.plan_params import BacktrackParams
 
-__all__ = ["D_BG", "NEXT_STATE_COLUMNS", "BacktrackParams", "BacktrackResult", "backtrack", "empty_interior",
-           "replay_runs"]
+__all__ = ["D_BG", "NEXT_STATE_COLUMNS", "BacktrackResult", "backtrack", "empty_interior", "replay_runs"]
 
 NEXT_STATE_COLUMNS: tuple[str, ...] = tuple(f"next_{c}" for c in STATE_COLUMNS)
 D_BG = STATE_COLUMNS.index("d_bg")
-
-
-@dataclass(frozen=True)
-class BacktrackParams:
-    """Parameters of :func:`backtrack`.
-
-    tolerance
-        Quantisation step (state units: px and degrees) for matching states.
-        Two states match when every column rounds to the same multiple of it.
-        1e-6 makes lattice states compare exactly (features carry 9 decimals)
-        while staying far above float noise.
-    goal_tolerance
-        A next state is a goal state when ``|d_bg| <= goal_tolerance`` (box on
-        the goal). Defaults to half a quantisation step, i.e. quantised 0.
-    max_levels
-        Stop after this many SBMs (``None``: until nothing more matches).
-    """
-
-    tolerance: float = 1e-6
-    goal_tolerance: float | None = None
-    max_levels: int | None = None
-
-    def __post_init__(self) -> None:
-        if not (self.tolerance > 0 and np.isfinite(self.tolerance)):
-            raise ValueError(f"tolerance must be a positive number, got {self.tolerance!r}")
-        if self.goal_tolerance is not None and not self.goal_tolerance >= 0:
-            raise ValueError(f"goal_tolerance must be >= 0, got {self.goal_tolerance!r}")
-        if self.max_levels is not None and self.max_levels < 1:
-            raise ValueError(f"max_levels must be >= 1, got {self.max_levels!r}")
 
 
 @dataclass

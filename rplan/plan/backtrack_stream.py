@@ -48,6 +48,7 @@ from rplan.plan.partitions import (
     read_partition,
     state_matrix,
 )
+from rplan.plan.plan_params import BacktrackParams
 
 SCAN_COLUMNS = ("config_id", "segment", "segments_to_go", "behaviour", *STATE_COLUMNS, *bt.NEXT_STATE_COLUMNS)
 N_B = len(BEHAVIOURS)
@@ -82,7 +83,7 @@ class _Scan:
         return ids
 
 
-def _scan(files, params: bt.BacktrackParams) -> _Scan:
+def _scan(files, params: BacktrackParams) -> _Scan:
     sizes = [pq.ParquetFile(f).metadata.num_rows for f, _ in files]
     n = int(sum(sizes))
     s = _Scan([], np.empty(n, np.int32), np.empty(n, np.int32), np.empty(n, np.int8), np.empty(n, np.int16),
@@ -132,10 +133,10 @@ def _dense_ids(s: _Scan) -> int:
     return n_states
 
 
-def backtrack_dataset(dataset_dir: str | Path, params: bt.BacktrackParams | None = None) -> StreamBacktrackResult:
+def backtrack_dataset(dataset_dir: str | Path, params: BacktrackParams | None = None) -> StreamBacktrackResult:
     """:func:`rplan.plan.backtrack.backtrack` of a dataset's transitions table, streamed by goal."""
     t0 = time.perf_counter()
-    params = params or bt.BacktrackParams()
+    params = params or BacktrackParams()
     files = partition_files(dataset_dir)
     s = _scan(files, params)
     t1 = time.perf_counter()
@@ -167,7 +168,7 @@ class StreamBacktrackResult:
     reason: np.ndarray
     n_levels: int
     level_sizes: list[int]
-    params: bt.BacktrackParams
+    params: BacktrackParams
     seconds: float
     n_states: int
     timings: dict[str, float] = field(default_factory=dict)

@@ -14,8 +14,9 @@ import rplan.plan.closedloop as closedloop
 import rplan.plan.consolidation as consolidation
 import rplan.plan.policy as pol
 from rplan.lattice.world import World
-from rplan.plan.filter_policy import FilterPolicy, PolicyParams
+from rplan.plan.filter_policy import FilterPolicy
 from rplan.plan.model import Plan, PlanExecution, jsonable, table1
+from rplan.plan.plan_params import BacktrackParams, ClosedLoopParams, ConsolidationParams, ContextParams, PolicyParams
 
 
 def build_plan(backtracked, consolidated, provenance: dict | None = None, angle_weight: float | None = None,
@@ -67,8 +68,8 @@ def make_plan(transitions: pd.DataFrame, world=None, backtrack_params=None, cons
     """
 
 
-    bp = backtrack_params or bt.BacktrackParams()
-    cp = consolidation_params or consolidation.ConsolidationParams()
+    bp = backtrack_params or BacktrackParams()
+    cp = consolidation_params or ConsolidationParams()
     r = bt.backtrack(transitions, bp)
     t = time.perf_counter()
     inner = None
@@ -92,18 +93,18 @@ class Variant:
     """One consolidation variant of a plan set: its result, build time and whether interior states entered."""
 
     name: str
-    params: consolidation.ConsolidationParams
+    params: ConsolidationParams
     consolidated: consolidation.Consolidated
     seconds: float
     interior: bool
 
 
-def variant_params(base: consolidation.ConsolidationParams, methods, default: str) -> dict:
+def variant_params(base: ConsolidationParams, methods, default: str) -> dict:
     """``default`` -> ``base``, then one entry per scikit-learn method with only the method changed."""
     return {default: base, **{m: replace(base, method=m) for m in methods}}
 
 
-def consolidate_variant(before: pd.DataFrame, name: str, prm: consolidation.ConsolidationParams,
+def consolidate_variant(before: pd.DataFrame, name: str, prm: ConsolidationParams,
                         interior: pd.DataFrame | None = None) -> Variant:
     """One variant's consolidation; condensed prototypes see the interior states.
 
@@ -139,10 +140,10 @@ class Comparison:
 
     world: World
     configs: pd.DataFrame
-    closed_loop: closedloop.ClosedLoopParams
+    closed_loop: ClosedLoopParams
     optimal: pd.DataFrame
     policy: PolicyParams
-    context: pol.ContextParams
+    context: ContextParams
 
 
 def comparison_rows(plan: Plan, v: Variant, before: pd.DataFrame, cmp: Comparison, with_context: bool) -> list[dict]:
@@ -174,7 +175,7 @@ class Backtracked:
     table: pd.DataFrame
     summary_: dict
     conflicts_: pd.DataFrame
-    params: bt.BacktrackParams
+    params: BacktrackParams
     seconds: float
 
     @classmethod
@@ -196,7 +197,7 @@ class VariantJob:
     """One variant's unit of work (:func:`run_variant`): plain, picklable inputs for a worker process."""
 
     name: str
-    params: consolidation.ConsolidationParams
+    params: ConsolidationParams
     backtracked: Backtracked
     interior: pd.DataFrame | None
     cmp: Comparison

@@ -39,35 +39,10 @@ from scipy.spatial import cKDTree
 from rplan.lattice import configurations, cspace, search
 from rplan.lattice.world import HEADING_DEG, World
 from rplan.plan.backtrack_levels import quantise, state_ids
+from rplan.plan.plan_params import ClosedLoopParams
 
 SUCCESS, DEAD_END, LOOP, TIMEOUT = "success", "dead_end", "loop", "timeout"
 OUTCOMES = (SUCCESS, DEAD_END, LOOP, TIMEOUT)
-
-
-@dataclass(frozen=True)
-class ClosedLoopParams:
-    """Parameters of :func:`run`.
-
-    step_factor, step_slack
-        Step budget ``step_factor * optimal_steps + step_slack`` (the issue's
-        "3x optimal steps + 20").
-    angle_weight
-        lambda of :func:`rplan.lattice.cspace.distance` for the cost (``None``: the
-        world's ``cell / 45``, as the search).
-    sample
-        ``None`` runs every configuration given; an int runs a seeded sample of
-        that many (``seed``).
-    stop_on_revisit
-        ``None``: end an episode at its first revisit only for memoryless
-        policies (where it is certain to loop); True / False force it.
-    """
-
-    step_factor: float = 3.0
-    step_slack: int = 20
-    angle_weight: float | None = None
-    sample: int | None = None
-    seed: int = 0
-    stop_on_revisit: bool | None = None
 
 
 @dataclass
@@ -288,7 +263,7 @@ def ceiling_policy(world: World, angle_weight: float | None = None, tie_toleranc
 
 
 __all__ = [
-    "ClosedLoopParams", "ClosedLoopResult", "run", "optimal_outcomes", "ceiling_policy", "StateTablePolicy",
+    "ClosedLoopResult", "run", "optimal_outcomes", "ceiling_policy", "StateTablePolicy",
     "SUCCESS", "DEAD_END", "LOOP", "TIMEOUT", "behaviour_purity",
 ]
 

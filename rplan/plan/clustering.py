@@ -11,8 +11,7 @@ from sklearn.cluster import DBSCAN, AgglomerativeClustering, KMeans
 
 from rplan.lattice import cspace
 from rplan.lattice.nearest import DIST_BOX, FilterIndex, embed
-
-DENSE_MAX = 6000  # precomputed dense D matrices up to this group size
+from rplan.plan.plan_params import DENSE_MAX
 
 
 # --- geometry helpers -------------------------------------------------------

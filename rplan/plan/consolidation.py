@@ -33,77 +33,20 @@ exact ``D``.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
 
 from rplan.lattice.cspace import STATE_COLUMNS
-from rplan.lattice.world import BEHAVIOURS, World
+from rplan.lattice.world import BEHAVIOURS
 from rplan.plan.clustering import (
-    DENSE_MAX,
     leader_clusters,
     single_linkage_clusters,
     sklearn_clusters,
 )
+from rplan.plan.plan_params import ConsolidationParams
 from rplan.plan.prototypes import condense, prototype_order
-
-METHODS = ("leader", "single", "kmeans", "agglomerative", "dbscan")
-
-
-@dataclass(frozen=True)
-class ConsolidationParams:
-    """Parameters of :func:`consolidate`.
-
-    rho
-        Merge radius in units of ``D`` (px; 1 cell = 20 px, 45 deg = 20 px at
-        the default lambda). ``0`` merges nothing.
-    cap
-        Most prototype states a merged filter keeps (``None``: all members).
-    angle_weight
-        lambda of ``D`` in px per degree; the paper world's ``cell / 45``.
-    method
-        One of :data:`METHODS`.
-    prototypes
-        How a merged filter's states are chosen. ``"condensed"`` (default):
-        start from each filter's medoid and add, round by round, the member
-        states at which the plan would otherwise choose a different SBM or
-        behaviour than the unconsolidated plan (Hart's condensed nearest
-        neighbour, farthest-point order, at most ``cap`` per filter): the
-        consolidated plan then decides like the unconsolidated one on every
-        back-tracked state, with far fewer states. ``"maximin"``: medoid, then
-        farthest-point order, the first ``cap`` members.
-    seed
-        For the stochastic scikit-learn variants (KMeans init, sub-sampling).
-    max_dense
-        Groups larger than this are sub-sampled (top support) for the
-        O(n^2)-memory variants (agglomerative); the rest join the nearest
-        sampled member's cluster.
-    """
-
-    rho: float = 40.0
-    cap: int | None = None
-    angle_weight: float = World().default_angle_weight  # the paper's world
-    method: str = "leader"
-    prototypes: str = "condensed"
-    seed: int = 0
-    max_dense: int = DENSE_MAX
-
-    def __post_init__(self) -> None:
-        if not (self.rho >= 0 and np.isfinite(self.rho)):
-            raise ValueError(f"rho must be a finite number >= 0, got {self.rho!r}")
-        if self.cap is not None and self.cap < 1:
-            raise ValueError(f"cap must be >= 1 or None, got {self.cap!r}")
-        if not self.angle_weight > 0:
-            raise ValueError(f"angle_weight must be > 0, got {self.angle_weight!r}")
-        if self.prototypes not in ("condensed", "maximin"):
-            raise ValueError(f"unknown prototypes {self.prototypes!r} (expected 'condensed' or 'maximin')")
-        if self.method not in METHODS:
-            raise ValueError(f"unknown method {self.method!r} (expected one of {', '.join(METHODS)})")
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
 
 @dataclass
 class Consolidated:

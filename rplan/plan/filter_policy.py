@@ -3,7 +3,7 @@
 :class:`FilterPolicy` picks, for a perceived 6-D state, the DBM whose
 perception filter holds the state nearest under ``D`` (exactly, via
 :class:`rplan.lattice.nearest.FilterIndex`); its parameters are
-:class:`PolicyParams`, one choice with its runner-up a :class:`Selection`.
+:class:`~rplan.plan.plan_params.PolicyParams`, one choice with its runner-up a :class:`Selection`.
 Online mode and the memoryless index are described in
 :mod:`rplan.plan.policy`, the home of the stateful
 :class:`rplan.plan.policy.ContextPolicy` built on these.
@@ -22,6 +22,7 @@ from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.lattice.nearest import FilterIndex, best_two, check_states
 from rplan.lattice.world import BEHAVIOURS
 from rplan.plan.model import Plan
+from rplan.plan.plan_params import PolicyParams
 
 
 @dataclass(frozen=True)
@@ -37,40 +38,6 @@ class Selection:
     #: The behaviour's target (see :mod:`rplan.physics.targets`): the filter state that won, or for a
     #: state added online the plan's filter state it was matched to.
     target: tuple[float, ...] | None = None
-
-
-@dataclass(frozen=True)
-class PolicyParams:
-    """Parameters of :class:`FilterPolicy`.
-
-    online
-        Add each perceived state to the chosen filter (the paper's 3.4).
-    online_cap
-        Most states a filter may hold in online mode (prototypes included);
-        a full filter takes no more. Bounds memory and query time.
-    k_candidates
-        First number of Euclidean candidates per query (grown x4 where needed;
-        exactness does not depend on it, speed does).
-    tie_tolerance
-        Distances within this are ties (lower SBM, then lower DBM, wins).
-    rebuild_every
-        Online additions are searched brute force until this many accumulate,
-        then merged into the KD-tree.
-    """
-
-    online: bool = False
-    online_cap: int = 64
-    k_candidates: int = 8
-    tie_tolerance: float = 1e-9
-    rebuild_every: int = 256
-
-    def __post_init__(self) -> None:
-        if self.online_cap < 1:
-            raise ValueError("online_cap must be >= 1")
-        if self.k_candidates < 1:
-            raise ValueError("k_candidates must be >= 1")
-        if not self.tie_tolerance >= 0:
-            raise ValueError("tie_tolerance must be >= 0")
 
 
 def _plan_arrays(plan) -> dict:

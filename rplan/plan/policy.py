@@ -1,7 +1,7 @@
 """Action selection with a BM-tree plan (the paper's section 3.4, eq. 2).
 
 :class:`~rplan.plan.filter_policy.FilterPolicy` (:mod:`rplan.plan.filter_policy`, with its
-:class:`~rplan.plan.filter_policy.PolicyParams` and :class:`~rplan.plan.filter_policy.Selection`) picks, for a perceived 6-D
+:class:`~rplan.plan.plan_params.PolicyParams` and :class:`~rplan.plan.filter_policy.Selection`) picks, for a perceived 6-D
 state, the DBM whose perception filter holds the state nearest under the
 project's distance ``D`` (:func:`rplan.lattice.cspace.distance`, wrap-aware
 and lambda-weighted), across all SBMs; ties (within ``tie_tolerance``) go to
@@ -27,41 +27,13 @@ keeps exact ties on lattice states from defeating the ``K``-candidate check.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from rplan.lattice.nearest import check_states
-from rplan.plan.filter_policy import FilterPolicy, PolicyParams
+from rplan.plan.filter_policy import FilterPolicy
+from rplan.plan.plan_params import ContextParams, PolicyParams
 
-__all__ = ["ContextParams", "ContextPolicy"]
-
-
-@dataclass(frozen=True)
-class ContextParams:
-    """Parameters of :class:`ContextPolicy`.
-
-    margin
-        Filters within ``margin`` (px of ``D``) of the nearest one count as
-        candidates (``0``: exact ties only, within ``tie_tolerance``). The
-        default 1 px (a twentieth of a cell) only re-decides near-ties.
-    prefer
-        Order of preference among candidates, relative to the SBM ``c`` the
-        robot is working in: ``"current-then-lower"`` ranks SBM ``c`` (keep the
-        running DBM's task), then ``c - 1`` (where a run of SBM ``c`` ends),
-        then the rest; ``"lower"`` (default: measured best on the paper world)
-        ranks ``c - 1`` before ``c``. Within a rank the nearer filter wins,
-        then the lower SBM / DBM.
-    """
-
-    margin: float = 1.0
-    prefer: str = "lower"
-
-    def __post_init__(self) -> None:
-        if not self.margin >= 0:
-            raise ValueError("margin must be >= 0")
-        if self.prefer not in ("current-then-lower", "lower"):
-            raise ValueError(f"unknown prefer {self.prefer!r} (expected 'current-then-lower' or 'lower')")
+__all__ = ["ContextPolicy"]
 
 
 class ContextPolicy:
@@ -71,7 +43,7 @@ class ContextPolicy:
     first decision: then it is the memoryless choice). Each decision gathers
     every filter within ``margin`` of the nearest one (exactly, via
     :meth:`FilterIndex.candidates`) and prefers, among them, the current SBM,
-    then the next lower one (:class:`ContextParams`); the chosen SBM becomes the
+    then the next lower one (:class:`~rplan.plan.plan_params.ContextParams`); the chosen SBM becomes the
     new context. Where 6-D states alias different world states (near walls),
     the memoryless tie-break (lower SBM) often picks the wrong task; the
     context remembers which task the robot is in.

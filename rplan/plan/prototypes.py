@@ -67,7 +67,7 @@ def reference_rows(rows: pd.DataFrame) -> np.ndarray:
 
 def condense(protos: pd.DataFrame, merged: pd.DataFrame, cap: int | None, angle_weight: float,
              max_rounds: int = 200) -> tuple[np.ndarray, dict]:
-    """Condensed prototype selection (see :class:`ConsolidationParams`).
+    """Condensed prototype selection (see :class:`~rplan.plan.plan_params.ConsolidationParams`).
 
     ``protos`` holds every candidate filter state of every merged DBM
     (``sbm, dbm, _rank`` with the medoid at rank 0, ``source_dbm``); returns

@@ -19,8 +19,9 @@ from rplan.physics.params import ExecutionParams, PhysicsParams
 from rplan.physics.runs import run_suite
 from rplan.physics.suites import unseen_suite
 from rplan.physics.targets import forward_start, lattice_configuration, target_view, turn_index
-from rplan.plan.filter_policy import FilterPolicy, PolicyParams
+from rplan.plan.filter_policy import FilterPolicy
 from rplan.plan.model import PlanExecution
+from rplan.plan.plan_params import PolicyParams
 
 WORLD = World(40, 40, 20, 1)
 CELL = 20.0

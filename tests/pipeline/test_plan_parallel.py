@@ -16,8 +16,9 @@ import pytest
 from pipeline import plan_pool
 from pipeline import plan_stages as ps
 from pipeline.spec import load_spec
-from rplan.plan import backtrack, backtrack_stream, consolidation
+from rplan.plan import backtrack_stream, consolidation
 from rplan.plan import build as pbuild
+from rplan.plan.plan_params import BacktrackParams, ConsolidationParams
 
 
 @pytest.fixture(scope="module")
@@ -26,8 +27,8 @@ def tiny_inputs(tiny_data):
     spec = load_spec("tiny")
     (ds,) = [p for p in (tiny_data / "transitions").iterdir() if not p.name.startswith(".")]
     world = spec.world.build()
-    bt = backtrack_stream.backtrack_dataset(ds, backtrack.BacktrackParams(**spec.plan.backtrack))
-    base = consolidation.ConsolidationParams(**{"angle_weight": spec.angle_weight, **spec.plan.consolidation})
+    bt = backtrack_stream.backtrack_dataset(ds, BacktrackParams(**spec.plan.backtrack))
+    base = ConsolidationParams(**{"angle_weight": spec.angle_weight, **spec.plan.consolidation})
     set_id = ps.plan_set_id(spec, ds.name)
     return {"backtracked": bt, "variants": pbuild.variant_params(base, spec.plan.variants, ps.DEFAULT_VARIANT),
             "default": ps.DEFAULT_VARIANT, "cmp": ps._comparison(spec, world),

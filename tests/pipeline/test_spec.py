@@ -177,3 +177,16 @@ def test_every_preset_is_within_its_ranges_and_keeps_its_ids():
         load_spec(name)
     assert load_spec("paper").dataset_id() == "87beec5c553e61e4"
     assert load_spec("paper").spec_hash() == "c3cf9a27aa1462dc"
+
+
+#: What validating a spec must not load: the plan's clustering (scikit-learn), KD-trees (scipy.spatial) and the
+#: compiled nearest-neighbour kernel (numba); the spec reads only rplan.plan.plan_params.
+NOT_FOR_A_SPEC = ("sklearn", "scipy.spatial", "numba")
+
+
+def test_validating_a_spec_loads_no_clustering_kdtree_or_numba():
+    code = ("import sys; from pipeline.spec import load_spec; load_spec('paper');"
+            f"print(sorted(m for m in {NOT_FOR_A_SPEC!r} if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"

@@ -17,6 +17,7 @@ from rplan.plan.backtrack_levels import (
     state_ids,
 )
 from rplan.plan.paper_sample import paper_sample_configs
+from rplan.plan.plan_params import BacktrackParams
 
 NEXT = [f"next_{c}" for c in STATE_COLUMNS]
 
@@ -96,10 +97,10 @@ def test_invalid_rows_and_max_levels(hand):
     h.loc[0, "d_rb"] = np.nan
     r = bt.backtrack(h)
     assert r.transitions.leftover_reason[0] == LEFTOVER_INVALID
-    r2 = bt.backtrack(hand, bt.BacktrackParams(max_levels=2))
+    r2 = bt.backtrack(hand, BacktrackParams(max_levels=2))
     assert (r2.transitions.leftover_reason == LEFTOVER_MAX_LEVELS).sum() == 6  # everything still queued
     with pytest.raises(ValueError):
-        bt.BacktrackParams(tolerance=0)
+        BacktrackParams(tolerance=0)
     with pytest.raises(ValueError, match="lack column"):
         bt.backtrack(hand.drop(columns=["next_d_rb"]))
 

@@ -12,6 +12,7 @@ from rplan.plan import backtrack as bt
 from rplan.plan import backtrack_keys as bk
 from rplan.plan import backtrack_stream as bs
 from rplan.plan.backtrack_levels import LEFTOVER_DANGLING, LEFTOVER_INVALID, state_ids
+from rplan.plan.plan_params import BacktrackParams
 from rplan.store import dataset
 from tests.plan.test_backtrack import G1, G2, A, B, C, D, E, X, Y, frame, st
 
@@ -30,7 +31,7 @@ def write_dataset(df: pd.DataFrame, root) -> None:
 
 
 def assert_same(root, world=None, params=None):
-    params = params or bt.BacktrackParams()
+    params = params or BacktrackParams()
     a = bt.backtrack(dataset.read_table(root), params)
     b = bs.backtrack_dataset(root, params)
     sa, sb = a.summary(), b.summary()
@@ -79,8 +80,8 @@ def test_perturbed_dataset_equal(small_df, tmp_path):
     reasons = set(a.leftover_summary().reason)
     assert {LEFTOVER_INVALID, LEFTOVER_DANGLING} <= reasons
     assert any(p.perm is not None for p in b.parts)
-    assert_same(tmp_path, WORLD, bt.BacktrackParams(max_levels=3))
-    assert_same(tmp_path, None, bt.BacktrackParams(tolerance=1e-3))
+    assert_same(tmp_path, WORLD, BacktrackParams(max_levels=3))
+    assert_same(tmp_path, None, BacktrackParams(tolerance=1e-3))
 
 
 def test_hand_built_across_partitions(tmp_path):

@@ -10,6 +10,7 @@ from rplan.lattice.world import World
 from rplan.plan import closedloop as cl
 from rplan.plan import policy as P
 from rplan.plan.filter_policy import FilterPolicy
+from rplan.plan.plan_params import ClosedLoopParams, ContextParams
 
 # measured: World(40, 40, 20, 1), every configuration (4,608): memoryless plan 0.9931,
 # context ('lower', margin 1) 0.9931, memoryless optimal-behaviour table (ceiling) 0.9800
@@ -49,7 +50,7 @@ def test_plan_policy_floor(setup):
 
 def test_context_policy_floor(setup):
     w, cfg, plan, opt = setup
-    pol = P.ContextPolicy(P.ContextParams(margin=1.0, prefer="lower")).fit(plan)
+    pol = P.ContextPolicy(ContextParams(margin=1.0, prefer="lower")).fit(plan)
     s = cl.run(pol, w, cfg, optimal=opt).summary()
     assert s["success_rate"] >= FLOOR_PLAN
     assert s["cost_ratio_mean"] < 1.05
@@ -84,9 +85,9 @@ def test_failure_modes(setup):
 
 def test_sample_and_budget(setup):
     w, cfg, plan, opt = setup
-    r = cl.run(FilterPolicy().fit(plan), w, cfg, cl.ClosedLoopParams(sample=500, seed=3), optimal=opt)
+    r = cl.run(FilterPolicy().fit(plan), w, cfg, ClosedLoopParams(sample=500, seed=3), optimal=opt)
     assert len(r.episodes) == 500
-    r2 = cl.run(FilterPolicy().fit(plan), w, cfg, cl.ClosedLoopParams(sample=500, seed=3), optimal=opt)
+    r2 = cl.run(FilterPolicy().fit(plan), w, cfg, ClosedLoopParams(sample=500, seed=3), optimal=opt)
     assert r.episodes.config_id.tolist() == r2.episodes.config_id.tolist()
     assert (r.episodes.steps <= 3 * r.episodes.optimal_steps + 20).all()
 

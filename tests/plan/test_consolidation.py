@@ -12,6 +12,7 @@ from rplan.plan import backtrack as bt
 from rplan.plan import clustering as CL
 from rplan.plan import consolidation as C
 from rplan.plan.filter_policy import FilterPolicy
+from rplan.plan.plan_params import ConsolidationParams
 
 AW = 20.0 / 45.0
 
@@ -32,7 +33,7 @@ def groups(d):
 @pytest.mark.parametrize("method", ["leader", "single", "agglomerative", "dbscan", "kmeans"])
 def test_rho_zero_merges_nothing(data, method):
     _, _, d = data
-    c = C.consolidate(d, C.ConsolidationParams(rho=0.0, method=method, prototypes="maximin"),
+    c = C.consolidate(d, ConsolidationParams(rho=0.0, method=method, prototypes="maximin"),
                       n_clusters=None if method != "kmeans" else {k: len(g) for k, g in d.groupby(["sbm", "behaviour_code"])})
     assert len(c.dbms) == len(d)
     assert (c.dbms.members == 1).all() and (c.dbms.n_prototypes == 1).all()
@@ -43,7 +44,7 @@ def test_rho_zero_merges_nothing(data, method):
 @pytest.mark.parametrize("method", ["leader", "single", "agglomerative", "dbscan"])
 def test_large_rho_one_dbm_per_sbm_and_behaviour(data, method):
     _, _, d = data
-    c = C.consolidate(d, C.ConsolidationParams(rho=1e4, method=method, prototypes="maximin", cap=4))
+    c = C.consolidate(d, ConsolidationParams(rho=1e4, method=method, prototypes="maximin", cap=4))
     assert len(c.dbms) == groups(d)
     assert (c.dbms.n_prototypes <= 4).all()
     assert c.dbms.support.sum() == d.support.sum()
@@ -57,7 +58,7 @@ def test_large_rho_one_dbm_per_sbm_and_behaviour(data, method):
 def test_leader_radius_and_medoid_first(data):
     _, _, d = data
     rho = 30.0
-    c = C.consolidate(d, C.ConsolidationParams(rho=rho, prototypes="maximin"))
+    c = C.consolidate(d, ConsolidationParams(rho=rho, prototypes="maximin"))
     assert (c.dbms.radius <= 2 * rho + 1e-9).all()
     assert (c.dbms.diameter <= 2 * rho + 1e-9).all()
     assert c.dbms.members.max() > 1
@@ -82,9 +83,9 @@ def test_condensed_reproduces_unconsolidated_decisions(data):
     w, r, d = data
     from rplan import plan as PL
 
-    base = PL.build_plan(r, C.consolidate(d, C.ConsolidationParams(rho=0.0, prototypes="maximin")))
+    base = PL.build_plan(r, C.consolidate(d, ConsolidationParams(rho=0.0, prototypes="maximin")))
     for rho in (20.0, 60.0, 1e4):
-        c = C.consolidate(d, C.ConsolidationParams(rho=rho))
+        c = C.consolidate(d, ConsolidationParams(rho=rho))
         assert c.condense_info["disagreements"] == 0
         plan = PL.build_plan(r, c)
         x = d[list(STATE_COLUMNS)].to_numpy()
@@ -92,24 +93,24 @@ def test_condensed_reproduces_unconsolidated_decisions(data):
         b = FilterPolicy().fit(plan).select_many(x)
         assert (a["sbm"] == b["sbm"]).all() and (a["behaviour"] == b["behaviour"]).all()
         assert len(plan.prototypes) <= len(d)
-    assert len(C.consolidate(d, C.ConsolidationParams(rho=1e4)).dbms) == groups(d)
+    assert len(C.consolidate(d, ConsolidationParams(rho=1e4)).dbms) == groups(d)
 
 
 def test_condensed_cap_and_interior(data):
     w, r, d = data
     it = r.interior_states(w)
-    c = C.consolidate(d, C.ConsolidationParams(rho=1e4, cap=3), interior=it)
+    c = C.consolidate(d, ConsolidationParams(rho=1e4, cap=3), interior=it)
     assert (c.dbms.n_prototypes <= 3).all()
     assert c.condense_info["disagreements"] > 0
-    c2 = C.consolidate(d, C.ConsolidationParams(rho=40.0), interior=it)
+    c2 = C.consolidate(d, ConsolidationParams(rho=40.0), interior=it)
     assert c2.condense_info["disagreements"] == 0
     with pytest.raises(ValueError, match="condensed"):
-        C.consolidate(d, C.ConsolidationParams(prototypes="maximin"), interior=it)
+        C.consolidate(d, ConsolidationParams(prototypes="maximin"), interior=it)
 
 
 def test_table1(data):
     _, r, d = data
-    c = C.consolidate(d, C.ConsolidationParams(rho=40.0))
+    c = C.consolidate(d, ConsolidationParams(rho=40.0))
     t = PL.table1(d, c.dbms)
     assert list(t.columns) == ["sbm", "dbms_before", "dbms_after", "paper"]
     assert t.paper.tolist()[:8] == list(PL.PAPER_TABLE1)
@@ -140,10 +141,10 @@ def test_pairwise_within_matches_brute_force():
 
 def test_params_validation():
     with pytest.raises(ValueError):
-        C.ConsolidationParams(rho=-1)
+        ConsolidationParams(rho=-1)
     with pytest.raises(ValueError):
-        C.ConsolidationParams(method="magic")
+        ConsolidationParams(method="magic")
     with pytest.raises(ValueError):
-        C.ConsolidationParams(cap=0)
+        ConsolidationParams(cap=0)
     with pytest.raises(ValueError):
-        C.ConsolidationParams(prototypes="all")
+        ConsolidationParams(prototypes="all")

@@ -10,8 +10,8 @@ import pytest
 from rplan import plan as PL
 from rplan.lattice import configurations, search, transitions
 from rplan.lattice.world import World
-from rplan.plan import consolidation as C
 from rplan.plan.paper_sample import paper_sample_configs
+from rplan.plan.plan_params import ConsolidationParams
 
 PROV = {"spec": "small", "spec_hash": "abc", "transitions_dataset_id": "ds-1", "method": "leader",
         "code_version": "0.1.0", "created_at": "2026-01-01T00:00:00Z"}
@@ -44,7 +44,7 @@ def test_round_trip_same_id(plan, df, world, tmp_path):
     # rebuilding from the same data and parameters gives the same id, whatever the volatile provenance
     again = PL.make_plan(df, world, provenance={**PROV, "created_at": "2030-05-05", "code_version": "9.9"})
     assert again.plan_id == plan.plan_id
-    other = PL.make_plan(df, world, consolidation_params=C.ConsolidationParams(rho=20.0), provenance=PROV)
+    other = PL.make_plan(df, world, consolidation_params=ConsolidationParams(rho=20.0), provenance=PROV)
     assert other.plan_id != plan.plan_id
     assert PL.make_plan(df, world, provenance={**PROV, "transitions_dataset_id": "ds-2"}).plan_id != plan.plan_id
 

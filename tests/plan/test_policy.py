@@ -12,7 +12,8 @@ from rplan import plan as PL
 from rplan.lattice import cspace
 from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.plan import policy as P
-from rplan.plan.filter_policy import FilterPolicy, PolicyParams
+from rplan.plan.filter_policy import FilterPolicy
+from rplan.plan.plan_params import ContextParams, PolicyParams
 
 AW = 20.0 / 45.0
 
@@ -162,8 +163,8 @@ def test_context_policy_prefers_its_sbm():
     s = np.array([[30.0, 10.0, 40.0, 0.0, 10.0, -10.0]] * 3 + [[90.0, 0.0, 90.0, 0.0, 50.0, 0.0]])
     plan = make_plan(s, [1, 2, 3, 4], [1, 1, 1, 1], [0, 1, 2, 0])
     x = np.repeat(s[:1], 4, axis=0)
-    cur = P.ContextPolicy(P.ContextParams(margin=0.0, prefer="current-then-lower")).fit(plan)
-    low = P.ContextPolicy(P.ContextParams(margin=0.0, prefer="lower")).fit(plan)
+    cur = P.ContextPolicy(ContextParams(margin=0.0, prefer="current-then-lower")).fit(plan)
+    low = P.ContextPolicy(ContextParams(margin=0.0, prefer="lower")).fit(plan)
     ctx = np.array([0, 2, 3, 4])
     codes, new = cur.predict_context(x, ctx)
     assert new.tolist() == [1, 2, 3, 3] and codes.tolist() == [0, 1, 2, 2]
@@ -184,7 +185,7 @@ def test_context_policy_prefers_its_sbm():
 def test_context_margin_exactness():
     rng = np.random.default_rng(11)
     plan, s = random_plan(rng, 50)
-    pol = P.ContextPolicy(P.ContextParams(margin=5.0, prefer="current-then-lower"), PolicyParams(k_candidates=1)).fit(plan)
+    pol = P.ContextPolicy(ContextParams(margin=5.0, prefer="current-then-lower"), PolicyParams(k_candidates=1)).fit(plan)
     q = s + rng.normal(0, 2, s.shape)
     q[:, 0::2] = np.abs(q[:, 0::2])
     ctx = rng.integers(0, 5, len(q))
