@@ -190,3 +190,16 @@ def test_the_spec_builds_physics_params_once_and_hands_them_on():
     assert v.physics == {"v": 30.0, "execution": "tick"}
     assert pickle.loads(pickle.dumps(v)).physics_params == v.physics_params
     assert load_spec("tiny").validation.physics_params == PhysicsParams()
+
+
+#: What validating a spec must not load: the plan's clustering (scikit-learn), KD-trees (scipy.spatial) and the
+#: compiled nearest-neighbour kernel (numba); the spec reads only rplan.plan.plan_params.
+NOT_FOR_A_SPEC = ("sklearn", "scipy.spatial", "numba")
+
+
+def test_validating_a_spec_loads_no_clustering_kdtree_or_numba():
+    code = ("import sys; from pipeline.spec import load_spec; load_spec('paper');"
+            f"print(sorted(m for m in {NOT_FOR_A_SPEC!r} if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"
