@@ -36,6 +36,7 @@ from pipeline import chunks, stages  # noqa: E402
 from pipeline.spec import load_spec  # noqa: E402
 from rplan.lattice import configurations, search  # noqa: E402
 from rplan.store import artefact  # noqa: E402
+from rplan.store.staging import staging_dir  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -46,7 +47,7 @@ def full_build(workers: int, audit: bool = True) -> dict:
     with tempfile.TemporaryDirectory() as d:
         final = Path(d) / "transitions" / spec.dataset_id()
         t0 = time.perf_counter()
-        staging = artefact.staging_dir(final)
+        staging = staging_dir(final)
         jobs = stages.dataset_jobs(spec, staging)
         t1 = time.perf_counter()
         res = chunks.run_jobs(jobs, workers)

@@ -27,6 +27,7 @@ from rplan import plan as planmod
 from rplan.physics.ablation import RUNGS, Variant
 from rplan.store import artefact
 from rplan.store.catalog import SUITES, SUMMARY, Catalog
+from rplan.store.staging import building, clean_stale
 
 from . import artifacts, children, chunks, plan_stages, stages, uptodate, validation_stages
 from .data_dir import data_root
@@ -104,9 +105,9 @@ def _dataset_stages(spec: Spec, root: str, runner_kind: str = "threads") -> str:
         stages.open_dataset(final)
         log.info("transitions %s: reused (inputs unchanged)", final.name)
         return str(final)
-    artefact.clean_stale(final.parent)
+    clean_stale(final.parent)
     started = time.perf_counter()
-    with artefact.building(final) as staging:
+    with building(final) as staging:
         if runner_kind == "dask":
             jobs = stages.dataset_jobs(spec, staging, spec.search.chunk_goals)
             with progress(len(jobs), "search + extract", unit="chunks", log=log.info) as advance:
@@ -233,7 +234,7 @@ def _validation_stages(spec: Spec, plan_set: dict, root: str, runner_kind: str, 
                 artefact.check(d)  # a damaged run fails naming the file, never reused
                 log.info("validation %s: reused (inputs unchanged)", d.name)
                 return {"run_dir": str(d), **artefact.read_manifest(d)}
-    artefact.clean_stale(base)
+    clean_stale(base)
     run_id = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime()) + "-" + key[:8]
     final = Path(out) if out else base / run_id
     if final.exists():
@@ -241,7 +242,7 @@ def _validation_stages(spec: Spec, plan_set: dict, root: str, runner_kind: str, 
     started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     t0 = time.perf_counter()
     variants = _validation_variants(spec, plan_set, root_p, ablation)
-    with artefact.building(final) as staging:
+    with building(final) as staging:
         n = t_prepare_validation(str(staging), configs, spec, suite)
         suites = pd.read_parquet(staging / SUITES)
         tasks = validation_stages.plan_tasks(suites, variants, vspec)

@@ -29,7 +29,7 @@ from rplan.plan import backtrack_stream, closedloop
 from rplan.plan import build as pbuild
 from rplan.plan.io import resolve_plan_dir
 from rplan.plan.plan_params import BacktrackParams, ClosedLoopParams, ConsolidationParams, ContextParams, PolicyParams
-from rplan.store import artefact
+from rplan.store import artefact, staging
 from rplan.store.catalog import COMPARISON, Catalog, latest_set, read_plan_set
 
 from . import plan_pool
@@ -101,7 +101,7 @@ def _save_plan(root: Path, spec: Spec, name: str, p: planmod.Plan, set_id: str, 
     if final.exists():  # the same plan from another set: reuse it once it checks out
         artefact.check(final)
         return
-    with artefact.building(final) as tmp:
+    with staging.building(final) as tmp:
         planmod.save_plan(p, tmp)
         if comparison is not None:
             pq.write_table(pa.Table.from_pandas(comparison, preserve_index=False), tmp / COMPARISON)

@@ -5,7 +5,7 @@
   ask the kernel for ``SIGKILL`` when the process that started them goes, even by
   ``SIGKILL`` (Linux ``prctl(PR_SET_PDEATHSIG)``; elsewhere a no-op).
 * **SIGTERM is a clean stop**: unfinished staging is removed (by the stages'
-  ``artefact.building``), children are killed, ONE line, exit 143.
+  ``staging.building``), children are killed, ONE line, exit 143.
 * **Quiet console.** While a command runs, Prefect's console handler is
   :class:`QuietConsoleHandler`: every record goes to ``<data>/logs/<time>-<pid>.log``;
   the terminal keeps the flows' own lines and the progress bars (:func:`progress`, in

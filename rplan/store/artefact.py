@@ -29,10 +29,8 @@ repaired or overwritten: the caller fails, naming the file, and the user
 deletes the directory (it is content-addressed, so the next run rebuilds it)
 after looking at it, e.g. with ``rplan verify``.
 
-Staging: every temporary name (:func:`atomic_file`'s files, :func:`staging_dir`'s directories)
-is ``.tmp-<final name>.`` followed by its owner's pid and a random part; a failed write
-removes it, and the next writer into the same directory removes every one whose owner is
-dead (:func:`clean_stale`). A write that fails names the path it was writing.
+Staging (the temporary names, their owners, clearing dead runs' leftovers, the directory
+:func:`publish` renames into place) is :mod:`rplan.store.staging`.
 """
 
 from __future__ import annotations
@@ -41,7 +39,6 @@ import contextlib
 import hashlib
 import json
 import os
-import re
 import shutil
 import subprocess
 import uuid
@@ -52,17 +49,15 @@ from typing import Any, Iterator
 import numpy as np
 
 from rplan import __version__
+from rplan.store.staging import TMP_PREFIX, _naming_the_path, clean_stale
 
 MANIFEST = "manifest.json"
-TMP_PREFIX = ".tmp-"
 #: The field of a sealed document (:func:`seal`) that holds the SHA-256 of the rest of it.
 SELF_DIGEST = "self_sha256"
 #: Per manifest ``kind``: the field holding the artefact's id (its directory's name) and the field whose
 #: :func:`content_hash` the id is (``None``: the id's inputs are elsewhere, e.g. a plan's in ``plan.json``).
 ADDRESSES: dict[str, tuple[str, str | None]] = {"transitions-dataset": ("dataset_id", "dataset_key"),
                                                 "plan": ("plan_id", None), "validation-run": ("run_id", None)}
-#: A staging file ``.tmp-<name>.<pid>.<8 hex>`` or directory ``.tmp-<name>.<8 hex>.<pid>.d``.
-_STAGING = re.compile(r"^\.tmp-.+\.(?:(\d+)\.[0-9a-f]{8}|[0-9a-f]{8}\.(\d+)\.d)$")
 
 
 def _default(o: Any) -> Any:
@@ -116,20 +111,11 @@ def json_safe(obj: Any) -> Any:
     return obj
 
 
-def _naming_the_path(e: OSError, path: Path) -> OSError:
-    """``e`` as an ``OSError`` that names ``path`` (a full disk raises one that names no file)."""
-    if e.filename and not Path(e.filename).name.startswith(TMP_PREFIX):
-        return e
-    out = OSError(e.errno, e.strerror or str(e), str(path))
-    out.__cause__ = e
-    return out
-
-
 @contextlib.contextmanager
 def atomic_file(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on success it is fsynced and renamed to ``path``
     in one step, on failure removed (an ``OSError`` then names ``path``). The dead owners'
-    leftovers beside it go first (:func:`clean_stale`). The one way rplan writes a single file."""
+    leftovers beside it go first (:func:`rplan.store.staging.clean_stale`). The one way rplan writes a single file."""
     path = Path(path)
     clean_stale(path.parent)
     tmp = path.with_name(f"{TMP_PREFIX}{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}")
@@ -336,52 +322,6 @@ def check(directory: str | Path) -> dict:
     return read_manifest(directory)
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
-def staging_owner(name: str) -> int | None:
-    """The pid in a staging name (:func:`atomic_file`, :func:`staging_dir`); ``None`` for any other name."""
-    m = _STAGING.match(name)
-    return int(m.group(1) or m.group(2)) if m else None
-
-
-def clean_stale(parent: str | Path) -> list[Path]:
-    """Remove the staging files and directories in ``parent`` whose owner process is gone."""
-    parent = Path(parent)
-    removed: list[Path] = []
-    try:
-        entries = list(parent.iterdir()) if parent.is_dir() else []
-    except OSError:
-        return removed
-    for d in entries:
-        pid = staging_owner(d.name)
-        if pid is not None and pid != os.getpid() and not _pid_alive(pid):
-            shutil.rmtree(d, ignore_errors=True) if d.is_dir() and not d.is_symlink() else d.unlink(missing_ok=True)
-            removed.append(d)
-    return removed
-
-
-def staging_dir(final: str | Path) -> Path:
-    """A fresh temporary directory beside ``final`` (same filesystem); the dead owners' leftovers
-    beside it go first (:func:`clean_stale`)."""
-    final = Path(final)
-    final.parent.mkdir(parents=True, exist_ok=True)
-    clean_stale(final.parent)
-    tmp = final.parent / f"{TMP_PREFIX}{final.name}.{uuid.uuid4().hex[:8]}.{os.getpid()}.d"
-    try:
-        tmp.mkdir()
-    except OSError as e:
-        raise _naming_the_path(e, final) from None
-    return tmp
-
-
 def publish(tmp: str | Path, final: str | Path, manifest: dict) -> Path:
     """Record the files' checksums, write the manifest last, rename ``tmp`` to ``final``.
 
@@ -418,18 +358,3 @@ def _fsync_dir(d: Path) -> None:
             os.fsync(fd)
         finally:
             os.close(fd)
-
-
-@contextlib.contextmanager
-def building(final: str | Path) -> Iterator[Path]:
-    """Context manager: yields a staging dir (:func:`staging_dir`); removes it if the block fails (an
-    ``OSError`` that names no file then names ``final``)."""
-    tmp = staging_dir(final)
-    try:
-        yield tmp
-    except OSError as e:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise (e if e.filename else _naming_the_path(e, Path(final))) from None
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise

@@ -46,10 +46,8 @@ from typing import Generic, Iterable, Literal
 from rplan.store.artefact import (
     MANIFEST,
     SELF_DIGEST,
-    TMP_PREFIX,
     address_problem,
     check,
-    clean_stale,
     code_version,
     file_sha256,
     read_manifest,
@@ -66,6 +64,7 @@ from rplan.store.manifests import (
     parse_model,
     read_model,
 )
+from rplan.store.staging import TMP_PREFIX, clean_stale
 
 __all__ = ["ASTAR_AUDIT", "COMPARISON", "KINDS", "METRICS", "SETS_DIR", "SUITES", "SUMMARY",
            "TRACES", "Catalog", "Entry", "Kind", "default_plan_id", "latest_set", "match_id", "plan_sets",
@@ -328,7 +327,7 @@ class Catalog:
 
     def clean_staging(self) -> list[Path]:
         """Remove the staging leftovers of dead processes anywhere in the layout
-        (:func:`rplan.store.artefact.clean_stale`), e.g. before a build that may reuse everything."""
+        (:func:`rplan.store.staging.clean_stale`), e.g. before a build that may reuse everything."""
         parents = [self.transitions_root, self.plans_root, self.sets_root, self.validation_root,
                    *self._dirs(self.validation_root), self.dashboard_dir, self.dashboard_cache,
                    *(f for d in self._dirs(self.exports_root) for f in self._dirs(d))]

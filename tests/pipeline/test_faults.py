@@ -27,6 +27,7 @@ import pytest
 from conftest import REPO
 
 from rplan.store import artefact
+from rplan.store.staging import TMP_PREFIX, staging_dir
 
 SPEC = """
 name = "small-faults"
@@ -183,7 +184,7 @@ def test_killed_build_leaves_nothing_finished_and_a_rerun_completes(spec, env, r
     assert chunk is not None, "the build finished before it could be killed mid-stage:\n" + \
         (tmp_path / "killed.log").read_text()[-2000:]
     assert p.returncode == -signal.SIGKILL
-    staging = [d for d in (data / "transitions").iterdir() if d.name.startswith(artefact.TMP_PREFIX)]
+    staging = [d for d in (data / "transitions").iterdir() if d.name.startswith(TMP_PREFIX)]
     assert staging and not datasets(data), "a killed build must not leave anything under a final name"
     # readers do not take the leftover for a dataset
     r = rplan("transitions", "summary", reference.name, "--data-dir", data, env=env)
@@ -195,7 +196,7 @@ def test_killed_build_leaves_nothing_finished_and_a_rerun_completes(spec, env, r
     assert finish(p) == 0, (tmp_path / "rerun.log").read_text()[-3000:]
     (ds,) = datasets(data)
     assert ds.name == reference.name
-    assert not [d for d in (data / "transitions").iterdir() if d.name.startswith(artefact.TMP_PREFIX)]
+    assert not [d for d in (data / "transitions").iterdir() if d.name.startswith(TMP_PREFIX)]
     assert "reused" not in (tmp_path / "rerun.log").read_text()
     artefact.read_manifest(ds)
     from pipeline.stages import open_dataset
@@ -227,7 +228,7 @@ def test_two_builds_at_once_both_succeed_with_one_whole_artefact(spec, env, refe
         assert finish(other) == 0, (tmp_path / f"b{procs.index(other) + 1}.log").read_text()[-3000:]
         (ds,) = datasets(data)
         # the frozen build's staging dir survived the other's clean-up: its process is alive
-        assert [d for d in (data / "transitions").iterdir() if d.name.startswith(artefact.TMP_PREFIX)]
+        assert [d for d in (data / "transitions").iterdir() if d.name.startswith(TMP_PREFIX)]
     finally:
         if frozen is not None:
             with contextlib.suppress(ProcessLookupError):
@@ -239,7 +240,7 @@ def test_two_builds_at_once_both_succeed_with_one_whole_artefact(spec, env, refe
     outs = [json.loads(Path(f"{tmp_path / f'b{i}.log'}.out").read_text()) for i in (1, 2)]
     assert outs[0]["transitions"] == outs[1]["transitions"] == str(ds)
     assert datasets(data) == [ds]
-    assert not [d for d in (data / "transitions").iterdir() if d.name.startswith(artefact.TMP_PREFIX)]
+    assert not [d for d in (data / "transitions").iterdir() if d.name.startswith(TMP_PREFIX)]
     from pipeline.stages import open_dataset
 
     open_dataset(ds)
@@ -249,7 +250,7 @@ def test_two_builds_at_once_both_succeed_with_one_whole_artefact(spec, env, refe
 def test_publish_race_adopts_the_first_artefact(tmp_path):
     """The rename step of two builds finishing together, without the timing luck."""
     final = tmp_path / "transitions" / "0123456789abcdef"
-    a, b = artefact.staging_dir(final), artefact.staging_dir(final)
+    a, b = staging_dir(final), staging_dir(final)
     for d, who in ((a, "a"), (b, "b")):
         (d / "part.bin").write_bytes(b"same content")
     assert artefact.publish(a, final, {"who": "a"}) == final

@@ -11,7 +11,7 @@ from pipeline import chunks, progress, runtime, stages
 from pipeline.spec import load_spec
 from rplan.lattice import configurations
 from rplan.lattice.world import World
-from rplan.store import artefact, dataset
+from rplan.store import artefact, dataset, staging
 
 
 def _digests(d: Path) -> dict[str, str]:
@@ -19,7 +19,7 @@ def _digests(d: Path) -> dict[str, str]:
 
 
 def _streamed(spec, final: Path, workers: int, goals_per_job: int) -> Path:
-    st = artefact.staging_dir(final)
+    st = staging.staging_dir(final)
     res = chunks.run_jobs(stages.dataset_jobs(spec, st, goals_per_job), workers)
     return stages.stage_publish_results(spec, st, final, res, 0.0)
 

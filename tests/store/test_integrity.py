@@ -22,7 +22,7 @@ from conftest import REPO
 
 from pipeline import plan_stages
 from rplan import plan as planmod
-from rplan.store import artefact
+from rplan.store import artefact, staging
 
 TINY = REPO / "pipeline" / "specs" / "tiny.toml"
 ENV = {**os.environ, "PREFECT_SERVER_ANALYTICS_ENABLED": "false"}
@@ -244,7 +244,7 @@ def test_verify_unknown_or_ambiguous_id_exits_2(copy):
 @pytest.fixture
 def small(tmp_path) -> Path:
     final = tmp_path / "arts" / "0123456789abcdef"
-    tmp = artefact.staging_dir(final)
+    tmp = staging.staging_dir(final)
     (tmp / "a.bin").write_bytes(b"alpha" * 100)
     (tmp / "sub").mkdir()
     (tmp / "sub" / "b.parquet").write_bytes(b"beta" * 100)
@@ -286,7 +286,7 @@ def test_legacy_and_hostile_manifests(small):
 
 def test_publish_never_replaces_a_damaged_artefact(small):
     (small / "manifest.json").unlink()
-    tmp = artefact.staging_dir(small)
+    tmp = staging.staging_dir(small)
     (tmp / "a.bin").write_bytes(b"new")
     with pytest.raises(ValueError, match="not a complete artefact"):
         artefact.publish(tmp, small, {"kind": "test"})

@@ -21,7 +21,7 @@ from conftest import REPO, copy_data, rplan_cli
 
 from pipeline import cli
 from rplan.export import btcpp
-from rplan.store import artefact
+from rplan.store import artefact, staging
 from rplan.store.catalog import Catalog
 
 
@@ -50,10 +50,10 @@ def full_disk(monkeypatch):
 
 def test_staging_names_carry_their_owner_and_only_dead_owners_are_cleaned(tmp_path):
     final = tmp_path / "run1"
-    d = artefact.staging_dir(final)
-    assert artefact.staging_owner(d.name) == os.getpid()
+    d = staging.staging_dir(final)
+    assert staging.staging_owner(d.name) == os.getpid()
     with artefact.atomic_file(tmp_path / "page.html") as f:
-        assert artefact.staging_owner(f.name) == os.getpid()
+        assert staging.staging_owner(f.name) == os.getpid()
         f.write_text("x")
     gone = dead_pid()
     stale = [tmp_path / f".tmp-run0.abcdef12.{gone}.d", tmp_path / f".tmp-tiny.html.{gone}.0123abcd"]
@@ -65,7 +65,7 @@ def test_staging_names_carry_their_owner_and_only_dead_owners_are_cleaned(tmp_pa
     kept[0].write_text("mine")
     kept[1].mkdir()
     kept[2].write_text("mine")
-    assert sorted(artefact.clean_stale(tmp_path)) == sorted(stale)
+    assert sorted(staging.clean_stale(tmp_path)) == sorted(stale)
     assert all(p.exists() for p in kept) and d.is_dir()  # this process's own staging dir stays
 
 
@@ -100,7 +100,7 @@ def test_export_on_a_full_disk_leaves_no_empty_document(tiny_data, tmp_path, ful
 
 def test_a_failed_build_step_names_its_artefact_and_leaves_no_staging(tmp_path):
     final = tmp_path / "transitions" / "0123456789abcdef"
-    with pytest.raises(OSError) as e, artefact.building(final) as st:
+    with pytest.raises(OSError) as e, staging.building(final) as st:
         (st / "part-0.parquet").write_bytes(b"half")
         raise OSError(errno.ENOSPC, "No space left on device")  # e.g. from a Parquet writer: no file name
     assert e.value.filename == str(final) and e.value.errno == errno.ENOSPC
@@ -113,8 +113,8 @@ def test_validate_out_clears_a_killed_run_beside_it(tiny_data, tmp_path):
     directory and died without cleaning up."""
     data = copy_data(tiny_data, tmp_path / "data")
     out = tmp_path / "runs"
-    code = ("import sys; from rplan.store import artefact; "
-            "(artefact.staging_dir(sys.argv[1]) / 'metrics-0.parquet').write_bytes(b'x')")
+    code = ("import sys; from rplan.store import staging; "
+            "(staging.staging_dir(sys.argv[1]) / 'metrics-0.parquet').write_bytes(b'x')")
     subprocess.run([sys.executable, "-c", code, str(out / "run1")], cwd=REPO, check=True)
     (left,) = leftovers(out)
     assert left.startswith(".tmp-run1.")
