@@ -10,8 +10,10 @@ Run: .venv/bin/python bench/bench_cli.py [--pairs 3] [--repeat 5]
   exact cost of every configuration with scipy's Dijkstra, one process); medians of wall time, CPU
   time (the process tree's user + system) and peak memory, their ratios (target: wall <= 1.5x the bare
   solve), and the dataset stage inside the command (its "written (X s)" line; target <= 0.5x);
+* the same command with ``PREFECT_API_URL`` naming a server already running (no temporary server);
 * the same command again in the last data dir: every artefact exists and verifies, so it runs no flow
-  (target < 2 s); ``--run-flow`` beside it (the flow runs and reuses every stage).
+  (target < 2 s); ``--run-flow`` beside it (the flow runs and reuses every stage);
+* a profile of one dataset command: seconds from its start to each phase its log marks.
 
 Nothing here changes an artefact. Section ``cli`` of bench/results.json and bench/results.md.
 """
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import resource
 import statistics
@@ -34,17 +37,20 @@ sys.path.insert(0, str(HERE))
 from _measure import PeakMemory, machine  # noqa: E402
 from _results import record  # noqa: E402
 
+from pipeline.temp_server import TemporaryServer  # noqa: E402
+
 REPO = HERE.parent
 PYTHON = str(REPO / ".venv" / "bin" / "python")
 RPLAN = [str(REPO / ".venv" / "bin" / "rplan")]  # the console script a user types
 DATASET = ["build", "--spec", "paper", "--set", "plan.enabled=false", "--set", "validation.enabled=false"]
 
 
-def timed(cmd: list[str]) -> dict:
+def timed(cmd: list[str], env: dict | None = None) -> dict:
     """One process to completion: wall s, CPU s of its tree (reaped children included), peak tree RSS."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
-    p = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         env={**os.environ, **(env or {})})
     with PeakMemory(p.pid) as mem:
         out, err = p.communicate(timeout=3600)
     wall = time.perf_counter() - t
@@ -103,6 +109,19 @@ def dataset_pairs(pairs: int) -> tuple[list[dict], list[dict], Path, tempfile.Te
     return bare, cmd, d, keep
 
 
+def with_running_server(pairs: int) -> list[dict]:
+    """The dataset command with ``PREFECT_API_URL`` naming a server that is already up (``make server``'s
+    case): the same command without the temporary server's start-up. The server's CPU is not counted."""
+    server = TemporaryServer().start()
+    try:
+        server.wait_ready(300)
+        with tempfile.TemporaryDirectory() as d:
+            return [timed([*RPLAN, *DATASET, "--data-dir", str(Path(d) / f"data{i}")],
+                          env={"PREFECT_API_URL": server.api_url}) for i in range(pairs)]
+    finally:
+        server.stop()
+
+
 def repeat(argv: list[str], n: int) -> float:
     return statistics.median(timed([*RPLAN, *argv])["wall"] for _ in range(n))
 
@@ -126,6 +145,7 @@ def main() -> None:
     if any((paper / "plans" / "sets").glob("*.json")):
         ro["plan show latest (paper)"] = repeat(["plan", "show", "latest", "--data-dir", str(paper)], a.repeat)
     helps = {h: repeat(h.split()[1:], a.repeat) for h in ("rplan --help", "rplan plan export --help")}
+    served = with_running_server(a.pairs)
     bw, cw = median(bare, "wall"), median(cmd, "wall")
     bc, cc = median(bare, "cpu"), median(cmd, "cpu")
     stage = statistics.median(r["stage"] for r in cmd)
@@ -137,6 +157,8 @@ def main() -> None:
         ("dataset command, fresh data dir", f"{cw:.2f} s wall, {cc:.2f} s CPU",
          f"{' '.join(DATASET)}; peak {median(cmd, 'peak_mib'):.0f} MiB; median of {a.pairs}, alternating with the bare solve"),
         ("dataset command / bare solve", f"{cw / bw:.2f}x wall, {cc / bc:.2f}x CPU", "target <= 1.5x wall"),
+        ("same, a Prefect server already running", f"{median(served, 'wall'):.2f} s wall = {median(served, 'wall') / bw:.2f}x",
+         f"PREFECT_API_URL set (as with 'make server'): no temporary server to start; median of {a.pairs}"),
         ("dataset stage inside the command", f"{stage:.2f} s = {stage / bw:.2f}x the bare solve",
          "search + extraction + Parquet + audit + publish on 2 processes; target <= 0.5x"),
         ("rebuild, every artefact sound (no flow)", f"{median(noop, 'wall'):.2f} s",
@@ -147,7 +169,8 @@ def main() -> None:
     rows += [(f"profile: {label}", f"{t:.1f} s", "from the dataset command's start (one run's log)") for label, t in prof]
     data = {"helps": helps, "profile": prof, "read_only": ro, "bare": [{k: r[k] for k in ("wall", "cpu", "peak_mib")} for r in bare],
             "command": [{k: r[k] for k in ("wall", "cpu", "peak_mib", "stage")} for r in cmd],
-            "noop": [r["wall"] for r in noop], "run_flow": forced["wall"]}
+            "noop": [r["wall"] for r in noop], "run_flow": forced["wall"],
+            "with_server": [r["wall"] for r in served]}
     record("cli", m, rows, data)
     for r in rows:
         print(" | ".join(r))

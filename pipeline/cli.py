@@ -135,7 +135,7 @@ def _accept_verbose_after(sub) -> None:
 
 
 # --- commands: "module:function", imported only for the command that runs ---------------
-COMMANDS = {"build": "cli_build:cmd_build", "spec": "cli_build:cmd_spec", "validate": "cli_build:cmd_validate",
+COMMANDS = {"build": "cli_build:cmd_build", "spec": "cli_build:cmd_spec", "validate": "cli_validate:cmd_validate",
             "dashboard": "cli_build:cmd_dashboard", "serve": "cli_build:cmd_serve",
             "transitions": "cli_artefacts:cmd_transitions", "verify": "cli_artefacts:cmd_verify",
             "plan list": "cli_plans:cmd_list", "plan show": "cli_plans:cmd_show",

@@ -1,7 +1,9 @@
-"""The ``rplan`` commands that run a flow or a spec: ``build``, ``validate``, ``spec``, ``dashboard``, ``serve``.
+"""The ``rplan`` commands that run a flow or a spec: ``build``, ``spec``, ``dashboard``, ``serve`` (and the flow
+runner ``rplan validate`` shares, :mod:`pipeline.cli_validate`).
 
-Each checks its inputs (the spec, the ``--configs`` rows, the plan, the data dir) before Prefect
-starts or anything is written; :mod:`pipeline.cli` imports this module only for these commands.
+Each checks its inputs (the spec, the data dir) before Prefect starts or anything is written;
+:mod:`pipeline.cli` imports this module only for these commands. It imports no stage module: the
+build's temporary Prefect server starts as soon as the spec is valid, and the stages load beside it.
 """
 
 from __future__ import annotations
@@ -10,7 +12,7 @@ import json
 import sys
 from pathlib import Path
 
-from . import plan_stages, runtime, validation_stages
+from . import runtime
 from .cli_common import CLIError, os_error
 from .data_dir import data_root, ensure_writable
 from .spec import SpecError, load_spec, parse_override
@@ -19,15 +21,15 @@ from .spec import SpecError, load_spec, parse_override
 def cmd_build(a) -> int:
     spec = load_spec(a.spec, a.overrides)  # validate before Prefect starts or anything is written
     root = data_root(a.data_dir)
-    _check_writable(root)
-    overrides = dict(_pairs(a.overrides))
-    result = _run_flow(a, root, "build", "build_plan", spec=spec.source, overrides=overrides, data_dir=str(root),
+    check_writable(root)
+    overrides = dict(override_pairs(a.overrides))
+    result = run_flow(a, root, "build", "build_plan", spec=spec.source, overrides=overrides, data_dir=str(root),
                        runner=a.runner, dask_address=a.dask_address)
     print(json.dumps(result, indent=2))
     return 0
 
 
-def _run_flow(a, root: Path, what: str, flow_name: str, **params):
+def run_flow(a, root: Path, what: str, flow_name: str, **params):
     """Run a flow of :mod:`pipeline.flows` in a :func:`runtime.session`; every failure is one line."""
     with runtime.session(root, verbose=getattr(a, "verbose", False)) as log, runtime.api_server():
         try:  # Prefect is imported (and its logging configured) inside the session, while its server starts
@@ -45,13 +47,13 @@ def _run_flow(a, root: Path, what: str, flow_name: str, **params):
             raise CLIError(runtime.describe(e, what, log)) from e
 
 
-def _pairs(overrides):
+def override_pairs(overrides):
     for o in overrides:
         keys, value = parse_override(o)
         yield ".".join(keys), value
 
 
-def _check_writable(root: Path) -> None:
+def check_writable(root: Path) -> None:
     ensure_writable(root, CLIError)
 
 
@@ -62,30 +64,11 @@ def cmd_spec(a) -> int:
     return 0
 
 
-def cmd_validate(a) -> int:
-    spec = load_spec(a.spec or a.preset, a.overrides)
-    root = data_root(a.data_dir)
-    if a.configs:  # every row checked before anything is written or simulated
-        validation_stages.user_suite(a.configs, spec.world.build(), spec.validation.physics_params,
-                                     max_rows=spec.validation.max_episodes)
-    plan_set = plan_stages.resolve_plan_set(root, a.plan, a.preset)  # fail fast on an unknown plan
-    if a.out and Path(a.out).exists():
-        raise CLIError(f"{a.out}: already exists (a validation run is never overwritten)")
-    _check_writable(root)
-    plan = plan_set.get("dir") or a.plan  # a plan directory is used where it is
-    r = _run_flow(a, root, "validation", "validate_plan", plan=plan, preset=a.preset, spec=spec.source, overrides=dict(_pairs(a.overrides)),
-                      suite=a.suite, configs=str(Path(a.configs).resolve()) if a.configs else None,
-                      out=str(Path(a.out).resolve()) if a.out else None, data_dir=str(root), runner=a.runner,
-                      ablation=a.ablation)
-    print(json.dumps(r, indent=2))
-    return 0
-
-
 def cmd_dashboard(a) -> int:
     import dashboards  # deferred: matplotlib and jinja2 (0.4 s) only for the command that draws pages
 
     root = data_root(a.data_dir)
-    _check_writable(root)
+    check_writable(root)
     index = dashboards.build(root, presets=[a.preset] if a.preset else None, force=a.force,
                              warn=lambda line: print(f"rplan: warning: left out of the dashboard: {line}", file=sys.stderr))
     print(dashboards.preset_page(root, a.preset) if a.preset else index)
