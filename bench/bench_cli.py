@@ -67,7 +67,8 @@ def median(rows: list[dict], key: str) -> float:
 
 #: The log lines that mark the phases of one dataset command (the profile in docs/benchmarks.md).
 MARKS = (("imports and spec done; waiting for the server", "Starting temporary server on"),
-         ("server ready, flow starts", "Beginning flow run"),
+         ("temporary server answers", "temporary server ready:"),
+         ("flow run created and started", "Beginning flow run"),
          ("search starts (workers spawned)", "search + extract: 35 goals on"),
          ("search + extraction + Parquet done", "search + extract: 35/35 goals in"),
          ("dataset published", ": written ("),

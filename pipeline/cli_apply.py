@@ -33,20 +33,13 @@ from rplan.store.catalog import Catalog
 from .cli_common import CLIError, os_error
 from .cli_plans import plan_dir
 from .data_dir import data_root
+from .outputs import refuse_inside_layout
 
 #: Schema metadata of ``plan predict``'s Parquet output (what ``--force`` may replace).
 PREDICT_MARK = {b"rplan.command": b"plan predict"}
 #: How an exported ``bt_plan.xml`` opens (:func:`rplan.export.btcpp.btcpp_document`).
 EXPORT_MARK = '<?xml version="1.0" encoding="UTF-8"?>\n<!-- rplan BM tree, plan_id '
 EXPORT_FILES = (btcpp.XML_FILE, btcpp.SIDECAR_FILE, pytrees.MODULE_FILE, pytrees.TEXT_FILE)
-
-
-def _outside_layout(a, out: Path, what: str) -> None:
-    cat = Catalog(data_root(a.data_dir))
-    owner = cat.owning_dir(out)
-    if owner is not None:
-        raise CLIError(f"{out}: {what} lands inside the data dir's {owner.name}/ (its artefacts are never "
-                       f"written over, even with --force); choose a path outside {cat.root}")
 
 
 def _ours_predict(f: Path) -> bool:
@@ -64,7 +57,7 @@ def _predict_out(a) -> Path:
         raise CLIError(f"{o}: --out is a directory; give a file path, e.g. {o / 'decisions.parquet'}")
     if o.resolve() == f.resolve() or (o.exists() and f.exists() and os.path.samefile(o, f)):
         raise CLIError(f"{o}: --out is the --states file; refusing to overwrite the input (even with --force)")
-    _outside_layout(a, o, "--out")
+    refuse_inside_layout(data_root(a.data_dir), o, "--out")
     if o.exists() and not o.is_file():
         raise CLIError(f"{o}: --out exists and is not a regular file")
     if o.exists() and not a.force:
@@ -78,7 +71,7 @@ def _export_out(a, default: Path) -> Path:
     """``plan export --out``: a new or empty directory, or with --force one an earlier export wrote."""
     out = Path(a.out) if a.out else default
     if a.out and out.resolve() != default.resolve():
-        _outside_layout(a, out, "--out")
+        refuse_inside_layout(data_root(a.data_dir), out, "--out")
     if out.exists() and not out.is_dir():
         raise CLIError(f"{out}: --out exists and is not a directory")
     present = [n for n in EXPORT_FILES if (out / n).exists()]

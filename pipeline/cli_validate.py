@@ -12,6 +12,7 @@ from . import plan_stages, validation_stages
 from .cli_build import check_writable, override_pairs, run_flow
 from .cli_common import CLIError
 from .data_dir import data_root
+from .outputs import refuse_inside_layout
 from .spec import load_spec
 
 
@@ -22,6 +23,8 @@ def cmd_validate(a) -> int:
         validation_stages.user_suite(a.configs, spec.world.build(), spec.validation.physics_params,
                                      max_rows=spec.validation.max_episodes)
     plan_set = plan_stages.resolve_plan_set(root, a.plan, a.preset)  # fail fast on an unknown plan
+    if a.out:
+        refuse_inside_layout(root, Path(a.out), "--out")
     if a.out and Path(a.out).exists():
         raise CLIError(f"{a.out}: already exists (a validation run is never overwritten)")
     check_writable(root)
