@@ -314,6 +314,8 @@ def verify(directory: str | Path) -> list[str]:
 
 def check(directory: str | Path) -> dict:
     """The manifest of a sound artefact; else a one-line ``ValueError`` naming the first bad file."""
+    if not (Path(directory) / MANIFEST).is_file():  # not damaged: not (or not yet) an artefact at all
+        raise ValueError(f"{directory}: not an artefact, or one whose build never finished (no {MANIFEST})")
     problems = verify(directory)
     if problems:
         more = f" (+{len(problems) - 1} more)" if len(problems) > 1 else ""

@@ -21,6 +21,7 @@ import pytest
 from conftest import REPO
 
 from pipeline import plan_stages
+from pipeline.cli import main
 from rplan import plan as planmod
 from rplan.store import artefact, staging
 
@@ -435,3 +436,14 @@ def test_dashboard_force_shows_no_byte_of_a_damaged_artefact(copy):
     page = (copy / "dashboard" / "tiny.html").read_text()
     assert 'id="damaged"' in page and str(victim) in page
     assert 'data-missing="transitions"' in page and 'data-missing="validation"' in page  # neither rendered
+
+
+def test_a_directory_that_is_no_artefact_is_not_called_damaged(tmp_path, capsys):
+    """``rplan transitions summary ../../etc`` names what the path is, and does not advise deleting it."""
+    (tmp_path / "etc").mkdir()
+    with pytest.raises(ValueError) as e:
+        artefact.check(tmp_path / "etc")
+    assert "not an artefact" in str(e.value) and "delete" not in str(e.value)
+    assert main(["transitions", "summary", str(tmp_path / "etc"), "--data-dir", str(tmp_path / "data")]) == 2
+    err = capsys.readouterr().err
+    assert "not an artefact" in err and "delete" not in err, err
