@@ -8,7 +8,8 @@ Clones this repository's HEAD into a temporary directory, then times, as a user 
   machine's pip cache as it is, Prefect's database migration);
 * the build (``make run`` once the venv exists: ``rplan build --spec paper`` into the clone's empty
   ``data/``);
-* a warm re-run (``make run`` again: every stage reused, the dashboard kept).
+* a warm re-run (``make run`` again: every artefact exists and verifies, so it exits from the
+  up-to-date check without a flow run, ``pipeline/uptodate.py``).
 
 "cold make run" is install + build. Writes section ``make`` of bench/results.json and .md.
 """
@@ -39,12 +40,9 @@ def _step(name: str, cmd: list[str]) -> dict:
     return r
 
 
-def _reused(clone: Path) -> bool:
-    """Did the newest log of the warm run reuse every stage?"""
-    logs = sorted((clone / "data" / "logs").glob("*.log"))
-    text = logs[-1].read_text(errors="replace") if logs else ""
-    return all(f"{k} " in text and ": reused" in text for k in ("transitions", "plans", "validation")) \
-        and text.count(": reused") >= 3
+def _up_to_date(warm: dict, logs_before: int, clone: Path) -> bool:
+    """Did the warm run exit from the up-to-date check (its line, and no flow run's log)?"""
+    return "up to date" in warm["stderr_tail"] and len(list((clone / "data" / "logs").glob("*.log"))) == logs_before
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -60,8 +58,9 @@ def main(argv: list[str] | None = None) -> int:
         make = ["make", "-C", str(clone), f"SPEC={a.spec}"]
         install = _step("install", [*make, ".venv/.installed-stamp"])
         build = _step("build", [*make, "run"])
+        logs_before = len(list((clone / "data" / "logs").glob("*.log")))
         warm = _step("warm", [*make, "run"])
-        reused = _reused(clone)
+        reused = _up_to_date(warm, logs_before, clone)
         text = build["stdout"]
         out = json.JSONDecoder().raw_decode(text, text.index("{"))[0] if "{" in text else {}  # make echoes first
     finally:
@@ -74,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
         ("build alone (make run, venv present)", f"{build['seconds']:.1f} s",
          f"peak {build['peak_rss_gib']:.2f} GiB (process tree)"),
         ("warm re-run (make run again)", f"{warm['seconds']:.1f} s",
-         f"{'every stage reused' if reused else 'NOT all reused'}; target < 15 s"),
+         f"{'up to date: every artefact verified, no flow run' if reused else 'NOT up to date'}; target < 15 s"),
     ]
     for r in rows:
         print(f"  {r[0]:<40} {r[1]:>10}  {r[2]}")
