@@ -220,7 +220,7 @@ class ValidationSpec(_Section):
                                                             "episodes (all variants) stays in this process: starting "
                                                             "worker processes would cost more than it saves")
     max_episodes: ranged(int, COUNT) = Field(MAX_EPISODES, description="most episodes of one run (spec suites or a --configs file)")
-    physics: dict = Field(default_factory=dict, description="overrides of rplan.physics.bodies.PhysicsParams")
+    physics: dict = Field(default_factory=dict, description="overrides of rplan.physics.params.PhysicsParams")
     _physics_params: PhysicsParams = PrivateAttr()
 
     @field_validator("physics")
