@@ -18,7 +18,8 @@ from typing import Annotated, Any
 from pydantic import Field, ValidationError, WrapValidator
 
 from rplan.physics.bounds import INT32_MAX, SEED_MAX, Bound
-from rplan.physics.params import PhysicsParams, ranges
+from rplan.physics.param_ranges import ranges
+from rplan.physics.params import PhysicsParams
 
 from .spec_tables import NestedError, error_message
 
@@ -101,7 +102,7 @@ def check_table_ranges(bounds: dict[str, Bound], values: dict) -> dict:
 
 
 def check_physics_ranges(values: dict, p: PhysicsParams) -> dict:
-    """Every physics parameter of ``p`` (built from ``values``) within :func:`rplan.physics.params.ranges`;
+    """Every physics parameter of ``p`` (built from ``values``) within :func:`rplan.physics.param_ranges.ranges`;
     the keys given first."""
     bounds = {k: (g, b) for g, group in ranges(p).items() for k, b in group.items()}
     for key in [*values, *(k for k in bounds if k not in values)]:

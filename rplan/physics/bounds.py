@@ -1,8 +1,8 @@
 """Allowed ranges of values, each with the reason it follows from.
 
 A :class:`Bound` is an interval (closed, or open at either end) with a unit
-and a one-phrase reason. :mod:`rplan.physics.params` derives the ranges of
-the physics parameters from each other (:func:`rplan.physics.params.ranges`),
+and a one-phrase reason. :mod:`rplan.physics.param_ranges` derives the ranges of
+the physics parameters from each other (:func:`rplan.physics.param_ranges.ranges`),
 :mod:`rplan.physics.configs` those of the episode-configuration columns, and
 the pipeline's spec those of its keys; every refusal reads
 ``VALUE is not in RANGE UNIT: REASON`` (:meth:`Bound.refusal`).

@@ -19,7 +19,8 @@ import pandas as pd
 from rplan.lattice.world import PAPER_CELL_PX, PAPER_MAP_BOUNDS
 from rplan.physics.bodies import EpisodeConfig
 from rplan.physics.bounds import Bound
-from rplan.physics.params import MAX_MASS_RATIO, PhysicsParams, ranges
+from rplan.physics.param_ranges import MAX_MASS_RATIO, ranges
+from rplan.physics.params import PhysicsParams
 
 CELL = float(PAPER_CELL_PX)
 #: The paper's 120 x 80 px map as (xmin, ymin, xmax, ymax).
@@ -224,7 +225,7 @@ def column_ranges(params: PhysicsParams, map_bounds: Sequence[float] = MAP_BOUND
 
     Positions: the map grown by its larger side, the outside-map suite's reach (its arenas: by
     ``room`` more). Angles within one turn either way. Scales and noise: the ranges of the physics
-    parameters they scale or override (:func:`rplan.physics.params.ranges`). Kick times inside the
+    parameters they scale or override (:func:`rplan.physics.param_ranges.ranges`). Kick times inside the
     episode; the kick's size is checked per row (:func:`_check_kicks`).
     """
     b, pr = params.body, ranges(params)
