@@ -104,7 +104,12 @@ def check_table_ranges(bounds: dict[str, Bound], values: dict) -> dict:
 def check_physics_ranges(values: dict, p: PhysicsParams) -> dict:
     """Every physics parameter of ``p`` (built from ``values``) within :func:`rplan.physics.param_ranges.ranges`;
     the keys given first."""
-    bounds = {k: (g, b) for g, group in ranges(p).items() for k, b in group.items()}
+    try:
+        bounds = {k: (g, b) for g, group in ranges(p).items() for k, b in group.items()}
+    except (ArithmeticError, ValueError):  # the ranges derive from the values: an extreme one overflows them
+        given = ", ".join(f"{k}={v!r}" for k, v in values.items())
+        raise ValueError(f"{given}: beyond what the physics can step (the other parameters' ranges, derived "
+                         f"from these values, overflow)") from None
     for key in [*values, *(k for k in bounds if k not in values)]:
         if key in bounds:
             group, bound = bounds[key]

@@ -103,6 +103,9 @@ def build_table(cls: type, values: dict) -> Any:
         return cls(**values)
     except (TypeError, ValueError) as e:
         raise ValueError(str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__) from None
+    except ArithmeticError as e:  # its own checks overflow or divide by zero on an extreme value
+        given = ", ".join(f"{k}={v!r}" for k, v in values.items())
+        raise ValueError(f"{given}: beyond what {cls.__name__} can compute with ({e})") from None
 
 
 def check_table(cls: type, values: dict) -> dict:

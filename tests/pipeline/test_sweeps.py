@@ -58,6 +58,18 @@ def test_any_value_of_any_spec_key_loads_or_is_one_line(key, value):
         assert key.split(".")[-1] in msg or key.split(".")[0] in msg, (key, value, msg)
 
 
+EXTREMES = (0, -1, 1e-300, -1e-300, 5e-324, 1e300, 1.3407807929942597e+154, 1e308, -1e308, 2**63, -2**70,
+            math.nan, math.inf, -math.inf)
+
+
+def test_every_key_at_every_extreme_is_one_line():
+    """The grid the random sweep found holes in (a 5e-324 control rate, a 1e154 time step, a 1e300 box):
+    every key times every extreme, so none depends on the sweep's luck."""
+    for key in SPEC_KEYS:
+        for value in EXTREMES:
+            test_any_value_of_any_spec_key_loads_or_is_one_line.hypothesis.inner_test(key, value)
+
+
 def test_the_sweep_covers_the_spec():
     assert len(SPEC_KEYS) > 60, SPEC_KEYS
     assert {"search.angle_weight", "validation.physics.tau", "plan.closed_loop.step_factor"} <= set(SPEC_KEYS)
