@@ -6,14 +6,15 @@ Run: .venv/bin/python bench/bench_cli.py [--pairs 3] [--repeat 5]
 * read-only commands on the paper dataset this script builds (``plan show`` on the plan ``make run``
   left in data/ when there is one): ``transitions summary ID``, ``verify ID``, ``plan list`` (target < 1 s);
 * the dataset command, ``rplan build --spec paper --set plan.enabled=false --set validation.enabled=false``,
-  in a fresh data dir, alternating ``--pairs`` times with the bare solve (``bench/bare_solve.py``: the
+  in a fresh data dir, on the local engine (the default with no server) and with ``--engine prefect``
+  (a temporary Prefect server), alternating ``--pairs`` times with the bare solve (``bench/bare_solve.py``: the
   exact cost of every configuration with scipy's Dijkstra, one process); medians of wall time, CPU
   time (the process tree's user + system) and peak memory, their ratios (target: wall <= 1.5x the bare
   solve), and the dataset stage inside the command (its "written (X s)" line; target <= 0.5x);
 * the same command with ``PREFECT_API_URL`` naming a server already running (no temporary server);
 * the same command again in the last data dir: every artefact exists and verifies, so it runs no flow
   (target < 2 s); ``--run-flow`` beside it (the flow runs and reuses every stage);
-* a profile of one dataset command: seconds from its start to each phase its log marks.
+* a profile of one dataset command per engine: seconds from its start to each phase its log marks.
 
 Nothing here changes an artefact. Section ``cli`` of bench/results.json and bench/results.md.
 """
@@ -65,28 +66,37 @@ def median(rows: list[dict], key: str) -> float:
     return statistics.median(r[key] for r in rows)
 
 
-#: The log lines that mark the phases of one dataset command (the profile in docs/benchmarks.md).
-MARKS = (("imports and spec done; waiting for the server", "Starting temporary server on"),
-         ("temporary server answers", "temporary server ready:"),
-         ("flow run created and started", "Beginning flow run"),
-         ("search starts (workers spawned)", "search + extract: 35 goals on"),
-         ("search + extraction + Parquet done", "search + extract: 35/35 goals in"),
-         ("dataset published", ": written ("),
-         ("dashboard page written", "Task run 'dashboard"),
-         ("flow finished", "Flow run '"))
+#: The log lines that mark the phases of one dataset command (the profiles in docs/benchmarks.md), per engine.
+MARKS = {
+    "local": (("imports and spec done; stages start", "engine: data dir"),
+              ("search starts (workers spawned)", "search + extract: 35 goals on"),
+              ("search + extraction + Parquet done", "search + extract: 35/35 goals in"),
+              ("dataset published", "transitions "),
+              ("dashboard page written", "dashboard ")),
+    "prefect": (("imports and spec done; waiting for the server", "Starting temporary server on"),
+                ("temporary server answers", "temporary server ready:"),
+                ("flow run created and started", "Beginning flow run"),
+                ("search starts (workers spawned)", "search + extract: 35 goals on"),
+                ("search + extraction + Parquet done", "search + extract: 35/35 goals in"),
+                ("dataset published", "transitions "),
+                ("dashboard page written", "dashboard "),
+                ("flow finished", "Flow run '")),
+}
+ENGINE_FLAGS = {"local": [], "prefect": ["--engine", "prefect"]}  # local: the default 'auto' with no server
 
 
-def phases(data_dir: Path, t0_wall: float, t1_wall: float) -> list[tuple[str, float]]:
+def phases(data_dir: Path, t0_wall: float, t1_wall: float, engine: str) -> list[tuple[str, float]]:
     """Seconds from the command's start to each mark in its log (wall-clock stamps), then to its exit."""
     lines = "\n".join(f.read_text() for f in sorted((data_dir / "logs").glob("*.log"))).splitlines()
     day = time.strftime("%Y-%m-%d", time.localtime(t0_wall))
     out = []
-    for label, needle in MARKS:
-        hits = [ln for ln in lines if needle in ln and (needle != "Flow run '" or "Finished in state" in ln)]
+    for label, needle in MARKS[engine]:
+        hits = [ln for ln in lines if needle in ln and (needle != "Flow run '" or "Finished in state" in ln)
+                and (not needle.endswith(" ") or ": written (" in ln)]
         if hits:
             stamp = time.mktime(time.strptime(f"{day} {hits[-1][:8]}", "%Y-%m-%d %H:%M:%S")) + float(hits[-1][8:12])
             out.append((label, stamp - t0_wall))
-    out.append(("process exits (server stopped)", t1_wall - t0_wall))
+    out.append(("process exits" + (" (server stopped)" if engine == "prefect" else ""), t1_wall - t0_wall))
     return out
 
 
@@ -97,16 +107,19 @@ def stage_seconds(data_dir: Path) -> float:
     return float(m[-1]) if m else float("nan")
 
 
-def dataset_pairs(pairs: int) -> tuple[list[dict], list[dict], Path, tempfile.TemporaryDirectory]:
-    bare, cmd = [], []
+def dataset_runs(pairs: int) -> tuple[list[dict], dict[str, list[dict]], Path, tempfile.TemporaryDirectory]:
+    """``pairs`` rounds of the bare solve, then the dataset command on each engine, alternating."""
+    bare: list[dict] = []
+    cmd: dict[str, list[dict]] = {e: [] for e in ENGINE_FLAGS}
     keep = tempfile.TemporaryDirectory()
     for i in range(pairs):
         bare.append(timed([PYTHON, str(HERE / "bare_solve.py")]))
-        d = Path(keep.name) / f"data{i}"
-        t0 = time.time()
-        r = timed([*RPLAN, *DATASET, "--data-dir", str(d)])
-        r["stage"], r["phases"] = stage_seconds(d), phases(d, t0, time.time())
-        cmd.append(r)
+        for engine, flags in ENGINE_FLAGS.items():
+            d = Path(keep.name) / f"data-{engine}-{i}"
+            t0 = time.time()
+            r = timed([*RPLAN, *DATASET, *flags, "--data-dir", str(d)])
+            r["stage"], r["phases"] = stage_seconds(d), phases(d, t0, time.time(), engine)
+            cmd[engine].append(r)
     return bare, cmd, d, keep
 
 
@@ -133,12 +146,13 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=5)
     a = ap.parse_args()
     m = machine()
-    bare, cmd, last, keep = dataset_pairs(a.pairs)
+    bare, runs, last, keep = dataset_runs(a.pairs)
+    cmd, pre = runs["local"], runs["prefect"]
     with keep:
         ds = json.loads(cmd[-1]["stdout"])["transitions"].rsplit("/", 1)[1]
         noop = [timed([*RPLAN, *DATASET, "--data-dir", str(last)]) for _ in range(a.pairs)]
         assert all("up to date" in r["stderr"] for r in noop), noop[-1]["stderr"][-500:]
-        forced = timed([*RPLAN, *DATASET, "--data-dir", str(last), "--run-flow"])
+        forced = {e: timed([*RPLAN, *DATASET, *f, "--data-dir", str(last), "--run-flow"]) for e, f in ENGINE_FLAGS.items()}
         ro = {name: repeat([*argv, "--data-dir", str(last)], a.repeat) for name, argv in (
             ("transitions summary ID", ["transitions", "summary", ds]), ("verify ID (the dataset)", ["verify", ds]),
             ("plan list", ["plan", "list"]))}
@@ -147,7 +161,7 @@ def main() -> None:
         ro["plan show latest (paper)"] = repeat(["plan", "show", "latest", "--data-dir", str(paper)], a.repeat)
     helps = {h: repeat(h.split()[1:], a.repeat) for h in ("rplan --help", "rplan plan export --help")}
     served = with_running_server(a.pairs)
-    bw, cw = median(bare, "wall"), median(cmd, "wall")
+    bw, cw, pw = median(bare, "wall"), median(cmd, "wall"), median(pre, "wall")
     bc, cc = median(bare, "cpu"), median(cmd, "cpu")
     stage = statistics.median(r["stage"] for r in cmd)
     rows = [(h, f"{t:.2f} s", f"median of {a.repeat}; target < 0.3 s") for h, t in helps.items()]
@@ -156,21 +170,27 @@ def main() -> None:
         ("bare solve (bench/bare_solve.py)", f"{bw:.2f} s wall, {bc:.2f} s CPU",
          f"exact cost of all 323,680 configurations, scipy Dijkstra, 1 process; peak {median(bare, 'peak_mib'):.0f} MiB"),
         ("dataset command, fresh data dir", f"{cw:.2f} s wall, {cc:.2f} s CPU",
-         f"{' '.join(DATASET)}; peak {median(cmd, 'peak_mib'):.0f} MiB; median of {a.pairs}, alternating with the bare solve"),
+         f"{' '.join(DATASET)} (local engine, no server); peak {median(cmd, 'peak_mib'):.0f} MiB; "
+         f"median of {a.pairs}, alternating with the bare solve"),
         ("dataset command / bare solve", f"{cw / bw:.2f}x wall, {cc / bc:.2f}x CPU", "target <= 1.5x wall"),
+        ("same, --engine prefect (temporary server)", f"{pw:.2f} s wall = {pw / bw:.2f}x, {median(pre, 'cpu'):.2f} s CPU",
+         f"the flows on a temporary Prefect server; peak {median(pre, 'peak_mib'):.0f} MiB; median of {a.pairs}"),
         ("same, a Prefect server already running", f"{median(served, 'wall'):.2f} s wall = {median(served, 'wall') / bw:.2f}x",
-         f"PREFECT_API_URL set (as with 'make server'): no temporary server to start; median of {a.pairs}"),
+         f"PREFECT_API_URL set (as with 'make server'): the flows, no temporary server to start; median of {a.pairs}"),
         ("dataset stage inside the command", f"{stage:.2f} s = {stage / bw:.2f}x the bare solve",
-         "search + extraction + Parquet + audit + publish on 2 processes; target <= 0.5x"),
+         "search + extraction + Parquet + audit + publish on 2 processes (local engine); target <= 0.5x"),
         ("rebuild, every artefact sound (no flow)", f"{median(noop, 'wall'):.2f} s",
          f"median of {a.pairs}; target < 2 s"),
-        ("same with --run-flow (every stage reused)", f"{forced['wall']:.2f} s", "the flow runs; nothing is computed"),
+        ("same with --run-flow (every stage reused)", f"{forced['local']['wall']:.2f} s local, "
+         f"{forced['prefect']['wall']:.2f} s prefect", "the stages run and reuse; nothing is computed"),
     ]
-    prof = cmd[len(cmd) // 2]["phases"]  # of one run (the middle one)
-    rows += [(f"profile: {label}", f"{t:.1f} s", "from the dataset command's start (one run's log)") for label, t in prof]
-    data = {"helps": helps, "profile": prof, "read_only": ro, "bare": [{k: r[k] for k in ("wall", "cpu", "peak_mib")} for r in bare],
-            "command": [{k: r[k] for k in ("wall", "cpu", "peak_mib", "stage")} for r in cmd],
-            "noop": [r["wall"] for r in noop], "run_flow": forced["wall"],
+    profs = {e: r[len(r) // 2]["phases"] for e, r in runs.items()}  # of one run each (the middle one)
+    rows += [(f"profile ({e}): {label}", f"{t:.1f} s", "from the dataset command's start (one run's log)")
+             for e, prof in profs.items() for label, t in prof]
+    data = {"helps": helps, "profiles": profs, "read_only": ro,
+            "bare": [{k: r[k] for k in ("wall", "cpu", "peak_mib")} for r in bare],
+            "command": {e: [{k: r[k] for k in ("wall", "cpu", "peak_mib", "stage")} for r in rs] for e, rs in runs.items()},
+            "noop": [r["wall"] for r in noop], "run_flow": {e: r["wall"] for e, r in forced.items()},
             "with_server": [r["wall"] for r in served]}
     record("cli", m, rows, data)
     for r in rows:

@@ -32,17 +32,25 @@ def _add_spec(p: argparse.ArgumentParser) -> None:
                    help="override a spec value, e.g. --set search.solver=astar (repeatable)")
 
 
+def _add_engine(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--engine", choices=["auto", "local", "prefect"], default=None,
+                   help="who runs the stages: 'local' (this process, no server), 'prefect' (flow and task runs on "
+                        "the server in PREFECT_API_URL, else a temporary one); default $RPLAN_ENGINE or 'auto': "
+                        "prefect when PREFECT_API_URL is set or the runner is dask, else local")
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="rplan", description="Reactive plans for a box-pushing robot.")
     ap.add_argument("-v", "--verbose", action="store_true",
                     help="show Prefect's logs and tracebacks on the terminal (default: in <data>/logs/ only)")
     sub = ap.add_subparsers(dest="cmd", required=True)
 
-    b = sub.add_parser("build", help="run the build-plan flow (no Prefect server needed)")
+    b = sub.add_parser("build", help="build the dataset, the plans, their validation and the dashboard (no server needed)")
     _add_spec(b)
     _add_common(b)
     b.add_argument("--runner", choices=["threads", "processes", "dask"], default=None, help="task runner (default: spec)")
     b.add_argument("--dask-address", default=None, help="address of an existing Dask scheduler")
+    _add_engine(b)
     b.add_argument("--run-flow", action="store_true",
                    help="run the flow even when every artefact of this build exists and verifies (default: exit at once)")
 
@@ -60,6 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--configs", default=None, help="CSV/Parquet: robot_x, robot_y, heading_deg, box_x, box_y, goal_x, goal_y (px)")
     v.add_argument("--out", default=None, help="directory of the run (default: data/validation/<plan_id>/<run_id>)")
     v.add_argument("--runner", choices=["threads", "processes", "dask"], default=None)
+    _add_engine(v)
     v.add_argument("--ablation", action="store_true", default=None,
                    help="run the ablation ladder (paper execution ... optimal lattice) on the same episodes")
     _add_common(v)

@@ -9,7 +9,7 @@ import json
 from pathlib import Path
 
 from . import plan_stages, validation_stages
-from .cli_build import check_writable, override_pairs, run_flow
+from .cli_build import check_writable, engine_of, override_pairs, run_flow
 from .cli_common import CLIError
 from .data_dir import data_root
 from .outputs import refuse_inside_layout
@@ -29,7 +29,7 @@ def cmd_validate(a) -> int:
         raise CLIError(f"{a.out}: already exists (a validation run is never overwritten)")
     check_writable(root)
     plan = plan_set.get("dir") or a.plan  # a plan directory is used where it is
-    r = run_flow(a, root, "validation", "validate_plan", plan=plan, preset=a.preset, spec=spec.source, overrides=dict(override_pairs(a.overrides)),
+    r = run_flow(a, root, "validation", "validate_plan", engine_of(a, spec), plan=plan, preset=a.preset, spec=spec.source, overrides=dict(override_pairs(a.overrides)),
                       suite=a.suite, configs=str(Path(a.configs).resolve()) if a.configs else None,
                       out=str(Path(a.out).resolve()) if a.out else None, data_dir=str(root), runner=a.runner,
                       ablation=a.ablation)

@@ -122,12 +122,14 @@ class QuietConsoleHandler(logging.Handler):
     ``logging.yml`` builds it, in this process and in every child that imports Prefect.
     """
 
-    def __init__(self, level: int | str = logging.NOTSET, **console_kw):
+    def __init__(self, level: int | str = logging.NOTSET, console: logging.Handler | None = None, **console_kw):
         super().__init__(level)
-        # deferred: Prefect is imported only once the CLI has set its environment (pipeline.runtime)
-        from prefect.logging.handlers import PrefectConsoleHandler
+        if console is None:
+            # deferred: Prefect is imported only once the CLI has set its environment (pipeline.runtime)
+            from prefect.logging.handlers import PrefectConsoleHandler
 
-        self.console = PrefectConsoleHandler(**console_kw)
+            console = PrefectConsoleHandler(**console_kw)
+        self.console = console  # the local engine's is a plain stderr stream (local_logging)
 
     def setFormatter(self, fmt: logging.Formatter | None) -> None:
         super().setFormatter(fmt)
@@ -183,6 +185,29 @@ def new_log_file(root: Path) -> Path | None:
     except OSError:
         return None
     return d / f"{time.strftime('%Y%m%dT%H%M%SZ', time.gmtime())}-{os.getpid()}.log"
+
+
+LOCAL_FORMAT = "%(asctime)s.%(msecs)03d | %(levelname)-7s | %(message)s"
+
+
+@contextlib.contextmanager
+def local_logging(logger: str) -> Iterator[None]:
+    """The local engine's logging (no Prefect): ``logger``'s INFO lines and every library's warnings
+    go to the session's log file and, filtered as Prefect's are (:func:`for_terminal`), to stderr."""
+    handler = QuietConsoleHandler(console=logging.StreamHandler(sys.stderr))
+    handler.setFormatter(logging.Formatter(LOCAL_FORMAT, datefmt="%H:%M:%S"))
+    root, own = logging.getLogger(), logging.getLogger(logger)
+    saved = (root.level, own.level)
+    if root.level == logging.NOTSET or root.level > logging.WARNING:
+        root.setLevel(logging.WARNING)
+    own.setLevel(logging.INFO)
+    root.addHandler(handler)
+    try:
+        yield
+    finally:
+        root.removeHandler(handler)
+        root.setLevel(saved[0])
+        own.setLevel(saved[1])
 
 
 # --- the session of one command ------------------------------------------------------

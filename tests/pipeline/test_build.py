@@ -1,4 +1,4 @@
-"""The build-plan flow end to end on a small spec, without a server."""
+"""The build end to end on a small spec: the local engine (no server), and the Prefect flows beside it."""
 
 import json
 import os
@@ -72,10 +72,14 @@ def test_rerun_reuses_and_summary_prints(built):
     assert "behaviour mix" in s.stdout and "A* audit" in s.stdout
 
 
-def test_same_spec_gives_identical_bytes(built, tmp_path):
+def test_same_spec_gives_identical_bytes_on_either_engine(built, tmp_path):
+    """The session's build ran on the local engine (no server); this one runs the Prefect flows on a
+    temporary server with the ``processes`` runner: the same dataset, plans and episodes, byte for byte."""
     spec, data, _ = built
-    r = rplan("build", "--spec", str(spec), "--runner", "processes", data=tmp_path / "d2")
+    r = rplan("build", "--spec", str(spec), "--runner", "processes", "--engine", "prefect", data=tmp_path / "d2")
     assert r.returncode == 0, r.stderr[-2000:]
+    assert "Flow run '" in _log_text(tmp_path / "d2") and "Flow run '" not in _log_text(data)
+    assert sorted(p.name for p in (data / "plans").iterdir()) == sorted(p.name for p in (tmp_path / "d2" / "plans").iterdir())
     a, b = _dataset(data), _dataset(tmp_path / "d2")
     assert a.name == b.name
     files = sorted(p.relative_to(a) for p in a.rglob("*.parquet"))
@@ -87,7 +91,8 @@ def test_same_spec_gives_identical_bytes(built, tmp_path):
     (ra,) = (data / "validation").glob("*/*/metrics.parquet")
     (rb,) = (tmp_path / "d2" / "validation").glob("*/*/metrics.parquet")
     assert ra.parent.parent.name == rb.parent.parent.name  # the same default plan
-    assert ra.read_bytes() == rb.read_bytes()
+    for f in sorted(p.relative_to(ra.parent) for p in ra.parent.rglob("*.parquet")):
+        assert (ra.parent / f).read_bytes() == (rb.parent / f).read_bytes(), f
     assert "(in this process)" in _log_text(data) and "(in this process)" not in _log_text(tmp_path / "d2")
 
 

@@ -3,7 +3,9 @@
 Children are found by a marker in their environment (every descendant inherits it, also
 those started after a snapshot and those re-parented to init), zombies count as gone.
 The kill tests use ``rplan build`` / ``rplan validate`` on the tiny preset with a temporary
-Prefect server in a PREFECT_HOME of their own (the first build also migrates its database).
+Prefect server in a PREFECT_HOME of their own (the first build also migrates its database):
+``RPLAN_ENGINE=prefect`` (the default ``auto`` would run them on the local engine, no server);
+the SIGTERM test runs on the local engine too.
 """
 
 from __future__ import annotations
@@ -31,9 +33,10 @@ MARK = "RPLAN_TEST_MARK"
 
 
 # --- helpers ----------------------------------------------------------------------
-def clean_env(home: Path, **extra: str) -> dict[str, str]:
+def clean_env(home: Path, engine: str = "prefect", **extra: str) -> dict[str, str]:
     env = {k: v for k, v in os.environ.items() if not k.startswith(("PREFECT_", "RPLAN_"))}
-    env.update(PREFECT_HOME=str(home), PREFECT_SERVER_ANALYTICS_ENABLED="false", **{MARK: uuid.uuid4().hex}, **extra)
+    env.update(PREFECT_HOME=str(home), PREFECT_SERVER_ANALYTICS_ENABLED="false", RPLAN_ENGINE=engine,
+               **{MARK: uuid.uuid4().hex}, **extra)
     return env
 
 
@@ -78,12 +81,13 @@ def start(args: list, env: dict, log: Path) -> subprocess.Popen:
 
 
 def wait_for_workers(p: subprocess.Popen, log: Path, n: int = 1, timeout: float = 400,
-                     also=lambda: True) -> list[int]:
-    """Poll until the command runs its temporary API server and ``n`` process-pool workers (and ``also()``)."""
+                     also=lambda: True, server: bool = True) -> list[int]:
+    """Poll until the command runs its temporary API server (``server``) and ``n`` process-pool workers
+    (and ``also()``)."""
     def ready():
         kids = children.descendants(p.pid)
         cmds = [cmdline(k) for k in kids]
-        ok = any("uvicorn" in c for c in cmds) and sum("multiprocessing.spawn" in c for c in cmds) >= n
+        ok = (not server or any("uvicorn" in c for c in cmds)) and sum("multiprocessing.spawn" in c for c in cmds) >= n
         return kids if ok and also() else None
 
     kids = poll(lambda: ready() or p.poll() is not None, timeout, 0.05)
@@ -281,14 +285,15 @@ def test_sigkilled_build_leaves_no_process_behind(killed_build):
 
 
 @pytest.mark.slow
-def test_sigterm_of_validate_is_one_line_143_no_staging_no_children(killed_build, tmp_path):
+@pytest.mark.parametrize("engine", ["prefect", "local"])
+def test_sigterm_of_validate_is_one_line_143_no_staging_no_children(killed_build, tmp_path, engine):
     data = killed_build["data"]
     assert (data / "plans" / "sets").is_dir(), "the killed build should have published its plans"
-    env = clean_env(killed_build["home"])
+    env = clean_env(killed_build["home"], engine)
     log = tmp_path / "validate.log"
     p = start(["validate", "--preset", "tiny", "--set", "validation.inline_episodes=0", "--data-dir", data], env, log)
     try:
-        wait_for_workers(p, log)
+        wait_for_workers(p, log, server=engine == "prefect")
         assert staging(data, p.pid), "a validation staging dir should be open while its workers run"
         os.kill(p.pid, signal.SIGTERM)
         rc = p.wait(120)

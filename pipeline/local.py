@@ -1,0 +1,109 @@
+"""The local engine: :mod:`pipeline.build_steps`'s stages called in this process, with no Prefect server.
+
+What ``rplan build`` and ``rplan validate`` run when no server is configured (``--engine auto``
+without ``PREFECT_API_URL``; ``docs/operations.md`` says when each engine runs and what a Prefect
+user sees). The stages, their arguments and their artefacts are the Prefect flows' own
+(:mod:`pipeline.flows`); only the bookkeeping differs: no flow or task runs, no Prefect
+artifacts, and the log lines go to the run's log file and the terminal through the standard
+``logging`` module. Prefect is never imported here.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from typing import Any
+
+from . import build_steps, children, chunks, validation_stages
+from .build_steps import RunnerKind
+from .data_dir import data_root
+from .presets import DEFAULT_PRESET
+from .progress import progress
+from .spec import Spec, load_spec
+
+LOGGER = "rplan.build"  # the stages' own lines (Prefect's engine logs them through its run loggers)
+
+
+class LocalEngine:
+    """:class:`pipeline.build_steps.Engine` as plain calls; validation episodes on spawned processes."""
+
+    name = "local"
+
+    def __init__(self) -> None:
+        self.log = logging.getLogger(LOGGER)
+
+    def info(self, msg: str, *args: Any) -> None:
+        self.log.info(msg, *args)
+
+    def search_extract(self, spec: Spec, staging: str) -> list:
+        return build_steps.search_extract(spec, staging, self.info)
+
+    def search_chunks(self, jobs: list[chunks.Job]) -> list:
+        raise ValueError("the dask runner needs the Prefect engine (--engine prefect)")
+
+    def publish_dataset(self, spec: Spec, staging: str, final: str, results: list, started: float) -> str:
+        return build_steps.publish_dataset(spec, staging, final, results, started)
+
+    def plan(self, spec: Spec, dataset_dir: str, root: str) -> dict:
+        return build_steps.plan(spec, dataset_dir, root, self.info)
+
+    def prepare_validation(self, staging: str, suites_file: str | None, spec: Spec, suite: str | None) -> int:
+        return build_steps.prepare_validation(staging, suites_file, spec, suite)
+
+    def validate_episodes(self, kind: str, workers: int, address: str | None, staging: str, tasks: list,
+                          vspec: Any, cell: float, traces: list) -> list:
+        if kind == "dask":
+            raise ValueError("the dask runner needs the Prefect engine (--engine prefect)")
+        total = sum(len(idx) for _, idx in tasks)
+        args = [(staging, v, idx, vspec, cell, traces) for v, idx in tasks]
+        with progress(total, "validation", unit="episodes", log=self.info) as advance:
+            if kind == "threads" or workers <= 1 or len(args) <= 1:
+                out = []
+                for a in args:
+                    out.append(r := validation_stages.stage_validate_chunk(*a))
+                    advance(r["episodes"])
+                return out
+            return _on_processes(args, workers, lambda r: advance(r["episodes"]))
+
+    def dashboard(self, root: str, preset: str) -> str:
+        return build_steps.dashboard(root, preset)
+
+
+def _on_processes(args: list[tuple], workers: int, on_done) -> list:
+    """:func:`pipeline.validation_stages.stage_validate_chunk` of every argument tuple on ``workers``
+    spawned processes (which die with this one); results in argument order."""
+    out: list = [None] * len(args)
+    ctx = multiprocessing.get_context("spawn")  # the same start method as the dataset's workers
+    with ProcessPoolExecutor(min(workers, len(args)), mp_context=ctx, initializer=children.die_with_parent) as ex:
+        try:
+            with children.light_spawn():
+                pending = {ex.submit(validation_stages.stage_validate_chunk, *a): i for i, a in enumerate(args)}
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for f in done:
+                    out[pending.pop(f)] = r = f.result()
+                    on_done(r)
+        except BaseException:
+            # no chunk may still write into the staging directory once the caller removes it
+            ex.shutdown(wait=True, cancel_futures=True)
+            raise
+    return out
+
+
+def build_plan(spec: str = "paper", overrides: dict[str, Any] | None = None, data_dir: str | None = None,
+               runner: RunnerKind | None = None, dask_address: str | None = None) -> dict[str, Any]:
+    """:func:`pipeline.flows.build_plan` without Prefect: the same stages, result and build record."""
+    s = load_spec(spec, overrides or {})
+    result = build_steps.build_stages(LocalEngine(), s, str(data_root(data_dir)), runner or s.runner.kind,
+                                dask_address or s.runner.address)
+    return build_steps.record_build(spec, overrides, data_dir, s, result)
+
+
+def validate_plan(plan: str = "latest", preset: str = DEFAULT_PRESET, spec: str | None = None,
+                  overrides: dict[str, Any] | None = None, suite: str | None = None, configs: str | None = None,
+                  out: str | None = None, data_dir: str | None = None, runner: RunnerKind | None = None,
+                  ablation: bool | None = None) -> dict[str, Any]:
+    """:func:`pipeline.flows.validate_plan` without Prefect."""
+    return build_steps.validate(LocalEngine(), plan, preset, spec, overrides, suite, configs, out, data_dir, runner,
+                          ablation)[0]
