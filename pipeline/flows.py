@@ -25,8 +25,8 @@ from rplan import plan as planmod
 from rplan.physics.ablation import Variant
 from rplan.store.catalog import SUMMARY, Catalog
 
-from . import artifacts, build_steps, children, chunks, plan_stages, validation_stages
-from .build_steps import RunnerKind
+from . import artifacts, build_steps, children, chunks, plan_stages, plan_steps, validation_stages
+from .engines import RunnerKind
 from .data_dir import data_root
 from .presets import DEFAULT_PRESET
 from .progress import progress
@@ -54,12 +54,12 @@ def t_publish(spec: Spec, staging: str, final: str, results: list, started: floa
 
 @_task("back-track-and-consolidate")
 def t_plan(spec: Spec, dataset_dir: str, root: str) -> dict:
-    return build_steps.plan(spec, dataset_dir, root, get_run_logger().info)
+    return plan_steps.plan(spec, dataset_dir, root, get_run_logger().info)
 
 
 @_task("prepare-validation")
 def t_prepare_validation(staging: str, suites_file: str | None, spec: Spec, suite: str | None) -> int:
-    return build_steps.prepare_validation(staging, suites_file, spec, suite)
+    return plan_steps.prepare_validation(staging, suites_file, spec, suite)
 
 
 @_task("validate-episodes")
@@ -111,7 +111,7 @@ def validate_episodes(staging: str, tasks: list, vspec, cell: float, traces: lis
 
 
 class PrefectEngine:
-    """:class:`pipeline.build_steps.Engine` as Prefect tasks of the running flow (and a subflow per validation)."""
+    """:class:`pipeline.engines.Engine` as Prefect tasks of the running flow (and a subflow per validation)."""
 
     name = "prefect"
 
@@ -211,7 +211,7 @@ def validate_plan(
     ablation ladder (:mod:`rplan.physics.ablation`) instead of the plan variants (default:
     the spec's ``validation.ablation``).
     """
-    out_, main = build_steps.validate(PrefectEngine(), plan, preset, spec, overrides, suite, configs, out, data_dir, runner,
+    out_, main = plan_steps.validate(PrefectEngine(), plan, preset, spec, overrides, suite, configs, out, data_dir, runner,
                                 ablation)
     artifacts.publish_validation(load_spec(spec or preset, overrides or {}).name, main)
     return out_

@@ -13,10 +13,11 @@ from __future__ import annotations
 import logging
 import multiprocessing
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from collections.abc import Callable
 from typing import Any
 
-from . import build_steps, children, chunks, validation_stages
-from .build_steps import RunnerKind
+from . import build_steps, children, chunks
+from .engines import RunnerKind
 from .data_dir import data_root
 from .presets import DEFAULT_PRESET
 from .progress import progress
@@ -26,7 +27,7 @@ LOGGER = "rplan.build"  # the stages' own lines (Prefect's engine logs them thro
 
 
 class LocalEngine:
-    """:class:`pipeline.build_steps.Engine` as plain calls; validation episodes on spawned processes."""
+    """:class:`pipeline.engines.Engine` as plain calls; validation episodes on spawned processes."""
 
     name = "local"
 
@@ -46,15 +47,21 @@ class LocalEngine:
         return build_steps.publish_dataset(spec, staging, final, results, started)
 
     def plan(self, spec: Spec, dataset_dir: str, root: str) -> dict:
-        return build_steps.plan(spec, dataset_dir, root, self.info)
+        from . import plan_steps  # deferred: scikit-learn and the plan builder only for a build that makes plans
+
+        return plan_steps.plan(spec, dataset_dir, root, self.info)
 
     def prepare_validation(self, staging: str, suites_file: str | None, spec: Spec, suite: str | None) -> int:
-        return build_steps.prepare_validation(staging, suites_file, spec, suite)
+        from . import plan_steps  # deferred: pymunk and the physics only for a build that validates
+
+        return plan_steps.prepare_validation(staging, suites_file, spec, suite)
 
     def validate_episodes(self, kind: str, workers: int, address: str | None, staging: str, tasks: list,
                           vspec: Any, cell: float, traces: list) -> list:
         if kind == "dask":
             raise ValueError("the dask runner needs the Prefect engine (--engine prefect)")
+        from . import validation_stages  # deferred: pymunk and the physics only for a build that validates
+
         total = sum(len(idx) for _, idx in tasks)
         args = [(staging, v, idx, vspec, cell, traces) for v, idx in tasks]
         with progress(total, "validation", unit="episodes", log=self.info) as advance:
@@ -64,21 +71,22 @@ class LocalEngine:
                     out.append(r := validation_stages.stage_validate_chunk(*a))
                     advance(r["episodes"])
                 return out
-            return _on_processes(args, workers, lambda r: advance(r["episodes"]))
+            return _on_processes(validation_stages.stage_validate_chunk, args, workers,
+                                 lambda r: advance(r["episodes"]))
 
     def dashboard(self, root: str, preset: str) -> str:
         return build_steps.dashboard(root, preset)
 
 
-def _on_processes(args: list[tuple], workers: int, on_done) -> list:
-    """:func:`pipeline.validation_stages.stage_validate_chunk` of every argument tuple on ``workers``
-    spawned processes (which die with this one); results in argument order."""
+def _on_processes(fn: Callable[..., dict], args: list[tuple], workers: int, on_done: Callable[[dict], Any]) -> list:
+    """``fn`` (a module-level function) of every argument tuple on ``workers`` spawned processes
+    (which die with this one); results in argument order."""
     out: list = [None] * len(args)
     ctx = multiprocessing.get_context("spawn")  # the same start method as the dataset's workers
     with ProcessPoolExecutor(min(workers, len(args)), mp_context=ctx, initializer=children.die_with_parent) as ex:
         try:
             with children.light_spawn():
-                pending = {ex.submit(validation_stages.stage_validate_chunk, *a): i for i, a in enumerate(args)}
+                pending = {ex.submit(fn, *a): i for i, a in enumerate(args)}
             while pending:
                 done, _ = wait(pending, return_when=FIRST_COMPLETED)
                 for f in done:
@@ -105,5 +113,7 @@ def validate_plan(plan: str = "latest", preset: str = DEFAULT_PRESET, spec: str 
                   out: str | None = None, data_dir: str | None = None, runner: RunnerKind | None = None,
                   ablation: bool | None = None) -> dict[str, Any]:
     """:func:`pipeline.flows.validate_plan` without Prefect."""
-    return build_steps.validate(LocalEngine(), plan, preset, spec, overrides, suite, configs, out, data_dir, runner,
+    from . import plan_steps  # deferred: as in LocalEngine.plan
+
+    return plan_steps.validate(LocalEngine(), plan, preset, spec, overrides, suite, configs, out, data_dir, runner,
                           ablation)[0]
