@@ -368,3 +368,36 @@ def test_a_mostly_unsolvable_dataset_is_published_with_one_warning_line(tmp_path
     warned = [ln for ln in r.stderr.splitlines() if "have no solution" in ln]
     assert len(warned) == 1 and "WARNING" in warned[0] and "8,272 of 11,616 configurations (71.2%)" in warned[0]
     assert any((data / "transitions").iterdir())
+
+
+@pytest.mark.parametrize("argv, env, needles", [
+    (["--engine", "local", "--runner", "dask"], {}, ("dask runner needs the Prefect engine",)),
+    (["--engine", "local", "--dask-address", "tcp://127.0.0.1:9"], {}, ("dask runner needs the Prefect engine",)),
+    ([], {"RPLAN_ENGINE": "gpu"}, ("RPLAN_ENGINE='gpu'", "auto, local, prefect")),
+], ids=["local-with-dask", "local-with-dask-address", "bad-env"])
+def test_an_impossible_engine_is_one_line_before_anything_is_written(capsys, tmp_path, monkeypatch, argv, env,
+                                                                     needles):
+    for k, v in env.items():
+        monkeypatch.setenv(k, v)
+    data = tmp_path / "data"
+    refused(capsys, ["build", "--spec", "tiny", "--run-flow", *argv, "--data-dir", data], *needles)
+    assert not data.exists() or not any(p for p in data.rglob("*") if p.is_file() and "logs" not in p.parts)
+
+
+def test_auto_engine_is_local_without_a_server_and_prefect_with_one_or_dask(monkeypatch):
+    from types import SimpleNamespace
+
+    from pipeline.cli_build import engine_of
+
+    spec = load_spec("tiny", [])
+    monkeypatch.delenv("RPLAN_ENGINE", raising=False)
+    monkeypatch.delenv("PREFECT_API_URL", raising=False)
+    args = SimpleNamespace(engine=None, runner=None, dask_address=None)
+    assert engine_of(args, spec) == "local"
+    assert engine_of(SimpleNamespace(engine=None, runner="dask", dask_address=None), spec) == "prefect"
+    monkeypatch.setenv("RPLAN_ENGINE", "prefect")
+    assert engine_of(args, spec) == "prefect"
+    assert engine_of(SimpleNamespace(engine="local", runner=None, dask_address=None), spec) == "local"  # flag wins
+    monkeypatch.delenv("RPLAN_ENGINE")
+    monkeypatch.setenv("PREFECT_API_URL", "http://127.0.0.1:4200/api")
+    assert engine_of(args, spec) == "prefect"
