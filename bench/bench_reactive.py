@@ -33,7 +33,8 @@ from _results import record  # noqa: E402
 from pipeline.validation_stages import make_suites  # noqa: E402
 from rplan.lattice.cspace import features_one  # noqa: E402
 from rplan.lattice.world import FORWARD, TURN_LEFT, World  # noqa: E402
-from rplan.physics.ablation import make_agent, rung  # noqa: E402
+from rplan.physics.ablation import make_agent  # noqa: E402
+from rplan.physics.rungs import rung  # noqa: E402
 from rplan.physics.params import PhysicsParams  # noqa: E402
 from rplan.physics.runs import run_chunk  # noqa: E402
 from rplan.physics.targets import forward_start, target_view, turn_index  # noqa: E402

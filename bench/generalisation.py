@@ -50,7 +50,8 @@ from pipeline.validation_stages import make_suites  # noqa: E402
 from rplan.lattice import configurations, search, transitions  # noqa: E402
 from rplan.lattice.world import HEADING_DEG, World  # noqa: E402
 from rplan.physics.suites import lattice_suite  # noqa: E402
-from rplan.physics.ablation import make_agent, rung  # noqa: E402
+from rplan.physics.ablation import make_agent  # noqa: E402
+from rplan.physics.rungs import rung  # noqa: E402
 from rplan.physics.metrics import summarise, wilson_interval  # noqa: E402
 from rplan.physics.params import TUNING_SEEDS, PhysicsParams  # noqa: E402
 from rplan.physics.runs import run_chunk  # noqa: E402

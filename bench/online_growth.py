@@ -23,7 +23,8 @@ import pandas as pd
 
 from pipeline.validation_stages import make_suites
 from rplan.lattice.world import World
-from rplan.physics.ablation import make_agent, rung
+from rplan.physics.ablation import make_agent
+from rplan.physics.rungs import rung
 from rplan.physics.metrics import wilson_interval
 from rplan.physics.params import PhysicsParams
 from rplan.physics.runs import run_chunk

@@ -3,7 +3,7 @@
     .venv/bin/python bench/validation_report.py --data-dir /tmp/h10a/paper [--plan latest] \
         [--seed 1000] [--episodes 1000] [--suites lattice,unseen,outside_map] [--run DIR]
 
-Runs one ablation validation (every rung of :data:`rplan.physics.ablation.RUNGS` on the same
+Runs one ablation validation (every rung of :data:`rplan.physics.rungs.RUNGS` on the same
 episodes and per-episode seeds) with suite seed ``--seed``, which must lie outside the tuning
 seeds (:data:`rplan.physics.params.TUNING_SEEDS`), and ``--episodes`` per suite; ``--run DIR``
 renders an existing run instead. Writes the report to stdout and ``bench/validation_report.md``:
@@ -22,7 +22,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from rplan.physics.ablation import RUNGS
+from rplan.physics.rungs import RUNGS
 from rplan.physics.params import TUNING_SEEDS, tuning_table
 
 REPO = Path(__file__).resolve().parent.parent

@@ -5,7 +5,7 @@ from where rplan defines them: the behaviours (:data:`rplan.lattice.world.BEHAVI
 paper's Table 1 (:data:`rplan.plan.model.PAPER_TABLE1`), the paper's map
 (:data:`rplan.physics.configs.MAP_BOUNDS`), the decision provenances
 (:data:`rplan.physics.decisions.PROVENANCES`), the ablation ladder's rungs
-(:data:`rplan.physics.ablation.RUNG_NAMES`).
+(:data:`rplan.physics.rungs.RUNG_NAMES`).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from datetime import datetime, timezone
 from typing import Any, Iterable
 
 from rplan.lattice.world import World
-from rplan.physics.ablation import RUNG_NAMES
+from rplan.physics.rungs import RUNG_NAMES
 from rplan.physics.metrics import wilson_interval
 
 __all__ = ["fmt_time", "is_baseline", "order_variants", "parse_time", "short_id", "slug", "wilson", "world_bounds"]

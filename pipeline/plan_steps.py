@@ -14,7 +14,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from rplan.physics.ablation import RUNGS, Variant
+from rplan.physics.ablation import Variant
+from rplan.physics.rungs import RUNGS
 from rplan.store import artefact
 from rplan.store.catalog import SUITES, SUMMARY, Catalog
 from rplan.store.staging import building, clean_stale

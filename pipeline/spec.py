@@ -209,7 +209,7 @@ class ValidationSpec(_Section):
     variant_fraction: float = Field(0.2, ge=0, le=1, description="share of the episodes run for the plan variants and open loop")
     open_loop: bool = Field(True, description="run the fair open-loop baseline (the optimal lattice sequence of the "
                                               "executor's first perceived configuration, never re-planned)")
-    ablation: bool = Field(False, description="run the ablation ladder (rplan.physics.ablation.RUNGS, every rung on "
+    ablation: bool = Field(False, description="run the ablation ladder (rplan.physics.rungs.RUNGS, every rung on "
                                               "every episode) instead of the plan variants")
     context_policy: bool = Field(True, description="also validate the BM-tree context policy")
     online: bool = Field(False, description="online filter learning during episodes")

@@ -30,7 +30,7 @@ import pyarrow.parquet as pq
 
 from rplan import plan as planmod
 from rplan.lattice.world import World
-from rplan.physics import ablation, configs
+from rplan.physics import ablation, configs, rungs
 from rplan.physics.ablation import Variant
 from rplan.physics.metrics import summarise
 from rplan.physics.oracle import LatticeOracle
@@ -106,7 +106,7 @@ def _oracle_for(world: tuple, angle_weight: float) -> LatticeOracle:
 def variant_agent(variant: Variant, vspec) -> tuple[Any, PhysicsParams]:
     """The agent and parameters of a variant: its ablation rung over the spec's physics, the plan's
     policy for plan rungs, the search world's oracle for the others."""
-    r = ablation.rung(variant.rung)
+    r = rungs.rung(variant.rung)
     plan_execution = _plan_execution(variant.plan_dir) if r.plan_execution else None
     params = r.params(vspec.physics_params, plan_execution)
     if r.agent != "plan":
@@ -145,8 +145,8 @@ def stage_validate_chunk(staging: str | Path, variant: Variant, indices: list[in
 
 
 def ablation_variants(plan_dir: str, world: World, angle_weight: float) -> list[Variant]:
-    """One variant per rung of :data:`rplan.physics.ablation.RUNGS`, all on every episode."""
-    return [Variant.of_rung(r, plan_dir, world, angle_weight) for r in ablation.RUNGS]
+    """One variant per rung of :data:`rplan.physics.rungs.RUNGS`, all on every episode."""
+    return [Variant.of_rung(r, plan_dir, world, angle_weight) for r in rungs.RUNGS]
 
 
 def summarise_by_variant(metrics: pd.DataFrame) -> dict[str, Any]:

@@ -288,7 +288,7 @@ def remaps_targets(path: str | Path) -> bool:
 
 def execution_of(params: dict[str, float]) -> dict[str, float] | None:
     """The plan execution parameters (``plan.params["execution"]``'s form, what
-    :meth:`rplan.physics.ablation.Rung.params` takes) among document parameters; ``None`` if none."""
+    :meth:`rplan.physics.rungs.Rung.params` takes) among document parameters; ``None`` if none."""
     ex = {k: params[k] for k in N.EXECUTION_KEYS if k in params}
     return ex or None
 

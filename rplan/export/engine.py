@@ -116,7 +116,7 @@ class BTCppAgent:
     ``parameters``: the document's ``Perceive`` parameter ports
     (``angle_weight`` and the plan's execution parameters); ``execution``: the
     execution ones in ``plan.params["execution"]``'s form (``None`` for a
-    document without them), what :meth:`rplan.physics.ablation.Rung.params`
+    document without them), what :meth:`rplan.physics.rungs.Rung.params`
     takes.
     """
 

@@ -32,7 +32,7 @@ from dashboards.common import short_id
 from dashboards.datasets import dataset_info, load_transitions
 from dashboards.screenshot import CHROMIUM_ARGS, find_chromium
 from rplan import plan as planmod
-from rplan.physics.ablation import RUNG_NAMES
+from rplan.physics.rungs import RUNG_NAMES
 from rplan.physics.decisions import PROVENANCES
 from rplan.store import artefact, catalog
 from rplan.store.catalog import Catalog

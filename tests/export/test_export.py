@@ -20,7 +20,7 @@ from rplan.export.pytrees import PyTreesAgent, build_tree, tree_text, write_pytr
 from rplan.lattice import search, transitions
 from rplan.lattice.cspace import STATE_COLUMNS, features
 from rplan.lattice.world import World
-from rplan.physics import ablation
+from rplan.physics import ablation, rungs
 from rplan.physics.agents import run_episode
 from rplan.physics.bodies import EpisodeConfig
 from rplan.physics.params import PhysicsParams
@@ -93,7 +93,7 @@ def test_document_states_the_plans_parameters(plan, exported, tmp_path):
     """angle_weight and plan.params["execution"] are ports of the Perceive SubTree (and on the py_trees
     blackboard); an export from before them still reads, with no execution parameters."""
     execution = plan.params["execution"]
-    assert set(execution) == set(nodes.EXECUTION_KEYS) == set(ablation.PLAN_EXECUTION_FIELDS)
+    assert set(execution) == set(nodes.EXECUTION_KEYS) == set(rungs.PLAN_EXECUTION_FIELDS)
     want = {"angle_weight": plan.angle_weight, **execution}
     perceive = ET.parse(exported).getroot().find(f".//SubTree[@ID='{btcpp.PERCEIVE_TREE}']")
     assert {k: float(perceive.get(k)) for k in nodes.PARAM_KEYS} == want
@@ -104,7 +104,7 @@ def test_document_states_the_plans_parameters(plan, exported, tmp_path):
     for k in nodes.PARAM_KEYS:
         robot.register_key(k, access=py_trees.common.Access.READ)
         assert robot.get(k) == want[k]
-    r = ablation.rung("reactive")
+    r = rungs.rung("reactive")
     assert r.params(PhysicsParams(), bt_agent.execution) == r.params(PhysicsParams(), execution)
     old = tmp_path / btcpp.XML_FILE  # the document as exported before the parameter and target ports
     root = ET.parse(exported).getroot()
@@ -222,7 +222,7 @@ def test_reactive_rung_through_the_engines_is_the_same_run(plan, exported):
     """50 unseen episodes (5 noisy) of the headline rung: the plan's FilterPolicy through make_agent, and
     the exported document ticked by BehaviorTree.CPP and by py_trees, with the execution parameters the
     document states: equal metrics and traces, tick for tick. Without the target the run differs."""
-    r = ablation.rung("reactive")
+    r = rungs.rung("reactive")
     params = r.params(PhysicsParams(), plan.params.get("execution"))
     assert params.executor.target_frame == "prototype" and params.executor.perception == "raw"
     rng = np.random.default_rng(HELD_OUT_SEED)

@@ -13,7 +13,7 @@ from conftest import rplan_cli
 from rplan import plan as PL
 from rplan.lattice import configurations, search, transitions
 from rplan.lattice.world import World
-from rplan.physics import ablation
+from rplan.physics import ablation, rungs
 from rplan.physics.agents import PlanAgent, run_agent_episode
 from rplan.physics.bodies import EpisodeConfig
 from rplan.physics.decisions import PROVENANCES
@@ -92,9 +92,9 @@ def _rung_metrics(r, small_plan, oracle, configs, seed):
     return run_suite(configs, ablation.make_agent(r, small_plan, oracle), params, seed=seed)[0]
 
 
-@pytest.mark.parametrize("name", ablation.RUNG_NAMES)
+@pytest.mark.parametrize("name", rungs.RUNG_NAMES)
 def test_each_rung_is_deterministic_and_its_provenance_adds_up(name, small_plan, oracle, starts):
-    r = ablation.rung(name)
+    r = rungs.rung(name)
     m = _rung_metrics(r, small_plan, oracle, starts, seed=3)
     pd.testing.assert_frame_equal(m, _rung_metrics(r, small_plan, oracle, starts, seed=3), check_exact=True)
     assert not m.equals(_rung_metrics(r, small_plan, oracle, starts, seed=4))  # the seed draws the noise
@@ -108,17 +108,17 @@ def test_each_rung_is_deterministic_and_its_provenance_adds_up(name, small_plan,
 
 def test_rung_parameters():
     base = PhysicsParams(v=30.0, range_robot_box_px=120.0)
-    assert ablation.rung("paper_execution").params(base).executor.execution == "tick"
-    raw = ablation.rung("raw_completion").params(base)
+    assert rungs.rung("paper_execution").params(base).executor.execution == "tick"
+    raw = rungs.rung("raw_completion").params(base)
     rx = raw.executor
     assert (rx.perception, rx.execution, rx.no_reversal, rx.blocked_alternative) == ("raw", "lattice", "off", False)
-    canon = ablation.rung("canonical_no_rules").params(base)
+    canon = rungs.rung("canonical_no_rules").params(base)
     assert canon.executor.perception == "lattice" and canon.executor.range_robot_box_px == float("inf")
     assert canon.body.v == 30.0
-    assert ablation.rung("default").params(base) == base
-    json.dumps([r.describe() for r in ablation.RUNGS])
+    assert rungs.rung("default").params(base) == base
+    json.dumps([r.describe() for r in rungs.RUNGS])
     with pytest.raises(ValueError, match="unknown rung"):
-        ablation.rung("ceiling")
+        rungs.rung("ceiling")
 
 
 def test_default_rung_counts_every_rule(small_plan):
@@ -135,12 +135,12 @@ def test_ablation_through_the_cli(tiny_data, tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     m = pd.read_parquet(out / "metrics.parquet")
     suites = pd.read_parquet(out / "suites.parquet")
-    assert list(dict.fromkeys(m.variant)) == list(ablation.RUNG_NAMES)
+    assert list(dict.fromkeys(m.variant)) == list(rungs.RUNG_NAMES)
     for name, grp in m.groupby("variant", sort=False):
         assert grp.config_index.tolist() == suites.config_index.tolist()  # the input's order
     assert (m[list(PROVENANCE_COLUMNS)].sum(axis=1) == m.decisions).all()
     summ = json.loads((out / "summary.json").read_text())
-    assert summ["ablation"] and [x["name"] for x in summ["rungs"]] == list(ablation.RUNG_NAMES)
+    assert summ["ablation"] and [x["name"] for x in summ["rungs"]] == list(rungs.RUNG_NAMES)
     d = summ["variants"]["default"]["suites"]["unseen"]
     assert {"plan_decision_share", "provenance_shares", "provenance_counts", "decisions"} <= set(d)
     assert summ["variants"]["open_loop"]["suites"]["unseen"]["n"] == len(suites)

@@ -12,7 +12,7 @@ from rplan import plan as PL
 from rplan.lattice import configurations, cspace, search, transitions
 from rplan.lattice.cspace import distance
 from rplan.lattice.world import TURN_LEFT, TURN_RIGHT, World
-from rplan.physics import ablation
+from rplan.physics import ablation, rungs
 from rplan.physics.agents import PlanAgent
 from rplan.physics.env import BoxPushEnv
 from rplan.physics.params import ExecutionParams, PhysicsParams
@@ -112,16 +112,16 @@ def test_selection_target_is_the_nearest_filter_state(small_plan):
 
 def test_the_plan_carries_its_execution_parameters(small_plan):
     assert small_plan.params["execution"] == {"box_weight": 0.5, "min_turn_deg": 10.0, "min_forward_px": 10.0}
-    r = ablation.rung("reactive")
+    r = rungs.rung("reactive")
     p = r.params(PhysicsParams(v=30.0), small_plan.params["execution"])
     e = p.executor
     assert (e.perception, e.target_frame, e.no_reversal, e.blocked_alternative, p.body.v) == \
         ("raw", "prototype", "off", False, 30.0)
     e = r.params(PhysicsParams(), {"box_weight": 0.0, "min_turn_deg": 20.0, "min_forward_px": 5.0}).executor
     assert (e.target_box_weight, e.target_min_turn_deg, e.target_min_forward_px) == (0.0, 20.0, 5.0)
-    assert ablation.rung("raw_completion").params(PhysicsParams(), {"box_weight": 0.0}).executor.target_box_weight == 0.5
+    assert rungs.rung("raw_completion").params(PhysicsParams(), {"box_weight": 0.0}).executor.target_box_weight == 0.5
     with pytest.raises(ValueError, match="unknown"):
-        ablation.plan_overrides({"commitment": 3.0})
+        rungs.plan_overrides({"commitment": 3.0})
     with pytest.raises(ValueError, match="box_weight"):
         PlanExecution(box_weight=2.0)
     with pytest.raises(ValueError, match="perception 'raw'"):
@@ -154,13 +154,13 @@ def _episode_decisions(config, plan, params):
 def test_reactive_runs_every_behaviour_to_its_target_and_beats_the_robot_frame(small_plan):
     """The plan decides everything itself; laying its targets on the scene is what makes it work."""
     starts = unseen_suite(np.random.default_rng(1000), 40, map_bounds=(0, 0, 40, 40))
-    r = ablation.rung("reactive")
+    r = rungs.rung("reactive")
     params = r.params(PhysicsParams(time_limit_s=30.0), small_plan.params["execution"])
     ep, views = _episode_decisions(starts.iloc[0], small_plan, params)
     assert ep.untargeted == 0 and ep.provenance_counts["plan"] == ep.decisions > 0
     assert all(v.c == CELL and v.clamped == () for v in views)
     react = run_suite(starts, ablation.make_agent(r, small_plan), params, seed=1000)[0]
-    raw = ablation.rung("raw_completion")
+    raw = rungs.rung("raw_completion")
     base = run_suite(starts, ablation.make_agent(raw, small_plan), raw.params(PhysicsParams(time_limit_s=30.0)),
                      seed=1000)[0]
     assert (react.prov_plan == react.decisions).all()
