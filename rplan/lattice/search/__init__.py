@@ -26,7 +26,6 @@ import pandas as pd
 
 from rplan.lattice.search.astar import (
     AstarGraph,
-    astar_one,
     audit_astar,
     audit_goal,
     finish_audit,
@@ -46,7 +45,7 @@ from rplan.lattice.search.graph import (
 from rplan.lattice.search.paths import PATH_FIELDS, Paths
 from rplan.lattice.world import World
 
-__all__ = ["AstarGraph", "CUTOFF", "GoalGraph", "NO_SOLUTION", "PATH_FIELDS", "Paths", "SOLVED", "astar_one",
+__all__ = ["AstarGraph", "CUTOFF", "GoalGraph", "NO_SOLUTION", "PATH_FIELDS", "Paths", "SOLVED",
            "audit_astar", "audit_goal", "cost_to_go", "finish_audit", "goal_graph", "greedy_actions", "heuristic_values", "solve", "solve_astar",
            "solve_exact", "solve_goal", "start_states"]
 

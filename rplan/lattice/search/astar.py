@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import heapq
-
 import numpy as np
 import pandas as pd
 
@@ -17,58 +15,9 @@ from rplan.lattice.search.graph import (
     goal_graph,
     start_states,
 )
+from rplan.lattice.search.astar_kernel import STOPPED, UNREACHABLE, Scratch, astar_path
 from rplan.lattice.search.paths import Paths, assemble
 from rplan.lattice.world import World
-
-
-def astar_one(start: int, succ: list, costs: list, h: list, is_goal: list,
-              max_expansions: int | None = None) -> tuple[list[int], list[int], int] | None:
-    """A* from one start state on flat Python lists (hot loop kept lean).
-
-    Returns ``(states, actions, expansions)`` or ``None`` if no goal is reachable
-    (or ``max_expansions`` was hit, as ``([], [], -expansions)``).
-    """
-    if is_goal[start]:
-        return [start], [], 0
-    g = {start: 0.0}
-    parent: dict[int, tuple[int, int]] = {}
-    counter = 0
-    heap = [(h[start], h[start], counter, start)]
-    closed_g: dict[int, float] = {}
-    expansions = 0
-    push, pop = heapq.heappush, heapq.heappop
-    while heap:
-        f, hs, _, s = pop(heap)
-        gs = g[s]
-        if s in closed_g and closed_g[s] <= gs:
-            continue
-        if f > gs + hs + 1e-12:  # stale entry (a cheaper g was found later)
-            continue
-        if is_goal[s]:
-            states, actions = [s], []
-            while s != start:
-                p, a = parent[s]
-                states.append(p)
-                actions.append(a)
-                s = p
-            return states[::-1], actions[::-1], expansions
-        closed_g[s] = gs
-        expansions += 1
-        if max_expansions is not None and expansions > max_expansions:
-            return [], [], -expansions
-        row_s, row_c = succ[s], costs[s]
-        for a in range(3):
-            t = row_s[a]
-            if t < 0:
-                continue
-            nt = gs + row_c[a]
-            if nt < g.get(t, np.inf):
-                g[t] = nt
-                parent[t] = (s, a)
-                counter += 1
-                ht = h[t]
-                push(heap, (nt + ht, ht, counter, t))
-    return None
 
 
 def heuristic_values(g: GoalGraph, angle_weight: float, heuristic: str = "paper") -> np.ndarray:
@@ -79,39 +28,31 @@ def heuristic_values(g: GoalGraph, angle_weight: float, heuristic: str = "paper"
     raise ValueError(f"unknown heuristic {heuristic!r} (expected 'paper' or 'zero')")
 
 
-class _Rows(dict):
-    """``rows[s]`` is ``array[s].tolist()``, converted on first use and kept (a dict hit afterwards).
-
-    A* touches a few hundred states per configuration out of ~10^5: converting the
-    whole graph to Python lists up front cost more than the searches (0.3 s per goal).
-    """
-
-    def __init__(self, array: np.ndarray) -> None:
-        super().__init__()
-        self.array = array
-
-    def __missing__(self, s: int):
-        v = self.array[s].tolist()
-        self[s] = v
-        return v
-
-
 class AstarGraph:
-    """A goal graph seen through lazily converted Python rows for the A* hot loop."""
+    """A goal graph's arrays for the compiled A* (:func:`rplan.lattice.search.astar_kernel.astar_path`)."""
 
     def __init__(self, g: GoalGraph, angle_weight: float, heuristic: str = "paper") -> None:
         self.graph = g
-        self.succ = _Rows(g.successors)
-        self.costs = _Rows(np.where(np.isfinite(g.costs), g.costs, 0.0))
-        self.h = _Rows(heuristic_values(g, angle_weight, heuristic))
-        self.is_goal = _Rows(g.is_goal)
+        self.succ = g.successors
+        self.costs = np.where(np.isfinite(g.costs), g.costs, 0.0)
+        self.h = np.ascontiguousarray(heuristic_values(g, angle_weight, heuristic), dtype=np.float64)
+        self.is_goal = g.is_goal
+        self.scratch = Scratch(g.world.n_states)
         self.expansions = 0
 
-    def path(self, start: int, max_expansions: int | None = None):
-        r = astar_one(int(start), self.succ, self.costs, self.h, self.is_goal, max_expansions)
-        if r is not None:
-            self.expansions += abs(r[2])
-        return r
+    def path(self, start: int, max_expansions: int | None = None) -> tuple[list[int], list[int], int] | None:
+        """``(states, actions, expansions)`` from ``start`` to the first goal state popped; ``None`` if
+        no goal is reachable; ``([], [], -expansions)`` once more than ``max_expansions`` were expanded."""
+        w = self.scratch
+        status, n, states, actions = astar_path(int(start), self.succ, self.costs, self.h, self.is_goal,
+                                                -1 if max_expansions is None else int(max_expansions),
+                                                w.g, w.closed, w.parent, w.touched)
+        if status == UNREACHABLE:  # adds no expansions: the audit reports 0 for it
+            return None
+        self.expansions += n
+        if status == STOPPED:
+            return [], [], -n
+        return states.tolist(), actions.tolist(), n
 
 
 def solve_astar(g: GoalGraph, config_ids: np.ndarray, starts: np.ndarray, angle_weight: float,
@@ -175,3 +116,9 @@ def finish_audit(parts: list[pd.DataFrame]) -> pd.DataFrame:
     with np.errstate(invalid="ignore", divide="ignore"):
         df["excess"] = np.where(df.optimal_cost > 0, df.astar_cost / df.optimal_cost - 1.0, 0.0)
     return df
+
+
+def warm() -> None:
+    """Compile the A* kernel into numba's on-disk cache for the argument types the audit passes."""
+    g = goal_graph(World(40, 20, 20, 1), 0, 0, 1.0)
+    AstarGraph(g, 1.0).path(int(g.world.goal_states(1, 0)[0]))
