@@ -39,6 +39,7 @@ PAIRS = {"rb": ("d_rb", "a_rb"), "rg": ("d_rg", "a_rg"), "bg": ("d_bg", "a_bg")}
 CSPACE_COLUMNS = ("pair", "a", "d", "behaviour", "count", "share")
 PARTITIONING = pa.schema([("goal_i", pa.int16()), ("goal_j", pa.int16())])
 _BEHAVIOUR = pa.dictionary(pa.int8(), pa.string())
+_STR = pd.Series(list(PAIRS)).dtype  # what pandas makes of a column of str (the type of cspace_counts' pair)
 
 
 def _f(name: str, typ: pa.DataType, unit: str, doc: str) -> pa.Field:
@@ -196,26 +197,43 @@ def verify(dataset_dir: str | Path, manifest: dict | None = None) -> dict:
     return m
 
 
+def _dense_rank(x: np.ndarray) -> np.ndarray:
+    """Each value's rank among the distinct values of ``x`` (hashing ``x``; only the distinct values are sorted)."""
+    codes, uniq = pd.factorize(x, sort=False)
+    rank = np.empty(len(uniq), np.int64)
+    rank[np.argsort(uniq)] = np.arange(len(uniq))
+    return rank[codes]
+
+
+def _pair_counts(a: np.ndarray, d: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Of rows ``(a, d, b)`` (multiples of 1e-3): each group's first row and row count, groups in (a, d, b) order."""
+    # one int64 key ordered as (a, d): rint(1000 x) is exact; then its dense rank (few distinct states),
+    # so that the key with b mostly fits 16 bits and sorts by radix
+    ai, di = np.rint(a * 1000).astype(np.int64), np.rint(d * 1000).astype(np.int64)
+    k = _dense_rank((ai - ai.min(initial=0)) * (di.max(initial=0) - di.min(initial=0) + 1) + di - di.min(initial=0))
+    k = k * 4 + b
+    if len(k) and k.max() < 1 << 16:
+        k = k.astype(np.uint16)
+    order = np.argsort(k, kind="stable")  # a group's first row comes first
+    sk = k[order]
+    new = np.ones(len(order), bool)
+    new[1:] = sk[1:] != sk[:-1]
+    return order[new], np.diff(np.append(np.flatnonzero(new), len(order))).astype(np.int64)
+
+
 def cspace_counts(behaviour_codes: np.ndarray, columns) -> pd.DataFrame:
     """Per sub-space, transitions per (start state rounded to 1e-3, behaviour code): columns
     ``pair, a, d, b, n``. Counts add up over partitions (:func:`merge_cspace_counts`), so each goal's
     share is computed where it is extracted and the summary never needs the whole table."""
     b = np.asarray(behaviour_codes, np.int8)
     parts = []
-    for key, (dc, ac) in PAIRS.items():
+    for dc, ac in PAIRS.values():
         a, d = np.asarray(columns[ac], float).round(3), np.asarray(columns[dc], float).round(3)
-        # one int64 key ordered as (a, d, b): both are multiples of 1e-3, so rint(1000 x) is exact
-        ai, di = np.rint(a * 1000).astype(np.int64), np.rint(d * 1000).astype(np.int64)
-        k = ((ai - ai.min(initial=0)) * (di.max(initial=0) - di.min(initial=0) + 1) + di - di.min(initial=0)) * 4 + b
-        order = np.argsort(k, kind="stable")  # a group's first row comes first
-        sk = k[order]
-        new = np.ones(len(order), bool)
-        new[1:] = sk[1:] != sk[:-1]
-        first = order[new]
-        parts.append(pd.DataFrame({"a": a[first], "d": d[first], "b": b[first],
-                                   "n": np.diff(np.append(np.flatnonzero(new), len(order))).astype(np.int64),
-                                   "pair": key}))
-    return pd.concat(parts, ignore_index=True)
+        first, n = _pair_counts(a, d, b)
+        parts.append((a[first], d[first], b[first], n))
+    a, d, b, n = (np.concatenate(c) for c in zip(*parts))
+    pair = pd.Series(np.repeat(np.array(list(PAIRS), dtype=object), [len(p[3]) for p in parts]), dtype=_STR)
+    return pd.DataFrame({"a": a, "d": d, "b": b, "n": n, "pair": pair})
 
 
 def merge_cspace_counts(counts: list[pd.DataFrame]) -> pd.DataFrame:
