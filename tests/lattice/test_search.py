@@ -3,6 +3,8 @@ import heapq
 import numpy as np
 import pandas as pd
 import pytest
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
 
 from rplan.lattice import configurations, cspace, search
 from rplan.lattice.world import World
@@ -138,3 +140,18 @@ def test_goal_graph_matches_cspace_on_every_state(paper_world):
     src, act = np.nonzero(np.isfinite(g.costs))
     ref = cspace.distance(g.features[src], g.features[g.successors[src, act]], LAM)
     np.testing.assert_array_equal(g.costs[src, act], ref)
+
+
+@pytest.mark.parametrize("goal", [(0, 0), (3, 2), (6, 4)])
+def test_goal_graph_shortcuts_are_exact(paper_world, goal):
+    """The heuristic term by term and the Dijkstra on the world's reversed CSR (edges out of goal
+    states kept, at +inf) are the plain computations to the bit."""
+    g = search.goal_graph(paper_world, *goal, LAM)
+    want_h = cspace.distance(g.features, cspace.goal_state(paper_world.cell), LAM)
+    np.testing.assert_array_equal(search.heuristic_values(g, LAM), want_h)
+    np.testing.assert_array_equal(g.feature_rows, g.features.T)
+    src, act = np.nonzero(np.isfinite(g.costs))
+    n = paper_world.n_states
+    rev = csr_matrix((g.costs[src, act], (g.successors[src, act], src)), shape=(n, n))
+    want_v = dijkstra(rev, directed=True, indices=np.flatnonzero(g.is_goal), min_only=True)
+    np.testing.assert_array_equal(search.cost_to_go(g), want_v)

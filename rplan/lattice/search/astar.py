@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from rplan.lattice import cspace
 from rplan.lattice.search.graph import (
     CUTOFF,
     NO_SOLUTION,
@@ -13,6 +12,7 @@ from rplan.lattice.search.graph import (
     GoalGraph,
     cost_to_go,
     goal_graph,
+    paper_heuristic,
     start_states,
 )
 from rplan.lattice.search.astar_kernel import STOPPED, UNREACHABLE, Scratch, astar_path
@@ -24,7 +24,7 @@ def heuristic_values(g: GoalGraph, angle_weight: float, heuristic: str = "paper"
     if heuristic == "zero":
         return np.zeros(g.world.n_states)
     if heuristic == "paper":
-        return cspace.distance(g.features, cspace.goal_state(g.world.cell), angle_weight)
+        return paper_heuristic(g, angle_weight)
     raise ValueError(f"unknown heuristic {heuristic!r} (expected 'paper' or 'zero')")
 
 

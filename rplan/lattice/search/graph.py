@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
@@ -28,6 +28,7 @@ class GoalGraph:
     features: np.ndarray  # (n_states, 6)
     costs: np.ndarray  # (n_states, 3), inf where not applicable
     is_goal: np.ndarray  # (n_states,) bool
+    feature_rows: np.ndarray = field(repr=False, compare=False)  # (6, n_states): features, one column a row
 
     @property
     def successors(self) -> np.ndarray:
@@ -36,70 +37,105 @@ class GoalGraph:
 
 @dataclass(frozen=True)
 class _WorldEdges:
-    """Goal-independent parts of the state graph, computed once per world."""
+    """Goal-independent parts of the state graph, computed once per world.
+
+    A state's robot-goal relation depends only on its robot cell and heading (``rk``, one of
+    ``8 * n_cells``) and its box-goal distance only on its box cell, so a goal's features are
+    computed on those and gathered; an edge's robot-goal cost term depends only on its robot move.
+    """
 
     src: np.ndarray
     act: np.ndarray
     dst: np.ndarray
-    robot_xy: np.ndarray  # (n_states, 2) px
-    heading: np.ndarray  # (n_states,) deg
-    box_xy: np.ndarray
+    flat: np.ndarray  # src * 3 + act: each edge's index in a flat (n_states, 3) array
+    rk: np.ndarray  # (n_states,) robot cell * 8 + heading
+    box_cell: np.ndarray  # (n_states,)
+    robot_xy: np.ndarray  # (8 * n_cells, 2) px, per rk
+    heading: np.ndarray  # (8 * n_cells,) deg, per rk
+    box_xy: np.ndarray  # (n_cells, 2) px, per box cell
+    move: np.ndarray  # (n_edges,) each edge's robot move, an index into move_src / move_dst
+    move_src: np.ndarray  # rk before and after each distinct robot move
+    move_dst: np.ndarray
     d_rb: np.ndarray
     a_rb: np.ndarray
+    reverse: tuple[np.ndarray, np.ndarray, np.ndarray]  # reversed edges in CSR: (flat index, indices, indptr)
     cost_rb: dict  # angle_weight -> robot-box term of every edge's cost
+    h_rb: dict  # angle_weight -> robot-box term of every state's paper heuristic
 
 
 @lru_cache(maxsize=8)
 def _world_edges(world: World) -> _WorldEdges:
     succ = world.successors
     src, act = np.nonzero(succ >= 0)
+    dst = succ[src, act]
+    n_cells = world.n_cells
     ri, rj, k, bi, bj = world.decode(np.arange(world.n_states))
     robot_xy = np.stack([world.px(ri), world.px(rj)], axis=-1)
     box_xy = np.stack([world.px(bi), world.px(bj)], axis=-1)
     heading = k * (360.0 / N_HEADINGS)
     rb = box_xy - robot_xy
     d_rb, a_rb = cspace.relation(rb[:, 0], rb[:, 1], heading)
-    return _WorldEdges(src, act, succ[src, act], robot_xy, heading, box_xy, d_rb, a_rb, {})
+    rk = np.arange(world.n_states) // n_cells
+    moves, first, move = np.unique(rk[src] * 3 + act, return_index=True, return_inverse=True)
+    by_rk = np.arange(0, world.n_states, n_cells)  # one state of each rk (box cell 0)
+    order = np.argsort(dst, kind="stable")  # reversed graph: an edge dst -> src per edge src -> dst
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(dst, minlength=world.n_states))]).astype(np.int32)
+    return _WorldEdges(src, act, dst, src * 3 + act, rk, np.arange(world.n_states) % n_cells,
+                       robot_xy[by_rk], heading[by_rk], box_xy[:n_cells], move.reshape(-1), moves // 3,
+                       rk[dst[first]], d_rb, a_rb, ((src * 3 + act)[order], src[order].astype(np.int32), indptr), {}, {})
 
 
 def goal_graph(world: World, goal_i: int, goal_j: int, angle_weight: float) -> GoalGraph:
     """Features of every state and step costs of every edge for one goal.
 
-    Identical to ``cspace.features`` / ``cspace.distance`` on the states, but
-    the goal-independent robot-box part is computed once per world.
+    Identical to ``cspace.features`` / ``cspace.distance`` on the states, but the goal-independent
+    robot-box part is computed once per world and the goal's relations once per robot cell and
+    heading or box cell (:class:`_WorldEdges`).
     """
     e = _world_edges(world)
     goal = np.array([goal_i * world.cell, goal_j * world.cell], dtype=float)
     rg = goal - e.robot_xy
     d_rg, a_rg = cspace.relation(rg[:, 0], rg[:, 1], e.heading)
     bg = goal - e.box_xy
-    d_bg = np.round(np.hypot(bg[:, 0], bg[:, 1]), cspace.FEATURE_DECIMALS)
-    a_bg = cspace.box_goal_angle(a_rg, e.a_rb)
-    feats = np.stack([e.d_rb, e.a_rb, d_rg, a_rg, d_bg, a_bg], axis=-1)
+    d_bg = np.round(np.hypot(bg[:, 0], bg[:, 1]), cspace.FEATURE_DECIMALS)[e.box_cell]
     if angle_weight not in e.cost_rb:
         e.cost_rb[angle_weight] = cspace.subspace_distance(e.d_rb[e.src] - e.d_rb[e.dst], e.a_rb[e.src] - e.a_rb[e.dst],
                                                            angle_weight)
-    c = e.cost_rb[angle_weight] + cspace.subspace_distance(d_rg[e.src] - d_rg[e.dst], a_rg[e.src] - a_rg[e.dst],
-                                                           angle_weight)
+    c = e.cost_rb[angle_weight] + cspace.subspace_distance(d_rg[e.move_src] - d_rg[e.move_dst],
+                                                           a_rg[e.move_src] - a_rg[e.move_dst], angle_weight)[e.move]
+    d_rg, a_rg = d_rg[e.rk], a_rg[e.rk]
+    a_bg = cspace.box_goal_angle(a_rg, e.a_rb)
     c += cspace.subspace_distance(d_bg[e.src] - d_bg[e.dst], a_bg[e.src] - a_bg[e.dst], angle_weight)
+    rows = np.stack([e.d_rb, e.a_rb, d_rg, a_rg, d_bg, a_bg])
     costs = np.full(world.successors.shape, np.inf)
-    costs[e.src, e.act] = c
+    costs.reshape(-1)[e.flat] = c
+    goals = world.goal_states(goal_i, goal_j)
     is_goal = np.zeros(world.n_states, dtype=bool)
-    is_goal[world.goal_states(goal_i, goal_j)] = True
+    is_goal[goals] = True
     # The task ends on the goal: no behaviour leaves a goal state.
-    costs[is_goal] = np.inf
-    return GoalGraph(world, goal_i, goal_j, feats, costs, is_goal)
+    costs[goals] = np.inf
+    return GoalGraph(world, goal_i, goal_j, np.ascontiguousarray(rows.T), costs, is_goal, rows)
+
+
+def paper_heuristic(g: GoalGraph, angle_weight: float) -> np.ndarray:
+    """``cspace.distance(g.features, cspace.goal_state(cell), angle_weight)``, term by term on the feature
+    rows (the robot-box term, goal-independent, once per world and ``angle_weight``); the goal state's
+    zeros are not subtracted, as ``x - 0.0`` is ``x`` to the bit."""
+    e, f, cell = _world_edges(g.world), g.feature_rows, float(g.world.cell)
+    if angle_weight not in e.h_rb:
+        e.h_rb[angle_weight] = cspace.subspace_distance(e.d_rb - cell, e.a_rb, angle_weight)
+    h = e.h_rb[angle_weight] + cspace.subspace_distance(f[2] - cell, f[3], angle_weight)
+    h += cspace.subspace_distance(f[4], f[5], angle_weight)
+    return h
 
 
 def cost_to_go(g: GoalGraph) -> np.ndarray:
     """Exact optimal cost from every state to any goal state (inf if none)."""
-    succ = g.successors
-    ok = np.isfinite(g.costs)
-    src, act = np.nonzero(ok)
-    dst = succ[src, act]
+    flat, indices, indptr = _world_edges(g.world).reverse
     n = g.world.n_states
-    # Reversed graph: an edge dst -> src per forward edge src -> dst.
-    rev = csr_matrix((g.costs[src, act], (dst, src)), shape=(n, n))
+    # The reversed graph holds the edges out of goal states too, at +inf: they lead into a source,
+    # which is never relaxed, so the distances are those of the graph without them.
+    rev = csr_matrix((g.costs.reshape(-1)[flat], indices, indptr), shape=(n, n))
     return dijkstra(rev, directed=True, indices=np.flatnonzero(g.is_goal), min_only=True)
 
 

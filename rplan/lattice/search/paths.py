@@ -95,5 +95,5 @@ def paths_from_flat(g: GoalGraph, config_ids, status, steps, states, actions) ->
         g.world, np.asarray(config_ids, dtype=np.int64),
         np.full(n, g.goal_i, dtype=np.int64), np.full(n, g.goal_j, dtype=np.int64),
         np.asarray(status, dtype=object), steps, cost, states, actions.astype(np.int8), step_costs,
-        np.ascontiguousarray((g.features + 0.0).T),  # + 0.0: no -0.0, as cspace.features
+        g.feature_rows,
     )
