@@ -10,7 +10,7 @@ SPEC   ?= paper
 # The install also migrates Prefect's SQLite database (prefect.db under PREFECT_HOME, ~/.prefect), so the first
 # run's temporary server does not migrate under its start-up deadline (on 2 loaded cores that start
 # took 10.9 s on a new database, 5.8 s on a migrated one). A failure there only costs that time.
-# It also compiles the nearest-prototype and A* kernels into numba's cache (rplan/lattice/__pycache__ and
+# It also compiles the nearest-prototype and search kernels into numba's cache (rplan/lattice/__pycache__ and
 # rplan/lattice/search/__pycache__), so that the first build does not compile them in every worker; again
 # a failure only costs that time.
 $(STAMP): pyproject.toml
@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install -q -e '.[dev]'
 	-PREFECT_SERVER_ANALYTICS_ENABLED=false $(BIN)/prefect server database upgrade -y > /dev/null
 	-$(BIN)/python -c 'from rplan.lattice.nearest_kernel import warm; warm()'
-	-$(BIN)/python -c 'from rplan.lattice.search.astar import warm; warm()'
+	-$(BIN)/python -c 'from rplan.lattice.search import warm; warm()'
 	@touch $(STAMP)
 
 ## Build the transitions, plan, validation and dashboard of the paper preset.

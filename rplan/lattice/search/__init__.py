@@ -3,9 +3,10 @@
 Two solvers give the same output, a :class:`Paths` bundle:
 
 * :func:`solve_exact` (default): one backward multi-source Dijkstra per goal
-  over the whole state graph (``scipy.sparse.csgraph``) gives the exact
+  over the whole state graph (compiled, :mod:`.exact_kernel`; the same
+  distances to the bit as ``scipy.sparse.csgraph``'s) gives the exact
   cost-to-go ``V``; every configuration then follows the greedy policy
-  ``argmin_a c(s, a) + V(s')``, vectorised over all configurations at once.
+  ``argmin_a c(s, a) + V(s')``.
   Ties within ``tie_tolerance`` are broken forward < turn_left < turn_right.
 * :func:`solve_astar`: per configuration, the paper's eq. 1: A* with step cost
   ``D(s_t, s_t+1)`` and heuristic ``D(s, s*)``, ``s* = (cell, 0, cell, 0, 0, 0)``.
@@ -23,6 +24,8 @@ from __future__ import annotations
 import time
 
 import pandas as pd
+
+from rplan.lattice import configurations
 
 from rplan.lattice.search.astar import (
     AstarGraph,
@@ -47,7 +50,7 @@ from rplan.lattice.world import World
 
 __all__ = ["AstarGraph", "CUTOFF", "GoalGraph", "NO_SOLUTION", "PATH_FIELDS", "Paths", "SOLVED",
            "audit_astar", "audit_goal", "cost_to_go", "finish_audit", "goal_graph", "greedy_actions", "heuristic_values", "solve", "solve_astar",
-           "solve_exact", "solve_goal", "start_states"]
+           "solve_exact", "solve_goal", "start_states", "warm"]
 
 
 def solve(world: World, configs: pd.DataFrame, solver: str = "exact", angle_weight: float | None = None,
@@ -80,3 +83,11 @@ def solve_goal(world: World, goal_i: int, goal_j: int, configs: pd.DataFrame, so
         rows = audit_goal(g, v, audit, angle_weight, heuristic)
         rows.attrs["seconds"] = time.perf_counter() - t
     return paths, rows
+
+
+def warm() -> None:
+    """Compile the search's numba kernels (Dijkstra, greedy walk, A*) into numba's on-disk cache, for
+    the argument types a dataset build passes (``make`` runs this once after installing)."""
+    world = World(40, 20, 20, 1)
+    configs = configurations.enumerate_goal(world, 0, 0)
+    solve_goal(world, 0, 0, configs, audit=configs.head(2))

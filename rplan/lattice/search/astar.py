@@ -117,8 +117,3 @@ def finish_audit(parts: list[pd.DataFrame]) -> pd.DataFrame:
         df["excess"] = np.where(df.optimal_cost > 0, df.astar_cost / df.optimal_cost - 1.0, 0.0)
     return df
 
-
-def warm() -> None:
-    """Compile the A* kernel into numba's on-disk cache for the argument types the audit passes."""
-    g = goal_graph(World(40, 20, 20, 1), 0, 0, 1.0)
-    AstarGraph(g, 1.0).path(int(g.world.goal_states(1, 0)[0]))

@@ -7,10 +7,9 @@ from functools import lru_cache
 
 import numpy as np
 import pandas as pd
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
 
 from rplan.lattice import cspace
+from rplan.lattice.search.exact_kernel import dijkstra
 from rplan.lattice.world import N_HEADINGS, World
 
 SOLVED = "solved"
@@ -130,13 +129,12 @@ def paper_heuristic(g: GoalGraph, angle_weight: float) -> np.ndarray:
 
 
 def cost_to_go(g: GoalGraph) -> np.ndarray:
-    """Exact optimal cost from every state to any goal state (inf if none)."""
+    """Exact optimal cost from every state to any goal state (inf if none): a multi-source Dijkstra
+    from the goal states on the reversed graph."""
     flat, indices, indptr = _world_edges(g.world).reverse
-    n = g.world.n_states
     # The reversed graph holds the edges out of goal states too, at +inf: they lead into a source,
     # which is never relaxed, so the distances are those of the graph without them.
-    rev = csr_matrix((g.costs.reshape(-1)[flat], indices, indptr), shape=(n, n))
-    return dijkstra(rev, directed=True, indices=np.flatnonzero(g.is_goal), min_only=True)
+    return dijkstra(indptr, indices, g.costs.reshape(-1)[flat], np.flatnonzero(g.is_goal), g.world.n_states)
 
 
 def start_states(world: World, configs: pd.DataFrame) -> np.ndarray:

@@ -1,0 +1,127 @@
+"""The exact solver's loops, compiled: the backward multi-source Dijkstra, the greedy policy and its walk.
+
+:func:`dijkstra` gives the same distances to the bit as any correct Dijkstra on the same graph
+(``scipy.sparse.csgraph.dijkstra`` included): with nonnegative weights, a state's distance is the
+least ``d(u) + w`` over its in-edges, whatever order ties are settled in. :func:`greedy_actions`
+and :func:`walk` do the float additions and comparisons of their numpy formulation, in the same
+order, per state and per path. All release the GIL.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _sift_down(key, node, size):
+    i = 0
+    k, v = key[0], node[0]
+    while True:
+        c = 2 * i + 1
+        if c >= size:
+            break
+        if c + 1 < size and key[c + 1] < key[c]:
+            c += 1
+        if key[c] >= k:
+            break
+        key[i], node[i] = key[c], node[c]
+        i = c
+    key[i], node[i] = k, v
+
+
+@njit(cache=True, nogil=True)
+def dijkstra(indptr, indices, weights, sources, n):
+    """Distances from the nearest of ``sources`` over the CSR graph (``inf`` where unreachable)."""
+    dist = np.full(n, np.inf)
+    done = np.zeros(n, np.bool_)
+    cap = len(indices) + len(sources)
+    key = np.empty(cap)
+    node = np.empty(cap, np.int64)
+    size = 0
+    for s in sources:
+        dist[s] = 0.0
+        key[size], node[size] = 0.0, s
+        size += 1
+    while size:
+        d, u = key[0], node[0]
+        size -= 1
+        if size:
+            key[0], node[0] = key[size], node[size]
+            _sift_down(key, node, size)
+        if done[u]:
+            continue
+        done[u] = True
+        for j in range(indptr[u], indptr[u + 1]):
+            v = indices[j]
+            nd = d + weights[j]
+            if nd < dist[v] and not done[v]:
+                dist[v] = nd
+                i = size  # sift up
+                size += 1
+                while i:
+                    p = (i - 1) // 2
+                    if key[p] <= nd:
+                        break
+                    key[i], node[i] = key[p], node[p]
+                    i = p
+                key[i], node[i] = nd, v
+    return dist
+
+
+@njit(cache=True, nogil=True)
+def greedy_actions(succ, costs, v, is_goal, tie_tolerance):
+    """Per state, the first behaviour whose ``cost + v(next)`` is within ``tie_tolerance`` of the best;
+    -1 at goal states and where no behaviour reaches a goal."""
+    n = succ.shape[0]
+    act = np.full(n, -1, np.int64)
+    q = np.empty(3)
+    for s in range(n):
+        if is_goal[s]:
+            continue
+        best = np.inf
+        for a in range(3):
+            t = succ[s, a]
+            q[a] = costs[s, a] + v[t] if np.isfinite(costs[s, a]) else np.inf
+            if q[a] < best:
+                best = q[a]
+        if best == np.inf:
+            continue
+        bound = best + tie_tolerance
+        act[s] = 0
+        for a in range(3):
+            if q[a] <= bound:
+                act[s] = a
+                break
+    return act
+
+
+@njit(cache=True, nogil=True)
+def walk(starts, succ, act, solvable, is_goal):
+    """Each start's greedy path: per path its steps, and all paths' states and behaviours end to end
+    (an unsolvable start keeps its start state only)."""
+    n = len(starts)
+    steps = np.zeros(n, np.int64)
+    for i in range(n):
+        if solvable[i]:
+            s = starts[i]
+            while not is_goal[s]:
+                s = succ[s, act[s]]
+                steps[i] += 1
+                if steps[i] > succ.shape[0]:  # v strictly decreases along the path: a broken invariant
+                    raise RuntimeError("greedy walk did not terminate")
+    states = np.empty(n + steps.sum(), np.int64)
+    actions = np.empty(steps.sum(), np.int64)
+    k = j = 0
+    for i in range(n):
+        s = starts[i]
+        states[k] = s
+        k += 1
+        for _ in range(steps[i]):
+            a = act[s]
+            s = succ[s, a]
+            actions[j] = a
+            states[k] = s
+            j += 1
+            k += 1
+    return steps, states, actions
