@@ -1,10 +1,11 @@
 """The dataset stage's work on a few goals, light enough for freshly spawned worker processes.
 
 For each goal, in order: its configurations (enumerated here for ``mode = "all"``, so no
-process ever holds the whole population), the exact search, the transitions /
-configurations (/ paths) partitions written at once, the A* audit of the goal's sampled
-configurations on the same graph and cost-to-go, and the goal's configuration-space counts
-(:func:`rplan.store.dataset.cspace_counts`). Nothing larger than one goal's paths is held.
+process ever holds the whole population), the exact search, the A* audit of the goal's sampled
+configurations on the same graph and cost-to-go, the transitions / configurations (/ paths)
+partitions (written on a background thread while the next goal is solved, :class:`_Writer`), and
+the goal's configuration-space counts (:func:`rplan.store.dataset.cspace_counts`). Nothing larger
+than two goals' tables is held.
 
 Only rplan, numpy, pandas and pyarrow are imported (not :mod:`pipeline.spec`, pydantic or
 Prefect): a spawned worker is ready in about a second. :func:`run_jobs` is what the flow and
@@ -17,7 +18,7 @@ import multiprocessing
 import time
 from collections import deque
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -85,31 +86,64 @@ def _merged(counts: list[pd.DataFrame]) -> pd.DataFrame | None:
     return counts[0] if len(counts) == 1 else dataset.merge_cspace_counts(counts)
 
 
+class _Writer:
+    """The goals' partitions, written in order on one background thread while the next goal is solved
+    (pyarrow releases the GIL while it encodes and compresses). A goal's tables wait until the previous
+    goal's are written, so at most two goals' tables are held; a failed write raises at the next goal or
+    at :meth:`files`; leaving the block waits for the write in progress and cancels the rest."""
+
+    def __init__(self, staging: str) -> None:
+        self.staging = staging
+        self.pool = ThreadPoolExecutor(1, thread_name_prefix="rplan-parquet")
+        self.written: list[tuple[str, int, Future]] = []  # (relative path, rows, its write), in order
+        self.last: list[Future] = []  # the previous goal's writes
+
+    def __enter__(self) -> "_Writer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+    def write(self, tables: dict[str, pa.Table], gi: int, gj: int) -> None:
+        for f in self.last:
+            f.result()
+        self.last = []
+        for name, tab in tables.items():
+            self.last.append(self.pool.submit(dataset.write_partition, tab, self.staging, name, gi, gj))
+            rel = dataset.partition_path(self.staging, name, gi, gj).relative_to(self.staging).as_posix()
+            self.written.append((rel, tab.num_rows, self.last[-1]))
+
+    def files(self) -> dict[str, int]:
+        """Every partition (relative path) and its rows, in the order written, once all are written."""
+        for _, _, f in self.written:
+            f.result()
+        return {rel: rows for rel, rows, _ in self.written}
+
+
 def run(job: Job) -> dict:
     """Solve, extract and write every goal of ``job``; return what the publish step needs."""
     t = time.perf_counter()
     world = _world(job.world)
     cf = pd.read_parquet(job.configs_file) if job.configs_file else None
     want = np.asarray(job.audit_ids, dtype=np.int64)
-    files: dict[str, int] = {}
     audits, counts, mix = [], [], np.zeros(3, np.int64)
     n, audit_s = 0, 0.0
-    for gi, gj in job.goals:
-        sub = _goal_configs(world, job, cf, gi, gj)
-        aud = sub[sub.config_id.isin(want)] if len(want) else None
-        paths, rows = search.solve_goal(world, gi, gj, sub, job.solver, job.angle_weight, job.tie_tolerance,
-                                        job.heuristic, job.max_expansions, aud)
-        if rows is not None:
-            audit_s += rows.attrs.pop("seconds", 0.0)
-            audits.append(rows)
-        for name, tab in _goal_tables(job, sub, paths).items():
-            f = dataset.write_partition(tab, job.staging, name, gi, gj)
-            files[f.relative_to(job.staging).as_posix()] = tab.num_rows
-            if name == "transitions":
-                counts.append(_counts(tab))
-                mix += np.bincount(tab.column("behaviour").combine_chunks().indices.to_numpy(zero_copy_only=False),
-                                   minlength=3)[:3]
-        n += len(sub)
+    with _Writer(job.staging) as out:
+        for gi, gj in job.goals:
+            sub = _goal_configs(world, job, cf, gi, gj)
+            aud = sub[sub.config_id.isin(want)] if len(want) else None
+            paths, rows = search.solve_goal(world, gi, gj, sub, job.solver, job.angle_weight, job.tie_tolerance,
+                                            job.heuristic, job.max_expansions, aud)
+            if rows is not None:
+                audit_s += rows.attrs.pop("seconds", 0.0)
+                audits.append(rows)
+            tables = _goal_tables(job, sub, paths)
+            out.write(tables, gi, gj)
+            counts.append(_counts(tables["transitions"]))
+            codes = tables["transitions"].column("behaviour").combine_chunks().indices
+            mix += np.bincount(codes.to_numpy(zero_copy_only=False), minlength=3)[:3]
+            n += len(sub)
+        files = out.files()
     return {"goals": [list(g) for g in job.goals], "configs": n, "files": files, "audit": audits,
             "cspace": _merged(counts), "behaviour_counts": mix.tolist(),
             "audit_seconds": audit_s, "seconds": time.perf_counter() - t}

@@ -2,10 +2,12 @@
 
 import hashlib
 import logging
+import threading
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pytest
 
 from pipeline import chunks, progress, runtime, stages
 from pipeline.spec import load_spec
@@ -57,6 +59,27 @@ def test_merged_cspace_counts_equal_the_whole_table_summary():
     parts = [dataset.cspace_counts(codes[i : i + 700], tr.iloc[i : i + 700]) for i in range(0, n, 700)]
     got = dataset.summary_from_counts(dataset.merge_cspace_counts(parts))
     pd.testing.assert_frame_equal(got, dataset.cspace_summary(tr))
+
+
+def test_a_failed_background_write_raises_and_leaves_nothing_writing(tmp_path, monkeypatch):
+    """The partitions are written on a thread while the next goal is solved: a write that fails makes
+    run() raise, and no write is still running (or queued) once it has."""
+    spec = load_spec("tiny")
+    (job,) = stages.dataset_jobs(spec, tmp_path, goals_per_job=6)[:1]
+    write, calls = dataset.write_partition, []
+
+    def flaky(tab, root, name, gi, gj):
+        calls.append((name, gi, gj))
+        if len(calls) == 3:
+            raise OSError("disk full")
+        return write(tab, root, name, gi, gj)
+
+    monkeypatch.setattr(dataset, "write_partition", flaky)
+    with pytest.raises(OSError, match="disk full"):
+        chunks.run(job)
+    assert not [t for t in threading.enumerate() if t.name.startswith("rplan-parquet")]
+    assert 3 <= len(calls) <= 6  # the failure surfaced at the next goal at the latest
+    assert len(list(tmp_path.rglob("*.parquet"))) == len(calls) - 1
 
 
 def test_progress_counts_and_reports_once():
