@@ -59,8 +59,7 @@ def _goal_configs(world: World, job: Job, cf: pd.DataFrame | None, gi: int, gj: 
 def _goal_tables(job: Job, sub: pd.DataFrame, paths: search.Paths) -> dict[str, pa.Table]:
     tables = {
         "transitions": transitions.transitions_table(paths),
-        "configurations": pa.Table.from_pandas(transitions.configurations_table(sub, paths, job.solver),
-                                               preserve_index=False),
+        "configurations": transitions.configurations_table(sub, paths, job.solver),
     }
     if job.path_steps:
         tables["paths"] = transitions.path_steps_table(paths)

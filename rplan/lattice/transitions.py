@@ -101,21 +101,20 @@ def transitions_table(paths: Paths) -> pa.Table:
     return pa.table(cols)
 
 
-def configurations_table(configs: pd.DataFrame, paths: Paths, solver: str) -> pd.DataFrame:
-    """The configurations with their search outcome, in ``config_id`` order."""
-    out = pd.DataFrame({
-        "config_id": paths.config_ids,
-        "status": paths.status.astype(str),
-        "cost": paths.cost,
-        "steps": paths.steps.astype(np.int32),
-        "segments": segments_per_path(paths).astype(np.int32),
-    })
-    if np.array_equal(configs.config_id.to_numpy(), paths.config_ids):  # the solvers keep the input order
-        merged = pd.concat([configs.reset_index(drop=True), out.drop(columns="config_id")], axis=1)
-    else:
-        merged = configs.merge(out, on="config_id", how="left", validate="one_to_one")
-    merged["solver"] = solver
-    return merged.sort_values("config_id", kind="stable").reset_index(drop=True)
+def configurations_table(configs: pd.DataFrame, paths: Paths, solver: str) -> pa.Table:
+    """The configurations with their search outcome (``status, cost, steps, segments, solver``), in
+    ``config_id`` order (schema: :data:`rplan.store.dataset.CONFIGURATIONS_SCHEMA`, before conforming)."""
+    ids = configs.config_id.to_numpy()
+    if not np.array_equal(ids, paths.config_ids):  # the solvers keep the input order
+        raise ValueError("configurations_table: the paths are not those of these configurations, in order")
+    at = slice(None) if len(ids) < 2 or (ids[1:] > ids[:-1]).all() else np.argsort(ids, kind="stable")
+    cols = {c: pa.array(configs[c].to_numpy()[at]) for c in configs.columns}
+    cols["status"] = pa.array(paths.status[at], pa.string())
+    cols["cost"] = pa.array(paths.cost[at])
+    cols["steps"] = pa.array(paths.steps[at].astype(np.int32))
+    cols["segments"] = pa.array(segments_per_path(paths)[at].astype(np.int32))
+    cols["solver"] = pa.array([solver] * len(ids), pa.string())
+    return pa.table(cols)
 
 
 def path_steps_table(paths: Paths) -> pa.Table:
