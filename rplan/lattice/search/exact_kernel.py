@@ -14,25 +14,47 @@ from numba import njit
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _sift_down(key, node, size):
+def _pop(key, node, size):
+    """Remove the root of the 4-ary heap ``key[:size]``; the new size."""
+    size -= 1
+    if not size:
+        return size
+    k, x = key[size], node[size]
     i = 0
-    k, v = key[0], node[0]
     while True:
-        c = 2 * i + 1
+        c = 4 * i + 1
         if c >= size:
             break
-        if c + 1 < size and key[c + 1] < key[c]:
-            c += 1
-        if key[c] >= k:
+        m, km = c, key[c]
+        for cc in range(c + 1, min(c + 4, size)):
+            if key[cc] < km:
+                m, km = cc, key[cc]
+        if km >= k:
             break
-        key[i], node[i] = key[c], node[c]
-        i = c
-    key[i], node[i] = k, v
+        key[i], node[i] = km, node[m]
+        i = m
+    key[i], node[i] = k, x
+    return size
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _push(key, node, size, k, x):
+    """Add ``(k, x)`` to the 4-ary heap ``key[:size]``; the new size."""
+    i = size
+    while i:
+        p = (i - 1) // 4
+        if key[p] <= k:
+            break
+        key[i], node[i] = key[p], node[p]
+        i = p
+    key[i], node[i] = k, x
+    return size + 1
 
 
 @njit(cache=True, nogil=True)
 def dijkstra(indptr, indices, weights, sources, n):
-    """Distances from the nearest of ``sources`` over the CSR graph (``inf`` where unreachable)."""
+    """Distances from the nearest of ``sources`` over the CSR graph (``inf`` where unreachable); a 4-ary
+    heap with stale entries skipped."""
     dist = np.full(n, np.inf)
     done = np.zeros(n, np.bool_)
     cap = len(indices) + len(sources)
@@ -41,31 +63,21 @@ def dijkstra(indptr, indices, weights, sources, n):
     size = 0
     for s in sources:
         dist[s] = 0.0
-        key[size], node[size] = 0.0, s
-        size += 1
+        size = _push(key, node, size, 0.0, s)
     while size:
         d, u = key[0], node[0]
-        size -= 1
-        if size:
-            key[0], node[0] = key[size], node[size]
-            _sift_down(key, node, size)
+        size = _pop(key, node, size)
         if done[u]:
             continue
         done[u] = True
         for j in range(indptr[u], indptr[u + 1]):
             v = indices[j]
+            if done[v]:
+                continue
             nd = d + weights[j]
-            if nd < dist[v] and not done[v]:
+            if nd < dist[v]:
                 dist[v] = nd
-                i = size  # sift up
-                size += 1
-                while i:
-                    p = (i - 1) // 2
-                    if key[p] <= nd:
-                        break
-                    key[i], node[i] = key[p], node[p]
-                    i = p
-                key[i], node[i] = nd, v
+                size = _push(key, node, size, nd, v)
     return dist
 
 
