@@ -7,14 +7,16 @@ partitions (written on a background thread while the next goal is solved, :class
 the goal's configuration-space counts (:func:`rplan.store.dataset.cspace_counts`). Nothing larger
 than two goals' tables is held.
 
-Only rplan, numpy, pandas and pyarrow are imported (not :mod:`pipeline.spec`, pydantic or
-Prefect): a spawned worker is ready in about a second. :func:`run_jobs` is what the flow and
-``bench/bench_search.py`` both call.
+:func:`run_jobs` runs the jobs on two threads of this process (no start-up: everything is imported
+and compiled once) and, with more workers, on spawned processes too; it is what the flow and
+``bench/bench_search.py`` both call. Only rplan, numpy, numba, pandas and pyarrow are imported (not
+:mod:`pipeline.spec`, pydantic or Prefect), so a spawned worker starts quickly.
 """
 
 from __future__ import annotations
 
 import multiprocessing
+import threading
 import time
 from collections import deque
 from collections.abc import Callable
@@ -32,6 +34,9 @@ from rplan.store import dataset
 
 from . import children
 
+#: Jobs this process runs at once, on threads: the compiled search kernels and pyarrow's Parquet
+#: encoding release the GIL, so two such threads keep two cores busy; more workers are processes.
+THREADS = 2
 
 @dataclass(frozen=True)
 class Job:
@@ -72,10 +77,21 @@ def _counts(tr: pa.Table) -> pd.DataFrame:
     return dataset.cspace_counts(codes, cols)
 
 
-@lru_cache(maxsize=4)
+_WORLD_LOCK = threading.Lock()
+
+
 def _world(dims: tuple[int, int, int, int]) -> World:
-    """One World per process and geometry, so its successor table is computed once, not per job."""
-    return World(*dims)
+    """One World per process and geometry, so its successor and pose tables are computed once, not per
+    job, nor by two threads at once."""
+    with _WORLD_LOCK:
+        return _tabled_world(dims)
+
+
+@lru_cache(maxsize=4)
+def _tabled_world(dims: tuple[int, int, int, int]) -> World:
+    w = World(*dims)
+    w.successors, w.pose_table  # noqa: B018 - computed here, under the lock
+    return w
 
 
 def _merged(counts: list[pd.DataFrame]) -> pd.DataFrame | None:
@@ -148,34 +164,45 @@ def run(job: Job) -> dict:
             "audit_seconds": audit_s, "seconds": time.perf_counter() - t}
 
 
-def run_jobs(jobs: list[Job], workers: int, on_done: Callable[[dict], None] | None = None) -> list[dict]:
-    """Every job on ``workers`` processes: this one and ``workers - 1`` spawned ones; results in job order.
+class _Queue:
+    """The jobs not started yet: this process's threads take them from the back, spawned workers from
+    the front; once stopped (a job failed, or the caller was interrupted) it hands out no more."""
 
-    This process already has everything imported, so it starts on the last jobs at once while the
-    spawned workers (about a second to start) take the first ones; whoever runs a job writes the
-    same bytes. ``on_done`` is called in this process as each job finishes (a progress bar's advance).
-    """
-    out: list[dict | None] = [None] * len(jobs)
+    def __init__(self, jobs: list[Job]) -> None:
+        self.todo = deque(enumerate(jobs))
+        self.lock = threading.Lock()
+        self.stopped = False
 
-    def finish(i: int, r: dict) -> None:
-        out[i] = r
-        if on_done:
-            on_done(r)
+    def take(self, back: bool = True) -> tuple[int, Job] | None:
+        with self.lock:
+            if self.stopped or not self.todo:
+                return None
+            return self.todo.pop() if back else self.todo.popleft()
 
-    if workers <= 1 or len(jobs) <= 1:
-        for i, j in enumerate(jobs):
-            finish(i, run(j))
-        return out  # type: ignore[return-value]
-    todo = deque(enumerate(jobs))
-    n_proc = min(workers - 1, len(jobs) - 1)
+    def stop(self) -> None:
+        with self.lock:
+            self.stopped = True
+
+
+def _drain(q: _Queue, finish: Callable[[int, dict], None]) -> None:
+    """Run jobs from the back of ``q`` until none is left; a failure stops ``q`` for everyone."""
+    try:
+        while (item := q.take()) is not None:
+            finish(item[0], run(item[1]))
+    except BaseException:
+        q.stop()
+        raise
+
+
+def _with_spawned(q: _Queue, finish: Callable[[int, dict], None], n_proc: int) -> None:
+    """Run jobs from the back of ``q`` here while ``n_proc`` spawned workers take them from the front."""
     ctx = multiprocessing.get_context("spawn")  # never fork a process running Prefect's threads
     with ProcessPoolExecutor(n_proc, mp_context=ctx, initializer=children.die_with_parent) as ex:
         pending: dict = {}
 
-        def feed() -> None:  # two jobs per worker in flight, from the front of the queue
-            while todo and len(pending) < 2 * n_proc:
-                i, j = todo.popleft()
-                pending[ex.submit(run, j)] = i
+        def feed() -> None:  # two jobs per worker in flight
+            while len(pending) < 2 * n_proc and (item := q.take(back=False)) is not None:
+                pending[ex.submit(run, item[1])] = item[0]
 
         def collect(timeout: float | None) -> None:
             done, _ = wait(pending, timeout=timeout, return_when=FIRST_COMPLETED)
@@ -185,15 +212,50 @@ def run_jobs(jobs: list[Job], workers: int, on_done: Callable[[dict], None] | No
         try:
             with children.light_spawn():  # the workers start at the first submit
                 feed()
-            while todo:  # this process takes jobs from the back
-                i, j = todo.pop()
-                finish(i, run(j))
+            while (item := q.take()) is not None:
+                finish(item[0], run(item[1]))
                 collect(0)
                 feed()
             while pending:
                 collect(None)
         except BaseException:
             # no job may still write into the staging directory once the caller removes it
+            q.stop()
             ex.shutdown(wait=True, cancel_futures=True)
+            raise
+
+
+def run_jobs(jobs: list[Job], workers: int, on_done: Callable[[dict], None] | None = None) -> list[dict]:
+    """Every job, ``workers`` at a time; results in job order.
+
+    This process runs up to :data:`THREADS` jobs at once on threads (it has everything imported and
+    compiled already, and a thread costs no start-up); ``workers`` beyond that are spawned processes,
+    which take the first jobs while this process's threads take the last. Whoever runs a job writes
+    the same bytes. ``on_done`` is called in this process as each job finishes, one call at a time
+    (a progress bar's advance). Once it returns or raises, no job is running.
+    """
+    out: list[dict | None] = [None] * len(jobs)
+    lock = threading.Lock()
+
+    def finish(i: int, r: dict) -> None:
+        with lock:
+            out[i] = r
+            if on_done:
+                on_done(r)
+
+    q = _Queue(jobs)
+    threads = max(1, min(THREADS, workers, len(jobs)))
+    n_proc = min(workers, len(jobs)) - threads
+    with ThreadPoolExecutor(threads - 1 or 1, thread_name_prefix="rplan-job") as helpers:
+        started = [helpers.submit(_drain, q, finish) for _ in range(threads - 1)]
+        try:
+            if n_proc > 0:
+                _with_spawned(q, finish, n_proc)
+            else:
+                _drain(q, finish)
+            for f in started:
+                f.result()
+        except BaseException:
+            q.stop()  # the helper threads finish the job they are on (the executor waits for them)
             raise
     return out  # type: ignore[return-value]

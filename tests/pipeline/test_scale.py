@@ -3,6 +3,7 @@
 import hashlib
 import logging
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -80,6 +81,30 @@ def test_a_failed_background_write_raises_and_leaves_nothing_writing(tmp_path, m
     assert not [t for t in threading.enumerate() if t.name.startswith("rplan-parquet")]
     assert 3 <= len(calls) <= 6  # the failure surfaced at the next goal at the latest
     assert len(list(tmp_path.rglob("*.parquet"))) == len(calls) - 1
+
+
+def test_run_jobs_threads_stop_at_a_failed_job_and_leave_nothing_running(monkeypatch):
+    """Two jobs at a time on this process's threads: results in job order, ``on_done`` once per job;
+    a job that fails makes run_jobs raise, no job starts after it, and none is running once it has."""
+    ran, done = [], []
+
+    def fake(job):
+        ran.append((job, threading.current_thread().name))
+        time.sleep(0.01)
+        if job == 6:
+            raise RuntimeError("job 6 failed")
+        return {"job": job}
+
+    monkeypatch.setattr(chunks, "run", fake)
+    assert chunks.run_jobs(list(range(6)), 2, done.append) == [{"job": j} for j in range(6)]
+    assert sorted(d["job"] for d in done) == list(range(6))
+    assert len({name for _, name in ran}) == 2  # both threads took jobs
+    ran.clear()
+    with pytest.raises(RuntimeError, match="job 6 failed"):
+        chunks.run_jobs(list(range(10)), 2)
+    assert not [t for t in threading.enumerate() if t.name.startswith("rplan-job")]
+    started = [j for j, _ in ran]
+    assert 6 in started and len(started) < 10  # taken from the back: 9, 8, 7, 6 and at most one more
 
 
 def test_progress_counts_and_reports_once():
