@@ -36,13 +36,17 @@ def test_enumerate_goal_is_the_goal_slice_of_enumerate_all():
 
 
 def test_streamed_dataset_is_the_same_bytes_however_the_goals_are_split(tmp_path):
-    """One goal per job on two processes (the threads and processes runners) or three goals per job in
-    one (a Dask chunk): the same dataset, and the same cspace summary as the whole table's."""
+    """One goal per job on two threads (the threads and processes runners), or with a spawned process
+    too, or three goals per job in one (a Dask chunk): the same dataset, and the same cspace summary as
+    the whole table's."""
     for preset in ("tiny", "paper-sample"):
         spec = load_spec(preset)
         old = _streamed(spec, tmp_path / preset / "chunked" / spec.dataset_id(), 1, 3)
         new = _streamed(spec, tmp_path / preset / "per-goal" / spec.dataset_id(), 2, 1)
         assert _digests(new) == _digests(old) and len(_digests(new)) > 3
+        if preset == "tiny":  # three workers: two threads here and a spawned process
+            spawned = _streamed(spec, tmp_path / preset / "spawned" / spec.dataset_id(), 3, 1)
+            assert _digests(spawned) == _digests(old)
         whole = dataset.write_cspace_summary(new, tmp_path / preset / dataset.CSPACE_SUMMARY)
         assert whole.read_bytes() == (new / dataset.CSPACE_SUMMARY).read_bytes()
         mo, mn = artefact.read_manifest(old), artefact.read_manifest(new)
