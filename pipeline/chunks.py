@@ -3,8 +3,8 @@
 For each goal, in order: its configurations (enumerated here for ``mode = "all"``, so no
 process ever holds the whole population), the exact search, the A* audit of the goal's sampled
 configurations on the same graph and cost-to-go, the transitions / configurations (/ paths)
-partitions (written on a background thread while the next goal is solved, :class:`_Writer`), and
-the goal's configuration-space counts (:func:`rplan.store.dataset.cspace_counts`). Nothing larger
+partitions (written on a background thread while the stage goes on, :class:`_Writer`), and the
+goal's configuration-space counts (:func:`rplan.store.dataset.cspace_counts`). Nothing larger
 than two goals' tables is held.
 
 :func:`run_jobs` runs the jobs on two threads of this process (no start-up: everything is imported
@@ -61,14 +61,15 @@ def _goal_configs(world: World, job: Job, cf: pd.DataFrame | None, gi: int, gj: 
     return cf[(cf.goal_i == gi) & (cf.goal_j == gj)]
 
 
-def _goal_tables(job: Job, sub: pd.DataFrame, paths: search.Paths) -> dict[str, pa.Table]:
-    tables = {
-        "transitions": transitions.transitions_table(paths),
-        "configurations": transitions.configurations_table(sub, paths, job.solver),
-    }
+def _write_goal(out: "_Writer", job: Job, sub: pd.DataFrame, paths: search.Paths, gi: int, gj: int) -> pa.Table:
+    """Hand the goal's tables to the writer as each is built (the transitions first, the largest); the
+    transitions table, for the counts."""
+    tr = transitions.transitions_table(paths)
+    out.write("transitions", tr, gi, gj)
+    out.write("configurations", transitions.configurations_table(sub, paths, job.solver), gi, gj)
     if job.path_steps:
-        tables["paths"] = transitions.path_steps_table(paths)
-    return tables
+        out.write("paths", transitions.path_steps_table(paths), gi, gj)
+    return tr
 
 
 def _counts(tr: pa.Table) -> pd.DataFrame:
@@ -102,16 +103,17 @@ def _merged(counts: list[pd.DataFrame]) -> pd.DataFrame | None:
 
 
 class _Writer:
-    """The goals' partitions, written in order on one background thread while the next goal is solved
-    (pyarrow releases the GIL while it encodes and compresses). A goal's tables wait until the previous
-    goal's are written, so at most two goals' tables are held; a failed write raises at the next goal or
-    at :meth:`files`; leaving the block waits for the write in progress and cancels the rest."""
+    """The goals' partitions, written in order on a background thread while the stage goes on (pyarrow
+    releases the GIL while it encodes and compresses). A goal's first table waits until the previous
+    goal's are written, so at most two goals' tables are held; a failed write raises there or at
+    :meth:`files`; leaving the block waits for the writes in progress and cancels the rest."""
 
     def __init__(self, staging: str) -> None:
         self.staging = staging
         self.pool = ThreadPoolExecutor(1, thread_name_prefix="rplan-parquet")
         self.written: list[tuple[str, int, Future]] = []  # (relative path, rows, its write), in order
-        self.last: list[Future] = []  # the previous goal's writes
+        self.goal: tuple[int, int] | None = None
+        self.last: list[Future] = []  # this goal's writes
 
     def __enter__(self) -> "_Writer":
         return self
@@ -119,14 +121,14 @@ class _Writer:
     def __exit__(self, *exc) -> None:
         self.pool.shutdown(wait=True, cancel_futures=True)
 
-    def write(self, tables: dict[str, pa.Table], gi: int, gj: int) -> None:
-        for f in self.last:
-            f.result()
-        self.last = []
-        for name, tab in tables.items():
-            self.last.append(self.pool.submit(dataset.write_partition, tab, self.staging, name, gi, gj))
-            rel = dataset.partition_path(self.staging, name, gi, gj).relative_to(self.staging).as_posix()
-            self.written.append((rel, tab.num_rows, self.last[-1]))
+    def write(self, name: str, tab: pa.Table, gi: int, gj: int) -> None:
+        if self.goal != (gi, gj):
+            for f in self.last:
+                f.result()
+            self.goal, self.last = (gi, gj), []
+        self.last.append(self.pool.submit(dataset.write_partition, tab, self.staging, name, gi, gj))
+        rel = dataset.partition_path(self.staging, name, gi, gj).relative_to(self.staging).as_posix()
+        self.written.append((rel, tab.num_rows, self.last[-1]))
 
     def files(self) -> dict[str, int]:
         """Every partition (relative path) and its rows, in the order written, once all are written."""
@@ -152,10 +154,9 @@ def run(job: Job) -> dict:
             if rows is not None:
                 audit_s += rows.attrs.pop("seconds", 0.0)
                 audits.append(rows)
-            tables = _goal_tables(job, sub, paths)
-            out.write(tables, gi, gj)
-            counts.append(_counts(tables["transitions"]))
-            codes = tables["transitions"].column("behaviour").combine_chunks().indices
+            tr = _write_goal(out, job, sub, paths, gi, gj)
+            counts.append(_counts(tr))
+            codes = tr.column("behaviour").combine_chunks().indices
             mix += np.bincount(codes.to_numpy(zero_copy_only=False), minlength=3)[:3]
             n += len(sub)
         files = out.files()
