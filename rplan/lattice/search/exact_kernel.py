@@ -82,6 +82,19 @@ def dijkstra(indptr, indices, weights, sources, n):
 
 
 @njit(cache=True, nogil=True)
+def edge_costs(out, flat, base, move_term, move, src, dst, d_bg, a_bg, angle_weight):
+    """``out.flat[flat] = base + move_term[move] + bg`` per edge, ``bg`` the box-goal term of
+    :func:`rplan.lattice.cspace.subspace_distance` (its operations, in its order)."""
+    o = out.reshape(-1)
+    for e in range(len(flat)):
+        c = base[e] + move_term[move[e]]
+        dd = d_bg[src[e]] - d_bg[dst[e]]
+        da = a_bg[src[e]] - a_bg[dst[e]]
+        da = (da - 360.0 * np.ceil((da - 180.0) / 360.0)) * angle_weight
+        o[flat[e]] = c + np.sqrt(dd * dd + da * da)
+
+
+@njit(cache=True, nogil=True)
 def greedy_actions(succ, costs, v, is_goal, tie_tolerance):
     """Per state, the first behaviour whose ``cost + v(next)`` is within ``tie_tolerance`` of the best;
     -1 at goal states and where no behaviour reaches a goal."""

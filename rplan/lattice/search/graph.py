@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 
 from rplan.lattice import cspace
-from rplan.lattice.search.exact_kernel import dijkstra
+from rplan.lattice.search.exact_kernel import dijkstra, edge_costs
 from rplan.lattice.world import N_HEADINGS, World
 
 SOLVED = "solved"
@@ -100,14 +100,13 @@ def goal_graph(world: World, goal_i: int, goal_j: int, angle_weight: float) -> G
     if angle_weight not in e.cost_rb:
         e.cost_rb[angle_weight] = cspace.subspace_distance(e.d_rb[e.src] - e.d_rb[e.dst], e.a_rb[e.src] - e.a_rb[e.dst],
                                                            angle_weight)
-    c = e.cost_rb[angle_weight] + cspace.subspace_distance(d_rg[e.move_src] - d_rg[e.move_dst],
-                                                           a_rg[e.move_src] - a_rg[e.move_dst], angle_weight)[e.move]
+    rg_move = cspace.subspace_distance(d_rg[e.move_src] - d_rg[e.move_dst], a_rg[e.move_src] - a_rg[e.move_dst],
+                                       angle_weight)
     d_rg, a_rg = d_rg[e.rk], a_rg[e.rk]
     a_bg = cspace.box_goal_angle(a_rg, e.a_rb)
-    c += cspace.subspace_distance(d_bg[e.src] - d_bg[e.dst], a_bg[e.src] - a_bg[e.dst], angle_weight)
     rows = np.stack([e.d_rb, e.a_rb, d_rg, a_rg, d_bg, a_bg])
     costs = np.full(world.successors.shape, np.inf)
-    costs.reshape(-1)[e.flat] = c
+    edge_costs(costs, e.flat, e.cost_rb[angle_weight], rg_move, e.move, e.src, e.dst, d_bg, a_bg, float(angle_weight))
     goals = world.goal_states(goal_i, goal_j)
     is_goal = np.zeros(world.n_states, dtype=bool)
     is_goal[goals] = True
