@@ -1,4 +1,4 @@
-"""The dataset stage's work on a few goals, light enough for freshly spawned worker processes.
+"""The dataset stage's work on a few goals: on this process's threads, or on spawned worker processes.
 
 For each goal, in order: its configurations (enumerated here for ``mode = "all"``, so no
 process ever holds the whole population), the exact search, the A* audit of the goal's sampled
@@ -37,6 +37,7 @@ from . import children
 #: Jobs this process runs at once, on threads: the compiled search kernels and pyarrow's Parquet
 #: encoding release the GIL, so two such threads keep two cores busy; more workers are processes.
 THREADS = 2
+
 
 @dataclass(frozen=True)
 class Job:
