@@ -75,6 +75,11 @@ def _behaviour_array(codes: np.ndarray) -> pa.DictionaryArray:
     return pa.DictionaryArray.from_arrays(pa.array(codes.astype(np.int8)), pa.array(list(BEHAVIOURS)))
 
 
+def _rows_at(table: np.ndarray, s: np.ndarray) -> list[np.ndarray]:
+    """``table[:, s]`` row by row (a gather per row is faster than one along the second axis)."""
+    return [row[s] for row in table]
+
+
 def transitions_table(paths: Paths) -> pa.Table:
     """One row per behaviour run (schema: :data:`rplan.store.dataset.TRANSITIONS_SCHEMA`)."""
     r = runs(paths)
@@ -97,7 +102,7 @@ def transitions_table(paths: Paths) -> pa.Table:
     cols["steps"] = r["steps"].astype(np.int16)
     cols["cost"] = r["cost"]
     for names, s in ((POSE_COLUMNS, s0), (NEXT_POSE_COLUMNS, s1)):
-        cols.update(zip(names, poses[:, s]))
+        cols.update(zip(names, _rows_at(poses, s)))
     return pa.table(cols)
 
 
@@ -134,5 +139,5 @@ def path_steps_table(paths: Paths) -> pa.Table:
         "cost": paths.step_costs,
     }
     cols.update(zip(STATE_COLUMNS, paths.feature_columns(pre)))
-    cols.update(zip(POSE_COLUMNS, paths.world.pose_table[:, paths.states[pre]]))
+    cols.update(zip(POSE_COLUMNS, _rows_at(paths.world.pose_table, paths.states[pre])))
     return pa.table(cols)
