@@ -1,23 +1,26 @@
-"""The dataset stage's work on a few goals, light enough for freshly spawned worker processes.
+"""The dataset stage's work on a few goals: on this process's threads, or on spawned worker processes.
 
 For each goal, in order: its configurations (enumerated here for ``mode = "all"``, so no
-process ever holds the whole population), the exact search, the transitions /
-configurations (/ paths) partitions written at once, the A* audit of the goal's sampled
-configurations on the same graph and cost-to-go, and the goal's configuration-space counts
-(:func:`rplan.store.dataset.cspace_counts`). Nothing larger than one goal's paths is held.
+process ever holds the whole population), the exact search, the A* audit of the goal's sampled
+configurations on the same graph and cost-to-go, the transitions / configurations (/ paths)
+partitions (written on a background thread while the stage goes on, :class:`_Writer`), and the
+goal's configuration-space counts (:func:`rplan.store.dataset.cspace_counts`). Nothing larger
+than two goals' tables is held.
 
-Only rplan, numpy, pandas and pyarrow are imported (not :mod:`pipeline.spec`, pydantic or
-Prefect): a spawned worker is ready in about a second. :func:`run_jobs` is what the flow and
-``bench/bench_search.py`` both call.
+:func:`run_jobs` runs the jobs on two threads of this process (no start-up: everything is imported
+and compiled once) and, with more workers, on spawned processes too; it is what the flow and
+``bench/bench_search.py`` both call. Only rplan, numpy, numba, pandas and pyarrow are imported (not
+:mod:`pipeline.spec`, pydantic or Prefect), so a spawned worker starts quickly.
 """
 
 from __future__ import annotations
 
 import multiprocessing
+import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -30,6 +33,10 @@ from rplan.lattice.world import World
 from rplan.store import dataset
 
 from . import children
+
+#: Jobs this process runs at once, on threads: the compiled search kernels and pyarrow's Parquet
+#: encoding release the GIL, so two such threads keep two cores busy; more workers are processes.
+THREADS = 2
 
 
 @dataclass(frozen=True)
@@ -55,15 +62,15 @@ def _goal_configs(world: World, job: Job, cf: pd.DataFrame | None, gi: int, gj: 
     return cf[(cf.goal_i == gi) & (cf.goal_j == gj)]
 
 
-def _goal_tables(job: Job, sub: pd.DataFrame, paths: search.Paths) -> dict[str, pa.Table]:
-    tables = {
-        "transitions": transitions.transitions_table(paths),
-        "configurations": pa.Table.from_pandas(transitions.configurations_table(sub, paths, job.solver),
-                                               preserve_index=False),
-    }
+def _write_goal(out: "_Writer", job: Job, sub: pd.DataFrame, paths: search.Paths, gi: int, gj: int) -> pa.Table:
+    """Hand the goal's tables to the writer as each is built (the transitions first, the largest); the
+    transitions table, for the counts."""
+    tr = transitions.transitions_table(paths)
+    out.write("transitions", tr, gi, gj)
+    out.write("configurations", transitions.configurations_table(sub, paths, job.solver), gi, gj)
     if job.path_steps:
-        tables["paths"] = transitions.path_steps_table(paths)
-    return tables
+        out.write("paths", transitions.path_steps_table(paths), gi, gj)
+    return tr
 
 
 def _counts(tr: pa.Table) -> pd.DataFrame:
@@ -72,10 +79,21 @@ def _counts(tr: pa.Table) -> pd.DataFrame:
     return dataset.cspace_counts(codes, cols)
 
 
-@lru_cache(maxsize=4)
+_WORLD_LOCK = threading.Lock()
+
+
 def _world(dims: tuple[int, int, int, int]) -> World:
-    """One World per process and geometry, so its successor table is computed once, not per job."""
-    return World(*dims)
+    """One World per process and geometry, so its successor and pose tables are computed once, not per
+    job, nor by two threads at once."""
+    with _WORLD_LOCK:
+        return _tabled_world(dims)
+
+
+@lru_cache(maxsize=4)
+def _tabled_world(dims: tuple[int, int, int, int]) -> World:
+    w = World(*dims)
+    w.successors, w.pose_table  # noqa: B018 - computed here, under the lock
+    return w
 
 
 def _merged(counts: list[pd.DataFrame]) -> pd.DataFrame | None:
@@ -85,64 +103,108 @@ def _merged(counts: list[pd.DataFrame]) -> pd.DataFrame | None:
     return counts[0] if len(counts) == 1 else dataset.merge_cspace_counts(counts)
 
 
+class _Writer:
+    """The goals' partitions, written in order on a background thread while the stage goes on (pyarrow
+    releases the GIL while it encodes and compresses). A goal's first table waits until the previous
+    goal's are written, so at most two goals' tables are held; a failed write raises there or at
+    :meth:`files`; leaving the block waits for the writes in progress and cancels the rest."""
+
+    def __init__(self, staging: str) -> None:
+        self.staging = staging
+        self.pool = ThreadPoolExecutor(1, thread_name_prefix="rplan-parquet")
+        self.written: list[tuple[str, int, Future]] = []  # (relative path, rows, its write), in order
+        self.goal: tuple[int, int] | None = None
+        self.last: list[Future] = []  # this goal's writes
+
+    def __enter__(self) -> "_Writer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+    def write(self, name: str, tab: pa.Table, gi: int, gj: int) -> None:
+        if self.goal != (gi, gj):
+            for f in self.last:
+                f.result()
+            self.goal, self.last = (gi, gj), []
+        self.last.append(self.pool.submit(dataset.write_partition, tab, self.staging, name, gi, gj))
+        rel = dataset.partition_path(self.staging, name, gi, gj).relative_to(self.staging).as_posix()
+        self.written.append((rel, tab.num_rows, self.last[-1]))
+
+    def files(self) -> dict[str, int]:
+        """Every partition (relative path) and its rows, in the order written, once all are written."""
+        for _, _, f in self.written:
+            f.result()
+        return {rel: rows for rel, rows, _ in self.written}
+
+
 def run(job: Job) -> dict:
     """Solve, extract and write every goal of ``job``; return what the publish step needs."""
     t = time.perf_counter()
     world = _world(job.world)
     cf = pd.read_parquet(job.configs_file) if job.configs_file else None
     want = np.asarray(job.audit_ids, dtype=np.int64)
-    files: dict[str, int] = {}
     audits, counts, mix = [], [], np.zeros(3, np.int64)
     n, audit_s = 0, 0.0
-    for gi, gj in job.goals:
-        sub = _goal_configs(world, job, cf, gi, gj)
-        aud = sub[sub.config_id.isin(want)] if len(want) else None
-        paths, rows = search.solve_goal(world, gi, gj, sub, job.solver, job.angle_weight, job.tie_tolerance,
-                                        job.heuristic, job.max_expansions, aud)
-        if rows is not None:
-            audit_s += rows.attrs.pop("seconds", 0.0)
-            audits.append(rows)
-        for name, tab in _goal_tables(job, sub, paths).items():
-            f = dataset.write_partition(tab, job.staging, name, gi, gj)
-            files[f.relative_to(job.staging).as_posix()] = tab.num_rows
-            if name == "transitions":
-                counts.append(_counts(tab))
-                mix += np.bincount(tab.column("behaviour").combine_chunks().indices.to_numpy(zero_copy_only=False),
-                                   minlength=3)[:3]
-        n += len(sub)
+    with _Writer(job.staging) as out:
+        for gi, gj in job.goals:
+            sub = _goal_configs(world, job, cf, gi, gj)
+            aud = sub[sub.config_id.isin(want)] if len(want) else None
+            paths, rows = search.solve_goal(world, gi, gj, sub, job.solver, job.angle_weight, job.tie_tolerance,
+                                            job.heuristic, job.max_expansions, aud)
+            if rows is not None:
+                audit_s += rows.attrs.pop("seconds", 0.0)
+                audits.append(rows)
+            tr = _write_goal(out, job, sub, paths, gi, gj)
+            counts.append(_counts(tr))
+            codes = tr.column("behaviour").combine_chunks().indices
+            mix += np.bincount(codes.to_numpy(zero_copy_only=False), minlength=3)[:3]
+            n += len(sub)
+        files = out.files()
     return {"goals": [list(g) for g in job.goals], "configs": n, "files": files, "audit": audits,
             "cspace": _merged(counts), "behaviour_counts": mix.tolist(),
             "audit_seconds": audit_s, "seconds": time.perf_counter() - t}
 
 
-def run_jobs(jobs: list[Job], workers: int, on_done: Callable[[dict], None] | None = None) -> list[dict]:
-    """Every job on ``workers`` processes: this one and ``workers - 1`` spawned ones; results in job order.
+class _Queue:
+    """The jobs not started yet: this process's threads take them from the back, spawned workers from
+    the front; once stopped (a job failed, or the caller was interrupted) it hands out no more."""
 
-    This process already has everything imported, so it starts on the last jobs at once while the
-    spawned workers (about a second to start) take the first ones; whoever runs a job writes the
-    same bytes. ``on_done`` is called in this process as each job finishes (a progress bar's advance).
-    """
-    out: list[dict | None] = [None] * len(jobs)
+    def __init__(self, jobs: list[Job]) -> None:
+        self.todo = deque(enumerate(jobs))
+        self.lock = threading.Lock()
+        self.stopped = False
 
-    def finish(i: int, r: dict) -> None:
-        out[i] = r
-        if on_done:
-            on_done(r)
+    def take(self, back: bool = True) -> tuple[int, Job] | None:
+        with self.lock:
+            if self.stopped or not self.todo:
+                return None
+            return self.todo.pop() if back else self.todo.popleft()
 
-    if workers <= 1 or len(jobs) <= 1:
-        for i, j in enumerate(jobs):
-            finish(i, run(j))
-        return out  # type: ignore[return-value]
-    todo = deque(enumerate(jobs))
-    n_proc = min(workers - 1, len(jobs) - 1)
+    def stop(self) -> None:
+        with self.lock:
+            self.stopped = True
+
+
+def _drain(q: _Queue, finish: Callable[[int, dict], None]) -> None:
+    """Run jobs from the back of ``q`` until none is left; a failure stops ``q`` for everyone."""
+    try:
+        while (item := q.take()) is not None:
+            finish(item[0], run(item[1]))
+    except BaseException:
+        q.stop()
+        raise
+
+
+def _with_spawned(q: _Queue, finish: Callable[[int, dict], None], n_proc: int) -> None:
+    """Run jobs from the back of ``q`` here while ``n_proc`` spawned workers take them from the front."""
     ctx = multiprocessing.get_context("spawn")  # never fork a process running Prefect's threads
     with ProcessPoolExecutor(n_proc, mp_context=ctx, initializer=children.die_with_parent) as ex:
         pending: dict = {}
 
-        def feed() -> None:  # two jobs per worker in flight, from the front of the queue
-            while todo and len(pending) < 2 * n_proc:
-                i, j = todo.popleft()
-                pending[ex.submit(run, j)] = i
+        def feed() -> None:  # two jobs per worker in flight
+            while len(pending) < 2 * n_proc and (item := q.take(back=False)) is not None:
+                pending[ex.submit(run, item[1])] = item[0]
 
         def collect(timeout: float | None) -> None:
             done, _ = wait(pending, timeout=timeout, return_when=FIRST_COMPLETED)
@@ -152,15 +214,50 @@ def run_jobs(jobs: list[Job], workers: int, on_done: Callable[[dict], None] | No
         try:
             with children.light_spawn():  # the workers start at the first submit
                 feed()
-            while todo:  # this process takes jobs from the back
-                i, j = todo.pop()
-                finish(i, run(j))
+            while (item := q.take()) is not None:
+                finish(item[0], run(item[1]))
                 collect(0)
                 feed()
             while pending:
                 collect(None)
         except BaseException:
             # no job may still write into the staging directory once the caller removes it
+            q.stop()
             ex.shutdown(wait=True, cancel_futures=True)
+            raise
+
+
+def run_jobs(jobs: list[Job], workers: int, on_done: Callable[[dict], None] | None = None) -> list[dict]:
+    """Every job, ``workers`` at a time; results in job order.
+
+    This process runs up to :data:`THREADS` jobs at once on threads (it has everything imported and
+    compiled already, and a thread costs no start-up); ``workers`` beyond that are spawned processes,
+    which take the first jobs while this process's threads take the last. Whoever runs a job writes
+    the same bytes. ``on_done`` is called in this process as each job finishes, one call at a time
+    (a progress bar's advance). Once it returns or raises, no job is running.
+    """
+    out: list[dict | None] = [None] * len(jobs)
+    lock = threading.Lock()
+
+    def finish(i: int, r: dict) -> None:
+        with lock:
+            out[i] = r
+            if on_done:
+                on_done(r)
+
+    q = _Queue(jobs)
+    threads = max(1, min(THREADS, workers, len(jobs)))
+    n_proc = min(workers, len(jobs)) - threads
+    with ThreadPoolExecutor(threads - 1 or 1, thread_name_prefix="rplan-job") as helpers:
+        started = [helpers.submit(_drain, q, finish) for _ in range(threads - 1)]
+        try:
+            if n_proc > 0:
+                _with_spawned(q, finish, n_proc)
+            else:
+                _drain(q, finish)
+            for f in started:
+                f.result()
+        except BaseException:
+            q.stop()  # the helper threads finish the job they are on (the executor waits for them)
             raise
     return out  # type: ignore[return-value]
