@@ -92,7 +92,7 @@ def _world(dims: tuple[int, int, int, int]) -> World:
 @lru_cache(maxsize=4)
 def _tabled_world(dims: tuple[int, int, int, int]) -> World:
     w = World(*dims)
-    w.successors, w.pose_table  # noqa: B018 - computed here, under the lock
+    w.successors, w.pose_table, w.valid_states  # noqa: B018 - computed here, under the lock
     return w
 
 
