@@ -5,7 +5,7 @@ Run: .venv/bin/python bench/bench_search.py [--sample 150] [--workers 2] [--repe
 
 * stage functions: :func:`pipeline.stages.dataset_jobs` + :func:`pipeline.chunks.run_jobs` +
   :func:`pipeline.stages.stage_publish_results`, exactly what the ``search-extract`` task of
-  ``rplan build`` runs (same processes, one goal per job), worker start-up included; without the
+  ``rplan build`` runs (same threads and processes, one goal per job), start-up included; without the
   A* audit (the target's measure) and with the spec's;
 * the exact solver alone (``cost_to_go`` + ``solve_exact`` per goal, its step costs timed apart as
   networkx's graph build is) beside the paper's A*, ``networkx.astar_path`` and
@@ -156,7 +156,8 @@ def main() -> None:
     rows = [
         ("configurations / transitions", f"{b['configs']:,.0f} / {b['transitions']:,.0f}", "paper"),
         ("search + extract + Parquet", f"{nb['search_extract_write_s']:.2f} s",
-         f"{a.workers} processes (this one + spawned), start-up included; no A* audit; target < 3 s"),
+         f"{a.workers} workers (run_jobs: threads of this process, spawned processes past two), start-up "
+         "included; no A* audit; target < 3 s"),
         ("same + the spec's A* audit (150 configurations)", f"{b['search_extract_write_s']:.2f} s",
          f"audit CPU {b['audit_cpu_s']:.2f} s on the same graphs"),
         ("publish (summary, manifest)", f"{b['publish_s']:.2f} s", ""),
@@ -164,7 +165,8 @@ def main() -> None:
         ("exact solver, amortised", f"{e['solve_us']:.2f} us / configuration",
          f"cost_to_go + solve_exact, 1 process; step costs (goal_graph) {e['graph_s']:.2f} s more: "
          f"{e['with_graph_us']:.2f} us with them"),
-        ("dataset stage, amortised", f"{stage_us:.2f} us / configuration", "incl. extraction, Parquet, 2 processes"),
+        ("dataset stage, amortised", f"{stage_us:.2f} us / configuration",
+         f"incl. extraction, Parquet, {a.workers} workers"),
         ("paper A* (rplan)", f"{r['astar_ms']:.2f} ms / configuration", f"{r['n']} sampled configurations"),
         ("networkx.astar_path", f"{r['networkx_ms']:.2f} ms / configuration",
          f"graph build +{r['networkx_graph_build_s']:.1f} s not counted; {nx_us / e['solve_us']:,.0f}x exact "
