@@ -39,7 +39,7 @@ PAIRS = {"rb": ("d_rb", "a_rb"), "rg": ("d_rg", "a_rg"), "bg": ("d_bg", "a_bg")}
 CSPACE_COLUMNS = ("pair", "a", "d", "behaviour", "count", "share")
 PARTITIONING = pa.schema([("goal_i", pa.int16()), ("goal_j", pa.int16())])
 _BEHAVIOUR = pa.dictionary(pa.int8(), pa.string())
-_STR = pd.Series(list(PAIRS)).dtype  # what pandas makes of a column of str (the type of cspace_counts' pair)
+_STR = pd.Series(list(PAIRS)).dtype  # what pandas makes of a column of str: cspace_counts' pair
 
 
 def _f(name: str, typ: pa.DataType, unit: str, doc: str) -> pa.Field:

@@ -79,9 +79,10 @@ def _world_edges(world: World) -> _WorldEdges:
     by_rk = np.arange(0, world.n_states, n_cells)  # one state of each rk (box cell 0)
     order = np.argsort(dst, kind="stable")  # reversed graph: an edge dst -> src per edge src -> dst
     indptr = np.concatenate([[0], np.cumsum(np.bincount(dst, minlength=world.n_states))]).astype(np.int32)
+    reverse = ((src * 3 + act)[order], src[order].astype(np.int32), indptr)
     return _WorldEdges(src, act, dst, src * 3 + act, rk, np.arange(world.n_states) % n_cells,
                        robot_xy[by_rk], heading[by_rk], box_xy[:n_cells], move.reshape(-1), moves // 3,
-                       rk[dst[first]], d_rb, a_rb, ((src * 3 + act)[order], src[order].astype(np.int32), indptr), {}, {})
+                       rk[dst[first]], d_rb, a_rb, reverse, {}, {})
 
 
 def goal_graph(world: World, goal_i: int, goal_j: int, angle_weight: float) -> GoalGraph:
