@@ -69,14 +69,14 @@ def median(rows: list[dict], key: str) -> float:
 #: The log lines that mark the phases of one dataset command (the profiles in docs/benchmarks.md), per engine.
 MARKS = {
     "local": (("imports and spec done; stages start", "engine: data dir"),
-              ("search starts (workers spawned)", "search + extract: 35 goals on"),
+              ("search starts", "search + extract: 35 goals on"),
               ("search + extraction + Parquet done", "search + extract: 35/35 goals in"),
               ("dataset published", "transitions "),
               ("dashboard page written", "dashboard ")),
     "prefect": (("imports and spec done; waiting for the server", "Starting temporary server on"),
                 ("temporary server answers", "temporary server ready:"),
                 ("flow run created and started", "Beginning flow run"),
-                ("search starts (workers spawned)", "search + extract: 35 goals on"),
+                ("search starts", "search + extract: 35 goals on"),
                 ("search + extraction + Parquet done", "search + extract: 35/35 goals in"),
                 ("dataset published", "transitions "),
                 ("dashboard page written", "dashboard "),

@@ -29,13 +29,14 @@ from .engines import Engine
 from .progress import progress
 from .spec import Spec
 
+
 # --- the stage functions both engines call ---------------------------------------------
 def search_extract(spec: Spec, staging: str, log: Callable[..., None]) -> list:
-    """Every goal of the dataset on ``runner.workers`` processes (:func:`pipeline.chunks.run_jobs`):
+    """Every goal of the dataset on ``runner.workers`` workers (threads, then processes: :func:`pipeline.chunks.run_jobs`):
     search, extraction, Parquet partitions and the A* audit, one goal per job, with a progress bar."""
     jobs = stages.dataset_jobs(spec, Path(staging))
     workers = min(spec.runner.workers, os.cpu_count() or 1)
-    log("search + extract: %d goals on %d processes", len(jobs), workers)
+    log("search + extract: %d goals on %d workers", len(jobs), workers)
     with progress(len(jobs), "search + extract", unit="goals", log=log) as advance:
         return chunks.run_jobs(jobs, workers, lambda _r: advance())
 
