@@ -178,7 +178,7 @@ def main() -> None:
         ("same, a Prefect server already running", f"{median(served, 'wall'):.2f} s wall = {median(served, 'wall') / bw:.2f}x",
          f"PREFECT_API_URL set (as with 'make server'): the flows, no temporary server to start; median of {a.pairs}"),
         ("dataset stage inside the command", f"{stage:.2f} s = {stage / bw:.2f}x the bare solve",
-         "search + extraction + Parquet + audit + publish on 2 processes (local engine); target <= 0.5x"),
+         "search + extraction + Parquet + audit + publish on 2 threads (local engine); target <= 0.5x"),
         ("rebuild, every artefact sound (no flow)", f"{median(noop, 'wall'):.2f} s",
          f"median of {a.pairs}; target < 2 s"),
         ("same with --run-flow (every stage reused)", f"{forced['local']['wall']:.2f} s local, "

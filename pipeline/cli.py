@@ -10,9 +10,12 @@ The parser needs only the standard library (and stdlib-only name modules); a com
 from __future__ import annotations
 
 import argparse
+import atexit
 import importlib
 import json
+import os
 import sys
+import threading
 import traceback
 
 from rplan.store.formats import EXPORT_FORMATS
@@ -205,5 +208,25 @@ def _fail(a, msg: str, code: int = 2) -> int:
     return code
 
 
+def run() -> None:
+    """The ``rplan`` console script and ``python -m pipeline.cli``: :func:`main`, then the exit.
+
+    A process that never loaded Prefect and runs no other thread skips the interpreter's teardown
+    of its modules (numpy, pandas, pyarrow, numba, matplotlib: about 0.5 s after a build): the
+    output is flushed and every ``atexit`` handler runs, then ``os._exit``. With Prefect loaded
+    the ordinary exit stays, so its handlers drain the logs and stop the temporary server.
+    """
+    code = main()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # closed (a broken pipe) or gone: nothing left to say
+            pass
+    if "prefect" in sys.modules or threading.active_count() > 1:
+        sys.exit(code)
+    atexit._run_exitfuncs()
+    os._exit(code)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    run()

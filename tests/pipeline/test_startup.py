@@ -111,3 +111,22 @@ def test_a_rebuilt_page_or_lost_record_sends_the_build_to_the_flow(tiny_build, b
     assert uptodate.check(built_copy, key) is None
     Catalog(built_copy).build_record(key).unlink()
     assert uptodate.check(built_copy, key) is None
+
+
+def test_the_fast_exit_delivers_all_output_and_runs_exit_handlers(tmp_path, capsys):
+    """``python -m pipeline.cli`` (as the console script) skips module teardown with ``os._exit``: its
+    whole output still arrives, through a pipe, exactly as :func:`pipeline.cli.main` prints it, and an
+    ``atexit`` handler of the command's still runs."""
+    from pipeline.cli import main
+
+    assert main(["spec", "--spec", "paper"]) == 0
+    want = capsys.readouterr().out
+    mark = tmp_path / "atexit-ran"
+    code = ("import atexit, pathlib, sys; from pipeline.cli import run; "
+            f"atexit.register(pathlib.Path({str(mark)!r}).touch); sys.argv = ['rplan', 'spec', '--spec', 'paper']; run()")
+    r = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout == want and len(want) > 1000, r.stderr[-2000:]
+    assert mark.is_file()
+    bad = subprocess.run([sys.executable, "-m", "pipeline.cli", "spec", "--spec", "nope"], cwd=REPO,
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and bad.stderr.startswith("rplan: error:"), bad.stderr
