@@ -1,8 +1,8 @@
 """Faults: a build killed mid-stage, two builds at once, damaged datasets, unwritable / full data dirs.
 
-Builds run as ``python -m pipeline.cli build`` subprocesses against one
-``prefect server`` started for the module (the temporary-server path of
-``rplan build`` is covered by test_build). Every failure must be ONE ``rplan: error: ...`` line naming the
+Builds run as ``python -m pipeline.cli build`` subprocesses on the local engine (the default
+with no server; the stages and their staging are the Prefect engine's too, whose kills and
+stops test_runtime covers). Every failure must be ONE ``rplan: error: ...`` line naming the
 path, with a non-zero exit. The read-only and full-disk cases mount a small
 tmpfs when this machine allows it (root with CAP_SYS_ADMIN) and are skipped
 otherwise; a data dir below a regular file is the fallback that always works
@@ -16,13 +16,11 @@ import json
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-import httpx
 import pytest
 from conftest import REPO
 
@@ -45,19 +43,6 @@ enabled = false   # these tests are about the dataset stage's atomicity
 """
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _healthy(url: str) -> bool:
-    try:
-        return httpx.get(f"{url}/health", timeout=2).status_code == 200
-    except httpx.HTTPError:
-        return False
-
-
 @pytest.fixture(scope="module")
 def plain_env(tmp_path_factory):
     """For commands that must fail before Prefect starts (and readers, which never start it)."""
@@ -67,35 +52,10 @@ def plain_env(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def env(tmp_path_factory, plain_env):
-    """The builds' environment: one ``prefect server`` on 127.0.0.1 for the module.
-
-    A shared server (not one temporary server per build) keeps the builds'
-    start-up short and even.
-    """
-    d = tmp_path_factory.mktemp("prefect")
-    e = {**plain_env, "PREFECT_HOME": str(d / "home")}
-    url = f"http://127.0.0.1:{_free_port()}/api"
-    port = url.rsplit(":", 1)[1].split("/")[0]
-    proc = None
-    try:
-        with open(d / "server.log", "w") as out:
-            proc = subprocess.Popen([str(Path(sys.executable).parent / "prefect"), "server", "start", "--host",
-                                     "127.0.0.1", "--port", port], env=e, stdout=out, stderr=subprocess.STDOUT,
-                                    start_new_session=True)
-        t0 = time.monotonic()
-        while not _healthy(url):
-            assert proc.poll() is None and time.monotonic() - t0 < 90, (d / "server.log").read_text()[-3000:]
-            time.sleep(0.25)
-        yield {**e, "PREFECT_API_URL": url}
-    finally:
-        if proc is not None and proc.poll() is None:
-            os.kill(proc.pid, signal.SIGTERM)
-            try:
-                proc.wait(20)
-            except subprocess.TimeoutExpired:
-                os.kill(proc.pid, signal.SIGKILL)
-                proc.wait(10)
+def env(plain_env):
+    """The builds' environment: the local engine (what ``rplan build`` runs with no server). The
+    Prefect engine's kills and stops are test_runtime's, on a temporary server."""
+    return {**plain_env, "RPLAN_ENGINE": "local"}
 
 
 @pytest.fixture(scope="module")
@@ -106,7 +66,7 @@ def spec(tmp_path_factory) -> Path:
 
 
 def start_build(spec: Path, data: Path, env: dict, log: Path) -> subprocess.Popen:
-    """stderr (Prefect's logs) to ``log``, stdout (the result JSON) to ``log`` + ``.out``."""
+    """stderr (the build's log lines) to ``log``, stdout (the result JSON) to ``log`` + ``.out``."""
     with open(log, "w") as err, open(f"{log}.out", "w") as out:
         # a session of its own: SIGKILL to the group kills the build and any worker it started
         return subprocess.Popen([sys.executable, "-m", "pipeline.cli", "build", "--spec", str(spec), "--data-dir",
@@ -142,7 +102,7 @@ def parquet_bytes(d: Path) -> dict[str, bytes]:
 
 @pytest.fixture(scope="module")
 def reference(spec, env, tmp_path_factory) -> Path:
-    """One clean build (also warms the module's PREFECT_HOME database)."""
+    """One clean build."""
     d = tmp_path_factory.mktemp("reference")
     p = start_build(spec, d / "data", env, d / "build.log")
     assert finish(p) == 0, (d / "build.log").read_text()[-3000:]
