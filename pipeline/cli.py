@@ -212,7 +212,8 @@ def run() -> None:
     """The ``rplan`` console script and ``python -m pipeline.cli``: :func:`main`, then the exit.
 
     A process that never loaded Prefect and runs no other thread skips the interpreter's teardown
-    of its modules (numpy, pandas, pyarrow, numba, matplotlib: about 0.5 s after a build): the
+    of its modules (numpy, pandas, pyarrow, numba, matplotlib; the "process exits" row of
+    ``bench/bench_cli.py``'s profile is what is left): the
     output is flushed and every ``atexit`` handler runs, then ``os._exit``. With Prefect loaded
     the ordinary exit stays, so its handlers drain the logs and stop the temporary server.
     """

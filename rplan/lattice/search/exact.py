@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rplan.lattice.search import exact_kernel as kernel
+from rplan.lattice.search.exact_kernel import greedy_actions as greedy_kernel, walk
 from rplan.lattice.search.graph import NO_SOLUTION, SOLVED, GoalGraph, cost_to_go
 from rplan.lattice.search.paths import Paths, paths_from_flat
 
@@ -13,7 +13,7 @@ def greedy_actions(g: GoalGraph, v: np.ndarray, tie_tolerance: float) -> np.ndar
     """Optimal behaviour per state from the cost-to-go; -1 at goals / dead ends.
 
     Ties within ``tie_tolerance`` of the best go to the first behaviour in code order."""
-    return kernel.greedy_actions(g.successors, g.costs, v, g.is_goal, float(tie_tolerance))
+    return greedy_kernel(g.successors, g.costs, v, g.is_goal, float(tie_tolerance))
 
 
 def solve_exact(g: GoalGraph, config_ids: np.ndarray, starts: np.ndarray, tie_tolerance: float = 1e-7,
@@ -25,5 +25,5 @@ def solve_exact(g: GoalGraph, config_ids: np.ndarray, starts: np.ndarray, tie_to
     act = greedy_actions(g, v, tie_tolerance)
     solvable = np.isfinite(v[starts])
     status = np.where(solvable, SOLVED, NO_SOLUTION).astype(object)
-    steps, states, acts = kernel.walk(np.asarray(starts, np.int64), g.successors, act, solvable, g.is_goal)
+    steps, states, acts = walk(np.asarray(starts, np.int64), g.successors, act, solvable, g.is_goal)
     return paths_from_flat(g, config_ids, status, steps, states, acts)
