@@ -15,12 +15,10 @@ and compiled once) and, with more workers, on spawned processes too; it is what 
 
 from __future__ import annotations
 
-import multiprocessing
 import threading
 import time
-from collections import deque
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, ThreadPoolExecutor, wait
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -32,7 +30,7 @@ from rplan.lattice import configurations, search, transitions
 from rplan.lattice.world import World
 from rplan.store import dataset
 
-from . import children
+from . import pool
 
 #: Jobs this process runs at once, on threads: the compiled search kernels and pyarrow's Parquet
 #: encoding release the GIL, so two such threads keep two cores busy; more workers are processes.
@@ -166,98 +164,17 @@ def run(job: Job) -> dict:
             "audit_seconds": audit_s, "seconds": time.perf_counter() - t}
 
 
-class _Queue:
-    """The jobs not started yet: this process's threads take them from the back, spawned workers from
-    the front; once stopped (a job failed, or the caller was interrupted) it hands out no more."""
-
-    def __init__(self, jobs: list[Job]) -> None:
-        self.todo = deque(enumerate(jobs))
-        self.lock = threading.Lock()
-        self.stopped = False
-
-    def take(self, back: bool = True) -> tuple[int, Job] | None:
-        with self.lock:
-            if self.stopped or not self.todo:
-                return None
-            return self.todo.pop() if back else self.todo.popleft()
-
-    def stop(self) -> None:
-        with self.lock:
-            self.stopped = True
-
-
-def _drain(q: _Queue, finish: Callable[[int, dict], None]) -> None:
-    """Run jobs from the back of ``q`` until none is left; a failure stops ``q`` for everyone."""
-    try:
-        while (item := q.take()) is not None:
-            finish(item[0], run(item[1]))
-    except BaseException:
-        q.stop()
-        raise
-
-
-def _with_spawned(q: _Queue, finish: Callable[[int, dict], None], n_proc: int) -> None:
-    """Run jobs from the back of ``q`` here while ``n_proc`` spawned workers take them from the front."""
-    ctx = multiprocessing.get_context("spawn")  # never fork a process running Prefect's threads
-    with ProcessPoolExecutor(n_proc, mp_context=ctx, initializer=children.die_with_parent) as ex:
-        pending: dict = {}
-
-        def feed() -> None:  # two jobs per worker in flight
-            while len(pending) < 2 * n_proc and (item := q.take(back=False)) is not None:
-                pending[ex.submit(run, item[1])] = item[0]
-
-        def collect(timeout: float | None) -> None:
-            done, _ = wait(pending, timeout=timeout, return_when=FIRST_COMPLETED)
-            for f in done:
-                finish(pending.pop(f), f.result())
-
-        try:
-            with children.light_spawn():  # the workers start at the first submit
-                feed()
-            while (item := q.take()) is not None:
-                finish(item[0], run(item[1]))
-                collect(0)
-                feed()
-            while pending:
-                collect(None)
-        except BaseException:
-            # no job may still write into the staging directory once the caller removes it
-            q.stop()
-            ex.shutdown(wait=True, cancel_futures=True)
-            raise
-
-
 def run_jobs(jobs: list[Job], workers: int, on_done: Callable[[dict], None] | None = None) -> list[dict]:
-    """Every job, ``workers`` at a time; results in job order.
+    """Every job, ``workers`` at a time; results in job order (:func:`pipeline.pool.run_all`).
 
     This process runs up to :data:`THREADS` jobs at once on threads (it has everything imported and
-    compiled already, and a thread costs no start-up); ``workers`` beyond that are spawned processes,
-    which take the first jobs while this process's threads take the last. Whoever runs a job writes
-    the same bytes. ``on_done`` is called in this process as each job finishes, one call at a time
-    (a progress bar's advance). Once it returns or raises, no job is running.
+    compiled already, and a thread costs no start-up), taking the last jobs; ``workers`` beyond that
+    are spawned processes, which take the first jobs, two in flight each so that none waits for its
+    next job. Whoever runs a job writes the same bytes. ``on_done`` is called in this process as each
+    job finishes, one call at a time (a progress bar's advance). Once it returns or raises, no job is
+    running.
     """
-    out: list[dict | None] = [None] * len(jobs)
-    lock = threading.Lock()
-
-    def finish(i: int, r: dict) -> None:
-        with lock:
-            out[i] = r
-            if on_done:
-                on_done(r)
-
-    q = _Queue(jobs)
     threads = max(1, min(THREADS, workers, len(jobs)))
-    n_proc = min(workers, len(jobs)) - threads
-    with ThreadPoolExecutor(threads - 1 or 1, thread_name_prefix="rplan-job") as helpers:
-        started = [helpers.submit(_drain, q, finish) for _ in range(threads - 1)]
-        try:
-            if n_proc > 0:
-                _with_spawned(q, finish, n_proc)
-            else:
-                _drain(q, finish)
-            for f in started:
-                f.result()
-        except BaseException:
-            q.stop()  # the helper threads finish the job they are on (the executor waits for them)
-            raise
-    return out  # type: ignore[return-value]
+    n_proc = max(0, min(workers, len(jobs)) - threads)
+    with pool.spawned(n_proc) as ex:
+        return pool.run_all(run, jobs, ex, threads, 2 * n_proc, on_done)

@@ -11,12 +11,9 @@ artifacts, and the log lines go to the run's log file and the terminal through t
 from __future__ import annotations
 
 import logging
-import multiprocessing
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from collections.abc import Callable
 from typing import Any
 
-from . import build_steps, children, chunks
+from . import build_steps, chunks, pool
 from .engines import RunnerKind
 from .data_dir import data_root
 from .presets import DEFAULT_PRESET
@@ -71,32 +68,13 @@ class LocalEngine:
                     out.append(r := validation_stages.stage_validate_chunk(*a))
                     advance(r["episodes"])
                 return out
-            return _on_processes(validation_stages.stage_validate_chunk, args, workers,
-                                 lambda r: advance(r["episodes"]))
+            # every chunk submitted at once, none run here
+            with pool.spawned(min(workers, len(args))) as ex:
+                return pool.run_all(pool.starred(validation_stages.stage_validate_chunk), args, ex, 0, len(args),
+                                    lambda r: advance(r["episodes"]))
 
     def dashboard(self, root: str, preset: str) -> str:
         return build_steps.dashboard(root, preset)
-
-
-def _on_processes(fn: Callable[..., dict], args: list[tuple], workers: int, on_done: Callable[[dict], Any]) -> list:
-    """``fn`` (a module-level function) of every argument tuple on ``workers`` spawned processes
-    (which die with this one); results in argument order."""
-    out: list = [None] * len(args)
-    ctx = multiprocessing.get_context("spawn")  # the same start method as the dataset's workers
-    with ProcessPoolExecutor(min(workers, len(args)), mp_context=ctx, initializer=children.die_with_parent) as ex:
-        try:
-            with children.light_spawn():
-                pending = {ex.submit(fn, *a): i for i, a in enumerate(args)}
-            while pending:
-                done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for f in done:
-                    out[pending.pop(f)] = r = f.result()
-                    on_done(r)
-        except BaseException:
-            # no chunk may still write into the staging directory once the caller removes it
-            ex.shutdown(wait=True, cancel_futures=True)
-            raise
-    return out
 
 
 def build_plan(spec: str = "paper", overrides: dict[str, Any] | None = None, data_dir: str | None = None,

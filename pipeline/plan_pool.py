@@ -2,12 +2,12 @@
 
 The variants' units of work (consolidation, plan, closed-loop rows; :func:`rplan.plan.build.run_variant`)
 are independent. :func:`variant_pool` runs them on ``workers`` processes: this one and ``workers - 1``
-*spawned* ones (never forked: this process runs Prefect's threads), each started with
-:func:`pipeline.children.die_with_parent`. The spawned ones start, and import rplan, at the pool's entry,
-so that their start overlaps the caller's work up to the map (back-tracking). In the map this process,
-which has everything imported, takes units from the back of the list while the spawned ones take them
-from the front, one at a time as each finishes; results come back in list order. With one worker it is
-the builtin ``map``: everything runs here, one unit after the other.
+spawned ones (:func:`pipeline.pool.spawned`), which start, and import rplan, at the pool's entry, so
+that their start overlaps the caller's work up to the map (back-tracking). In the map
+(:func:`pipeline.pool.run_all`) this process, which has everything imported, takes units from the back
+of the list while the spawned ones take them from the front, one at a time as each finishes; results
+come back in list order. With one worker it is the builtin ``map``: everything runs here, one unit
+after the other.
 
 rplan itself stays free of process pools: it only takes a ``map``-like callable.
 """
@@ -15,16 +15,13 @@ rplan itself stays free of process pools: it only takes a ``map``-like callable.
 from __future__ import annotations
 
 import contextlib
-import multiprocessing
 import os
-import threading
-from collections import deque
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import Future, ProcessPoolExecutor, wait
+from concurrent.futures import Future, ProcessPoolExecutor
 
 import rplan.plan.build  # noqa: F401  (imported by the spawned workers at their first task, _warm)
 
-from . import children
+from . import pool
 
 
 def plan_workers(spec) -> int:
@@ -64,60 +61,13 @@ class VariantPool:
                 out.append(fn(x))
                 done()
             return out
-        return _pool_map(self._ex, self._n_proc, fn, items, done)
+        items = list(items)
+        # one unit in flight per spawned worker, the next once it is done; this process takes at least one
+        return pool.run_all(fn, items, self._ex, 1, min(self._n_proc, len(items) - 1), lambda _r: done())
 
 
 @contextlib.contextmanager
 def variant_pool(workers: int) -> Iterator[VariantPool]:
     """A :class:`VariantPool` of ``workers`` processes (this one and ``workers - 1`` spawned) for this block."""
-    if workers <= 1:
-        yield VariantPool(None, 0)
-        return
-    ctx = multiprocessing.get_context("spawn")  # never fork a process running Prefect's threads
-    with ProcessPoolExecutor(workers - 1, mp_context=ctx, initializer=children.die_with_parent) as ex:
-        with children.light_spawn():  # the workers start at these first submits
-            warm = [ex.submit(_warm) for _ in range(workers - 1)]
-        try:
-            yield VariantPool(ex, workers - 1)
-        finally:
-            wait(warm)
-
-
-def _pool_map(ex: ProcessPoolExecutor, n_proc: int, fn: Callable, items: Iterable, done: Callable[[], None]) -> list:
-    todo = deque(enumerate(items))
-    out: list = [None] * len(todo)
-    n_proc = min(n_proc, len(todo) - 1)  # this process takes at least one unit
-    lock, futures = threading.Lock(), {}
-
-    def take(front: bool):
-        with lock:
-            return (todo.popleft() if front else todo.pop()) if todo else None
-
-    def submit(job) -> Future:
-        futures[job[0]] = f = ex.submit(fn, job[1])
-        return f
-
-    def feed(f: Future) -> None:  # one unit in flight per spawned worker, the next once it is done
-        while f.exception() is None:
-            done()
-            if (job := take(front=True)) is None:
-                return
-            f = submit(job)
-        with lock:
-            todo.clear()  # an error: start nothing more
-
-    feeders = [threading.Thread(target=feed, args=(submit(take(front=True)),), daemon=True) for _ in range(n_proc)]
-    for t in feeders:
-        t.start()
-    try:
-        while (job := take(front=False)) is not None:
-            out[job[0]] = fn(job[1])
-            done()
-    finally:
-        with lock:
-            todo.clear()  # an error here: start nothing more, let the running units end
-        for t in feeders:
-            t.join()
-    for i, f in futures.items():
-        out[i] = f.result()
-    return out
+    with pool.spawned(workers - 1, _warm) as ex:
+        yield VariantPool(ex, workers - 1)

@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline import chunks, progress, runtime, stages
+from pipeline import chunks, pool, progress, runtime, stages
 from pipeline.spec import load_spec
 from rplan.lattice import configurations
 from rplan.lattice.world import World
@@ -106,7 +106,7 @@ def test_run_jobs_threads_stop_at_a_failed_job_and_leave_nothing_running(monkeyp
     ran.clear()
     with pytest.raises(RuntimeError, match="job 6 failed"):
         chunks.run_jobs(list(range(10)), 2)
-    assert not [t for t in threading.enumerate() if t.name.startswith("rplan-job")]
+    assert not [t for t in threading.enumerate() if t.name.startswith(pool.THREAD_PREFIX)]
     started = [j for j, _ in ran]
     assert 6 in started and len(started) < 10  # taken from the back: 9, 8, 7, 6 and at most one more
 
