@@ -61,12 +61,18 @@ from rplan.plan import closedloop  # noqa: E402
 from rplan.plan.filter_policy import FilterPolicy  # noqa: E402
 from rplan.plan.model import PAPER_TABLE1, frame_markdown  # noqa: E402
 from rplan.plan.paper_sample import paper_sample_configs  # noqa: E402
-from rplan.plan.plan_params import BacktrackParams, ClosedLoopParams, ConsolidationParams, PolicyParams  # noqa: E402
+from rplan.plan.plan_params import (  # noqa: E402
+    DEFAULT_VARIANTS,
+    BacktrackParams,
+    ClosedLoopParams,
+    ConsolidationParams,
+    PolicyParams,
+)
 
 PRESET = "paper"
 DEFAULT_SIZES = ("paper", "100", "324", "1000", "3237", "all")
 QUICK_SIZES = ("paper", "100")
-VARIANTS = ("radius", "kmeans", "agglomerative", "dbscan")
+VARIANTS = ("radius", *DEFAULT_VARIANTS)
 DEFAULT_VARIANT = "radius"
 #: Seed of the training samples (``configurations.mode = "sample"``, ``seed = 0``): fixed, any value would do.
 SAMPLE_SEED = 0

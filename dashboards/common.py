@@ -17,6 +17,7 @@ from typing import Any, Iterable
 from rplan.lattice.world import World
 from rplan.physics.rungs import RUNG_NAMES
 from rplan.physics.metrics import wilson_interval
+from rplan.plan.plan_params import VARIANT_METHODS
 
 __all__ = ["fmt_time", "is_baseline", "order_variants", "parse_time", "short_id", "slug", "wilson", "world_bounds"]
 
@@ -33,8 +34,7 @@ HEAT_CELL_PX = 20.0
 BASELINES = ("open_loop", "optimal_lattice")
 #: The plan in charge (the reactive rung) first, then the plan variants, then an ablation run's other rungs
 #: in ladder order.
-_VARIANT_ORDER = ("reactive", "radius", "context", "leader", "kmeans", "agglomerative", "dbscan",
-                  *(r for r in RUNG_NAMES if r != "reactive"))
+_VARIANT_ORDER = ("reactive", "radius", "context", *VARIANT_METHODS, *(r for r in RUNG_NAMES if r != "reactive"))
 SUITE_ORDER = ("lattice", "unseen", "outside_map", "robustness", "user")
 EPOCH = datetime.fromtimestamp(0, tz=timezone.utc)
 

@@ -11,10 +11,7 @@ import os
 from pathlib import Path
 from urllib.parse import quote
 
-from rplan.store.formats import EXPORT_FORMATS
-
-#: What each format's documents are (the files themselves are whatever the export wrote).
-FORMAT_TITLES = {"btcpp": "BehaviorTree.CPP v4 XML", "pytrees": "py_trees module"}
+from rplan.store.formats import EXPORT_FORMATS, export_format
 
 
 def export_command(plan_id: str, fmt: str, root: Path) -> str:
@@ -33,7 +30,7 @@ def exports_context(plan_id: str, exports: dict[str, list[Path]], root: Path, pa
     out = []
     for fmt in EXPORT_FORMATS:
         files = exports.get(fmt, [])
-        out.append({"format": fmt, "title": FORMAT_TITLES.get(fmt, fmt), "command": export_command(plan_id, fmt, root),
+        out.append({"format": fmt, "title": export_format(fmt).title, "command": export_command(plan_id, fmt, root),
                     "dir": f"exports/{plan_id}/{fmt}/",
                     "files": [{"name": f.name, "href": href(f, page_dir)} for f in files]})
     return out

@@ -54,7 +54,7 @@ class Job:
     audit_ids: tuple[int, ...] = field(default=())  # config ids re-solved with the paper's A*
 
 
-def _goal_configs(world: World, job: Job, cf: pd.DataFrame | None, gi: int, gj: int) -> pd.DataFrame:
+def _goal_configs(world: World, cf: pd.DataFrame | None, gi: int, gj: int) -> pd.DataFrame:
     if cf is None:
         return configurations.enumerate_goal(world, gi, gj)
     return cf[(cf.goal_i == gi) & (cf.goal_j == gj)]
@@ -137,31 +137,36 @@ class _Writer:
 
 
 def run(job: Job) -> dict:
-    """Solve, extract and write every goal of ``job``; return what the publish step needs."""
+    """Solve, extract and write every goal of ``job``; return what the publish step needs (``seconds`` the
+    job's, ``extract_seconds`` its part in building the goals' tables and waiting for their writes)."""
     t = time.perf_counter()
     world = _world(job.world)
     cf = pd.read_parquet(job.configs_file) if job.configs_file else None
     want = np.asarray(job.audit_ids, dtype=np.int64)
     audits, counts, mix = [], [], np.zeros(3, np.int64)
-    n, audit_s = 0, 0.0
+    n, audit_s, extract_s = 0, 0.0, 0.0
     with _Writer(job.staging) as out:
         for gi, gj in job.goals:
-            sub = _goal_configs(world, job, cf, gi, gj)
+            sub = _goal_configs(world, cf, gi, gj)
             aud = sub[sub.config_id.isin(want)] if len(want) else None
             paths, rows = search.solve_goal(world, gi, gj, sub, job.solver, job.angle_weight, job.tie_tolerance,
                                             job.heuristic, job.max_expansions, aud)
             if rows is not None:
                 audit_s += rows.attrs.pop("seconds", 0.0)
                 audits.append(rows)
+            te = time.perf_counter()
             tr = _write_goal(out, job, sub, paths, gi, gj)
             counts.append(_counts(tr))
             codes = tr.column("behaviour").combine_chunks().indices
             mix += np.bincount(codes.to_numpy(zero_copy_only=False), minlength=3)[:3]
+            extract_s += time.perf_counter() - te
             n += len(sub)
+        te = time.perf_counter()
         files = out.files()
+        extract_s += time.perf_counter() - te
     return {"goals": [list(g) for g in job.goals], "configs": n, "files": files, "audit": audits,
-            "cspace": _merged(counts), "behaviour_counts": mix.tolist(),
-            "audit_seconds": audit_s, "seconds": time.perf_counter() - t}
+            "cspace": _merged(counts), "behaviour_counts": mix.tolist(), "audit_seconds": audit_s,
+            "extract_seconds": extract_s, "seconds": time.perf_counter() - t}
 
 
 def run_jobs(jobs: list[Job], workers: int, on_done: Callable[[dict], None] | None = None) -> list[dict]:

@@ -22,6 +22,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from rplan import export
 from rplan import plan as planmod
 from rplan.export import btcpp, pytrees
 from rplan.lattice.cspace import STATE_COLUMNS
@@ -140,7 +141,7 @@ def cmd_export(a) -> int:
     p = planmod.load_plan(plan_dir(a))
     out = _export_out(a, Catalog(data_root(a.data_dir)).export_dir(p.plan_id, a.format))
     try:
-        path = btcpp.write_btcpp(p, out) if a.format == "btcpp" else pytrees.write_pytrees(p, out)
+        path = export.write(a.format, p, out)
     except OSError as e:
         raise os_error(e, out) from None
     for f in sorted(out.iterdir()):

@@ -25,7 +25,7 @@ from rplan import plan as planmod
 from rplan.physics.ablation import Variant
 from rplan.store.catalog import SUMMARY, Catalog
 
-from . import artifacts, build_steps, children, chunks, plan_stages, plan_steps, validation_stages
+from . import build_steps, children, chunks, plan_stages, plan_steps, prefect_reports, validation_stages
 from .engines import RunnerKind
 from .data_dir import data_root
 from .presets import DEFAULT_PRESET
@@ -152,14 +152,14 @@ def _publish_reports(spec: Spec, result: dict) -> None:
     if "plans" in result:
         s = result["plans"]
         p = planmod.load_plan(Catalog(result["root"]).plan_dir(s["default"]))
-        artifacts.publish_table1(spec.name, p.table1)
-        artifacts.publish_variants(spec.name, pd.DataFrame(s["comparison"]))
+        prefect_reports.publish_table1(spec.name, p.table1)
+        prefect_reports.publish_variants(spec.name, pd.DataFrame(s["comparison"]))
     if "validation" in result:
         summ = json.loads((Path(result["validation"]["run_dir"]) / SUMMARY).read_text())
         main = summ["variants"].get(plan_stages.DEFAULT_VARIANT, {}).get("suites", {})
-        artifacts.publish_validation(spec.name, main)
+        prefect_reports.publish_validation(spec.name, main)
     if "dashboard" in result:
-        artifacts.publish_dashboard_link(spec.name, result["dashboard"])
+        prefect_reports.publish_dashboard_link(spec.name, result["dashboard"])
 
 
 @flow(name="build-stages", log_prints=True)
@@ -185,7 +185,7 @@ def build_plan(
     address = dask_address or s.runner.address
     inner = build_stages.with_options(task_runner=task_runner(kind, s.runner.workers, address))
     result = inner(s, str(data_root(data_dir)), kind, address)
-    artifacts.publish_transitions_summary(s.name, result["transitions"])
+    prefect_reports.publish_transitions_summary(s.name, result["transitions"])
     _publish_reports(s, result)
     return build_steps.record_build(spec, overrides, data_dir, s, result)
 
@@ -213,5 +213,5 @@ def validate_plan(
     """
     out_, main = plan_steps.validate(PrefectEngine(), plan, preset, spec, overrides, suite, configs, out, data_dir, runner,
                                 ablation)
-    artifacts.publish_validation(load_spec(spec or preset, overrides or {}).name, main)
+    prefect_reports.publish_validation(load_spec(spec or preset, overrides or {}).name, main)
     return out_

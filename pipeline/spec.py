@@ -31,6 +31,7 @@ from rplan.physics.bounds import Bound
 from rplan.physics.configs import EPISODES_PER_MINUTE
 from rplan.physics.params import PhysicsParams
 from rplan.physics.suites import NOISE_LEVELS
+from rplan.plan.plan_params import DEFAULT_VARIANTS, VARIANT_METHODS
 from rplan.store import artefact
 
 from .presets import DEFAULT_PRESET, preset_names, spec_file, split_override
@@ -179,8 +180,8 @@ class PlanSpec(_Section):
     interior_states: bool = Field(True, description="offer the states inside each behaviour run to its DBM's filter")
     backtrack: dict = Field(default_factory=dict)
     consolidation: dict = Field(default_factory=dict)
-    variants: list[Literal["kmeans", "agglomerative", "dbscan", "single"]] = Field(
-        default_factory=lambda: ["kmeans", "agglomerative", "dbscan"],
+    variants: list[Literal[VARIANT_METHODS]] = Field(
+        default_factory=lambda: list(DEFAULT_VARIANTS),
         description="scikit-learn (and single-linkage) plan variants built beside the radius rule")
     policy: dict = Field(default_factory=dict)
     context: dict = Field(default_factory=dict)

@@ -105,9 +105,7 @@ def stage_publish_results(spec: Spec, staging: Path, final: Path, results: list[
     counts = [res["cspace"] for res in results if res["cspace"] is not None]
     if counts:
         dataset.write_cspace_counts(dataset.merge_cspace_counts(counts), staging / dataset.CSPACE_SUMMARY)
-    searched = [{"seconds": res["seconds"]} for res in results]
-    extracted = [{"files": res["files"], "seconds": 0.0} for res in results]
-    return stage_publish(spec, staging, final, extracted, searched, audit, started)
+    return stage_publish(spec, staging, final, results, audit, started)
 
 
 def summarise_dataset(directory: Path) -> dict:
@@ -147,10 +145,11 @@ def _stats(s: pd.Series) -> dict:
             "p95": round(float(q[1]), 4), "max": round(float(s.max()), 4)}
 
 
-def stage_publish(spec: Spec, staging: Path, final: Path, extract_results: list[dict], search_results: list[dict],
-                  audit: dict, started: float) -> Path:
+def stage_publish(spec: Spec, staging: Path, final: Path, results: list[dict], audit: dict, started: float) -> Path:
+    """The manifest from the jobs' results (:func:`pipeline.chunks.run`): their files, rows and timings
+    (``search``: the jobs' time less their ``extract``, both summed over jobs); publish."""
     files: dict[str, int] = {}
-    for r in extract_results:
+    for r in results:
         files.update(r["files"])
     for f in sorted((staging / WORK).glob("*")):
         f.unlink()
@@ -170,8 +169,8 @@ def stage_publish(spec: Spec, staging: Path, final: Path, extract_results: list[
         "astar_audit": audit,
         "summary": (summary := summarise_dataset(staging)),
         "timings_s": {
-            "search": round(sum(r["seconds"] for r in search_results), 3),
-            "extract": round(sum(r["seconds"] for r in extract_results), 3),
+            "search": round(sum(r["seconds"] - r["extract_seconds"] for r in results), 3),
+            "extract": round(sum(r["extract_seconds"] for r in results), 3),
             "wall": round(time.perf_counter() - started, 3),
         },
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),

@@ -68,7 +68,7 @@ def check(root: Path, key: str | None) -> dict | None:
         files, page = {str(home / p): sha for p, sha in doc["files"].items()}, doc["dashboard_sha256"]
     except (OSError, ValueError, KeyError, TypeError, AttributeError, RecursionError):
         return None
-    if doc.get("key") != key or not _sound(root, result):
+    if doc.get("key") != key or not _sound(result):
         return None
     Catalog(root).clean_staging()  # dead runs' leftovers go, as at the start of every flow run
     try:
@@ -98,7 +98,7 @@ def _rel(path: str, home: Path) -> str:
     return str(p.relative_to(home)) if p.is_relative_to(home) else str(p)
 
 
-def _sound(root: Path, result: dict) -> bool:
+def _sound(result: dict) -> bool:
     """Every artefact directory of a build's result exists and verifies in full."""
     dirs = [result.get("transitions"), *(result.get("plans") or {}).values(), result.get("validation")]
     dirs = [Path(d) for d in dirs if d]

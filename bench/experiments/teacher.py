@@ -4,15 +4,12 @@
 so that a robot perceiving raw states and re-deciding every control tick (the paper's eq. 2 as
 written) stops chattering.
 
-**Result: negative.** Per tick (row 1 of the execution ladder, ``bench/paper_execution.py``, the
-case it aimed at) the grown plan reached 26% on 100 tuning starts of the unseen suite (the default
-plan: 4.5% on 200), far from usable; at behaviour completion (row 2, 1,000 held-out episodes) it
-fell to 21.5% (19.1-24.2%) from the default plan's 50.5%. Run as a controller the teacher
-itself succeeds on 37/40 tuning starts, so the labels are good; what limits it is nearest-filter
-generalisation in 6-D under ``D``: the grown plans agree with the teacher on only about 76% of
-the ticks of new teacher runs, and more states did not help. So it lives in ``bench/experiments/``
-(importable as ``bench.experiments.teacher``), its tests beside it, outside the library suite
-(``python -m pytest bench/experiments``).
+**Result: negative** (the figures, and the script that measured them: ``teacher.md`` beside this
+module): per tick the grown plan stayed far from usable, and at behaviour completion it succeeded
+less often than the plan it grew from; the teacher's labels were good, nearest-filter
+generalisation in 6-D under ``D`` was what limited it. So it lives in ``bench/experiments/``
+(importable as ``bench.experiments.teacher``); the suite runs its tests
+(``tests/project/test_experiments.py``) so that it keeps working against the library.
 
 The back-tracked filters hold *lattice* states only. Perceived raw and
 re-decided every control tick (the paper's eq. 2 as written), a robot is
@@ -316,5 +313,4 @@ def aggregate(plan: Plan, rollout: Callable[[object, int], None], starts: Iterab
         grown = condense(grown, states, labels, info=info)
         if log is not None:
             log(f"round {r}: {len(states)} states visited, filters {len(grown.prototypes)}")
-    grown._id = None
     return grown

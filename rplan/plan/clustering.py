@@ -1,5 +1,8 @@
 """Clustering of filter states under ``D`` per (SBM, behaviour) group: the radius rule (leader),
-single linkage, and the scikit-learn variants on a circle embedding or precomputed ``D``."""
+single linkage, and the scikit-learn variants on a circle embedding or precomputed ``D``.
+
+One labelling function per method, named by its row of :data:`rplan.plan.plan_params.CLUSTERING_METHODS`
+(the one list of the methods); :func:`labels` calls the row's."""
 
 from __future__ import annotations
 
@@ -11,7 +14,7 @@ from sklearn.cluster import DBSCAN, AgglomerativeClustering, KMeans
 
 from rplan.lattice import cspace
 from rplan.lattice.nearest import DIST_BOX, FilterIndex, embed
-from rplan.plan.plan_params import DENSE_MAX
+from rplan.plan.plan_params import CLUSTERING_METHODS, ConsolidationParams
 
 
 # --- geometry helpers -------------------------------------------------------
@@ -135,57 +138,83 @@ def dense_d(x: np.ndarray, angle_weight: float) -> np.ndarray:
     return out
 
 
-def sklearn_clusters(x: np.ndarray, support: np.ndarray, method: str, rho: float, angle_weight: float,
-                     n_clusters: int | None = None, seed: int = 0, max_dense: int = DENSE_MAX,
-                     embedding_scale: float = 1.0) -> np.ndarray:
-    """Labels from a scikit-learn clusterer on one (SBM, behaviour) group.
+# --- the methods (one function each, named by their row of CLUSTERING_METHODS) ---------------
+# Each labels one (SBM, behaviour) group: states ``x``, supports ``w``; ``n_clusters`` is the group's
+# cluster count when the caller fixes it (KMeans' comparison with the radius rule), else ``None``.
+def leader_labels(x: np.ndarray, w: np.ndarray, params: ConsolidationParams, n_clusters: int | None,
+                  embedding_scale: float) -> np.ndarray:
+    """The radius rule: :func:`leader_clusters` at ``rho``."""
+    return leader_clusters(x, w, params.rho, params.angle_weight)
 
-    * ``kmeans``: :class:`sklearn.cluster.KMeans` on :func:`circle_embedding`
-      (times ``embedding_scale``), ``sample_weight = support``; ``n_clusters``
-      defaults to the leader count at ``rho`` (so the two are comparable).
-    * ``agglomerative``: complete linkage on the precomputed exact ``D``,
-      ``distance_threshold = rho`` (every filter's diameter ``<= rho``); groups
-      above ``max_dense`` are sub-sampled (top support) and the rest assigned
-      to the nearest sampled member's cluster.
-    * ``dbscan``: ``eps = rho``, ``min_samples = 1`` (no state is dropped as
-      noise) on a sparse precomputed radius graph of exact ``D`` (no O(n^2)).
-    """
+
+def single_labels(x: np.ndarray, w: np.ndarray, params: ConsolidationParams, n_clusters: int | None,
+                  embedding_scale: float) -> np.ndarray:
+    """Single linkage at ``rho`` (:func:`single_linkage_clusters`)."""
+    return single_linkage_clusters(x, params.rho, params.angle_weight)
+
+
+def kmeans_labels(x: np.ndarray, w: np.ndarray, params: ConsolidationParams, n_clusters: int | None,
+                  embedding_scale: float) -> np.ndarray:
+    """:class:`sklearn.cluster.KMeans` on :func:`circle_embedding` (times ``embedding_scale``),
+    ``sample_weight = support``; ``n_clusters`` defaults to the leader count at ``rho`` (so the two are
+    comparable)."""
+    n, w, aw = len(x), np.asarray(w, float), params.angle_weight
+    if n <= 1:
+        return np.zeros(n, np.int64)
+    k = n_clusters if n_clusters is not None else int(leader_clusters(x, w, params.rho, aw).max() + 1)
+    k = max(1, min(k, n))
+    if k == n:
+        return np.arange(n, dtype=np.int64)
+    emb = circle_embedding(x, aw) * embedding_scale
+    km = KMeans(n_clusters=k, n_init=3, random_state=params.seed).fit(emb, sample_weight=w)
+    return _relabel_first_seen(km.labels_.astype(np.int64))
+
+
+def agglomerative_labels(x: np.ndarray, w: np.ndarray, params: ConsolidationParams, n_clusters: int | None,
+                         embedding_scale: float) -> np.ndarray:
+    """Complete linkage on the precomputed exact ``D``, ``distance_threshold = rho`` (every filter's
+    diameter ``<= rho``); groups above ``max_dense`` are sub-sampled (top support) and the rest assigned
+    to the nearest sampled member's cluster."""
+    n, w, rho = len(x), np.asarray(w, float), params.rho
+    if n <= 1:
+        return np.zeros(n, np.int64)
+    if rho <= 0:
+        return np.arange(n, dtype=np.int64)
+    samp = np.sort(np.lexsort((np.arange(n), -w))[:params.max_dense]) if n > params.max_dense else np.arange(n)
+    dm = dense_d(x[samp], params.angle_weight)
+    ag = AgglomerativeClustering(n_clusters=None, metric="precomputed", linkage="complete",
+                                 distance_threshold=rho + 1e-9).fit(dm)
+    lab_s = ag.labels_.astype(np.int64)
+    lab = np.empty(n, np.int64)
+    lab[samp] = lab_s
+    rest = np.setdiff1d(np.arange(n), samp)
+    if len(rest):
+        idx = FilterIndex(x[samp], np.arange(len(samp)), np.arange(len(samp)), params.angle_weight)
+        b, _, _, _ = idx.query(x[rest])
+        lab[rest] = lab_s[b]
+    return _relabel_first_seen(lab)
+
+
+def dbscan_labels(x: np.ndarray, w: np.ndarray, params: ConsolidationParams, n_clusters: int | None,
+                  embedding_scale: float) -> np.ndarray:
+    """``eps = rho``, ``min_samples = 1`` (no state is dropped as noise) on a sparse precomputed radius
+    graph of exact ``D`` (no O(n^2))."""
     n = len(x)
     if n <= 1:
         return np.zeros(n, np.int64)
-    w = np.asarray(support, float)
-    if method == "kmeans":
-        k = n_clusters if n_clusters is not None else int(leader_clusters(x, w, rho, angle_weight).max() + 1)
-        k = max(1, min(k, n))
-        if k == n:
-            return np.arange(n, dtype=np.int64)
-        emb = circle_embedding(x, angle_weight) * embedding_scale
-        km = KMeans(n_clusters=k, n_init=3, random_state=seed).fit(emb, sample_weight=w)
-        return _relabel_first_seen(km.labels_.astype(np.int64))
-    if method == "agglomerative":
-        if rho <= 0:
-            return np.arange(n, dtype=np.int64)
-        if n > max_dense:
-            samp = np.sort(np.lexsort((np.arange(n), -w))[:max_dense])
-        else:
-            samp = np.arange(n)
-        dm = dense_d(x[samp], angle_weight)
-        ag = AgglomerativeClustering(n_clusters=None, metric="precomputed", linkage="complete",
-                                     distance_threshold=rho + 1e-9).fit(dm)
-        lab_s = ag.labels_.astype(np.int64)
-        lab = np.empty(n, np.int64)
-        lab[samp] = lab_s
-        rest = np.setdiff1d(np.arange(n), samp)
-        if len(rest):
-            idx = FilterIndex(x[samp], np.arange(len(samp)), np.arange(len(samp)), angle_weight)
-            b, _, _, _ = idx.query(x[rest])
-            lab[rest] = lab_s[b]
-        return _relabel_first_seen(lab)
-    if method == "dbscan":
-        i, j, d = pairwise_within(x, rho, angle_weight)
-        # zero distances must be explicit entries; DBSCAN reads stored entries as neighbours
-        g = coo_matrix((np.concatenate([d, d]) + 0.0, (np.concatenate([i, j]), np.concatenate([j, i]))),
-                       shape=(n, n)).tocsr()
-        db = DBSCAN(eps=rho + 1e-9, min_samples=1, metric="precomputed").fit(g, sample_weight=w)
-        return _relabel_first_seen(db.labels_.astype(np.int64))
-    raise ValueError(f"unknown sklearn method {method!r}")
+    i, j, d = pairwise_within(x, params.rho, params.angle_weight)
+    # zero distances must be explicit entries; DBSCAN reads stored entries as neighbours
+    g = coo_matrix((np.concatenate([d, d]) + 0.0, (np.concatenate([i, j]), np.concatenate([j, i]))),
+                   shape=(n, n)).tocsr()
+    db = DBSCAN(eps=params.rho + 1e-9, min_samples=1, metric="precomputed").fit(g, sample_weight=np.asarray(w, float))
+    return _relabel_first_seen(db.labels_.astype(np.int64))
+
+
+_ROWS = {m.name: m for m in CLUSTERING_METHODS}
+
+
+def labels(x: np.ndarray, w: np.ndarray, params: ConsolidationParams, n_clusters: int | None = None,
+           embedding_scale: float = 1.0) -> np.ndarray:
+    """One group's labels by ``params.method``: the function its row of
+    :data:`~rplan.plan.plan_params.CLUSTERING_METHODS` names."""
+    return globals()[_ROWS[params.method].labels](x, w, params, n_clusters, embedding_scale)

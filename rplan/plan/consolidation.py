@@ -17,7 +17,7 @@ Methods (all per (SBM, behaviour) group, deterministic):
     Single linkage: connected components of the graph ``D <= rho``
     (what DBSCAN with ``min_samples=1`` gives). Can chain far beyond ``rho``.
 ``kmeans`` / ``agglomerative`` / ``dbscan``
-    scikit-learn variants (:func:`sklearn_clusters`), for comparison.
+    scikit-learn variants (:mod:`rplan.plan.clustering`), for comparison.
 
 A merged DBM's filter keeps prototype states: the medoid first (the member
 minimising the support-weighted sum of ``D`` to the other members), then
@@ -40,11 +40,7 @@ import pandas as pd
 
 from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.lattice.world import BEHAVIOURS
-from rplan.plan.clustering import (
-    leader_clusters,
-    single_linkage_clusters,
-    sklearn_clusters,
-)
+from rplan.plan import clustering
 from rplan.plan.plan_params import ConsolidationParams
 from rplan.plan.prototypes import condense, prototype_order
 
@@ -68,19 +64,6 @@ class Consolidated:
 
     def counts(self) -> pd.Series:
         return self.dbms.groupby("sbm").size().rename("dbms")
-
-
-def _labels(x: np.ndarray, w: np.ndarray, key: tuple[int, int], params: ConsolidationParams,
-            n_clusters: dict | None, embedding_scale: float) -> np.ndarray:
-    """Cluster labels of one (SBM, behaviour) group by the configured method."""
-    m, aw = params.method, params.angle_weight
-    if m == "leader":
-        return leader_clusters(x, w, params.rho, aw)
-    if m == "single":
-        return single_linkage_clusters(x, params.rho, aw)
-    nc = None if n_clusters is None else n_clusters.get(key)
-    return sklearn_clusters(x, w, m, params.rho, aw, n_clusters=nc, seed=params.seed, max_dense=params.max_dense,
-                            embedding_scale=embedding_scale)
 
 
 class _Columns(dict):
@@ -140,15 +123,15 @@ def _assemble(D: _Columns, P: _Columns, A: _Columns) -> tuple[pd.DataFrame, pd.D
     out = out.sort_values(["sbm", "behaviour_code", "_first"], kind="stable").reset_index(drop=True)
     out["dbm"] = out.groupby("sbm").cumcount().to_numpy() + 1 if len(out) else np.zeros(0, np.int64)
     # (sbm, first source dbm) identifies a merged DBM: source dbm ids are unique within an SBM
-    key = pd.Series(out.dbm.to_numpy(), index=_index(out.sbm, out._first))
+    key = pd.Series(out.dbm.to_numpy(), index=_index(out.sbm, out["_first"]))
     xs = P.cat("x", shape=(0, len(STATE_COLUMNS)))
     protos = pd.DataFrame({k: P.cat(k, np.int64) for k in ("sbm", "_first", "_rank", "support", "source_dbm")})
     for i, col in enumerate(STATE_COLUMNS):
         protos[col] = xs[:, i] if len(xs) else np.zeros(0)
-    protos["dbm"] = key.reindex(_index(protos.sbm, protos._first)).to_numpy(np.int64) if len(protos) else np.zeros(0, np.int64)
+    protos["dbm"] = key.reindex(_index(protos.sbm, protos["_first"])).to_numpy(np.int64) if len(protos) else np.zeros(0, np.int64)
     protos = protos.sort_values(["sbm", "dbm", "_rank"], kind="stable").reset_index(drop=True)
     assign = pd.DataFrame({k: A.cat(k, np.int64) for k in ("sbm", "_first", "source_dbm")})
-    assign["dbm"] = key.reindex(_index(assign.sbm, assign._first)).to_numpy(np.int64) if len(assign) else np.zeros(0, np.int64)
+    assign["dbm"] = key.reindex(_index(assign.sbm, assign["_first"])).to_numpy(np.int64) if len(assign) else np.zeros(0, np.int64)
     assign = assign[["sbm", "source_dbm", "dbm"]].sort_values(["sbm", "source_dbm"]).reset_index(drop=True)
     return out, protos, assign
 
@@ -201,8 +184,9 @@ def consolidate(dbms: pd.DataFrame, params: ConsolidationParams = ConsolidationP
     for (sbm, b), grp in dbms.groupby(["sbm", "behaviour_code"], sort=True):
         tg = time.perf_counter()
         grp = grp.sort_values("dbm", kind="stable")
-        lab = _labels(grp[list(STATE_COLUMNS)].to_numpy(float), grp.support.to_numpy(np.int64), (int(sbm), int(b)),
-                      params, n_clusters, embedding_scale)
+        nc = None if n_clusters is None else n_clusters.get((int(sbm), int(b)))
+        lab = clustering.labels(grp[list(STATE_COLUMNS)].to_numpy(float), grp.support.to_numpy(np.int64), params, nc,
+                                embedding_scale)
         nclu = _group(int(sbm), int(b), grp, lab, cap, params.angle_weight, D, P, A)
         g_rows.append((int(sbm), int(b), len(grp), nclu, time.perf_counter() - tg))
     out, protos, assign = _assemble(D, P, A)
@@ -218,7 +202,3 @@ def consolidate(dbms: pd.DataFrame, params: ConsolidationParams = ConsolidationP
     return Consolidated(_finish(out), protos[["sbm", "dbm", "support", *STATE_COLUMNS]], assign, params,
                         time.perf_counter() - t0, gs, condense_info)
 
-
-def unconsolidated(dbms: pd.DataFrame) -> Consolidated:
-    """The back-tracked DBMs as they are (one state per filter)."""
-    return consolidate(dbms, ConsolidationParams(rho=0.0, cap=None))

@@ -1,7 +1,7 @@
 """The plan layer's parameter dataclasses, in a module light enough for spec validation.
 
 :class:`BacktrackParams` (:mod:`rplan.plan.backtrack`), :class:`ConsolidationParams` (with
-:data:`METHODS` and :data:`DENSE_MAX`; :mod:`rplan.plan.consolidation`, :mod:`rplan.plan.clustering`),
+:data:`CLUSTERING_METHODS` and :data:`DENSE_MAX`; :mod:`rplan.plan.consolidation`, :mod:`rplan.plan.clustering`),
 :class:`ClosedLoopParams` (:mod:`rplan.plan.closedloop`), :class:`ContextParams`
 (:mod:`rplan.plan.policy`) and :class:`PolicyParams` (:mod:`rplan.plan.filter_policy`). They live
 here, not beside the code they parametrise, so that :mod:`pipeline.spec` can check a spec's
@@ -18,10 +18,37 @@ import numpy as np
 
 from rplan.lattice.world import World
 
-__all__ = ["DENSE_MAX", "METHODS", "BacktrackParams", "ClosedLoopParams", "ConsolidationParams", "ContextParams",
-           "PolicyParams"]
+__all__ = ["CLUSTERING_METHODS", "DEFAULT_VARIANTS", "DENSE_MAX", "METHODS", "VARIANT_METHODS", "BacktrackParams", "ClosedLoopParams",
+           "ClusteringMethod", "ConsolidationParams", "ContextParams", "PolicyParams"]
 
-METHODS = ("leader", "single", "kmeans", "agglomerative", "dbscan")
+
+@dataclass(frozen=True)
+class ClusteringMethod:
+    """One clustering method of the consolidation (``ConsolidationParams.method``): its name, the function
+    of :mod:`rplan.plan.clustering` that labels one (SBM, behaviour) group, and what it does."""
+
+    name: str
+    labels: str
+    summary: str
+    #: Built as a variant by a spec that does not list ``plan.variants`` (the comparison the paper's build makes).
+    default_variant: bool = False
+
+
+#: The clustering methods, one row each: a new method is a row here and its labelling function in
+#: :mod:`rplan.plan.clustering`. The first is the radius rule (the default variant); the others are the
+#: variants a spec's ``plan.variants`` may build beside it.
+CLUSTERING_METHODS: tuple[ClusteringMethod, ...] = (
+    ClusteringMethod("leader", "leader_labels", "the radius rule: a greedy ball cover of radius rho"),
+    ClusteringMethod("single", "single_labels", "single linkage: connected components of D <= rho"),
+    ClusteringMethod("kmeans", "kmeans_labels", "KMeans on the circle embedding, as many clusters as leader", True),
+    ClusteringMethod("agglomerative", "agglomerative_labels", "complete linkage on exact D, threshold rho", True),
+    ClusteringMethod("dbscan", "dbscan_labels", "DBSCAN, eps = rho, min_samples = 1, on exact D", True),
+)
+METHODS = tuple(m.name for m in CLUSTERING_METHODS)
+#: The methods of the variants built beside the radius rule.
+VARIANT_METHODS = METHODS[1:]
+#: The variants a spec builds when it does not list ``plan.variants``.
+DEFAULT_VARIANTS = tuple(m.name for m in CLUSTERING_METHODS[1:] if m.default_variant)
 DENSE_MAX = 6000  # precomputed dense D matrices up to this group size
 
 

@@ -85,7 +85,7 @@ def condense(protos: pd.DataFrame, merged: pd.DataFrame, cap: int | None, angle_
     x = protos[list(STATE_COLUMNS)].to_numpy(float)
     target = reference_rows(protos)
     want_sbm, want_beh = m_sbm[p_m[target]], m_beh[p_m[target]]
-    keep = protos._rank.to_numpy() == 0
+    keep = protos["_rank"].to_numpy() == 0
     count = np.bincount(p_m[keep], minlength=len(merged))
     limit = np.iinfo(np.int64).max if cap is None else cap
     rounds = 0

@@ -49,7 +49,7 @@ from typing import Any, Iterator
 import numpy as np
 
 from rplan import __version__
-from rplan.store.staging import TMP_PREFIX, _naming_the_path, clean_stale
+from rplan.store.staging import TMP_PREFIX, naming_the_path, clean_stale
 
 MANIFEST = "manifest.json"
 #: The field of a sealed document (:func:`seal`) that holds the SHA-256 of the rest of it.
@@ -126,7 +126,7 @@ def atomic_file(path: str | Path) -> Iterator[Path]:
         os.replace(tmp, path)
     except OSError as e:
         tmp.unlink(missing_ok=True)
-        raise _naming_the_path(e, path) from None
+        raise naming_the_path(e, path) from None
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise

@@ -68,7 +68,7 @@ from rplan.store.staging import TMP_PREFIX, clean_stale
 
 __all__ = ["ASTAR_AUDIT", "COMPARISON", "KINDS", "METRICS", "SETS_DIR", "SUITES", "SUMMARY",
            "TRACES", "Catalog", "Entry", "Kind", "default_plan_id", "latest_set", "match_id", "plan_sets",
-           "read_plan_set", "read_set_file", "sets_dir", "trace_file", "variant_of"]
+           "read_plan_set", "read_set_file", "trace_file", "variant_of"]
 
 #: Where the plan sets live, relative to the data dir.
 SETS_DIR = Path("plans") / "sets"
@@ -376,10 +376,6 @@ def trace_file(run_dir: Path, variant: str, config_index: int) -> Path:
 
 
 # --- the functions the CLI and the plan stage call (plain dicts, as the set files hold) ---
-def sets_dir(root: Path) -> Path:
-    return Catalog(root).sets_root
-
-
 def plan_sets(root: Path) -> list[dict]:
     """Every readable plan set under ``root``, in file-name order (unreadable files are skipped)."""
     return [e.manifest.model_dump(exclude_unset=True) for e in Catalog(root).sets() if e.manifest is not None]

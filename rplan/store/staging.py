@@ -22,7 +22,7 @@ TMP_PREFIX = ".tmp-"
 _STAGING = re.compile(r"^\.tmp-.+\.(?:(\d+)\.[0-9a-f]{8}|[0-9a-f]{8}\.(\d+)\.d)$")
 
 
-def _naming_the_path(e: OSError, path: Path) -> OSError:
+def naming_the_path(e: OSError, path: Path) -> OSError:
     """``e`` as an ``OSError`` that names ``path`` (a full disk raises one that names no file)."""
     if e.filename and not Path(e.filename).name.startswith(TMP_PREFIX):
         return e
@@ -74,7 +74,7 @@ def staging_dir(final: str | Path) -> Path:
     try:
         tmp.mkdir()
     except OSError as e:
-        raise _naming_the_path(e, final) from None
+        raise naming_the_path(e, final) from None
     return tmp
 
 
@@ -87,7 +87,7 @@ def building(final: str | Path) -> Iterator[Path]:
         yield tmp
     except OSError as e:
         shutil.rmtree(tmp, ignore_errors=True)
-        raise (e if e.filename else _naming_the_path(e, Path(final))) from None
+        raise (e if e.filename else naming_the_path(e, Path(final))) from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

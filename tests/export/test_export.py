@@ -13,6 +13,7 @@ import pandas as pd
 import py_trees
 import pytest
 
+from rplan import export
 from rplan import plan as PL
 from rplan.export import btcpp, nodes
 from rplan.export.engine import BTCppAgent
@@ -29,6 +30,7 @@ from rplan.physics.suites import lattice_suite, unseen_suite
 from rplan.plan.filter_policy import FilterPolicy
 from rplan.plan.io import INLINE_LIMIT
 from rplan.plan.paper_sample import paper_sample_configs
+from rplan.store.formats import EXPORT_FORMATS
 
 BUILTIN = {"Sequence", "ReactiveFallback", "SubTree"}
 HELD_OUT_SEED = 913  # the pipeline's validation suites use seed 0
@@ -286,11 +288,13 @@ def test_cli_export_and_show_tree(plan, tmp_path, capsys):
     from pipeline.cli import main
 
     PL.save_plan(plan, tmp_path / "plan")
-    for fmt in ("btcpp", "pytrees"):
+    for fmt in EXPORT_FORMATS:  # every registered format, through its writer (rplan.export.write)
         out = tmp_path / fmt
         assert main(["plan", "export", str(tmp_path / "plan"), "--format", fmt, "--out", str(out),
                      "--data-dir", str(tmp_path / "data")]) == 0
         assert btcpp.read_btcpp(out / btcpp.XML_FILE).plan_id == plan.plan_id
+    with pytest.raises(ValueError, match="unknown export format 'svg'"):
+        export.write("svg", plan, tmp_path / "svg")
     assert (tmp_path / "pytrees" / "bm_tree.py").is_file()
     capsys.readouterr()
     assert main(["plan", "show", str(tmp_path / "plan"), "--tree", "--data-dir", str(tmp_path / "data")]) == 0

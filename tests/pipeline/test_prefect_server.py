@@ -174,7 +174,7 @@ def test_serve_without_a_server_is_a_one_line_error(tmp_path):
 def test_artifacts_are_noops_outside_a_run(tmp_path, recwarn):
     import pandas as pd
 
-    from pipeline import artifacts as A
+    from pipeline import prefect_reports as A
 
     assert not A.in_run()
     assert A.publish_transitions_summary("paper", tmp_path) is None  # no manifest there: not even read
@@ -191,7 +191,7 @@ ARTIFACT_FLOW = """
 import sys, warnings
 import pandas as pd
 from prefect import flow, task
-from pipeline import artifacts as A
+from pipeline import prefect_reports as A
 
 warnings.simplefilter("error", FutureWarning)   # no run-less artifacts
 manifest = {"dataset_id": "0123456789abcdef", "spec_hash": "feedc0de", "code_version": "t", "created": "now",

@@ -13,9 +13,11 @@ import pytest
 from conftest import REPO
 
 from rplan.plan.io import FILTERS_FILE, PLAN_FILE
+from rplan.plan.plan_params import METHODS
 from rplan.store import catalog
 from rplan.store.artefact import MANIFEST
 from rplan.store.dataset import CSPACE_SUMMARY
+from rplan.store.formats import EXPORT_FORMATS
 
 RPLAN = REPO / "rplan"
 #: Every package of the project; bench/ and tests/ are code too: they import names from their homes as well.
@@ -242,3 +244,121 @@ def test_artefact_file_names_come_from_rplan(mod):
     found = [f"line {n.lineno}: {n.value!r}" for n in ast.walk(TREES[mod])
              if isinstance(n, ast.Constant) and isinstance(n.value, str) and n not in docs and pattern.search(n.value)]
     assert not found, f"{mod} spells artefact file names itself: {found}"
+
+
+# --- habits the code keeps (issue 26): private names, one list per registry, no unused argument --------
+
+#: Underscore names of other libraries that are their public API (namedtuple's methods, os._exit).
+FOREIGN_PUBLIC = {"_exit", "_replace", "_asdict", "_fields", "_make", "_field_defaults"}
+#: Other libraries' private names the code reads for want of a public one: (module, name) -> why.
+FOREIGN_PRIVATE = {
+    ("pipeline.cli", "_actions"): "argparse: a parser's actions, to walk the subcommands (no public accessor)",
+    ("pipeline.cli", "_SubParsersAction"): "argparse: the subcommands action's type (no public name)",
+    ("pipeline.cli", "_run_exitfuncs"): "atexit: the exit handlers, run before os._exit skips the interpreter's end",
+    ("rplan.physics.stepper", "_space"): "pymunk: the Space's cffi handle, stepped directly by the fast stepper",
+}
+
+
+def _own_names(tree: ast.Module) -> set[str]:
+    """Every name a module binds itself: defs and classes at any depth, assigned names and attributes
+    (``self._x = ...``), a class's fields."""
+    own = set()
+    for n in ast.walk(tree):
+        if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            own.add(n.name)
+        elif isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store):
+            own.add(n.id)
+        elif isinstance(n, ast.Attribute) and isinstance(n.ctx, ast.Store):
+            own.add(n.attr)
+    return own
+
+
+def _private(name: str) -> bool:
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+
+
+def _foreign_private(mod: str) -> list[str]:
+    tree, own = TREES[mod], _own_names(TREES[mod])
+    found = [f"line {line}: {src}.{name}" for line, src, name in _uses(mod) if _private(name) and src in PROJECT]
+    found += [f"line {n.lineno}: {ast.unparse(n)}" for n in ast.walk(tree)
+              if isinstance(n, ast.Attribute) and _private(n.attr) and n.attr not in own
+              and n.attr not in FOREIGN_PUBLIC and (mod, n.attr) not in FOREIGN_PRIVATE
+              and not (isinstance(n.value, ast.Name) and n.value.id in ("self", "cls"))]
+    return sorted(set(found))
+
+
+@pytest.mark.parametrize("mod", sorted(m for m in PROJECT if not m.startswith("tests")))
+def test_no_module_uses_another_modules_private_names(mod):
+    """A ``_name`` is its module's (or its class's) own: no other module imports it or reads it off an
+    object; ``self._x`` / ``cls._x`` and a module's own names are fine, dunder names are not private."""
+    found = _foreign_private(mod)
+    assert not found, f"{mod} uses private names of other modules: {found}"
+
+
+#: Each registry's one list (its rows' names).
+REGISTERED = {"clustering methods (rplan.plan.plan_params.CLUSTERING_METHODS)": set(METHODS),
+              "export formats (rplan.store.formats.FORMATS)": set(EXPORT_FORMATS)}
+
+
+def _literal_copies(mod: str) -> list[str]:
+    """Tuple, list, set and dict literals (and ``Literal[...]``) of ``mod`` naming two or more members of
+    one registry's list."""
+    found = []
+    for n in ast.walk(TREES[mod]):
+        elts = n.elts if isinstance(n, (ast.Tuple, ast.List, ast.Set)) else n.keys if isinstance(n, ast.Dict) else []
+        names = {e.value for e in elts if isinstance(e, ast.Constant) and isinstance(e.value, str)}
+        for what, members in REGISTERED.items():
+            if len(names & members) >= 2:
+                found.append(f"line {n.lineno}: {sorted(names & members)} ({what})")
+    return found
+
+
+@pytest.mark.parametrize("mod", sorted(m for m in PROJECT if m.split(".")[0] in ("rplan", "pipeline", "dashboards",
+                                                                                 "bench")))
+def test_one_definition_of_each_method_and_format_list(mod):
+    """The clustering methods and the export formats are each one registry: everyone imports its list,
+    nobody writes a second one (a new method or format is then one row, not a hunt through copies)."""
+    found = _literal_copies(mod)
+    assert not found, f"{mod} spells a registry's list again: {found}"
+
+
+#: Parameters pipeline/ keeps unread, each with its reason: (module, function, parameter) -> why.
+UNUSED_ALLOWED = {
+    ("pipeline.local", "validate_episodes", "address"): "pipeline.engines.Engine's method: the Dask scheduler's "
+                                                        "address, which only the Prefect engine uses",
+}
+
+
+def _unread_parameters(mod: str) -> list[tuple[str, str, int]]:
+    """(function, parameter, line) of every parameter a function of ``mod`` never reads; skipped: self/cls,
+    ``_`` names, *args/**kwargs, and bodies that only document, pass or raise (protocol methods, refusals)."""
+    out = []
+    for f in ast.walk(TREES[mod]):
+        if not isinstance(f, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            continue
+        body = [s for s in f.body if not (isinstance(s, ast.Expr) and isinstance(s.value, ast.Constant))]
+        if all(isinstance(s, (ast.Pass, ast.Raise)) for s in body):
+            continue
+        read = {n.id for s in f.body for n in ast.walk(s) if isinstance(n, ast.Name)}
+        a = f.args
+        for p in [*a.posonlyargs, *a.args, *a.kwonlyargs]:
+            if p.arg not in ("self", "cls") and not p.arg.startswith("_") and p.arg not in read:
+                out.append((f.name, p.arg, f.lineno))
+    return out
+
+
+@pytest.mark.parametrize("mod", sorted(m for m in PROJECT if m.startswith("pipeline")))
+def test_no_unused_argument_in_pipeline(mod):
+    """A parameter nobody reads is plumbing for nothing: delete it (an override that must keep its
+    signature is listed in :data:`UNUSED_ALLOWED` with its reason)."""
+    found = [f"line {line}: {fn}({p})" for fn, p, line in _unread_parameters(mod)
+             if (mod, fn, p) not in UNUSED_ALLOWED]
+    assert not found, f"{mod}: parameters never read: {found}"
+
+
+def test_the_allowances_are_still_needed():
+    """Each allowance above names a parameter still unread, or a private name still read: none outlives its cause."""
+    unread = {(m, fn, p) for m in PROJECT if m.startswith("pipeline") for fn, p, _ in _unread_parameters(m)}
+    assert set(UNUSED_ALLOWED) <= unread, set(UNUSED_ALLOWED) - unread
+    for mod, name in FOREIGN_PRIVATE:
+        assert any(isinstance(n, ast.Attribute) and n.attr == name for n in ast.walk(TREES[mod])), (mod, name)

@@ -1,4 +1,5 @@
-"""Continuous filter states labelled through the lattice plan (bench.experiments.teacher, an experiment)."""
+"""The experiments beside the benchmarks still run against the library: continuous filter states
+labelled through the lattice plan (bench.experiments.teacher, a negative result kept with its code)."""
 
 import numpy as np
 import pandas as pd

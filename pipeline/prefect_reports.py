@@ -1,4 +1,4 @@
-"""Prefect artifacts of a build: stable keys per preset, one version per run.
+"""The build's reports on Prefect's UI (Prefect artifacts): stable keys per preset, one version per run.
 
 Two words, on purpose: an *artifact* (American spelling, Prefect's) is a record in Prefect's
 API shown on its UI's Artifacts page, made here; an *artefact* (ours) is a file tree in the
