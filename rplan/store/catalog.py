@@ -26,11 +26,6 @@ with a one-line error, never a model. The listings with ``verify=True`` also che
 file against the manifest (:func:`rplan.store.artefact.check`): what a reader that renders
 the data (the dashboard) lists.
 
-The models (:mod:`rplan.store.manifests`) name the fields the stages write
-(:func:`pipeline.stages.stage_publish`, :func:`pipeline.plan_stages.build_plan_set`,
-:func:`pipeline.validation_stages.publish`) and allow extra ones, so a stage adding a field
-breaks no reader.
-
 "The latest plan of a preset" (``rplan plan show latest``) is the default
 variant of the preset's newest set: newer by ``created`` (ISO 8601 UTC, so
 string order is time order); on a tie the first file in name order wins.
@@ -43,27 +38,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Generic, Iterable, Literal
 
-from rplan.store.artefact import (
-    MANIFEST,
-    SELF_DIGEST,
-    address_problem,
-    check,
-    code_version,
-    file_sha256,
-    read_manifest,
-    read_sealed,
-)
+from rplan.store.artefact import (MANIFEST, SELF_DIGEST, address_problem, check, code_version, file_sha256,
+                                  read_manifest, read_sealed)
 from rplan.store.formats import EXPORT_FORMATS
-from rplan.store.manifests import (
-    DatasetManifest,
-    M,
-    PlanManifest,
-    PlanSet,
-    ValidationManifest,
-    ValidationSummary,
-    parse_model,
-    read_model,
-)
+from rplan.store.manifests import (DatasetManifest, M, PlanManifest, PlanSet, ValidationManifest, ValidationSummary,
+                                   parse_model, read_model)
 from rplan.store.staging import TMP_PREFIX, clean_stale
 
 __all__ = ["ASTAR_AUDIT", "COMPARISON", "KINDS", "METRICS", "SETS_DIR", "SUITES", "SUMMARY",

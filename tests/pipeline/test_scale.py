@@ -51,6 +51,7 @@ def test_streamed_dataset_is_the_same_bytes_however_the_goals_are_split(tmp_path
         assert whole.read_bytes() == (new / dataset.CSPACE_SUMMARY).read_bytes()
         mo, mn = artefact.read_manifest(old), artefact.read_manifest(new)
         assert mo["summary"] == mn["summary"] and mo["rows"] == mn["rows"]
+        assert 0 < mn["timings_s"]["extract"] and 0 < mn["timings_s"]["search"]  # each job times both parts
         assert {k: v for k, v in mo["astar_audit"].items() if k != "seconds"} == \
             {k: v for k, v in mn["astar_audit"].items() if k != "seconds"}
 

@@ -362,3 +362,17 @@ def test_the_allowances_are_still_needed():
     assert set(UNUSED_ALLOWED) <= unread, set(UNUSED_ALLOWED) - unread
     for mod, name in FOREIGN_PRIVATE:
         assert any(isinstance(n, ast.Attribute) and n.attr == name for n in ast.walk(TREES[mod])), (mod, name)
+
+
+def test_the_layout_page_names_files_that_exist():
+    """docs/layout.md's "Where a new piece goes" names a file (or folder) for each kind of addition;
+    each one exists."""
+    text = (REPO / "docs" / "layout.md").read_text()
+    section = text.split("Where a new piece goes", 1)[1].split("\n\n", 2)[1]
+    kinds = [line for line in section.splitlines() if line.startswith("- ")]
+    assert [k.split(":")[0] for k in kinds] == ["- a new ablation rung", "- a new clustering variant",
+                                                "- a new export format", "- a new growth rule"]
+    named = [p for k in kinds for p in re.findall(r"`((?:rplan|pipeline|bench)/[\w/.]*)`", k)]
+    assert len(named) >= len(kinds)
+    missing = [p for p in named if not (REPO / p).exists()]
+    assert not missing, f"docs/layout.md names files that do not exist: {missing}"
