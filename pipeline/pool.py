@@ -157,11 +157,10 @@ def run_all(fn: Callable, items: Sequence, ex: ProcessPoolExecutor | None = None
         started = [helpers.submit(r) for r in others]
         try:
             first()
-        except BaseException as e:
-            q.stop(e)
-            raise
-        finally:
             wait(started)
+        except BaseException as e:  # a failure here, or the caller interrupted while the others run
+            q.stop(e)
+            raise  # once the helpers' items have ended (the executor waits for them)
     if q.error is not None:
         raise q.error
     return out

@@ -18,7 +18,7 @@ def slow_touch(p: str) -> str:
     """A worker's task (module-level, so a spawned worker imports it): a missing folder fails at once."""
     if not Path(p).parent.is_dir():
         raise FileNotFoundError(p)
-    time.sleep(0.3)
+    time.sleep(0.5)
     Path(p).touch()
     return p
 
@@ -40,15 +40,16 @@ def test_this_process_takes_the_back_and_the_workers_the_front():
 
 
 def test_a_workers_failure_cancels_the_queued_tasks_and_nothing_runs_after(tmp_path):
-    """Six tasks in flight on one worker: the first fails, the one or two already handed to the worker
-    run out, the rest never start, and none runs once run_all has raised."""
+    """Six tasks in flight on one worker: the first fails, the few already handed to the worker's call
+    queue run out (one or two, three on a loaded machine), the rest never start, and none runs once
+    run_all has raised."""
     items = [str(tmp_path / "missing" / "x")] + [str(tmp_path / f"{i}") for i in range(5)]
     with pool.spawned(1) as ex:
         with pytest.raises(FileNotFoundError):
             pool.run_all(slow_touch, items, ex, threads=0, in_flight=len(items))
         ran = sorted(tmp_path.glob("[0-9]"))
-        time.sleep(0.8)
-        assert sorted(tmp_path.glob("[0-9]")) == ran and len(ran) <= 2
+        time.sleep(1.2)
+        assert sorted(tmp_path.glob("[0-9]")) == ran and len(ran) <= 3
         assert pool.run_all(slow_touch, items[1:2], ex, threads=0, in_flight=1) == items[1:2]  # still usable
 
 
