@@ -68,9 +68,10 @@ class LocalEngine:
                     out.append(r := validation_stages.stage_validate_chunk(*a))
                     advance(r["episodes"])
                 return out
-            # every chunk submitted at once, none run here
-            with pool.spawned(min(workers, len(args))) as ex:
-                return pool.run_all(pool.starred(validation_stages.stage_validate_chunk), args, ex, 0, len(args),
+            # one chunk in flight per worker (none queued to run out after a failure), none run here
+            n = min(workers, len(args))
+            with pool.spawned(n) as ex:
+                return pool.run_all(pool.starred(validation_stages.stage_validate_chunk), args, ex, 0, n,
                                     lambda r: advance(r["episodes"]))
 
     def dashboard(self, root: str, preset: str) -> str:

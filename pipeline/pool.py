@@ -6,8 +6,8 @@ front, so that whatever is imported and compiled here is used and the workers' s
 Its users differ only in the parameters: the dataset's goals (:func:`pipeline.chunks.run_jobs`: two
 threads here, processes beyond, two jobs in flight per process), the plan variants
 (:mod:`pipeline.plan_pool`: this thread and spawned processes, one unit in flight per process) and the
-validation chunks of the local engine (:mod:`pipeline.local`: spawned processes only, every chunk
-submitted at once).
+validation chunks of the local engine (:mod:`pipeline.local`: spawned processes only, one chunk in
+flight per process).
 
 Only the standard library and :mod:`pipeline.children` are imported, so a spawned worker, which
 imports this module for its first task, starts quickly.
@@ -42,7 +42,7 @@ def spawned(n: int, first: Callable[[], None] = _started) -> Iterator[ProcessPoo
     started the worker ends, so all ``n`` start here, from the caller's thread, at the first of ``n``
     calls of ``first`` (a module-level function: importing its module warms the worker). They skip
     the parent's ``__main__`` (:func:`pipeline.children.light_spawn`). On leaving the block no task of
-    theirs runs any more; on an error the queued ones are cancelled first.
+    theirs runs any more; on an error the queued ones are cancelled first (by the pool's shutdown).
     """
     if n <= 0:
         yield None
@@ -64,12 +64,12 @@ def spawned(n: int, first: Callable[[], None] = _started) -> Iterator[ProcessPoo
 class WorkQueue:
     """The items not started yet, with their indices: this process takes them from the back, the
     workers from the front. :meth:`stop` (an error, or the caller interrupted) makes it hand out no
-    more and cancels the workers' tasks not started yet; the first error is kept for :func:`run_all`."""
+    more; the first error is kept for :func:`run_all`. Submitted tasks are never cancelled one by one:
+    Python 3.11's pool, broken afterwards (its workers killed), fails on a cancelled future and hangs."""
 
     def __init__(self, items: Sequence) -> None:
         self._todo = deque(enumerate(items))
         self._lock = threading.Lock()
-        self._submitted: list[Future] = []
         self.stopped = False
         self.error: BaseException | None = None
 
@@ -85,17 +85,13 @@ class WorkQueue:
             if self.stopped or not self._todo:
                 return None
             i, item = self._todo.popleft()
-            f = ex.submit(fn, item)
-            self._submitted.append(f)
-            return f, i
+            return ex.submit(fn, item), i
 
     def stop(self, error: BaseException | None = None) -> None:
         with self._lock:
             self.stopped = True
             if self.error is None and error is not None:
                 self.error = error
-            for f in self._submitted:
-                f.cancel()  # a running task goes on; a queued one never starts
 
 
 def _here(q: WorkQueue, fn: Callable, finish: Callable[[int, Any], None]) -> None:
@@ -123,7 +119,7 @@ def _on_workers(q: WorkQueue, fn: Callable, finish: Callable[[int, Any], None], 
                 finish(pending.pop(f), f.result())
     except BaseException as e:
         q.stop(e)
-        wait(pending)  # the cancelled ones at once, the running ones once they end
+        wait(pending)  # the ones in flight run out
         raise
 
 
@@ -133,7 +129,8 @@ def run_all(fn: Callable, items: Sequence, ex: ProcessPoolExecutor | None = None
 
     ``threads`` threads of this process (the calling one first; 0: none) take items from the back;
     ``ex``'s workers take them from the front, ``in_flight`` submitted at a time (``fn`` importable and
-    ``items`` picklable then). ``on_done(result)`` is called in this process as each item finishes, one
+    ``items`` picklable then; more than the workers keeps each busy while a result travels, and that
+    many run out after a failure). ``on_done(result)`` is called in this process as each item finishes, one
     call at a time (a progress bar's advance). The first error stops the queue: no item starts after
     it, and it is raised once none is running; so is an interruption of the caller.
     """

@@ -39,17 +39,16 @@ def test_this_process_takes_the_back_and_the_workers_the_front():
     assert not [t for t in threading.enumerate() if t.name.startswith(pool.THREAD_PREFIX)]
 
 
-def test_a_workers_failure_cancels_the_queued_tasks_and_nothing_runs_after(tmp_path):
-    """Six tasks in flight on one worker: the first fails, the few already handed to the worker's call
-    queue run out (one or two, three on a loaded machine), the rest never start, and none runs once
-    run_all has raised."""
+def test_a_workers_failure_stops_the_queue_and_nothing_runs_after(tmp_path):
+    """Two tasks in flight on one worker: the first fails, the other runs out, no task is submitted
+    after the failure, and none runs once run_all has raised."""
     items = [str(tmp_path / "missing" / "x")] + [str(tmp_path / f"{i}") for i in range(5)]
     with pool.spawned(1) as ex:
         with pytest.raises(FileNotFoundError):
-            pool.run_all(slow_touch, items, ex, threads=0, in_flight=len(items))
+            pool.run_all(slow_touch, items, ex, threads=0, in_flight=2)
         ran = sorted(tmp_path.glob("[0-9]"))
         time.sleep(1.2)
-        assert sorted(tmp_path.glob("[0-9]")) == ran and len(ran) <= 3
+        assert sorted(tmp_path.glob("[0-9]")) == ran == [tmp_path / "0"]
         assert pool.run_all(slow_touch, items[1:2], ex, threads=0, in_flight=1) == items[1:2]  # still usable
 
 
