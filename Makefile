@@ -4,23 +4,37 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 SPEC   ?= paper
+# The uv that installs the lock: the one on PATH, else one pip installs into .tools/ (a small venv of its own).
+UV_VERSION := 0.13.15
+UV     ?= $(or $(shell command -v uv 2>/dev/null),.tools/bin/uv)
+# make test: one pytest-xdist worker per core (tests/conftest.py shares the session's builds between them).
+TEST_WORKERS ?= auto
 
-.PHONY: run test test-fast bench clean-data
+.PHONY: run test test-fast lock upgrade bench clean-data
 
-# The install also migrates Prefect's SQLite database (prefect.db under PREFECT_HOME, ~/.prefect), so the first
-# run's temporary server does not migrate under its start-up deadline (on 2 loaded cores that start
-# took 10.9 s on a new database, 5.8 s on a migrated one). A failure there only costs that time.
-# It also compiles the nearest-prototype and search kernels into numba's cache (rplan/lattice/__pycache__ and
-# rplan/lattice/search/__pycache__), so that the first build does not compile them in every worker; again
-# a failure only costs that time.
-$(STAMP): pyproject.toml
-	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[dev]'
-	-PREFECT_SERVER_ANALYTICS_ENABLED=false $(BIN)/prefect server database upgrade -y > /dev/null
-	-$(BIN)/python -c 'from rplan.lattice.nearest_kernel import warm; warm()'
-	-$(BIN)/python -c 'from rplan.lattice.search import warm; warm()'
+# The venv is exactly uv.lock (every dependency's version, for Python 3.11 and newer), with rplan installed
+# editable; `uv sync --locked` refuses a lock that no longer matches pyproject.toml (`make lock` then).
+# Prefect's database is migrated when the Prefect engine first starts its server (pipeline/temp_server.py),
+# not here. numba compiles the nearest-prototype and search kernels into its cache (rplan/lattice/__pycache__,
+# rplan/lattice/search/__pycache__) here, the two side by side, so that the first build or test session does
+# not compile them in every worker; a failure there only costs that time later.
+$(STAMP): pyproject.toml uv.lock | $(UV)
+	$(UV) sync -q --locked --extra dev --python $(PYTHON)
+	-$(BIN)/python -c 'from rplan.lattice.nearest_kernel import warm; warm()' & \
+	 $(BIN)/python -c 'from rplan.lattice.search import warm; warm()'; wait
 	@touch $(STAMP)
+
+.tools/bin/uv:
+	$(PYTHON) -m venv .tools
+	.tools/bin/python -m pip install -q --disable-pip-version-check uv==$(UV_VERSION)
+
+## Re-resolve uv.lock after editing pyproject.toml (the other pins stay); `make upgrade`: every
+## dependency to its newest version that pyproject.toml allows. Then `make test`.
+lock: | $(UV)
+	$(UV) lock
+
+upgrade: | $(UV)
+	$(UV) lock --upgrade
 
 ## Build the transitions, plan, validation and dashboard of the paper preset.
 run: $(STAMP)
@@ -28,10 +42,10 @@ run: $(STAMP)
 
 ## The whole test suite (what CI runs).
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS)
 
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) -m "not slow"
 
 ## Benchmarks (quiet machine, ~15 min): every script adds its section to bench/results.json and
 ## bench/results.md (which the README quotes): the dataset stage and search peers, plan and policy,

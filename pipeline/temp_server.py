@@ -9,12 +9,19 @@ so it starts on the other core while this process imports Prefect and the stages
 sets ``PREFECT_API_URL`` to it (its workers inherit it), waits for ``/health``, runs the flow and
 stops the server. It listens on 127.0.0.1 on a socket this process binds first (``--fd``), so no
 port is raced for; like every child it dies with the command (:mod:`pipeline.children`).
+
+Before the server starts (and its start-up clock with it) :func:`migrate_database` brings Prefect's
+database up to this Prefect's schema, once per ``PREFECT_HOME`` and Prefect version (a stamp file
+records it), so a first run with a new ``PREFECT_HOME`` on a loaded machine does not migrate under the
+server's deadline; the install no longer does it, and the local engine never needs it.
 """
 
 from __future__ import annotations
 
 import contextlib
+import importlib.metadata
 import importlib.util
+import logging
 import os
 import socket
 import subprocess
@@ -25,10 +32,17 @@ import urllib.error
 import urllib.request
 from pathlib import Path
 
+from filelock import FileLock
+
 from .children import DEATHSIG_SHIM, deathsig_supported
 
 #: What Prefect sets for its own temporary server (``SubprocessASGIServer._run_uvicorn_command``).
 SERVER_ENV = {"PREFECT_UI_ENABLED": "0", "PREFECT__SERVER_EPHEMERAL": "1", "PREFECT__SERVER_FINAL": "1"}
+
+
+#: In ``PREFECT_HOME``: the Prefect version and database URL its database was last migrated for.
+MIGRATED_STAMP = "rplan-migrated"
+DB_URL_ENV = "PREFECT_API_DATABASE_CONNECTION_URL"
 
 
 class ServerFailed(RuntimeError):
@@ -53,6 +67,7 @@ class TemporaryServer:
         return f"{self.address}/api"
 
     def start(self) -> TemporaryServer:
+        migrate_database()
         sock = socket.create_server(("127.0.0.1", 0))
         self.port = sock.getsockname()[1]
         app_dir = Path(importlib.util.find_spec("prefect").origin).parent.parent  # no Prefect import here
@@ -107,3 +122,46 @@ def _last_line(f) -> str:
         if lines:
             return f" ({lines[-1].strip()[:200]})"
     return ""
+
+
+def prefect_home() -> Path:
+    return Path(os.environ.get("PREFECT_HOME") or Path.home() / ".prefect").expanduser()
+
+
+def migrate_database(timeout: float = 600.0) -> bool:
+    """Run ``prefect server database upgrade`` unless ``PREFECT_HOME``'s stamp says this Prefect version
+    migrated this database already; True if it ran. Concurrent commands with one ``PREFECT_HOME`` take
+    turns (a file lock). A failure is logged and left to the server, which migrates on start as before."""
+    home = prefect_home()
+    key = f"prefect {importlib.metadata.version('prefect')} {os.environ.get(DB_URL_ENV) or 'default'}\n"
+    if _migrated(home, key):
+        return False
+    home.mkdir(parents=True, exist_ok=True)
+    with FileLock(home / f"{MIGRATED_STAMP}.lock"):
+        if _migrated(home, key):
+            return False
+        cmd = [sys.executable, "-m", "prefect", "server", "database", "upgrade", "-y"]
+        try:
+            r = subprocess.run(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                               text=True, timeout=timeout, env={"PREFECT_SERVER_ANALYTICS_ENABLED": "false",
+                                                                **os.environ})
+        except subprocess.TimeoutExpired:
+            r = subprocess.CompletedProcess(cmd, -1, stderr=f"no answer in {timeout:g} s")
+        if r.returncode:
+            tail = [x for x in r.stderr.splitlines() if x.strip()][-1:] or ["no message"]
+            logging.getLogger("prefect.rplan").warning("migrating Prefect's database failed (%s); the server "
+                                                       "migrates it as it starts", tail[0].strip()[:200])
+            return True
+        tmp = home / f".{MIGRATED_STAMP}.{os.getpid()}"
+        tmp.write_text(key)
+        tmp.replace(home / MIGRATED_STAMP)
+    return True
+
+
+def _migrated(home: Path, key: str) -> bool:
+    """The stamp matches, and the default SQLite database (when no URL names another) still exists."""
+    try:
+        stamp = (home / MIGRATED_STAMP).read_text()
+    except OSError:
+        return False
+    return stamp == key and (bool(os.environ.get(DB_URL_ENV)) or (home / "prefect.db").exists())
