@@ -1,3 +1,4 @@
+import json
 import os
 import shutil
 import subprocess
@@ -7,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from filelock import FileLock
 
 os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
 
@@ -52,13 +54,25 @@ class TinyBuild:
         self.data, self.spec, self.result = data, spec, result
 
 
+def session_root(tmp_path_factory) -> Path:
+    """The directory every pytest-xdist worker of this session shares (the base temp dir without xdist)."""
+    base = tmp_path_factory.getbasetemp()
+    return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+
+
 @pytest.fixture(scope="session")
 def tiny_build(tmp_path_factory) -> TinyBuild:
     """One ``rplan build --spec tiny`` per test session (dataset, plans and variants, validation,
-    dashboard). Read it only; a test that changes artefacts works on :func:`copy_data`."""
-    data = tmp_path_factory.mktemp("tiny-session") / "data"
-    spec = REPO / "pipeline" / "specs" / "tiny.toml"
-    r = rplan_cli("build", "--spec", str(spec), data=data)
+    dashboard), shared by the xdist workers: the first to need it builds under a file lock, the others
+    read what it left. Read it only; a test that changes artefacts works on :func:`copy_data`."""
+    root = session_root(tmp_path_factory) / "tiny-session"
+    data, spec, done = root / "data", REPO / "pipeline" / "specs" / "tiny.toml", root / "result.json"
+    root.mkdir(exist_ok=True)
+    with FileLock(root.parent / "tiny-session.lock"):
+        if not done.exists():
+            r = rplan_cli("build", "--spec", str(spec), data=data)
+            done.write_text(json.dumps([r.args, r.returncode, r.stdout, r.stderr]))
+    r = subprocess.CompletedProcess(*json.loads(done.read_text()))
     assert r.returncode == 0, r.stderr[-3000:]
     return TinyBuild(data, spec, r)
 
