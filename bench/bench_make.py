@@ -4,8 +4,10 @@
 
 Clones this repository's HEAD into a temporary directory, then times, as a user runs them:
 
-* the install (``make .venv/.installed-stamp``: a new venv, ``pip install -e '.[dev]'`` with this
-  machine's pip cache as it is, Prefect's database migration);
+* the install, in two parts: uv (``make .tools/bin/uv``: a small venv and ``pip install uv``, what a
+  user without uv waits for; ``--uv-on-path`` uses the one on PATH instead and skips it), then the
+  venv (``make .venv/.installed-stamp``: ``uv sync --locked`` from uv.lock with this machine's uv
+  cache as it is, or an empty one with ``--empty-cache``, and numba's compile of the kernels);
 * the build (``make run`` once the venv exists: ``rplan build --spec paper`` into the clone's empty
   ``data/``);
 * a warm re-run (``make run`` again: every artefact exists and verifies, so it exits from the
@@ -31,8 +33,8 @@ from _results import record  # noqa: E402
 REPO = Path(__file__).resolve().parent.parent
 
 
-def _step(name: str, cmd: list[str]) -> dict:
-    r = run_command(cmd)
+def _step(name: str, cmd: list[str], env: dict | None = None) -> dict:
+    r = run_command(cmd, env)
     print(f"  {name:<10} {r['seconds']:8.1f} s  rc {r['rc']}  peak {r['peak_rss_gib']:.2f} GiB", flush=True)
     if r["rc"]:
         sys.stderr.write(r["stderr_tail"])
@@ -49,6 +51,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--spec", default="paper")
     ap.add_argument("--keep", action="store_true", help="keep the clone (it holds a ~1 GB venv)")
+    ap.add_argument("--uv-on-path", action="store_true", help="install with the uv on PATH (no .tools/ bootstrap)")
+    ap.add_argument("--empty-cache", action="store_true", help="a new, empty uv cache (downloads every wheel)")
     a = ap.parse_args(argv)
     mach = machine()
     tmp = Path(tempfile.mkdtemp(prefix="rplan-make-"))
@@ -56,7 +60,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         subprocess.run(["git", "clone", "-q", str(REPO), str(clone)], check=True)
         make = ["make", "-C", str(clone), f"SPEC={a.spec}"]
-        install = _step("install", [*make, ".venv/.installed-stamp"])
+        if not a.uv_on_path:
+            make.append("UV=.tools/bin/uv")  # make's own bootstrap (relative: make runs in the clone)
+        env = {"UV_CACHE_DIR": str(tmp / "uv-cache")} if a.empty_cache else None
+        uv = _step("uv", [*make, ".tools/bin/uv"]) if not a.uv_on_path else {"seconds": 0.0}
+        venv = _step("venv", [*make, ".venv/.installed-stamp"], env)
+        install = {"seconds": round(uv["seconds"] + venv["seconds"], 2)}
         build = _step("build", [*make, "run"])
         logs_before = len(list((clone / "data" / "logs").glob("*.log")))
         warm = _step("warm", [*make, "run"])
@@ -67,9 +76,14 @@ def main(argv: list[str] | None = None) -> int:
         if not a.keep:
             shutil.rmtree(tmp, ignore_errors=True)
     cold = install["seconds"] + build["seconds"]
+    cache = "an empty" if a.empty_cache else "this machine's"
     rows = [
         ("cold make run (fresh clone)", f"{cold:.1f} s", f"install {install['seconds']:.1f} s + build "
-         f"{build['seconds']:.1f} s; target < 180 s"),
+         f"{build['seconds']:.1f} s; target <= 90 s"),
+        ("install (uv, then the locked venv)", f"{install['seconds']:.1f} s",
+         f"uv {uv['seconds']:.1f} s ({'on PATH' if a.uv_on_path else 'pip install uv into .tools/'}) + venv "
+         f"{venv['seconds']:.1f} s (uv sync --locked, {cache} uv cache, "
+         "numba's compile)"),
         ("build alone (make run, venv present)", f"{build['seconds']:.1f} s",
          f"peak {build['peak_rss_gib']:.2f} GiB (process tree)"),
         ("warm re-run (make run again)", f"{warm['seconds']:.1f} s",
@@ -77,7 +91,8 @@ def main(argv: list[str] | None = None) -> int:
     ]
     for r in rows:
         print(f"  {r[0]:<40} {r[1]:>10}  {r[2]}")
-    record("make", mach, rows, {"install_s": install["seconds"], "build_s": build["seconds"],
+    record("make", mach, rows, {"install_s": install["seconds"], "uv_s": uv["seconds"], "venv_s": venv["seconds"],
+                                "uv_on_path": a.uv_on_path, "empty_cache": a.empty_cache, "build_s": build["seconds"],
                                 "warm_s": warm["seconds"], "cold_s": cold, "reused": reused,
                                 "build_peak_gib": build["peak_rss_gib"], "artefacts": sorted(out)})
     return 0 if reused else 1

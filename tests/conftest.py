@@ -86,3 +86,13 @@ def copy_data(src: Path, dst: Path) -> Path:
     """A private copy of a data dir (modification times kept, so reuse checks see the same files)."""
     shutil.copytree(src, dst, symlinks=True)
     return dst
+
+
+def pytest_collection_modifyitems(config, items):
+    """On a pytest-xdist worker (``make test``: ``--dist loadfile``, a file's tests on one worker, so
+    each module fixture is built once) the files that hold tests marked slow come first, in their
+    order, and the quick files fill the end, so that no worker is left waiting for one long file."""
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        return
+    slow = {item.path for item in items if item.get_closest_marker("slow")}
+    items.sort(key=lambda item: item.path not in slow)
