@@ -7,7 +7,8 @@ SPEC   ?= paper
 # The uv that installs the lock: the one on PATH, else one pip installs into .tools/ (a small venv of its own).
 UV_VERSION := 0.13.15
 UV     ?= $(or $(shell command -v uv 2>/dev/null),.tools/bin/uv)
-# make test: one pytest-xdist worker per core (tests/conftest.py shares the session's builds between them).
+# make test: one pytest-xdist worker per core, a test file on one worker (its module fixtures built once;
+# tests/conftest.py shares the session's builds between the workers).
 TEST_WORKERS ?= auto
 
 .PHONY: run test test-fast lock upgrade bench clean-data
@@ -42,10 +43,10 @@ run: $(STAMP)
 
 ## The whole test suite (what CI runs).
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n $(TEST_WORKERS)
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) -m "not slow"
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not slow"
 
 ## Benchmarks (quiet machine, ~15 min): every script adds its section to bench/results.json and
 ## bench/results.md (which the README quotes): the dataset stage and search peers, plan and policy,

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import resource
 import shutil
 import subprocess
 import sys
@@ -33,9 +34,19 @@ from _results import record  # noqa: E402
 REPO = Path(__file__).resolve().parent.parent
 
 
+def _children_cpu() -> float:
+    u = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return u.ru_utime + u.ru_stime
+
+
 def _step(name: str, cmd: list[str], env: dict | None = None) -> dict:
+    """Run one make step; its wall time and the CPU seconds of its process tree (what a loaded machine
+    does not inflate)."""
+    cpu = _children_cpu()
     r = run_command(cmd, env)
-    print(f"  {name:<10} {r['seconds']:8.1f} s  rc {r['rc']}  peak {r['peak_rss_gib']:.2f} GiB", flush=True)
+    r["cpu_s"] = round(_children_cpu() - cpu, 1)
+    print(f"  {name:<10} {r['seconds']:8.1f} s  cpu {r['cpu_s']:7.1f} s  rc {r['rc']}  peak {r['peak_rss_gib']:.2f} GiB",
+          flush=True)
     if r["rc"]:
         sys.stderr.write(r["stderr_tail"])
         raise SystemExit(f"bench_make: {name} failed (exit {r['rc']})")
@@ -63,9 +74,9 @@ def main(argv: list[str] | None = None) -> int:
         if not a.uv_on_path:
             make.append("UV=.tools/bin/uv")  # make's own bootstrap (relative: make runs in the clone)
         env = {"UV_CACHE_DIR": str(tmp / "uv-cache")} if a.empty_cache else None
-        uv = _step("uv", [*make, ".tools/bin/uv"]) if not a.uv_on_path else {"seconds": 0.0}
+        uv = _step("uv", [*make, ".tools/bin/uv"]) if not a.uv_on_path else {"seconds": 0.0, "cpu_s": 0.0}
         venv = _step("venv", [*make, ".venv/.installed-stamp"], env)
-        install = {"seconds": round(uv["seconds"] + venv["seconds"], 2)}
+        install = {k: round(uv[k] + venv[k], 2) for k in ("seconds", "cpu_s")}
         build = _step("build", [*make, "run"])
         logs_before = len(list((clone / "data" / "logs").glob("*.log")))
         warm = _step("warm", [*make, "run"])
@@ -83,15 +94,16 @@ def main(argv: list[str] | None = None) -> int:
         ("install (uv, then the locked venv)", f"{install['seconds']:.1f} s",
          f"uv {uv['seconds']:.1f} s ({'on PATH' if a.uv_on_path else 'pip install uv into .tools/'}) + venv "
          f"{venv['seconds']:.1f} s (uv sync --locked, {cache} uv cache, "
-         "numba's compile)"),
+         f"numba's compile); CPU {install['cpu_s']:.1f} s"),
         ("build alone (make run, venv present)", f"{build['seconds']:.1f} s",
-         f"peak {build['peak_rss_gib']:.2f} GiB (process tree)"),
+         f"CPU {build['cpu_s']:.1f} s; peak {build['peak_rss_gib']:.2f} GiB (process tree)"),
         ("warm re-run (make run again)", f"{warm['seconds']:.1f} s",
          f"{'up to date: every artefact verified, no flow run' if reused else 'NOT up to date'}; target < 15 s"),
     ]
     for r in rows:
         print(f"  {r[0]:<40} {r[1]:>10}  {r[2]}")
     record("make", mach, rows, {"install_s": install["seconds"], "uv_s": uv["seconds"], "venv_s": venv["seconds"],
+                                "install_cpu_s": install["cpu_s"], "build_cpu_s": build["cpu_s"],
                                 "uv_on_path": a.uv_on_path, "empty_cache": a.empty_cache, "build_s": build["seconds"],
                                 "warm_s": warm["seconds"], "cold_s": cold, "reused": reused,
                                 "build_peak_gib": build["peak_rss_gib"], "artefacts": sorted(out)})

@@ -3,6 +3,7 @@ import os
 import shutil
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -54,27 +55,37 @@ class TinyBuild:
         self.data, self.spec, self.result = data, spec, result
 
 
+TINY_SPEC = REPO / "pipeline" / "specs" / "tiny.toml"
+
+
 def session_root(tmp_path_factory) -> Path:
     """The directory every pytest-xdist worker of this session shares (the base temp dir without xdist)."""
     base = tmp_path_factory.getbasetemp()
     return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
 
 
+def build_tiny(root: Path) -> subprocess.CompletedProcess:
+    """The session's tiny build in ``root``: made by the first caller, under a file lock (any process,
+    any thread), and read from ``root/result.json`` by the others."""
+    root.mkdir(parents=True, exist_ok=True)
+    done = root / "result.json"
+    with FileLock(root.parent / f"{root.name}.lock"):
+        if not done.exists():
+            r = rplan_cli("build", "--spec", str(TINY_SPEC), data=root / "data")
+            done.write_text(json.dumps([r.args, r.returncode, r.stdout, r.stderr]))
+    return subprocess.CompletedProcess(*json.loads(done.read_text()))
+
+
 @pytest.fixture(scope="session")
 def tiny_build(tmp_path_factory) -> TinyBuild:
     """One ``rplan build --spec tiny`` per test session (dataset, plans and variants, validation,
-    dashboard), shared by the xdist workers: the first to need it builds under a file lock, the others
-    read what it left. Read it only; a test that changes artefacts works on :func:`copy_data`."""
+    dashboard), shared by the xdist workers (:func:`build_tiny`; on xdist it starts as soon as a worker
+    has collected a test that needs it, :func:`pytest_collection_finish`). Read it only; a test that
+    changes artefacts works on :func:`copy_data`."""
     root = session_root(tmp_path_factory) / "tiny-session"
-    data, spec, done = root / "data", REPO / "pipeline" / "specs" / "tiny.toml", root / "result.json"
-    root.mkdir(exist_ok=True)
-    with FileLock(root.parent / "tiny-session.lock"):
-        if not done.exists():
-            r = rplan_cli("build", "--spec", str(spec), data=data)
-            done.write_text(json.dumps([r.args, r.returncode, r.stdout, r.stderr]))
-    r = subprocess.CompletedProcess(*json.loads(done.read_text()))
+    r = build_tiny(root)
     assert r.returncode == 0, r.stderr[-3000:]
-    return TinyBuild(data, spec, r)
+    return TinyBuild(root / "data", TINY_SPEC, r)
 
 
 @pytest.fixture(scope="session")
@@ -96,3 +107,14 @@ def pytest_collection_modifyitems(config, items):
         return
     slow = {item.path for item in items if item.get_closest_marker("slow")}
     items.sort(key=lambda item: item.path not in slow)
+
+
+def pytest_collection_finish(session):
+    """On a pytest-xdist worker whose tests need the session's tiny build, start it now in a thread
+    (the lock of :func:`build_tiny` lets one build run), so that it is done or under way when its
+    first test asks, instead of a worker waiting idle for it then."""
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        return
+    if any("tiny_build" in getattr(item, "fixturenames", ()) for item in session.items):
+        root = session_root(session.config._tmp_path_factory) / "tiny-session"  # what the tmp_path_factory fixture returns
+        threading.Thread(target=build_tiny, args=(root,), daemon=True).start()
