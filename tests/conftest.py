@@ -71,7 +71,10 @@ def build_tiny(root: Path) -> subprocess.CompletedProcess:
     done = root / "result.json"
     with FileLock(root.parent / f"{root.name}.lock"):
         if not done.exists():
-            r = rplan_cli("build", "--spec", str(TINY_SPEC), data=root / "data")
+            try:
+                r = rplan_cli("build", "--spec", str(TINY_SPEC), data=root / "data")
+            except subprocess.TimeoutExpired as e:  # recorded like a failure: no other worker tries again
+                r = subprocess.CompletedProcess(e.cmd, -1, "", f"rplan build timed out after {e.timeout:g} s")
             done.write_text(json.dumps([r.args, r.returncode, r.stdout, r.stderr]))
     return subprocess.CompletedProcess(*json.loads(done.read_text()))
 
