@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sqlite3
+import subprocess
 
 import pytest
 
@@ -36,8 +37,8 @@ def test_a_new_home_is_migrated_once_and_again_when_its_database_is_gone(home):
 
 def test_a_stamp_of_another_prefect_version_migrates_again(home, monkeypatch):
     ran = []
-    monkeypatch.setattr(temp_server.subprocess, "run", lambda cmd, **kw: ran.append(cmd) or
-                        temp_server.subprocess.CompletedProcess(cmd, 0, stderr=""))
+    monkeypatch.setattr(subprocess, "run", lambda cmd, **kw: ran.append(cmd) or
+                        subprocess.CompletedProcess(cmd, 0, stderr=""))
     home.mkdir()
     (home / "prefect.db").write_bytes(b"")
     (home / temp_server.MIGRATED_STAMP).write_text("prefect 0.0.1 default\n")
@@ -46,8 +47,8 @@ def test_a_stamp_of_another_prefect_version_migrates_again(home, monkeypatch):
 
 
 def test_a_failed_migration_leaves_no_stamp(home, monkeypatch, caplog):
-    monkeypatch.setattr(temp_server.subprocess, "run", lambda cmd, **kw:
-                        temp_server.subprocess.CompletedProcess(cmd, 1, stderr="boom\nsqlite3.OperationalError: x\n"))
+    monkeypatch.setattr(subprocess, "run", lambda cmd, **kw:
+                        subprocess.CompletedProcess(cmd, 1, stderr="boom\nsqlite3.OperationalError: x\n"))
     assert temp_server.migrate_database() is True
     assert not (home / temp_server.MIGRATED_STAMP).exists()
     assert "sqlite3.OperationalError: x" in caplog.text
