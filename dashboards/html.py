@@ -24,6 +24,7 @@ from rplan.store.catalog import SUMMARY
 from .assets import CSS, REPLAY_JS
 from .chart_base import BEHAVIOUR_COLOURS, Chart
 from .charts_episodes import episodes_chart
+from .charts_motion import motion_chart
 from .charts_plan import bm_tree, comparison_chart, table1_chart
 from .charts_transitions import audit_chart, behaviour_mix, cost_chart, cspace_chart, segments_chart
 from .charts_validation import failures_chart, heatmap_chart, history_chart, success_chart, time_chart
@@ -159,7 +160,7 @@ def validation_context(pv: PresetView) -> dict | None:
                        for s in vv.stats], dtype=object)
     out["suites"] = tbl(df, left=["variant", "suite", "failures"])
     figs = [success_chart(vv.stats, vv.variants), failures_chart(vv.stats, vv.variants),
-            heatmap_chart(vv.heat, vv.primary) if vv.heat else None, time_chart(vv.metrics, vv.primary)]
+            heatmap_chart(vv.heat, vv.primary) if vv.heat else None, time_chart(vv.metrics, vv.primary), motion_chart(r)]
     out["charts"], out["no_heat"] = [f for f in figs if f is not None], not vv.heat
     return out
 

@@ -10,7 +10,8 @@ import pytest
 
 os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
 
-from rplan.lattice import configurations  # noqa: E402
+from rplan import plan as PL  # noqa: E402
+from rplan.lattice import configurations, search, transitions  # noqa: E402
 from rplan.lattice.world import World  # noqa: E402
 
 
@@ -28,6 +29,15 @@ def small_configs(small_world) -> pd.DataFrame:
 @pytest.fixture(scope="session")
 def paper_world() -> World:
     return World()
+
+
+@pytest.fixture(scope="module")
+def small_plan():
+    """The plan of a 40 x 40 px world (one cell of margin), every configuration searched (the physics tests')."""
+    world = World(40, 40, 20, 1)
+    paths = search.solve(world, configurations.enumerate_all(world))
+    return PL.make_plan(pd.concat([transitions.transitions_table(p).to_pandas() for p in paths], ignore_index=True),
+                        world)
 
 
 def make_rng(seed: int = 0) -> np.random.Generator:

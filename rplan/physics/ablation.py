@@ -1,4 +1,4 @@
-"""The ablation ladder: one plan, seven ways of executing it, on the same episodes and seeds.
+"""The ablation ladder: one plan, eight ways of executing it, on the same episodes and seeds.
 
 Each rung (defined in :mod:`rplan.physics.rungs`) is a parameter set of :class:`rplan.physics.params.ExecutionParams`
 (over the run's own parameters) and an agent choice (:func:`make_agent`),
@@ -13,14 +13,18 @@ never code of its own:
    winning filter state's lattice transition laid on the perceived box and
    goal, :mod:`rplan.physics.targets`), with the plan's own target parameters
    (``plan.params["execution"]``, :func:`plan_overrides`);
-3. ``raw_completion`` -- raw perception, decisions only when a behaviour has
+3. ``behaviour_faithful`` -- the reactive rung with every correction of the
+   executor off (:data:`rplan.physics.rungs.NO_CORRECTIONS`): a forward drives
+   straight along the heading, a turn rotates in place, a push drives
+   straight; the winning filter state says only when each behaviour ends;
+4. ``raw_completion`` -- raw perception, decisions only when a behaviour has
    completed its lattice action, no rule rewrites a decision;
-4. ``canonical_no_rules`` -- canonical lattice perception (the goal-anchored
+5. ``canonical_no_rules`` -- canonical lattice perception (the goal-anchored
    lattice), no range clamp and no rule that rewrites decisions;
-5. ``default`` -- the run's execution parameters as they are;
-6. ``open_loop`` -- the fair open loop (:class:`rplan.physics.oracle.FairOpenLoopAgent`):
+6. ``default`` -- the run's execution parameters as they are;
+7. ``open_loop`` -- the fair open loop (:class:`rplan.physics.oracle.FairOpenLoopAgent`):
    the optimal lattice sequence of the first perceived configuration;
-7. ``optimal_lattice`` -- the exact optimal lattice policy executed by the
+8. ``optimal_lattice`` -- the exact optimal lattice policy executed by the
    same layer (:class:`rplan.physics.oracle.OptimalLatticeAgent`): the
    execution layer's reach, not a ceiling of any plan.
 """

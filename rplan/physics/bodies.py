@@ -250,11 +250,14 @@ class EpisodeResult:
     prov_reversal_guard: int = 0
     prov_blocked_alternative: int = 0
     prov_no_counterpart: int = 0
+    #: The motion provenance columns (:data:`rplan.physics.motion.MOTION_COLUMNS`).
+    motion: dict[str, Any] = field(default_factory=dict, repr=False)
     trace: pd.DataFrame | None = field(default=None, repr=False)
 
     def to_record(self) -> dict[str, Any]:
-        """The scalar fields as a dict (no trace)."""
-        return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "trace"}
+        """The scalar fields as a dict, the motion columns flat (no trace)."""
+        rec = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("trace", "motion")}
+        return {**rec, **self.motion}
 
 
 @dataclass

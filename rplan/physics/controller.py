@@ -59,12 +59,15 @@ exactly on the target.
     * ``turn_left`` / ``turn_right``: rotate to lattice heading ``k +- 1``.
     * ``forward``, no box on the next lattice point: drive to that point
       (turning to face it first when the robot is off its lattice line, then
-      back to the lattice heading); with ``detour`` (default) it goes round
+      back to the lattice heading; ``heading_correction``), backwards to a
+      point behind (``reverse_drive``); with ``detour`` (default) it goes round
       a box the straight path would clip (a diagonal step past a box on a
       side-adjacent point: the lattice leaves that box where it is).
-    * ``forward`` with the box on the next lattice point (a push): drive
-      along the lattice heading until the *box centre* reaches its next
-      lattice point (the first push of a run must first close the 5 px face
+    * ``forward`` with the box on the next lattice point (a push): get to
+      the robot's lattice point behind the box (``get_behind``), face the
+      lattice heading (``heading_correction``), drive along it until the
+      *box centre* reaches its next lattice point (the first push of a run
+      must first close the 5 px face
       / 10 px corner gap between the lattice's 20 px adjacency and contact),
       then back off to the robot's own lattice point before the next
       behaviour that is not a straight continuation of the push
@@ -73,6 +76,17 @@ exactly on the target.
       contact, the robot snaps to that lattice point).
     * A phase that overruns ``phase_timeout_factor`` times its nominal
       duration is blocked: the behaviour ends there.
+    * Each phase carries its motion kind (the named primitive or the
+      correction it is, :mod:`rplan.physics.motion`); with every correction
+      off a forward drives straight along the heading to the target's
+      projection on it, a push pushes straight from where the robot is.
+
+What the executor reads: the robot's own pose (odometry) and the box *as
+perceived* (:meth:`Executor.see_box`, each tick: the perceived state's box,
+the landmark filter's estimate under noise), never the box body. A detour
+keeps clear of the box's circumscribed disc (its orientation is not
+perceived); a push ends when the perceived box, carried on with the robot's
+advance since it was perceived, is on its target.
 """
 
 from __future__ import annotations
@@ -80,6 +94,7 @@ from __future__ import annotations
 import math
 
 from rplan.lattice.world import FORWARD, STOP, TURN_LEFT, TURN_RIGHT
+from rplan.physics.motion import BACKOFF, DETOUR, FORWARD_MOTION, GET_BEHIND, HEADING, IDLE, PUSH_MOTION, REVERSE, TURN_MOTION
 from rplan.physics.perception import STEP_DI, STEP_DJ, TWO_PI, LatticeView
 from rplan.physics.stepper import BodyIO
 
@@ -93,39 +108,34 @@ _MOVE, _PUSH, _BACK = 0, 1, 2
 # --------------------------------------------------------------------------
 
 
-def _seg_square_clearance(ax, ay, bx, by, cx, cy, ca, sa, h, n=12) -> float:
-    """Smallest distance from segment a-b (sampled) to a square (centre c, rotation (ca, sa), half side h)."""
-    best = math.inf
-    for t in range(n + 1):
-        f = t / n if n else 0.0
-        px = ax + (bx - ax) * f - cx
-        py = ay + (by - ay) * f - cy
-        qx = abs(px * ca + py * sa) - h
-        qy = abs(-px * sa + py * ca) - h
-        d = math.hypot(qx, qy) if (qx > 0.0 and qy > 0.0) else max(qx, qy)
-        if d < best:
-            best = d
-    return best
+def _seg_point_distance(ax: float, ay: float, bx: float, by: float, cx: float, cy: float) -> float:
+    """Distance from point ``c`` to segment ``a``-``b``."""
+    dx, dy = bx - ax, by - ay
+    L2 = dx * dx + dy * dy
+    t = 0.0 if L2 == 0.0 else min(1.0, max(0.0, ((cx - ax) * dx + (cy - ay) * dy) / L2))
+    return math.hypot(ax + t * dx - cx, ay + t * dy - cy)
 
 
 class Executor:
     """Runs one behaviour as the lattice transition it stands for.
 
-    ``start(b, view)`` turns the behaviour into phases; ``command()`` sets the
-    control body's velocities before each physics step; ``update()`` counts
-    after it and ends a phase that overruns (``blocked``). ``active`` is True
-    while phases remain. Counters: ``primitives``, ``blocked_count``,
-    ``detours``.
+    ``start(b, view)`` turns the behaviour into phases, each tagged with its
+    motion kind (:mod:`rplan.physics.motion`); ``command()`` sets the control
+    body's velocities before each physics step (``motion_kind``: the kind it
+    commanded); ``update()`` counts after it and ends a phase that overruns
+    (``blocked``). ``active`` is True while phases remain. The executor never
+    sees the box body: ``see_box`` gives it the box as perceived each tick.
+    Counters: ``primitives``, ``blocked_count``, ``detours``.
     """
 
-    def __init__(self, params, robot, control, box) -> None:
+    def __init__(self, params, robot, control) -> None:
         self.p = params
-        self.robot, self.control, self.box = robot, control, box
-        self._rio, self._cio, self._bio = BodyIO(robot), BodyIO(control), BodyIO(box)
+        self.robot, self.control = robot, control
+        self._rio, self._cio = BodyIO(robot), BodyIO(control)
         self.v = params.body.v
         self.omega = math.radians(params.body.omega_deg)
         self.dt = params.body.dt
-        self.half = 0.5 * params.body.box_side
+        self.box_radius = 0.5 * math.sqrt(2.0) * params.body.box_side  # the box's orientation is not perceived
         self.brake = 0.5 * params.body.robot_max_force / params.body.robot_mass  # px/s^2, half the traction limit
         self.b = STOP  # behaviour of the current / last primitive
         self.active = False
@@ -137,68 +147,91 @@ class Executor:
         self.detoured = False  # the last primitive took a detour
         self.allow_detour = True
         self.pending_back: tuple[float, float] | None = None  # direction of a push not yet backed off from
-        self.kind = ""  # "turn", "move", "push" (diagnostic)
+        self.motion_kind = IDLE
+        self.seen = (0.0, 0.0, 0.0, 0.0)  # perceived box x, y and the robot's x, y when it was perceived
         self.primitives = 0
         self.blocked_count = 0
         self.detours = 0
 
+    def see_box(self, bx: float, by: float, rx: float, ry: float) -> None:
+        """This tick's perceived box centre (world px), seen from the robot at ``(rx, ry)`` (odometry)."""
+        self.seen = (bx, by, rx, ry)
+
+    def _box_now(self, ux: float, uy: float, pos) -> tuple[float, float]:
+        """The pushed box's centre now: as last perceived, moved on with the robot's advance along ``u``."""
+        bx, by, rx, ry = self.seen
+        adv = max(0.0, (pos.x - rx) * ux + (pos.y - ry) * uy)
+        return bx + adv * ux, by + adv * uy
+
     # --- planning one primitive ---------------------------------------
     @staticmethod
-    def _turn_to(a_from: float, target: float) -> tuple:
-        return (_TURN, a_from + math.remainder(target - a_from, TWO_PI))
+    def _turn_to(a_from: float, target: float, kind: int) -> tuple:
+        return (_TURN, a_from + math.remainder(target - a_from, TWO_PI), kind)
 
-    def _goto(self, sx: float, sy: float, a: float, tx: float, ty: float) -> tuple[list, float]:
-        """Phases from ``(sx, sy)`` heading ``a`` to ``(tx, ty)``; returns (phases, final heading)."""
-        p = self.p
+    def _goto(self, sx: float, sy: float, a: float, tx: float, ty: float, kind: int | None = None) -> tuple[list, float]:
+        """Phases from ``(sx, sy)`` heading ``a`` to ``(tx, ty)``; returns (phases, final heading).
+
+        ``kind``: the motion kind of every phase (else forward, reverse and heading turns); a
+        detour's phases are ``detour``. Without ``heading_correction`` the robot drives along its
+        heading to the target's projection on it; without ``reverse_drive`` never backwards.
+        """
+        e = self.p.executor
         out: list = []
-        if math.hypot(tx - sx, ty - sy) < p.executor.position_tolerance_px:
+        if math.hypot(tx - sx, ty - sy) < e.position_tolerance_px:
             return out, a
         ux, uy = math.cos(a), math.sin(a)
         along = (tx - sx) * ux + (ty - sy) * uy
         lateral = abs((tx - sx) * uy - (ty - sy) * ux)
-        use_detour = p.executor.detour and self.allow_detour
-        if (lateral <= p.executor.lateral_tolerance_px
-                and (along < 0 or not use_detour or self._detour(sx, sy, tx, ty) is None)):
-            # on the line of the heading: straight, forward or back, no turning
-            out.append((_DRIVE, _MOVE if along > 0 else _BACK, ux, uy, abs(along), tx, ty))
-            return out, a
+        use_detour = e.detour and self.allow_detour and not (lateral <= e.lateral_tolerance_px and along < 0)
         way = self._detour(sx, sy, tx, ty) if use_detour else None
+        if way is None and (lateral <= e.lateral_tolerance_px or not e.heading_correction):
+            # on the line of the heading (or no turning): straight, forward or back
+            if lateral > e.lateral_tolerance_px:  # no turning: to the target's projection on the heading line
+                tx, ty = sx + along * ux, sy + along * uy
+                if abs(along) < e.position_tolerance_px:
+                    return out, a
+            if along > 0:
+                out.append((_DRIVE, _MOVE, ux, uy, along, tx, ty, FORWARD_MOTION if kind is None else kind))
+            elif e.reverse_drive:
+                out.append((_DRIVE, _BACK, ux, uy, -along, tx, ty, REVERSE if kind is None else kind))
+            return out, a
         pts = [(tx, ty)] if way is None else [way, (tx, ty)]
         if way is not None:
             self.detours += 1
             self.detoured = True
+            kind = DETOUR
         cx, cy = sx, sy
         for qx, qy in pts:
             ang = math.atan2(qy - cy, qx - cx)
-            t = self._turn_to(a, ang)
+            t = self._turn_to(a, ang, HEADING if kind is None else kind)
             if abs(t[1] - a) > 1e-9:
                 out.append(t)
                 a = t[1]
-            out.append((_DRIVE, _MOVE, math.cos(ang), math.sin(ang), math.hypot(qx - cx, qy - cy), qx, qy))
+            out.append((_DRIVE, _MOVE, math.cos(ang), math.sin(ang), math.hypot(qx - cx, qy - cy), qx, qy,
+                        FORWARD_MOTION if kind is None else kind))
             cx, cy = qx, qy
         return out, a
 
     def _detour(self, sx: float, sy: float, tx: float, ty: float):
-        """A waypoint keeping the robot ``detour_clearance_px`` clear of the box, or None (straight is clear)."""
+        """A waypoint keeping the robot ``detour_clearance_px`` clear of the perceived box, or None (straight is
+        clear). The box is its circumscribed disc: its orientation is not perceived."""
         p = self.p
-        need = p.body.robot_radius + p.executor.detour_clearance_px
-        bp = self.box.position
-        ca, sa = math.cos(self.box.angle), math.sin(self.box.angle)
-        h = self.half
-        if _seg_square_clearance(sx, sy, tx, ty, bp.x, bp.y, ca, sa, h) >= need:
+        need = p.body.robot_radius + p.executor.detour_clearance_px + self.box_radius
+        bx, by = self.seen[0], self.seen[1]
+        if _seg_point_distance(sx, sy, tx, ty, bx, by) >= need:
             return None
-        if _seg_square_clearance(tx, ty, tx, ty, bp.x, bp.y, ca, sa, h, 0) < need:
+        if math.hypot(tx - bx, ty - by) < need:
             return None  # the target itself touches the box: nothing to gain
         mx, my = 0.5 * (sx + tx), 0.5 * (sy + ty)
         L = math.hypot(tx - sx, ty - sy)
         nx, ny = -(ty - sy) / L, (tx - sx) / L
-        if (bp.x - mx) * nx + (bp.y - my) * ny > 0:
+        if (bx - mx) * nx + (by - my) * ny > 0:
             nx, ny = -nx, -ny
         d = 1.0
         while d <= 2.0 * L:
             wx, wy = mx + d * nx, my + d * ny
-            if (_seg_square_clearance(sx, sy, wx, wy, bp.x, bp.y, ca, sa, h) >= need
-                    and _seg_square_clearance(wx, wy, tx, ty, bp.x, bp.y, ca, sa, h) >= need):
+            if (_seg_point_distance(sx, sy, wx, wy, bx, by) >= need
+                    and _seg_point_distance(wx, wy, tx, ty, bx, by) >= need):
                 return wx, wy
             d += 1.0
         return None
@@ -210,7 +243,6 @@ class Executor:
         self.blocked = False
         self.b = b
         self.phases = []
-        self.kind = ""
         r = self.robot
         a = r.angle
         pos = r.position
@@ -226,8 +258,7 @@ class Executor:
         if pend is not None:
             cont, sx, sy = self._back_off(pend, push, view, sx, sy)
         if b == TURN_LEFT or b == TURN_RIGHT:
-            self.phases.append(self._turn_to(a, view.heading(view.k + (1 if b == TURN_LEFT else -1))))
-            self.kind = "turn"
+            self.phases.append(self._turn_to(a, view.heading(view.k + (1 if b == TURN_LEFT else -1)), TURN_MOTION))
         elif b == FORWARD and push:
             self._plan_push(view, k, ti, tj, hk, sx, sy, a, cont)
         elif b == FORWARD:
@@ -252,41 +283,44 @@ class Executor:
             x0, y0 = view.point(view.ri, view.rj)
             d = (sx - x0) * ux + (sy - y0) * uy
             if d > self.p.executor.position_tolerance_px:
-                self.phases.append((_DRIVE, _BACK, ux, uy, d, x0, y0))
+                self.phases.append((_DRIVE, _BACK, ux, uy, d, x0, y0, BACKOFF))
                 sx, sy = sx - d * ux, sy - d * uy
         return cont, sx, sy
 
     def _plan_push(self, view: LatticeView, k: int, ti: int, tj: int, hk: float, sx: float, sy: float, a: float,
                    cont: bool) -> None:
-        """Phases of a push: to the robot's lattice point behind the box, face ``hk``, drive the box one step."""
-        p = self.p
+        """Phases of a push: to the robot's lattice point behind the box (``get_behind``), face ``hk``
+        (``heading_correction``), drive the box one step along the heading."""
+        e = self.p.executor
         x0, y0 = view.point(view.ri, view.rj)
         ux, uy = math.cos(hk), math.sin(hk)
         # already on the push line behind the box (e.g. in contact after a push): push from here
-        on_line = (abs((sx - x0) * uy - (sy - y0) * ux) <= p.executor.lateral_tolerance_px
-                   and (sx - x0) * ux + (sy - y0) * uy > -p.executor.position_tolerance_px)
-        if not (cont or on_line):
-            ph, a = self._goto(sx, sy, a, x0, y0)
+        on_line = (abs((sx - x0) * uy - (sy - y0) * ux) <= e.lateral_tolerance_px
+                   and (sx - x0) * ux + (sy - y0) * uy > -e.position_tolerance_px)
+        if not (cont or on_line) and e.get_behind:
+            ph, a = self._goto(sx, sy, a, x0, y0, GET_BEHIND)
             self.phases += ph
-        t = self._turn_to(a, hk)
-        if abs(t[1] - a) > 1e-9:
-            self.phases.append(t)
+        if e.heading_correction:
+            t = self._turn_to(a, hk, HEADING)
+            if abs(t[1] - a) > 1e-9:
+                self.phases.append(t)
+        else:
+            ux, uy = math.cos(a), math.sin(a)
         btx, bty = view.point(view.bi + STEP_DI[k], view.bj + STEP_DJ[k])
         rtx, rty = view.point(ti, tj)
-        self.phases.append((_DRIVE, _PUSH, ux, uy, math.hypot(rtx - x0, rty - y0), btx, bty))
-        if p.executor.push_backoff == "always":
-            self.phases.append((_DRIVE, _BACK, ux, uy, 0.0, rtx, rty))
-        self.kind = "push"
+        self.phases.append((_DRIVE, _PUSH, ux, uy, math.hypot(rtx - x0, rty - y0), btx, bty, PUSH_MOTION))
+        if e.push_backoff == "always":
+            self.phases.append((_DRIVE, _BACK, ux, uy, 0.0, rtx, rty, BACKOFF))
 
     def _plan_move(self, view: LatticeView, ti: int, tj: int, hk: float, sx: float, sy: float, a: float) -> None:
         """Phases of a forward without a push: drive to lattice point ``(ti, tj)``, then face ``hk``."""
         tx, ty = view.point(ti, tj)
         ph, a = self._goto(sx, sy, a, tx, ty)
         self.phases += ph
-        t = self._turn_to(a, hk)
-        if abs(t[1] - a) > 1e-9:
-            self.phases.append(t)
-        self.kind = "move"
+        if self.p.executor.heading_correction:
+            t = self._turn_to(a, hk, HEADING)
+            if abs(t[1] - a) > 1e-9:
+                self.phases.append(t)
 
     def _next_phase(self) -> None:
         if not self.phases:
@@ -328,6 +362,7 @@ class Executor:
                 w = min(self.omega, abs(rem_eff) / dt)
                 c.set_angvel(w if rem_eff > 0 else -w)
                 c.set_vel((0.0, 0.0))
+                self.motion_kind = ph[2]
                 return
             mode, ux, uy, tx, ty = ph[1], ph[2], ph[3], ph[5], ph[6]
             pos = r.pos()
@@ -336,9 +371,9 @@ class Executor:
             if mode == _MOVE:
                 rem = (tx - pos.x) * ux + (ty - pos.y) * uy
                 sign = 1.0
-            elif mode == _PUSH:  # until the box centre is on its target
-                bp = self._bio.pos()
-                rem = (tx - bp.x) * ux + (ty - bp.y) * uy
+            elif mode == _PUSH:  # until the (perceived) box centre is on its target
+                bx, by = self._box_now(ux, uy, pos)
+                rem = (tx - bx) * ux + (ty - by) * uy
                 sign = 1.0
             else:  # reverse to the target
                 rem = (pos.x - tx) * ux + (pos.y - ty) * uy
@@ -353,9 +388,11 @@ class Executor:
             vc = 0.0 if rem_eff <= 0.0 else min(self.v, math.sqrt(2.0 * self.brake * rem_eff), rem_eff / dt)
             c.set_vel((sign * vc * ux, sign * vc * uy))
             c.set_angvel(0.0)
+            self.motion_kind = ph[7]
             return
         c.set_vel((0.0, 0.0))
         c.set_angvel(0.0)
+        self.motion_kind = IDLE
 
     def pushing(self) -> bool:
         """A push phase is running (the box may be moving)."""

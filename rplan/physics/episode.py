@@ -20,10 +20,12 @@ from rplan.lattice.world import FORWARD, TURN_LEFT, TURN_RIGHT
 from rplan.physics.bodies import VALID_CODES, EpisodeConfig, build_world
 from rplan.physics.controller import Executor
 from rplan.physics.decisions import PROVENANCES, agent_provenance, decide
+from rplan.physics.motion import FORWARD_MOTION, IDLE, TURN_MOTION, MotionLog
 from rplan.physics.params import PhysicsParams
 from rplan.physics.perception import (
     LandmarkFilter,
     LatticePerception,
+    box_seen,
     noisy_state,
     robot_view,
 )
@@ -47,7 +49,7 @@ class Episode:
         self.rng = rng
         self.world = w = build_world(config, p)
         e = p.executor
-        self.ex = Executor(p, w.robot, w.control, w.box) if e.decides_per_behaviour else None
+        self.ex = Executor(p, w.robot, w.control) if e.decides_per_behaviour else None
         self.perc = LatticePerception(p) if e.perceives_lattice else None
         self.lf = LandmarkFilter(self.sd, self.sa) if (self.noisy and e.filters_landmarks) else None
         self.record = record
@@ -58,6 +60,7 @@ class Episode:
         self.d_rb0 = math.hypot(self.bx - self.rx, self.by - self.ry)
         self.best_bg_prog, self.best_rb_prog, self.last_prog_tick = d0, self.d_rb0, 0
         self.robot_path = self.box_path = 0.0
+        self.motion = MotionLog(self.rx, self.ry, self.spt)
         self.switches = self.decisions = self.stop_run = self.step_i = self.tick = self.untargeted = 0
         self.prev_b: int | None = None
         self.b, self.requested, self.provenance = -1, None, None
@@ -139,6 +142,8 @@ class Episode:
         if ex is None:
             self.obs = state
             return True
+        bx, by = lf.box(state, self.rx, self.ry, theta) if lf is not None else box_seen(state, self.rx, self.ry, theta)
+        ex.see_box(bx, by, self.rx, self.ry)
         if ex.active:
             return False
         if lf is not None:
@@ -158,6 +163,7 @@ class Episode:
             raise ValueError(f"policy returned behaviour {b!r}; valid codes are {sorted(VALID_CODES)}")
         self.decisions += 1
         self.requested = b
+        self.motion.begin(b)
         if self.ex is None:
             self.b, self.info, self.provenance = b, getattr(action, "info", None), agent_provenance(action)
         else:
@@ -214,7 +220,8 @@ class Episode:
         """One control period of physics steps (success checked after each; hot: locals)."""
         p, w, ex, b = self.params, self.world, self.ex, self.b
         control, robot, box, step = w.control, w.robot, w.box, stepper(w.space)
-        box_pos = BodyIO(box).pos
+        box_pos, robot_pos, log = BodyIO(box).pos, BodyIO(robot).pos, self.motion
+        tick_kind = FORWARD_MOTION if b == FORWARD else (TURN_MOTION if b in (TURN_LEFT, TURN_RIGHT) else IDLE)
         if ex is None:
             omega = self.omega
             control.angular_velocity = omega if b == TURN_LEFT else (-omega if b == TURN_RIGHT else 0.0)
@@ -235,6 +242,8 @@ class Episode:
             step(dt)
             if ex is not None:
                 ex.update()
+            rp = robot_pos()
+            log.step(tick_kind if ex is None else ex.motion_kind, rp.x, rp.y)
             step_i += 1
             pos = box_pos()
             ex_, ey_ = pos.x - gx, pos.y - gy
@@ -257,4 +266,5 @@ class Episode:
                 "switches": int(self.switches), "ticks": int(self.tick), "kicked": bool(self.kicked),
                 "decisions": int(self.decisions),
                 "blocked": int(self.ex.blocked_count) if self.ex is not None else 0,
-                **{f"prov_{k}": int(n) for k, n in self.provenance_counts.items()}}
+                **{f"prov_{k}": int(n) for k, n in self.provenance_counts.items()},
+                "motion": self.motion.stats()}

@@ -10,6 +10,7 @@ import pandas as pd
 from scipy.stats import binomtest
 
 from rplan.physics.decisions import PROVENANCES
+from rplan.physics.motion import CORRECTION_KINDS, MOTION_KINDS
 
 
 def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
@@ -33,6 +34,22 @@ def provenance_shares(m: pd.DataFrame) -> dict[str, Any]:
             "provenance_counts": counts,
             "provenance_shares": {p: (k / total if total else None) for p, k in counts.items()},
             "plan_decision_share": (counts.get("plan", 0) / total) if total else None}
+
+
+def motion_shares(m: pd.DataFrame) -> dict[str, Any]:
+    """Where the motion of the episodes of ``m`` went (``ticks_<kind>``, ``dist_<kind>``, ``beh_<kind>``
+    columns of :mod:`rplan.physics.motion`): each kind's share of all ticks and of the robot's path,
+    its mean ticks per episode, and for each correction the share of forward behaviours that contained it."""
+    if not all(f"ticks_{k}" in m for k in MOTION_KINDS) or not len(m):
+        return {}
+    ticks = {k: float(m[f"ticks_{k}"].sum()) for k in MOTION_KINDS}
+    dist = {k: float(m[f"dist_{k}"].sum()) for k in MOTION_KINDS}
+    tt, dd, fw = sum(ticks.values()), sum(dist.values()), int(m["forwards"].sum())
+    return {"tick_shares": {k: (v / tt if tt else None) for k, v in ticks.items()},
+            "dist_shares": {k: (v / dd if dd else None) for k, v in dist.items()},
+            "ticks_per_episode": {k: v / len(m) for k, v in ticks.items()},
+            "forwards": fw,
+            "forwards_with": {k: (int(m[f"beh_{k}"].sum()) / fw if fw else None) for k in CORRECTION_KINDS}}
 
 
 def _nan_to_none(x: float) -> float | None:
@@ -59,6 +76,7 @@ def _summary(m: pd.DataFrame) -> dict[str, Any]:
         "switches_median": float(m["switches"].median()) if n else None,
         "failures": {str(r): int(c) for r, c in fails.items()},
         **provenance_shares(m),
+        **({"motion": motion_shares(m)} if "forwards" in m else {}),
     }
 
 
@@ -73,7 +91,8 @@ def summarise(metrics: pd.DataFrame, by: Sequence[str] = ("suite",)) -> dict[str
     distance, median switches and ``failures`` counted by reason; with the
     decision columns also :func:`provenance_shares` (``decisions``,
     ``decisions_per_episode_median``, ``provenance_counts``,
-    ``provenance_shares``, ``plan_decision_share``).
+    ``provenance_shares``, ``plan_decision_share``); with the motion columns ``motion``
+    (:func:`motion_shares`).
     """
     by = [c for c in by if c in metrics]
     if not by:

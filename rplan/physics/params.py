@@ -118,7 +118,13 @@ class ExecutionParams:
     straight. ``push_backoff``, ``detour`` (``detour_clearance_px``),
     ``phase_timeout_factor`` (a phase overrunning its nominal time that many
     times is blocked), ``no_reversal`` and ``blocked_alternative``: see
-    :mod:`rplan.physics.controller`.
+    :mod:`rplan.physics.controller`. The executor's corrections, each a lever
+    (:mod:`rplan.physics.motion` names them): ``heading_correction`` (a
+    forward turns to face its target and the lattice heading; off: it drives
+    along its heading to the target's projection), ``reverse_drive`` (a
+    target behind is driven to backwards; off: never), ``get_behind`` (a push
+    first drives to the push point behind the box; off: it pushes from where
+    the robot is).
     ``target_frame`` (with ``perception = "raw"``): where a decided behaviour's
     lattice transition is laid: ``"robot"``, a world-aligned lattice through
     the robot (:func:`rplan.physics.perception.robot_view`), or
@@ -143,6 +149,9 @@ class ExecutionParams:
     push_backoff: str = "lazy"
     detour: bool = True
     detour_clearance_px: float = 1.0
+    heading_correction: bool = True
+    reverse_drive: bool = True
+    get_behind: bool = True
     phase_timeout_factor: float = 2.0
     no_reversal: str = "forward"
     blocked_alternative: bool = True
@@ -285,6 +294,9 @@ EXECUTION_TUNING: dict[str, tuple[str, str]] = {
     "push_backoff": ("developed: among its modes by success", "tuning seed 0"),
     "detour": ("developed: on vs off by success", "tuning seed 0"),
     "detour_clearance_px": ("design", "-"),
+    "heading_correction": ("lever: on as developed; off measured by bench/executor_levers.py", "tuning seed 100"),
+    "reverse_drive": ("lever: on as developed; off measured by bench/executor_levers.py", "tuning seed 100"),
+    "get_behind": ("lever: on as developed; off measured by bench/executor_levers.py", "tuning seed 100"),
     "phase_timeout_factor": ("design: twice the nominal phase time", "-"),
     "no_reversal": ("developed: among its modes by success", "tuning seed 0"),
     "blocked_alternative": ("developed: on vs off by success", "tuning seed 0"),

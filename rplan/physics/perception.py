@@ -187,6 +187,12 @@ def robot_view(state: np.ndarray, rx: float, ry: float, heading: float, cell: fl
                        np.asarray(state, float))
 
 
+def box_seen(state: np.ndarray, rx: float, ry: float, heading: float) -> tuple[float, float]:
+    """The box centre (world px) measured in ``state`` by the robot at pose ``(rx, ry, heading rad)``."""
+    d_rb, a_rb = float(state[0]), math.radians(state[1])
+    return rx + d_rb * math.cos(heading + a_rb), ry + d_rb * math.sin(heading + a_rb)
+
+
 class LandmarkFilter:
     """Averages noisy polar measurements of box and goal in the world frame.
 
@@ -220,14 +226,17 @@ class LandmarkFilter:
         else:
             self.b = [0.0, 0.0, 0.0]
 
+    def box(self, state: np.ndarray, rx: float, ry: float, heading: float) -> tuple[float, float]:
+        """The box centre's estimate (world px): the filtered one, or this tick's measurement ``state``."""
+        b = self.b
+        if b[2] > 0.0:
+            return b[0] / b[2], b[1] / b[2]
+        return box_seen(state, rx, ry, heading)
+
     def estimate(self, state: np.ndarray, rx: float, ry: float, heading: float) -> np.ndarray:
         """The 6-D state from the filtered positions (``state``: this tick's measurement)."""
-        g, b = self.g, self.b
-        if b[2] > 0.0:
-            bx, by = b[0] / b[2], b[1] / b[2]
-        else:
-            d_rb, a_rb = float(state[0]), math.radians(state[1])
-            bx, by = rx + d_rb * math.cos(heading + a_rb), ry + d_rb * math.sin(heading + a_rb)
+        g = self.g
+        bx, by = self.box(state, rx, ry, heading)
         return features_one(rx, ry, math.degrees(heading), bx, by, g[0] / g[2], g[1] / g[2])
 
     def new_decision(self) -> None:

@@ -15,6 +15,9 @@ from rplan.physics.params import PhysicsParams
 
 #: The decision-rewriting rules switched off.
 NO_RULES = {"no_reversal": "off", "blocked_alternative": False}
+#: The executor's corrections switched off (:mod:`rplan.physics.motion` names them).
+NO_CORRECTIONS = {"heading_correction": False, "reverse_drive": False, "get_behind": False, "detour": False,
+                  "push_backoff": "none"}
 AGENTS = ("plan", "open_loop", "optimal_lattice")
 #: A plan's own execution parameters (``plan.params["execution"]``) -> ExecutionParams fields.
 PLAN_EXECUTION_FIELDS = {"box_weight": "target_box_weight", "min_turn_deg": "target_min_turn_deg",
@@ -58,6 +61,11 @@ RUNGS: tuple[Rung, ...] = (
     Rung("reactive", "plan", {"perception": "raw", "target_frame": "prototype", **NO_RULES},
          "the plan in charge: raw 6-D state, nearest filter at each behaviour's completion, each behaviour a "
          "closed loop to its DBM's target; no snapping, no rewriting rule", plan_execution=True),
+    Rung("behaviour_faithful", "plan", {"perception": "raw", "target_frame": "prototype", **NO_RULES,
+                                        **NO_CORRECTIONS},
+         "the reactive rung with every executor correction off: a forward drives straight along the heading, a "
+         "turn rotates in place, a push drives straight; the winning filter state says only when each ends",
+         plan_execution=True),
     Rung("raw_completion", "plan", {"perception": "raw", **NO_RULES},
          "raw 6-D state, a decision when the behaviour has completed, no rewriting rule"),
     Rung("canonical_no_rules", "plan", {"range_robot_box_px": math.inf, "range_box_goal_px": math.inf, **NO_RULES},

@@ -15,6 +15,7 @@ import pandas as pd
 from rplan.physics.agents import run_episode
 from rplan.physics.bodies import EpisodeConfig, EpisodeResult
 from rplan.physics.decisions import PROVENANCES
+from rplan.physics.motion import MOTION_COLUMNS
 from rplan.physics.params import PhysicsParams
 
 #: Per-episode counts of each decision provenance (they add up to ``decisions``).
@@ -37,6 +38,7 @@ METRIC_COLUMNS = (
     "decisions",
     "blocked",
     *PROVENANCE_COLUMNS,
+    *MOTION_COLUMNS,
 )
 
 
@@ -110,7 +112,8 @@ def run_chunk(
     metrics = pd.DataFrame(rows, columns=list(METRIC_COLUMNS))
     metrics = metrics.astype(
         {"config_index": np.int64, "success": bool, "kicked": bool, "switches": np.int64, "ticks": np.int64,
-         "decisions": np.int64, "blocked": np.int64, **dict.fromkeys(PROVENANCE_COLUMNS, np.int64)}
+         "decisions": np.int64, "blocked": np.int64, **dict.fromkeys(PROVENANCE_COLUMNS, np.int64),
+         **{c: (float if c.startswith(("ticks_", "dist_")) else np.int64) for c in MOTION_COLUMNS}}
     )
     return metrics, traces
 

@@ -10,8 +10,7 @@ import pandas as pd
 import pytest
 from conftest import rplan_cli
 
-from rplan import plan as PL
-from rplan.lattice import configurations, search, transitions
+from rplan.lattice import search
 from rplan.lattice.world import World
 from rplan.physics import ablation, rungs
 from rplan.physics.agents import PlanAgent, run_agent_episode
@@ -27,13 +26,6 @@ from rplan.physics.suites import lattice_suite, outside_map_suite, unseen_suite
 WORLD = World(40, 40, 20, 1)
 BOUNDS = (0.0, 0.0, 40.0, 40.0)
 AW = 20.0 / 45.0
-
-
-@pytest.fixture(scope="module")
-def small_plan():
-    cfg = configurations.enumerate_all(WORLD)
-    df = pd.concat([transitions.transitions_table(p).to_pandas() for p in search.solve(WORLD, cfg)], ignore_index=True)
-    return PL.make_plan(df, WORLD)
 
 
 @pytest.fixture(scope="module")

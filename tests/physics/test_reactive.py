@@ -5,11 +5,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pandas as pd
 import pytest
 
 from rplan import plan as PL
-from rplan.lattice import configurations, cspace, search, transitions
+from rplan.lattice import configurations, cspace
 from rplan.lattice.cspace import distance
 from rplan.lattice.world import TURN_LEFT, TURN_RIGHT, World
 from rplan.physics import ablation, rungs
@@ -25,13 +24,6 @@ from rplan.plan.plan_params import PolicyParams
 
 WORLD = World(40, 40, 20, 1)
 CELL = 20.0
-
-
-@pytest.fixture(scope="module")
-def small_plan():
-    cfg = configurations.enumerate_all(WORLD)
-    df = pd.concat([transitions.transitions_table(p).to_pandas() for p in search.solve(WORLD, cfg)], ignore_index=True)
-    return PL.make_plan(df, WORLD)
 
 
 def _features(ri, rj, k, bi, bj, cell=CELL):

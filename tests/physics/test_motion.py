@@ -1,0 +1,136 @@
+"""Motion provenance, the executor's levers, and the rule that agent and executor read only what the robot perceives."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rplan.lattice.world import World
+from rplan.physics import ablation, episode, rungs
+from rplan.physics.bodies import EpisodeConfig, PhysicsWorld, build_world
+from rplan.physics.controller import Executor
+from rplan.physics.metrics import motion_shares, summarise
+from rplan.physics.motion import CORRECTION_KINDS, MOTION_COLUMNS, MOTION_KINDS, PRIMITIVE_KINDS
+from rplan.physics.params import PhysicsParams
+from rplan.physics.runs import METRIC_COLUMNS, run_suite
+from rplan.physics.suites import unseen_suite
+
+WORLD = World(40, 40, 20, 1)
+RPLAN = Path(episode.__file__).resolve().parent.parent
+#: Modules that may read a body's true pose: the physics engine, its tick loop (the referee and the
+#: sensors) and the Gym env around it. The executor may read the robot's own pose (odometry) only.
+ENGINE = {RPLAN / "physics" / m for m in ("episode.py", "bodies.py", "env.py", "wrappers.py", "perception.py")}
+TRANSPARENT = {RPLAN / "physics" / "stepper.py"}  # BodyIO: an accessor, its caller counts
+PYMUNK = Path(sys.modules["pymunk"].__file__).resolve().parent
+
+
+@pytest.fixture(scope="module")
+def starts():
+    return unseen_suite(np.random.default_rng(1000), 12, map_bounds=(0, 0, 40, 40))
+
+
+def _run(plan, starts, name, **over):
+    r = rungs.rung(name)
+    params = r.params(PhysicsParams(time_limit_s=30.0, **over), plan.params["execution"])
+    return run_suite(starts, ablation.make_agent(r, plan), params, seed=1000)[0]
+
+
+# --------------------------------------------------------------------------
+# Nobody but the engine reads a body's true pose
+# --------------------------------------------------------------------------
+
+
+class Watched:
+    """A body whose every attribute read is logged with the module that made it."""
+
+    def __init__(self, body, name: str, log: list) -> None:
+        object.__setattr__(self, "_w", (body, name, log))
+
+    def __getattr__(self, attr):
+        body, name, log = object.__getattribute__(self, "_w")
+        frame = sys._getframe(1)
+        while frame is not None and Path(frame.f_code.co_filename).resolve() in TRANSPARENT:
+            frame = frame.f_back
+        log.append((name, attr, Path(frame.f_code.co_filename).resolve()))
+        return getattr(body, attr)
+
+    def __setattr__(self, attr, value):
+        setattr(object.__getattribute__(self, "_w")[0], attr, value)
+
+
+def _watched_world(log):
+    def build(config, params):
+        w = build_world(config, params)
+        return PhysicsWorld(space=w.space, robot=Watched(w.robot, "robot", log), control=w.control,
+                            box=Watched(w.box, "box", log), walls=w.walls)
+    return build
+
+
+@pytest.mark.parametrize("name", ["reactive", "behaviour_faithful", "default", "raw_completion"])
+def test_agent_and_executor_never_read_a_body_s_true_pose(small_plan, starts, monkeypatch, name):
+    """Only the engine reads the box; the executor reads the robot's own pose (odometry), no agent reads any."""
+    log: list = []
+    monkeypatch.setattr(episode, "build_world", _watched_world(log))
+    _run(small_plan, starts.iloc[:4], name, noise_dist_px=2.0, noise_angle_deg=5.0)
+    readers = {(body, f) for body, _, f in log}
+    assert ("box", RPLAN / "physics" / "episode.py") in readers  # the watch sees the engine's reads
+    controller = RPLAN / "physics" / "controller.py"
+    assert ("robot", controller) in readers  # ... and the executor's odometry
+    bad = {(b, str(f)) for b, f in readers
+           if f not in ENGINE and not f.is_relative_to(PYMUNK) and not (b == "robot" and f == controller)}
+    assert not bad
+
+
+def test_the_executor_is_given_no_box():
+    """The executor is built from the robot and its motor alone; the box reaches it only as perceived."""
+    config = EpisodeConfig.from_mapping(unseen_suite(np.random.default_rng(0), 1, map_bounds=(0, 0, 40, 40)).iloc[0])
+    w = build_world(config, PhysicsParams())
+    ex = Executor(PhysicsParams(), w.robot, w.control)
+    assert all(v is not w.box for v in vars(ex).values())
+    ex.see_box(3.0, 4.0, 1.0, 1.0)
+    assert ex.seen == (3.0, 4.0, 1.0, 1.0)
+
+
+# --------------------------------------------------------------------------
+# Motion provenance
+# --------------------------------------------------------------------------
+
+
+def test_every_physics_step_is_accounted_to_one_motion_kind(small_plan, starts):
+    m = _run(small_plan, starts, "reactive")
+    assert set(MOTION_COLUMNS) <= set(METRIC_COLUMNS) and set(MOTION_COLUMNS) <= set(m.columns)
+    assert set(PRIMITIVE_KINDS) | set(CORRECTION_KINDS) | {"idle"} == set(MOTION_KINDS)
+    spt = PhysicsParams().body.steps_per_tick
+    steps = m[[f"ticks_{k}" for k in MOTION_KINDS]].sum(axis=1) * spt
+    # every step counted once: the episode's physics time (success may stop mid-tick)
+    assert np.allclose(steps, np.round(steps)) and ((m.ticks - 1) * spt <= steps + 1e-9).all()
+    assert (steps <= m.ticks * spt + 1e-9).all()
+    assert np.allclose(m[[f"dist_{k}" for k in MOTION_KINDS]].sum(axis=1), m.robot_path_px, rtol=0.02, atol=2.0)
+    assert m.ticks_push.sum() > 0 and m.ticks_turn.sum() > 0 and m.ticks_heading.sum() > 0  # the reactive rung corrects
+    assert (m.dist_turn < 0.05 * m.robot_path_px + 1.0).all()  # a turn stays in place
+
+
+def test_the_faithful_rung_spends_no_step_on_a_correction(small_plan, starts):
+    m = _run(small_plan, starts, "behaviour_faithful")
+    assert (m[[f"ticks_{k}" for k in CORRECTION_KINDS]].to_numpy() == 0).all()
+    assert m.ticks_forward.sum() > 0 and m.ticks_turn.sum() > 0
+    assert (m.prov_plan == m.decisions).all()
+
+
+@pytest.mark.parametrize("lever, kind", [("heading_correction", "heading"), ("get_behind", "get_behind"),
+                                          ("reverse_drive", "reverse")])
+def test_each_lever_removes_its_own_correction(small_plan, starts, lever, kind):
+    m = _run(small_plan, starts, "reactive", **{lever: False})
+    assert m[f"ticks_{kind}"].sum() == 0
+
+
+def test_summarise_reports_the_motion_shares(small_plan, starts):
+    m = _run(small_plan, starts, "reactive")
+    s = summarise(m, by=())["all"]["motion"]
+    assert s == motion_shares(m)
+    assert abs(sum(s["tick_shares"].values()) - 1.0) < 1e-9
+    assert s["tick_shares"]["heading"] > 0
+    assert 0 < s["forwards_with"]["heading"] <= 1
