@@ -8,6 +8,7 @@ See :mod:`rplan.physics.controller` for the execution semantics these serve.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,6 +22,10 @@ STEP_DI = tuple(int(v) for v in lattice_world.STEP_DI)
 STEP_DJ = tuple(int(v) for v in lattice_world.STEP_DJ)
 Q = math.pi / 4.0  # one heading step, rad
 TWO_PI = 2.0 * math.pi
+#: Ticks of box measurements a push's box estimate averages under noise (design: in contact the offset
+#: is constant, and a push of one cell lasts about twice as long, so the window holds contact ticks only
+#: by the push's end).
+PUSH_WINDOW_TICKS = 5
 
 
 
@@ -202,7 +207,9 @@ class LandmarkFilter:
     estimate averages every measurement of the episode. The box moves when
     pushed or kicked: its estimate averages the measurements since the last
     decision that were taken while no push was running (at least the current
-    one), so a kick is forgotten at the next decision.
+    one), so a kick is forgotten at the next decision. While a push runs the
+    box moves with the robot: its estimate is the robot's position plus the
+    mean box offset of the last :data:`PUSH_WINDOW_TICKS` measurements.
     """
 
     def __init__(self, sd: float, sa_deg: float) -> None:
@@ -210,6 +217,7 @@ class LandmarkFilter:
         self.sa = math.radians(sa_deg)
         self.g = [0.0, 0.0, 0.0]  # weighted sums x, y, total weight
         self.b = [0.0, 0.0, 0.0]
+        self.push: deque[tuple[float, float]] = deque(maxlen=PUSH_WINDOW_TICKS)  # box - robot while pushing
 
     def _add(self, acc: list, x: float, y: float, d: float) -> None:
         w = 1.0 / (self.sd2 + (d * self.sa) ** 2 + 1e-12)
@@ -222,15 +230,19 @@ class LandmarkFilter:
         d_rb, a_rb, d_rg, a_rg = float(state[0]), math.radians(state[1]), float(state[2]), math.radians(state[3])
         self._add(self.g, rx + d_rg * math.cos(heading + a_rg), ry + d_rg * math.sin(heading + a_rg), d_rg)
         if box_static:
+            self.push.clear()
             self._add(self.b, rx + d_rb * math.cos(heading + a_rb), ry + d_rb * math.sin(heading + a_rb), d_rb)
         else:
+            self.push.append((d_rb * math.cos(heading + a_rb), d_rb * math.sin(heading + a_rb)))
             self.b = [0.0, 0.0, 0.0]
 
     def box(self, state: np.ndarray, rx: float, ry: float, heading: float) -> tuple[float, float]:
         """The box centre's estimate (world px): the filtered one, or this tick's measurement ``state``."""
-        b = self.b
+        b, push = self.b, self.push
         if b[2] > 0.0:
             return b[0] / b[2], b[1] / b[2]
+        if push:
+            return rx + sum(o[0] for o in push) / len(push), ry + sum(o[1] for o in push) / len(push)
         return box_seen(state, rx, ry, heading)
 
     def estimate(self, state: np.ndarray, rx: float, ry: float, heading: float) -> np.ndarray:
