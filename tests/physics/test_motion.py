@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from rplan.lattice.cspace import features_one
 from rplan.lattice.world import World
 from rplan.physics import ablation, episode, rungs
 from rplan.physics.bodies import EpisodeConfig, PhysicsWorld, build_world
@@ -15,6 +16,7 @@ from rplan.physics.controller import Executor
 from rplan.physics.metrics import motion_shares, summarise
 from rplan.physics.motion import CORRECTION_KINDS, MOTION_COLUMNS, MOTION_KINDS, PRIMITIVE_KINDS
 from rplan.physics.params import PhysicsParams
+from rplan.physics.perception import PUSH_WINDOW_TICKS, LandmarkFilter
 from rplan.physics.runs import METRIC_COLUMNS, run_suite
 from rplan.physics.suites import unseen_suite
 
@@ -134,3 +136,18 @@ def test_summarise_reports_the_motion_shares(small_plan, starts):
     assert abs(sum(s["tick_shares"].values()) - 1.0) < 1e-9
     assert s["tick_shares"]["heading"] > 0
     assert 0 < s["forwards_with"]["heading"] <= 1
+
+
+def test_a_pushed_box_is_estimated_from_the_last_offsets():
+    """While pushing, the filter's box is the robot plus the mean of the last PUSH_WINDOW_TICKS box offsets."""
+    lf = LandmarkFilter(2.0, 5.0)
+    offsets = [(15.0 + d, 0.0) for d in (9.0, 6.0, 1.0, -1.0, 0.5, -0.5, 0.0)]
+    for t, (ox, oy) in enumerate(offsets):
+        rx = float(t)
+        state = features_one(rx, 0.0, 0.0, rx + ox, oy, 100.0, 0.0)
+        lf.update(state, rx, 0.0, 0.0, box_static=False)
+    last = offsets[-PUSH_WINDOW_TICKS:]
+    bx, by = lf.box(state, rx, 0.0, 0.0)
+    assert bx == pytest.approx(rx + sum(o[0] for o in last) / len(last)) and by == pytest.approx(0.0, abs=1e-9)
+    lf.update(state, rx, 0.0, 0.0, box_static=True)  # at rest again: the resting average, the window gone
+    assert not lf.push and lf.box(state, rx, 0.0, 0.0) == pytest.approx((rx + 15.0, 0.0))
