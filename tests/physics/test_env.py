@@ -214,7 +214,8 @@ def test_plan_agent_in_the_env_equals_run_episode_tick_by_tick(small_plan):
         env.unwrapped.np_random = np.random.default_rng(episode_seed(0, i))
         infos = _rollout(env, PlanAgent(small_plan), options={"config": row})
         stats = env.unwrapped.episode_stats()
-        assert stats == {k: v for k, v in ref.to_record().items()}
+        flat = {**{k: v for k, v in stats.items() if k != "motion"}, **stats["motion"]}  # to_record's motion columns
+        assert flat == ref.to_record()
         pd.testing.assert_frame_equal(env.trace, ref.trace, check_exact=True)
         assert len(env.trace) == stats["ticks"] and env.trace["decision"].sum() == stats["decisions"]
         assert infos[-1]["failure"] == ref.failure and infos[-1]["success"] == ref.success
