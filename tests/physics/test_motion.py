@@ -8,6 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import rplan
+
 from rplan.lattice.cspace import features_one
 from rplan.lattice.world import World
 from rplan.physics import ablation, episode, rungs
@@ -21,7 +23,7 @@ from rplan.physics.runs import METRIC_COLUMNS, run_suite
 from rplan.physics.suites import unseen_suite
 
 WORLD = World(40, 40, 20, 1)
-RPLAN = Path(episode.__file__).resolve().parent.parent
+RPLAN = Path(rplan.__file__).resolve().parent
 #: Modules that may read a body's true pose: the physics engine, its tick loop (the referee and the
 #: sensors) and the Gym env around it. The executor may read the robot's own pose (odometry) only.
 ENGINE = {RPLAN / "physics" / m for m in ("episode.py", "bodies.py", "env.py", "wrappers.py", "perception.py")}
