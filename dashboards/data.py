@@ -3,8 +3,9 @@
 Every read goes through :class:`rplan.store.catalog.Catalog` and its typed manifests
 (:mod:`dashboards.datasets`, :mod:`dashboards.plans`, :mod:`dashboards.validation_runs`,
 :mod:`dashboards.episodes` hold the per-section readers), and only verified artefacts are
-read: the catalog's listings with ``verify=True`` check every file against its sealed
-manifest first, so a damaged artefact is one error line on the page, never its numbers. Rendering
+read: the catalog's listings pass each artefact through the one check every reader uses
+(:func:`rplan.physics.integrity.check`: every file against its sealed manifest, every figure the
+manifest derives from them recomputed), so a damaged artefact is one error line on the page, never its numbers. Rendering
 (:mod:`dashboards.html`, the ``dashboards.charts_*`` modules) only sees the objects built
 here. A missing artefact is ``None`` (a "not run yet" panel); an unreadable one
 carries a one-line error the page shows; nothing raises out of :func:`preset_view`.
@@ -15,6 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from rplan.physics import integrity
 from rplan.store.artefact import MANIFEST
 from rplan.store.catalog import Catalog, Entry
 from rplan.store.manifests import PlanSet
@@ -56,10 +58,11 @@ class DataDirView:
 def data_dir_view(root: Path) -> DataDirView:
     """Every artefact of ``root``, each checked against its manifest (a damaged one is only an error)."""
     cat = Catalog(root)
-    dsets, plan_entries, run_entries = cat.datasets(verify=True), cat.plans(verify=True), cat.runs(verify=True)
+    check = integrity.check
+    dsets, plan_entries, run_entries = cat.datasets(check), cat.plans(check), cat.runs(verify=check)
     entries = [*dsets, *plan_entries, *run_entries, *cat.sets()]
     errors = [e.error for e in entries if e.error]
-    errors += [f"{d}: not a complete plan (no {MANIFEST})" for d in cat.incomplete_plans()]
+    errors += [f"{d}: not a complete artefact (no {MANIFEST}; delete it to rebuild it)" for d in cat.incomplete()]
     ds = [dataset_info(e) for e in dsets if e.manifest]
     plans = [plan_info(e) for e in plan_entries if e.manifest]
     runs = sorted((run_info(cat, e) for e in run_entries if e.manifest), key=lambda r: (r.started or EPOCH, r.run_id))

@@ -26,7 +26,7 @@ from .presets import DEFAULT_PRESET, override_dict
 
 
 def _add_common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data-dir", default=None, help="artefact root (default: $RPLAN_DATA_DIR or ./data of the repo)")
+    p.add_argument("--data-dir", default=None, help="artefact root (default: $RPLAN_DATA_DIR, else ./data in the working directory)")
 
 
 def _add_spec(p: argparse.ArgumentParser) -> None:
@@ -193,6 +193,10 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as e:
         where = f"{e.filename}: " if getattr(e, "filename", None) else ""
         return _fail(a, f"{where}{e.strerror or e}")
+    except RuntimeError as e:
+        if "symlink loop" not in str(e).lower():  # pathlib's resolve() of a looping path (Python < 3.13)
+            raise
+        return _fail(a, str(e).strip().splitlines()[0])
     except Terminated as e:
         return _fail(a, f"stopped by {e}; unfinished output removed, child processes killed", 128 + e.signum)
     except KeyboardInterrupt:

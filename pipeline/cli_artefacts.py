@@ -1,4 +1,4 @@
-"""``rplan transitions`` and ``rplan verify``: inspecting artefacts (the store only: no search, plan or Prefect code).
+"""``rplan transitions`` and ``rplan verify``: inspecting artefacts (the store and its one check, :mod:`rplan.physics.integrity`: no search or Prefect code).
 
 Every reference (dataset, artefact) is resolved through :class:`rplan.store.catalog.Catalog`
 (a path, an id or a unique id prefix); every failure is a one-line :class:`CLIError`. Plans:
@@ -12,12 +12,11 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
-from rplan.store import dataset
+from rplan.physics import integrity
 from rplan.store.catalog import Catalog, read_plan_set
 
 from .cli_common import CLIError
 from .data_dir import data_root
-from .verification import artefact_problems
 from .presets import DEFAULT_PRESET
 
 
@@ -38,7 +37,7 @@ def cmd_transitions(a) -> int:
     else:
         ref = a.dataset
     d = cat.resolve("dataset", ref)
-    m = dataset.verify(d)  # every file's size, SHA-256 and row count (as every reader)
+    m = integrity.check(d)  # every file, row count and derived figure (as every reader)
     if not isinstance(m.get("summary"), dict):
         raise CLIError(f"{d}: its manifest has no summary (written by an older rplan; delete it to rebuild it)")
     _print_summary(d, m, m["summary"])
@@ -95,7 +94,7 @@ def cmd_verify(a) -> int:
         print(f"no artefacts under {cat.root}")
         return 0
     bad = 0
-    checks = [(d, artefact_problems) for d in targets] + [(f, lambda f: _set_problems(f, cat)) for f in sets]
+    checks = [(d, integrity.problems) for d in targets] + [(f, lambda f: _set_problems(f, cat)) for f in sets]
     for path, problems_of in checks:
         problems = problems_of(path)
         label = path.relative_to(cat.root) if path.is_relative_to(cat.root) else path

@@ -5,12 +5,14 @@
 
 from __future__ import annotations
 
+import sys
 import tempfile
 from pathlib import Path
 
 import pandas as pd
 
 from rplan import plan as planmod
+from rplan.physics import integrity
 from rplan.plan.io import resolve_plan_dir
 from rplan.store.catalog import COMPARISON, Catalog, latest_set
 
@@ -32,10 +34,16 @@ def plan_dir(a) -> Path:
 
 
 def cmd_list(a) -> int:
+    """Every sound plan, newest first; a plan the one check refuses (:func:`rplan.physics.integrity.check`:
+    its id, its tree's sums, its manifest's counts recomputed from it) is one warning line instead."""
+    entries = Catalog(data_root(a.data_dir)).plans(integrity.check)
     rows = [(e.manifest.created or "", e.id, e.manifest.preset or "?", e.manifest.variant or "?",
-             e.manifest.rows.get("dbms", 0)) for e in Catalog(data_root(a.data_dir)).plans() if e.manifest]
+             e.manifest.rows.get("dbms", 0)) for e in entries if e.manifest]
     for created, pid, preset, variant, n in sorted(rows, reverse=True):
         print(f"{pid[:16]}  {preset:<13} {variant:<14} {n:>7,} DBMs  {created}")
+    for e in entries:
+        if e.error:
+            print(f"rplan: warning: left out: {e.error}", file=sys.stderr)
     return 0
 
 

@@ -25,6 +25,7 @@ import pyarrow.parquet as pq
 
 from rplan import plan as planmod
 from rplan.lattice import configurations
+from rplan.physics import integrity
 from rplan.plan import backtrack_stream, closedloop
 from rplan.plan import build as pbuild
 from rplan.plan.io import resolve_plan_dir
@@ -64,7 +65,7 @@ def load_set(root: Path, set_id: str) -> dict | None:
     dirs = [Catalog(root).plan_dir(pid) for pid in s["variants"].values()]
     for d in dirs:
         if d.exists():
-            artefact.check(d)
+            integrity.check(d)
     return s if all(d.exists() for d in dirs) else None
 
 
@@ -99,7 +100,7 @@ def _save_plan(root: Path, spec: Spec, name: str, p: planmod.Plan, set_id: str, 
                comparison: pd.DataFrame | None) -> None:
     final = Catalog(root).plan_dir(p.plan_id)
     if final.exists():  # the same plan from another set: reuse it once it checks out
-        artefact.check(final)
+        integrity.check(final)
         return
     with staging.building(final) as tmp:
         planmod.save_plan(p, tmp)

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from rplan.physics import integrity
 from rplan.physics.ablation import Variant
 from rplan.physics.rungs import RUNGS
 from rplan.store import artefact
@@ -102,7 +103,7 @@ def _reusable_run(engine: Engine, base: Path, key: str) -> dict | None:
         return None
     for d in sorted(base.iterdir(), reverse=True):
         if artefact.is_complete(d) and artefact.read_manifest(d).get("key") == key:
-            artefact.check(d)  # a damaged run fails naming the file, never reused
+            integrity.check(d)  # a damaged run fails naming the file, never reused
             engine.info("validation %s: reused (inputs unchanged)", d.name)
             return {"run_dir": str(d), **artefact.read_manifest(d)}
     return None

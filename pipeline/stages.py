@@ -19,8 +19,8 @@ import pyarrow.parquet as pq
 
 from rplan.lattice import configurations, search
 from rplan.lattice.search.graph import NO_SOLUTION
-from rplan.lattice.world import BEHAVIOURS
 from rplan.plan.paper_sample import paper_sample_configs
+from rplan.physics import integrity
 from rplan.store import artefact, dataset
 from rplan.store.catalog import ASTAR_AUDIT
 
@@ -54,16 +54,7 @@ def _audit_positions(spec: Spec, population: int) -> np.ndarray:
 
 def write_audit(staging: Path, df: pd.DataFrame, seconds: float) -> dict:
     pq.write_table(pa.Table.from_pandas(df, preserve_index=False), staging / ASTAR_AUDIT)
-    subopt = df.excess > 1e-9
-    return {
-        "n": int(len(df)),
-        "suboptimal": int(subopt.sum()),
-        "suboptimal_rate": float(subopt.mean()),
-        "max_excess": float(df.excess.max()),
-        "mean_excess_when_suboptimal": float(df.excess[subopt].mean()) if subopt.any() else 0.0,
-        "mean_expansions": float(df.expansions.mean()),
-        "seconds": round(seconds, 3),
-    }
+    return dataset.audit_summary(df, seconds)
 
 
 def dataset_jobs(spec: Spec, staging: Path, goals_per_job: int = 1) -> list[Job]:
@@ -110,43 +101,6 @@ def stage_publish_results(spec: Spec, staging: Path, final: Path, results: list[
     return stage_publish(spec, staging, final, extracted, searched, audit, started)
 
 
-def summarise_dataset(directory: Path) -> dict:
-    cf = dataset.read_table(directory, "configurations", columns=["status", "cost", "steps", "segments"])
-    counts = _behaviour_counts(directory)
-    total = int(counts.sum())
-    solved = cf[cf.status == "solved"]
-    return {
-        "configurations": int(len(cf)),
-        "solved": int(len(solved)),
-        "status": {k: int(v) for k, v in cf.status.value_counts().sort_index().items()},
-        "transitions": total,
-        "behaviour_mix": {k: round(float(c / total) if total else 0.0, 4) for k, c in zip(BEHAVIOURS, counts)},
-        "segments_per_path": _stats(solved.segments),
-        "steps_per_path": _stats(solved.steps),
-        "cost": _stats(solved.cost),
-    }
-
-
-def _behaviour_counts(directory: Path) -> np.ndarray:
-    """Transitions per behaviour code, one partition at a time (never the whole table)."""
-    out = np.zeros(len(BEHAVIOURS), np.int64)
-    for f in dataset.partition_files(directory, "transitions"):
-        for chunk in pq.read_table(f, columns=["behaviour"]).column("behaviour").chunks:
-            names = chunk.dictionary.to_pylist()
-            codes = np.bincount(chunk.indices.to_numpy(zero_copy_only=False), minlength=len(names))
-            for name, c in zip(names, codes):
-                out[BEHAVIOURS.index(name)] += int(c)
-    return out
-
-
-def _stats(s: pd.Series) -> dict:
-    if s.empty:
-        return {}
-    q = s.quantile([0.5, 0.95]).to_numpy()
-    return {"mean": round(float(s.mean()), 4), "min": round(float(s.min()), 4), "median": round(float(q[0]), 4),
-            "p95": round(float(q[1]), 4), "max": round(float(s.max()), 4)}
-
-
 def stage_publish(spec: Spec, staging: Path, final: Path, extract_results: list[dict], search_results: list[dict],
                   audit: dict, started: float) -> Path:
     files: dict[str, int] = {}
@@ -168,7 +122,7 @@ def stage_publish(spec: Spec, staging: Path, final: Path, extract_results: list[
         "rows": counts,
         "files": {rel: {"rows": n} for rel, n in sorted(files.items())},  # publish() adds bytes and SHA-256
         "astar_audit": audit,
-        "summary": (summary := summarise_dataset(staging)),
+        "summary": (summary := dataset.summarise(staging)),
         "timings_s": {
             "search": round(sum(r["seconds"] for r in search_results), 3),
             "extract": round(sum(r["seconds"] for r in extract_results), 3),
@@ -194,7 +148,7 @@ def no_solution_warning(summary: dict) -> str | None:
 
 
 def open_dataset(directory: Path) -> dict:
-    """Manifest of a sound dataset: every file's size, SHA-256 and row count
-    checked (:func:`rplan.store.dataset.verify`); one-line ``ValueError`` naming the
-    first bad file otherwise. Every reuse and every reader goes through here."""
-    return dataset.verify(directory)
+    """Manifest of a sound dataset: every file's size, SHA-256 and row count checked, and the figures
+    it derives from the tables (:func:`rplan.physics.integrity.check`); one-line ``ValueError`` naming
+    the first bad file otherwise. Every reuse and every reader goes through here."""
+    return integrity.check(directory)

@@ -6,7 +6,7 @@ keyed by what its artefact ids are computed from (the spec file's bytes, the ``-
 code version), it lists the artefacts the run published or reused, the SHA-256 of every file the
 spec names (``configurations.file``) and of the dashboard page. The next ``rplan build`` with the
 same key clears dead runs' staging leftovers (as a flow run does first), re-verifies every listed artefact in full, as ``rplan verify`` does
-(:mod:`pipeline.verification`), re-hashes the named files and the page, and if all hold prints the
+(:mod:`rplan.physics.integrity`), re-hashes the named files and the page, and if all hold prints the
 record's result and exits without importing Prefect. Anything else (no record, a changed spec file,
 another commit, a damaged or missing artefact, a rebuilt page) runs the flow, which reuses what it
 can as before; ``rplan build --run-flow`` always runs it. Records are a cache, not artefacts: they
@@ -19,11 +19,11 @@ import json
 from pathlib import Path
 from typing import Any
 
+from rplan.physics import integrity
 from rplan.store import artefact
 from rplan.store.catalog import Catalog
 
 from .presets import spec_file
-from .verification import artefact_problems
 
 RECORD_VERSION = "1"
 
@@ -103,6 +103,6 @@ def _sound(root: Path, result: dict) -> bool:
     dirs = [result.get("transitions"), *(result.get("plans") or {}).values(), result.get("validation")]
     dirs = [Path(d) for d in dirs if d]
     try:
-        return bool(dirs) and all(d.is_dir() and not artefact_problems(d) for d in dirs)
+        return bool(dirs) and all(d.is_dir() and not integrity.problems(d) for d in dirs)
     except OSError:
         return False

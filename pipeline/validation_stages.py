@@ -32,9 +32,9 @@ from rplan import plan as planmod
 from rplan.lattice.world import World
 from rplan.physics import ablation, configs, rungs
 from rplan.physics.ablation import Variant
-from rplan.physics.metrics import summarise
 from rplan.physics.oracle import LatticeOracle
 from rplan.physics.params import PhysicsParams
+from rplan.physics.metrics import sort_metrics, summarise_by_variant
 from rplan.physics.runs import run_chunk
 from rplan.physics.suites import lattice_suite, outside_map_suite, robustness_suite, unseen_suite
 from rplan.plan.filter_policy import FilterPolicy
@@ -149,15 +149,6 @@ def ablation_variants(plan_dir: str, world: World, angle_weight: float) -> list[
     return [Variant.of_rung(r, plan_dir, world, angle_weight) for r in rungs.RUNGS]
 
 
-def summarise_by_variant(metrics: pd.DataFrame) -> dict[str, Any]:
-    """Per variant: per suite, plus per robustness subset."""
-    out: dict[str, Any] = {}
-    for v, m in metrics.groupby("variant", sort=True):
-        out[v] = {"suites": summarise(m, by=("suite",)),
-                  "subsets": summarise(m, by=("suite", "subset"))}
-    return out
-
-
 def plan_tasks(suites: pd.DataFrame, variants: list[Variant], vspec) -> list[tuple[Variant, list[int]]]:
     """(variant, episode positions) chunks. Main variants run every episode;
     the others a seeded subset, the same one for each, so all compare on
@@ -193,10 +184,8 @@ def publish(staging: Path, final: Path, manifest: dict, plan_ids: dict[str, str]
     if metrics.empty:
         raise ValueError(f"{staging}: validation produced no episodes")
     metrics = metrics.astype({"success": bool, "kicked": bool})
-    order = {v: i for i, v in enumerate(plan_ids)}
     metrics["plan_id"] = metrics.variant.map(lambda v: plan_ids.get(v, ""))
-    metrics = metrics.sort_values(["variant", "config_index"], key=lambda s: s.map(order) if s.name == "variant" else s,
-                                  kind="stable").reset_index(drop=True)
+    metrics = sort_metrics(metrics)
     suites = pd.read_parquet(staging / SUITES)
     cols = ["config_index", "robot_x", "robot_y", "heading_deg", "box_x", "box_y", "goal_x", "goal_y"]
     metrics = metrics.merge(suites[cols], on="config_index", how="left")

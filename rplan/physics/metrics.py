@@ -83,3 +83,18 @@ def summarise(metrics: pd.DataFrame, by: Sequence[str] = ("suite",)) -> dict[str
         key = key if isinstance(key, tuple) else (key,)
         out["/".join(str(k) for k in key)] = _summary(grp)
     return out
+
+
+def sort_metrics(metrics: pd.DataFrame) -> pd.DataFrame:
+    """A run's metrics rows in their one order, by (variant name, config_index): the same bytes whatever
+    order the variants ran or were listed in (a build resumed after a kill reads its plan set back)."""
+    return metrics.sort_values(["variant", "config_index"], kind="stable").reset_index(drop=True)
+
+
+def summarise_by_variant(metrics: pd.DataFrame) -> dict[str, Any]:
+    """A run's ``summary.json`` ``variants``: per variant, per suite (:func:`summarise`), plus per robustness subset."""
+    out: dict[str, Any] = {}
+    for v, m in metrics.groupby("variant", sort=True):
+        out[v] = {"suites": summarise(m, by=("suite",)),
+                  "subsets": summarise(m, by=("suite", "subset"))}
+    return out

@@ -56,6 +56,9 @@ MANIFEST = "manifest.json"
 SELF_DIGEST = "self_sha256"
 #: Per manifest ``kind``: the field holding the artefact's id (its directory's name) and the field whose
 #: :func:`content_hash` the id is (``None``: the id's inputs are elsewhere, e.g. a plan's in ``plan.json``).
+#: The deepest nesting of arrays and objects a JSON document rplan reads may have (:func:`loads`): every document
+#: rplan writes nests under a dozen levels; a deeper one is hand-made, and refused before it is parsed.
+MAX_JSON_DEPTH = 64
 ADDRESSES: dict[str, tuple[str, str | None]] = {"transitions-dataset": ("dataset_id", "dataset_key"),
                                                 "plan": ("plan_id", None), "validation-run": ("run_id", None)}
 
@@ -70,6 +73,31 @@ def _default(o: Any) -> Any:
     if isinstance(o, Path):
         return str(o)
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def json_depth(text: str) -> int:
+    """How deeply the arrays and objects of the JSON ``text`` nest (brackets inside strings not counted)."""
+    b = np.frombuffer(text.encode(), np.uint8)
+    quote = b == ord('"')
+    for i in np.flatnonzero(quote[1:] & (b[:-1] == ord("\\"))) + 1:  # an escaped quote: odd backslashes before it
+        run = i - 1
+        while run >= 0 and b[run] == ord("\\"):
+            run -= 1
+        quote[i] = (i - 1 - run) % 2 == 0
+    outside = np.cumsum(quote) % 2 == 0  # a string's brackets are inside its quotes
+    step = (b == ord("[")).astype(np.int32) + (b == ord("{")) - (b == ord("]")) - (b == ord("}"))
+    return int(np.cumsum(step * outside).max(initial=0))
+
+
+def loads(text: str, where: str | Path, max_depth: int = MAX_JSON_DEPTH) -> Any:
+    """``json.loads(text)`` of a document read from ``where``, refusing one nested deeper than ``max_depth``
+    (a one-line ``ValueError``; Python's parser would recurse once per level). Malformed JSON raises
+    ``json.JSONDecodeError`` (a ``ValueError``) as ``json.loads`` does."""
+    depth = json_depth(text)
+    if depth > max_depth:
+        raise ValueError(f"{where}: JSON nested {depth} levels deep (rplan reads at most {max_depth}; "
+                         "corrupt or hand-made?)")
+    return json.loads(text)
 
 
 def canonical_json(obj: Any) -> str:
@@ -173,8 +201,13 @@ def read_sealed(path: str | Path) -> dict:
     p = Path(path)
     try:
         text = p.read_text()
+    except (OSError, ValueError) as e:
+        raise ValueError(f"{p}: unreadable ({_first_line(e)})") from None
+    if (depth := json_depth(text)) > MAX_JSON_DEPTH:
+        raise ValueError(f"{p}: unreadable (JSON nested {depth} levels deep, rplan reads at most {MAX_JSON_DEPTH})")
+    try:
         doc = json.loads(text)
-    except (OSError, ValueError, RecursionError) as e:
+    except (ValueError, RecursionError) as e:
         raise ValueError(f"{p}: unreadable ({_first_line(e)})") from None
     if not isinstance(doc, dict):
         raise ValueError(f"{p}: unreadable (not a JSON object)")
@@ -194,6 +227,25 @@ def read_sealed(path: str | Path) -> dict:
 def _first_line(e: Exception) -> str:
     text = str(e).strip()
     return text.splitlines()[0] if text else type(e).__name__
+
+
+def check_derived(where: Path, field: str, claimed: Any, derived: Any) -> None:
+    """A one-line ``ValueError`` naming the first figure of ``field`` (read from ``where``) that is not what
+    the content gives (``derived``, compared as JSON holds it): the check a re-sealed edit cannot pass."""
+    derived = json.loads(canonical_json(json_safe(derived)))
+    if claimed == derived:
+        return
+    if isinstance(claimed, dict) and isinstance(derived, dict):
+        for k in sorted(set(claimed) | set(derived), key=str):
+            if claimed.get(k) != derived.get(k):
+                check_derived(where, f"{field}.{k}", claimed.get(k), derived.get(k))
+    raise ValueError(f"{where}: {field} is {_short(claimed)}, the content gives {_short(derived)} "
+                     "(edited since it was written?)")
+
+
+def _short(v: Any, limit: int = 60) -> str:
+    text = repr(v)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def address_problem(where: Path, name: str, doc: dict, id_field: str, key_field: str | None = None) -> str | None:

@@ -22,9 +22,10 @@ Pure (stdlib, :mod:`rplan.store.artefact` and :mod:`rplan.store.manifests` only)
 
 Every manifest and plan-set file is read sealed and at its address
 (:func:`rplan.store.artefact.read_manifest`, :func:`read_set_file`): an edited one is an entry
-with a one-line error, never a model. The listings with ``verify=True`` also check every
-file against the manifest (:func:`rplan.store.artefact.check`): what a reader that renders
-the data (the dashboard) lists.
+with a one-line error, never a model. The listings given a ``verify`` function (the one
+check, :func:`rplan.physics.integrity.check`, which the store cannot import: it loads plans) pass
+each artefact through it, so an entry is a model only when every file and every figure its manifest
+derives from them checks out: what a reader that shows the data (the dashboard, ``rplan plan list``) lists.
 
 The models (:mod:`rplan.store.manifests`) name the fields the stages write
 (:func:`pipeline.stages.stage_publish`, :func:`pipeline.plan_stages.build_plan_set`,
@@ -41,13 +42,12 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Generic, Iterable, Literal
+from typing import Callable, Generic, Iterable, Literal
 
 from rplan.store.artefact import (
     MANIFEST,
     SELF_DIGEST,
     address_problem,
-    check,
     code_version,
     file_sha256,
     read_manifest,
@@ -117,9 +117,13 @@ def read_set_file(f: Path) -> dict:
     return s
 
 
-def _manifest(d: Path, model: type[M], verify: bool) -> M:
-    """The manifest of ``d`` as ``model``: sealed, at its address, and with ``verify`` every file checked."""
-    return parse_model(check(d) if verify else read_manifest(d), model, d / MANIFEST)
+#: A reader's check of an artefact directory: its manifest if sound, else a one-line ``ValueError``.
+Verify = Callable[[Path], dict]
+
+
+def _manifest(d: Path, model: type[M], verify: Verify | None) -> M:
+    """The manifest of ``d`` as ``model``: sealed, at its address, and passed through ``verify`` if given."""
+    return parse_model(verify(d) if verify else read_manifest(d), model, d / MANIFEST)
 
 
 def match_id(kind: str, ref: str, ids: list[str], root: Path, alt=None) -> str:
@@ -227,7 +231,7 @@ class Catalog:
     def _complete(self, parent: Path, skip: tuple[str, ...] = ()) -> list[Path]:
         return [d for d in self._dirs(parent, skip) if (d / MANIFEST).is_file()]
 
-    def _entries(self, kind: str, dirs: list[Path], model: type[M], verify: bool = False) -> list[Entry[M]]:
+    def _entries(self, kind: str, dirs: list[Path], model: type[M], verify: Verify | None = None) -> list[Entry[M]]:
         out = []
         for d in dirs:
             try:
@@ -236,19 +240,20 @@ class Catalog:
                 out.append(Entry(kind, d.name, d, None, str(e)))
         return out
 
-    def datasets(self, verify: bool = False) -> list[Entry[DatasetManifest]]:
+    def datasets(self, verify: Verify | None = None) -> list[Entry[DatasetManifest]]:
         """Every complete dataset (a ``manifest.json``; ``.tmp-*`` skipped), in id order; with ``verify``
-        a dataset with any file off its manifest is an entry with that error."""
+        a dataset it refuses is an entry with its error."""
         return self._entries("dataset", self._complete(self.transitions_root), DatasetManifest, verify)
 
-    def plans(self, verify: bool = False) -> list[Entry[PlanManifest]]:
+    def plans(self, verify: Verify | None = None) -> list[Entry[PlanManifest]]:
         return self._entries("plan", self._complete(self.plans_root, ("sets",)), PlanManifest, verify)
 
-    def incomplete_plans(self) -> list[Path]:
-        """Plan directories without a manifest (not ``.tmp-*``): never published, or damaged."""
-        return [d for d in self._dirs(self.plans_root, ("sets",)) if not (d / MANIFEST).is_file()]
+    def incomplete(self) -> list[Path]:
+        """Artefact directories (datasets, plans, runs; not ``.tmp-*``) without a manifest: a publish renames
+        a whole artefact into place, so each is damaged (its manifest deleted) or never was one."""
+        return [d for d in self.artefact_dirs() if not (d / MANIFEST).is_file()]
 
-    def runs(self, plan_id: str | None = None, verify: bool = False) -> list[Entry[ValidationManifest]]:
+    def runs(self, plan_id: str | None = None, verify: Verify | None = None) -> list[Entry[ValidationManifest]]:
         """Complete validation runs (of ``plan_id``, else of every plan), in (plan, run id) order."""
         parents = [self.runs_dir(plan_id)] if plan_id else self._dirs(self.validation_root)
         dirs = [d for p in parents for d in self._complete(p)]
@@ -316,7 +321,7 @@ class Catalog:
     def fingerprint(self, entries: Iterable[Entry]) -> str:
         """What a page built from ``entries`` depends on: each one's kind, path and manifest digest (or its
         error), the bytes of every exported file, the code version. Content, not modification times:
-        with the listings' ``verify=True`` a same-size edit that keeps the mtime changes it too."""
+        with the listings' ``verify`` a same-size edit that keeps the mtime changes it too."""
         h = hashlib.sha256(code_version().encode())
         for e in sorted(entries, key=lambda e: (e.kind, str(e.path))):
             h.update(f"{e.kind}\0{e.path}\0{e.digest or e.error}\n".encode())
@@ -356,17 +361,17 @@ class Catalog:
         cands = {str(d.relative_to(self.root)): d for d in self.artefact_dirs()}
         return cands[match_id("artefact", str(ref), list(cands), self.root, lambda k: k.rsplit("/", 1)[-1])]
 
-    def dataset(self, ref: str | Path, verify: bool = False) -> DatasetManifest:
+    def dataset(self, ref: str | Path, verify: Verify | None = None) -> DatasetManifest:
         return _manifest(self.resolve("dataset", ref), DatasetManifest, verify)
 
-    def plan(self, ref: str | Path, verify: bool = False) -> PlanManifest:
+    def plan(self, ref: str | Path, verify: Verify | None = None) -> PlanManifest:
         return _manifest(self.resolve("plan", ref), PlanManifest, verify)
 
     def plan_set(self, ref: str | Path) -> PlanSet:
         f = self.resolve("set", ref)
         return parse_model(read_set_file(f), PlanSet, f)
 
-    def run(self, ref: str | Path, verify: bool = False) -> ValidationManifest:
+    def run(self, ref: str | Path, verify: Verify | None = None) -> ValidationManifest:
         return _manifest(self.resolve("run", ref), ValidationManifest, verify)
 
 

@@ -31,6 +31,7 @@ from rplan.lattice.transitions import (
 )
 from rplan.lattice.world import BEHAVIOURS
 from rplan.store import artefact
+from rplan.store.catalog import ASTAR_AUDIT
 
 #: Per sub-space and distinct start state, the transitions there and their main behaviour (small; the dashboard's chart).
 CSPACE_SUMMARY = "cspace_summary.parquet"
@@ -173,17 +174,19 @@ def read_table(dataset_dir: str | Path, name: str = "transitions", goal: tuple[i
     return df
 
 
-def verify(dataset_dir: str | Path, manifest: dict | None = None) -> dict:
+def verify(dataset_dir: str | Path) -> dict:
     """Check a dataset before it is reused or read; return its manifest.
 
     Every file is checked against the manifest's sizes and SHA-256s
     (:func:`rplan.store.artefact.check`: missing, extra, truncated or altered files),
-    then each partition's Parquet footer against its recorded row count. Any
-    defect is a one-line ``ValueError`` naming the file. ``manifest`` is
-    accepted for older callers; the one on disk is what counts.
+    then each partition's Parquet footer against its recorded row count, each table's
+    ``rows`` against its partitions', and the figures the manifest derives from the tables
+    (``summary``: :func:`summarise`; ``astar_audit``: :func:`audit_summary`, its timing aside)
+    recomputed from them. Any defect is a one-line ``ValueError`` naming the file.
     """
     dataset_dir = Path(dataset_dir)
     m = artefact.check(dataset_dir)
+    tables: dict[str, int] = {}
     for rel, rec in m["files"].items():
         if "rows" not in rec:
             continue
@@ -194,7 +197,73 @@ def verify(dataset_dir: str | Path, manifest: dict | None = None) -> dict:
             raise ValueError(f"{p}: corrupt Parquet file ({type(e).__name__})") from None
         if n != rec["rows"]:
             raise ValueError(f"{p}: {n} rows, manifest says {rec['rows']}")
+        tables[rel.split("/")[0]] = tables.get(rel.split("/")[0], 0) + n
+    where = dataset_dir / artefact.MANIFEST
+    artefact.check_derived(where, "rows", m.get("rows"), tables)
+    artefact.check_derived(where, "summary", m.get("summary"), summarise(dataset_dir))
+    audit = dataset_dir / ASTAR_AUDIT
+    derived = audit_summary(pd.read_parquet(audit), 0.0) if audit.is_file() else {"n": 0}
+    claimed = m.get("astar_audit")
+    artefact.check_derived(where, "astar_audit", {k: v for k, v in claimed.items() if k != "seconds"} if isinstance(claimed, dict)
+          else claimed, {k: v for k, v in derived.items() if k != "seconds"})
     return m
+
+
+def summarise(dataset_dir: str | Path) -> dict:
+    """The manifest's ``summary`` of a dataset: configurations per status, the transitions and their
+    behaviour mix, the solved paths' segments, steps and cost (:func:`column_stats`)."""
+    cf = read_table(dataset_dir, "configurations", columns=["status", "cost", "steps", "segments"])
+    counts = behaviour_counts(dataset_dir)
+    total = int(counts.sum())
+    solved = cf[cf.status == "solved"]
+    return {
+        "configurations": int(len(cf)),
+        "solved": int(len(solved)),
+        "status": {k: int(v) for k, v in cf.status.value_counts().sort_index().items()},
+        "transitions": total,
+        "behaviour_mix": {k: round(float(c / total) if total else 0.0, 4) for k, c in zip(BEHAVIOURS, counts)},
+        "segments_per_path": column_stats(solved.segments),
+        "steps_per_path": column_stats(solved.steps),
+        "cost": column_stats(solved.cost),
+    }
+
+
+def behaviour_counts(dataset_dir: str | Path) -> np.ndarray:
+    """Transitions per behaviour code, one partition at a time (never the whole table)."""
+    out = np.zeros(len(BEHAVIOURS), np.int64)
+    for f in partition_files(dataset_dir, "transitions"):
+        for chunk in pq.read_table(f, columns=["behaviour"]).column("behaviour").chunks:
+            names = chunk.dictionary.to_pylist()
+            codes = np.bincount(chunk.indices.to_numpy(zero_copy_only=False), minlength=len(names))
+            for name, c in zip(names, codes):
+                if name not in BEHAVIOURS:
+                    raise ValueError(f"{f}: unknown behaviour {name!r}")
+                out[BEHAVIOURS.index(name)] += int(c)
+    return out
+
+
+def column_stats(s: pd.Series) -> dict:
+    """``mean, min, median, p95, max`` of a column, rounded to 4 places (empty when it is)."""
+    if s.empty:
+        return {}
+    q = s.quantile([0.5, 0.95]).to_numpy()
+    return {"mean": round(float(s.mean()), 4), "min": round(float(s.min()), 4), "median": round(float(q[0]), 4),
+            "p95": round(float(q[1]), 4), "max": round(float(s.max()), 4)}
+
+
+def audit_summary(df: pd.DataFrame, seconds: float) -> dict:
+    """The manifest's ``astar_audit`` of the audit table (A* against the exact search, one row per
+    audited configuration: ``excess``, ``expansions``) and the ``seconds`` it took."""
+    subopt = df.excess > 1e-9
+    return {
+        "n": int(len(df)),
+        "suboptimal": int(subopt.sum()),
+        "suboptimal_rate": float(subopt.mean()),
+        "max_excess": float(df.excess.max()),
+        "mean_excess_when_suboptimal": float(df.excess[subopt].mean()) if subopt.any() else 0.0,
+        "mean_expansions": float(df.expansions.mean()),
+        "seconds": round(seconds, 3),
+    }
 
 
 def _dense_rank(x: np.ndarray) -> np.ndarray:

@@ -1,0 +1,108 @@
+"""The one check of an artefact directory, for every reader that must trust one: ``rplan verify``,
+``rplan build`` (its up-to-date check and its reuse of a dataset, a plan or a validation run),
+``rplan plan list`` and the dashboard (through :class:`rplan.store.catalog.Catalog`'s listings).
+
+First the store's check (:func:`rplan.store.artefact.check`: the manifest sealed and at its
+address, every file's size and SHA-256, nothing unlisted). A seal is a checksum, so an edit that
+also rewrites the manifest's sizes, digests and ``self_sha256`` passes it; what such an edit cannot
+keep is the agreement between the manifest and the tables, so then, per kind, everything the
+manifest says of the content is recomputed from the content:
+
+- a dataset (:func:`rplan.store.dataset.verify`): each partition's rows from its Parquet footer,
+  each table's rows, ``summary`` and ``astar_audit`` recomputed from the tables;
+- a plan (:func:`plan_check`): the plan loaded in full (:func:`rplan.plan.io.load_plan`: its id
+  recomputed from its content is its directory's name, each SBM's support the sum of its DBMs', the
+  filters' hash, JSON no deeper than :data:`rplan.store.artefact.MAX_JSON_DEPTH`), then the
+  manifest's ``rows`` and the provenance it copies equal to the plan's;
+- a validation run (:func:`run_check`): ``metrics`` and ``suites`` rows from their footers, and
+  ``summary.json``'s per-variant figures recomputed from the metrics.
+
+It sits in the physics layer because a validation run's figures are physics' (:mod:`rplan.physics.metrics`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable
+
+import pandas as pd
+import pyarrow.parquet as pq
+
+from rplan.physics.metrics import summarise_by_variant
+from rplan.plan.io import load_plan
+from rplan.store import artefact, dataset
+from rplan.store.artefact import MANIFEST
+from rplan.store.catalog import METRICS, SUITES, SUMMARY
+
+#: The manifest fields a plan's manifest copies from its ``plan.json`` provenance.
+PLAN_PROVENANCE = ("preset", "dataset_id", "plan_set", "variant")
+
+
+def check(directory: str | Path) -> dict:
+    """The manifest of a sound artefact (any kind); a one-line ``ValueError`` naming the first problem."""
+    d = Path(directory)
+    try:
+        kind = artefact.read_manifest(d).get("kind")
+    except ValueError:
+        artefact.check(d)  # the store's one-line error, naming what to do
+        raise
+    deep: Callable[[Path], dict] | None = {"transitions-dataset": dataset.verify, "plan": plan_check,
+                                           "validation-run": run_check}.get(kind)  # type: ignore[arg-type]
+    if deep is None:
+        raise ValueError(f"{d / MANIFEST}: unknown artefact kind {kind!r}")
+    return deep(d)
+
+
+def problems(directory: str | Path) -> list[str]:
+    """Every problem of an artefact, one line each (empty when sound): every file off its manifest
+    (:func:`rplan.store.artefact.verify`), else the first thing the content does not give (:func:`check`)."""
+    found = artefact.verify(directory)
+    if found:
+        return found
+    try:
+        check(directory)
+    except ValueError as e:
+        return [str(e)]
+    return []
+
+
+def plan_check(directory: Path) -> dict:
+    """A published plan loaded in full (every file checked first) and its manifest's figures recomputed
+    from it; its manifest."""
+    plan = load_plan(directory)
+    m = artefact.read_manifest(directory)
+    where = directory / MANIFEST
+    artefact.check_derived(where, "plan_id", m.get("plan_id"), plan.plan_id)
+    artefact.check_derived(where, "rows", m.get("rows"), {"dbms": int(len(plan.dbms)), "filter_states": int(len(plan.prototypes))})
+    for key in PLAN_PROVENANCE:
+        if key in plan.provenance:
+            artefact.check_derived(where, key, m.get(key), plan.provenance[key])
+    return m
+
+
+def _rows(p: Path) -> int:
+    try:
+        return int(pq.ParquetFile(p).metadata.num_rows)
+    except Exception as e:  # noqa: BLE001 - any parse failure is a corrupt file
+        raise ValueError(f"{p}: corrupt Parquet file ({type(e).__name__})") from None
+
+
+def run_check(directory: Path) -> dict:
+    """A validation run's tables' rows and its summary's figures recomputed; its manifest."""
+    m = artefact.check(directory)
+    where = directory / MANIFEST
+    artefact.check_derived(where, "rows", m.get("rows"), {"metrics": _rows(directory / METRICS), "suites": _rows(directory / SUITES)})
+    try:
+        metrics = pd.read_parquet(directory / METRICS)
+        derived = summarise_by_variant(metrics)
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise ValueError(f"{directory / METRICS}: unreadable metrics ({type(e).__name__}: {e})") from None
+    summary = directory / SUMMARY
+    try:
+        claimed = artefact.loads(summary.read_text(), summary)
+    except (OSError, ValueError) as e:
+        raise ValueError(f"{summary}: unreadable ({str(e).splitlines()[0] if str(e) else type(e).__name__})") from None
+    if not isinstance(claimed, dict):
+        raise ValueError(f"{summary}: not a JSON object")
+    artefact.check_derived(summary, "variants", claimed.get("variants"), derived)
+    return m
