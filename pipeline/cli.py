@@ -11,9 +11,11 @@ from __future__ import annotations
 
 import argparse
 import atexit
+import contextlib
 import importlib
 import json
 import os
+import signal
 import sys
 import threading
 import traceback
@@ -175,7 +177,35 @@ def _up_to_date(a) -> int | None:
     return 0
 
 
+def _raise_terminated(signum, _frame) -> None:
+    raise Terminated(signum)
+
+
+@contextlib.contextmanager
+def _stop_on_sigterm():
+    """SIGTERM is the one-line stop from the first instant: the handler is installed before the
+    command's modules load (seconds) or a spec or ``--configs`` file is read (a flow's session then
+    installs its own, :func:`pipeline.runtime.session`); the previous one comes back on the way out."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
 def main(argv: list[str] | None = None) -> int:
+    with _stop_on_sigterm():
+        try:
+            return _main(argv)
+        except Terminated as e:  # before the command's own handling begins (while parsing)
+            print(f"rplan: error: stopped by {e}", file=sys.stderr)
+            return 128 + e.signum
+
+
+def _main(argv: list[str] | None) -> int:
     ap = build_parser()
     a = ap.parse_args(argv)
     try:

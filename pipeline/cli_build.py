@@ -19,6 +19,7 @@ from pathlib import Path
 from . import runtime
 from .cli_common import CLIError, os_error
 from .data_dir import data_root, ensure_writable
+from .presets import toml_floats
 from .spec import Spec, SpecError, load_spec, parse_override
 
 ENGINES = ("auto", "local", "prefect")
@@ -96,7 +97,7 @@ def check_writable(root: Path) -> None:
 def cmd_spec(a) -> int:
     s = load_spec(a.spec, a.overrides)
     print(json.dumps({"source": s.source, "spec_hash": s.spec_hash(), "dataset_id": s.dataset_id(),
-                      "spec": s.model_dump(mode="json")}, indent=2))
+                      "spec": toml_floats(s.model_dump(mode="json"), s.model_dump())}, indent=2))
     return 0
 
 

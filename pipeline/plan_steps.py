@@ -6,6 +6,7 @@ the engines are :mod:`pipeline.build_steps`'s.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
 from collections.abc import Callable
@@ -109,9 +110,22 @@ def _reusable_run(engine: Engine, base: Path, key: str) -> dict | None:
     return None
 
 
-def validation_stage(engine: Engine, spec: Spec, plan_set: dict, root: str, runner_kind: str,
-                     dask_address: str | None = None, suite: str | None = None, configs: str | None = None,
-                     reuse: bool = True, out: str | None = None, ablation: bool | None = None) -> dict:
+#: Beside a plan's runs: held while a build looks for a run to reuse and makes one (:func:`validation_stage`).
+RUNS_LOCK = ".lock"
+
+
+def validation_stage(engine: Engine, spec: Spec, plan_set: dict, root: str, runner_kind: str, *args, reuse: bool = True,
+                     out: str | None = None, **kw) -> dict:
+    """:func:`validation_run`; builds that may reuse a run hold the plan's runs lock (:data:`RUNS_LOCK`) for it,
+    so that of two at once the second reuses the first's run instead of publishing another with its key."""
+    lock = Catalog(Path(root)).runs_dir(plan_set["default"]) / RUNS_LOCK
+    with artefact.exclusive(lock) if reuse and out is None else contextlib.nullcontext():
+        return validation_run(engine, spec, plan_set, root, runner_kind, *args, reuse=reuse, out=out, **kw)
+
+
+def validation_run(engine: Engine, spec: Spec, plan_set: dict, root: str, runner_kind: str,
+                   dask_address: str | None = None, suite: str | None = None, configs: str | None = None,
+                   reuse: bool = True, out: str | None = None, ablation: bool | None = None) -> dict:
     """Validate the default plan, its context policy, the variants and the fair open loop; or, with
     ``ablation`` (default: the spec's ``validation.ablation``), every rung of the ablation ladder."""
     vspec = spec.validation

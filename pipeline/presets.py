@@ -6,6 +6,7 @@ Stdlib only: the command line's parser names them, and ``rplan build``'s up-to-d
 
 from __future__ import annotations
 
+import math
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -46,3 +47,16 @@ def override_dict(texts: list[str]) -> dict[str, Any] | None:
     except RecursionError:
         return None
     return None if any(p is None for p in pairs) else {".".join(k): v for k, v in pairs}
+
+
+def toml_floats(as_json: Any, as_python: Any) -> Any:
+    """``as_json`` (a spec dumped for JSON, where JSON's missing infinity became ``null``) with each value
+    that is a non-finite float in ``as_python`` (the same spec dumped as Python) spelled as TOML and
+    ``--set`` spell it (``inf``, ``-inf``, ``nan``): printed so, it reads back as the same value."""
+    if isinstance(as_python, float) and not math.isfinite(as_python):
+        return "nan" if math.isnan(as_python) else ("inf" if as_python > 0 else "-inf")
+    if isinstance(as_json, dict) and isinstance(as_python, dict):
+        return {k: toml_floats(v, as_python.get(k)) for k, v in as_json.items()}
+    if isinstance(as_json, list) and isinstance(as_python, list | tuple) and len(as_json) == len(as_python):
+        return [toml_floats(j, p) for j, p in zip(as_json, as_python)]
+    return as_json

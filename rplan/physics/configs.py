@@ -10,6 +10,7 @@ Parquet file.
 
 from __future__ import annotations
 
+import csv
 import os
 from typing import Sequence
 
@@ -162,7 +163,8 @@ def _read_configs_file(name: str, fail) -> pd.DataFrame:
     ext = os.path.splitext(name)[1].lower()
     try:
         if ext == ".csv":
-            df = pd.read_csv(name)
+            _check_fields(name, fail)
+            df = pd.read_csv(name, index_col=False)
         elif ext in (".parquet", ".pq"):
             df = pd.read_parquet(name)
         else:
@@ -186,10 +188,33 @@ def _read_configs_file(name: str, fail) -> pd.DataFrame:
     return df
 
 
+def _check_fields(name: str, fail) -> None:
+    """Every row of a CSV file has exactly its header's fields (pandas would make extra leading ones the
+    index, shifting the values under the wrong names; blank lines are skipped, as pandas skips them)."""
+    with open(name, newline="", encoding="utf-8") as f:
+        rows = csv.reader(f)
+        header = next(rows, None)
+        if header is None:
+            return  # pandas names the empty file
+        for line, row in enumerate(rows, start=2):
+            if row and len(row) != len(header):
+                fail(f"line {line}: {len(row)} fields, the header has {len(header)}")
+
+
+def _is_bool(v) -> bool:
+    return isinstance(v, bool | np.bool_)
+
+
 def _check_numbers(df: pd.DataFrame, fail) -> None:
-    """Numeric columns to float in place; no inf, NaN only where it means "none", unique config_index."""
+    """Numeric columns to float in place; no inf, NaN only where it means "none", unique config_index;
+    a boolean (``True``) is not a number."""
     numeric = [c for c in df.columns if c not in LABEL_COLUMNS]
     for c in numeric:
+        flags = (np.ones(len(df), bool) if pd.api.types.is_bool_dtype(df[c]) else
+                 df[c].map(_is_bool).to_numpy(dtype=bool) if df[c].dtype == object else np.zeros(len(df), bool))
+        if flags.any():
+            i = int(np.flatnonzero(flags)[0])
+            fail(f"column {c} row {i}: {df[c].iloc[i]} is a boolean, not a number")
         col = pd.to_numeric(df[c], errors="coerce")
         bad = col.isna() & df[c].notna()
         if bad.any():

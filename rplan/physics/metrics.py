@@ -40,12 +40,12 @@ def _nan_to_none(x: float) -> float | None:
 
 
 def _summary(m: pd.DataFrame) -> dict[str, Any]:
-    m = m.astype({"success": bool})  # an object column would turn ~ into integer negation
+    ok = m["success"].to_numpy(dtype=bool)  # an object column would turn ~ into integer negation
     n = int(len(m))
-    k = int(m["success"].sum())
+    k = int(ok.sum())
     lo, hi = wilson_interval(k, n)
-    t = m.loc[m["success"], "time_s"].to_numpy(dtype=float)
-    fails = m.loc[~m["success"], "failure"].value_counts()
+    t = m["time_s"].to_numpy(dtype=float)[ok]
+    fails = m["failure"][~ok].value_counts()
     return {
         "n": n,
         "successes": k,

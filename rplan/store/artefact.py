@@ -36,6 +36,7 @@ Staging (the temporary names, their owners, clearing dead runs' leftovers, the d
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import hashlib
 import json
 import os
@@ -158,6 +159,22 @@ def atomic_file(path: str | Path) -> Iterator[Path]:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+@contextlib.contextmanager
+def exclusive(lock: str | Path) -> Iterator[None]:
+    """Hold the exclusive lock of the file ``lock`` (created if need be) for the ``with`` block, waiting
+    for another process that holds it: for work two commands must not do at once (two builds
+    validating the same plans: the second waits, then reuses the first's run). The lock goes with its
+    holder, even one killed outright (``flock``); the empty file stays."""
+    lock = Path(lock)
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    with open(lock, "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 def _json_text(obj: Any) -> str:

@@ -401,3 +401,62 @@ def test_auto_engine_is_local_without_a_server_and_prefect_with_one_or_dask(monk
     monkeypatch.delenv("RPLAN_ENGINE")
     monkeypatch.setenv("PREFECT_API_URL", "http://127.0.0.1:4200/api")
     assert engine_of(args, spec) == "prefect"
+
+
+# --- issue 29: the last bad inputs ---------------------------------------------------------------
+GOOD_CSV_HEADER = "robot_x,robot_y,heading_deg,box_x,box_y,goal_x,goal_y"
+
+
+@pytest.mark.parametrize("name,text,needles", [
+    ("ten_fields", GOOD_CSV_HEADER + "\n1,2,3,20,0,60,20,8,9,10\n", ["line 2", "10 fields", "header has 7"]),
+    ("six_fields", GOOD_CSV_HEADER + "\n0,0,0,20,0,60\n", ["line 2", "6 fields", "header has 7"]),
+    ("true_robot_x", GOOD_CSV_HEADER + "\nTrue,0,0,20,0,60,20\n", ["column robot_x row 0", "boolean"]),
+    ("false_goal_y", GOOD_CSV_HEADER + "\n0,0,0,20,0,60,true\n0,0,0,20,0,60,false\n", ["column goal_y row 0",
+                                                                                       "boolean"]),
+])
+def test_a_configs_row_off_its_header_or_a_boolean_is_refused(capsys, tmp_path, name, text, needles):
+    f = tmp_path / f"{name}.csv"
+    f.write_text(text)
+    data = tmp_path / "data"
+    refused(capsys, ["validate", "--preset", "tiny", "--configs", f, "--data-dir", data], f.name, *needles)
+    assert not data.exists()
+
+
+def test_a_boolean_column_in_a_parquet_configs_file_is_refused(capsys, tmp_path):
+    f = tmp_path / "b.parquet"
+    _rows(2, robot_x=[True, False]).to_parquet(f)
+    refused(capsys, ["validate", "--preset", "tiny", "--configs", f, "--data-dir", tmp_path / "data"],
+            "column robot_x row 0", "boolean")
+
+
+def _loop(tmp_path):
+    loop = tmp_path / "L"
+    loop.symlink_to(loop)
+    return loop
+
+
+def _under_a_file(tmp_path):
+    f = tmp_path / "FILE"
+    f.write_text("x")
+    return f / "sub"
+
+
+@pytest.mark.parametrize("cmd", [["verify"], ["plan", "list"], ["build", "--spec", "tiny"], ["transitions", "list"]])
+@pytest.mark.parametrize("make, needles", [(_loop, ["Symlink loop", "L"]), (lambda t: "", ["--data-dir is empty"]),
+                                           (_under_a_file, ["FILE", "not a directory"])],
+                         ids=["symlink_loop", "empty", "under_a_file"])
+def test_a_data_dir_that_cannot_be_one_is_one_line_exit_2(capsys, tmp_path, monkeypatch, cmd, make, needles):
+    monkeypatch.chdir(tmp_path)  # an empty --data-dir must not fall back to ./data (nor the repository's)
+    refused(capsys, [*cmd, "--data-dir", make(tmp_path)], *needles)
+    assert not (tmp_path / "data").exists()
+
+
+def test_the_default_data_dir_is_data_under_the_working_directory(tmp_path, monkeypatch):
+    from pipeline.data_dir import data_root
+    monkeypatch.delenv("RPLAN_DATA_DIR", raising=False)
+    monkeypatch.chdir(tmp_path)
+    assert data_root() == tmp_path.resolve() / "data"
+    monkeypatch.setenv("RPLAN_DATA_DIR", str(tmp_path / "elsewhere"))
+    assert data_root() == tmp_path.resolve() / "elsewhere"
+    monkeypatch.setenv("RPLAN_DATA_DIR", "")  # set but empty: unset
+    assert data_root() == tmp_path.resolve() / "data"

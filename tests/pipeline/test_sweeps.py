@@ -131,3 +131,31 @@ def test_every_output_flag_into_every_artefact_kind_is_refused(capsys, built, tm
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "inside the data dir" in err[0], err
     assert sorted(p.relative_to(built) for p in built.rglob("*")) == before
+
+
+def _at(doc: dict, key: str):
+    for part in key.split("."):
+        doc = doc[part]
+    return doc
+
+
+@pytest.mark.parametrize("value, spelled", [(math.inf, "inf"), (-math.inf, "-inf")])
+def test_every_key_that_takes_an_infinity_prints_it_and_reads_it_back(capsys, value, spelled):
+    """``rplan spec`` prints an infinite value as TOML and ``--set`` spell it (JSON has none: not ``null``),
+    and that printed value, given back, is the same spec."""
+    import json
+    taken = []
+    for key in SPEC_KEYS:
+        try:
+            load_spec("tiny", [f"{key}={spelled}"])
+        except SpecError:
+            continue
+        taken.append(key)
+        assert main(["spec", "--spec", "tiny", "--set", f"{key}={spelled}"]) == 0
+        first = json.loads(capsys.readouterr().out)
+        printed = _at(first["spec"], key)
+        assert printed == spelled, (key, printed)
+        assert main(["spec", "--spec", "tiny", "--set", f"{key}={printed}"]) == 0
+        assert json.loads(capsys.readouterr().out) == first, key
+    if value > 0:
+        assert "validation.physics.no_progress_s" in taken, taken
