@@ -460,3 +460,31 @@ def test_the_default_data_dir_is_data_under_the_working_directory(tmp_path, monk
     assert data_root() == tmp_path.resolve() / "elsewhere"
     monkeypatch.setenv("RPLAN_DATA_DIR", "")  # set but empty: unset
     assert data_root() == tmp_path.resolve() / "data"
+
+
+def test_sigterm_early_in_validate_is_the_one_line_stop(tmp_path):
+    """SIGTERM while ``validate`` is still loading its modules or checking ``--configs`` (the issue: 4 s
+    in, exit -15 and no word): the handler is installed first, so it ends with one line and 143."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from conftest import REPO
+    f = tmp_path / "c.csv"
+    _rows(5000).assign(config_index=range(5000)).to_csv(f, index=False)
+    stopped = []
+    for delay in (4.0, 2.5):
+        p = subprocess.Popen([sys.executable, "-m", "pipeline.cli", "validate", "--preset", "tiny", "--configs", str(f),
+                              "--data-dir", str(tmp_path / "data")], cwd=REPO, stderr=subprocess.PIPE, text=True)
+        time.sleep(delay)
+        p.send_signal(signal.SIGTERM)
+        err = p.communicate(timeout=120)[1]
+        assert p.returncode != -signal.SIGTERM, (delay, err)  # killed by the signal: no handler yet
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("rplan: error: "), (delay, err)
+        if p.returncode == 128 + signal.SIGTERM:
+            assert "stopped by SIGTERM" in lines[0]
+            stopped.append(delay)
+    assert stopped, "every run ended before its signal: nothing was tested"
+    assert not (tmp_path / "data").exists()
