@@ -110,15 +110,14 @@ def _reusable_run(engine: Engine, base: Path, key: str) -> dict | None:
     return None
 
 
-#: Beside a plan's runs: held while a build looks for a run to reuse and makes one (:func:`validation_stage`).
-RUNS_LOCK = ".lock"
 
 
 def validation_stage(engine: Engine, spec: Spec, plan_set: dict, root: str, runner_kind: str, *args, reuse: bool = True,
                      out: str | None = None, **kw) -> dict:
-    """:func:`validation_run`; builds that may reuse a run hold the plan's runs lock (:data:`RUNS_LOCK`) for it,
-    so that of two at once the second reuses the first's run instead of publishing another with its key."""
-    lock = Catalog(Path(root)).runs_dir(plan_set["default"]) / RUNS_LOCK
+    """:func:`validation_run`; builds that may reuse a run hold the plan's runs lock
+    (:meth:`rplan.store.catalog.Catalog.runs_lock`) for it, so that of two at once the second reuses the
+    first's run instead of publishing another with its key."""
+    lock = Catalog(Path(root)).runs_lock(plan_set["default"])
     with artefact.exclusive(lock) if reuse and out is None else contextlib.nullcontext():
         return validation_run(engine, spec, plan_set, root, runner_kind, *args, reuse=reuse, out=out, **kw)
 

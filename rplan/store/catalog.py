@@ -191,6 +191,11 @@ class Catalog:
     def builds_root(self) -> Path:
         return self.root / "builds"
 
+    def runs_lock(self, plan_id: str) -> Path:
+        """The lock a build holds while it looks for a validation run of ``plan_id`` to reuse and makes one
+        (:func:`rplan.store.artefact.exclusive`; beside the build records, outside every artefact's directory)."""
+        return self.builds_root / f"validation-{plan_id}.lock"
+
     def runs_dir(self, plan_id: str) -> Path:
         return self.validation_root / plan_id
 

@@ -1,6 +1,6 @@
 """Builds at once into one data dir: the second of two validating the same plans waits for the
 first's run and reuses it, so one run holds the key, not two with identical metrics
-(:data:`pipeline.plan_steps.RUNS_LOCK`)."""
+(:meth:`rplan.store.catalog.Catalog.runs_lock`)."""
 
 import json
 import os
