@@ -49,7 +49,7 @@ def cmd_list(a) -> int:
 
 def cmd_show(a) -> int:
     d = plan_dir(a)
-    p = planmod.load_plan(d)
+    p = integrity.checked_plan(d)
     print(f"plan {p.plan_id}  ({d})")
     if a.tree:
         # deferred: py_trees (and the BT.CPP document it is built from) only for --tree

@@ -1,6 +1,7 @@
 """The one check of an artefact directory, for every reader that must trust one: ``rplan verify``,
 ``rplan build`` (its up-to-date check and its reuse of a dataset, a plan or a validation run),
-``rplan plan list`` and the dashboard (through :class:`rplan.store.catalog.Catalog`'s listings).
+``rplan plan list``, ``rplan plan show`` (:func:`checked_plan`) and the dashboard (through
+:class:`rplan.store.catalog.Catalog`'s listings).
 
 First the store's check (:func:`rplan.store.artefact.check`: the manifest sealed and at its
 address, every file's size and SHA-256, nothing unlisted). A seal is a checksum, so an edit that
@@ -30,6 +31,7 @@ import pyarrow.parquet as pq
 
 from rplan.physics.metrics import summarise_by_variant
 from rplan.plan.io import load_plan
+from rplan.plan.model import Plan
 from rplan.store import artefact, dataset
 from rplan.store.artefact import MANIFEST
 from rplan.store.catalog import METRICS, SUITES, SUMMARY
@@ -69,7 +71,21 @@ def problems(directory: str | Path) -> list[str]:
 def plan_check(directory: Path) -> dict:
     """A published plan loaded in full (every file checked first) and its manifest's figures recomputed
     from it; its manifest."""
-    plan = load_plan(directory)
+    return _plan_manifest(directory, load_plan(directory))
+
+
+def checked_plan(directory: str | Path) -> Plan:
+    """The plan of ``directory``, loaded once: a published one only if it passes :func:`plan_check`
+    (a bare :func:`rplan.plan.io.save_plan` directory has no manifest to hold to its content)."""
+    d = Path(directory)
+    plan = load_plan(d)
+    if (d / MANIFEST).is_file():
+        _plan_manifest(d, plan)
+    return plan
+
+
+def _plan_manifest(directory: Path, plan: Plan) -> dict:
+    """The manifest of the published ``plan`` (loaded from ``directory``), each figure it copies checked."""
     m = artefact.read_manifest(directory)
     where = directory / MANIFEST
     artefact.check_derived(where, "plan_id", m.get("plan_id"), plan.plan_id)
