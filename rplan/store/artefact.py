@@ -96,7 +96,7 @@ def loads(text: str, where: str | Path, max_depth: int = MAX_JSON_DEPTH) -> Any:
     ``json.JSONDecodeError`` (a ``ValueError``) as ``json.loads`` does."""
     depth = json_depth(text)
     if depth > max_depth:
-        raise ValueError(f"{where}: JSON nested {depth} levels deep (rplan reads at most {max_depth}; "
+        raise ValueError(f"{where}: JSON nested too deeply ({depth} levels; rplan reads at most {max_depth}: "
                          "corrupt or hand-made?)")
     return json.loads(text)
 
@@ -221,7 +221,7 @@ def read_sealed(path: str | Path) -> dict:
     except (OSError, ValueError) as e:
         raise ValueError(f"{p}: unreadable ({_first_line(e)})") from None
     if (depth := json_depth(text)) > MAX_JSON_DEPTH:
-        raise ValueError(f"{p}: unreadable (JSON nested {depth} levels deep, rplan reads at most {MAX_JSON_DEPTH})")
+        raise ValueError(f"{p}: unreadable (JSON nested too deeply: {depth} levels, rplan reads at most {MAX_JSON_DEPTH})")
     try:
         doc = json.loads(text)
     except (ValueError, RecursionError) as e:

@@ -104,7 +104,7 @@ def test_listing_reads_typed_manifests_and_skips_staging(root):
     assert isinstance(run.manifest, ValidationManifest) and run.id == f"{PID}/20260101T000000Z-aa"
     assert run.manifest.traces == ["traces/radius/1.parquet"]
     assert c.presets() == ["tiny"]
-    assert c.incomplete() == []
+    assert c.incomplete() == [root / "transitions" / "d3"]  # a directory of the layout without a manifest
 
 
 def test_an_unreadable_manifest_is_an_entry_with_a_one_line_error(root):

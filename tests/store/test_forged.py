@@ -197,7 +197,7 @@ def test_the_one_check_names_what_the_forgery_changed(forged, forgery):
     data, victim = forged[forgery]
     problems = integrity.problems(victim)
     assert len(problems) == 1 and "\n" not in problems[0], problems
-    expect = {"support_digit": r"support \d+ is not the sum of its DBMs'", "deep_plan_json": "nested 200000 levels",
+    expect = {"support_digit": r"support \d+ is not the sum of its DBMs'", "deep_plan_json": r"nested too deeply \(200000 levels",
               "swapped_partition": r"\d+ rows, manifest says \d+", "dataset_figure": "astar_audit.mean_expansions is 999.9",
               "dataset_summary": "summary.cost.median is", "plan_dbms": "rows.dbms is",
               "run_successes": r"variants\.[^ ]+\.suites\.[^ ]+\.successes is"}[forgery]
