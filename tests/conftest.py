@@ -1,16 +1,20 @@
+import json
 import os
 import shutil
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
+from filelock import FileLock
 
 os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
 
-from rplan.lattice import configurations  # noqa: E402
+from rplan import plan as PL  # noqa: E402
+from rplan.lattice import configurations, search, transitions  # noqa: E402
 from rplan.lattice.world import World  # noqa: E402
 
 
@@ -28,6 +32,15 @@ def small_configs(small_world) -> pd.DataFrame:
 @pytest.fixture(scope="session")
 def paper_world() -> World:
     return World()
+
+
+@pytest.fixture(scope="module")
+def small_plan():
+    """The plan of a 40 x 40 px world (one cell of margin), every configuration searched (the physics tests')."""
+    world = World(40, 40, 20, 1)
+    paths = search.solve(world, configurations.enumerate_all(world))
+    return PL.make_plan(pd.concat([transitions.transitions_table(p).to_pandas() for p in paths], ignore_index=True),
+                        world)
 
 
 def make_rng(seed: int = 0) -> np.random.Generator:
@@ -52,15 +65,40 @@ class TinyBuild:
         self.data, self.spec, self.result = data, spec, result
 
 
+TINY_SPEC = REPO / "pipeline" / "specs" / "tiny.toml"
+
+
+def session_root(tmp_path_factory) -> Path:
+    """The directory every pytest-xdist worker of this session shares (the base temp dir without xdist)."""
+    base = tmp_path_factory.getbasetemp()
+    return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+
+
+def build_tiny(root: Path) -> subprocess.CompletedProcess:
+    """The session's tiny build in ``root``: made by the first caller, under a file lock (any process,
+    any thread), and read from ``root/result.json`` by the others."""
+    root.mkdir(parents=True, exist_ok=True)
+    done = root / "result.json"
+    with FileLock(root.parent / f"{root.name}.lock"):
+        if not done.exists():
+            try:
+                r = rplan_cli("build", "--spec", str(TINY_SPEC), data=root / "data")
+            except subprocess.TimeoutExpired as e:  # recorded like a failure: no other worker tries again
+                r = subprocess.CompletedProcess(e.cmd, -1, "", f"rplan build timed out after {e.timeout:g} s")
+            done.write_text(json.dumps([r.args, r.returncode, r.stdout, r.stderr]))
+    return subprocess.CompletedProcess(*json.loads(done.read_text()))
+
+
 @pytest.fixture(scope="session")
 def tiny_build(tmp_path_factory) -> TinyBuild:
     """One ``rplan build --spec tiny`` per test session (dataset, plans and variants, validation,
-    dashboard). Read it only; a test that changes artefacts works on :func:`copy_data`."""
-    data = tmp_path_factory.mktemp("tiny-session") / "data"
-    spec = REPO / "pipeline" / "specs" / "tiny.toml"
-    r = rplan_cli("build", "--spec", str(spec), data=data)
+    dashboard), shared by the xdist workers (:func:`build_tiny`; on xdist it starts as soon as a worker
+    has collected a test that needs it, :func:`pytest_collection_finish`). Read it only; a test that
+    changes artefacts works on :func:`copy_data`."""
+    root = session_root(tmp_path_factory) / "tiny-session"
+    r = build_tiny(root)
     assert r.returncode == 0, r.stderr[-3000:]
-    return TinyBuild(data, spec, r)
+    return TinyBuild(root / "data", TINY_SPEC, r)
 
 
 @pytest.fixture(scope="session")
@@ -72,3 +110,24 @@ def copy_data(src: Path, dst: Path) -> Path:
     """A private copy of a data dir (modification times kept, so reuse checks see the same files)."""
     shutil.copytree(src, dst, symlinks=True)
     return dst
+
+
+def pytest_collection_modifyitems(config, items):
+    """On a pytest-xdist worker (``make test``: ``--dist loadfile``, a file's tests on one worker, so
+    each module fixture is built once) the files that hold tests marked slow come first, in their
+    order, and the quick files fill the end, so that no worker is left waiting for one long file."""
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        return
+    slow = {item.path for item in items if item.get_closest_marker("slow")}
+    items.sort(key=lambda item: item.path not in slow)
+
+
+def pytest_collection_finish(session):
+    """On a pytest-xdist worker whose tests need the session's tiny build, start it now in a thread
+    (the lock of :func:`build_tiny` lets one build run), so that it is done or under way when its
+    first test asks, instead of a worker waiting idle for it then."""
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        return
+    if any("tiny_build" in getattr(item, "fixturenames", ()) for item in session.items):
+        root = session_root(session.config._tmp_path_factory) / "tiny-session"  # what the tmp_path_factory fixture returns
+        threading.Thread(target=build_tiny, args=(root,), daemon=True).start()
