@@ -11,9 +11,11 @@ from __future__ import annotations
 
 import argparse
 import atexit
+import contextlib
 import importlib
 import json
 import os
+import signal
 import sys
 import threading
 import traceback
@@ -26,7 +28,7 @@ from .presets import DEFAULT_PRESET, override_dict
 
 
 def _add_common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data-dir", default=None, help="artefact root (default: $RPLAN_DATA_DIR or ./data of the repo)")
+    p.add_argument("--data-dir", default=None, help="artefact root (default: $RPLAN_DATA_DIR, else ./data in the working directory)")
 
 
 def _add_spec(p: argparse.ArgumentParser) -> None:
@@ -175,7 +177,35 @@ def _up_to_date(a) -> int | None:
     return 0
 
 
+def _raise_terminated(signum, _frame) -> None:
+    raise Terminated(signum)
+
+
+@contextlib.contextmanager
+def _stop_on_sigterm():
+    """SIGTERM is the one-line stop from the first instant: the handler is installed before the
+    command's modules load (seconds) or a spec or ``--configs`` file is read (a flow's session then
+    installs its own, :func:`pipeline.runtime.session`); the previous one comes back on the way out."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
 def main(argv: list[str] | None = None) -> int:
+    with _stop_on_sigterm():
+        try:
+            return _main(argv)
+        except Terminated as e:  # before the command's own handling begins (while parsing)
+            print(f"rplan: error: stopped by {e}", file=sys.stderr)
+            return 128 + e.signum
+
+
+def _main(argv: list[str] | None) -> int:
     ap = build_parser()
     a = ap.parse_args(argv)
     try:
@@ -193,6 +223,10 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as e:
         where = f"{e.filename}: " if getattr(e, "filename", None) else ""
         return _fail(a, f"{where}{e.strerror or e}")
+    except RuntimeError as e:
+        if "symlink loop" not in str(e).lower():  # pathlib's resolve() of a looping path (Python < 3.13)
+            raise
+        return _fail(a, str(e).strip().splitlines()[0])
     except Terminated as e:
         return _fail(a, f"stopped by {e}; unfinished output removed, child processes killed", 128 + e.signum)
     except KeyboardInterrupt:

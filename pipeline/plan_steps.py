@@ -6,6 +6,7 @@ the engines are :mod:`pipeline.build_steps`'s.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
 from collections.abc import Callable
@@ -14,6 +15,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from rplan.physics import integrity
 from rplan.physics.ablation import Variant
 from rplan.physics.rungs import RUNGS
 from rplan.store import artefact
@@ -102,15 +104,27 @@ def _reusable_run(engine: Engine, base: Path, key: str) -> dict | None:
         return None
     for d in sorted(base.iterdir(), reverse=True):
         if artefact.is_complete(d) and artefact.read_manifest(d).get("key") == key:
-            artefact.check(d)  # a damaged run fails naming the file, never reused
+            integrity.check(d)  # a damaged run fails naming the file, never reused
             engine.info("validation %s: reused (inputs unchanged)", d.name)
             return {"run_dir": str(d), **artefact.read_manifest(d)}
     return None
 
 
-def validation_stage(engine: Engine, spec: Spec, plan_set: dict, root: str, runner_kind: str,
-                     dask_address: str | None = None, suite: str | None = None, configs: str | None = None,
-                     reuse: bool = True, out: str | None = None, ablation: bool | None = None) -> dict:
+
+
+def validation_stage(engine: Engine, spec: Spec, plan_set: dict, root: str, runner_kind: str, *args, reuse: bool = True,
+                     out: str | None = None, **kw) -> dict:
+    """:func:`validation_run`; builds that may reuse a run hold the plan's runs lock
+    (:meth:`rplan.store.catalog.Catalog.runs_lock`) for it, so that of two at once the second reuses the
+    first's run instead of publishing another with its key."""
+    lock = Catalog(Path(root)).runs_lock(plan_set["default"])
+    with artefact.exclusive(lock) if reuse and out is None else contextlib.nullcontext():
+        return validation_run(engine, spec, plan_set, root, runner_kind, *args, reuse=reuse, out=out, **kw)
+
+
+def validation_run(engine: Engine, spec: Spec, plan_set: dict, root: str, runner_kind: str,
+                   dask_address: str | None = None, suite: str | None = None, configs: str | None = None,
+                   reuse: bool = True, out: str | None = None, ablation: bool | None = None) -> dict:
     """Validate the default plan, its context policy, the variants and the fair open loop; or, with
     ``ablation`` (default: the spec's ``validation.ablation``), every rung of the ablation ladder."""
     vspec = spec.validation

@@ -57,12 +57,12 @@ def _nan_to_none(x: float) -> float | None:
 
 
 def _summary(m: pd.DataFrame) -> dict[str, Any]:
-    m = m.astype({"success": bool})  # an object column would turn ~ into integer negation
+    ok = m["success"].to_numpy(dtype=bool)  # an object column would turn ~ into integer negation
     n = int(len(m))
-    k = int(m["success"].sum())
+    k = int(ok.sum())
     lo, hi = wilson_interval(k, n)
-    t = m.loc[m["success"], "time_s"].to_numpy(dtype=float)
-    fails = m.loc[~m["success"], "failure"].value_counts()
+    t = m["time_s"].to_numpy(dtype=float)[ok]
+    fails = m["failure"][~ok].value_counts()
     return {
         "n": n,
         "successes": k,
@@ -101,4 +101,19 @@ def summarise(metrics: pd.DataFrame, by: Sequence[str] = ("suite",)) -> dict[str
     for key, grp in metrics.groupby(by, sort=False):
         key = key if isinstance(key, tuple) else (key,)
         out["/".join(str(k) for k in key)] = _summary(grp)
+    return out
+
+
+def sort_metrics(metrics: pd.DataFrame) -> pd.DataFrame:
+    """A run's metrics rows in their one order, by (variant name, config_index): the same bytes whatever
+    order the variants ran or were listed in (a build resumed after a kill reads its plan set back)."""
+    return metrics.sort_values(["variant", "config_index"], kind="stable").reset_index(drop=True)
+
+
+def summarise_by_variant(metrics: pd.DataFrame) -> dict[str, Any]:
+    """A run's ``summary.json`` ``variants``: per variant, per suite (:func:`summarise`), plus per robustness subset."""
+    out: dict[str, Any] = {}
+    for v, m in metrics.groupby("variant", sort=True):
+        out[v] = {"suites": summarise(m, by=("suite",)),
+                  "subsets": summarise(m, by=("suite", "subset"))}
     return out
