@@ -7,17 +7,33 @@ SVG markup (XML prolog stripped, element ids prefixed so several SVGs can share 
 page) and a one-line caption saying what to look for. Figures are built with
 :class:`matplotlib.figure.Figure` directly (no pyplot state, no GUI backend) under a
 fixed ``svg.hashsalt`` and no date metadata, so the same data gives byte-identical SVG.
+
+Drawing is most of a page's time (matplotlib's text layout), so a chart function decorated with
+:func:`reused` draws only what changed: inside :func:`reuse_in` (the page build's chart directory) its
+:class:`Chart` is kept under the content digest of its arguments, its module's and this module's source
+and matplotlib's version, and the next page whose chart has the same digest reads it instead of drawing.
 """
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
+import functools
+import hashlib
+import inspect
 import io
+import json
 import re
 from dataclasses import dataclass
-from typing import Sequence
+from pathlib import Path
+from typing import Any, Callable, Iterator, Sequence
 
 import matplotlib
+import numpy as np
+import pandas as pd
 from matplotlib.figure import Figure
+
+from rplan.store.artefact import write_text
 
 from .common import is_baseline
 
@@ -93,6 +109,113 @@ def add_axes(fig: Figure, *args, **kw):
 
 def chart(name: str, fig: Figure, caption: str) -> Chart:
     return Chart(name, to_svg(fig, name), caption)
+
+
+# --- reuse by content digest -----------------------------------------------------------------------------
+_reuse: dict[str, Any] = {"dir": None, "used": set()}
+
+
+@contextlib.contextmanager
+def reuse_in(directory: Path) -> Iterator[set[str]]:
+    """Within the block, :func:`reused` chart functions keep and read their charts in ``directory``; yields the
+    digests the block used (what :func:`prune` keeps)."""
+    previous = dict(_reuse)
+    _reuse.update(dir=Path(directory), used=set())
+    try:
+        yield _reuse["used"]
+    finally:
+        _reuse.update(previous)
+
+
+def prune(directory: Path, keep: set[str]) -> None:
+    """Delete the kept charts of ``directory`` that no page of the last build used (the directory stays small)."""
+    for f in Path(directory).glob("*.json") if Path(directory).is_dir() else []:
+        if f.stem not in keep:
+            f.unlink(missing_ok=True)
+
+
+def _feed(h, obj: Any) -> None:
+    """Feed ``obj``'s content (not its identity) into hash ``h``; TypeError for what it cannot read."""
+    if obj is None or isinstance(obj, (bool, int, float, str, bytes, complex)):
+        h.update(repr((type(obj).__name__, obj)).encode())
+    elif isinstance(obj, (Path, np.generic, np.dtype)) or hasattr(obj, "isoformat"):
+        h.update(repr((type(obj).__name__, str(obj))).encode())
+    elif isinstance(obj, np.ndarray):
+        h.update(repr(("nd", obj.dtype.str, obj.shape)).encode())
+        if obj.dtype.hasobject:
+            _feed(h, obj.tolist())
+        else:
+            h.update(np.ascontiguousarray(obj).tobytes())
+    elif isinstance(obj, (pd.DataFrame, pd.Series, pd.Index)):
+        _feed_pandas(h, obj)
+    elif dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        _feed(h, (type(obj).__qualname__, {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}))
+    elif isinstance(obj, dict):
+        h.update(b"{")
+        for k, v in obj.items():  # in order: a chart draws a dict's items in its order
+            _feed(h, k)
+            _feed(h, v)
+        h.update(b"}")
+    elif isinstance(obj, (list, tuple)):
+        h.update(f"[{type(obj).__name__}{len(obj)}".encode())
+        for v in obj:
+            _feed(h, v)
+    elif isinstance(obj, (set, frozenset)):
+        _feed(h, sorted(obj, key=repr))
+    elif hasattr(obj, "__dict__") and not callable(obj):
+        _feed(h, (type(obj).__qualname__, vars(obj)))
+    else:
+        raise TypeError(f"no content digest for {type(obj).__qualname__}")
+
+
+def _feed_pandas(h, obj) -> None:
+    frame = obj.to_frame() if isinstance(obj, (pd.Series, pd.Index)) else obj
+    _feed(h, (type(obj).__name__, [str(c) for c in frame.columns], [str(t) for t in frame.dtypes],
+              getattr(obj, "name", None), len(frame)))
+    try:
+        _feed(h, pd.util.hash_pandas_object(frame, index=not isinstance(obj, pd.Index)).to_numpy())
+    except TypeError:  # unhashable cells (lists, dicts): their values, column by column
+        _feed(h, [frame.index.tolist(), *(frame[c].tolist() for c in frame.columns)])
+
+
+@functools.cache
+def _code_digest(source_file: str) -> str:
+    h = hashlib.sha256(matplotlib.__version__.encode())
+    for f in (__file__, source_file):
+        h.update(Path(f).read_bytes())
+    return h.hexdigest()
+
+
+def digest(fn: Callable, args: tuple, kwargs: dict) -> str | None:
+    """The content digest of ``fn(*args, **kwargs)``'s chart; None when an argument has no digest."""
+    h = hashlib.sha256(_code_digest(inspect.getsourcefile(fn)).encode())
+    try:
+        _feed(h, (fn.__module__, fn.__qualname__, args, kwargs))
+    except (TypeError, RecursionError):
+        return None
+    return h.hexdigest()[:32]
+
+
+def reused(fn: Callable[..., Chart | None]) -> Callable[..., Chart | None]:
+    """``fn`` draws only when no chart of the same content digest is kept (:func:`reuse_in`)."""
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        where = _reuse["dir"]
+        key = digest(fn, args, kwargs) if where is not None else None
+        if key is None:
+            return fn(*args, **kwargs)
+        _reuse["used"].add(key)
+        kept = where / f"{key}.json"
+        try:
+            doc = json.loads(kept.read_text(encoding="utf-8"))
+            return Chart(**doc) if doc is not None else None
+        except (OSError, ValueError, TypeError):
+            pass  # not kept yet, or unreadable: draw it
+        c = fn(*args, **kwargs)
+        where.mkdir(parents=True, exist_ok=True)
+        write_text(kept, json.dumps(dataclasses.asdict(c) if c is not None else None))
+        return c
+    return wrapper
 
 
 def variant_colours(variants: Sequence[str]) -> dict[str, str]:

@@ -10,6 +10,7 @@ from matplotlib.patches import Circle, Rectangle
 from rplan.physics.configs import MAP_BOUNDS
 
 from .chart_base import (
+    reused,
     BOX_COLOUR,
     GOAL_COLOUR,
     ROBOT_COLOUR,
@@ -64,6 +65,7 @@ def _draw_episode(ax, ep: TracedEpisode, tau: float, box_side: float, robot_r: f
                  color="#1a7f37" if ep.success else "#b42318", fontweight="normal")
 
 
+@reused
 def episodes_chart(name: str, eps: list[TracedEpisode], title: str, caption: str, tau: float = 5.0,
                    box_side: float = 16.0, robot_r: float = 7.0, ncols: int = 4) -> Chart:
     n = len(eps)

@@ -13,6 +13,7 @@ from rplan.lattice.world import BEHAVIOURS
 from rplan.plan.model import PAPER_TABLE1
 
 from .chart_base import (
+    reused,
     BEHAVIOUR_COLOURS,
     Chart,
     add_axes,
@@ -55,6 +56,7 @@ def _sbm_column(ax, x: int, s, sub, ndbm: int, behs: list[str], k: int, tot_supp
                 color="#333333" if alpha < 0.6 else "white")
 
 
+@reused
 def bm_tree(plan: PlanInfo) -> Chart:
     """The BM tree: task root, one node per SBM, its DBMs grouped by behaviour."""
     t1 = plan.table1
@@ -96,6 +98,7 @@ def bm_tree(plan: PlanInfo) -> Chart:
                  "execution order SBM k → k−1. Look for SBMs that need many DBMs.")
 
 
+@reused
 def table1_chart(plan: PlanInfo) -> Chart:
     t = plan.table1
     k = max(len(t), len(PAPER_TABLE1))
@@ -134,6 +137,7 @@ def table1_chart(plan: PlanInfo) -> Chart:
                  "of levels and the peak in the middle levels; far more DBMs means consolidation has work to do.")
 
 
+@reused
 def comparison_chart(df) -> Chart | None:
     """Variants comparison (a numeric column per metric, one row per variant), when it has one to chart."""
     if df is None or df.empty:

@@ -8,6 +8,7 @@ import numpy as np
 from rplan.lattice.world import BEHAVIOURS
 
 from .chart_base import (
+    reused,
     BEHAVIOUR_COLOURS,
     RASTER_POINTS,
     Chart,
@@ -18,6 +19,7 @@ from .chart_base import (
 from .datasets import TransitionsView
 
 
+@reused
 def behaviour_mix(tv: TransitionsView) -> Chart:
     names = [b for b in BEHAVIOURS if b in tv.behaviour_mix] + sorted(set(tv.behaviour_mix) - set(BEHAVIOURS))
     vals = np.array([tv.behaviour_mix[n] for n in names], float) * 100
@@ -34,6 +36,7 @@ def behaviour_mix(tv: TransitionsView) -> Chart:
                  "(the map is symmetric); forward runs are about half.")
 
 
+@reused
 def segments_chart(tv: TransitionsView) -> Chart:
     s = tv.segments
     fig = new_figure(4.8, 3.0)
@@ -49,6 +52,7 @@ def segments_chart(tv: TransitionsView) -> Chart:
                  "SBM levels back-tracking can find.")
 
 
+@reused
 def cost_chart(tv: TransitionsView) -> Chart:
     counts, edges = tv.cost_hist
     fig = new_figure(4.8, 3.0)
@@ -65,6 +69,7 @@ def cost_chart(tv: TransitionsView) -> Chart:
                  "single smooth hump; spikes or a cut-off tail hint at search caps.")
 
 
+@reused
 def cspace_chart(tv: TransitionsView) -> Chart:
     fig = new_figure(12.0, 3.6)
     titles = {"rb": "(a) robot–box: d_rb against a_rb", "rg": "(b) robot–goal: d_rg against a_rg",
@@ -102,6 +107,7 @@ def cspace_chart(tv: TransitionsView) -> Chart:
                  "near a_rb = 0, turns elsewhere.")
 
 
+@reused
 def audit_chart(tv: TransitionsView) -> Chart | None:
     e = tv.audit_excess
     if e is None or len(e) == 0:

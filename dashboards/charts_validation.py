@@ -10,6 +10,7 @@ from rplan.physics.configs import MAP_BOUNDS
 from rplan.physics.decisions import PROVENANCES
 
 from .chart_base import (
+    reused,
     FAILURE_COLOURS,
     VARIANT_COLOURS,
     Chart,
@@ -22,6 +23,7 @@ from .common import fmt_time, is_baseline, suite_rank
 from .validation_runs import HistoryPoint, SuiteStat
 
 
+@reused
 def success_chart(stats: list[SuiteStat], variants: list[str]) -> Chart:
     suites = list(dict.fromkeys(s.suite for s in stats))
     cols = variant_colours(variants)
@@ -62,6 +64,7 @@ def success_chart(stats: list[SuiteStat], variants: list[str]) -> Chart:
                  "Look for plan variants whose interval clears the open-loop baseline, and for suites that lag.")
 
 
+@reused
 def failures_chart(stats: list[SuiteStat], variants: list[str]) -> Chart:
     rows = [s for s in stats if sum(s.failures.values()) > 0] or stats
     reasons = sorted({r for s in rows for r in s.failures}, key=lambda r: (list(FAILURE_COLOURS).index(r)
@@ -88,6 +91,7 @@ def failures_chart(stats: list[SuiteStat], variants: list[str]) -> Chart:
                  "wandered off, timeout = too slow. Look for one reason dominating a suite.")
 
 
+@reused
 def heatmap_chart(heat: dict, variant: str) -> Chart:
     xe, ye, rate, n = heat["x_edges"], heat["y_edges"], heat["rate"], heat["n"]
     w = min(8.0, max(4.5, 0.32 * len(xe) + 1.5))
@@ -118,6 +122,7 @@ def heatmap_chart(heat: dict, variant: str) -> Chart:
                  "dashed: the paper's 120 x 80 px map). Look for red clusters near walls or outside the map.")
 
 
+@reused
 def time_chart(m, variant: str) -> Chart | None:
     g = m[(m.variant == variant) & m.success]
     if g.empty or "time_s" not in g:
@@ -136,6 +141,7 @@ def time_chart(m, variant: str) -> Chart | None:
                  "line: median). A lattice step or turn takes 1 s; look for long tails (detours).")
 
 
+@reused
 def history_chart(history: list[HistoryPoint], variant: str) -> Chart | None:
     if not history:
         return None
@@ -178,6 +184,7 @@ PROVENANCE_COLOURS = {"plan": "#0072B2", "perception_clamp": "#56B4E9", "reversa
                       "blocked_alternative": "#D55E00", "no_counterpart": "#999999"}
 
 
+@reused
 def provenance_chart(stats: list[SuiteStat]) -> Chart | None:
     """Share of executed behaviours by provenance, one stacked bar per (suite, variant) that counted any."""
     rows = [s for s in stats if s.provenance and sum(s.provenance.values()) > 0]

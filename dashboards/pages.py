@@ -9,7 +9,7 @@ from typing import Callable
 from rplan.store.artefact import code_version, write_text
 from rplan.store.catalog import Catalog
 
-from . import data, html
+from . import chart_base, data, html
 from .common import slug
 
 
@@ -27,6 +27,7 @@ def preset_page(root: Path, preset: str, out: Path | None = None) -> Path:
 
 
 BUILD_KEY = ".build-key.json"
+CHARTS = ".charts"
 
 
 def _key(view: data.DataDirView, wanted: list[str], out: Path) -> str:
@@ -54,7 +55,8 @@ def build(root: Path, out: Path | None = None, presets: list[str] | None = None,
     missing or partial data. Every artefact is verified first (:func:`dashboards.data.data_dir_view`): a damaged
     one is left out, shown as its one-line error and passed to ``warn``. When no artefact changed since the last
     build of the same pages (by content: :meth:`rplan.store.catalog.Catalog.fingerprint` of the verified
-    artefacts), the pages are kept as they are, unless ``force``.
+    artefacts), the pages are kept as they are, unless ``force``; a page that is drawn again draws only the charts
+    whose content changed (:func:`dashboards.chart_base.reused`, kept in ``<out>/.charts/<preset>/``).
     """
     root = Path(root)
     out = Path(out) if out is not None else Catalog(root).dashboard_dir
@@ -70,7 +72,10 @@ def build(root: Path, out: Path | None = None, presets: list[str] | None = None,
     built_by = f"rplan {code_version()}"
     for name in wanted:
         pv = data.preset_view(cat, name, heavy=True)
-        _write(out / f"{slug(name)}.html", html.render_preset(pv, root, out, built_by))
+        kept = out / CHARTS / slug(name)  # the page's charts by content digest: drawn only when they changed
+        with chart_base.reuse_in(kept) as used:
+            _write(out / f"{slug(name)}.html", html.render_preset(pv, root, out, built_by))
+        chart_base.prune(kept, used)
     names = list(dict.fromkeys([*known, *wanted]))
     built = {n for n in names if (out / f"{slug(n)}.html").is_file()}
     views = [data.preset_view(cat, n, heavy=False) for n in names]

@@ -19,7 +19,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import dashboards
 from rplan.store.catalog import Catalog
 from rplan.store.staging import building, clean_stale
 
@@ -46,6 +45,8 @@ def publish_dataset(spec: Spec, staging: str, final: str, results: list, started
 
 
 def dashboard(root: str, preset: str) -> str:
+    import dashboards  # deferred: matplotlib, jinja2 and scipy load only for a build that draws the page
+
     dashboards.build(Path(root), presets=[preset])
     return str(dashboards.preset_page(Path(root), preset))
 
@@ -77,7 +78,8 @@ def dataset_stage(engine: Engine, spec: Spec, root: str, runner_kind: str = "thr
 
 def build_stages(engine: Engine, spec: Spec, root: str, runner_kind: str = "threads",
                  dask_address: str | None = None) -> dict[str, Any]:
-    """Every stage of one build: the dataset, the plan set, its validation, the dashboard page."""
+    """Every stage of one build: the dataset, the plan set, its validation, the dashboard page (not for a
+    dataset-only build, ``plan.enabled = false``)."""
     result: dict[str, Any] = {"spec": spec.name, "spec_hash": spec.spec_hash(), "root": root}
     engine.info("build %s on the %s engine: data dir %s", spec.name, engine.name, root)
     Catalog(root).clean_staging()  # dead runs' leftovers go even when every stage is reused
@@ -90,6 +92,9 @@ def build_stages(engine: Engine, spec: Spec, root: str, runner_kind: str = "thre
         if spec.validation.enabled:
             result["validation"] = plan_steps.validation_stage(engine, spec, result["plans"], root, runner_kind,
                                                                dask_address)
+    else:  # a dataset-only build draws no page: the next full build or ``rplan dashboard`` draws it
+        engine.info("dashboard: not drawn for a dataset-only build (plan.enabled = false); `rplan dashboard` draws it")
+        return result
     started = time.perf_counter()
     result["dashboard"] = engine.dashboard(root, spec.name)
     engine.info("dashboard %s: written (%.1f s)", result["dashboard"], time.perf_counter() - started)

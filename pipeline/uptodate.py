@@ -74,7 +74,7 @@ def check(root: Path, key: str | None) -> dict | None:
     try:
         if any(artefact.file_hash(p, 64) != sha for p, sha in files.items()):
             return None
-        if page is None or artefact.file_hash(result["dashboard"], 64) != page:
+        if "dashboard" in result and (page is None or artefact.file_hash(result["dashboard"], 64) != page):
             return None
     except (OSError, KeyError, TypeError):
         return None

@@ -7,19 +7,44 @@ from typing import Any, Sequence
 
 import numpy as np
 import pandas as pd
-from scipy.stats import binomtest
 
 from rplan.physics.decisions import PROVENANCES
 
+#: The two-sided normal quantile ``scipy.special.ndtri(0.5 + 0.5 * c)`` of the confidences the project uses,
+#: to the last bit (tests/physics/test_suites.py checks them against scipy): a dataset-only build, which
+#: summarises its A* audit, then never imports scipy.stats (about a second of start-up).
+NORMAL_QUANTILES = {0.95: 1.959963984540054, 0.99: 2.5758293035489004}
+
+
+def _quantile(confidence: float) -> float:
+    z = NORMAL_QUANTILES.get(confidence)
+    if z is None:
+        from scipy.special import ndtri  # deferred: only a confidence outside NORMAL_QUANTILES needs scipy
+
+        z = float(ndtri(0.5 + 0.5 * confidence))
+    return z
+
 
 def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion (``scipy.stats.binomtest``); ``(0, 1)`` when ``n == 0``."""
+    """Wilson score interval of a binomial proportion; ``(0, 1)`` when ``n == 0``.
+
+    The formula of ``scipy.stats.binomtest(k, n).proportion_ci(method="wilson")`` (Newcombe 1998), written out in
+    the same operations so the bounds are the same floats (tests/physics/test_suites.py compares them)."""
     if n < 0 or successes < 0 or successes > n:
         raise ValueError(f"wilson_interval: need 0 <= successes <= n, got {successes}, {n}")
     if n == 0:
         return (0.0, 1.0)
-    ci = binomtest(int(successes), int(n)).proportion_ci(confidence_level=confidence, method="wilson")
-    return (float(ci.low), float(ci.high))
+    if not 0 < confidence < 1:
+        raise ValueError(f"wilson_interval: need 0 < confidence < 1, got {confidence}")
+    k, n = int(successes), int(n)
+    z = _quantile(confidence)
+    p = k / n
+    denom = 2 * (n + z ** 2)
+    center = (2 * n * p + z ** 2) / denom
+    delta = z / denom * math.sqrt(4 * n * p * (1 - p) + z ** 2)
+    lo = 0.0 if k == 0 else center - delta
+    hi = 1.0 if k == n else center + delta
+    return (float(lo), float(hi))
 
 
 def provenance_shares(m: pd.DataFrame) -> dict[str, Any]:

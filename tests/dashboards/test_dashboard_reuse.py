@@ -1,13 +1,17 @@
 """The dashboard is rebuilt only when an artefact changed (a warm ``rplan build`` keeps the pages), and it
-tells by content: it reads verified artefacts only, so a same-size edit that keeps the mtime is seen too."""
+tells by content: it reads verified artefacts only, so a same-size edit that keeps the mtime is seen too. A page
+drawn again draws only the charts whose content digest changed."""
 
 from __future__ import annotations
 
 import os
 
+import numpy as np
+import pandas as pd
+
 import dashboards
-from dashboards import data
-from dashboards.pages import BUILD_KEY, _unchanged
+from dashboards import chart_base, data
+from dashboards.pages import BUILD_KEY, CHARTS, _unchanged
 
 from conftest import copy_data
 
@@ -72,3 +76,45 @@ def test_unchanged_artefacts_keep_the_pages_and_any_change_rebuilds(tiny_data, t
     last = page.stat().st_mtime_ns
     dashboards.build(data_dir, out, presets=["tiny"], force=True)
     assert page.stat().st_mtime_ns != last
+
+
+def test_a_redrawn_page_draws_only_the_charts_whose_content_changed(tiny_data, tmp_path, monkeypatch):
+    data_dir = copy_data(tiny_data, tmp_path / "data")
+    out = tmp_path / "dash"
+    drawn: list[str] = []
+    real = chart_base.to_svg
+    monkeypatch.setattr(chart_base, "to_svg", lambda fig, name: drawn.append(name) or real(fig, name))
+    dashboards.build(data_dir, out, presets=["tiny"])
+    page = out / "tiny.html"
+    first, kept = page.read_bytes(), out / CHARTS / "tiny"
+    assert len(drawn) >= 5 and len(list(kept.glob("*.json"))) >= 5, drawn
+
+    drawn.clear()
+    (kept / "stray.json").write_text("{}")  # no page uses it: pruned
+    one = sorted(kept.glob("*.json"))[0]
+    one.unlink()
+    dashboards.build(data_dir, out, presets=["tiny"], force=True)
+    assert len(drawn) == 1, drawn  # only the chart that was not kept
+    assert page.read_bytes() == first, "a kept chart must give the page it drew"
+    assert not (kept / "stray.json").exists() and one.is_file()
+
+    drawn.clear()
+    one.write_text("not json")  # unreadable: drawn again, not trusted
+    dashboards.build(data_dir, out, presets=["tiny"], force=True)
+    assert len(drawn) == 1 and page.read_bytes() == first
+
+
+def test_the_digest_reads_content_not_identity():
+    def fn(*a, **k):
+        return None
+
+    a = pd.DataFrame({"x": [1.0, 2.0], "b": ["forward", "turn_left"]})
+    b = pd.DataFrame({"x": [1.0, 2.0], "b": ["forward", "turn_left"]})
+    key = chart_base.digest(fn, (a, {"n": np.arange(3)}), {})
+    assert key == chart_base.digest(fn, (b, {"n": np.arange(3)}), {})
+    b.loc[1, "x"] = 2.5
+    assert chart_base.digest(fn, (b, {"n": np.arange(3)}), {}) != key
+    assert chart_base.digest(fn, (a, {"n": np.arange(4)}), {}) != key
+    assert chart_base.digest(fn, ({"p": 1, "q": 2},), {}) != chart_base.digest(fn, ({"q": 2, "p": 1},), {})
+    assert chart_base.digest(fn, (a,), {"variant": "x"}) != chart_base.digest(fn, (a,), {"variant": "y"})
+    assert chart_base.digest(fn, (lambda: 1,), {}) is None  # no content to read: drawn, never reused

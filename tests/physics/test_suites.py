@@ -355,6 +355,23 @@ def test_every_suite_runs_and_summarises():
 # --------------------------------------------------------------------------
 
 
+def test_wilson_is_scipys_interval_to_the_last_bit():
+    """The hand formula (no scipy.stats at import) gives binomtest's Wilson bounds as the same floats."""
+    from scipy.special import ndtri
+    from scipy.stats import binomtest
+    from rplan.physics.metrics import NORMAL_QUANTILES
+
+    for c, z in NORMAL_QUANTILES.items():
+        assert z == float(ndtri(0.5 + 0.5 * c))
+    for n in (*range(1, 60), 250, 900, 1000, 2700, 323_680):
+        for k in sorted({0, 1, n // 3, n // 2, n - 1, n}):
+            for c in (0.95, 0.99, 0.8):
+                ci = binomtest(k, n).proportion_ci(confidence_level=c, method="wilson")
+                assert wilson_interval(k, n, c) == (float(ci.low), float(ci.high)), (k, n, c)
+    with pytest.raises(ValueError):
+        wilson_interval(1, 2, confidence=1.0)
+
+
 def test_wilson_known_values():
     # hand values: centre (p + z^2/2n) / (1 + z^2/n), half-width z sqrt(p(1-p)/n + z^2/4n^2) / (1 + z^2/n)
     z = float(norm.ppf(0.975))
