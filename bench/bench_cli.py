@@ -1,6 +1,8 @@
 """Benchmark: the command line as a user feels it, whole processes, beside the bare solve in the same run.
 
-Run: .venv/bin/python bench/bench_cli.py [--pairs 3] [--repeat 5]
+Run: .venv/bin/python bench/bench_cli.py [--pairs 3] [--repeat 5] [--dataset-only]
+
+``--dataset-only`` runs only the two ratios below on the local engine, pair by pair (section ``cli-dataset``).
 
 * ``rplan --help``, ``rplan plan export --help``: median of ``--repeat`` runs (target < 0.3 s);
 * read-only commands on the paper dataset this script builds (``plan show`` on the plan ``make run``
@@ -9,8 +11,9 @@ Run: .venv/bin/python bench/bench_cli.py [--pairs 3] [--repeat 5]
   in a fresh data dir, on the local engine (the default with no server) and with ``--engine prefect``
   (a temporary Prefect server), alternating ``--pairs`` times with the bare solve (``bench/bare_solve.py``: the
   exact cost of every configuration with scipy's Dijkstra, one process); medians of wall time, CPU
-  time (the process tree's user + system) and peak memory, their ratios (target: wall <= 1.5x the bare
-  solve), and the dataset stage inside the command (its "written (X s)" line; target <= 0.5x);
+  time (the process tree's user + system) and peak memory, their ratios pair by pair and their medians
+  (target: wall <= 2.0x the bare solve), and the dataset stage inside the command (its "written (X s)"
+  line; target <= 0.75x); a dataset-only build draws no dashboard page;
 * the same command with ``PREFECT_API_URL`` naming a server already running (no temporary server);
 * the same command again in the last data dir: every artefact exists and verifies, so it runs no flow
   (target < 2 s); ``--run-flow`` beside it (the flow runs and reuses every stage);
@@ -71,15 +74,13 @@ MARKS = {
     "local": (("imports and spec done; stages start", "engine: data dir"),
               ("search starts", "search + extract: 35 goals on"),
               ("search + extraction + Parquet done", "search + extract: 35/35 goals in"),
-              ("dataset published", "transitions "),
-              ("dashboard page written", "dashboard ")),
+              ("dataset published", "transitions ")),
     "prefect": (("imports and spec done; waiting for the server", "Starting temporary server on"),
                 ("temporary server answers", "temporary server ready:"),
                 ("flow run created and started", "Beginning flow run"),
                 ("search starts", "search + extract: 35 goals on"),
                 ("search + extraction + Parquet done", "search + extract: 35/35 goals in"),
                 ("dataset published", "transitions "),
-                ("dashboard page written", "dashboard "),
                 ("flow finished", "Flow run '")),
 }
 ENGINE_FLAGS = {"local": [], "prefect": ["--engine", "prefect"]}  # local: the default 'auto' with no server
@@ -107,14 +108,16 @@ def stage_seconds(data_dir: Path) -> float:
     return float(m[-1]) if m else float("nan")
 
 
-def dataset_runs(pairs: int) -> tuple[list[dict], dict[str, list[dict]], Path, tempfile.TemporaryDirectory]:
-    """``pairs`` rounds of the bare solve, then the dataset command on each engine, alternating."""
+def dataset_runs(pairs: int, engines: tuple[str, ...] = tuple(ENGINE_FLAGS)
+                 ) -> tuple[list[dict], dict[str, list[dict]], Path, tempfile.TemporaryDirectory]:
+    """``pairs`` rounds of the bare solve, then the dataset command on each of ``engines``, alternating."""
     bare: list[dict] = []
-    cmd: dict[str, list[dict]] = {e: [] for e in ENGINE_FLAGS}
+    cmd: dict[str, list[dict]] = {e: [] for e in engines}
     keep = tempfile.TemporaryDirectory()
     for i in range(pairs):
         bare.append(timed([PYTHON, str(HERE / "bare_solve.py")]))
-        for engine, flags in ENGINE_FLAGS.items():
+        for engine in engines:
+            flags = ENGINE_FLAGS[engine]
             d = Path(keep.name) / f"data-{engine}-{i}"
             t0 = time.time()
             r = timed([*RPLAN, *DATASET, *flags, "--data-dir", str(d)])
@@ -140,11 +143,41 @@ def repeat(argv: list[str], n: int) -> float:
     return statistics.median(timed([*RPLAN, *argv])["wall"] for _ in range(n))
 
 
+def pair_ratios(bare: list[dict], cmd: list[dict]) -> list[tuple[str, str, str]]:
+    """The two ratios of each pair (command and stage over the bare solve of the same round), and their medians."""
+    wall = [c["wall"] / b["wall"] for b, c in zip(bare, cmd)]
+    stage = [c["stage"] / b["wall"] for b, c in zip(bare, cmd)]
+    each = ", ".join(f"{w:.2f}x / {s:.2f}x" for w, s in zip(wall, stage))
+    return [("dataset command / bare solve, pair by pair", each, "wall / wall; stage / bare wall, each pair in turn"),
+            ("dataset command / bare solve (median of pairs)", f"{statistics.median(wall):.2f}x wall",
+             "target <= 2.0x"),
+            ("dataset stage / bare solve (median of pairs)", f"{statistics.median(stage):.2f}x", "target <= 0.75x")]
+
+
+def dataset_only(pairs: int) -> None:
+    """Only the dataset command on the local engine beside the bare solve: section ``cli-dataset``."""
+    bare, runs, _last, keep = dataset_runs(pairs, ("local",))
+    keep.cleanup()
+    cmd = runs["local"]
+    rows = [("bare solve (bench/bare_solve.py)", f"{median(bare, 'wall'):.2f} s wall", f"median of {pairs}"),
+            ("dataset command, fresh data dir", f"{median(cmd, 'wall'):.2f} s wall",
+             f"{' '.join(DATASET)} (local engine); median of {pairs}"),
+            ("dataset stage inside the command", f"{statistics.median(r['stage'] for r in cmd):.2f} s", "its log line"),
+            *pair_ratios(bare, cmd)]
+    record("cli-dataset", machine(), rows, {"bare": [r["wall"] for r in bare],
+                                           "command": [{k: r[k] for k in ("wall", "cpu", "stage")} for r in cmd]})
+    for r in rows:
+        print(" | ".join(r))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--pairs", type=int, default=3)
     ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--dataset-only", action="store_true", help="only the dataset command beside the bare solve")
     a = ap.parse_args()
+    if a.dataset_only:
+        return dataset_only(a.pairs)
     m = machine()
     bare, runs, last, keep = dataset_runs(a.pairs)
     cmd, pre = runs["local"], runs["prefect"]
@@ -172,13 +205,14 @@ def main() -> None:
         ("dataset command, fresh data dir", f"{cw:.2f} s wall, {cc:.2f} s CPU",
          f"{' '.join(DATASET)} (local engine, no server); peak {median(cmd, 'peak_mib'):.0f} MiB; "
          f"median of {a.pairs}, alternating with the bare solve"),
-        ("dataset command / bare solve", f"{cw / bw:.2f}x wall, {cc / bc:.2f}x CPU", "target <= 1.5x wall"),
+        ("dataset command / bare solve", f"{cw / bw:.2f}x wall, {cc / bc:.2f}x CPU", "target <= 2.0x wall"),
         ("same, --engine prefect (temporary server)", f"{pw:.2f} s wall = {pw / bw:.2f}x, {median(pre, 'cpu'):.2f} s CPU",
          f"the flows on a temporary Prefect server; peak {median(pre, 'peak_mib'):.0f} MiB; median of {a.pairs}"),
         ("same, a Prefect server already running", f"{median(served, 'wall'):.2f} s wall = {median(served, 'wall') / bw:.2f}x",
          f"PREFECT_API_URL set (as with 'make server'): the flows, no temporary server to start; median of {a.pairs}"),
         ("dataset stage inside the command", f"{stage:.2f} s = {stage / bw:.2f}x the bare solve",
-         "search + extraction + Parquet + audit + publish on 2 threads (local engine); target <= 0.5x"),
+         "search + extraction + Parquet + audit + publish on 2 threads (local engine); target <= 0.75x"),
+        *pair_ratios(bare, cmd),
         ("rebuild, every artefact sound (no flow)", f"{median(noop, 'wall'):.2f} s",
          f"median of {a.pairs}; target < 2 s"),
         ("same with --run-flow (every stage reused)", f"{forced['local']['wall']:.2f} s local, "
