@@ -13,6 +13,9 @@ before the flow began (start-up: Python, imports, the temporary server), and
 exits 1 if the re-run did not reuse the dataset or its time after start-up was
 more than ``--max-ratio`` of the build's (the start-up is a fixed cost of every
 command, ~8 s with a temporary server, ~2-3 s with PREFECT_API_URL set).
+
+``--profile-plans DATA_DIR`` instead profiles the plan stage of the paper spec in this process (one worker,
+the default variant only, the dataset copied from DATA_DIR, which is only read) and prints each phase's share.
 """
 
 from __future__ import annotations
@@ -58,6 +61,36 @@ def _startup(log: str, started: datetime) -> float | None:
     return max(0.0, (t - started).total_seconds())
 
 
+#: The plan stage's phases, each a function whose cumulative time the profile reads.
+PLAN_PHASES = (("back-tracking (streamed)", "backtrack_stream.py", "backtrack_dataset"),
+               ("interior states", "backtrack_interior.py", "interior_states"),
+               ("re-solving every configuration for the closed loop's optimum", "closedloop.py", "optimal_outcomes"),
+               ("consolidation (radius rule)", "consolidation.py", "consolidate"),
+               ("  of it: prototypes (nearest queries)", "prototypes.py", "condense"),
+               ("closed-loop comparison (10,000 configurations)", "build.py", "comparison_rows"),
+               ("numba: loading cached kernels", "caching.py", "load_overload"))
+
+
+def profile_plans(src: Path) -> None:
+    import cProfile
+    import pstats
+
+    from pipeline import plan_steps
+    from pipeline.spec import load_spec
+
+    spec = load_spec("paper", ["runner.workers=1", "plan.variants=[]"])
+    with tempfile.TemporaryDirectory() as tmp:
+        shutil.copytree(src / "transitions" / spec.dataset_id(), Path(tmp) / "transitions" / spec.dataset_id())
+        prof = cProfile.Profile()
+        prof.runcall(plan_steps.plan, spec, str(Path(tmp) / "transitions" / spec.dataset_id()), tmp, print)
+    stats = pstats.Stats(prof).stats
+    total = max(v[3] for k, v in stats.items() if k[2] == "build_plan_set")
+    print(f"plan stage, one variant, one process: {total:.1f} s (profiled)")
+    for label, file, fn in PLAN_PHASES:
+        t = sum(v[3] for k, v in stats.items() if k[0].endswith(file) and k[2] == fn)
+        print(f"{label}: {t:.1f} s, {t / total:.0%}")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--spec", default="paper")
@@ -66,7 +99,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--data-dir", default=None, help="must not hold the dataset yet (default: a temporary dir)")
     ap.add_argument("--keep", action="store_true", help="keep the temporary data dir")
     ap.add_argument("--max-ratio", type=float, default=0.25, help="largest acceptable re-run / build time")
+    ap.add_argument("--profile-plans", metavar="DATA_DIR", type=Path, help="profile the plan stage instead")
     args = ap.parse_args(argv)
+    if args.profile_plans:
+        profile_plans(args.profile_plans)
+        return 0
 
     data = Path(args.data_dir) if args.data_dir else Path(tempfile.mkdtemp(prefix="rplan-bench-"))
     try:

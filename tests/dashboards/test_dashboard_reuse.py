@@ -4,6 +4,7 @@ drawn again draws only the charts whose content digest changed."""
 
 from __future__ import annotations
 
+import json
 import os
 
 import numpy as np
@@ -118,3 +119,20 @@ def test_the_digest_reads_content_not_identity():
     assert chart_base.digest(fn, ({"p": 1, "q": 2},), {}) != chart_base.digest(fn, ({"q": 2, "p": 1},), {})
     assert chart_base.digest(fn, (a,), {"variant": "x"}) != chart_base.digest(fn, (a,), {"variant": "y"})
     assert chart_base.digest(fn, (lambda: 1,), {}) is None  # no content to read: drawn, never reused
+
+
+def test_a_dataset_only_build_draws_no_page_and_stays_up_to_date(tmp_path):
+    """plan.enabled = false: the dataset, no dashboard page (``rplan dashboard`` draws it); the rebuild exits early."""
+    from conftest import rplan_cli
+
+    data_dir = tmp_path / "data"
+    argv = ("build", "--spec", "tiny", "--set", "plan.enabled=false", "--set", "validation.enabled=false")
+    env = {"RPLAN_ENGINE": "local"}
+    r = rplan_cli(*argv, data=data_dir, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "dashboard" not in json.loads(r.stdout) and any((data_dir / "transitions").iterdir())
+    assert not (data_dir / "dashboard" / "tiny.html").exists()
+    again = rplan_cli(*argv, data=data_dir, env=env)
+    assert again.returncode == 0 and "up to date" in again.stderr, again.stderr[-2000:]
+    page = rplan_cli("dashboard", "--preset", "tiny", data=data_dir)
+    assert page.returncode == 0 and (data_dir / "dashboard" / "tiny.html").is_file(), page.stderr[-2000:]
