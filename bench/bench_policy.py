@@ -28,7 +28,7 @@ from rplan.lattice.world import World
 from rplan.plan import backtrack as bt
 from rplan.plan import closedloop as cl
 from rplan.plan import consolidation as C
-from rplan.plan import policy as P
+from rplan.plan import context_policy as P
 from rplan.plan.filter_policy import FilterPolicy
 from rplan.plan.plan_params import ConsolidationParams, ContextParams
 

@@ -10,7 +10,7 @@ disabled) so the number is episodes-of-60-s per wall-clock minute. Target:
 Prints a table: single process and ``--workers`` processes (run_chunk over
 a ProcessPoolExecutor), for a numpy-vectorised and a pure-Python cheap
 policy and, with ``--plan``, the plan's FilterPolicy and ContextPolicy
-(rplan.plan.policy; about 50-100 us per query), then a per-episode cost
+(rplan.plan.context_policy; about 50-100 us per query), then a per-episode cost
 breakdown (physics steps, state features, policy call, the rest of the
 loop). With the default lattice execution the policy is queried once per
 completed behaviour (~2 per simulated second), not every tick.
@@ -75,7 +75,7 @@ def _plan_policy(kind: str):
     """Loaded and fitted once per process (a plan has ~19,000 filter states)."""
     from rplan import plan as planmod
     from rplan.plan.filter_policy import FilterPolicy
-    from rplan.plan.policy import ContextPolicy
+    from rplan.plan.context_policy import ContextPolicy
 
     p = planmod.load_plan(PLAN_DIR)
     return (ContextPolicy() if kind == "context" else FilterPolicy()).fit(p)

@@ -51,7 +51,7 @@ def _run(job) -> tuple[np.ndarray, list[int]]:
     for start in range(0, len(configs), block):
         m, _ = run_chunk(configs, range(start, min(start + block, len(configs))), agent, params, seed)
         ok.extend(m.success.astype(bool).tolist())
-        sizes.append(int(len(policy.prototypes_) + len(policy._buffer_states)))
+        sizes.append(int(len(policy.prototypes_)))
     return np.asarray(ok), sizes
 
 

@@ -39,7 +39,7 @@ from rplan.physics.runs import run_chunk
 from rplan.physics.suites import lattice_suite, outside_map_suite, robustness_suite, unseen_suite
 from rplan.plan.filter_policy import FilterPolicy
 from rplan.plan.plan_params import PolicyParams
-from rplan.plan.policy import ContextPolicy
+from rplan.plan.context_policy import ContextPolicy
 from rplan.store import artefact
 from rplan.store.catalog import METRICS, SUITES, SUMMARY, TRACES, trace_file
 

@@ -70,13 +70,21 @@ class PolicyAgent:
     :meth:`reset` (call it at each episode start) calls the policy's
     ``reset()`` when present. :meth:`act` returns a
     :class:`~rplan.physics.decisions.Decision` whose alternatives are the plan's
-    nearest filters of other behaviours (none unless the policy has fitted
-    prototypes, see :func:`rplan.physics.decisions.alternative_behaviour`).
+    nearest filters of other behaviours (none unless the policy offers
+    ``nearest_excluding``, see :func:`rplan.physics.decisions.alternative_behaviour`).
+
+    Online growth (the paper's 3.4, a policy whose ``online`` is true): after each decision the
+    agent adds the perceived state to the chosen filter, ``policy.partial_fit(state, dbm_index,
+    prototype)`` with the ``dbm_index`` and ``prototype`` (its target's row) of the step's info
+    (:meth:`rplan.plan.filter_policy.FilterPolicy.partial_fit`).
     """
 
     def __init__(self, policy: Any) -> None:
         self.policy = policy
         self.mode = policy_mode(policy)
+        self.online = bool(getattr(policy, "online", False))
+        if self.online and (self.mode != "step" or not callable(getattr(policy, "partial_fit", None))):
+            raise TypeError(f"online policy {type(policy).__name__} needs step(state) and partial_fit(...)")
         self._ctx = None
 
     def reset(self) -> None:
@@ -102,6 +110,8 @@ class PolicyAgent:
             b = info["behaviour"] if info.get("behaviour") is not None else policy.predict(state[None, :])[0]
         else:
             b = policy.predict(state[None, :])[0]
+        if self.online:
+            policy.partial_fit(state[None, :], [info["dbm_index"]], [info["prototype"]])
         return Decision(int(b), info, lambda exclude: alternative_behaviour(policy, state, exclude))
 
 

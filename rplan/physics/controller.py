@@ -1,7 +1,7 @@
 """Execution semantics: how the physics controller runs a lattice plan.
 
 The plan (a BM tree of DBMs whose perception filters hold *lattice* states,
-see :mod:`rplan.plan.policy`) was built in the lattice world of
+see :mod:`rplan.plan.context_policy`) was built in the lattice world of
 :mod:`rplan.lattice.world`: a decision is taken at a lattice state, its behaviour is
 one lattice transition (``turn_left``/``turn_right``: the heading index
 ``k -> k +- 1``; ``forward``: one step to the next lattice point, pushing a

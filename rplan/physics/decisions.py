@@ -8,7 +8,6 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from rplan.lattice.cspace import distance
 from rplan.lattice.world import FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from rplan.physics.perception import LatticeView
 
@@ -27,25 +26,16 @@ def guard_reversal(b: int, last: int | None, mode: str) -> int:
 
 
 def alternative_behaviour(policy: Any, state: np.ndarray, exclude: set[int]) -> tuple[int, dict] | None:
-    """The nearest filter of a DBM whose behaviour is not in ``exclude``.
-
-    For :class:`rplan.plan.filter_policy.FilterPolicy` and :class:`rplan.plan.policy.ContextPolicy`
-    (read-only use of the fitted prototypes, under the plan's distance ``D``);
-    ``None`` for any other policy or when nothing is left.
-    """
-    base = getattr(policy, "base_", policy)
-    protos = getattr(base, "prototypes_", None)
-    if protos is None or not len(protos):
+    """The nearest filter of a DBM whose behaviour is not in ``exclude``: the policy's
+    ``nearest_excluding(state, exclude)`` (:meth:`rplan.plan.filter_policy.FilterPolicy.nearest_excluding`;
+    an exported plan's agent offers its filter policy as ``base_``); ``None`` for any other policy or
+    when nothing is left."""
+    find = getattr(policy, "nearest_excluding", None) or getattr(getattr(policy, "base_", None),
+                                                                 "nearest_excluding", None)
+    alt = find(state, exclude) if callable(find) else None
+    if alt is None:
         return None
-    pb = base.dbm_behaviour_[base.prototype_dbm_]
-    d = distance(np.asarray(state, float)[None, :], protos, base.angle_weight_)
-    d = np.where(np.isin(pb, list(exclude)), np.inf, d)
-    j = int(np.argmin(d))
-    if not np.isfinite(d[j]):
-        return None
-    g = int(base.prototype_dbm_[j])
-    return int(base.dbm_behaviour_[g]), {"sbm": int(base.dbm_sbm_[g]), "dbm": int(base.dbm_dbm_[g]),
-                                         "distance": float(d[j])}
+    return alt.behaviour_code, {"sbm": alt.sbm, "dbm": alt.dbm, "distance": alt.distance}
 
 
 class Decision(int):

@@ -3,8 +3,8 @@
 Modules: :mod:`~rplan.plan.backtrack` (the paper's Fig. 5), :mod:`~rplan.plan.consolidation`
 (the similarity filter and scikit-learn variants), :mod:`~rplan.plan.model` (:class:`Plan`, Table 1),
 :mod:`~rplan.plan.io` (``plan.json`` / ``filters.parquet``), :mod:`~rplan.plan.build` (assembling a
-plan and its variants), :mod:`~rplan.plan.policy` (nearest-filter selection, eq. 2, from
-:mod:`~rplan.plan.filter_policy`, and the BM-tree context policy) and
+plan and its variants), :mod:`~rplan.plan.filter_policy` (nearest-filter selection, eq. 2),
+:mod:`~rplan.plan.context_policy` (the BM-tree context policy) and
 :mod:`~rplan.plan.closedloop` (lattice closed loops); their parameter dataclasses are in
 :mod:`~rplan.plan.plan_params`. The names below are the plan's public API.
 

@@ -12,7 +12,7 @@ from threadpoolctl import threadpool_limits
 import rplan.plan.backtrack as bt
 import rplan.plan.closedloop as closedloop
 import rplan.plan.consolidation as consolidation
-import rplan.plan.policy as pol
+import rplan.plan.context_policy as pol
 from rplan.lattice.world import World
 from rplan.plan.filter_policy import FilterPolicy
 from rplan.plan.model import Plan, PlanExecution, jsonable, table1

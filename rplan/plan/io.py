@@ -26,6 +26,7 @@ from rplan.plan.model import (
     filters_sha256,
     jsonable,
     normalise_prototypes,
+    origin_columns,
     table1_records,
 )
 from rplan.store import artefact
@@ -39,7 +40,8 @@ SCHEMA_PATH = Path(__file__).parent / "schemas" / "plan.schema.json"
 
 # --- saving / loading --------------------------------------------------------
 def plan_document(plan: Plan, inline_limit: int = INLINE_LIMIT, created_at: str | None = None) -> dict:
-    inline = len(plan.prototypes) <= inline_limit
+    # origin columns (a grown plan's) are kept in filters.parquet only
+    inline = len(plan.prototypes) <= inline_limit and not origin_columns(plan.prototypes)
     protos = plan.prototypes
     groups = {k: g for k, g in protos.groupby(["sbm", "dbm"], sort=False)} if inline else {}
     sbms = []

@@ -105,8 +105,16 @@ def canonical_json(obj) -> str:
     return json.dumps(jsonable(obj), sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
 
 
+def origin_columns(prototypes: pd.DataFrame) -> list[str]:
+    """The filter table's columns beyond :data:`PROTOTYPE_COLUMNS`: where added states came from
+    (:meth:`rplan.plan.filter_policy.FilterPolicy.to_plan`; null for states the plan was built with)."""
+    return sorted(str(c) for c in prototypes.columns if c not in PROTOTYPE_COLUMNS)
+
+
 def filters_sha256(prototypes: pd.DataFrame) -> str:
-    """Content hash of the filter states (independent of the storage format)."""
+    """Content hash of the filter states (independent of the storage format). The origin columns
+    (:func:`origin_columns`) say where states came from, not how the plan behaves: they do not enter
+    it (an export that leaves them out still matches)."""
     h = hashlib.sha256()
     h.update(f"rows={len(prototypes)};".encode())
     for c in ("sbm", "dbm", "support"):
@@ -265,7 +273,7 @@ def normalise_prototypes(p: pd.DataFrame) -> pd.DataFrame:
     missing = [c for c in PROTOTYPE_COLUMNS if c not in p]
     if missing:
         raise ValueError(f"plan prototypes lack column(s) {', '.join(missing)}")
-    p = p[list(PROTOTYPE_COLUMNS)].astype({"sbm": np.int64, "dbm": np.int64, "support": np.int64,
+    p = p[[*PROTOTYPE_COLUMNS, *origin_columns(p)]].astype({"sbm": np.int64, "dbm": np.int64, "support": np.int64,
                                            **{c: np.float64 for c in STATE_COLUMNS}})
     for c in STATE_COLUMNS:
         p[c] = p[c] + 0.0

@@ -3,7 +3,7 @@
 :class:`BacktrackParams` (:mod:`rplan.plan.backtrack`), :class:`ConsolidationParams` (with
 :data:`METHODS` and :data:`DENSE_MAX`; :mod:`rplan.plan.consolidation`, :mod:`rplan.plan.clustering`),
 :class:`ClosedLoopParams` (:mod:`rplan.plan.closedloop`), :class:`ContextParams`
-(:mod:`rplan.plan.policy`) and :class:`PolicyParams` (:mod:`rplan.plan.filter_policy`). They live
+(:mod:`rplan.plan.context_policy`) and :class:`PolicyParams` (:mod:`rplan.plan.filter_policy`). They live
 here, not beside the code they parametrise, so that :mod:`pipeline.spec` can check a spec's
 ``[plan.*]`` tables against them without importing scikit-learn, scipy.spatial or numba (those
 modules' dependencies, ~1-2 s): this module imports the standard library, numpy and
@@ -136,7 +136,7 @@ class ClosedLoopParams:
 
 @dataclass(frozen=True)
 class ContextParams:
-    """Parameters of :class:`~rplan.plan.policy.ContextPolicy`.
+    """Parameters of :class:`~rplan.plan.context_policy.ContextPolicy`.
 
     margin
         Filters within ``margin`` (px of ``D``) of the nearest one count as

@@ -537,7 +537,7 @@ def test_start_on_goal_is_immediate_success():
 
 
 class SelectObjectPolicy(GoalLinePusher):
-    """``select`` returning an object with attributes (like rplan.plan.policy.Selection)."""
+    """``select`` returning an object with attributes (like rplan.plan.context_policy.Selection)."""
 
     class Sel:
         def __init__(self, b):

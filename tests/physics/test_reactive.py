@@ -173,8 +173,12 @@ def test_a_state_learnt_online_keeps_the_target_it_was_matched_to(small_plan):
     rng = np.random.default_rng(3)
     states = [cspace.features_one(*rng.uniform(0, 40, 2), rng.uniform(-180, 180), *rng.uniform(0, 40, 4))
               for _ in range(12)]
-    first = [pol.step(s)[1]["target"] for s in states]        # each joins the filter that won it
-    assert pol.n_online_added_ > 4 and len(pol.prototypes_) > n0  # some merged into the index already
+    first = []
+    for s in states:                                          # each joins the filter that won it
+        info = pol.step(s)[1]
+        first.append(info["target"])
+        pol.partial_fit(s[None, :], [info["dbm_index"]], [info["prototype"]])
+    assert pol.n_added_ > 4 and pol.n_indexed_ > n0            # some merged into the index already
     assert (pol.target_index_ < n0).all()                       # every target is one of the plan's states
     again = [pol.step(s)[1]["target"] for s in states]        # now each state's own copy wins (distance 0)
     assert again == first

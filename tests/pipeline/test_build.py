@@ -160,6 +160,18 @@ def test_validation_run_and_user_configs(built, tmp_path):
     assert badcfg.returncode == 2 and badcfg.stderr.count("\n") == 1 and str(cfg) in badcfg.stderr
 
 
+def test_online_validation_grows_the_context_policy_without_crashing(built, tmp_path):
+    """validation.online = true: every plan variant's agent adds its decisions' states to its own copy
+    of the filters (the context policy, the default policy, used to raise TypeError)."""
+    _, data, _ = built
+    v = rplan("validate", "--preset", "tiny", "--set", "validation.online=true", "--suite", "unseen",
+              "--out", str(tmp_path / "online"), data=data)
+    assert v.returncode == 0, v.stderr[-2000:]
+    m = pd.read_parquet(tmp_path / "online" / "metrics.parquet")
+    assert {"radius", "context"} <= set(m.variant) and (m[m.variant == "context"].decisions > 0).all()
+    assert json.loads((tmp_path / "online" / "summary.json").read_text())["spec"]["online"] is True
+
+
 def test_long_stages_report_their_progress_in_the_log(built):
     """Search goals, plan variants and validation episodes each end with a done/total line in the run's log
     (a rich bar on a terminal, a Prefect progress artifact under a deployment)."""

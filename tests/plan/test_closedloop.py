@@ -8,7 +8,7 @@ from rplan import plan as PL
 from rplan.lattice import configurations, search, transitions
 from rplan.lattice.world import World
 from rplan.plan import closedloop as cl
-from rplan.plan import policy as P
+from rplan.plan import context_policy as P
 from rplan.plan.filter_policy import FilterPolicy
 from rplan.plan.plan_params import ClosedLoopParams, ContextParams
 

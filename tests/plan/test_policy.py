@@ -1,4 +1,4 @@
-"""Nearest-filter action selection: exactness, ties, online mode, context."""
+"""Nearest-filter action selection: exactness, ties, context (online growth: test_partial_fit.py)."""
 
 import pickle
 
@@ -11,7 +11,7 @@ from hypothesis import strategies as hst
 from rplan import plan as PL
 from rplan.lattice import cspace
 from rplan.lattice.cspace import STATE_COLUMNS
-from rplan.plan import policy as P
+from rplan.plan import context_policy as P
 from rplan.plan.filter_policy import FilterPolicy
 from rplan.plan.plan_params import ContextParams, PolicyParams
 
@@ -109,44 +109,6 @@ def test_input_checks():
         pol.predict(np.full((1, 6), np.nan))
     with pytest.raises(RuntimeError):
         FilterPolicy().predict(np.zeros((1, 6)))
-
-
-def test_online_mode_cap_and_no_mutation():
-    rng = np.random.default_rng(5)
-    plan, s = random_plan(rng, 20)
-    before = plan.prototypes.copy()
-    pid = plan.plan_id
-    pol = FilterPolicy(PolicyParams(online=True, online_cap=3, rebuild_every=4)).fit(plan)
-    q = s[rng.integers(0, 20, 200)] + rng.normal(0, 1.0, (200, 6))
-    q[:, 0::2] = np.abs(q[:, 0::2])
-    for i in range(0, 100):
-        pol.step(q[i])
-    pol.predict(q[100:])
-    assert pol.n_online_added_ > 0
-    f = pol.filters_table()
-    assert f.groupby(["sbm", "dbm"]).size().max() <= max(3, int(plan.dbms.n_prototypes.max()))
-    sizes = f.groupby(["sbm", "dbm"]).size()
-    orig = plan.dbms.set_index(["sbm", "dbm"]).n_prototypes
-    assert ((sizes <= np.maximum(3, orig.reindex(sizes.index))) ).all()
-    pd.testing.assert_frame_equal(plan.prototypes, before)
-    assert plan.plan_id == pid
-    new = pol.to_plan(plan, {"note": "online"})
-    assert new.plan_id != pid and new.provenance["parent_plan_id"] == pid
-    assert len(new.prototypes) == len(before) + pol.n_online_added_
-    # an offline policy never learns
-    off = FilterPolicy().fit(plan)
-    off.predict(q)
-    assert off.n_online_added_ == 0 and len(off.prototypes_) == len(before)
-
-
-def test_online_learned_state_is_found_at_distance_zero():
-    s = np.array([[50.0, 0.0, 50.0, 0.0, 10.0, 0.0], [50.0, 90.0, 50.0, 0.0, 10.0, 0.0]])
-    plan = make_plan(s, [1, 1], [1, 2], [0, 1])
-    pol = FilterPolicy(PolicyParams(online=True)).fit(plan)
-    x = np.array([50.0, 30.0, 50.0, 0.0, 10.0, 0.0])
-    r1 = pol.select(x)
-    r2 = pol.select(x)
-    assert r1.dbm == r2.dbm == 1 and r1.distance > 0 and r2.distance == 0.0
 
 
 def test_pickle_round_trip():

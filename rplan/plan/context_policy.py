@@ -1,28 +1,11 @@
-"""Action selection with a BM-tree plan (the paper's section 3.4, eq. 2).
+"""The BM-tree context policy: nearest-filter selection (:mod:`rplan.plan.filter_policy`, the
+paper's eq. 2) that remembers the SBM it is working in.
 
-:class:`~rplan.plan.filter_policy.FilterPolicy` (:mod:`rplan.plan.filter_policy`, with its
-:class:`~rplan.plan.plan_params.PolicyParams` and :class:`~rplan.plan.filter_policy.Selection`) picks, for a perceived 6-D
-state, the DBM whose perception filter holds the state nearest under the
-project's distance ``D`` (:func:`rplan.lattice.cspace.distance`, wrap-aware
-and lambda-weighted), across all SBMs; ties (within ``tie_tolerance``) go to
-the lower SBM, then the lower DBM. Its behaviour is executed.
-
-Exact nearest neighbour under ``D`` is :mod:`rplan.lattice.nearest`.
-
-Online mode (the paper: "the current state is added to the chosen filter")
-adds each perceived state to the chosen DBM's filter, up to ``online_cap``
-states per filter; it only changes the policy object's own copy, never the
-plan it was fitted on (:meth:`FilterPolicy.to_plan` makes a new plan version
-on request).
-
-:class:`ContextPolicy` (this module) is stateful: it remembers the SBM it is working in and,
-among the filters within a small margin of the nearest one, prefers the next
-lower SBM (where a run of the current SBM ends), then the current one (the
-BM tree's order). No memoryless table can do that.
-
-Identical prototypes are de-duplicated in the memoryless index (only the two
-best DBMs of an identical state can ever be chosen or be runner-up), which
-keeps exact ties on lattice states from defeating the ``K``-candidate check.
+:class:`ContextPolicy` is stateful: among the filters within a small margin of the nearest one it
+prefers the next lower SBM (where a run of the current SBM ends), then the current one (the BM
+tree's order). No memoryless table can do that. It uses only
+:class:`~rplan.plan.filter_policy.FilterPolicy`'s public API; online growth is
+:meth:`ContextPolicy.partial_fit`, forwarded to its base policy.
 """
 
 from __future__ import annotations
@@ -48,9 +31,10 @@ class ContextPolicy:
     the memoryless tie-break (lower SBM) often picks the wrong task; the
     context remembers which task the robot is in.
 
-    In online mode (``policy_params.online``) the chosen filters learn as in
-    :class:`FilterPolicy`; the context search sees the additions once
-    ``rebuild_every`` of them have accumulated (the KD-tree is rebuilt then).
+    :meth:`partial_fit` grows the base policy (``base_``, a
+    :class:`~rplan.plan.filter_policy.FilterPolicy` with ``policy_params``); the context search
+    sees the added states once ``rebuild_every`` of them have accumulated (the index is rebuilt
+    then). Selection never changes the policy.
 
     Interfaces: ``predict(states)`` is the memoryless choice (an episode's
     first decision); ``init_context(n)`` / ``predict_context(states, ctx) ->
@@ -64,6 +48,11 @@ class ContextPolicy:
         self.params = params
         self.policy_params = policy_params
 
+    @property
+    def online(self) -> bool:
+        """Whether an agent running this policy grows it (``policy_params.online``)."""
+        return bool(self.policy_params.online)
+
     def fit(self, plan, y=None) -> "ContextPolicy":
         self.base_ = FilterPolicy(self.policy_params).fit(plan)
         b = self.base_
@@ -73,26 +62,36 @@ class ContextPolicy:
         self.reset()
         return self
 
+    def partial_fit(self, states, dbm_index, target_index=None, origin=None) -> "ContextPolicy":
+        """:meth:`FilterPolicy.partial_fit` of the base policy."""
+        self.base_.partial_fit(states, dbm_index, target_index, origin)
+        return self
+
     def predict(self, states) -> np.ndarray:
         return self.base_.predict(states)
+
+    def nearest_excluding(self, state, behaviours):
+        """:meth:`FilterPolicy.nearest_excluding` of the base policy."""
+        return self.base_.nearest_excluding(state, behaviours)
 
     def init_context(self, n: int) -> np.ndarray:
         return np.zeros(n, dtype=np.int64)
 
     def select_context(self, states, ctx) -> tuple[dict[str, np.ndarray], np.ndarray]:
-        """Selection under contexts; returns (selection arrays, new contexts)."""
+        """Selection under contexts; returns (selection arrays ``sbm, dbm, dbm_index, behaviour,
+        distance, prototype`` as :meth:`FilterPolicy.select_many`'s, new contexts)."""
         b = self.base_
         s = check_states(states)
         ctx = np.asarray(ctx, dtype=np.int64)
         n = len(s)
         g = np.full(n, -1, np.int64)
+        row = np.full(n, -1, np.int64)
         dist = np.full(n, np.inf)
         tol = b.params.tie_tolerance
         margin = self.params.margin + tol
         psbm = b.dbm_sbm_[b.prototype_dbm_]
         prank = b.dbm_rank_[b.prototype_dbm_]
         big = np.iinfo(np.int64).max
-        b._flush_buffer()
 
         def radius(d, idx):
             return d.min(axis=1) + margin
@@ -115,12 +114,12 @@ class ContextPolicy:
             pri = np.where(inclass & (dd <= dmin[:, None] + tol), prank[ic], big)
             j = np.argmin(pri, axis=1)
             r = np.arange(len(rows))
+            row[rows] = ic[r, j]
             g[rows] = b.prototype_dbm_[ic[r, j]]
             dist[rows] = d[r, j]
         out = {"sbm": b.dbm_sbm_[g], "dbm": b.dbm_dbm_[g], "dbm_index": g,
-               "behaviour": b.dbm_behaviour_[g], "distance": dist}
-        if b.params.online:
-            b._learn(s, g, dist)
+               "behaviour": b.dbm_behaviour_[g], "distance": dist,
+               "prototype": np.where(row >= 0, b.target_index_[np.maximum(row, 0)], -1)}
         return out, out["sbm"].astype(np.int64)
 
     def predict_context(self, states, ctx) -> tuple[np.ndarray, np.ndarray]:
@@ -132,6 +131,10 @@ class ContextPolicy:
         self._ctx = self.init_context(1)
 
     def step(self, state) -> tuple[int, dict]:
+        """``(behaviour, {"sbm", "dbm", "distance", "dbm_index", "prototype"})`` (the last two: what
+        :meth:`partial_fit` takes)."""
         out, self._ctx = self.select_context(np.asarray(state, float).reshape(1, -1), self._ctx)
         return int(out["behaviour"][0]), {"sbm": int(out["sbm"][0]), "dbm": int(out["dbm"][0]),
-                                          "distance": float(out["distance"][0])}
+                                          "distance": float(out["distance"][0]),
+                                          "dbm_index": int(out["dbm_index"][0]),
+                                          "prototype": int(out["prototype"][0])}
