@@ -33,8 +33,7 @@ from _results import record  # noqa: E402
 from pipeline.validation_stages import make_suites  # noqa: E402
 from rplan.lattice.cspace import features_one  # noqa: E402
 from rplan.lattice.world import FORWARD, TURN_LEFT, World  # noqa: E402
-from rplan.physics.ablation import make_agent  # noqa: E402
-from rplan.physics.rungs import rung  # noqa: E402
+from rplan.physics.ablation import Variant  # noqa: E402
 from rplan.physics.params import PhysicsParams  # noqa: E402
 from rplan.physics.runs import run_chunk  # noqa: E402
 from rplan.physics.targets import forward_start, target_view, turn_index  # noqa: E402
@@ -54,7 +53,7 @@ def _suite(n: int, seed: int = 1000):
 def decision_latency(plan, n: int) -> tuple[float, float]:
     """Median and p95 seconds of one reactive decision (policy step + target frame)."""
     policy = FilterPolicy(PolicyParams()).fit(plan)
-    ex = plan.params.get("execution") or {}
+    ex = policy.execution_  # the plan's own execution: its cell and its targets' parameters
     scenes = _suite(n)
     times = []
     for s in scenes.itertuples():
@@ -62,12 +61,12 @@ def decision_latency(plan, n: int) -> tuple[float, float]:
         state = features_one(s.robot_x, s.robot_y, s.heading_deg, s.box_x, s.box_y, s.goal_x, s.goal_y)
         b, info = policy.step(state)
         theta = math.radians(s.heading_deg)
-        view = target_view(np.asarray(info["target"]), state, s.robot_x, s.robot_y, theta, 20.0,
-                           ex.get("box_weight", 0.5))
+        view = target_view(np.asarray(info["target"]), state, s.robot_x, s.robot_y, theta, ex.cell_px,
+                           ex.box_weight)
         if b == FORWARD:
-            forward_start(view, s.robot_x, s.robot_y, ex.get("min_forward_px", 10.0))
+            forward_start(view, s.robot_x, s.robot_y, ex.min_forward_px)
         else:
-            turn_index(view, theta, 1 if b == TURN_LEFT else -1, ex.get("min_turn_deg", 10.0))
+            turn_index(view, theta, 1 if b == TURN_LEFT else -1, ex.min_turn_deg)
         times.append(time.perf_counter() - t0)
     t = np.asarray(times)
     return float(np.median(t)), float(np.percentile(t, 95))
@@ -75,10 +74,8 @@ def decision_latency(plan, n: int) -> tuple[float, float]:
 
 def _episodes(job) -> int:
     plan_dir, lo, hi, n = job
-    plan = load_plan(plan_dir)
-    r = rung("reactive")
-    params = r.params(PhysicsParams(), plan.params.get("execution"))
-    m, _ = run_chunk(_suite(n), range(lo, hi), make_agent(r, FilterPolicy(PolicyParams()).fit(plan)), params, 1000)
+    agent, params = Variant("reactive", "rung", plan_dir, "reactive").make(PhysicsParams())
+    m, _ = run_chunk(_suite(n), range(lo, hi), agent, params, 1000)
     return len(m)
 
 

@@ -21,7 +21,7 @@ plan is then judged
   so in no sample), ``--outside-episodes`` of ``outside_map`` and ``--lattice-episodes`` of the
   ``lattice`` suite drawn without the configurations excluded above.
 
-Reported seeds must be >= 1000 (:data:`rplan.physics.params.TUNING_SEEDS` are for tuning).
+Reported seeds must be >= 1000 (:data:`bench.tuning.TUNING_SEEDS` are for tuning).
 Nothing is written but ``--out`` (Markdown, also printed) and ``--json`` (raw figures).
 """
 
@@ -50,10 +50,10 @@ from pipeline.validation_stages import make_suites  # noqa: E402
 from rplan.lattice import configurations, search, transitions  # noqa: E402
 from rplan.lattice.world import HEADING_DEG, World  # noqa: E402
 from rplan.physics.suites import lattice_suite  # noqa: E402
-from rplan.physics.ablation import make_agent  # noqa: E402
-from rplan.physics.rungs import rung  # noqa: E402
+from rplan.physics.ablation import Variant  # noqa: E402
 from rplan.physics.metrics import summarise, wilson_interval  # noqa: E402
-from rplan.physics.params import TUNING_SEEDS, PhysicsParams  # noqa: E402
+from bench.tuning import TUNING_SEEDS  # noqa: E402
+from rplan.physics.params import PhysicsParams  # noqa: E402
 from rplan.physics.runs import run_chunk  # noqa: E402
 from rplan.plan import backtrack as bt  # noqa: E402
 from rplan.plan import build as pbuild  # noqa: E402
@@ -201,7 +201,7 @@ def build_size(job: dict) -> dict:
     for name in VARIANTS:
         t = time.perf_counter()
         v = pbuild.consolidate_variant(before, name, variants[name], interior)
-        plan = pbuild.variant_plan(r, v, prov, aw, 0 if interior is None else len(interior))
+        plan = pbuild.variant_plan(r, v, prov, aw, 0 if interior is None else len(interior), spec.plan_execution)
         t_cons = time.perf_counter() - t
         policy = FilterPolicy(PolicyParams(**spec.plan.policy)).fit(plan)
         out["variants"][name] = {
@@ -219,9 +219,7 @@ def build_size(job: dict) -> dict:
 # --- physics (one worker job per plan and chunk of episodes) ------------------------------------
 def physics_chunk(job: dict) -> pd.DataFrame:
     """The ``reactive`` rung of one plan on the episodes at ``positions`` of ``suites``."""
-    plan, r = job["plan"], rung(RUNG)
-    params = r.params(PhysicsParams(), plan.params.get("execution"))
-    agent = make_agent(r, FilterPolicy(PolicyParams()).fit(plan))
+    agent, params = Variant(RUNG, "rung", "", RUNG).make(PhysicsParams(), plan=job["plan"])
     metrics, _ = run_chunk(job["suites"], job["positions"], agent, params, job["seed"])
     return metrics
 

@@ -23,8 +23,7 @@ import pandas as pd
 
 from pipeline.validation_stages import make_suites
 from rplan.lattice.world import World
-from rplan.physics.ablation import make_agent
-from rplan.physics.rungs import rung
+from rplan.physics.ablation import Variant
 from rplan.physics.metrics import wilson_interval
 from rplan.physics.params import PhysicsParams
 from rplan.physics.runs import run_chunk
@@ -41,11 +40,8 @@ def _suite(name: str, seed: int, n: int) -> pd.DataFrame:
 
 def _run(job) -> tuple[np.ndarray, list[int]]:
     plan_dir, suite, seed, n, block, online = job
-    plan = load_plan(plan_dir)
-    r = rung("reactive")
-    params = r.params(PhysicsParams(), plan.params.get("execution"))
-    policy = FilterPolicy(PolicyParams(online=online)).fit(plan)
-    agent = make_agent(r, policy)
+    policy = FilterPolicy(PolicyParams(online=online)).fit(load_plan(plan_dir))
+    agent, params = Variant("reactive", "rung", plan_dir, "reactive").make(PhysicsParams(), plan=policy)
     configs = _suite(suite, seed, n)
     ok, sizes = [], []
     for start in range(0, len(configs), block):

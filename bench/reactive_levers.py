@@ -3,7 +3,7 @@
     .venv/bin/python bench/reactive_levers.py PLAN_DIR [--seed 100] [--episodes 300] [--out bench/reactive_levers.md]
 
 Every row runs the same episodes (the validation suites of ``pipeline.validation_stages.make_suites``
-with suite seed ``--seed``, which must be a tuning seed, :data:`rplan.physics.params.TUNING_SEEDS`):
+with suite seed ``--seed``, which must be a tuning seed, :data:`bench.tuning.TUNING_SEEDS`):
 ``--episodes`` unseen and outside-map starts and ``--episodes / 6`` per robustness subset. A row is
 the ``reactive`` rung of :mod:`rplan.physics.ablation` with the plan's own execution parameters and
 one change (or the rung named). 95% Wilson intervals. Writes Markdown to stdout and ``--out``.
@@ -19,19 +19,15 @@ from dataclasses import replace
 from pathlib import Path
 from types import SimpleNamespace
 
-import numpy as np
-import pandas as pd
 
 from pipeline.validation_stages import make_suites
 from rplan.lattice.world import World
-from rplan.physics.ablation import make_agent
-from rplan.physics.rungs import rung
+from rplan.physics.ablation import Variant
 from rplan.physics.metrics import summarise
-from rplan.physics.params import TUNING_SEEDS, PhysicsParams
+from rplan.physics.params import PhysicsParams
+from tuning import TUNING_SEEDS  # bench/tuning.py, beside this script
 from rplan.physics.runs import run_chunk
-from rplan.plan.filter_policy import FilterPolicy
 from rplan.plan.io import load_plan
-from rplan.plan.plan_params import PolicyParams
 
 SUITES = ("unseen", "outside_map", "robustness")
 #: (row, rung, execution overrides after the rung's, plan execution change, selection angle weight, rules)
@@ -57,13 +53,13 @@ def _row(job) -> dict:
     if aw is not None:  # the selection metric only: the plan's filters are untouched
         plan = copy.copy(plan)
         plan.params = {**plan.params, "angle_weight": float(aw)}
-    r = rung(rung_name)
-    base = PhysicsParams()
-    params = r.params(base, {**(plan.params.get("execution") or {}), **pe})
-    params = PhysicsParams(body=params.body, executor=replace(params.executor, **ov), limits=params.limits)
+    if pe:  # the plan's own execution changed, the plan otherwise as it is
+        plan = copy.copy(plan)
+        plan.params = {**plan.params, "execution": {**plan.params["execution"], **pe}}
+    agent, params = Variant(name, "rung", plan_dir, rung_name).make(PhysicsParams(), plan=plan)
+    params = replace(params, executor=replace(params.executor, **ov))  # the lever's, after the rung's
     vspec = SimpleNamespace(seed=seed, lattice=0, unseen=episodes, outside_map=episodes, robustness=episodes // 6)
     suites = make_suites(vspec, World(120, 80, 20, 2))
-    agent = make_agent(r, FilterPolicy(PolicyParams()).fit(plan))
     t = time.perf_counter()
     metrics, _ = run_chunk(suites, range(len(suites)), agent, params, seed)
     return {"name": name, "summary": summarise(metrics, by=("suite",)), "seconds": time.perf_counter() - t}

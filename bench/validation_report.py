@@ -5,7 +5,7 @@
 
 Runs one ablation validation (every rung of :data:`rplan.physics.rungs.RUNGS` on the same
 episodes and per-episode seeds) with suite seed ``--seed``, which must lie outside the tuning
-seeds (:data:`rplan.physics.params.TUNING_SEEDS`), and ``--episodes`` per suite; ``--run DIR``
+seeds (:data:`bench.tuning.TUNING_SEEDS`), and ``--episodes`` per suite; ``--run DIR``
 renders an existing run instead. Writes the report to stdout and ``bench/validation_report.md``:
 the ladder per suite (success, 95% Wilson interval, median time of successes, share of decisions
 the agent made unchanged), what each row measures, and the tuning table of the execution
@@ -23,7 +23,7 @@ from pathlib import Path
 import pandas as pd
 
 from rplan.physics.rungs import RUNGS
-from rplan.physics.params import TUNING_SEEDS, tuning_table
+from tuning import TUNING_SEEDS, tuning_table  # bench/tuning.py, beside this script
 
 REPO = Path(__file__).resolve().parent.parent
 SUITE_TEXT = {

@@ -63,8 +63,8 @@ def t_prepare_validation(staging: str, suites_file: str | None, spec: Spec, suit
 
 
 @_task("validate-episodes")
-def t_validate_chunk(staging: str, variant: Variant, indices: list, vspec, cell: float, traces: list) -> dict:
-    return validation_stages.stage_validate_chunk(staging, variant, indices, vspec, cell, traces)
+def t_validate_chunk(staging: str, variant: Variant, indices: list, vspec, traces: list) -> dict:
+    return validation_stages.stage_validate_chunk(staging, variant, indices, vspec, traces)
 
 
 @_task("dashboard")
@@ -98,8 +98,8 @@ def task_runner(kind: RunnerKind, workers: int = 2, address: str | None = None):
 
 
 @flow(name="validate-episodes", log_prints=True)
-def validate_episodes(staging: str, tasks: list, vspec, cell: float, traces: list) -> list:
-    futures = [t_validate_chunk.submit(staging, v, idx, vspec, cell, traces) for v, idx in tasks]
+def validate_episodes(staging: str, tasks: list, vspec, traces: list) -> list:
+    futures = [t_validate_chunk.submit(staging, v, idx, vspec, traces) for v, idx in tasks]
     position = {id(f): i for i, f in enumerate(futures)}
     out: list = [None] * len(futures)
     total = sum(len(idx) for _, idx in tasks)
@@ -140,9 +140,9 @@ class PrefectEngine:
         return t_prepare_validation(staging, suites_file, spec, suite)
 
     def validate_episodes(self, kind: str, workers: int, address: str | None, staging: str, tasks: list,
-                          vspec: Any, cell: float, traces: list) -> list:
+                          vspec: Any, traces: list) -> list:
         runner = task_runner(kind, workers, address)  # type: ignore[arg-type]
-        return validate_episodes.with_options(task_runner=runner)(staging, tasks, vspec, cell, traces)
+        return validate_episodes.with_options(task_runner=runner)(staging, tasks, vspec, traces)
 
     def dashboard(self, root: str, preset: str) -> str:
         return t_dashboard(root, preset)

@@ -57,13 +57,13 @@ class LocalEngine:
         return plan_steps.prepare_validation(staging, suites_file, spec, suite)
 
     def validate_episodes(self, kind: str, workers: int, address: str | None, staging: str, tasks: list,
-                          vspec: Any, cell: float, traces: list) -> list:
+                          vspec: Any, traces: list) -> list:
         if kind == "dask":
             raise ValueError("the dask runner needs the Prefect engine (--engine prefect)")
         from . import validation_stages  # deferred: pymunk and the physics only for a build that validates
 
         total = sum(len(idx) for _, idx in tasks)
-        args = [(staging, v, idx, vspec, cell, traces) for v, idx in tasks]
+        args = [(staging, v, idx, vspec, traces) for v, idx in tasks]
         with progress(total, "validation", unit="episodes", log=self.info) as advance:
             if kind == "threads" or workers <= 1 or len(args) <= 1:
                 out = []

@@ -36,7 +36,7 @@ from . import plan_pool
 from .progress import progress
 from .spec import Spec
 
-PLAN_STAGE_VERSION = "2"  # 2: a plan carries its execution parameters (params["execution"])
+PLAN_STAGE_VERSION = "3"  # 2: a plan carries its execution parameters (params["execution"]); 3: and its cell
 DEFAULT_VARIANT = "radius"
 
 
@@ -137,7 +137,8 @@ def build_plan_set(spec: Spec, dataset_dir: Path, root: Path, log=print) -> dict
                               log=log) as advance:
             plans, comparison, seconds = pbuild.build_variants(
                 bt, variants, DEFAULT_VARIANT, cmp, plan_provenance(spec, dataset_id, set_id), spec.angle_weight,
-                interior, log, map_fn=lambda fn, items: pool.map(fn, items, on_done=advance))
+                interior, log, map_fn=lambda fn, items: pool.map(fn, items, on_done=advance),
+                execution=spec.plan_execution)
     for name, p in plans.items():
         _save_plan(root, spec, name, p, set_id, dataset_id, comparison if name == DEFAULT_VARIANT else None)
     plan_ids = {name: p.plan_id for name, p in plans.items()}

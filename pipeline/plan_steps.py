@@ -9,7 +9,6 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable
-from dataclasses import replace
 from pathlib import Path
 
 import pandas as pd
@@ -66,21 +65,19 @@ def validation_variants(spec: Spec, plan_set: dict, root_p: Path, ablation: bool
     world = spec.world.build()
     cat = Catalog(root_p)
     plan_dir = plan_set.get("dir") or str(cat.plan_dir(plans[plan_stages.DEFAULT_VARIANT]))
-    fair = validation_stages.ablation_variants(plan_dir, world, spec.angle_weight)
     if ablation:
-        return fair
-    # the plan in charge (raw perception, its own decisions and targets) first, beside the default execution
-    variants = [replace(next(v for v in fair if v.rung == "reactive"), main=True),
-                Variant(plan_stages.DEFAULT_VARIANT, "plan", plan_dir, policy="filter", main=True)]
+        return validation_stages.ablation_variants(plan_dir, world, spec.angle_weight)
+    # the rungs of their own (Rung.default_build) on every episode first, the shared-subset ones last
+    own = validation_stages.default_build_rungs(plan_dir, world, spec.angle_weight, vspec.open_loop)
+    variants = [v for v in own if v.main]
+    variants.append(Variant(plan_stages.DEFAULT_VARIANT, "plan", plan_dir, policy="filter", main=True))
     if vspec.context_policy:
         # a comparison like the variants: the seeded shared subset (variant_fraction), as the README says
         variants.append(Variant("context", "plan", plan_dir, policy="context", main=False))
     for name, pid in plans.items():
         if name != plan_stages.DEFAULT_VARIANT:
             variants.append(Variant(name, "plan", str(cat.plan_dir(pid)), policy="filter", main=False))
-    if vspec.open_loop:
-        variants.append(replace(next(v for v in fair if v.rung == "open_loop"), main=False))
-    return variants
+    return variants + [v for v in own if not v.main]
 
 
 def _variant_plan_id(variant: Variant, plans: dict) -> str:
@@ -137,8 +134,7 @@ def validation_stage(engine: Engine, spec: Spec, plan_set: dict, root: str, runn
         kind = "processes" if runner_kind == "threads" and runs > vspec.inline_episodes else runner_kind
         engine.info("validation: %d episodes x %d variants in %d tasks%s", n, len(variants), len(tasks),
                     " (in this process)" if kind == "threads" else "")
-        done = engine.validate_episodes(kind, vspec.workers, dask_address, str(staging), tasks, vspec,
-                                        float(spec.world.cell_px), traces)
+        done = engine.validate_episodes(kind, vspec.workers, dask_address, str(staging), tasks, vspec, traces)
         plan_ids = {v.name: _variant_plan_id(v, plans) for v in variants}
         manifest = {"kind": "validation-run", "run_id": final.name, "key": key, "preset": spec.name,
                     "plan_id": plan_set["default"], "plan_set": plan_set.get("set_id"), "plan_ids": plan_ids,

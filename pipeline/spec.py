@@ -31,6 +31,7 @@ from rplan.physics.bounds import Bound
 from rplan.physics.configs import EPISODES_PER_MINUTE
 from rplan.physics.params import PhysicsParams
 from rplan.physics.suites import NOISE_LEVELS
+from rplan.plan.model import PlanExecution
 from rplan.store import artefact
 
 from .presets import DEFAULT_PRESET, preset_names, spec_file, split_override
@@ -39,7 +40,6 @@ from .spec_ranges import (
     COUNTS,
     SEED,
     check_cross,
-    check_physics_ranges,
     check_table_ranges,
     physics_hint,
     ranged,
@@ -172,7 +172,8 @@ class PlanSpec(_Section):
 
     Each table passes through to the rplan dataclass of the same role (``BacktrackParams``,
     ``ConsolidationParams``, ``PolicyParams`` / ``ContextParams``, ``ClosedLoopParams``, all in
-    ``rplan.plan.plan_params``), type-checked strictly against its fields first.
+    ``rplan.plan.plan_params``; ``execution``: ``rplan.plan.model.PlanExecution`` but its cell,
+    which is ``world.cell_px``), type-checked strictly against its fields first.
     """
 
     enabled: bool = True
@@ -185,10 +186,14 @@ class PlanSpec(_Section):
     policy: dict = Field(default_factory=dict)
     context: dict = Field(default_factory=dict)
     closed_loop: dict = Field(default_factory=lambda: {"sample": 10000, "seed": 0})
+    execution: dict = Field(default_factory=dict, description="how the plan's behaviours reach their targets "
+                                                              "(rplan.plan.model.PlanExecution; part of the plan)")
 
     @field_validator(*PLAN_TABLES)
     @classmethod
     def _table(cls, v: dict, info):
+        if info.field_name == "execution" and isinstance(v, dict) and "cell_px" in v:
+            raise NestedError(("cell_px",), "the plan's cell is the world's: set world.cell_px")
         bounds = TABLE_RANGES.get(info.field_name, {})
         try:
             v = check_table(PLAN_TABLES[info.field_name], v)
@@ -238,11 +243,7 @@ class ValidationSpec(_Section):
             params = build_table(PhysicsParams, self.physics)
         except ValueError as e:
             raise NestedError(("physics",), str(e)) from None
-        try:
-            check_physics_ranges(self.physics, params)
-        except NestedError as e:
-            raise NestedError(("physics", *e.loc), e.msg) from None
-        self._physics_params = params
+        self._physics_params = params  # its ranges depend on the world's cell: checked by check_cross
         return self
 
     @property
@@ -289,6 +290,12 @@ class Spec(_Section):
         return self
 
     # --- derived -----------------------------------------------------
+    @property
+    def plan_execution(self) -> PlanExecution:
+        """``plan.execution`` in the world's cell: the plan's :class:`PlanExecution` (checked by
+        :func:`check_cross`)."""
+        return PlanExecution(cell_px=float(self.world.cell_px), **{k: float(v) for k, v in self.plan.execution.items()})
+
     @property
     def angle_weight(self) -> float:
         return self.search.angle_weight if self.search.angle_weight is not None else self.world.build().default_angle_weight

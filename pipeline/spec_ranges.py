@@ -18,7 +18,7 @@ from typing import Annotated, Any
 from pydantic import Field, ValidationError, WrapValidator
 
 from rplan.physics.bounds import INT32_MAX, SEED_MAX, Bound
-from rplan.physics.param_ranges import ranges
+from rplan.physics.param_ranges import cell_range, ranges
 from rplan.physics.params import PhysicsParams
 
 from .spec_tables import NestedError, error_message
@@ -101,11 +101,11 @@ def check_table_ranges(bounds: dict[str, Bound], values: dict) -> dict:
     return values
 
 
-def check_physics_ranges(values: dict, p: PhysicsParams) -> dict:
-    """Every physics parameter of ``p`` (built from ``values``) within :func:`rplan.physics.param_ranges.ranges`;
-    the keys given first."""
+def check_physics_ranges(values: dict, p: PhysicsParams, cell: float | None = None) -> dict:
+    """Every physics parameter of ``p`` (built from ``values``) within :func:`rplan.physics.param_ranges.ranges`
+    in the lattice cell ``cell`` (default ``p.plan.cell_px``); the keys given first."""
     try:
-        bounds = {k: (g, b) for g, group in ranges(p).items() for k, b in group.items()}
+        bounds = {k: (g, b) for g, group in ranges(p, cell).items() for k, b in group.items()}
     except (ArithmeticError, ValueError):  # the ranges derive from the values: an extreme one overflows them
         given = ", ".join(f"{k}={v!r}" for k, v in values.items())
         raise ValueError(f"{given}: beyond what the physics can step (the other parameters' ranges, derived "
@@ -140,8 +140,8 @@ def _angle_weight(cell: float) -> Bound:
 
 
 def check_cross(spec: Any) -> None:
-    """The rules between sections: angle weights and tolerances against the world, the world's cell
-    against the physics lattice (when validating)."""
+    """The rules between sections: angle weights and tolerances against the world, the plan's execution
+    and the physics' ranges in the world's cell."""
     w, plan = spec.world, spec.plan
     cell = float(w.cell_px)
     diag = math.hypot(w.width_px + 2 * w.margin * cell, w.height_px + 2 * w.margin * cell)
@@ -158,11 +158,19 @@ def check_cross(spec: Any) -> None:
     d_max = Bound(0.0, 3 * math.hypot(diag, 180.0 * lam), "at most the largest D between two states of the world")
     check("plan.consolidation.rho", plan.consolidation.get("rho"), d_max)
     check("plan.context.margin", plan.context.get("margin"), d_max)
-    if spec.validation.enabled:
-        e = spec.validation.physics_params.executor
-        check("world.cell_px", w.cell_px, Bound(
-            e.cell_min_frac * e.lattice_cell_px, e.cell_max_frac * e.lattice_cell_px, "the lattice spacings "
-            "the physics perceives (cell_min_frac, cell_max_frac x validation.physics.lattice_cell_px)", "px"))
+    vp = spec.validation.physics
+    try:  # the physics' ranges derive from the plan's lattice cell, the world's
+        check_physics_ranges(vp, spec.validation.physics_params, cell if spec.validation.enabled else None)
+    except NestedError as e:
+        if spec.validation.enabled and not (e.loc and e.loc[0] in vp):  # no key given is off: the world's cell is
+            check("world.cell_px", w.cell_px, cell_range(spec.validation.physics_params.body))
+        raise NestedError(("validation", "physics", *e.loc), e.msg) from None
+    except ValueError as e:
+        raise NestedError(("validation", "physics"), str(e)) from None
+    try:
+        spec.plan_execution  # plan.execution's bounds in the world's cell: PlanExecution's own
+    except ValueError as e:
+        raise NestedError(("plan", "execution"), str(e)) from None
 
 
 def physics_hint(loc: tuple) -> str:

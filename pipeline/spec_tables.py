@@ -32,6 +32,7 @@ from pydantic import (
 )
 
 from rplan.physics.params import PhysicsParams
+from rplan.plan.model import PlanExecution
 from rplan.plan.plan_params import BacktrackParams, ClosedLoopParams, ConsolidationParams, ContextParams, PolicyParams
 
 # strict: ``true`` is not an int and ``"1"`` not a number; no inf or NaN anywhere.
@@ -116,7 +117,7 @@ def check_table(cls: type, values: dict) -> dict:
 
 #: The plan's pass-through tables: spec key -> the rplan dataclass it goes to.
 PLAN_TABLES = {"backtrack": BacktrackParams, "consolidation": ConsolidationParams, "policy": PolicyParams,
-               "context": ContextParams, "closed_loop": ClosedLoopParams}
+               "context": ContextParams, "closed_loop": ClosedLoopParams, "execution": PlanExecution}
 
 
 def error_message(err: dict) -> str:

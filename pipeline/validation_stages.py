@@ -1,9 +1,9 @@
 """Validation stages: suites, episode chunks over processes, the run artefact.
 
-Every variant is an ablation rung (:mod:`rplan.physics.ablation`) with an
-agent: a plan's variants run the ``default`` rung, the open-loop baseline the
-fair ``open_loop`` rung; an ablation run (``ablation_variants``) runs every
-rung on every episode with the default plan.
+Every variant is an ablation rung over a plan (:class:`rplan.physics.ablation.Variant`, which makes
+its agent and parameters): a plan's variants run the ``default`` rung, and the rungs a default build
+runs of their own (``Rung.default_build``: the reactive rung, the fair open loop) run beside them; an
+ablation run (``ablation_variants``) runs every rung on every episode with the default plan.
 
 A validation run is ``<root>/validation/<plan_id>/<run_id>/`` with
 ``suites.parquet`` (every episode's configuration, seeds derivable from
@@ -17,9 +17,7 @@ a seeded sample of episodes and every failure, and ``manifest.json`` last.
 
 from __future__ import annotations
 
-import copy
 import time
-from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -28,18 +26,13 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from rplan import plan as planmod
 from rplan.lattice.world import World
-from rplan.physics import ablation, configs, rungs
+from rplan.physics import configs, rungs
 from rplan.physics.ablation import Variant
 from rplan.physics.metrics import summarise
-from rplan.physics.oracle import LatticeOracle
 from rplan.physics.params import PhysicsParams
 from rplan.physics.runs import run_chunk
 from rplan.physics.suites import lattice_suite, outside_map_suite, robustness_suite, unseen_suite
-from rplan.plan.filter_policy import FilterPolicy
-from rplan.plan.plan_params import PolicyParams
-from rplan.plan.context_policy import ContextPolicy
 from rplan.store import artefact
 from rplan.store.catalog import METRICS, SUITES, SUMMARY, TRACES, trace_file
 
@@ -83,43 +76,7 @@ def user_suite(path: str | Path, world: World, params: PhysicsParams,
     return df
 
 
-@lru_cache(maxsize=8)
-def _policy_for(plan_dir: str, kind: str, online: bool):
-    p = planmod.load_plan(plan_dir)
-    if kind == "context":
-        return ContextPolicy(policy_params=PolicyParams(online=online)).fit(p)
-    return FilterPolicy(PolicyParams(online=online)).fit(p)
-
-
-@lru_cache(maxsize=8)
-def _plan_execution(plan_dir: str) -> dict:
-    """The plan's own execution parameters (``params["execution"]``; none in an older plan)."""
-    return dict(planmod.load_plan(plan_dir).params.get("execution") or {})
-
-
-@lru_cache(maxsize=4)
-def _oracle_for(world: tuple, angle_weight: float) -> LatticeOracle:
-    """One :class:`LatticeOracle` per process and search world (its goal tables are cached)."""
-    return LatticeOracle(World(*world), angle_weight)
-
-
-def variant_agent(variant: Variant, vspec) -> tuple[Any, PhysicsParams]:
-    """The agent and parameters of a variant: its ablation rung over the spec's physics, the plan's
-    policy for plan rungs, the search world's oracle for the others."""
-    r = rungs.rung(variant.rung)
-    plan_execution = _plan_execution(variant.plan_dir) if r.plan_execution else None
-    params = r.params(vspec.physics_params, plan_execution)
-    if r.agent != "plan":
-        if variant.world is None or variant.angle_weight is None:
-            raise ValueError(f"variant {variant.name}: rung {r.name} needs a search world and angle_weight")
-        return ablation.make_agent(r, oracle=_oracle_for(tuple(variant.world), float(variant.angle_weight))), params
-    policy = _policy_for(variant.plan_dir, variant.policy, bool(vspec.online))
-    if bool(vspec.online):
-        policy = copy.deepcopy(policy)  # online learning must not leak across chunks
-    return ablation.make_agent(r, policy), params
-
-
-def stage_validate_chunk(staging: str | Path, variant: Variant, indices: list[int], vspec, world_cell: float,
+def stage_validate_chunk(staging: str | Path, variant: Variant, indices: list[int], vspec,
                          trace_sample: list[int]) -> dict:
     """Run one chunk of episodes for one variant; results go to the staging dir."""
     t = time.perf_counter()
@@ -127,7 +84,7 @@ def stage_validate_chunk(staging: str | Path, variant: Variant, indices: list[in
     suites = pd.read_parquet(staging / SUITES)
     name = variant.name
     want = set(trace_sample)
-    agent, params = variant_agent(variant, vspec)
+    agent, params = variant.make(vspec.physics_params, online=bool(vspec.online))
     metrics, traces = run_chunk(suites, indices, agent, params, vspec.seed, record_trace_for=True)
     metrics.insert(0, "variant", name)
     failed = set(metrics.config_index[~metrics.success.astype(bool)].astype(int))
@@ -147,6 +104,13 @@ def stage_validate_chunk(staging: str | Path, variant: Variant, indices: list[in
 def ablation_variants(plan_dir: str, world: World, angle_weight: float) -> list[Variant]:
     """One variant per rung of :data:`rplan.physics.rungs.RUNGS`, all on every episode."""
     return [Variant.of_rung(r, plan_dir, world, angle_weight) for r in rungs.RUNGS]
+
+
+def default_build_rungs(plan_dir: str, world: World, angle_weight: float, open_loop: bool) -> list[Variant]:
+    """The rungs a default build runs as variants of their own (``Rung.default_build``: on every episode
+    or the shared subset); the open-loop agents only with ``open_loop``."""
+    return [Variant.of_rung(r, plan_dir, world, angle_weight, main=r.default_build == "main")
+            for r in rungs.RUNGS if r.default_build is not None and (open_loop or r.agent != "open_loop")]
 
 
 def summarise_by_variant(metrics: pd.DataFrame) -> dict[str, Any]:

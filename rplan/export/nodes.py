@@ -62,6 +62,8 @@ EXECUTION_KEYS = tuple(f.name for f in fields(PlanExecution))
 PARAM_KEYS = (ANGLE_WEIGHT, *EXECUTION_KEYS)
 #: what each execution parameter means, for the document's port descriptions
 EXECUTION_DOC = {
+    "cell_px": "plan execution: the lattice cell of the world the plan was built in, the one its behaviours "
+               "are laid out on (px)",
     "box_weight": "plan execution: share of the box-goal distance mismatch that moves the target frame's goal "
                   "point towards the box (0: goal exact, 1: box exact)",
     "min_turn_deg": "plan execution: a turn ends at the target frame's first heading at least this far away (deg)",

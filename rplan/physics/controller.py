@@ -23,12 +23,12 @@ Perception (:class:`LatticePerception`, ``perception = "lattice"``)
     goal, spacing ``c`` and rotation ``phi`` such that the box is a lattice
     point too (the integer offset ``(i, j)`` nearest the box-goal vector in
     cells, preferring small ``|phi|`` and ``c`` near the plan's cell, with
-    ``c`` in ``[cell_min_frac, cell_max_frac] * lattice_cell_px``; below
+    ``c`` in ``[cell_min_frac, cell_max_frac] * cell_px`` (the plan's cell, ``params.plan.cell_px``); below
     ``cell_min_frac`` cells the box is one small lattice step, of at least a
     quarter cell, from the goal). The robot snaps to the nearest lattice
     point (never the box's) and heading
     ``k = round((theta - phi) / 45 deg)``, and the policy gets the lattice
-    state of that configuration in plan units (``lattice_cell_px`` per
+    state of that configuration in plan units (``cell_px`` per
     cell). On the paper's lattice this is the identity (``phi = 0``,
     ``c = 20``). The frame is kept while box and goal still fit it within
     ``frame_tolerance_px`` (no flicker as the box moves along lattice lines);
@@ -298,7 +298,7 @@ class Executor:
         if ph[0] == _TURN:
             dur = abs(ph[1] - self.robot.angle) / self.omega
         elif ph[1] == _PUSH:
-            dur = (ph[4] + 0.5 * self.p.executor.lattice_cell_px) / self.v  # the step plus closing the contact gap
+            dur = (ph[4] + 0.5 * self.p.plan.cell_px) / self.v  # the step plus closing the contact gap
         else:
             pos = self.robot.position
             dur = math.hypot(ph[5] - pos.x, ph[6] - pos.y) / self.v

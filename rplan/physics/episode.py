@@ -147,7 +147,7 @@ class Episode:
         if self.perc is not None:
             self.view = self.perc.view(state, self.rx, self.ry, theta)
         else:
-            self.view = robot_view(state, self.rx, self.ry, theta, self.params.executor.lattice_cell_px)
+            self.view = robot_view(state, self.rx, self.ry, theta, self.params.plan.cell_px)
         self.obs = self.view.state
         return True
 
@@ -176,15 +176,16 @@ class Episode:
         if target is None:
             return self.view
         theta = self.world.robot.angle
-        view = target_view(np.asarray(target, float), self.view.state, self.rx, self.ry, theta, e.lattice_cell_px,
-                           e.target_box_weight)
+        pe = self.params.plan
+        view = target_view(np.asarray(target, float), self.view.state, self.rx, self.ry, theta, pe.cell_px,
+                           pe.box_weight)
         if view is None:
             self.untargeted += 1
             return self.view
         if b == TURN_LEFT or b == TURN_RIGHT:
-            view.k = turn_index(view, theta, 1 if b == TURN_LEFT else -1, e.target_min_turn_deg)
+            view.k = turn_index(view, theta, 1 if b == TURN_LEFT else -1, pe.min_turn_deg)
         elif b == FORWARD:
-            view.ri, view.rj = view.vi, view.vj = forward_start(view, self.rx, self.ry, e.target_min_forward_px)
+            view.ri, view.rj = view.vi, view.vj = forward_start(view, self.rx, self.ry, pe.min_forward_px)
         return view
 
     def _tick_end(self, decided: bool) -> None:

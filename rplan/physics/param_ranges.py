@@ -75,11 +75,15 @@ def _limit_ranges(lim: LimitParams, b: BodyParams, cell: float) -> dict[str, Bou
     }
 
 
-def _executor_ranges(e: ExecutionParams, b: BodyParams) -> dict[str, Bound]:
-    half, cell = "below half a lattice step", e.lattice_cell_px
+def cell_range(b: BodyParams) -> Bound:
+    """The plan's lattice cell (``world.cell_px``, :attr:`PhysicsParams.plan`) the physics can run."""
+    return Bound(b.contact_distance, 4096.0, "above the robot-box contact distance, within the lattice "
+                 "features' exact extent", "px", open_lo=True)
+
+
+def _executor_ranges(e: ExecutionParams, cell: float) -> dict[str, Bound]:
+    half = "below half a lattice step"
     return {
-        "lattice_cell_px": Bound(b.contact_distance, 4096.0, "above the robot-box contact distance, within the "
-                                 "lattice features' exact extent", "px", open_lo=True),
         "cell_min_frac": Bound(0.5, 1.0, "above half: a lattice of twice the spacing is not this one",
                                open_lo=True),
         "cell_max_frac": Bound(1.0, 2.0, "below two: a lattice of twice the spacing is not this one",
@@ -93,15 +97,14 @@ def _executor_ranges(e: ExecutionParams, b: BodyParams) -> dict[str, Bound]:
         "lateral_tolerance_px": Bound(0.0, cell / 2, half, "px", open_hi=True),
         "detour_clearance_px": Bound(0.0, cell / 2, half, "px", open_hi=True),
         "phase_timeout_factor": Bound(1.0, math.inf, "a phase may take at least its nominal time"),
-        "target_box_weight": Bound(0.0, 1.0, "a share between box and goal"),
-        "target_min_turn_deg": Bound(0.0, 45.0, "below one heading step", "deg", open_hi=True),
-        "target_min_forward_px": Bound(0.0, cell, "below one lattice step", "px", open_hi=True),
     }
 
 
-def ranges(p: PhysicsParams) -> dict[str, dict[str, Bound]]:
-    """The meaningful range of every numeric field, per group, given the other fields' values."""
-    cell = p.executor.lattice_cell_px
+def ranges(p: PhysicsParams, cell: float | None = None) -> dict[str, dict[str, Bound]]:
+    """The meaningful range of every numeric field of the body, limit and executor groups, given the
+    other fields' values and the plan's lattice cell (``cell``, default ``p.plan.cell_px``; the plan's
+    own execution parameters are bounded by :class:`rplan.plan.model.PlanExecution` itself)."""
+    cell = p.plan.cell_px if cell is None else float(cell)
     return {"body": _body_ranges(p.body, cell, p.limits.time_limit_s),
             "limits": _limit_ranges(p.limits, p.body, cell),
-            "executor": _executor_ranges(p.executor, p.body)}
+            "executor": _executor_ranges(p.executor, cell)}

@@ -21,6 +21,7 @@ import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
+from rplan.plan.model import PlanExecution
 
 EXECUTION_MODES = ("lattice", "tick")
 PERCEPTION_MODES = ("lattice", "raw")
@@ -107,7 +108,7 @@ class ExecutionParams:
     open loop read them. How a lattice behaviour moves the robot: :mod:`rplan.physics.controller`.
 
     ``perception``: ``"lattice"`` (the nearest lattice configuration, spacing
-    within ``[cell_min_frac, cell_max_frac] * lattice_cell_px``, the frame of
+    within ``[cell_min_frac, cell_max_frac]`` times the plan's cell, :attr:`PhysicsParams.plan`, the frame of
     least ``|rotation| / frame_rot_scale_deg + |spacing / cell - 1| /
     frame_scale_scale``, kept while box and goal stay within
     ``frame_tolerance_px`` of it) or ``"raw"``. Objects beyond
@@ -123,13 +124,12 @@ class ExecutionParams:
     lattice transition is laid: ``"robot"``, a world-aligned lattice through
     the robot (:func:`rplan.physics.perception.robot_view`), or
     ``"prototype"``, the winning filter state's configuration fitted onto the
-    perceived box and goal (:mod:`rplan.physics.targets`, with
-    ``target_box_weight``, ``target_min_turn_deg`` and ``target_min_forward_px``).
+    perceived box and goal (:mod:`rplan.physics.targets`, with the plan's
+    :class:`~rplan.plan.model.PlanExecution`, :attr:`PhysicsParams.plan`).
     """
 
     execution: str = "lattice"
     perception: str = "lattice"
-    lattice_cell_px: float = 20.0
     cell_min_frac: float = 0.8
     cell_max_frac: float = 1.3
     frame_rot_scale_deg: float = 22.5
@@ -147,16 +147,12 @@ class ExecutionParams:
     no_reversal: str = "forward"
     blocked_alternative: bool = True
     target_frame: str = "robot"
-    target_box_weight: float = 0.5
-    target_min_turn_deg: float = 10.0
-    target_min_forward_px: float = 10.0
 
     def __post_init__(self) -> None:
-        _check(self, ("lattice_cell_px", "cell_min_frac", "cell_max_frac", "frame_rot_scale_deg",
+        _check(self, ("cell_min_frac", "cell_max_frac", "frame_rot_scale_deg",
                       "frame_scale_scale", "range_robot_box_px", "range_box_goal_px", "position_tolerance_px",
                       "phase_timeout_factor"),
-               ("frame_tolerance_px", "lateral_tolerance_px", "detour_clearance_px", "target_min_turn_deg",
-                "target_min_forward_px"))
+               ("frame_tolerance_px", "lateral_tolerance_px", "detour_clearance_px"))
         for name, allowed in (("execution", EXECUTION_MODES), ("perception", PERCEPTION_MODES),
                               ("push_backoff", PUSH_BACKOFF_MODES), ("no_reversal", NO_REVERSAL_MODES),
                               ("target_frame", TARGET_FRAMES)):
@@ -164,10 +160,6 @@ class ExecutionParams:
                 raise ValueError(f"ExecutionParams.{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if not self.cell_min_frac <= 1.0 <= self.cell_max_frac:
             raise ValueError("ExecutionParams: need cell_min_frac <= 1 <= cell_max_frac")
-        if not 0.0 <= self.target_box_weight <= 1.0:
-            raise ValueError(f"ExecutionParams.target_box_weight must be in [0, 1], got {self.target_box_weight!r}")
-        if not self.target_min_turn_deg < 45.0:
-            raise ValueError(f"ExecutionParams.target_min_turn_deg must be < 45, got {self.target_min_turn_deg!r}")
         if self.target_frame == "prototype" and self.perception != "raw":
             raise ValueError("ExecutionParams.target_frame 'prototype' needs perception 'raw'")
 
@@ -228,19 +220,27 @@ FLAT_KEYS = tuple(f.name for f in fields(BodyParams) if f.name != "iterations") 
 
 @dataclass(frozen=True, init=False)
 class PhysicsParams:
-    """Body, execution and limit parameters of an episode (see the module docstring).
+    """Body, execution and limit parameters of an episode (see the module docstring), and the plan's
+    own execution parameters.
 
-    ``PhysicsParams(body=..., executor=..., limits=..., **flat)``: groups
-    default to their defaults; flat keywords override fields of their group;
-    fields read through their group only (``params.body.v``).
+    ``PhysicsParams(body=..., executor=..., limits=..., plan=..., **flat)``: groups
+    default to their defaults; flat keywords override fields of the body, executor and limit
+    groups; fields read through their group only (``params.body.v``). ``plan``: the
+    :class:`~rplan.plan.model.PlanExecution` of the plan being run (its lattice cell, its targets'
+    parameters), never a flat keyword: it comes with the plan
+    (:meth:`rplan.physics.ablation.Variant.make`), the default's only where no plan runs.
     """
 
     body: BodyParams = field(default_factory=BodyParams)
     executor: ExecutionParams = field(default_factory=ExecutionParams)
     limits: LimitParams = field(default_factory=LimitParams)
+    plan: PlanExecution = field(default_factory=PlanExecution)
 
     def __init__(self, body: BodyParams | None = None, executor: ExecutionParams | None = None,
-                 limits: LimitParams | None = None, **flat: Any) -> None:
+                 limits: LimitParams | None = None, plan: PlanExecution | None = None, **flat: Any) -> None:
+        if plan is not None and not isinstance(plan, PlanExecution):
+            raise TypeError(f"PhysicsParams: plan must be a PlanExecution, got {type(plan).__name__}")
+        object.__setattr__(self, "plan", plan or PlanExecution())
         given = {"body": body, "executor": executor, "limits": limits}
         per: dict[str, dict[str, Any]] = {g: {} for g in _GROUPS}
         for key, val in flat.items():
@@ -255,51 +255,6 @@ class PhysicsParams:
             object.__setattr__(self, g, obj)
 
     def to_dict(self) -> dict[str, Any]:
-        """Every field, flat (the keywords that rebuild these parameters)."""
+        """Every field of the flat groups (the keywords that rebuild them; ``plan`` is not one)."""
         flat = {**asdict(self.body), **asdict(self.executor), **asdict(self.limits)}
         return {k: flat[k] for k in FLAT_KEYS}
-
-
-#: Suite seeds reserved for choosing execution parameters (``validation.seed``; the development
-#: runs used seed 0). Reported figures come from seeds outside this range (``REPORT_SEEDS``).
-TUNING_SEEDS = range(0, 1000)
-REPORT_SEEDS = range(1000, 2**32)
-
-#: How each :class:`ExecutionParams` field was chosen: ``(how, on which seeds)``. "design" values
-#: follow from the lattice / body geometry and were never compared on episodes; "tuned" /
-#: "developed" values were picked by success during development, whose runs all used suite seed 0.
-EXECUTION_TUNING: dict[str, tuple[str, str]] = {
-    "execution": ("developed: lattice vs tick (the ablation ladder re-measures both)", "tuning seed 0"),
-    "perception": ("developed: lattice vs raw (the ablation ladder re-measures both)", "tuning seed 0"),
-    "lattice_cell_px": ("design: the plan's lattice cell", "-"),
-    "cell_min_frac": ("design: frame spacing bounds round the plan's cell", "-"),
-    "cell_max_frac": ("design: frame spacing bounds round the plan's cell", "-"),
-    "frame_rot_scale_deg": ("design: half a heading step", "-"),
-    "frame_scale_scale": ("design", "-"),
-    "frame_tolerance_px": ("design: below half the 5 px contact gap", "-"),
-    "range_robot_box_px": ("tuned: 120 / 145 / 160 by outside-map success", "tuning seed 0"),
-    "range_box_goal_px": ("tuned: 120 / 145 / 160 by outside-map success", "tuning seed 0"),
-    "landmark_filter": ("developed: on vs off by robustness success", "tuning seed 0"),
-    "position_tolerance_px": ("design: odometry target tolerance", "-"),
-    "lateral_tolerance_px": ("design", "-"),
-    "push_backoff": ("developed: among its modes by success", "tuning seed 0"),
-    "detour": ("developed: on vs off by success", "tuning seed 0"),
-    "detour_clearance_px": ("design", "-"),
-    "phase_timeout_factor": ("design: twice the nominal phase time", "-"),
-    "no_reversal": ("developed: among its modes by success", "tuning seed 0"),
-    "blocked_alternative": ("developed: on vs off by success", "tuning seed 0"),
-    "target_frame": ("reactive rung only: robot vs prototype (bench/reactive_levers.py)", "tuning seed 100"),
-    "target_box_weight": ("tuned: 0 / 0.5 / 1 (bench/reactive_levers.py)", "tuning seed 100"),
-    "target_min_turn_deg": ("tuned: 0 / 10 / 20 (bench/reactive_levers.py)", "tuning seed 100"),
-    "target_min_forward_px": ("tuned: 0 / 10 (bench/reactive_levers.py)", "tuning seed 100"),
-}
-
-
-def tuning_table() -> list[dict[str, Any]]:
-    """One row per :class:`ExecutionParams` field: its default, how and on which seeds it was chosen."""
-    defaults = asdict(ExecutionParams())
-    missing = set(defaults) - set(EXECUTION_TUNING)
-    if missing:
-        raise ValueError(f"EXECUTION_TUNING lacks {sorted(missing)}")
-    return [{"parameter": k, "value": defaults[k], "how": EXECUTION_TUNING[k][0], "seeds": EXECUTION_TUNING[k][1]}
-            for k in defaults]

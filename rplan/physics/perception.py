@@ -88,7 +88,7 @@ class LatticePerception:
 
     def __init__(self, params) -> None:
         self.p = params
-        self.cell = float(params.executor.lattice_cell_px)
+        self.cell = float(params.plan.cell_px)  # the plan's lattice cell
         self.frame: tuple[float, float] | None = None  # (phi, c)
         self.n_frames = 0  # frames chosen so far (diagnostic)
 

@@ -1,50 +1,52 @@
-"""The ablation ladder's rungs as data: names, agents and execution overrides (light: no agent code).
+"""The ablation ladder's rungs as data: names, agents, execution overrides, what each measures and
+whether a default build runs it (light: no agent code).
 
-What each rung measures is :mod:`rplan.physics.ablation`'s docstring; :func:`rplan.physics.ablation.make_agent`
-builds a rung's agent. This module imports only the physics parameters, so a reader of rung
-names (the dashboard, the spec) loads no plan, nearest-neighbour or oracle code.
+Each row of :data:`RUNGS` says what its rung measures (``measures``, the one place it is said);
+:meth:`rplan.physics.ablation.Variant.make` builds a rung's agent and parameters. This module imports
+only the parameters, so a reader of rung names (the dashboard, the spec) loads no
+nearest-neighbour or oracle code. A new rung is a new row.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Any, Mapping
+from typing import Any
 
 from rplan.physics.params import PhysicsParams
+from rplan.plan.model import PlanExecution
 
 #: The decision-rewriting rules switched off.
 NO_RULES = {"no_reversal": "off", "blocked_alternative": False}
 AGENTS = ("plan", "open_loop", "optimal_lattice")
-#: A plan's own execution parameters (``plan.params["execution"]``) -> ExecutionParams fields.
-PLAN_EXECUTION_FIELDS = {"box_weight": "target_box_weight", "min_turn_deg": "target_min_turn_deg",
-                         "min_forward_px": "target_min_forward_px"}
-
-
-def plan_overrides(plan_execution: Mapping[str, Any] | None) -> dict[str, Any]:
-    """The ExecutionParams a plan's stored execution parameters set (none for an older plan)."""
-    pe = dict(plan_execution or {})
-    unknown = set(pe) - set(PLAN_EXECUTION_FIELDS)
-    if unknown:
-        raise ValueError(f"plan execution parameters: unknown {sorted(unknown)}")
-    return {PLAN_EXECUTION_FIELDS[k]: v for k, v in pe.items()}
+#: How a rung runs in a default build (not an ablation run): on every episode (``main``), on the
+#: seeded shared subset the plan variants run (``shared``), or not at all (``None``).
+DEFAULT_BUILD = ("main", "shared", None)
 
 
 @dataclass(frozen=True)
 class Rung:
-    """One rung: ``agent`` (:data:`AGENTS`) under the run's parameters with ``overrides``."""
+    """One rung: ``agent`` (:data:`AGENTS`) under the run's parameters with ``overrides``
+    (:class:`~rplan.physics.params.ExecutionParams` fields), and whether and how it runs in a default
+    build (``default_build``, :data:`DEFAULT_BUILD`). What it measures: ``measures``."""
 
     name: str
     agent: str
     overrides: dict[str, Any] = field(default_factory=dict)
     measures: str = ""
-    #: The plan's own execution parameters (:func:`plan_overrides`) apply on top of ``overrides``.
-    plan_execution: bool = False
+    default_build: str | None = None
 
-    def params(self, base: PhysicsParams, plan_execution: Mapping[str, Any] | None = None) -> PhysicsParams:
-        """``base`` with this rung's execution overrides (and, for a rung that takes them, the plan's)."""
-        ov = {**self.overrides, **(plan_overrides(plan_execution) if self.plan_execution else {})}
-        return PhysicsParams(body=base.body, executor=replace(base.executor, **ov), limits=base.limits)
+    def __post_init__(self) -> None:
+        if self.agent not in AGENTS:
+            raise ValueError(f"rung {self.name}: unknown agent {self.agent!r} (agents: {', '.join(AGENTS)})")
+        if self.default_build not in DEFAULT_BUILD:
+            raise ValueError(f"rung {self.name}: default_build must be one of {DEFAULT_BUILD}")
+
+    def params(self, base: PhysicsParams, plan: PlanExecution | None = None) -> PhysicsParams:
+        """``base`` with this rung's execution overrides, run with ``plan``'s own execution (its lattice
+        cell and targets' parameters; default ``base.plan``)."""
+        return PhysicsParams(body=base.body, executor=replace(base.executor, **self.overrides), limits=base.limits,
+                             plan=plan or base.plan)
 
     def describe(self) -> dict[str, Any]:
         """JSON-safe account (infinite ranges as the string ``"inf"``)."""
@@ -57,14 +59,16 @@ RUNGS: tuple[Rung, ...] = (
          "eq. 2 as written: raw 6-D state every tick, nearest filter, behaviour held while its DBM stays nearest"),
     Rung("reactive", "plan", {"perception": "raw", "target_frame": "prototype", **NO_RULES},
          "the plan in charge: raw 6-D state, nearest filter at each behaviour's completion, each behaviour a "
-         "closed loop to its DBM's target; no snapping, no rewriting rule", plan_execution=True),
+         "closed loop to its DBM's target (the plan's own target parameters); no snapping, no rewriting rule",
+         default_build="main"),
     Rung("raw_completion", "plan", {"perception": "raw", **NO_RULES},
          "raw 6-D state, a decision when the behaviour has completed, no rewriting rule"),
     Rung("canonical_no_rules", "plan", {"range_robot_box_px": math.inf, "range_box_goal_px": math.inf, **NO_RULES},
          "canonical lattice perception (goal-anchored lattice), no range clamp, no rewriting rule"),
     Rung("default", "plan", {}, "the default execution: canonical perception, range clamp, both rules"),
     Rung("open_loop", "open_loop", {},
-         "fair open loop: optimal lattice sequence of the first perceived configuration, never re-planned"),
+         "fair open loop: optimal lattice sequence of the first perceived configuration, never re-planned",
+         default_build="shared"),
     Rung("optimal_lattice", "optimal_lattice", {},
          "exact optimal lattice policy through the same execution layer (the layer's reach, not a plan ceiling)"),
 )

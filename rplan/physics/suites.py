@@ -278,7 +278,7 @@ def suite_starts(suite: str = "unseen", map_bounds=MAP_BOUNDS, cell: float = CEL
 def make_env(config=None, params: PhysicsParams | None = None, suite: str = "unseen", map_bounds=MAP_BOUNDS,
              **kwargs) -> BoxPushEnv:
     """``rplan/BoxPush-v0``'s entry point: a :class:`BoxPushEnv` whose starts are drawn from ``suite``
-    (default ``unseen``) on ``map_bounds`` (the lattice suite at the parameters' lattice cell)."""
+    (default ``unseen``) on ``map_bounds`` (the lattice suite at the plan's lattice cell, ``params.plan.cell_px``)."""
     params = params or PhysicsParams()
-    starts = suite_starts(suite, map_bounds, params.executor.lattice_cell_px)
+    starts = suite_starts(suite, map_bounds, params.plan.cell_px)
     return BoxPushEnv(config=config, params=params, starts=starts, **kwargs)

@@ -13,12 +13,12 @@ now, by a rigid fit at the plan's own cell:
   one; the scale stays the plan's cell (the filters' distances are in plan
   px, so the state reached must be too);
 * the difference of the two box-goal distances is shared between box and
-  goal: ``target_box_weight`` of it moves the lattice's goal point towards
+  goal: ``box_weight`` (:class:`rplan.plan.model.PlanExecution`) of it moves the lattice's goal point towards
   the box (0: the goal exact, 1: the box exact).
 
 The executor (:class:`rplan.physics.controller.Executor`) then runs the
 transition in that frame from where the robot really is: a turn rotates to
-the frame's next heading in its direction (at least ``target_min_turn_deg``
+the frame's next heading in its direction (at least ``min_turn_deg``
 away, so a turn always turns), a forward drives to the prototype's next
 lattice point, a push drives the box to its next lattice point. Perception is
 not changed: the plan decided on the raw state, and the frame only says where

@@ -23,8 +23,8 @@ def build_plan(backtracked, consolidated, provenance: dict | None = None, angle_
                stats: dict | None = None, execution: PlanExecution | None = None) -> Plan:
     """A plan from a :class:`~rplan.plan.backtrack.BacktrackResult` and a
     :class:`~rplan.plan.consolidation.Consolidated` (the back-tracked DBMs,
-    consolidated or not); ``execution``: its behaviours' target parameters (default
-    :class:`~rplan.plan.model.PlanExecution`)."""
+    consolidated or not); ``execution``: how its behaviours are executed (its world's cell, its
+    targets' parameters; default :class:`~rplan.plan.model.PlanExecution`)."""
 
     before = backtracked.dbms()
     cons = consolidated
@@ -56,7 +56,7 @@ def build_plan(backtracked, consolidated, provenance: dict | None = None, angle_
 
 
 def make_plan(transitions: pd.DataFrame, world=None, backtrack_params=None, consolidation_params=None,
-              provenance: dict | None = None, interior: bool = True) -> Plan:
+              provenance: dict | None = None, interior: bool = True, execution: PlanExecution | None = None) -> Plan:
     """Back-track, consolidate and assemble a plan in one call.
 
     ``interior`` (needs ``world``) adds the states inside each behaviour run
@@ -64,7 +64,8 @@ def make_plan(transitions: pd.DataFrame, world=None, backtrack_params=None, cons
     :meth:`rplan.plan.backtrack.BacktrackResult.interior_states`); the condensed
     prototype selection keeps those it needs. Without them a plan built from
     few configurations cannot follow its own runs (mid-run states are far
-    from every run start).
+    from every run start). ``execution`` defaults to :class:`~rplan.plan.model.PlanExecution` in
+    ``world``'s cell.
     """
 
 
@@ -79,7 +80,9 @@ def make_plan(transitions: pd.DataFrame, world=None, backtrack_params=None, cons
         inner = r.interior_states(world)
     ti = time.perf_counter() - t
     c = consolidation.consolidate(r.dbms(), cp, interior=inner)
-    plan = build_plan(r, c, provenance, stats={"interior_seconds": round(ti, 4)})
+    if execution is None:
+        execution = PlanExecution(cell_px=float(world.cell)) if world is not None else PlanExecution()
+    plan = build_plan(r, c, provenance, stats={"interior_seconds": round(ti, 4)}, execution=execution)
     plan.params["interior_states"] = bool(inner is not None)
     plan.summary["interior_states"] = int(0 if inner is None else len(inner))
     plan.summary["condense"] = jsonable(c.condense_info)
@@ -124,10 +127,11 @@ def consolidate_variant(before: pd.DataFrame, name: str, prm: ConsolidationParam
     return Variant(name, prm, c, time.perf_counter() - t, use is not None)
 
 
-def variant_plan(backtracked, v: Variant, provenance: dict, angle_weight: float, n_interior: int) -> Plan:
+def variant_plan(backtracked, v: Variant, provenance: dict, angle_weight: float, n_interior: int,
+                 execution: PlanExecution) -> Plan:
     """The plan of one variant (its provenance names the variant and method)."""
     p = build_plan(backtracked, v.consolidated, {**provenance, "variant": v.name, "method": v.params.method},
-                   angle_weight=angle_weight)
+                   angle_weight=angle_weight, execution=execution)
     p.params["interior_states"] = v.interior
     p.summary["interior_states"] = int(n_interior if v.interior else 0)
     p._id = None
@@ -204,6 +208,7 @@ class VariantJob:
     provenance: dict
     angle_weight: float
     with_context: bool
+    execution: PlanExecution
 
 
 @dataclass(frozen=True)
@@ -220,28 +225,32 @@ def run_variant(job: VariantJob) -> VariantResult:
     before = job.backtracked.dbms()
     v = consolidate_variant(before, job.name, job.params, job.interior)
     n_interior = 0 if job.interior is None else len(job.interior)
-    plan = variant_plan(job.backtracked, v, job.provenance, job.angle_weight, n_interior)
+    plan = variant_plan(job.backtracked, v, job.provenance, job.angle_weight, n_interior, job.execution)
     rows = comparison_rows(plan, v, before, job.cmp, with_context=job.with_context)
     return VariantResult(job.name, plan, rows, v.seconds, len(v.consolidated.dbms))
 
 
 def variant_jobs(backtracked, variants: dict, default: str, cmp: Comparison, provenance: dict,
-                 angle_weight: float, interior: pd.DataFrame | None = None) -> list[VariantJob]:
-    """One :class:`VariantJob` per variant, in ``variants`` order; independent of each other."""
+                 angle_weight: float, interior: pd.DataFrame | None = None,
+                 execution: PlanExecution | None = None) -> list[VariantJob]:
+    """One :class:`VariantJob` per variant, in ``variants`` order; independent of each other
+    (``execution``: default :class:`~rplan.plan.model.PlanExecution` in the comparison world's cell)."""
     b = backtracked if isinstance(backtracked, Backtracked) else Backtracked.of(backtracked)
-    return [VariantJob(name, prm, b, interior, cmp, provenance, angle_weight, name == default)
+    ex = execution or PlanExecution(cell_px=float(cmp.world.cell))
+    return [VariantJob(name, prm, b, interior, cmp, provenance, angle_weight, name == default, ex)
             for name, prm in variants.items()]
 
 
 def build_variants(backtracked, variants: dict, default: str, cmp: Comparison, provenance: dict,
-                   angle_weight: float, interior: pd.DataFrame | None = None, log=None, map_fn=map):
+                   angle_weight: float, interior: pd.DataFrame | None = None, log=None, map_fn=map,
+                   execution: PlanExecution | None = None):
     """Every variant's plan and the comparison table: ``(plans by name, comparison, build seconds by name)``.
 
     ``map_fn(run_variant, jobs)`` runs the variants' :class:`VariantJob`; the default, builtin ``map``,
     runs them here one after the other; a process pool's map (:mod:`pipeline.plan_pool`) runs them
     side by side. Either gives the same plans and table, in ``variants`` order.
     """
-    jobs = variant_jobs(backtracked, variants, default, cmp, provenance, angle_weight, interior)
+    jobs = variant_jobs(backtracked, variants, default, cmp, provenance, angle_weight, interior, execution)
     plans, rows, seconds = {}, [], {}
     for r in map_fn(run_variant, jobs):
         plans[r.name] = r.plan

@@ -59,6 +59,7 @@ class ContextPolicy:
         self.n_features_in_ = b.n_features_in_
         self.classes_ = b.classes_
         self.angle_weight_ = b.angle_weight_
+        self.execution_ = b.execution_
         self.reset()
         return self
 

@@ -27,7 +27,7 @@ from rplan.lattice import cspace
 from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.lattice.nearest import FilterIndex, best_two, check_states
 from rplan.lattice.world import BEHAVIOURS
-from rplan.plan.model import Plan
+from rplan.plan.model import Plan, PlanExecution
 from rplan.plan.plan_params import PolicyParams
 
 
@@ -75,7 +75,8 @@ class FilterPolicy:
     attributes end in ``_`` (``prototypes_`` every filter state, added ones included,
     ``prototype_dbm_``, ``target_index_``, ``dbm_sbm_``, ``dbm_dbm_``, ``dbm_behaviour_``,
     ``dbm_rank_``, ``filter_size_``, ``angle_weight_``, ``classes_``, ``n_features_in_``,
-    ``n_added_``, ``origins_``). Picklable (the index is rebuilt on unpickling).
+    ``n_added_``, ``origins_``, ``execution_`` the plan's :class:`~rplan.plan.model.PlanExecution`).
+    Picklable (the index is rebuilt on unpickling).
     """
 
     stateful = False
@@ -92,6 +93,7 @@ class FilterPolicy:
     def fit(self, plan, y=None) -> "FilterPolicy":
         a = _plan_arrays(plan)
         self.plan_id_ = getattr(plan, "plan_id", None)
+        self.execution_ = PlanExecution.of(getattr(plan, "params", {}))  # how the plan's behaviours run
         self.angle_weight_ = a["angle_weight"]
         self.dbm_sbm_ = a["dbm_sbm"].copy()
         self.dbm_dbm_ = a["dbm_dbm"].copy()

@@ -29,7 +29,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -49,27 +49,46 @@ VOLATILE_PROVENANCE_KEYS = frozenset({"created_at", "timestamp", "timings", "sec
 
 @dataclass(frozen=True)
 class PlanExecution:
-    """How the plan's own behaviours reach their targets when the plan is in charge (the ``reactive``
-    rung, :mod:`rplan.physics.targets`): part of the plan (``params["execution"]``, so of its id).
+    """How the plan's own behaviours are executed: part of the plan (``params["execution"]``, so of
+    its id), set from the spec's ``[plan.execution]`` table and the world, carried by the fitted
+    policy (``FilterPolicy.execution_``) to the physics (:attr:`rplan.physics.params.PhysicsParams.plan`).
 
-    ``box_weight``: the share of the box-goal distance mismatch that moves the target frame's goal
-    point towards the box (0: the goal exact, 1: the box exact); ``min_turn_deg``: a turn ends at the
-    target frame's first heading at least this far away; ``min_forward_px``: a forward whose target point
-    lies less than this ahead of the robot goes one lattice step further. Chosen on tuning seeds
+    ``cell_px``: the lattice cell of the world the plan was built in (``world.cell_px``), the one the
+    executor lays lattice behaviours out on. The targets of the ``reactive`` rung
+    (:mod:`rplan.physics.targets`): ``box_weight``, the share of the box-goal distance mismatch that
+    moves the target frame's goal point towards the box (0: the goal exact, 1: the box exact);
+    ``min_turn_deg``: a turn ends at the target frame's first heading at least this far away;
+    ``min_forward_px``: a forward whose target point lies less than this ahead of the robot goes one
+    lattice step further. Their bounds are checked here only. Chosen on tuning seeds
     (``bench/reactive_levers.py``).
     """
 
+    cell_px: float = 20.0
     box_weight: float = 0.5
     min_turn_deg: float = 10.0
     min_forward_px: float = 10.0
 
     def __post_init__(self) -> None:
+        if not 0.0 < self.cell_px <= 4096.0:
+            raise ValueError(f"PlanExecution.cell_px must be in (0, 4096], got {self.cell_px!r}")
         if not 0.0 <= self.box_weight <= 1.0:
             raise ValueError(f"PlanExecution.box_weight must be in [0, 1], got {self.box_weight!r}")
         if not 0.0 <= self.min_turn_deg < 45.0:
-            raise ValueError(f"PlanExecution.min_turn_deg must be in [0, 45), got {self.min_turn_deg!r}")
-        if not 0.0 <= self.min_forward_px <= 100.0:
-            raise ValueError(f"PlanExecution.min_forward_px must be in [0, 100], got {self.min_forward_px!r}")
+            raise ValueError(f"PlanExecution.min_turn_deg must be in [0, 45) (below one heading step), "
+                             f"got {self.min_turn_deg!r}")
+        if not 0.0 <= self.min_forward_px <= self.cell_px:
+            raise ValueError(f"PlanExecution.min_forward_px must be in [0, cell_px = {self.cell_px:g}] (at most one "
+                             f"lattice step), got {self.min_forward_px!r}")
+
+    @classmethod
+    def of(cls, plan_params: dict) -> "PlanExecution":
+        """A plan's execution (``plan_params["execution"]``; the defaults for a plan built before it had
+        one, the cell a plan built before it was stored)."""
+        ex = dict(plan_params.get("execution") or {})
+        unknown = set(ex) - {f.name for f in fields(cls)}
+        if unknown:
+            raise ValueError(f"plan execution parameters: unknown {sorted(unknown)}")
+        return cls(**{k: float(v) for k, v in ex.items()})
 
 
 DBM_COLUMNS = ("sbm", "dbm", "behaviour", "behaviour_code", "support", "members", "n_prototypes", "radius", "diameter")

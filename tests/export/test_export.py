@@ -20,7 +20,7 @@ from rplan.export.pytrees import PyTreesAgent, build_tree, tree_text, write_pytr
 from rplan.lattice import search, transitions
 from rplan.lattice.cspace import STATE_COLUMNS, features
 from rplan.lattice.world import World
-from rplan.physics import ablation, rungs
+from rplan.physics import ablation
 from rplan.physics.agents import run_episode
 from rplan.physics.bodies import EpisodeConfig
 from rplan.physics.params import PhysicsParams
@@ -93,7 +93,7 @@ def test_document_states_the_plans_parameters(plan, exported, tmp_path):
     """angle_weight and plan.params["execution"] are ports of the Perceive SubTree (and on the py_trees
     blackboard); an export from before them still reads, with no execution parameters."""
     execution = plan.params["execution"]
-    assert set(execution) == set(nodes.EXECUTION_KEYS) == set(rungs.PLAN_EXECUTION_FIELDS)
+    assert set(execution) == set(nodes.EXECUTION_KEYS)
     want = {"angle_weight": plan.angle_weight, **execution}
     perceive = ET.parse(exported).getroot().find(f".//SubTree[@ID='{btcpp.PERCEIVE_TREE}']")
     assert {k: float(perceive.get(k)) for k in nodes.PARAM_KEYS} == want
@@ -104,8 +104,7 @@ def test_document_states_the_plans_parameters(plan, exported, tmp_path):
     for k in nodes.PARAM_KEYS:
         robot.register_key(k, access=py_trees.common.Access.READ)
         assert robot.get(k) == want[k]
-    r = rungs.rung("reactive")
-    assert r.params(PhysicsParams(), bt_agent.execution) == r.params(PhysicsParams(), execution)
+    assert ablation.plan_execution(bt_agent) == ablation.plan_execution(FilterPolicy().fit(plan))
     old = tmp_path / btcpp.XML_FILE  # the document as exported before the parameter and target ports
     root = ET.parse(exported).getroot()
     gone = (*nodes.PARAM_KEYS, *nodes.TARGET_KEYS)
@@ -219,11 +218,11 @@ def _assert_same_run(name, want, got):
 
 
 def test_reactive_rung_through_the_engines_is_the_same_run(plan, exported):
-    """50 unseen episodes (5 noisy) of the headline rung: the plan's FilterPolicy through make_agent, and
+    """50 unseen episodes (5 noisy) of the headline rung: the plan's FilterPolicy through Variant.make, and
     the exported document ticked by BehaviorTree.CPP and by py_trees, with the execution parameters the
     document states: equal metrics and traces, tick for tick. Without the target the run differs."""
-    r = rungs.rung("reactive")
-    params = r.params(PhysicsParams(), plan.params.get("execution"))
+    variant = ablation.Variant("reactive", "rung", "", "reactive")
+    params = variant.make(PhysicsParams(), plan=plan)[1]
     assert params.executor.target_frame == "prototype" and params.executor.perception == "raw"
     rng = np.random.default_rng(HELD_OUT_SEED)
     configs = unseen_suite(rng, REACTIVE_EPISODES)
@@ -232,7 +231,8 @@ def test_reactive_rung_through_the_engines_is_the_same_run(plan, exported):
 
     def run(policy):
         t = time.perf_counter()
-        out = run_chunk(configs, idx, ablation.make_agent(r, policy), params, HELD_OUT_SEED, record_trace_for=True)
+        agent, prm = variant.make(PhysicsParams(), plan=policy)
+        out = run_chunk(configs, idx, agent, prm, HELD_OUT_SEED, record_trace_for=True)
         return out, time.perf_counter() - t
 
     (direct, t_direct) = run(plan)
@@ -242,7 +242,7 @@ def test_reactive_rung_through_the_engines_is_the_same_run(plan, exported):
     engines = {"btcpp": BTCppAgent(exported), "pytrees": PyTreesAgent(exported)}
     seconds = {}
     for name, agent in engines.items():
-        assert r.params(PhysicsParams(), agent.execution) == params  # the document's parameters, the plan's
+        assert variant.make(PhysicsParams(), plan=agent)[1] == params  # the document's parameters, the plan's
         got, seconds[name] = run(agent)
         _assert_same_run(name, direct, got)
         assert agent.ticks == m.decisions.sum()

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from dataclasses import fields
 
 import numpy as np
 import pandas as pd
@@ -20,7 +19,8 @@ from rplan.physics.decisions import PROVENANCES
 from rplan.physics.env import BoxPushEnv
 from rplan.physics.metrics import summarise
 from rplan.physics.oracle import FairOpenLoopAgent, LatticeOracle
-from rplan.physics.params import REPORT_SEEDS, TUNING_SEEDS, ExecutionParams, PhysicsParams, tuning_table
+from rplan.physics.params import PhysicsParams
+from rplan.plan.filter_policy import FilterPolicy
 from rplan.physics.runs import PROVENANCE_COLUMNS, run_suite
 from rplan.physics.suites import lattice_suite, outside_map_suite, unseen_suite
 
@@ -87,17 +87,18 @@ def test_oracle_has_no_counterpart_beyond_the_world(oracle):
     assert res.failure == "stopped" and res.prov_no_counterpart == res.decisions > 0
 
 
-def _rung_metrics(r, small_plan, oracle, configs, seed):
-    params = r.params(PhysicsParams(noise_dist_px=0.5, noise_angle_deg=1.0, time_limit_s=20.0))
-    return run_suite(configs, ablation.make_agent(r, small_plan, oracle), params, seed=seed)[0]
+def _rung_metrics(r, small_plan, configs, seed):
+    agent, params = ablation.Variant.of_rung(r, "", WORLD, AW).make(
+        PhysicsParams(noise_dist_px=0.5, noise_angle_deg=1.0, time_limit_s=20.0), plan=small_plan)
+    return run_suite(configs, agent, params, seed=seed)[0]
 
 
 @pytest.mark.parametrize("name", rungs.RUNG_NAMES)
-def test_each_rung_is_deterministic_and_its_provenance_adds_up(name, small_plan, oracle, starts):
+def test_each_rung_is_deterministic_and_its_provenance_adds_up(name, small_plan, starts):
     r = rungs.rung(name)
-    m = _rung_metrics(r, small_plan, oracle, starts, seed=3)
-    pd.testing.assert_frame_equal(m, _rung_metrics(r, small_plan, oracle, starts, seed=3), check_exact=True)
-    assert not m.equals(_rung_metrics(r, small_plan, oracle, starts, seed=4))  # the seed draws the noise
+    m = _rung_metrics(r, small_plan, starts, seed=3)
+    pd.testing.assert_frame_equal(m, _rung_metrics(r, small_plan, starts, seed=3), check_exact=True)
+    assert not m.equals(_rung_metrics(r, small_plan, starts, seed=4))  # the seed draws the noise
     assert (m[list(PROVENANCE_COLUMNS)].sum(axis=1) == m.decisions).all() and (m.decisions > 0).all()
     s = summarise(m)["unseen"]
     assert sum(s["provenance_counts"].values()) == s["decisions"] == m.decisions[m.suite == "unseen"].sum()
@@ -119,6 +120,28 @@ def test_rung_parameters():
     json.dumps([r.describe() for r in rungs.RUNGS])
     with pytest.raises(ValueError, match="unknown rung"):
         rungs.rung("ceiling")
+    with pytest.raises(ValueError, match="default_build"):
+        rungs.Rung("x", "plan", default_build="sometimes")
+    assert {r.name: r.default_build for r in rungs.RUNGS if r.default_build} == {"reactive": "main",
+                                                                                  "open_loop": "shared"}
+
+
+def test_a_variant_makes_its_agent_and_parameters_from_its_plan(small_plan, tmp_path):
+    PL.save_plan(small_plan, tmp_path / "p")
+    base = PhysicsParams(v=30.0)
+    for r in rungs.RUNGS:
+        v = ablation.Variant.of_rung(r, str(tmp_path / "p"), WORLD, AW)
+        agent, params = v.make(base)
+        assert params == r.params(base, FilterPolicy().fit(small_plan).execution_)
+        assert params.plan.cell_px == WORLD.cell and params.body.v == 30.0
+        assert isinstance(agent, PlanAgent) == (r.agent == "plan")
+    ctx = ablation.Variant("context", "plan", str(tmp_path / "p"), policy="context")
+    a1, _ = ctx.make(base, online=True)
+    a2, _ = ctx.make(base, online=True)
+    assert a1.policy is not a2.policy and a1.online  # each chunk grows a copy of its own
+    assert ctx.make(base)[0].policy is ctx.make(base)[0].policy  # a frozen policy is shared
+    with pytest.raises(ValueError, match="search world"):
+        ablation.Variant("o", "rung", "", "open_loop").make(base)
 
 
 def test_default_rung_counts_every_rule(small_plan):
@@ -147,8 +170,3 @@ def test_ablation_through_the_cli(tiny_data, tmp_path):
     assert 0.0 <= d["success_ci95"][0] <= d["success_rate"] <= d["success_ci95"][1] <= 1.0
 
 
-def test_tuning_table_covers_every_execution_parameter_and_seeds_are_apart():
-    rows = tuning_table()
-    assert [r["parameter"] for r in rows] == [f.name for f in fields(ExecutionParams)]
-    assert all(r["how"] and r["seeds"] for r in rows)
-    assert set(TUNING_SEEDS).isdisjoint(range(REPORT_SEEDS.start, REPORT_SEEDS.start + 10_000))

@@ -137,7 +137,7 @@ def test_params_defaults_and_validation():
     assert 20.0 / p.body.v == pytest.approx(45.0 / p.body.omega_deg)
     assert p.body.robot_max_force > p.body.box_friction_force  # the robot can push the box
     assert p.limits.noise_dist_px == 0 and p.limits.noise_angle_deg == 0
-    assert p.executor.execution == "lattice" and p.executor.perception == "lattice" and p.executor.lattice_cell_px == 20
+    assert p.executor.execution == "lattice" and p.executor.perception == "lattice" and p.plan.cell_px == 20
     assert p.body.wall_margin_px == p.body.box_side / 2
     with pytest.raises(ValueError):
         PhysicsParams(control_hz=7.0)  # 60/7 steps per tick

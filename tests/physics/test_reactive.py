@@ -111,21 +111,28 @@ def test_selection_target_is_the_nearest_filter_state(small_plan):
 
 
 def test_the_plan_carries_its_execution_parameters(small_plan):
-    assert small_plan.params["execution"] == {"box_weight": 0.5, "min_turn_deg": 10.0, "min_forward_px": 10.0}
+    assert small_plan.params["execution"] == {"cell_px": CELL, "box_weight": 0.5, "min_turn_deg": 10.0,
+                                              "min_forward_px": 10.0}
+    policy = FilterPolicy().fit(small_plan)
+    assert policy.execution_ == PlanExecution(cell_px=CELL)  # the fitted policy carries it
     r = rungs.rung("reactive")
-    p = r.params(PhysicsParams(v=30.0), small_plan.params["execution"])
+    agent, p = ablation.Variant("reactive", "rung", "", "reactive").make(PhysicsParams(v=30.0), plan=small_plan)
     e = p.executor
     assert (e.perception, e.target_frame, e.no_reversal, e.blocked_alternative, p.body.v) == \
         ("raw", "prototype", "off", False, 30.0)
-    e = r.params(PhysicsParams(), {"box_weight": 0.0, "min_turn_deg": 20.0, "min_forward_px": 5.0}).executor
-    assert (e.target_box_weight, e.target_min_turn_deg, e.target_min_forward_px) == (0.0, 20.0, 5.0)
-    assert rungs.rung("raw_completion").params(PhysicsParams(), {"box_weight": 0.0}).executor.target_box_weight == 0.5
+    assert p.plan == policy.execution_ and agent.policy.execution_ == policy.execution_
+    mine = PlanExecution(cell_px=24.0, box_weight=0.0, min_turn_deg=20.0, min_forward_px=5.0)
+    assert r.params(PhysicsParams(), mine).plan == mine
+    assert rungs.rung("raw_completion").params(PhysicsParams(), mine).plan == mine  # every rung runs the plan's
     with pytest.raises(ValueError, match="unknown"):
-        rungs.plan_overrides({"commitment": 3.0})
+        PlanExecution.of({"execution": {"commitment": 3.0}})
     with pytest.raises(ValueError, match="box_weight"):
         PlanExecution(box_weight=2.0)
+    with pytest.raises(ValueError, match="min_forward_px"):
+        PlanExecution(cell_px=8.0, min_forward_px=10.0)  # at most one lattice step of the plan's own cell
     with pytest.raises(ValueError, match="perception 'raw'"):
         ExecutionParams(target_frame="prototype")
+    assert PlanExecution.of({}) == PlanExecution()  # a plan built before it had one
 
 
 def test_a_different_target_parameter_is_a_different_plan(small_plan, tmp_path):
@@ -154,15 +161,14 @@ def _episode_decisions(config, plan, params):
 def test_reactive_runs_every_behaviour_to_its_target_and_beats_the_robot_frame(small_plan):
     """The plan decides everything itself; laying its targets on the scene is what makes it work."""
     starts = unseen_suite(np.random.default_rng(1000), 40, map_bounds=(0, 0, 40, 40))
-    r = rungs.rung("reactive")
-    params = r.params(PhysicsParams(time_limit_s=30.0), small_plan.params["execution"])
+    base = PhysicsParams(time_limit_s=30.0)
+    agent, params = ablation.Variant("reactive", "rung", "", "reactive").make(base, plan=small_plan)
     ep, views = _episode_decisions(starts.iloc[0], small_plan, params)
     assert ep.untargeted == 0 and ep.provenance_counts["plan"] == ep.decisions > 0
     assert all(v.c == CELL and v.clamped == () for v in views)
-    react = run_suite(starts, ablation.make_agent(r, small_plan), params, seed=1000)[0]
-    raw = rungs.rung("raw_completion")
-    base = run_suite(starts, ablation.make_agent(raw, small_plan), raw.params(PhysicsParams(time_limit_s=30.0)),
-                     seed=1000)[0]
+    react = run_suite(starts, agent, params, seed=1000)[0]
+    raw_agent, raw_params = ablation.Variant("raw", "rung", "", "raw_completion").make(base, plan=small_plan)
+    base = run_suite(starts, raw_agent, raw_params, seed=1000)[0]
     assert (react.prov_plan == react.decisions).all()
     assert react.success.mean() >= 0.8 and react.success.sum() > base.success.sum() + 5
 

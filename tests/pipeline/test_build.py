@@ -13,7 +13,9 @@ import pyarrow.dataset as pads
 import pytest
 from conftest import REPO
 
+from rplan.plan.io import load_plan
 from rplan.store import artefact
+from rplan.store.catalog import Catalog
 
 TINY = (REPO / "pipeline" / "specs" / "tiny.toml").read_text()
 
@@ -170,6 +172,24 @@ def test_online_validation_grows_the_context_policy_without_crashing(built, tmp_
     m = pd.read_parquet(tmp_path / "online" / "metrics.parquet")
     assert {"radius", "context"} <= set(m.variant) and (m[m.variant == "context"].decisions > 0).all()
     assert json.loads((tmp_path / "online" / "summary.json").read_text())["spec"]["online"] is True
+
+
+def test_a_world_of_another_cell_builds_and_validates_on_its_own_lattice(tmp_path):
+    """world.cell_px = 24 (the tiny map scaled): the plan stores its cell (params.execution.cell_px) and the
+    executor lays the plan's behaviours on that lattice, not on a physics parameter of its own."""
+    data = tmp_path / "data"
+    r = rplan("build", "--spec", "tiny", "--set", "world.cell_px=24", "--set", "world.width_px=72",
+              "--set", "world.height_px=48", data=data, timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    run = Path(json.loads(r.stdout[r.stdout.index("{"):])["validation"])
+    summ = json.loads((run / "summary.json").read_text())
+    plan = load_plan(Catalog(data).plan_dir(summ["plan_ids"]["radius"]))
+    assert plan.params["execution"]["cell_px"] == 24.0
+    assert summ["variants"]["radius"]["suites"]["lattice"]["success_rate"] >= 0.5
+    frames = pd.concat([pd.read_parquet(f) for f in (run / "traces" / "radius").glob("*.parquet")])
+    decided = frames[frames.decision.astype(bool)]
+    c = decided.lattice_cell_px  # the perceived lattice: the plan's 24 px cell, within the frame's spacing bounds
+    assert (c == 24.0).any() and c.between(0.8 * 24.0, 1.3 * 24.0).all()
 
 
 def test_long_stages_report_their_progress_in_the_log(built):

@@ -139,8 +139,10 @@ OUT_OF_RANGE = [
     ("validation.physics.time_limit_s=1e9", "validation.physics.time_limit_s", "1e+09", "(0, 6000] s"),
     ("validation.physics.no_progress_s=100.0", "validation.physics.no_progress_s", "100 ", "(0, 60] s"),
     ("validation.physics.frame_tolerance_px=15.0", "validation.physics.frame_tolerance_px", "15 ", "[0, 10) px"),
-    ("validation.physics.lattice_cell_px=1e9", "validation.physics.lattice_cell_px", "1e+09", "(18.3137, 4096] px"),
-    ("world.cell_px=10", "world.cell_px", "10", "[16, 26] px"),
+    ("world.cell_px=10", "world.cell_px", "10", "(18.3137, 4096] px"),
+    ("plan.execution.box_weight=1.5", "plan.execution", "1.5", "[0, 1]"),
+    ("plan.execution.min_forward_px=20.5", "plan.execution", "20.5", "[0, cell_px = 20]"),
+    ("plan.execution.min_turn_deg=45", "plan.execution", "45", "[0, 45)"),
 ]
 
 
@@ -178,7 +180,7 @@ def test_every_preset_is_within_its_ranges_and_keeps_its_ids():
     for name in preset_names():
         load_spec(name)
     assert load_spec("paper").dataset_id() == "87beec5c553e61e4"
-    assert load_spec("paper").spec_hash() == "c3cf9a27aa1462dc"
+    assert load_spec("paper").spec_hash() == "7cb3c27de819fa85"  # plan.execution joined the spec (issue 26)
 
 
 def test_the_spec_builds_physics_params_once_and_hands_them_on():
