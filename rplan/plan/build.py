@@ -83,11 +83,9 @@ def make_plan(transitions: pd.DataFrame, world=None, backtrack_params=None, cons
     if execution is None:
         execution = PlanExecution(cell_px=float(world.cell)) if world is not None else PlanExecution()
     plan = build_plan(r, c, provenance, stats={"interior_seconds": round(ti, 4)}, execution=execution)
-    plan.params["interior_states"] = bool(inner is not None)
-    plan.summary["interior_states"] = int(0 if inner is None else len(inner))
-    plan.summary["condense"] = jsonable(c.condense_info)
-    plan._id = None
-    return plan
+    return replace(plan, params={**plan.params, "interior_states": bool(inner is not None)},
+                   summary={**plan.summary, "interior_states": int(0 if inner is None else len(inner)),
+                            "condense": jsonable(c.condense_info)})
 
 
 # --- variants ------------------------------------------------------------------
@@ -132,10 +130,8 @@ def variant_plan(backtracked, v: Variant, provenance: dict, angle_weight: float,
     """The plan of one variant (its provenance names the variant and method)."""
     p = build_plan(backtracked, v.consolidated, {**provenance, "variant": v.name, "method": v.params.method},
                    angle_weight=angle_weight, execution=execution)
-    p.params["interior_states"] = v.interior
-    p.summary["interior_states"] = int(n_interior if v.interior else 0)
-    p._id = None
-    return p
+    return replace(p, params={**p.params, "interior_states": v.interior},
+                   summary={**p.summary, "interior_states": int(n_interior if v.interior else 0)})
 
 
 @dataclass(frozen=True)
