@@ -15,12 +15,10 @@ and compiled once) and, with more workers, on spawned processes too; it is what 
 
 from __future__ import annotations
 
-import multiprocessing
 import threading
 import time
-from collections import deque
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, ThreadPoolExecutor, wait
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -32,7 +30,7 @@ from rplan.lattice import configurations, search, transitions
 from rplan.lattice.world import World
 from rplan.store import dataset
 
-from . import children
+from . import pool
 
 #: Jobs this process runs at once, on threads: the compiled search kernels and pyarrow's Parquet
 #: encoding release the GIL, so two such threads keep two cores busy; more workers are processes.
@@ -56,7 +54,7 @@ class Job:
     audit_ids: tuple[int, ...] = field(default=())  # config ids re-solved with the paper's A*
 
 
-def _goal_configs(world: World, job: Job, cf: pd.DataFrame | None, gi: int, gj: int) -> pd.DataFrame:
+def _goal_configs(world: World, cf: pd.DataFrame | None, gi: int, gj: int) -> pd.DataFrame:
     if cf is None:
         return configurations.enumerate_goal(world, gi, gj)
     return cf[(cf.goal_i == gi) & (cf.goal_j == gj)]
@@ -139,125 +137,49 @@ class _Writer:
 
 
 def run(job: Job) -> dict:
-    """Solve, extract and write every goal of ``job``; return what the publish step needs."""
+    """Solve, extract and write every goal of ``job``; return what the publish step needs (``seconds`` the
+    job's, ``extract_seconds`` its part in building the goals' tables and waiting for their writes)."""
     t = time.perf_counter()
     world = _world(job.world)
     cf = pd.read_parquet(job.configs_file) if job.configs_file else None
     want = np.asarray(job.audit_ids, dtype=np.int64)
     audits, counts, mix = [], [], np.zeros(3, np.int64)
-    n, audit_s = 0, 0.0
+    n, audit_s, extract_s = 0, 0.0, 0.0
     with _Writer(job.staging) as out:
         for gi, gj in job.goals:
-            sub = _goal_configs(world, job, cf, gi, gj)
+            sub = _goal_configs(world, cf, gi, gj)
             aud = sub[sub.config_id.isin(want)] if len(want) else None
             paths, rows = search.solve_goal(world, gi, gj, sub, job.solver, job.angle_weight, job.tie_tolerance,
                                             job.heuristic, job.max_expansions, aud)
             if rows is not None:
                 audit_s += rows.attrs.pop("seconds", 0.0)
                 audits.append(rows)
+            te = time.perf_counter()
             tr = _write_goal(out, job, sub, paths, gi, gj)
             counts.append(_counts(tr))
             codes = tr.column("behaviour").combine_chunks().indices
             mix += np.bincount(codes.to_numpy(zero_copy_only=False), minlength=3)[:3]
+            extract_s += time.perf_counter() - te
             n += len(sub)
+        te = time.perf_counter()
         files = out.files()
+        extract_s += time.perf_counter() - te
     return {"goals": [list(g) for g in job.goals], "configs": n, "files": files, "audit": audits,
-            "cspace": _merged(counts), "behaviour_counts": mix.tolist(),
-            "audit_seconds": audit_s, "seconds": time.perf_counter() - t}
-
-
-class _Queue:
-    """The jobs not started yet: this process's threads take them from the back, spawned workers from
-    the front; once stopped (a job failed, or the caller was interrupted) it hands out no more."""
-
-    def __init__(self, jobs: list[Job]) -> None:
-        self.todo = deque(enumerate(jobs))
-        self.lock = threading.Lock()
-        self.stopped = False
-
-    def take(self, back: bool = True) -> tuple[int, Job] | None:
-        with self.lock:
-            if self.stopped or not self.todo:
-                return None
-            return self.todo.pop() if back else self.todo.popleft()
-
-    def stop(self) -> None:
-        with self.lock:
-            self.stopped = True
-
-
-def _drain(q: _Queue, finish: Callable[[int, dict], None]) -> None:
-    """Run jobs from the back of ``q`` until none is left; a failure stops ``q`` for everyone."""
-    try:
-        while (item := q.take()) is not None:
-            finish(item[0], run(item[1]))
-    except BaseException:
-        q.stop()
-        raise
-
-
-def _with_spawned(q: _Queue, finish: Callable[[int, dict], None], n_proc: int) -> None:
-    """Run jobs from the back of ``q`` here while ``n_proc`` spawned workers take them from the front."""
-    ctx = multiprocessing.get_context("spawn")  # never fork a process running Prefect's threads
-    with ProcessPoolExecutor(n_proc, mp_context=ctx, initializer=children.die_with_parent) as ex:
-        pending: dict = {}
-
-        def feed() -> None:  # two jobs per worker in flight
-            while len(pending) < 2 * n_proc and (item := q.take(back=False)) is not None:
-                pending[ex.submit(run, item[1])] = item[0]
-
-        def collect(timeout: float | None) -> None:
-            done, _ = wait(pending, timeout=timeout, return_when=FIRST_COMPLETED)
-            for f in done:
-                finish(pending.pop(f), f.result())
-
-        try:
-            with children.light_spawn():  # the workers start at the first submit
-                feed()
-            while (item := q.take()) is not None:
-                finish(item[0], run(item[1]))
-                collect(0)
-                feed()
-            while pending:
-                collect(None)
-        except BaseException:
-            # no job may still write into the staging directory once the caller removes it
-            q.stop()
-            ex.shutdown(wait=True, cancel_futures=True)
-            raise
+            "cspace": _merged(counts), "behaviour_counts": mix.tolist(), "audit_seconds": audit_s,
+            "extract_seconds": extract_s, "seconds": time.perf_counter() - t}
 
 
 def run_jobs(jobs: list[Job], workers: int, on_done: Callable[[dict], None] | None = None) -> list[dict]:
-    """Every job, ``workers`` at a time; results in job order.
+    """Every job, ``workers`` at a time; results in job order (:func:`pipeline.pool.run_all`).
 
     This process runs up to :data:`THREADS` jobs at once on threads (it has everything imported and
-    compiled already, and a thread costs no start-up); ``workers`` beyond that are spawned processes,
-    which take the first jobs while this process's threads take the last. Whoever runs a job writes
-    the same bytes. ``on_done`` is called in this process as each job finishes, one call at a time
-    (a progress bar's advance). Once it returns or raises, no job is running.
+    compiled already, and a thread costs no start-up), taking the last jobs; ``workers`` beyond that
+    are spawned processes, which take the first jobs, two in flight each so that none waits for its
+    next job. Whoever runs a job writes the same bytes. ``on_done`` is called in this process as each
+    job finishes, one call at a time (a progress bar's advance). Once it returns or raises, no job is
+    running.
     """
-    out: list[dict | None] = [None] * len(jobs)
-    lock = threading.Lock()
-
-    def finish(i: int, r: dict) -> None:
-        with lock:
-            out[i] = r
-            if on_done:
-                on_done(r)
-
-    q = _Queue(jobs)
     threads = max(1, min(THREADS, workers, len(jobs)))
-    n_proc = min(workers, len(jobs)) - threads
-    with ThreadPoolExecutor(threads - 1 or 1, thread_name_prefix="rplan-job") as helpers:
-        started = [helpers.submit(_drain, q, finish) for _ in range(threads - 1)]
-        try:
-            if n_proc > 0:
-                _with_spawned(q, finish, n_proc)
-            else:
-                _drain(q, finish)
-            for f in started:
-                f.result()
-        except BaseException:
-            q.stop()  # the helper threads finish the job they are on (the executor waits for them)
-            raise
-    return out  # type: ignore[return-value]
+    n_proc = max(0, min(workers, len(jobs)) - threads)
+    with pool.spawned(n_proc) as ex:
+        return pool.run_all(run, jobs, ex, threads, 2 * n_proc, on_done)

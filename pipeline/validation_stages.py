@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Any
+
 
 import numpy as np
 import pandas as pd
@@ -29,8 +29,8 @@ import pyarrow.parquet as pq
 from rplan.lattice.world import World
 from rplan.physics import configs, rungs
 from rplan.physics.ablation import Variant
-from rplan.physics.metrics import summarise
 from rplan.physics.params import PhysicsParams
+from rplan.physics.metrics import sort_metrics, summarise_by_variant
 from rplan.physics.runs import run_chunk
 from rplan.physics.suites import lattice_suite, outside_map_suite, robustness_suite, unseen_suite
 from rplan.store import artefact
@@ -113,15 +113,6 @@ def default_build_rungs(plan_dir: str, world: World, angle_weight: float, open_l
             for r in rungs.RUNGS if r.default_build is not None and (open_loop or r.agent != "open_loop")]
 
 
-def summarise_by_variant(metrics: pd.DataFrame) -> dict[str, Any]:
-    """Per variant: per suite, plus per robustness subset."""
-    out: dict[str, Any] = {}
-    for v, m in metrics.groupby("variant", sort=True):
-        out[v] = {"suites": summarise(m, by=("suite",)),
-                  "subsets": summarise(m, by=("suite", "subset"))}
-    return out
-
-
 def plan_tasks(suites: pd.DataFrame, variants: list[Variant], vspec) -> list[tuple[Variant, list[int]]]:
     """(variant, episode positions) chunks. Main variants run every episode;
     the others a seeded subset, the same one for each, so all compare on
@@ -157,10 +148,8 @@ def publish(staging: Path, final: Path, manifest: dict, plan_ids: dict[str, str]
     if metrics.empty:
         raise ValueError(f"{staging}: validation produced no episodes")
     metrics = metrics.astype({"success": bool, "kicked": bool})
-    order = {v: i for i, v in enumerate(plan_ids)}
     metrics["plan_id"] = metrics.variant.map(lambda v: plan_ids.get(v, ""))
-    metrics = metrics.sort_values(["variant", "config_index"], key=lambda s: s.map(order) if s.name == "variant" else s,
-                                  kind="stable").reset_index(drop=True)
+    metrics = sort_metrics(metrics)
     suites = pd.read_parquet(staging / SUITES)
     cols = ["config_index", "robot_x", "robot_y", "heading_deg", "box_x", "box_y", "goal_x", "goal_y"]
     metrics = metrics.merge(suites[cols], on="config_index", how="left")

@@ -10,6 +10,7 @@ import pandas as pd
 from scipy.stats import binomtest
 
 from rplan.physics.decisions import PROVENANCES
+from rplan.physics.motion import CORRECTION_KINDS, MOTION_KINDS
 
 
 def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
@@ -35,17 +36,33 @@ def provenance_shares(m: pd.DataFrame) -> dict[str, Any]:
             "plan_decision_share": (counts.get("plan", 0) / total) if total else None}
 
 
+def motion_shares(m: pd.DataFrame) -> dict[str, Any]:
+    """Where the motion of the episodes of ``m`` went (``ticks_<kind>``, ``dist_<kind>``, ``beh_<kind>``
+    columns of :mod:`rplan.physics.motion`): each kind's share of all ticks and of the robot's path,
+    its mean ticks per episode, and for each correction the share of forward behaviours that contained it."""
+    if not all(f"ticks_{k}" in m for k in MOTION_KINDS) or not len(m):
+        return {}
+    ticks = {k: float(m[f"ticks_{k}"].sum()) for k in MOTION_KINDS}
+    dist = {k: float(m[f"dist_{k}"].sum()) for k in MOTION_KINDS}
+    tt, dd, fw = sum(ticks.values()), sum(dist.values()), int(m["forwards"].sum())
+    return {"tick_shares": {k: (v / tt if tt else None) for k, v in ticks.items()},
+            "dist_shares": {k: (v / dd if dd else None) for k, v in dist.items()},
+            "ticks_per_episode": {k: v / len(m) for k, v in ticks.items()},
+            "forwards": fw,
+            "forwards_with": {k: (int(m[f"beh_{k}"].sum()) / fw if fw else None) for k in CORRECTION_KINDS}}
+
+
 def _nan_to_none(x: float) -> float | None:
     return None if x is None or (isinstance(x, float) and math.isnan(x)) else float(x)
 
 
 def _summary(m: pd.DataFrame) -> dict[str, Any]:
-    m = m.astype({"success": bool})  # an object column would turn ~ into integer negation
+    ok = m["success"].to_numpy(dtype=bool)  # an object column would turn ~ into integer negation
     n = int(len(m))
-    k = int(m["success"].sum())
+    k = int(ok.sum())
     lo, hi = wilson_interval(k, n)
-    t = m.loc[m["success"], "time_s"].to_numpy(dtype=float)
-    fails = m.loc[~m["success"], "failure"].value_counts()
+    t = m["time_s"].to_numpy(dtype=float)[ok]
+    fails = m["failure"][~ok].value_counts()
     return {
         "n": n,
         "successes": k,
@@ -59,6 +76,7 @@ def _summary(m: pd.DataFrame) -> dict[str, Any]:
         "switches_median": float(m["switches"].median()) if n else None,
         "failures": {str(r): int(c) for r, c in fails.items()},
         **provenance_shares(m),
+        **({"motion": motion_shares(m)} if "forwards" in m else {}),
     }
 
 
@@ -73,7 +91,8 @@ def summarise(metrics: pd.DataFrame, by: Sequence[str] = ("suite",)) -> dict[str
     distance, median switches and ``failures`` counted by reason; with the
     decision columns also :func:`provenance_shares` (``decisions``,
     ``decisions_per_episode_median``, ``provenance_counts``,
-    ``provenance_shares``, ``plan_decision_share``).
+    ``provenance_shares``, ``plan_decision_share``); with the motion columns ``motion``
+    (:func:`motion_shares`).
     """
     by = [c for c in by if c in metrics]
     if not by:
@@ -82,4 +101,19 @@ def summarise(metrics: pd.DataFrame, by: Sequence[str] = ("suite",)) -> dict[str
     for key, grp in metrics.groupby(by, sort=False):
         key = key if isinstance(key, tuple) else (key,)
         out["/".join(str(k) for k in key)] = _summary(grp)
+    return out
+
+
+def sort_metrics(metrics: pd.DataFrame) -> pd.DataFrame:
+    """A run's metrics rows in their one order, by (variant name, config_index): the same bytes whatever
+    order the variants ran or were listed in (a build resumed after a kill reads its plan set back)."""
+    return metrics.sort_values(["variant", "config_index"], kind="stable").reset_index(drop=True)
+
+
+def summarise_by_variant(metrics: pd.DataFrame) -> dict[str, Any]:
+    """A run's ``summary.json`` ``variants``: per variant, per suite (:func:`summarise`), plus per robustness subset."""
+    out: dict[str, Any] = {}
+    for v, m in metrics.groupby("variant", sort=True):
+        out[v] = {"suites": summarise(m, by=("suite",)),
+                  "subsets": summarise(m, by=("suite", "subset"))}
     return out

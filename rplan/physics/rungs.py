@@ -18,6 +18,9 @@ from rplan.plan.model import PlanExecution
 
 #: The decision-rewriting rules switched off.
 NO_RULES = {"no_reversal": "off", "blocked_alternative": False}
+#: The executor's corrections switched off (:mod:`rplan.physics.motion` names them).
+NO_CORRECTIONS = {"heading_correction": False, "reverse_drive": False, "get_behind": False, "detour": False,
+                  "push_backoff": "none"}
 AGENTS = ("plan", "open_loop", "optimal_lattice")
 #: How a rung runs in a default build (not an ablation run): on every episode (``main``), on the
 #: seeded shared subset the plan variants run (``shared``), or not at all (``None``).
@@ -61,6 +64,10 @@ RUNGS: tuple[Rung, ...] = (
          "the plan in charge: raw 6-D state, nearest filter at each behaviour's completion, each behaviour a "
          "closed loop to its DBM's target (the plan's own target parameters); no snapping, no rewriting rule",
          default_build="main"),
+    Rung("behaviour_faithful", "plan", {"perception": "raw", "target_frame": "prototype", **NO_RULES,
+                                        **NO_CORRECTIONS},
+         "the reactive rung with every executor correction off: a forward drives straight along the heading, a "
+         "turn rotates in place, a push drives straight; the winning filter state says only when each ends"),
     Rung("raw_completion", "plan", {"perception": "raw", **NO_RULES},
          "raw 6-D state, a decision when the behaviour has completed, no rewriting rule"),
     Rung("canonical_no_rules", "plan", {"range_robot_box_px": math.inf, "range_box_goal_px": math.inf, **NO_RULES},

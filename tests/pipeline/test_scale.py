@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline import chunks, progress, runtime, stages
+from pipeline import chunks, pool, progress, runtime, stages
 from pipeline.spec import load_spec
 from rplan.lattice import configurations
 from rplan.lattice.world import World
@@ -51,6 +51,7 @@ def test_streamed_dataset_is_the_same_bytes_however_the_goals_are_split(tmp_path
         assert whole.read_bytes() == (new / dataset.CSPACE_SUMMARY).read_bytes()
         mo, mn = artefact.read_manifest(old), artefact.read_manifest(new)
         assert mo["summary"] == mn["summary"] and mo["rows"] == mn["rows"]
+        assert 0 < mn["timings_s"]["extract"] and 0 < mn["timings_s"]["search"]  # each job times both parts
         assert {k: v for k, v in mo["astar_audit"].items() if k != "seconds"} == \
             {k: v for k, v in mn["astar_audit"].items() if k != "seconds"}
 
@@ -106,7 +107,7 @@ def test_run_jobs_threads_stop_at_a_failed_job_and_leave_nothing_running(monkeyp
     ran.clear()
     with pytest.raises(RuntimeError, match="job 6 failed"):
         chunks.run_jobs(list(range(10)), 2)
-    assert not [t for t in threading.enumerate() if t.name.startswith("rplan-job")]
+    assert not [t for t in threading.enumerate() if t.name.startswith(pool.THREAD_PREFIX)]
     started = [j for j, _ in ran]
     assert 6 in started and len(started) < 10  # taken from the back: 9, 8, 7, 6 and at most one more
 
