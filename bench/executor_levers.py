@@ -3,7 +3,7 @@
     nice -n 10 .venv/bin/python bench/executor_levers.py PLAN_DIR [--tuning-seed 100] [--tuning-episodes 300] \
         [--seed 1000] [--episodes 1000] [--outside 300] [--robustness 50] [--workers 2]
 
-Part 1 (tuning seed ``--tuning-seed``, :data:`rplan.physics.params.TUNING_SEEDS`; ``--tuning-episodes``
+Part 1 (tuning seed ``--tuning-seed``, :data:`bench.tuning.TUNING_SEEDS`; ``--tuning-episodes``
 unseen starts): the ``reactive`` rung with the plan's own execution parameters and one correction of
 :class:`rplan.physics.controller.Executor` switched off per row (an ``ExecutionParams`` override), all of
 them off (the ``behaviour_faithful`` rung), and that rung with one correction back. Part 2 (held-out
@@ -27,11 +27,11 @@ import pandas as pd
 
 from pipeline.validation_stages import make_suites
 from rplan.lattice.world import World
-from rplan.physics.ablation import make_agent
+from rplan.physics.ablation import Variant
 from rplan.physics.metrics import summarise
 from rplan.physics.motion import CORRECTION_KINDS, MOTION_KINDS, PRIMITIVE_KINDS
-from rplan.physics.params import REPORT_SEEDS, TUNING_SEEDS, PhysicsParams
-from rplan.physics.rungs import rung
+from rplan.physics.params import PhysicsParams
+from tuning import TUNING_SEEDS  # bench/tuning.py, beside this script
 from rplan.physics.runs import run_chunk
 from rplan.plan.filter_policy import FilterPolicy
 from rplan.plan.io import load_plan
@@ -72,10 +72,9 @@ def _chunk(job) -> pd.DataFrame:
         _CACHE.clear()
         _CACHE[plan_dir] = (plan, FilterPolicy(PolicyParams()).fit(plan))
     plan, policy = _CACHE[plan_dir]
-    r = rung(rung_name)
-    params = r.params(PhysicsParams(), plan.params.get("execution"))
-    params = PhysicsParams(body=params.body, executor=replace(params.executor, **ov), limits=params.limits)
-    m, _ = run_chunk(_suites(seed, *sizes), positions, make_agent(r, policy), params, seed)
+    agent, params = Variant(name, "rung", plan_dir, rung_name).make(PhysicsParams(), plan=policy)
+    params = replace(params, executor=replace(params.executor, **ov))  # the row's, after the rung's
+    m, _ = run_chunk(_suites(seed, *sizes), positions, agent, params, seed)
     m.insert(0, "row", name)
     return m
 
@@ -167,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     if a.tuning_seed not in TUNING_SEEDS:
         raise SystemExit(f"executor_levers: --tuning-seed {a.tuning_seed} is not a tuning seed ({TUNING_SEEDS})")
-    if a.seed not in REPORT_SEEDS:
+    if a.seed < TUNING_SEEDS.stop:  # reported figures: seeds 1000 and above
         raise SystemExit(f"executor_levers: --seed {a.seed} is a tuning seed; report on held-out seeds (>= 1000)")
     if not Path(a.plan, "plan.json").is_file():
         raise SystemExit(f"executor_levers: {a.plan} is not a plan directory (no plan.json)")

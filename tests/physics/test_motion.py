@@ -12,7 +12,7 @@ import rplan
 
 from rplan.lattice.cspace import features_one
 from rplan.lattice.world import World
-from rplan.physics import ablation, episode, rungs
+from rplan.physics import ablation, episode
 from rplan.physics.bodies import EpisodeConfig, PhysicsWorld, build_world
 from rplan.physics.controller import Executor
 from rplan.physics.metrics import motion_shares, summarise
@@ -37,9 +37,8 @@ def starts():
 
 
 def _run(plan, starts, name, **over):
-    r = rungs.rung(name)
-    params = r.params(PhysicsParams(time_limit_s=30.0, **over), plan.params["execution"])
-    return run_suite(starts, ablation.make_agent(r, plan), params, seed=1000)[0]
+    agent, params = ablation.Variant(name, "rung", "", name).make(PhysicsParams(time_limit_s=30.0, **over), plan=plan)
+    return run_suite(starts, agent, params, seed=1000)[0]
 
 
 # --------------------------------------------------------------------------
