@@ -90,6 +90,10 @@ def build_stages(engine: Engine, spec: Spec, root: str, runner_kind: str = "thre
         if spec.validation.enabled:
             result["validation"] = plan_steps.validation_stage(engine, spec, result["plans"], root, runner_kind,
                                                                dask_address)
+        if spec.growth.enabled:
+            from . import grow_steps  # deferred: as plan_steps
+
+            result["growth"] = grow_steps.grow_stage(engine, spec, root)
     started = time.perf_counter()
     result["dashboard"] = engine.dashboard(root, spec.name)
     engine.info("dashboard %s: written (%.1f s)", result["dashboard"], time.perf_counter() - started)

@@ -76,6 +76,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run the ablation ladder (paper execution ... optimal lattice) on the same episodes")
     _add_common(v)
 
+    _add_grow(sub)
+
     db = sub.add_parser("dashboard", help="write the static dashboard and print its path")
     db.add_argument("--preset", default=None, help="only this preset's page (default: all)")
     db.add_argument("--force", action="store_true", help="rebuild even when no artefact changed since the last build")
@@ -91,6 +93,17 @@ def build_parser() -> argparse.ArgumentParser:
     _add_common(sv)
     _accept_verbose_after(sub)
     return ap
+
+
+def _add_grow(sub) -> None:
+    gr = sub.add_parser("grow", help="grow a plan over training episodes in physics into a new plan")
+    _add_spec(gr)
+    gr.add_argument("--parent", default=None, help="the plan that grows: a variant (radius, ...) of the preset's "
+                                                   "plan set, or PRESET:VARIANT (default: growth.parent)")
+    gr.add_argument("--rule", default=None, help="growth rule (default: growth.rule; see rplan.plan.growth)")
+    gr.add_argument("--episodes", type=int, default=None, help="training episodes (default: growth.episodes)")
+    _add_engine(gr)
+    _add_common(gr)
 
 
 def _add_transitions(sub) -> None:
@@ -148,7 +161,7 @@ def _accept_verbose_after(sub) -> None:
 
 # --- commands: "module:function", imported only for the command that runs ---------------
 COMMANDS = {"build": "cli_build:cmd_build", "spec": "cli_build:cmd_spec", "validate": "cli_validate:cmd_validate",
-            "dashboard": "cli_build:cmd_dashboard", "serve": "cli_build:cmd_serve",
+            "dashboard": "cli_build:cmd_dashboard", "grow": "cli_grow:cmd_grow", "serve": "cli_build:cmd_serve",
             "transitions": "cli_artefacts:cmd_transitions", "verify": "cli_artefacts:cmd_verify",
             "plan list": "cli_plans:cmd_list", "plan show": "cli_plans:cmd_show",
             "plan explain": "cli_apply:cmd_explain", "plan predict": "cli_apply:cmd_predict",

@@ -14,11 +14,15 @@ deployment                        what                                   default
                                   missing)
 ``validate-plan/nightly``         ``pipeline.flows.validate_plan``        ``RPLAN_VALIDATE_CRON``
                                   (skipped while the flow is missing)     = ``0 4 * * *``
+``grow-plan/paper-sample``        the paper-size plan (``paper-sample``   ``RPLAN_GROW_CRON``
+                                  radius) grown by the ``paper``          = ``0 3 * * *``
+                                  preset's ``[growth]`` table (an
+                                  unchanged run reuses its plan)
 ================================  =====================================  ==========================
 
 Settings (environment variables, read when ``rplan serve`` starts):
 
-* ``RPLAN_BUILD_CRON`` / ``RPLAN_VALIDATE_CRON``: cron strings; ``off``
+* ``RPLAN_BUILD_CRON`` / ``RPLAN_VALIDATE_CRON`` / ``RPLAN_GROW_CRON``: cron strings; ``off``
   removes that schedule (the deployment stays, for manual runs).
 * ``RPLAN_SCHEDULE_TZ``: IANA time zone of the cron strings (default ``UTC``).
 * ``RPLAN_SERVE_LIMIT``: most flow runs this process runs at once (default 1;
@@ -59,11 +63,13 @@ from .presets import SPEC_DIR
 
 BUILD_CRON_ENV = "RPLAN_BUILD_CRON"
 VALIDATE_CRON_ENV = "RPLAN_VALIDATE_CRON"
+GROW_CRON_ENV = "RPLAN_GROW_CRON"
 TZ_ENV = "RPLAN_SCHEDULE_TZ"
 LIMIT_ENV = "RPLAN_SERVE_LIMIT"
 
 DEFAULT_BUILD_CRON = "0 2 * * *"      # nightly regeneration, 02:00
 DEFAULT_VALIDATE_CRON = "0 4 * * *"   # nightly validation, 04:00 (after the build)
+DEFAULT_GROW_CRON = "0 3 * * *"       # nightly growth, 03:00 (after the build, whose plans it grows)
 DEFAULT_TZ = "UTC"
 DEFAULT_LIMIT = 1
 
@@ -100,6 +106,10 @@ DEPLOYMENTS: tuple[DeploymentDef, ...] = (
                   description="Nightly build of the paper-sample preset (the paper-scale hand-moved sample)."),
     DeploymentDef("validate_plan", "nightly", VALIDATE_CRON_ENV, DEFAULT_VALIDATE_CRON, {"spec": "paper", "ablation": False},
                   description="Nightly validation of the paper plan in the physics simulator."),
+    DeploymentDef("grow_plan", "paper-sample", GROW_CRON_ENV, DEFAULT_GROW_CRON,
+                  {"spec": "paper", "overrides": {"growth.parent": "paper-sample:radius"}}, preset="paper",
+                  description="Nightly growth of the paper-size plan (paper-sample radius) over the paper "
+                              "preset's training episodes (an unchanged run reuses its grown plan)."),
 )
 
 

@@ -25,7 +25,7 @@ from rplan import plan as planmod
 from rplan.physics.ablation import Variant
 from rplan.store.catalog import SUMMARY, Catalog
 
-from . import artifacts, build_steps, children, chunks, plan_stages, plan_steps, validation_stages
+from . import artifacts, build_steps, children, chunks, grow_steps, plan_stages, plan_steps, validation_stages
 from .engines import RunnerKind
 from .data_dir import data_root
 from .presets import DEFAULT_PRESET
@@ -65,6 +65,11 @@ def t_prepare_validation(staging: str, suites_file: str | None, spec: Spec, suit
 @_task("validate-episodes")
 def t_validate_chunk(staging: str, variant: Variant, indices: list, vspec, cell: float, traces: list) -> dict:
     return validation_stages.stage_validate_chunk(staging, variant, indices, vspec, cell, traces)
+
+
+@_task("grow-plan")
+def t_grow(spec: Spec, parent_id: str, parent_preset: str, root: str) -> dict:
+    return grow_steps.grow(spec, parent_id, parent_preset, root, get_run_logger().info)
 
 
 @_task("dashboard")
@@ -147,6 +152,9 @@ class PrefectEngine:
     def dashboard(self, root: str, preset: str) -> str:
         return t_dashboard(root, preset)
 
+    def grow(self, spec: Spec, parent_id: str, parent_preset: str, root: str) -> dict:
+        return t_grow(spec, parent_id, parent_preset, root)
+
 
 def _publish_reports(spec: Spec, result: dict) -> None:
     if "plans" in result:
@@ -215,3 +223,11 @@ def validate_plan(
                                 ablation)
     artifacts.publish_validation(load_spec(spec or preset, overrides or {}).name, main)
     return out_
+
+
+@flow(name="grow-plan", log_prints=True)
+def grow_plan(spec: str = DEFAULT_PRESET, overrides: dict[str, Any] | None = None,
+              data_dir: str | None = None) -> dict[str, Any]:
+    """Grow the spec's ``growth.parent`` plan by ``growth.rule`` over its training episodes in physics
+    and publish the grown plan as a new plan (:mod:`pipeline.grow_steps`); an unchanged run reuses it."""
+    return grow_steps.grow_stage(PrefectEngine(), load_spec(spec, overrides or {}), str(data_root(data_dir)))

@@ -77,6 +77,11 @@ class LocalEngine:
     def dashboard(self, root: str, preset: str) -> str:
         return build_steps.dashboard(root, preset)
 
+    def grow(self, spec: Spec, parent_id: str, parent_preset: str, root: str) -> dict:
+        from . import grow_steps  # deferred: the physics and the plan builder only for a run that grows
+
+        return grow_steps.grow(spec, parent_id, parent_preset, root, self.info)
+
 
 def _on_processes(fn: Callable[..., dict], args: list[tuple], workers: int, on_done: Callable[[dict], Any]) -> list:
     """``fn`` (a module-level function) of every argument tuple on ``workers`` spawned processes
@@ -106,6 +111,14 @@ def build_plan(spec: str = "paper", overrides: dict[str, Any] | None = None, dat
     result = build_steps.build_stages(LocalEngine(), s, str(data_root(data_dir)), runner or s.runner.kind,
                                 dask_address or s.runner.address)
     return build_steps.record_build(spec, overrides, data_dir, s, result)
+
+
+def grow_plan(spec: str = DEFAULT_PRESET, overrides: dict[str, Any] | None = None,
+              data_dir: str | None = None) -> dict[str, Any]:
+    """:func:`pipeline.flows.grow_plan` without Prefect."""
+    from . import grow_steps  # deferred: as in LocalEngine.grow
+
+    return grow_steps.grow_stage(LocalEngine(), load_spec(spec, overrides or {}), str(data_root(data_dir)))
 
 
 def validate_plan(plan: str = "latest", preset: str = DEFAULT_PRESET, spec: str | None = None,

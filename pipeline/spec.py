@@ -34,6 +34,7 @@ from rplan.physics.suites import NOISE_LEVELS
 from rplan.store import artefact
 
 from .presets import DEFAULT_PRESET, preset_names, spec_file, split_override
+from .spec_growth import GrowthSpec
 from .spec_ranges import (
     COUNT,
     COUNTS,
@@ -276,6 +277,7 @@ class Spec(_Section):
     plan: PlanSpec = PlanSpec()
     validation: ValidationSpec = ValidationSpec()
     runner: RunnerSpec = RunnerSpec()
+    growth: GrowthSpec = GrowthSpec()
     source: str | None = Field(None, exclude=True)
 
     @model_validator(mode="after")

@@ -67,7 +67,7 @@ from rplan.store.manifests import (
 from rplan.store.staging import TMP_PREFIX, clean_stale
 
 __all__ = ["ASTAR_AUDIT", "COMPARISON", "KINDS", "METRICS", "SETS_DIR", "SUITES", "SUMMARY",
-           "TRACES", "Catalog", "Entry", "Kind", "default_plan_id", "latest_set", "match_id", "plan_sets",
+           "TRACES", "LEARNING_CURVE", "TRAINING_EPISODES", "Catalog", "Entry", "Kind", "default_plan_id", "latest_set", "match_id", "plan_sets",
            "read_plan_set", "read_set_file", "sets_dir", "trace_file", "variant_of"]
 
 #: Where the plan sets live, relative to the data dir.
@@ -76,6 +76,10 @@ SETS_DIR = Path("plans") / "sets"
 ASTAR_AUDIT = "astar_audit.parquet"
 #: A plan's closed-loop comparison of its variants (written with the default variant's plan).
 COMPARISON = "comparison.parquet"
+#: A grown plan's training run (beside its plan files): the learning curve, one row per block of
+#: training episodes, and each training episode's outcome (pipeline.grow_steps).
+LEARNING_CURVE = "learning_curve.parquet"
+TRAINING_EPISODES = "training_episodes.parquet"
 #: A validation run's files: its summary, its episode configurations, its per-episode metrics and the
 #: directory of its traces (:func:`trace_file`).
 SUMMARY = "summary.json"

@@ -1,0 +1,123 @@
+"""Growth rules: which decision states of a training episode join the plan's filters (the paper's 3.4).
+
+The paper lets a small plan grow: "the current state is added to the chosen perception filter as a
+new state". A rule of :data:`GROWTH_RULES` says which of a training episode's decision states
+(:class:`EpisodeDecisions`: the perceived state, the DBM it chose and the filter state that was the
+behaviour's target) join, through :meth:`rplan.plan.filter_policy.FilterPolicy.partial_fit`, which
+keeps each addition's origin (episode, tick, rule) and applies the per-filter cap and the
+no-duplicate rule. :class:`rplan.plan.growth_policy.Growth` holds one growing policy over a parent
+plan; running the episodes is the physics layer's (:mod:`rplan.physics.training`). This module is
+light (numpy, pandas, the parameter dataclasses): a spec names its rules without loading the policy.
+
+One entry per rule, data rather than code (like :mod:`rplan.physics.rungs`):
+
+* ``literal`` -- the paper's rule as written: every decision state joins the filter that won it,
+  win or lose; learning is sequential (each episode runs on everything learnt before it);
+* ``success_gated`` -- an episode's decision states join only if the episode reached the goal;
+  a batch of episodes may run in parallel against a frozen snapshot of the policy (``batch``);
+* ``success_capped`` -- success-gated, at most :data:`SMALL_CAP` states per filter (a full filter
+  takes no more);
+* ``success_forgetting`` -- success-gated under the same cap, but a full filter forgets its oldest
+  added state for the new one (first in, first out; the plan's own states are never forgotten);
+* ``search_labelled`` -- the slot of rule (c): its labeller (:func:`register_labeller`, filled by
+  the module that answers far states by search) returns the states to add with their targets.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import Any, Literal
+
+import numpy as np
+import pandas as pd
+
+from rplan.lattice.cspace import STATE_COLUMNS
+from rplan.plan.plan_params import PolicyParams
+
+#: Where an added state came from (``FilterPolicy.origins_``, written with the grown plan).
+ORIGIN_COLUMNS = ("episode", "tick", "rule")
+#: The additions table: one row per state a growth run added, in the order they were added.
+ADDITION_COLUMNS = (*ORIGIN_COLUMNS, "sbm", "dbm", *STATE_COLUMNS)
+#: The per-filter cap of the capped rules (the policy's default cap is ``PolicyParams.online_cap``).
+SMALL_CAP = 16
+Gate = Literal["every", "success", "labelled"]
+
+
+@dataclass(frozen=True)
+class EpisodeDecisions:
+    """What one training episode decided: one row per decision, in order."""
+
+    episode: int              # the episode's position in the training suite
+    success: bool
+    ticks: np.ndarray         # (n,) the control tick of each decision
+    states: np.ndarray        # (n, 6) the perceived state
+    dbm_index: np.ndarray     # (n,) the DBM it chose (``select_many()["dbm_index"]``)
+    target_index: np.ndarray  # (n,) the row of ``prototypes_`` whose state was the behaviour's target
+
+    def __len__(self) -> int:
+        return len(self.ticks)
+
+    def take(self, keep: np.ndarray) -> "EpisodeDecisions":
+        """The decisions at ``keep`` (a boolean mask or positions)."""
+        return replace(self, ticks=self.ticks[keep], states=self.states[keep], dbm_index=self.dbm_index[keep],
+                       target_index=self.target_index[keep])
+
+
+#: Rule (c)'s signature: the growing policy, one episode's decisions, the run's generator -> the
+#: decisions to add (states, their DBMs and targets), or ``None`` for none.
+Labeller = Callable[[Any, EpisodeDecisions, np.random.Generator], "EpisodeDecisions | None"]
+
+
+@dataclass(frozen=True)
+class GrowthRule:
+    """One growth rule: which decisions join (``gate``), the filters' cap, and whether full filters forget."""
+
+    name: str
+    gate: Gate
+    describes: str
+    cap: int | None = None    # most states a filter holds (None: PolicyParams.online_cap)
+    forget: bool = False      # a full filter drops its oldest added state for a new one
+    batched: bool = False     # episodes of a batch may run against a frozen snapshot
+    labeller: Callable | None = field(default=None, compare=False)
+
+    def policy_params(self, base: PolicyParams) -> PolicyParams:
+        """``base`` with this rule's cap, never online (growth is ``partial_fit``'s, not ``select``'s)."""
+        return replace(base, online=False, online_cap=self.cap if self.cap is not None else base.online_cap)
+
+    def chosen(self, policy: Any, ep: EpisodeDecisions, rng: np.random.Generator) -> EpisodeDecisions | None:
+        """The decisions of ``ep`` this rule adds (``None``: none)."""
+        if self.gate == "every":
+            return ep
+        if self.gate == "success":
+            return ep if ep.success else None
+        if self.labeller is None:
+            raise ValueError(f"growth rule {self.name}: no labeller registered (rplan.plan.growth.register_labeller)")
+        return self.labeller(policy, ep, rng)
+
+
+_RULES: dict[str, GrowthRule] = {r.name: r for r in (
+    GrowthRule("literal", "every", "the paper's rule as written: every decision state joins the filter that won it"),
+    GrowthRule("success_gated", "success", "an episode's decision states join their filters only if it reached "
+               "the goal", batched=True),
+    GrowthRule("success_capped", "success", f"success-gated, at most {SMALL_CAP} states per filter (a full filter "
+               "takes no more)", cap=SMALL_CAP, batched=True),
+    GrowthRule("success_forgetting", "success", f"success-gated, at most {SMALL_CAP} states per filter; a full "
+               "filter forgets its oldest added state for the new one", cap=SMALL_CAP, forget=True, batched=True),
+    GrowthRule("search_labelled", "labelled", "a state far from every filter state is answered by search in a "
+               "larger lattice world; its decision states join with their targets", batched=True),
+)}
+#: Every rule's name, in the order of the lever table.
+GROWTH_RULES: tuple[str, ...] = tuple(_RULES)
+
+
+def growth_rule(name: str) -> GrowthRule:
+    """The rule called ``name``."""
+    if name not in _RULES:
+        raise ValueError(f"unknown growth rule {name!r} (rules: {', '.join(GROWTH_RULES)})")
+    return _RULES[name]
+
+
+def register_labeller(name: str, labeller: Labeller) -> None:
+    """Plug rule ``name``'s labeller in (rule (c)'s module calls this when it is imported)."""
+    _RULES[name] = replace(growth_rule(name), labeller=labeller)
