@@ -82,13 +82,13 @@ class _Recorder:
 
     def __init__(self, policy: FilterPolicy) -> None:
         self.base_ = policy  # rplan.physics.decisions.alternative_behaviour reads the fitted policy here
-        self.rows: list[tuple[np.ndarray, int, int]] = []
+        self.rows: list[tuple[np.ndarray, int, int, float]] = []
 
     def step(self, state) -> tuple[int, dict]:
         s = np.asarray(state, float).reshape(1, -1)
         r = self.base_.select_many(s)
         g, j = int(r["dbm_index"][0]), int(r["prototype"][0])
-        self.rows.append((s[0].copy(), g, j))
+        self.rows.append((s[0].copy(), g, j, float(r["distance"][0])))
         target = tuple(float(v) for v in self.base_.prototypes_[j]) if j >= 0 else None
         return int(r["behaviour"][0]), {"sbm": int(r["sbm"][0]), "dbm": int(r["dbm"][0]),
                                         "distance": float(r["distance"][0]), "target": target}
@@ -115,7 +115,8 @@ def run_training_episode(config: EpisodeConfig, policy: FilterPolicy, params: Ph
         episode=int(episode), success=bool(info["success"]), ticks=np.asarray(ticks, np.int64),
         states=np.asarray([r[0] for r in rec.rows], float).reshape(n, 6),
         dbm_index=np.asarray([r[1] for r in rec.rows], np.int64),
-        target_index=np.asarray([r[2] for r in rec.rows], np.int64))
+        target_index=np.asarray([r[2] for r in rec.rows], np.int64),
+        distance=np.asarray([r[3] for r in rec.rows], float))
 
 
 def run_batch(job: tuple) -> list[EpisodeDecisions]:

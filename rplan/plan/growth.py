@@ -54,6 +54,7 @@ class EpisodeDecisions:
     states: np.ndarray        # (n, 6) the perceived state
     dbm_index: np.ndarray     # (n,) the DBM it chose (``select_many()["dbm_index"]``)
     target_index: np.ndarray  # (n,) the row of ``prototypes_`` whose state was the behaviour's target
+    distance: np.ndarray      # (n,) D to the winning filter state (the nearest filter state)
 
     def __len__(self) -> int:
         return len(self.ticks)
@@ -61,7 +62,7 @@ class EpisodeDecisions:
     def take(self, keep: np.ndarray) -> "EpisodeDecisions":
         """The decisions at ``keep`` (a boolean mask or positions)."""
         return replace(self, ticks=self.ticks[keep], states=self.states[keep], dbm_index=self.dbm_index[keep],
-                       target_index=self.target_index[keep])
+                       target_index=self.target_index[keep], distance=self.distance[keep])
 
 
 #: Rule (c)'s signature: the growing policy, one episode's decisions, the run's generator -> the
@@ -79,6 +80,7 @@ class GrowthRule:
     cap: int | None = None    # most states a filter holds (None: PolicyParams.online_cap)
     forget: bool = False      # a full filter drops its oldest added state for a new one
     batched: bool = False     # episodes of a batch may run against a frozen snapshot
+    novelty: float | None = None  # a state joins only if its nearest filter state is farther (D, px)
     labeller: Callable | None = field(default=None, compare=False)
 
     def policy_params(self, base: PolicyParams) -> PolicyParams:
@@ -88,12 +90,16 @@ class GrowthRule:
     def chosen(self, policy: Any, ep: EpisodeDecisions, rng: np.random.Generator) -> EpisodeDecisions | None:
         """The decisions of ``ep`` this rule adds (``None``: none)."""
         if self.gate == "every":
-            return ep
+            return self._novel(ep)
         if self.gate == "success":
-            return ep if ep.success else None
+            return self._novel(ep) if ep.success else None
         if self.labeller is None:
             raise ValueError(f"growth rule {self.name}: no labeller registered (rplan.plan.growth.register_labeller)")
         return self.labeller(policy, ep, rng)
+
+    def _novel(self, ep: EpisodeDecisions) -> EpisodeDecisions:
+        """The decisions whose nearest filter state is farther than ``novelty`` (all without one)."""
+        return ep if self.novelty is None else ep.take(np.asarray(ep.distance) > self.novelty)
 
 
 _RULES: dict[str, GrowthRule] = {r.name: r for r in (

@@ -1,0 +1,74 @@
+"""The training runner (rplan.physics.training): the training suite, one episode as run_episode runs it,
+and growth runs that are deterministic and independent of how a batch is split."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from rplan import plan as PL
+from rplan.lattice import configurations, search, transitions
+from rplan.lattice.world import World
+from rplan.physics import training
+from rplan.physics.agents import run_episode
+from rplan.physics.bodies import EpisodeConfig
+from rplan.physics.params import PhysicsParams
+from rplan.physics.runs import episode_seed
+from rplan.plan.filter_policy import FilterPolicy
+from rplan.plan.growth import growth_rule
+
+WORLD = World(40, 40, 20, 1)
+BOUNDS = (0.0, 0.0, 40.0, 40.0)
+
+
+@pytest.fixture(scope="module")
+def small_plan():
+    cfg = configurations.enumerate_all(WORLD)
+    df = pd.concat([transitions.transitions_table(p).to_pandas() for p in search.solve(WORLD, cfg)], ignore_index=True)
+    return PL.make_plan(df, WORLD)
+
+
+def test_training_suite_takes_turns_and_refuses_reporting_seeds():
+    s = training.training_suite(["unseen", "outside_map"], 7, 3)
+    assert s.suite.tolist() == ["unseen", "outside_map"] * 3 + ["unseen"]
+    assert s.config_index.tolist() == list(range(7))
+    pd.testing.assert_frame_equal(s, training.training_suite(["unseen", "outside_map"], 7, 3))
+    with pytest.raises(ValueError, match="tuning seed"):
+        training.training_suite(["unseen"], 5, 1000)
+    with pytest.raises(ValueError, match="choose from"):
+        training.training_suite(["robustness"], 5, 0)
+
+
+def test_a_training_episode_is_run_episodes_episode(small_plan):
+    params = training.training_params(PhysicsParams(), small_plan)
+    configs = training.training_suite(["unseen"], 4, 0, BOUNDS)
+    policy = FilterPolicy().fit(small_plan)
+    for i in range(len(configs)):
+        cfg = EpisodeConfig.from_mapping(configs.iloc[i])
+        ep = training.run_training_episode(cfg, policy, params, np.random.default_rng(episode_seed(0, i)), i)
+        ref = run_episode(cfg, FilterPolicy().fit(small_plan), params, np.random.default_rng(episode_seed(0, i)))
+        assert ep.success == ref.success and len(ep) == ref.decisions
+        assert np.all(np.diff(ep.ticks) > 0) and (len(ep) == 0 or ep.ticks[0] == 0)
+        assert np.all(ep.dbm_index >= 0) and np.all(ep.target_index < len(policy.prototypes_))
+
+
+def test_growth_is_deterministic_and_independent_of_the_split(small_plan):
+    configs = training.training_suite(["unseen"], 12, 0, BOUNDS)
+    rule = growth_rule("success_gated")
+    runs = [training.grow(small_plan, rule, configs, PhysicsParams(), np.random.default_rng(5), batch=4, block=4,
+                          workers=w) for w in (1, 2, 1)]
+    for r in runs[1:]:
+        pd.testing.assert_frame_equal(r.additions, runs[0].additions)
+        pd.testing.assert_frame_equal(r.curve, runs[0].curve)
+    assert runs[0].curve.episodes.tolist() == [4, 4, 4]
+    assert runs[0].curve.successes.sum() == runs[0].episodes.success.sum()
+    ok = set(runs[0].episodes.episode[runs[0].episodes.success])
+    assert set(runs[0].additions.episode) <= ok  # success-gated: only successful episodes add
+
+
+def test_literal_rule_learns_from_failures_too(small_plan):
+    configs = training.training_suite(["unseen"], 6, 1, BOUNDS)
+    r = training.grow(small_plan, growth_rule("literal"), configs, PhysicsParams(), np.random.default_rng(0), batch=64)
+    assert r.candidates == r.episodes.decisions.sum()  # every decision state offered
+    assert len(r.additions) == r.policy.n_added_ > 0
