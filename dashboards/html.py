@@ -21,6 +21,7 @@ from rplan.physics.configs import MAP_BOUNDS
 from rplan.plan.model import PAPER_TABLE1
 from rplan.store.catalog import SUMMARY
 
+from . import charts_growth
 from .assets import CSS, REPLAY_JS
 from .chart_base import BEHAVIOUR_COLOURS, Chart
 from .charts_episodes import episodes_chart
@@ -245,7 +246,7 @@ def render_preset(pv: PresetView, root: Path, page_dir: Path, built_by: str = ""
     return ENV.get_template("preset.html.j2").render(
         title=f"rplan dashboard · {pv.name}", css=CSS, nav=NAV, name=pv.name, ids=ids, plan=plan,
         plan_note=pv.plan_note, transitions=transitions_context(pv), validation=validation_context(pv),
-        episodes=episodes_context(pv), replay_js=REPLAY_JS, built_by=built_by, damaged=pv.damaged)
+        episodes=episodes_context(pv), growth=charts_growth.growth_context(root, pv.name), replay_js=REPLAY_JS, built_by=built_by, damaged=pv.damaged)
 
 
 def _index_row(pv: PresetView, built: set[str]) -> dict:

@@ -39,6 +39,9 @@ from rplan.plan.plan_params import PolicyParams
 ORIGIN_COLUMNS = ("episode", "tick", "rule")
 #: The additions table: one row per state a growth run added, in the order they were added.
 ADDITION_COLUMNS = (*ORIGIN_COLUMNS, "sbm", "dbm", *STATE_COLUMNS)
+#: An added state's target (the filter state it was matched to), kept beside it in a grown plan's
+#: filters so that the plan, reloaded, runs each added state's behaviour to the same target.
+TARGET_COLUMNS = tuple(f"target_{c}" for c in STATE_COLUMNS)
 #: The per-filter cap of the capped rules (the policy's default cap is ``PolicyParams.online_cap``).
 SMALL_CAP = 16
 Gate = Literal["every", "success", "labelled"]
@@ -127,3 +130,18 @@ def growth_rule(name: str) -> GrowthRule:
 def register_labeller(name: str, labeller: Labeller) -> None:
     """Plug rule ``name``'s labeller in (rule (c)'s module calls this when it is imported)."""
     _RULES[name] = replace(growth_rule(name), labeller=labeller)
+
+
+def target_rows(prototypes: pd.DataFrame, states: np.ndarray) -> np.ndarray:
+    """Each filter state's target row: itself, or for an added state of a grown plan (its
+    :data:`TARGET_COLUMNS` set) the row of the plan's own state it names (itself if none matches)."""
+    rows = np.arange(len(states), dtype=np.int64)
+    if TARGET_COLUMNS[0] not in prototypes:
+        return rows
+    tgt = prototypes[list(TARGET_COLUMNS)].to_numpy(float)
+    added = ~np.isnan(tgt).any(axis=1)
+    own = {tuple(s): i for i, s in zip(rows[~added], np.asarray(states)[~added])}
+    for i in np.flatnonzero(added):
+        rows[i] = own.get(tuple(tgt[i]), i)
+    return rows
+

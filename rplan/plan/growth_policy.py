@@ -8,7 +8,7 @@ import pandas as pd
 
 from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.plan.filter_policy import FilterPolicy
-from rplan.plan.growth import ADDITION_COLUMNS, ORIGIN_COLUMNS, EpisodeDecisions, GrowthRule
+from rplan.plan.growth import ADDITION_COLUMNS, ORIGIN_COLUMNS, TARGET_COLUMNS, EpisodeDecisions, GrowthRule
 from rplan.plan.plan_params import PolicyParams
 
 
@@ -16,8 +16,11 @@ def _origin(rule: str, ep: EpisodeDecisions, policy: FilterPolicy) -> pd.DataFra
     g = np.asarray(ep.dbm_index, np.int64)
     df = pd.DataFrame({"episode": np.full(len(ep), ep.episode, np.int64), "tick": np.asarray(ep.ticks, np.int64),
                        "rule": rule, "sbm": policy.dbm_sbm_[g], "dbm": policy.dbm_dbm_[g]})
+    targets = policy.prototypes_[np.asarray(ep.target_index, np.int64)]
     for k, c in enumerate(STATE_COLUMNS):
         df[c] = np.asarray(ep.states, float)[:, k]
+    for k, c in enumerate(TARGET_COLUMNS):
+        df[c] = targets[:, k]
     return df
 
 
@@ -70,7 +73,7 @@ class Growth:
         self.policy = FilterPolicy(self.params).fit(self.plan)
         if len(kept):
             self.policy.partial_fit(kept[list(STATE_COLUMNS)].to_numpy(float), g[~drop], targets,
-                                    kept[list(ORIGIN_COLUMNS) + ["sbm", "dbm"] + list(STATE_COLUMNS)])
+                                    kept)
 
     def _dbm_index(self, table: pd.DataFrame) -> np.ndarray:
         """The DBM index (rows of ``dbm_sbm_``) of each (sbm, dbm) of ``table``."""
@@ -82,8 +85,10 @@ class Growth:
         return int(len(self.policy.prototypes_))
 
     def additions(self) -> pd.DataFrame:
-        """Every state added so far, with its origin (:data:`ADDITION_COLUMNS`), in the order added."""
+        """Every state added so far, with its origin and target (:data:`ADDITION_COLUMNS`,
+        :data:`TARGET_COLUMNS`), in the order added."""
+        cols = [*ADDITION_COLUMNS, *TARGET_COLUMNS]
         o = self.policy.origins_
         if o is None or not len(o):
-            return pd.DataFrame({c: pd.Series(dtype=object if c == "rule" else float) for c in ADDITION_COLUMNS})
-        return o[list(ADDITION_COLUMNS)].reset_index(drop=True)
+            return pd.DataFrame({c: pd.Series(dtype=object if c == "rule" else float) for c in cols})
+        return o[cols].reset_index(drop=True)

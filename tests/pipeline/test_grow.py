@@ -1,0 +1,84 @@
+"""The grow stage end to end on the tiny preset (local engine): a new plan artefact with its parent, rule
+and per-state origins, reused when unchanged, the same bytes for the same spec and seed, validated
+frozen like any plan, and the command's one-line refusals."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from pipeline import local
+from pipeline.spec import load_spec
+from rplan import plan as PL
+from rplan.store import artefact
+from rplan.store.catalog import LEARNING_CURVE, TRAINING_EPISODES, Catalog
+
+from ..conftest import copy_data, rplan_cli
+
+GROW = {"growth.episodes": 12, "growth.block": 4, "growth.batch": 4, "growth.workers": 1}
+
+
+@pytest.fixture(scope="module")
+def grown(tiny_data, tmp_path_factory):
+    data = copy_data(tiny_data, tmp_path_factory.mktemp("grow") / "data")
+    return data, local.grow_plan("tiny", GROW, str(data))
+
+
+def test_grow_publishes_a_new_plan_with_its_provenance(grown, tiny_data):
+    data, r = grown
+    cat = Catalog(data)
+    parent_id = cat.latest_set("tiny").variants["radius"]
+    assert r["parent_plan_id"] == parent_id and r["plan_id"] != parent_id and not r["reused"]
+    m = artefact.read_manifest(cat.plan_dir(r["plan_id"]))
+    assert m["kind"] == "plan" and m["parent_plan_id"] == parent_id and m["growth_rule"] == "success_gated"
+    assert m["variant"] == "grown-success_gated" and m["training"]["episodes"] == 12
+    artefact.check(cat.plan_dir(r["plan_id"]))  # sealed like every artefact
+    artefact.check(cat.plan_dir(parent_id))  # the parent is never written over
+    g = PL.load_plan(cat.plan_dir(r["plan_id"]))
+    parent = PL.load_plan(cat.plan_dir(parent_id))
+    assert g.provenance["parent_plan_id"] == parent_id and g.provenance["growth"]["rule"] == "success_gated"
+    added = g.prototypes.dropna(subset=["episode"])
+    assert len(added) == len(g.prototypes) - len(parent.prototypes) == r["added_states"]
+    eps = pd.read_parquet(cat.plan_dir(r["plan_id"]) / TRAINING_EPISODES)
+    assert set(added.episode.astype(int)) <= set(eps.episode[eps.success])  # success-gated
+    assert set(added.rule) <= {"success_gated"} and (added.tick >= 0).all()
+    curve = pd.read_parquet(cat.plan_dir(r["plan_id"]) / LEARNING_CURVE)
+    assert curve.episodes.tolist() == [4, 4, 4] and curve.successes.sum() == eps.success.sum()
+
+
+def test_an_unchanged_run_reuses_and_the_same_spec_gives_the_same_bytes(grown, tiny_data, tmp_path):
+    data, r = grown
+    again = local.grow_plan("tiny", GROW, str(data))
+    assert again["reused"] and again["plan_id"] == r["plan_id"]
+    other = copy_data(tiny_data, tmp_path / "data")
+    r2 = local.grow_plan("tiny", GROW, str(other))
+    assert r2["plan_id"] == r["plan_id"] and not r2["reused"]
+    a, b = Catalog(data).plan_dir(r["plan_id"]), Catalog(other).plan_dir(r2["plan_id"])
+    for name in ("filters.parquet", LEARNING_CURVE, TRAINING_EPISODES):
+        if (a / name).exists():
+            assert (a / name).read_bytes() == (b / name).read_bytes(), name
+    r3 = local.grow_plan("tiny", {**GROW, "growth.seed": 1}, str(other))
+    assert r3["plan_id"] != r["plan_id"]
+
+
+def test_the_grown_plan_validates_frozen_like_any_plan(grown):
+    data, r = grown
+    out = local.validate_plan(plan=r["plan_id"], preset="tiny", data_dir=str(data),
+                              overrides={"validation.seed": 1000})
+    m = artefact.read_manifest(Path(out["run_dir"]))
+    assert out["plan_id"] == r["plan_id"] == m["plan_id"] and m["seed"] == 1000
+    assert Path(out["run_dir"]).parent == Catalog(data).runs_dir(r["plan_id"])
+
+
+def test_growth_spec_refusals_are_one_line(tmp_path):
+    for args, words in ((["--rule", "nope"], "growth.rule"), (["--set", "growth.seed=1000"], "tuning seed"),
+                        (["--parent", "nowhere:radius"], "no preset 'nowhere'")):
+        r = rplan_cli("grow", "--spec", "tiny", *args, data=tmp_path / "d")
+        assert r.returncode == 2 and words in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert not (tmp_path / "d" / "plans").exists()
+
+
+def test_a_build_grows_only_when_asked():
+    assert not load_spec("paper").growth.enabled and not load_spec("tiny").growth.enabled
