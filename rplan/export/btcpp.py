@@ -50,6 +50,7 @@ from rplan.plan.io import INLINE_LIMIT
 from rplan.plan.model import (
     DBM_COLUMNS,
     PROTOTYPE_COLUMNS,
+    origin_columns,
     SCHEMA_VERSION,
     Plan,
     filters_sha256,
@@ -183,7 +184,8 @@ def _metadata(root: ET.Element, plan: Plan, created_at: str) -> None:
 
 def btcpp_document(plan: Plan, inline_limit: int = INLINE_LIMIT, created_at: str | None = None) -> tuple[str, bool]:
     """``(xml text, inline)``: the document, and whether the filters are in it."""
-    inline = len(plan.prototypes) <= inline_limit
+    # a grown plan's origin and target columns live in the sidecar only (as plan.json keeps them in filters.parquet)
+    inline = len(plan.prototypes) <= inline_limit and not origin_columns(plan.prototypes)
     created = created_at or _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
     root = ET.Element("root", {"BTCPP_format": "4", "main_tree_to_execute": MAIN_TREE})
     _main_tree(root, plan, INLINE if inline else SIDECAR_FILE)

@@ -27,6 +27,7 @@ from rplan.lattice import cspace
 from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.lattice.nearest import FilterIndex, best_two, check_states
 from rplan.lattice.world import BEHAVIOURS
+from rplan.plan.growth import target_rows
 from rplan.plan.model import Plan
 from rplan.plan.plan_params import PolicyParams
 
@@ -110,7 +111,7 @@ class FilterPolicy:
         # the filter state whose lattice configuration is each state's target: itself for the plan's,
         # for an added state the one it was matched to (so a learnt state keeps a lattice target)
         self._store = {"states": a["states"].copy(), "dbm": a["dbm_index"].copy(),
-                       "target": np.arange(n, dtype=np.int64)}
+                       "target": target_rows(plan.prototypes, a["states"])}  # a grown plan's: as it grew
         self._views(n)
         self.filter_size_ = np.bincount(self.prototype_dbm_, minlength=len(self.dbm_sbm_)).astype(np.int64)
         self._build()

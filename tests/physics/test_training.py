@@ -8,15 +8,22 @@ import pandas as pd
 import pytest
 
 from rplan import plan as PL
+from rplan.export import btcpp
+from rplan.export.engine import BTCppAgent
+from rplan.export.pytrees import PyTreesAgent
 from rplan.lattice import configurations, search, transitions
 from rplan.lattice.world import World
 from rplan.physics import training
+from rplan.physics.ablation import make_agent
 from rplan.physics.agents import run_episode
 from rplan.physics.bodies import EpisodeConfig
 from rplan.physics.params import PhysicsParams
-from rplan.physics.runs import episode_seed
+from rplan.physics.rungs import rung
+from rplan.physics.runs import episode_seed, run_chunk
+from rplan.physics.suites import unseen_suite
 from rplan.plan.filter_policy import FilterPolicy
 from rplan.plan.growth import growth_rule
+from rplan.plan.io import INLINE_LIMIT
 
 WORLD = World(40, 40, 20, 1)
 BOUNDS = (0.0, 0.0, 40.0, 40.0)
@@ -72,3 +79,30 @@ def test_literal_rule_learns_from_failures_too(small_plan):
     r = training.grow(small_plan, growth_rule("literal"), configs, PhysicsParams(), np.random.default_rng(0), batch=64)
     assert r.candidates == r.episodes.decisions.sum()  # every decision state offered
     assert len(r.additions) == r.policy.n_added_ > 0
+
+
+@pytest.mark.parametrize("inline_limit", [INLINE_LIMIT, 0])
+def test_a_grown_plan_exports_and_runs_the_same_through_both_engines(small_plan, tmp_path, inline_limit):
+    """Grown, saved and reloaded, exported to BehaviorTree.CPP (inline filters or the sidecar) and
+    py_trees: 50 episodes of the reactive rung equal the direct run of the reloaded plan tick for tick,
+    and the reloaded plan runs each added state to the target it grew with."""
+    configs = training.training_suite(["unseen"], 30, 2, BOUNDS)
+    res = training.grow(small_plan, growth_rule("literal"), configs, PhysicsParams(), np.random.default_rng(1))
+    grown = res.policy.to_plan(small_plan)
+    PL.save_plan(grown, tmp_path / "plan")
+    back = PL.load_plan(tmp_path / "plan")
+    fresh = FilterPolicy().fit(back)
+    n0 = len(small_plan.prototypes)
+    assert len(back.prototypes) > n0 and (fresh.target_index_ < len(fresh.prototypes_)).all()
+    added = back.prototypes.episode.notna().to_numpy()
+    assert (fresh.target_index_[added] != np.flatnonzero(added)).all()  # matched to a plan state, not itself
+    doc = btcpp.write_btcpp(back, tmp_path / "bt", inline_limit=inline_limit)
+    params = training.training_params(PhysicsParams(), back)
+    evals = unseen_suite(np.random.default_rng(1000), 50, map_bounds=BOUNDS)
+    r = rung(training.TRAINING_RUNG)
+    want = run_chunk(evals, range(50), make_agent(r, back), params, 1000, record_trace_for=True)
+    for agent in (BTCppAgent(doc), PyTreesAgent(doc)):
+        got = run_chunk(evals, range(50), make_agent(r, agent), params, 1000, record_trace_for=True)
+        pd.testing.assert_frame_equal(got[0], want[0], check_exact=True)
+        for ci in want[1]:
+            pd.testing.assert_frame_equal(got[1][ci], want[1][ci], check_exact=True)
