@@ -9,13 +9,14 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+import dashboards
 from pipeline import local
 from pipeline.spec import load_spec
 from rplan import plan as PL
 from rplan.store import artefact
 from rplan.store.catalog import LEARNING_CURVE, TRAINING_EPISODES, Catalog
 
-from ..conftest import copy_data, rplan_cli
+from conftest import copy_data, rplan_cli
 
 GROW = {"growth.episodes": 12, "growth.block": 4, "growth.batch": 4, "growth.workers": 1}
 
@@ -82,3 +83,13 @@ def test_growth_spec_refusals_are_one_line(tmp_path):
 
 def test_a_build_grows_only_when_asked():
     assert not load_spec("paper").growth.enabled and not load_spec("tiny").growth.enabled
+
+
+def test_the_dashboard_shows_the_grown_plan_beside_its_parent(grown):
+    data, r = grown
+    page = dashboards.preset_page(data, "tiny")
+    dashboards.build(data, presets=["tiny"], force=True)
+    html = page.read_text()
+    section = html[html.index('id="growth"'):html.index('id="transitions"')]
+    assert r["plan_id"][:12] in section and r["parent_plan_id"][:12] in section
+    assert "learning-curve" in section and "success_gated" in section
