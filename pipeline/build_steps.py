@@ -27,7 +27,7 @@ from . import chunks, stages, uptodate
 from .data_dir import data_root
 from .engines import Engine
 from .progress import progress
-from .spec import Spec
+from .spec import Spec, load_spec
 
 
 # --- the stage functions both engines call ---------------------------------------------
@@ -91,13 +91,33 @@ def build_stages(engine: Engine, spec: Spec, root: str, runner_kind: str = "thre
             result["validation"] = plan_steps.validation_stage(engine, spec, result["plans"], root, runner_kind,
                                                                dask_address)
         if spec.growth.enabled:
-            from . import grow_steps  # deferred: as plan_steps
-
-            result["growth"] = grow_steps.grow_stage(engine, spec, root)
+            result["growth"] = grow_stages(engine, spec, root)
     started = time.perf_counter()
     result["dashboard"] = engine.dashboard(root, spec.name)
     engine.info("dashboard %s: written (%.1f s)", result["dashboard"], time.perf_counter() - started)
     return result
+
+
+def parent_stage(engine: Engine, spec: Spec, root: str) -> tuple[str, str]:
+    """The growth parent (``growth.parent``): (its plan id, its preset), its preset's dataset and plan
+    set built or reused first."""
+    from . import plan_steps  # deferred: as in build_stages
+
+    preset, variant = spec.growth.parent_ref(spec.name)
+    pspec = spec if preset == spec.name else load_spec(preset)
+    plans = plan_steps.plan_stage(engine, pspec, dataset_stage(engine, pspec, root), root)
+    if variant not in plans["variants"]:
+        raise ValueError(f"growth.parent: preset {preset!r} has no variant {variant!r} "
+                         f"(variants: {', '.join(plans['variants'])})")
+    return plans["variants"][variant], preset
+
+
+def grow_stages(engine: Engine, spec: Spec, root: str) -> dict:
+    """The growth parent, then the grow stage (:mod:`pipeline.grow_steps`)."""
+    parent_id, preset = parent_stage(engine, spec, root)
+    from . import grow_steps  # deferred: the physics and the plan builder only for a run that grows
+
+    return grow_steps.grow_stage(engine, spec, root, parent_id, preset)
 
 
 def record_build(spec_arg: str, overrides: dict | None, data_dir: str | None, spec: Spec, result: dict) -> dict:

@@ -230,4 +230,4 @@ def grow_plan(spec: str = DEFAULT_PRESET, overrides: dict[str, Any] | None = Non
               data_dir: str | None = None) -> dict[str, Any]:
     """Grow the spec's ``growth.parent`` plan by ``growth.rule`` over its training episodes in physics
     and publish the grown plan as a new plan (:mod:`pipeline.grow_steps`); an unchanged run reuses it."""
-    return grow_steps.grow_stage(PrefectEngine(), load_spec(spec, overrides or {}), str(data_root(data_dir)))
+    return build_steps.grow_stages(PrefectEngine(), load_spec(spec, overrides or {}), str(data_root(data_dir)))

@@ -2,9 +2,10 @@
 training episodes in physics, published as a new content-addressed plan.
 
 ``rplan grow`` (:mod:`pipeline.cli_grow`), the ``grow-plan`` flow (:mod:`pipeline.flows`) and a build
-whose ``growth.enabled`` is set call :func:`grow_stage` with their engine. The parent is a variant of
-a preset's plan set (``growth.parent``: ``radius``, or ``paper-sample:radius`` for the paper-size
-plan); its dataset and plans are built first when missing (and reused when there, as a build does).
+whose ``growth.enabled`` is set call :func:`pipeline.build_steps.grow_stages` with their engine: the
+parent, a variant of a preset's plan set (``growth.parent``: ``radius``, or ``paper-sample:radius``
+for the paper-size plan), its dataset and plans built first when missing (reused when there, as a
+build does), then :func:`grow_stage`.
 The grown plan is a new artefact ``plans/<plan_id>/`` (never written over): its filters hold the
 added states with their origin columns (episode, tick, rule), its provenance and manifest name the
 parent plan and the rule, and beside it are the learning curve and each training episode's outcome
@@ -29,9 +30,9 @@ from rplan.plan.plan_params import PolicyParams
 from rplan.store import artefact, staging
 from rplan.store.catalog import LEARNING_CURVE, TRAINING_EPISODES, Catalog
 
-from . import build_steps, plan_pool
+from . import plan_pool
 from .engines import Engine
-from .spec import Spec, load_spec
+from .spec import Spec
 
 GROWTH_STAGE_VERSION = "1"
 #: Spawn key of a growth run's generator (its seed is ``growth.seed``).
@@ -46,20 +47,6 @@ def growth_key(spec: Spec, parent_id: str) -> dict:
             "policy": spec.plan.policy, "stage_version": GROWTH_STAGE_VERSION}
 
 
-def parent_plan(engine: Engine, spec: Spec, root: str) -> tuple[str, str]:
-    """(the parent's plan id, its preset): its preset's dataset and plan set built or reused first."""
-    preset, variant = spec.growth.parent_ref(spec.name)
-    pspec = spec if preset == spec.name else load_spec(preset)
-    from . import plan_steps  # deferred: scikit-learn and the plan builder, as build_steps defers them
-
-    dataset = build_steps.dataset_stage(engine, pspec, root, "threads")
-    plans = plan_steps.plan_stage(engine, pspec, dataset, root)
-    if variant not in plans["variants"]:
-        raise ValueError(f"growth.parent: preset {preset!r} has no variant {variant!r} "
-                         f"(variants: {', '.join(plans['variants'])})")
-    return plans["variants"][variant], preset
-
-
 def _reusable(root: Path, key_id: str) -> str | None:
     for e in Catalog(root).plans():
         m = e.manifest
@@ -69,9 +56,9 @@ def _reusable(root: Path, key_id: str) -> str | None:
     return None
 
 
-def grow_stage(engine: Engine, spec: Spec, root: str) -> dict:
-    """Grow ``spec.growth.parent`` (reusing an unchanged run's plan); the grown plan's id and files."""
-    parent_id, parent_preset = parent_plan(engine, spec, root)
+def grow_stage(engine: Engine, spec: Spec, root: str, parent_id: str, parent_preset: str) -> dict:
+    """Grow the parent plan (:func:`pipeline.build_steps.parent_stage` built or found it; an unchanged
+    run's grown plan is reused); the grown plan's id and files."""
     key_id = artefact.content_hash(growth_key(spec, parent_id))
     done = _reusable(Path(root), key_id)
     if done is not None:

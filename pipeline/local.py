@@ -116,9 +116,7 @@ def build_plan(spec: str = "paper", overrides: dict[str, Any] | None = None, dat
 def grow_plan(spec: str = DEFAULT_PRESET, overrides: dict[str, Any] | None = None,
               data_dir: str | None = None) -> dict[str, Any]:
     """:func:`pipeline.flows.grow_plan` without Prefect."""
-    from . import grow_steps  # deferred: as in LocalEngine.grow
-
-    return grow_steps.grow_stage(LocalEngine(), load_spec(spec, overrides or {}), str(data_root(data_dir)))
+    return build_steps.grow_stages(LocalEngine(), load_spec(spec, overrides or {}), str(data_root(data_dir)))
 
 
 def validate_plan(plan: str = "latest", preset: str = DEFAULT_PRESET, spec: str | None = None,

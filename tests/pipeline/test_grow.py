@@ -93,3 +93,17 @@ def test_the_dashboard_shows_the_grown_plan_beside_its_parent(grown):
     section = html[html.index('id="growth"'):html.index('id="transitions"')]
     assert r["plan_id"][:12] in section and r["parent_plan_id"][:12] in section
     assert "learning-curve" in section and "success_gated" in section
+
+
+def test_scheduled_regeneration_includes_growth(tmp_path, monkeypatch):
+    from pipeline import deployments as D  # deferred: Prefect, for this test only
+
+    monkeypatch.delenv(D.GROW_CRON_ENV, raising=False)
+    deps, _ = D.build_deployments(tmp_path / "data")
+    grow = {f"{d.flow_name}/{d.name}": d for d in deps}["grow-plan/paper-sample"]
+    assert grow.entrypoint == "pipeline.flows.grow_plan"
+    assert grow.parameters["overrides"] == {"growth.parent": "paper-sample:radius"}
+    assert grow.schedules[0].schedule.cron == D.DEFAULT_GROW_CRON
+    monkeypatch.setenv(D.GROW_CRON_ENV, "off")
+    deps, _ = D.build_deployments(tmp_path / "data")
+    assert {f"{d.flow_name}/{d.name}": d for d in deps}["grow-plan/paper-sample"].schedules == []
