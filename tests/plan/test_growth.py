@@ -8,6 +8,7 @@ import pytest
 from rplan import plan as PL
 from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.plan import growth as G
+from rplan.plan.filter_policy import FilterPolicy
 from rplan.plan.growth_policy import Growth
 from rplan.plan.plan_params import PolicyParams
 
@@ -76,7 +77,7 @@ def test_growth_adds_with_origins_and_never_changes_the_plan():
     g = Growth(plan, G.growth_rule("success_gated"))
     assert g.learn([episode(0, False), episode(1, True), episode(2, True, dbm=1)], np.random.default_rng(0)) == 6
     add = g.additions()
-    assert list(add.columns) == list(G.ADDITION_COLUMNS)
+    assert list(add.columns) == [*G.ADDITION_COLUMNS, *G.TARGET_COLUMNS]
     assert add.episode.tolist() == [1, 1, 1, 2, 2, 2] and set(add.rule) == {"success_gated"}
     assert add.tick.tolist() == [0, 10, 20] * 2 and add.dbm.tolist() == [1, 1, 1, 2, 2, 2]
     pd.testing.assert_frame_equal(plan.prototypes, before)
@@ -111,3 +112,7 @@ def test_grown_plan_round_trips_its_provenance(tmp_path):
     added = back.prototypes.dropna(subset=["episode"])
     assert added.episode.astype(int).tolist() == [3, 3] and added.tick.astype(int).tolist() == [0, 10]
     assert set(added.rule) == {"literal"} and back.provenance["growth"]["rule"] == "literal"
+    fresh = FilterPolicy().fit(back)  # each added state runs to the plan state it was matched to, as it grew
+    rows = np.flatnonzero(back.prototypes.episode.notna().to_numpy())
+    own = back.prototypes[list(STATE_COLUMNS)].to_numpy()[fresh.target_index_[rows]]
+    np.testing.assert_array_equal(own, np.repeat(plan.prototypes[list(STATE_COLUMNS)].to_numpy()[:1], 2, axis=0))
