@@ -40,13 +40,11 @@ from pipeline.children import die_with_parent  # noqa: E402
 from pipeline.validation_stages import make_suites  # noqa: E402
 from rplan.lattice.world import World  # noqa: E402
 from rplan.physics import training  # noqa: E402
-from rplan.physics.ablation import make_agent  # noqa: E402
+from rplan.physics.ablation import Variant  # noqa: E402
 from rplan.physics.metrics import wilson_interval  # noqa: E402
-from rplan.physics.params import REPORT_SEEDS, TUNING_SEEDS, PhysicsParams  # noqa: E402
-from rplan.physics.rungs import rung  # noqa: E402
+from rplan.physics.params import PhysicsParams  # noqa: E402
 from rplan.physics.runs import run_chunk  # noqa: E402
-from rplan.plan.filter_policy import FilterPolicy  # noqa: E402
-from rplan.plan.growth import GROWTH_RULES, growth_rule  # noqa: E402
+from rplan.plan.growth import GROWTH_RULES, REPORT_SEEDS, TUNING_SEEDS, growth_rule  # noqa: E402
 from rplan.plan.io import load_plan  # noqa: E402
 
 SUITES = ("unseen", "outside_map")
@@ -56,9 +54,8 @@ CHUNK = 50  # evaluation episodes per worker job
 def eval_chunk(job: tuple) -> pd.DataFrame:
     """The reactive rung of ``plan`` (frozen) on the episodes at ``positions``."""
     plan, configs, positions, seed = job
-    r = rung(training.TRAINING_RUNG)
-    params = training.training_params(PhysicsParams(), plan)
-    metrics, _ = run_chunk(configs, positions, make_agent(r, FilterPolicy().fit(plan)), params, seed)
+    agent, params = Variant("growth", "rung", "", training.TRAINING_RUNG).make(PhysicsParams(), plan=plan)
+    metrics, _ = run_chunk(configs, positions, agent, params, seed)
     return metrics
 
 

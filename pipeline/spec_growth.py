@@ -11,8 +11,7 @@ from typing import Literal
 from pydantic import BaseModel, Field, field_validator
 
 from rplan.physics.bounds import Bound
-from rplan.physics.params import TUNING_SEEDS
-from rplan.plan.growth import GROWTH_RULES
+from rplan.plan.growth import GROWTH_RULES, TUNING_SEEDS
 
 from .presets import preset_names
 from .spec_ranges import COUNT, ranged

@@ -1,7 +1,7 @@
 """Training episodes that grow a plan: :func:`grow` runs them in physics and feeds a growth rule.
 
 A growth run (the paper's 3.4; the rules are :mod:`rplan.plan.growth`'s) draws a training suite
-(:func:`training_suite`, seeds in :data:`rplan.physics.params.TUNING_SEEDS`, never a reporting seed),
+(:func:`training_suite`, seeds in :data:`rplan.plan.growth.TUNING_SEEDS`, never a reporting seed),
 runs each episode on the ``reactive`` rung (:mod:`rplan.physics.rungs`: raw perception, a decision at
 each behaviour's completion, each behaviour a closed loop to its winning filter state) and hands its
 decisions, with their ticks, to :class:`rplan.plan.growth.Growth`.
@@ -28,13 +28,14 @@ from rplan.physics.agents import PolicyAgent
 from rplan.physics.bodies import EpisodeConfig
 from rplan.physics.configs import CELL, MAP_BOUNDS
 from rplan.physics.metrics import wilson_interval
-from rplan.physics.params import TUNING_SEEDS, PhysicsParams
+from rplan.physics.params import PhysicsParams
 from rplan.physics.rungs import rung
 from rplan.physics.runs import episode_seed
 from rplan.physics.suites import lattice_suite, outside_map_suite, unseen_suite
 from rplan.plan.filter_policy import FilterPolicy
-from rplan.plan.growth import EpisodeDecisions, GrowthRule
+from rplan.plan.growth import TUNING_SEEDS, EpisodeDecisions, GrowthRule
 from rplan.plan.growth_policy import Growth
+from rplan.plan.model import PlanExecution
 from rplan.plan.plan_params import PolicyParams
 
 #: The suites a training run may draw from.
@@ -145,7 +146,7 @@ class GrowthResult:
 
 def training_params(base: PhysicsParams, plan) -> PhysicsParams:
     """The training episodes' physics: ``base`` on the training rung with the plan's execution parameters."""
-    return rung(TRAINING_RUNG).params(base, plan.params.get("execution"))
+    return rung(TRAINING_RUNG).params(base, PlanExecution.of(plan.params))
 
 
 def _split(positions: range, parts: int) -> list[list[int]]:

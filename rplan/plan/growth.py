@@ -42,6 +42,10 @@ ADDITION_COLUMNS = (*ORIGIN_COLUMNS, "sbm", "dbm", *STATE_COLUMNS)
 #: An added state's target (the filter state it was matched to), kept beside it in a grown plan's
 #: filters so that the plan, reloaded, runs each added state's behaviour to the same target.
 TARGET_COLUMNS = tuple(f"target_{c}" for c in STATE_COLUMNS)
+#: Seeds for choosing parameters and for training (a growth run's seeds); reported figures use the
+#: seeds from 1000 (``REPORT_SEEDS``), so a grown plan is never judged on the episodes it grew on.
+TUNING_SEEDS = range(0, 1000)
+REPORT_SEEDS = range(1000, 2**32)
 #: The per-filter cap of the capped rules (the policy's default cap is ``PolicyParams.online_cap``).
 SMALL_CAP = 16
 Gate = Literal["every", "success", "labelled"]

@@ -14,11 +14,10 @@ from rplan.export.pytrees import PyTreesAgent
 from rplan.lattice import configurations, search, transitions
 from rplan.lattice.world import World
 from rplan.physics import training
-from rplan.physics.ablation import make_agent
+from rplan.physics.ablation import Variant
 from rplan.physics.agents import run_episode
 from rplan.physics.bodies import EpisodeConfig
 from rplan.physics.params import PhysicsParams
-from rplan.physics.rungs import rung
 from rplan.physics.runs import episode_seed, run_chunk
 from rplan.physics.suites import unseen_suite
 from rplan.plan.filter_policy import FilterPolicy
@@ -99,10 +98,12 @@ def test_a_grown_plan_exports_and_runs_the_same_through_both_engines(small_plan,
     doc = btcpp.write_btcpp(back, tmp_path / "bt", inline_limit=inline_limit)
     params = training.training_params(PhysicsParams(), back)
     evals = unseen_suite(np.random.default_rng(1000), 50, map_bounds=BOUNDS)
-    r = rung(training.TRAINING_RUNG)
-    want = run_chunk(evals, range(50), make_agent(r, back), params, 1000, record_trace_for=True)
+    v = Variant("grown", "rung", "", training.TRAINING_RUNG)
+    direct, vparams = v.make(PhysicsParams(), plan=back)
+    assert vparams == params
+    want = run_chunk(evals, range(50), direct, params, 1000, record_trace_for=True)
     for agent in (BTCppAgent(doc), PyTreesAgent(doc)):
-        got = run_chunk(evals, range(50), make_agent(r, agent), params, 1000, record_trace_for=True)
+        got = run_chunk(evals, range(50), v.make(PhysicsParams(), plan=agent)[0], params, 1000, record_trace_for=True)
         pd.testing.assert_frame_equal(got[0], want[0], check_exact=True)
         for ci in want[1]:
             pd.testing.assert_frame_equal(got[1][ci], want[1][ci], check_exact=True)
