@@ -36,6 +36,7 @@ from rplan.plan.plan_params import DEFAULT_VARIANTS, VARIANT_METHODS
 from rplan.store import artefact
 
 from .presets import DEFAULT_PRESET, preset_names, spec_file, split_override
+from .spec_growth import GrowthSpec
 from .spec_ranges import (
     COUNT,
     COUNTS,
@@ -278,6 +279,7 @@ class Spec(_Section):
     plan: PlanSpec = PlanSpec()
     validation: ValidationSpec = ValidationSpec()
     runner: RunnerSpec = RunnerSpec()
+    growth: GrowthSpec = GrowthSpec()
     source: str | None = Field(None, exclude=True)
 
     @model_validator(mode="after")
