@@ -89,13 +89,17 @@ def extended_plan(plan: Plan, policy: FilterPolicy, states: np.ndarray, dbm_inde
                 summary=dict(plan.summary, prototypes=int(len(protos))), stats=dict(plan.stats))
 
 
+#: No per-filter cap on the growing policy: caps and forgetting are rule (d)'s, measured beside it.
+NO_CAP = 10**9
+
+
 class Grower:
-    """The growing policy: ``partial_fit`` where the policy has it, else a refit on the extended plan."""
+    """The growing policy: ``partial_fit`` where the policy has it (uncapped), else a refit on the extended plan."""
 
     def __init__(self, plan: Plan) -> None:
         self.parent = plan
         self.plan = plan
-        self.policy = FilterPolicy(PolicyParams()).fit(plan)
+        self.policy = FilterPolicy(PolicyParams(online_cap=NO_CAP)).fit(plan)
         self.added: list[tuple[np.ndarray, np.ndarray]] = []
 
     def add(self, states: np.ndarray, dbm_index: np.ndarray, target_index: np.ndarray) -> None:

@@ -15,8 +15,11 @@ Interface (for a growth registry; the policy is not modified)::
     policy.partial_fit(labels.states, labels.dbm_index, labels.target_index)
 
 ``labels.states`` ``(n, 6)``, ``labels.dbm_index`` ``(n,)`` (rows of ``policy.dbm_sbm_``),
-``labels.target_index`` ``(n,)`` all -1 (each state its own target), ``labels.info`` one row per
-input state (:data:`INFO_COLUMNS`).
+``labels.target_index`` ``(n,)`` all -1 (each state its own target), ``labels.source`` ``(n,)`` the
+input row each answers, ``labels.info`` one row per input state (:data:`INFO_COLUMNS`). In the
+growth registry (:mod:`rplan.plan.growth`), importing this module registers
+:func:`episode_labeller` as rule ``search_labelled``'s labeller: one episode's
+:class:`~rplan.plan.growth.EpisodeDecisions` in, the decisions to add out.
 
 **Covering radius.** For each of the plan's filter states, the distance ``D`` to its nearest other
 filter state; the radius is the ``radius_quantile`` quantile of these (1.0: the largest, so a state
@@ -46,6 +49,7 @@ from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.lattice.local_search import search_runs
 from rplan.lattice.search.graph import SOLVED
 from rplan.lattice.world import BEHAVIOURS, PAPER_CELL_PX
+from rplan.plan.growth import EpisodeDecisions, register_labeller
 
 #: Columns of :attr:`SearchLabels.info`, one row per input state.
 INFO_COLUMNS = ("row", "distance", "searched", "status", "snap_error", "added")
@@ -82,6 +86,8 @@ class SearchLabels:
     dbm_index: np.ndarray
     target_index: np.ndarray
     info: pd.DataFrame
+    #: ``(n,)`` the input row whose search labelled each new state.
+    source: np.ndarray
 
     def __len__(self) -> int:
         return len(self.states)
@@ -98,13 +104,18 @@ def nearest_neighbour_distances(states: np.ndarray, angle_weight: float) -> np.n
     return out
 
 
-def covering_radius(policy, params: SearchLabelParams = SearchLabelParams()) -> float:
-    """The ``radius_quantile`` quantile of the nearest-neighbour distances among ``policy``'s filter states."""
-    nn = nearest_neighbour_distances(policy.prototypes_, policy.angle_weight_)
+def _finite(nn: np.ndarray) -> np.ndarray:
     nn = nn[np.isfinite(nn)]
     if not len(nn):
         raise ValueError("covering_radius: the plan needs at least two filter states")
-    return float(np.quantile(nn, params.radius_quantile))
+    return nn
+
+
+def covering_radius(policy, params: SearchLabelParams = SearchLabelParams()) -> float:
+    """The ``radius_quantile`` quantile of the nearest-neighbour distances among the filter states of
+    ``policy``'s plan (:func:`plan_states`: not those added since)."""
+    return float(np.quantile(_finite(nearest_neighbour_distances(plan_states(policy), policy.angle_weight_)),
+                             params.radius_quantile))
 
 
 def assign_dbm(policy, state: np.ndarray, behaviour: int, segments_to_go: int) -> int:
@@ -142,7 +153,7 @@ def label_by_search(policy, states, params: SearchLabelParams = SearchLabelParam
     aw = float(policy.angle_weight_)
     radius = covering_radius(policy, params) if radius is None else float(radius)
     dist = policy.select_many(s)["distance"] if len(s) else np.zeros(0)
-    new_s, new_d, info = [], [], []
+    new_s, new_d, src, info = [], [], [], []
     for i, (state, d) in enumerate(zip(s, dist)):
         row = {"row": i, "distance": float(d), "searched": False, "status": "", "snap_error": np.nan, "added": 0}
         near_new = min((float(cspace.distance(x, state, aw).min()) for x in new_s), default=np.inf)
@@ -155,8 +166,38 @@ def label_by_search(policy, states, params: SearchLabelParams = SearchLabelParam
                     if _is_new(x, [policy.prototypes_, *new_s], aw, params.dedupe_tolerance):
                         new_s.append(x[None, :])
                         new_d.append(g)
+                        src.append(i)
                         row["added"] += 1
         info.append(row)
     out = np.concatenate(new_s) if new_s else np.zeros((0, len(STATE_COLUMNS)))
     return SearchLabels(out, np.asarray(new_d, dtype=np.int64), np.full(len(out), -1, dtype=np.int64),
-                        pd.DataFrame(info, columns=list(INFO_COLUMNS)))
+                        pd.DataFrame(info, columns=list(INFO_COLUMNS)), np.asarray(src, dtype=np.int64))
+
+
+def plan_states(policy) -> np.ndarray:
+    """The filter states ``policy`` was fitted with (its plan's own, without any it added since)."""
+    return policy.prototypes_[:getattr(policy, "n_fitted_", len(policy.prototypes_))]
+
+
+#: Covering radius per (plan id, quantile): a growing policy's radius stays its parent plan's.
+_RADII: dict[tuple, float] = {}
+
+
+def episode_labeller(policy, ep: EpisodeDecisions, rng: np.random.Generator,
+                     params: SearchLabelParams = SearchLabelParams()) -> EpisodeDecisions | None:
+    """Rule (c) in :mod:`rplan.plan.growth`'s registry (:data:`rplan.plan.growth.Labeller`): the states
+    :func:`label_by_search` labels from one episode's decision states, each with the tick of the
+    decision it answers and that decision's distance; the covering radius is the parent plan's (cached
+    per plan id). ``rng`` is unused: the rule is deterministic."""
+    key = (getattr(policy, "plan_id_", None), params.radius_quantile)
+    if key[0] is None or key not in _RADII:
+        _RADII[key] = float(np.quantile(_finite(nearest_neighbour_distances(plan_states(policy), policy.angle_weight_)),
+                                        params.radius_quantile))
+    labels = label_by_search(policy, ep.states, params, _RADII[key])
+    if not len(labels):
+        return None
+    return EpisodeDecisions(ep.episode, ep.success, np.asarray(ep.ticks)[labels.source], labels.states,
+                            labels.dbm_index, labels.target_index, np.asarray(ep.distance)[labels.source])
+
+
+register_labeller("search_labelled", episode_labeller)

@@ -10,11 +10,13 @@ from rplan.lattice.world import BEHAVIOURS, World
 from rplan.physics.targets import lattice_configuration
 from rplan.plan.build import make_plan
 from rplan.plan.filter_policy import FilterPolicy
+from rplan.plan.growth import EpisodeDecisions, growth_rule
 from rplan.plan.paper_sample import paper_sample_configs
 from rplan.plan.search_label import (
     SearchLabelParams,
     assign_dbm,
     covering_radius,
+    episode_labeller,
     label_by_search,
     nearest_neighbour_distances,
 )
@@ -110,3 +112,14 @@ def test_assign_dbm_prefers_the_level_then_the_nearest(paper_policy):
 def test_bad_parameters_fail_in_one_line(kw):
     with pytest.raises(ValueError, match="SearchLabelParams"):
         SearchLabelParams(**kw)
+
+
+def test_rule_c_is_registered_and_labels_an_episode(paper_policy):
+    ep = EpisodeDecisions(3, False, np.array([0, 40]), np.stack([paper_policy.prototypes_[0], FAR]),
+                          np.array([0, 0]), np.array([0, 0]), np.array([0.0, 150.0]))
+    assert growth_rule("search_labelled").labeller is episode_labeller
+    out = episode_labeller(paper_policy, ep, np.random.default_rng(0))
+    labels = label_by_search(paper_policy, ep.states)
+    np.testing.assert_array_equal(out.states, labels.states)
+    assert (out.ticks == 40).all() and (out.target_index == -1).all() and out.episode == 3
+    assert episode_labeller(paper_policy, ep.take(np.array([0])), np.random.default_rng(0)) is None
