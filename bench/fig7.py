@@ -96,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
         fig = fig7_figure([(title, *pair)], "frozen paper-size plan", "grown plan")
         path = Path(a.out_dir) / f"fig7_{stem}.png"
         with matplotlib.rc_context(RC):
-            fig.savefig(path, dpi=PNG_DPI, metadata={"Software": None})
+            fig.savefig(path, dpi=PNG_DPI, metadata={"Software": None}, bbox_inches="tight", pad_inches=0.08)
         r = suites.iloc[pos]
         cells = [("reached the goal" if e.success else f"failed ({e.failure})") + f", {int(e.trace.decision.sum())} decisions"
                  for e in pair]

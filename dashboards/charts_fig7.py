@@ -26,6 +26,8 @@ from .episodes import TracedEpisode
 BOX_SIDE, ROBOT_R, PAD = 16.0, 7.0, 14.0
 #: Decisions taken in turn within this distance of each other share one label.
 SAME_SPOT_PX = 3.0
+#: Runs of labels shown at one spot (a robot stuck deciding in place would fill the panel).
+MAX_RUNS = 4
 
 
 def _extent(eps: Sequence[TracedEpisode]) -> tuple[float, float, float, float]:
@@ -61,6 +63,12 @@ def _runs(labels: list[str]) -> list[str]:
     return [s if n == 1 else f"{s}×{n}" for s, n in out]
 
 
+def _label(labels: list[str]) -> str:
+    """The decisions at one spot: their runs, the first :data:`MAX_RUNS` and a count of all beyond that."""
+    runs = _runs(labels)
+    return " ".join(runs) if len(runs) <= MAX_RUNS else " ".join(runs[:MAX_RUNS]) + f" … ({len(labels)} here)"
+
+
 def _draw(ax, ep: TracedEpisode, extent, label: str) -> None:
     t = ep.trace
     m0, m1 = MAP_BOUNDS[:2], MAP_BOUNDS[2:]
@@ -83,7 +91,7 @@ def _draw(ax, ep: TracedEpisode, extent, label: str) -> None:
         name = BEHAVIOURS[int(b)] if 0 <= int(b) < len(BEHAVIOURS) else "unknown"
         ax.plot(x, y, "o", ms=3.2, color=BEHAVIOUR_COLOURS[name], mec="white", mew=0.3, zorder=5)
     for (x, y), labels in _decision_labels(d):
-        ax.annotate(" ".join(_runs(labels)), (x, y), xytext=(2.5, 2.5), textcoords="offset points", fontsize=5.5,
+        ax.annotate(_label(labels), (x, y), xytext=(2.5, 2.5), textcoords="offset points", fontsize=5.5,
                     color="#333", zorder=6)
     ax.set_xlim(extent[0], extent[2])
     ax.set_ylim(extent[1], extent[3])

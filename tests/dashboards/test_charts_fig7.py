@@ -37,3 +37,9 @@ def test_one_row_per_environment_two_plans_each():
     drawn = [ax for ax in fig.axes if ax.get_title()]
     assert len(drawn) == 6
     assert drawn[0].get_xlim() == drawn[1].get_xlim()  # the two plans of a start share their axes
+
+
+def test_a_robot_deciding_in_place_gets_one_short_label():
+    stuck = [(-60, -40, 1 + k % 2, 8 - 6 * (k % 2), 3 + 2 * (k % 2)) for k in range(10)]
+    c = fig7_chart("fig7", [("stuck", _episode("frozen", False, stuck), _episode("grown", True, []))], "")
+    assert "8.3 2.5 8.3 2.5 … (10 here)" in c.svg
