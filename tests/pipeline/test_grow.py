@@ -9,13 +9,14 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+import dashboards
 from pipeline import local
 from pipeline.spec import load_spec
 from rplan import plan as PL
 from rplan.store import artefact
 from rplan.store.catalog import LEARNING_CURVE, TRAINING_EPISODES, Catalog
 
-from ..conftest import copy_data, rplan_cli
+from conftest import copy_data, rplan_cli
 
 GROW = {"growth.episodes": 12, "growth.block": 4, "growth.batch": 4, "growth.workers": 1}
 
@@ -82,3 +83,27 @@ def test_growth_spec_refusals_are_one_line(tmp_path):
 
 def test_a_build_grows_only_when_asked():
     assert not load_spec("paper").growth.enabled and not load_spec("tiny").growth.enabled
+
+
+def test_the_dashboard_shows_the_grown_plan_beside_its_parent(grown):
+    data, r = grown
+    page = dashboards.preset_page(data, "tiny")
+    dashboards.build(data, presets=["tiny"], force=True)
+    html = page.read_text()
+    section = html[html.index('id="growth"'):html.index('id="transitions"')]
+    assert r["plan_id"][:12] in section and r["parent_plan_id"][:12] in section
+    assert "learning-curve" in section and "success_gated" in section
+
+
+def test_scheduled_regeneration_includes_growth(tmp_path, monkeypatch):
+    from pipeline import deployments as D  # deferred: Prefect, for this test only
+
+    monkeypatch.delenv(D.GROW_CRON_ENV, raising=False)
+    deps, _ = D.build_deployments(tmp_path / "data")
+    grow = {f"{d.flow_name}/{d.name}": d for d in deps}["grow-plan/paper-sample"]
+    assert grow.entrypoint == "pipeline.flows.grow_plan"
+    assert grow.parameters["overrides"] == {"growth.parent": "paper-sample:radius"}
+    assert grow.schedules[0].schedule.cron == D.DEFAULT_GROW_CRON
+    monkeypatch.setenv(D.GROW_CRON_ENV, "off")
+    deps, _ = D.build_deployments(tmp_path / "data")
+    assert {f"{d.flow_name}/{d.name}": d for d in deps}["grow-plan/paper-sample"].schedules == []
