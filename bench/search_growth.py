@@ -265,8 +265,9 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     if a.confirm:
         return confirm(a)
-    if not 0 < a.train_episodes <= 2000 or a.block <= 0 or min(a.eval_unseen, a.eval_outside) <= 0:
-        raise SystemExit("search_growth: need 1..2000 training episodes, a positive block and evaluation sizes")
+    if not 4 <= a.train_episodes <= 2000 or a.block <= 0 or a.eval_unseen <= 0 or a.eval_outside < 2:
+        raise SystemExit("search_growth: need 4..2000 training episodes, a positive block, --eval-unseen >= 1 and "
+                         "--eval-outside >= 2 (each outside-map subset needs a start)")
     if a.train_seed >= 1000 or a.train_seed == a.eval_seed:
         raise SystemExit("search_growth: train on a tuning seed (0-999) other than the evaluation seed")
     try:
