@@ -19,14 +19,16 @@ One entry per rule, data rather than code (like :mod:`rplan.physics.rungs`):
   takes no more);
 * ``success_forgetting`` -- success-gated under the same cap, but a full filter forgets its oldest
   added state for the new one (first in, first out; the plan's own states are never forgotten);
-* ``search_labelled`` -- the slot of rule (c): its labeller (:func:`register_labeller`, filled by
-  the module that answers far states by search) returns the states to add with their targets.
+* ``search_labelled`` -- rule (c): its labeller (``labeller``, ``"module:function"``, imported on
+  first use: :func:`rplan.plan.search_label.episode_labeller`) answers far states by search and
+  returns the states to add with their targets.
 """
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -88,7 +90,7 @@ class GrowthRule:
     forget: bool = False      # a full filter drops its oldest added state for a new one
     batched: bool = False     # episodes of a batch may run against a frozen snapshot
     novelty: float | None = None  # a state joins only if its nearest filter state is farther (D, px)
-    labeller: Callable | None = field(default=None, compare=False)
+    labeller: str | None = None   # rule (c)'s labeller, ``"module:function"`` (a :data:`Labeller`)
 
     def policy_params(self, base: PolicyParams) -> PolicyParams:
         """``base`` with this rule's cap, never online (growth is ``partial_fit``'s, not ``select``'s)."""
@@ -100,9 +102,14 @@ class GrowthRule:
             return self._novel(ep)
         if self.gate == "success":
             return self._novel(ep) if ep.success else None
+        return self.labelling()(policy, ep, rng)
+
+    def labelling(self) -> Labeller:
+        """The labeller ``labeller`` names (imported on first use: its search loads only when it labels)."""
         if self.labeller is None:
-            raise ValueError(f"growth rule {self.name}: no labeller registered (rplan.plan.growth.register_labeller)")
-        return self.labeller(policy, ep, rng)
+            raise ValueError(f"growth rule {self.name}: no labeller")
+        module, _, name = self.labeller.partition(":")
+        return getattr(importlib.import_module(module), name)
 
     def _novel(self, ep: EpisodeDecisions) -> EpisodeDecisions:
         """The decisions whose nearest filter state is farther than ``novelty`` (all without one)."""
@@ -118,7 +125,8 @@ _RULES: dict[str, GrowthRule] = {r.name: r for r in (
     GrowthRule("success_forgetting", "success", f"success-gated, at most {SMALL_CAP} states per filter; a full "
                "filter forgets its oldest added state for the new one", cap=SMALL_CAP, forget=True, batched=True),
     GrowthRule("search_labelled", "labelled", "a state far from every filter state is answered by search in a "
-               "larger lattice world; its decision states join with their targets", batched=True),
+               "larger lattice world; its decision states join with their targets", batched=True,
+               labeller="rplan.plan.search_label:episode_labeller"),
 )}
 #: Every rule's name, in the order of the lever table.
 GROWTH_RULES: tuple[str, ...] = tuple(_RULES)
@@ -129,11 +137,6 @@ def growth_rule(name: str) -> GrowthRule:
     if name not in _RULES:
         raise ValueError(f"unknown growth rule {name!r} (rules: {', '.join(GROWTH_RULES)})")
     return _RULES[name]
-
-
-def register_labeller(name: str, labeller: Labeller) -> None:
-    """Plug rule ``name``'s labeller in (rule (c)'s module calls this when it is imported)."""
-    _RULES[name] = replace(growth_rule(name), labeller=labeller)
 
 
 def target_rows(prototypes: pd.DataFrame, states: np.ndarray) -> np.ndarray:

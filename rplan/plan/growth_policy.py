@@ -8,7 +8,7 @@ import pandas as pd
 
 from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.plan.filter_policy import FilterPolicy
-from rplan.plan.growth import ADDITION_COLUMNS, ORIGIN_COLUMNS, TARGET_COLUMNS, EpisodeDecisions, GrowthRule
+from rplan.plan.growth import ADDITION_COLUMNS, TARGET_COLUMNS, EpisodeDecisions, GrowthRule
 from rplan.plan.plan_params import PolicyParams
 
 

@@ -49,7 +49,7 @@ from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.lattice.local_search import search_runs
 from rplan.lattice.search.graph import SOLVED
 from rplan.lattice.world import BEHAVIOURS, PAPER_CELL_PX
-from rplan.plan.growth import EpisodeDecisions, register_labeller
+from rplan.plan.growth import EpisodeDecisions
 
 #: Columns of :attr:`SearchLabels.info`, one row per input state.
 INFO_COLUMNS = ("row", "distance", "searched", "status", "snap_error", "added")
@@ -199,5 +199,3 @@ def episode_labeller(policy, ep: EpisodeDecisions, rng: np.random.Generator,
     return EpisodeDecisions(ep.episode, ep.success, np.asarray(ep.ticks)[labels.source], labels.states,
                             labels.dbm_index, labels.target_index, np.asarray(ep.distance)[labels.source])
 
-
-register_labeller("search_labelled", episode_labeller)

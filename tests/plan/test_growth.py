@@ -61,14 +61,18 @@ def test_novelty_gate_keeps_far_states_only():
     assert np.all(far.distance > 2.5) and 0 < len(far) < len(ep)
 
 
-def test_labelled_rule_needs_its_labeller(monkeypatch):
+def test_labelled_rule_calls_the_labeller_it_names(monkeypatch):
+    import sys
+    import types
+    from dataclasses import replace
+
     rule = G.growth_rule("search_labelled")
-    if rule.labeller is None:
-        with pytest.raises(ValueError, match="no labeller"):
-            rule.chosen(None, episode(0, False), np.random.default_rng(0))
-    monkeypatch.setitem(G._RULES, "search_labelled", rule)  # restored after the test
-    G.register_labeller("search_labelled", lambda policy, ep, rng: ep.take(np.array([0])))
-    assert len(G.growth_rule("search_labelled").chosen(None, episode(0, False), np.random.default_rng(0))) == 1
+    with pytest.raises(ValueError, match="no labeller"):
+        replace(rule, labeller=None).chosen(None, episode(0, False), np.random.default_rng(0))
+    fake = types.SimpleNamespace(first=lambda policy, ep, rng: ep.take(np.array([0])))
+    monkeypatch.setitem(sys.modules, "fake_labellers", fake)
+    first = replace(rule, labeller="fake_labellers:first")
+    assert len(first.chosen(None, episode(0, False), np.random.default_rng(0))) == 1
 
 
 def test_growth_adds_with_origins_and_never_changes_the_plan():

@@ -117,7 +117,7 @@ def test_bad_parameters_fail_in_one_line(kw):
 def test_rule_c_is_registered_and_labels_an_episode(paper_policy):
     ep = EpisodeDecisions(3, False, np.array([0, 40]), np.stack([paper_policy.prototypes_[0], FAR]),
                           np.array([0, 0]), np.array([0, 0]), np.array([0.0, 150.0]))
-    assert growth_rule("search_labelled").labeller is episode_labeller
+    assert growth_rule("search_labelled").labelling() is episode_labeller
     out = episode_labeller(paper_policy, ep, np.random.default_rng(0))
     labels = label_by_search(paper_policy, ep.states)
     np.testing.assert_array_equal(out.states, labels.states)
