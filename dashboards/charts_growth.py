@@ -9,21 +9,37 @@ through :class:`rplan.store.catalog.Catalog` only.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import pandas as pd
 
-from rplan.store.catalog import LEARNING_CURVE, Catalog
+from rplan.store.catalog import LEARNING_CURVE, Catalog, Entry
 
-from .chart_base import VARIANT_COLOURS, Chart, add_axes, chart, new_figure
+from .chart_base import VARIANT_COLOURS, Chart, add_axes, chart, new_figure, reused
 
 #: The validation variant whose success the table shows (the plan in charge).
 SHOWN_VARIANT = "reactive"
 SHOWN_SUITES = ("unseen", "outside_map")
 
 
-def _latest_success(cat: Catalog, plan_id: str) -> dict[str, str]:
-    """``suite -> "rate (lo-hi)"`` of the newest readable run of ``plan_id`` (empty when none)."""
+@dataclass(frozen=True)
+class Success:
+    """One suite's success in a run's ``summary.json``: successes of episodes, rate and 95% Wilson interval."""
+    k: int
+    n: int
+    rate: float
+    lo: float
+    hi: float
+    seed: int | None
+
+    @property
+    def text(self) -> str:
+        return f"{100 * self.rate:.1f}% ({100 * self.lo:.1f}-{100 * self.hi:.1f}), {self.k} of {self.n}, seed {self.seed}"
+
+
+def latest_success(cat: Catalog, plan_id: str) -> tuple[Entry | None, dict[str, Success]]:
+    """The newest readable run of ``plan_id`` with the :data:`SHOWN_VARIANT` and its success per suite."""
     runs = sorted((e for e in cat.runs(plan_id) if e.manifest is not None), key=lambda e: e.manifest.started or "")
     for e in reversed(runs):
         try:
@@ -36,12 +52,12 @@ def _latest_success(cat: Catalog, plan_id: str) -> dict[str, str]:
         for s in SHOWN_SUITES:
             x = v.suites.get(s)
             if x is not None and x.success_rate is not None and x.success_ci95:
-                lo, hi = x.success_ci95
-                out[s] = f"{100 * x.success_rate:.1f} ({100 * lo:.1f}-{100 * hi:.1f}), seed {e.manifest.seed}"
-        return out
-    return {}
+                out[s] = Success(x.successes, x.n, x.success_rate, *x.success_ci95, e.manifest.seed)
+        return e, out
+    return None, {}
 
 
+@reused
 def learning_curve_chart(curves: dict[str, pd.DataFrame]) -> Chart:
     """Training success per block (95% Wilson band), one line per grown plan."""
     fig = new_figure(6.4, 3.0)
@@ -75,7 +91,8 @@ def growth_context(root: Path, preset: str) -> dict | None:
         rows.append({"plan": m.plan_id[:12], "parent": parent[:12], "rule": getattr(m, "growth_rule", ""),
                      "filter_states": m.rows.get("filter_states"), "added": m.rows.get("added_states"),
                      "episodes": training.get("episodes"), "per_min": training.get("episodes_per_min"),
-                     "grown": _latest_success(cat, m.plan_id), "parent_success": _latest_success(cat, parent)})
+                     "grown": latest_success(cat, m.plan_id)[1], "parent_success": latest_success(cat, parent)[1],
+                     "plan_id": m.plan_id, "parent_id": parent})
     if not rows:
         return None
     return {"rows": rows, "suites": SHOWN_SUITES, "charts": [learning_curve_chart(curves)] if curves else []}

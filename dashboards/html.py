@@ -21,7 +21,6 @@ from rplan.physics.configs import MAP_BOUNDS
 from rplan.plan.model import PAPER_TABLE1
 from rplan.store.catalog import SUMMARY
 
-from . import charts_growth
 from .assets import CSS, REPLAY_JS
 from .chart_base import BEHAVIOUR_COLOURS, Chart
 from .charts_episodes import episodes_chart
@@ -34,6 +33,7 @@ from .data import DataDirView, PresetView
 from .decision_panels import ladder_context, provenance_context
 from .episodes import TracedEpisode, ValidationView
 from .exports import exports_context
+from .first_screen import first_screen_context
 from .tables import fmt_cell, pct, tbl
 
 TEMPLATES = Path(__file__).resolve().parent / "templates"
@@ -229,7 +229,7 @@ def episodes_context(pv: PresetView) -> dict | None:
 # pages
 # --------------------------------------------------------------------------
 
-NAV = [("#plan", "Plan"), ("#transitions", "Transitions"), ("#validation", "Validation"), ("#episodes", "Episodes"),
+NAV = [("#summary", "Achieves"), ("#plan", "Plan"), ("#transitions", "Transitions"), ("#validation", "Validation"), ("#episodes", "Episodes"),
        ("index.html", "All presets")]
 
 
@@ -247,7 +247,8 @@ def render_preset(pv: PresetView, root: Path, page_dir: Path, built_by: str = ""
     return ENV.get_template("preset.html.j2").render(
         title=f"rplan dashboard · {pv.name}", css=CSS, nav=NAV, name=pv.name, ids=ids, plan=plan,
         plan_note=pv.plan_note, transitions=transitions_context(pv), validation=validation_context(pv),
-        episodes=episodes_context(pv), growth=charts_growth.growth_context(root, pv.name), replay_js=REPLAY_JS, built_by=built_by, damaged=pv.damaged)
+        episodes=episodes_context(pv), first=first_screen_context(pv, root), replay_js=REPLAY_JS,
+        built_by=built_by, damaged=pv.damaged)
 
 
 def _index_row(pv: PresetView, built: set[str]) -> dict:

@@ -89,9 +89,14 @@ def _plan_manifest(directory: Path, plan: Plan) -> dict:
     m = artefact.read_manifest(directory)
     where = directory / MANIFEST
     artefact.check_derived(where, "plan_id", m.get("plan_id"), plan.plan_id)
-    artefact.check_derived(where, "rows", m.get("rows"), {"dbms": int(len(plan.dbms)), "filter_states": int(len(plan.prototypes))})
+    rows = {"dbms": int(len(plan.dbms)), "filter_states": int(len(plan.prototypes))}
+    if "episode" in plan.prototypes.columns:  # a grown plan: its added states carry their training episode
+        rows["added_states"] = int(plan.prototypes.episode.notna().sum())
+    artefact.check_derived(where, "rows", m.get("rows"), rows)
+    # a grown plan keeps its parent's plan set and variant in its provenance; its manifest names its own
+    own = ("plan_set", "variant") if plan.provenance.get("parent_plan_id") else ()
     for key in PLAN_PROVENANCE:
-        if key in plan.provenance:
+        if key in plan.provenance and key not in own:
             artefact.check_derived(where, key, m.get(key), plan.provenance[key])
     return m
 
