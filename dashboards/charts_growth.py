@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from rplan.physics import integrity
 from rplan.store.catalog import LEARNING_CURVE, Catalog, Entry
 
 from .chart_base import VARIANT_COLOURS, Chart, add_axes, chart, new_figure, reused
@@ -38,9 +39,19 @@ class Success:
         return f"{100 * self.rate:.1f}% ({100 * self.lo:.1f}-{100 * self.hi:.1f}), {self.k} of {self.n}, seed {self.seed}"
 
 
+def _sound(directory: Path) -> bool:
+    """Whether the artefact passes the readers' one check (a damaged one is listed under the page's
+    "Artefacts left out", never shown)."""
+    try:
+        integrity.check(directory)
+    except ValueError:
+        return False
+    return True
+
+
 def latest_success(cat: Catalog, plan_id: str) -> tuple[Entry | None, dict[str, Success]]:
     """The newest readable run of ``plan_id`` with the :data:`SHOWN_VARIANT` and its success per suite."""
-    runs = sorted((e for e in cat.runs(plan_id) if e.manifest is not None), key=lambda e: e.manifest.started or "")
+    runs = sorted((e for e in cat.runs(plan_id, verify=integrity.check) if e.manifest is not None), key=lambda e: e.manifest.started or "")
     for e in reversed(runs):
         try:
             v = cat.run_summary(e.path).variants.get(SHOWN_VARIANT)
@@ -80,7 +91,7 @@ def growth_context(root: Path, preset: str) -> dict | None:
     cat = Catalog(root)
     rows, curves = [], {}
     grown = [e for e in cat.plans() if e.manifest is not None and e.manifest.preset == preset
-             and getattr(e.manifest, "parent_plan_id", None)]
+             and getattr(e.manifest, "parent_plan_id", None) and _sound(e.path)]
     for e in sorted(grown, key=lambda e: e.manifest.created or "", reverse=True):
         m = e.manifest
         parent = str(m.parent_plan_id)
