@@ -12,7 +12,7 @@ import pandas as pd
 from rplan.physics.motion import CORRECTION_KINDS, MOTION_KINDS, PRIMITIVE_KINDS
 from rplan.store.catalog import METRICS
 
-from .chart_base import Chart, add_axes, chart, new_figure
+from .chart_base import Chart, add_axes, chart, new_figure, reused
 from .common import order_variants, suite_rank
 from .validation_runs import RunInfo
 
@@ -37,8 +37,12 @@ def motion_shares(run: RunInfo) -> pd.DataFrame | None:
 
 
 def motion_chart(run: RunInfo) -> Chart | None:
-    """Stacked bars of the tick shares per motion kind, one bar per variant and suite."""
-    g = motion_shares(run)
+    """Stacked bars of the tick shares per motion kind, one bar per variant and suite (reused by content)."""
+    return _motion_bars(motion_shares(run))
+
+
+@reused
+def _motion_bars(g: pd.DataFrame | None) -> Chart | None:
     if g is None or g.empty:
         return None
     fig = new_figure(7.0, 0.6 + 0.28 * len(g) + 0.9)
