@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/growth_levers.py PLAN_DIR --stage tuning [--rules literal,success_gated,...]
         [--train-episodes 2000] [--train-seed 0] [--eval-seed 1] [--eval-episodes 300] [--batch 64]
-        [--novelty D] [--label NAME] [--workers 2] [--json bench/growth_levers.json] [--out bench/growth_levers.md]
+        [--novelty D] [--cap N] [--label NAME] [--workers 2] [--json bench/growth_levers.json] [--out bench/growth_levers.md]
     .venv/bin/python bench/growth_levers.py PLAN_DIR --stage held-out --rules RULE --eval-seed 1000 ...
     .venv/bin/python bench/growth_levers.py --report    # the Markdown from the JSON only
 
@@ -80,13 +80,15 @@ def grow_row(plan, name: str, a, ex) -> tuple[dict, object]:
     rule = growth_rule(name)
     if a.novelty is not None:
         rule = replace(rule, novelty=a.novelty)
+    if a.cap is not None:
+        rule = replace(rule, cap=a.cap)
     configs = training.training_suite(list(SUITES), a.train_episodes, a.train_seed)
     t0 = time.perf_counter()
     res = training.grow(plan, rule, configs, PhysicsParams(), np.random.default_rng([a.train_seed, 4]),
                         batch=a.batch, block=a.block, workers=a.workers, map_fn=ex.map)
     seconds = time.perf_counter() - t0
     grown = res.policy.to_plan(plan, provenance={"growth": {"rule": name, "bench": "growth_levers"}})
-    row = {"rule": a.label or name, "novelty": rule.novelty, "batch": a.batch if rule.batched else 1,
+    row = {"rule": a.label or name, "novelty": rule.novelty, "cap": rule.cap, "batch": a.batch if rule.batched else 1,
            "train_episodes": a.train_episodes, "train_seed": a.train_seed, "candidates": res.candidates,
            "added": int(len(grown.prototypes) - len(plan.prototypes)), "filter_states": int(len(grown.prototypes)),
            "train_success": float(res.episodes.success.mean()), "seconds": round(seconds, 1),
@@ -158,6 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--block", type=int, default=100)
     ap.add_argument("--novelty", type=float, default=None, help="override the rules' novelty gate (D, px)")
+    ap.add_argument("--cap", type=int, default=None, help="override the rules' per-filter cap (states)")
     ap.add_argument("--label", default=None, help="the row's rule name (default: the rule's)")
     ap.add_argument("--parent-row", action="store_true", help="also the parent, frozen, on the same episodes")
     ap.add_argument("--workers", type=int, default=2)
