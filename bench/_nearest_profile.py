@@ -26,7 +26,7 @@ def _minimum(q, r, nodes, depth, lam):
     while top >= 0:
         node = st[top]
         top -= 1
-        if K._box_bound(q, nodes, node, lam, np.inf) > r:
+        if K.box_bound(q, nodes, node, lam, np.inf) > r:
             continue
         count += 1
         if node < first:

@@ -93,7 +93,7 @@ def main(argv=None) -> None:
         rows.append((f"predict, {name}", f"{len(q) / s:,.0f} states/s", f"{len(q):,} states in {s:.3f} s, median of {a.repeat}"))
     # where the far states' time goes: boxes the depth-first search opens vs the least any search with this bound opens
     for name, q in (("continuous scenes", scenes[:500]), ("uniform random 6-D", uniform[:500])):
-        pr = profile(pol._index.kernel, q)
+        pr = profile(pol.index_.kernel, q)
         rows.append((f"profile, {name}", f"{pr['opened']:.0f} boxes/state",
                      f"minimum with this bound {pr['minimum']:.0f} of {pr['boxes']:,.0f}; {pr['distances']:.0f} distances/state"))
     ctx = P.ContextPolicy(ContextParams(margin=1.0, prefer="lower")).fit(plan)

@@ -30,13 +30,10 @@ from bench.search_growth import episodes, paper_plan  # noqa: E402
 from dashboards.chart_base import RC  # noqa: E402
 from dashboards.charts_fig7 import fig7_figure  # noqa: E402
 from dashboards.episodes import TracedEpisode  # noqa: E402
-from rplan.physics.ablation import make_agent  # noqa: E402
+from rplan.physics.ablation import Variant  # noqa: E402
 from rplan.physics.params import PhysicsParams  # noqa: E402
-from rplan.physics.rungs import rung  # noqa: E402
 from rplan.physics.runs import run_chunk  # noqa: E402
-from rplan.plan.filter_policy import FilterPolicy  # noqa: E402
 from rplan.plan.io import load_plan  # noqa: E402
-from rplan.plan.plan_params import PolicyParams  # noqa: E402
 
 RUNG = "reactive"
 #: (file stem, suite, subset, title) of the three environments.
@@ -47,9 +44,8 @@ PNG_DPI = 110
 
 
 def _run(plan, suites: pd.DataFrame, positions, seed: int, trace: bool):
-    r = rung(RUNG)
-    params = r.params(PhysicsParams(), plan.params.get("execution"))
-    return run_chunk(suites, positions, make_agent(r, FilterPolicy(PolicyParams()).fit(plan)), params, seed,
+    agent, params = Variant(RUNG, "rung", "", RUNG).make(PhysicsParams(), plan)
+    return run_chunk(suites, positions, agent, params, seed,
                      record_trace_for=trace)
 
 

@@ -42,10 +42,9 @@ from bench.generalisation import DEFAULT_VARIANT, build_size  # noqa: E402
 from pipeline.validation_stages import make_suites  # noqa: E402
 from rplan.lattice.cspace import STATE_COLUMNS  # noqa: E402
 from rplan.lattice.world import World  # noqa: E402
-from rplan.physics.ablation import make_agent  # noqa: E402
+from rplan.physics.ablation import Variant  # noqa: E402
 from rplan.physics.metrics import wilson_interval  # noqa: E402
 from rplan.physics.params import PhysicsParams  # noqa: E402
-from rplan.physics.rungs import rung  # noqa: E402
 from rplan.physics.runs import run_chunk  # noqa: E402
 from rplan.plan.filter_policy import FilterPolicy  # noqa: E402
 from rplan.plan.io import load_plan, save_plan  # noqa: E402
@@ -121,9 +120,8 @@ class Grower:
 
 
 def evaluate(plan: Plan, suites: pd.DataFrame, seed: int) -> pd.DataFrame:
-    r = rung(RUNG)
-    params = r.params(PhysicsParams(), plan.params.get("execution"))
-    m, _ = run_chunk(suites, range(len(suites)), make_agent(r, FilterPolicy(PolicyParams()).fit(plan)), params, seed)
+    agent, params = Variant(RUNG, "rung", "", RUNG).make(PhysicsParams(), plan)
+    m, _ = run_chunk(suites, range(len(suites)), agent, params, seed)
     return m
 
 
@@ -141,10 +139,9 @@ def train(grower: Grower, suites: pd.DataFrame, seed: int, lp: SearchLabelParams
           checkpoint, log, rows: list[dict]) -> None:
     """Run the training episodes in order, growing after each (one row each appended to ``rows``);
     ``checkpoint(n)`` every ``block``."""
-    r = rung(RUNG)
-    params = r.params(PhysicsParams(), grower.parent.params.get("execution"))
+    variant = Variant(RUNG, "rung", "", RUNG)
     for pos in range(len(suites)):
-        agent = make_agent(r, grower.policy)
+        agent, params = variant.make(PhysicsParams(), grower.policy)
         m, traces = run_chunk(suites, [pos], agent, params, seed, record_trace_for=True)
         tr = next(iter(traces.values()))
         t = time.perf_counter()

@@ -12,13 +12,14 @@ from pydantic import BaseModel, Field, field_validator
 
 from rplan.physics.bounds import Bound
 from rplan.plan.growth import GROWTH_RULES, TUNING_SEEDS
+from rplan.plan.plan_params import VARIANT_METHODS
 
 from .presets import preset_names
 from .spec_ranges import COUNT, ranged
 from .spec_tables import STRICT_CONFIG
 
 #: The plan variants a parent may name (the build's variants and the radius rule).
-PARENT_VARIANTS = ("radius", "kmeans", "agglomerative", "dbscan", "single")
+PARENT_VARIANTS = ("radius",) + VARIANT_METHODS
 #: Most training episodes of one growth run (~an hour at the measured throughput).
 MAX_TRAINING_EPISODES = 100_000
 TRAINING_SEED = Bound(TUNING_SEEDS.start, TUNING_SEEDS.stop - 1,

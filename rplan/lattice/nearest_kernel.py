@@ -74,7 +74,7 @@ def _box_term(q, nodes, node, lam, j):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _box_bound(q, nodes, node, lam, cap):
+def box_bound(q, nodes, node, lam, cap):
     """Lower bound of ``D`` from ``q`` (angles in [-180, 180)) to box ``node``; stops once above ``cap``.
 
     Unrolled, with plain comparisons: numba's float ``min``/``max`` and a
@@ -172,7 +172,7 @@ def _query(q, margin, two_groups, nodes, leaf_start, pts, grp, depth, lam, st_no
                 buf_k, buf_d, nb = _push(buf_k, buf_d, nb, k, d, lim)
             continue
         a, b = 2 * node + 1, 2 * node + 2
-        la, lb = _box_bound(q, nodes, a, lam, lim), _box_bound(q, nodes, b, lam, lim)
+        la, lb = box_bound(q, nodes, a, lam, lim), box_bound(q, nodes, b, lam, lim)
         if la > lb:  # push the farther child first: the nearer is searched first
             a, b, la, lb = b, a, lb, la
         if lb <= lim:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from statistics import NormalDist
 from typing import Any, Sequence
 
 import numpy as np
@@ -13,16 +14,15 @@ from rplan.physics.motion import CORRECTION_KINDS, MOTION_KINDS
 
 #: The two-sided normal quantile ``scipy.special.ndtri(0.5 + 0.5 * c)`` of the confidences the project uses,
 #: to the last bit (tests/physics/test_suites.py checks them against scipy): a dataset-only build, which
-#: summarises its A* audit, then never imports scipy.stats (about a second of start-up).
+#: summarises its A* audit, then never imports scipy (about a second of start-up). Any other confidence
+#: takes the standard library's quantile (``statistics.NormalDist``), a few ulps from scipy's.
 NORMAL_QUANTILES = {0.95: 1.959963984540054, 0.99: 2.5758293035489004}
 
 
 def _quantile(confidence: float) -> float:
     z = NORMAL_QUANTILES.get(confidence)
     if z is None:
-        from scipy.special import ndtri  # deferred: only a confidence outside NORMAL_QUANTILES needs scipy
-
-        z = float(ndtri(0.5 + 0.5 * confidence))
+        z = NormalDist().inv_cdf(0.5 + 0.5 * confidence)
     return z
 
 

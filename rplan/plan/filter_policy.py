@@ -146,6 +146,12 @@ class FilterPolicy:
         return self._full_index
 
     @property
+    def index_(self) -> "FilterIndex":
+        """The deduplicated index :meth:`predict` and :meth:`select` search (read only; bench profiles it)."""
+        self._check_fitted()
+        return self._index
+
+    @property
     def n_indexed_(self) -> int:
         """How many of ``prototypes_`` (the first ones) :meth:`full_index` holds."""
         return self._n_indexed

@@ -365,9 +365,11 @@ def test_wilson_is_scipys_interval_to_the_last_bit():
         assert z == float(ndtri(0.5 + 0.5 * c))
     for n in (*range(1, 60), 250, 900, 1000, 2700, 323_680):
         for k in sorted({0, 1, n // 3, n // 2, n - 1, n}):
-            for c in (0.95, 0.99, 0.8):
+            for c in (0.95, 0.99, 0.8):  # 0.8 is outside the table: the stdlib's quantile, within ulps of scipy's
                 ci = binomtest(k, n).proportion_ci(confidence_level=c, method="wilson")
-                assert wilson_interval(k, n, c) == (float(ci.low), float(ci.high)), (k, n, c)
+                want = (float(ci.low), float(ci.high))
+                got = wilson_interval(k, n, c)
+                assert got == (want if c in NORMAL_QUANTILES else pytest.approx(want, rel=1e-14, abs=1e-15)), (k, n, c)
     with pytest.raises(ValueError):
         wilson_interval(1, 2, confidence=1.0)
 
