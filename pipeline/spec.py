@@ -264,6 +264,9 @@ class ValidationSpec(_Section):
 
 
 class RunnerSpec(_Section):
+    #: Prefect's task runner for the flow's tasks (threads: ThreadPoolTaskRunner, processes: ProcessPoolTaskRunner,
+    #: dask: DaskTaskRunner). Under every kind the heavy work spawns worker processes of its own (the dataset's
+    #: goals beyond two threads, validation runs over ``inline_episodes``), so ``threads`` names the tasks' runner only.
     kind: Literal["threads", "processes", "dask"] = "threads"
     workers: int = Field(2, ge=1, le=MAX_WORKERS)
     address: str | None = Field(None, description="address of an existing Dask scheduler (kind = dask)")
