@@ -82,7 +82,7 @@ def profile_plans(src: Path) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         shutil.copytree(src / "transitions" / spec.dataset_id(), Path(tmp) / "transitions" / spec.dataset_id())
         prof = cProfile.Profile()
-        prof.runcall(plan_steps.plan, spec, str(Path(tmp) / "transitions" / spec.dataset_id()), tmp, print)
+        prof.runcall(plan_steps.build_plan_set, spec, str(Path(tmp) / "transitions" / spec.dataset_id()), tmp, print)
     stats = pstats.Stats(prof).stats
     total = max(v[3] for k, v in stats.items() if k[2] == "build_plan_set")
     print(f"plan stage, one variant, one process: {total:.1f} s (profiled)")

@@ -30,7 +30,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # the bench help
 from _measure import machine, median_of  # noqa: E402
 from _results import record  # noqa: E402
 
-from pipeline.validation_stages import make_suites  # noqa: E402
+from pipeline.validation_steps import make_suites  # noqa: E402
 from rplan.lattice.cspace import features_one  # noqa: E402
 from rplan.lattice.world import FORWARD, TURN_LEFT, World  # noqa: E402
 from rplan.physics.ablation import Variant  # noqa: E402

@@ -3,8 +3,8 @@ and the paper's A* per configuration beside networkx's A* and Dijkstra on a samp
 
 Run: .venv/bin/python bench/bench_search.py [--sample 150] [--workers 2] [--repeat 3] [--command]
 
-* stage functions: :func:`pipeline.stages.dataset_jobs` + :func:`pipeline.chunks.run_jobs` +
-  :func:`pipeline.stages.stage_publish_results`, exactly what the ``search-extract`` task of
+* stage functions: :func:`pipeline.build_steps.dataset_jobs` + :func:`pipeline.chunks.run_jobs` +
+  :func:`pipeline.build_steps.stage_publish_results`, exactly what the ``search-extract`` task of
   ``rplan build`` runs (same threads and processes, one goal per job), start-up included; without the
   A* audit (the target's measure) and with the spec's;
 * the exact solver alone (``cost_to_go`` + ``solve_exact`` per goal, its step costs timed apart as
@@ -32,7 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _measure import machine, median_of, run_command  # noqa: E402
 from _results import record  # noqa: E402
 
-from pipeline import chunks, stages  # noqa: E402
+from pipeline import build_steps, chunks  # noqa: E402
 from pipeline.spec import load_spec  # noqa: E402
 from rplan.lattice import configurations, search  # noqa: E402
 from rplan.store import artefact  # noqa: E402
@@ -48,11 +48,11 @@ def full_build(workers: int, audit: bool = True) -> dict:
         final = Path(d) / "transitions" / spec.dataset_id()
         t0 = time.perf_counter()
         staging = staging_dir(final)
-        jobs = stages.dataset_jobs(spec, staging)
+        jobs = build_steps.dataset_jobs(spec, staging)
         t1 = time.perf_counter()
         res = chunks.run_jobs(jobs, workers)
         t2 = time.perf_counter()
-        out = stages.stage_publish_results(spec, staging, final, res, t0)
+        out = build_steps.stage_publish_results(spec, staging, final, res, t0)
         t3 = time.perf_counter()
         m = artefact.read_manifest(out)
         size = sum(p.stat().st_size for p in out.rglob("*.parquet"))

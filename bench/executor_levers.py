@@ -25,7 +25,7 @@ from types import SimpleNamespace
 
 import pandas as pd
 
-from pipeline.validation_stages import make_suites
+from pipeline.validation_steps import make_suites
 from rplan.lattice.world import World
 from rplan.physics.ablation import Variant
 from rplan.physics.metrics import summarise

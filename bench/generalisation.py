@@ -46,7 +46,7 @@ if str(HERE.parent) not in sys.path:  # run as a script from anywhere
 
 from pipeline.children import die_with_parent  # noqa: E402
 from pipeline.spec import load_spec  # noqa: E402
-from pipeline.validation_stages import make_suites  # noqa: E402
+from pipeline.validation_steps import make_suites  # noqa: E402
 from rplan.lattice import configurations, search, transitions  # noqa: E402
 from rplan.lattice.world import HEADING_DEG, World  # noqa: E402
 from rplan.physics.suites import lattice_suite  # noqa: E402

@@ -11,7 +11,7 @@ Each run grows the plan at PLAN_DIR by each rule (:func:`rplan.physics.training.
 training seed ``--train-seed``, a tuning seed), then runs the grown plan *frozen*, as the artefact the
 stage publishes (``to_plan`` then a fresh ``FilterPolicy``), on the reactive rung beside the parent,
 on ``--eval-episodes`` of the unseen and of the outside_map suite drawn with ``--eval-seed``
-(``pipeline.validation_stages.make_suites``; the same episodes for every row). Tuning rows use seeds
+(``pipeline.validation_steps.make_suites``; the same episodes for every row). Tuning rows use seeds
 below 1000, a held-out row seeds from 1000 (refused otherwise). Every rate with its 95% Wilson
 interval; the rows are kept in ``--json`` (one per plan, rule and stage, a rerun replaces its row) and
 the Markdown is rebuilt from all of them.
@@ -37,7 +37,7 @@ if str(HERE.parent) not in sys.path:  # run as a script from anywhere
     sys.path.insert(0, str(HERE.parent))
 
 from pipeline.children import die_with_parent  # noqa: E402
-from pipeline.validation_stages import make_suites  # noqa: E402
+from pipeline.validation_steps import make_suites  # noqa: E402
 from rplan.lattice.world import World  # noqa: E402
 from rplan.physics import training  # noqa: E402
 from rplan.physics.ablation import Variant  # noqa: E402

@@ -4,7 +4,7 @@
         [--suite unseen] [--out bench/online_growth.md]
 
 One :class:`rplan.plan.filter_policy.FilterPolicy` with ``online=True`` runs ``--episodes`` episodes of
-``--suite`` (drawn by ``pipeline.validation_stages.make_suites`` with suite seed ``--seed``) in order,
+``--suite`` (drawn by ``pipeline.validation_steps.make_suites`` with suite seed ``--seed``) in order,
 through the ``reactive`` rung: every perceived state at a decision joins the filter that won it, and
 keeps that filter state's target, so the filters grow over the run. The frozen plan runs the same
 episodes beside it (two processes). Success per block of ``--block`` episodes with 95% Wilson
@@ -21,7 +21,7 @@ from types import SimpleNamespace
 import numpy as np
 import pandas as pd
 
-from pipeline.validation_stages import make_suites
+from pipeline.validation_steps import make_suites
 from rplan.lattice.world import World
 from rplan.physics.ablation import Variant
 from rplan.physics.metrics import wilson_interval

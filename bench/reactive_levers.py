@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/reactive_levers.py PLAN_DIR [--seed 100] [--episodes 300] [--out bench/reactive_levers.md]
 
-Every row runs the same episodes (the validation suites of ``pipeline.validation_stages.make_suites``
+Every row runs the same episodes (the validation suites of ``pipeline.validation_steps.make_suites``
 with suite seed ``--seed``, which must be a tuning seed, :data:`bench.tuning.TUNING_SEEDS`):
 ``--episodes`` unseen and outside-map starts and ``--episodes / 6`` per robustness subset. A row is
 the ``reactive`` rung of :mod:`rplan.physics.ablation` with the plan's own execution parameters and
@@ -20,7 +20,7 @@ from pathlib import Path
 from types import SimpleNamespace
 
 
-from pipeline.validation_stages import make_suites
+from pipeline.validation_steps import make_suites
 from rplan.lattice.world import World
 from rplan.physics.ablation import Variant
 from rplan.physics.metrics import summarise

@@ -39,7 +39,7 @@ if str(HERE.parent) not in sys.path:  # run as a script from anywhere
     sys.path.insert(0, str(HERE.parent))
 
 from bench.generalisation import DEFAULT_VARIANT, build_size  # noqa: E402
-from pipeline.validation_stages import make_suites  # noqa: E402
+from pipeline.validation_steps import make_suites  # noqa: E402
 from rplan.lattice.cspace import STATE_COLUMNS  # noqa: E402
 from rplan.lattice.world import World  # noqa: E402
 from rplan.physics.ablation import Variant  # noqa: E402

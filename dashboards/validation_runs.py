@@ -4,7 +4,7 @@ A run (``validation/<plan_id>/<run_id>/``) is read through
 :class:`rplan.store.manifests.ValidationManifest` and :class:`rplan.store.manifests.ValidationSummary`
 (``summary.json``: per variant and suite, episodes, successes, Wilson interval,
 times, failures). Only the run a page shows has its ``metrics.parquet`` read
-(one row per episode, in the columns :func:`pipeline.validation_stages.publish`
+(one row per episode, in the columns :func:`pipeline.validation_steps.publish`
 writes), for the heat map, the time chart and picking episodes to draw.
 """
 

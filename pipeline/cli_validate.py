@@ -8,7 +8,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from . import plan_stages, validation_stages
+from . import plan_steps, validation_steps
 from .cli_build import check_writable, engine_of, override_pairs, run_flow
 from .cli_common import CLIError
 from .data_dir import data_root
@@ -20,9 +20,9 @@ def cmd_validate(a) -> int:
     spec = load_spec(a.spec or a.preset, a.overrides)
     root = data_root(a.data_dir)
     if a.configs:  # every row checked before anything is written or simulated
-        validation_stages.user_suite(a.configs, spec.world.build(), spec.validation.physics_params,
+        validation_steps.user_suite(a.configs, spec.world.build(), spec.validation.physics_params,
                                      max_rows=spec.validation.max_episodes)
-    plan_set = plan_stages.resolve_plan_set(root, a.plan, a.preset)  # fail fast on an unknown plan
+    plan_set = plan_steps.resolve_plan_set(root, a.plan, a.preset)  # fail fast on an unknown plan
     if a.out:
         refuse_inside_layout(root, Path(a.out), "--out")
     if a.out and Path(a.out).exists():

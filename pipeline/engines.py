@@ -1,5 +1,5 @@
 """What runs the stages: the :class:`Engine` protocol :mod:`pipeline.build_steps` and
-:mod:`pipeline.plan_steps` call, and the task runners' names.
+:mod:`pipeline.plan_steps` / :mod:`pipeline.validation_steps` call, and the task runners' names.
 
 Two engines implement it: :class:`pipeline.local.LocalEngine` (plain calls in the command's
 process) and :class:`pipeline.flows.PrefectEngine` (Prefect tasks of a flow run).

@@ -25,7 +25,7 @@ from rplan import plan as planmod
 from rplan.physics.ablation import Variant
 from rplan.store.catalog import SUMMARY, Catalog
 
-from . import build_steps, children, chunks, grow_steps, plan_stages, plan_steps, prefect_reports, validation_stages
+from . import build_steps, children, chunks, grow_steps, plan_steps, prefect_reports, validation_steps
 from .engines import RunnerKind
 from .data_dir import data_root
 from .presets import DEFAULT_PRESET
@@ -54,17 +54,17 @@ def t_publish(spec: Spec, staging: str, final: str, results: list, started: floa
 
 @_task("back-track-and-consolidate")
 def t_plan(spec: Spec, dataset_dir: str, root: str) -> dict:
-    return plan_steps.plan(spec, dataset_dir, root, get_run_logger().info)
+    return plan_steps.build_plan_set(spec, dataset_dir, root, get_run_logger().info)
 
 
 @_task("prepare-validation")
 def t_prepare_validation(staging: str, suites_file: str | None, spec: Spec, suite: str | None) -> int:
-    return plan_steps.prepare_validation(staging, suites_file, spec, suite)
+    return validation_steps.prepare_validation(staging, suites_file, spec, suite)
 
 
 @_task("validate-episodes")
 def t_validate_chunk(staging: str, variant: Variant, indices: list, vspec, traces: list) -> dict:
-    return validation_stages.stage_validate_chunk(staging, variant, indices, vspec, traces)
+    return validation_steps.stage_validate_chunk(staging, variant, indices, vspec, traces)
 
 
 @_task("grow-plan")
@@ -164,7 +164,7 @@ def _publish_reports(spec: Spec, result: dict) -> None:
         prefect_reports.publish_variants(spec.name, pd.DataFrame(s["comparison"]))
     if "validation" in result:
         summ = json.loads((Path(result["validation"]["run_dir"]) / SUMMARY).read_text())
-        main = summ["variants"].get(plan_stages.DEFAULT_VARIANT, {}).get("suites", {})
+        main = summ["variants"].get(plan_steps.DEFAULT_VARIANT, {}).get("suites", {})
         prefect_reports.publish_validation(spec.name, main)
     if "dashboard" in result:
         prefect_reports.publish_dashboard_link(spec.name, result["dashboard"])
@@ -219,8 +219,8 @@ def validate_plan(
     ablation ladder (:mod:`rplan.physics.ablation`) instead of the plan variants (default:
     the spec's ``validation.ablation``).
     """
-    out_, main = plan_steps.validate(PrefectEngine(), plan, preset, spec, overrides, suite, configs, out, data_dir, runner,
-                                ablation)
+    out_, main = validation_steps.validate(PrefectEngine(), plan, preset, spec, overrides, suite, configs, out,
+                                           data_dir, runner, ablation)
     prefect_reports.publish_validation(load_spec(spec or preset, overrides or {}).name, main)
     return out_
 

@@ -46,18 +46,18 @@ class LocalEngine:
     def plan(self, spec: Spec, dataset_dir: str, root: str) -> dict:
         from . import plan_steps  # deferred: scikit-learn and the plan builder only for a build that makes plans
 
-        return plan_steps.plan(spec, dataset_dir, root, self.info)
+        return plan_steps.build_plan_set(spec, dataset_dir, root, self.info)
 
     def prepare_validation(self, staging: str, suites_file: str | None, spec: Spec, suite: str | None) -> int:
-        from . import plan_steps  # deferred: pymunk and the physics only for a build that validates
+        from . import validation_steps  # deferred: pymunk and the physics only for a build that validates
 
-        return plan_steps.prepare_validation(staging, suites_file, spec, suite)
+        return validation_steps.prepare_validation(staging, suites_file, spec, suite)
 
     def validate_episodes(self, kind: str, workers: int, address: str | None, staging: str, tasks: list,
                           vspec: Any, traces: list) -> list:
         if kind == "dask":
             raise ValueError("the dask runner needs the Prefect engine (--engine prefect)")
-        from . import validation_stages  # deferred: pymunk and the physics only for a build that validates
+        from . import validation_steps  # deferred: pymunk and the physics only for a build that validates
 
         total = sum(len(idx) for _, idx in tasks)
         args = [(staging, v, idx, vspec, traces) for v, idx in tasks]
@@ -65,13 +65,13 @@ class LocalEngine:
             if kind == "threads" or workers <= 1 or len(args) <= 1:
                 out = []
                 for a in args:
-                    out.append(r := validation_stages.stage_validate_chunk(*a))
+                    out.append(r := validation_steps.stage_validate_chunk(*a))
                     advance(r["episodes"])
                 return out
             # one chunk in flight per worker (none queued to run out after a failure), none run here
             n = min(workers, len(args))
             with pool.spawned(n) as ex:
-                return pool.run_all(pool.starred(validation_stages.stage_validate_chunk), args, ex, 0, n,
+                return pool.run_all(pool.starred(validation_steps.stage_validate_chunk), args, ex, 0, n,
                                     lambda r: advance(r["episodes"]))
 
     def dashboard(self, root: str, preset: str) -> str:
@@ -103,7 +103,7 @@ def validate_plan(plan: str = "latest", preset: str = DEFAULT_PRESET, spec: str 
                   out: str | None = None, data_dir: str | None = None, runner: RunnerKind | None = None,
                   ablation: bool | None = None) -> dict[str, Any]:
     """:func:`pipeline.flows.validate_plan` without Prefect."""
-    from . import plan_steps  # deferred: as in LocalEngine.plan
+    from . import validation_steps  # deferred: as in LocalEngine.validate_episodes
 
-    return plan_steps.validate(LocalEngine(), plan, preset, spec, overrides, suite, configs, out, data_dir, runner,
-                          ablation)[0]
+    return validation_steps.validate(LocalEngine(), plan, preset, spec, overrides, suite, configs, out, data_dir,
+                                     runner, ablation)[0]

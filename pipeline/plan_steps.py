@@ -1,177 +1,196 @@
-"""The stages after the dataset, whichever engine runs them: the plan set and its validation (no Prefect here).
+"""The plan stage, whichever engine runs it (no Prefect here): back-tracking, consolidation (radius
+rule and scikit-learn variants), the lattice closed-loop check, and the plan artefacts.
+:func:`pipeline.build_steps.build_stages` imports this module only for a build that makes plans.
 
-:func:`pipeline.build_steps.build_stages` imports this module only for a build that makes plans;
-the engines are :mod:`pipeline.build_steps`'s.
+Layout::
+
+    plans/<plan_id>/                 plan.json, filters.parquet, manifest.json (one per variant)
+    plans/<default plan_id>/comparison.parquet    variants side by side (in the default plan)
+    plans/sets/<set_id>.json         which plans one build made: preset, dataset, variants -> plan ids
+
+``set_id`` hashes every input of these stages (dataset id, the spec's plan
+section, angle weight, stage version): an unchanged nightly run finds it and
+reuses the plans; a changed radius gives a new set from back-tracking on.
 """
 
 from __future__ import annotations
 
-import contextlib
-import json
 import time
-from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
 
+from rplan import plan as planmod
+from rplan.lattice import configurations
 from rplan.physics import integrity
-from rplan.physics.ablation import Variant
-from rplan.physics.rungs import RUNGS
-from rplan.store import artefact
-from rplan.store.catalog import SUITES, SUMMARY, Catalog
-from rplan.store.staging import building, clean_stale
+from rplan.plan import backtrack_stream, closedloop
+from rplan.plan import build as pbuild
+from rplan.plan.io import resolve_plan_dir
+from rplan.plan.plan_params import BacktrackParams, ClosedLoopParams, ConsolidationParams, ContextParams, PolicyParams
+from rplan.store import artefact, staging
+from rplan.store.catalog import COMPARISON, Catalog, latest_set, read_plan_set
 
-from . import plan_stages, validation_stages
+from . import plan_pool
 from .engines import Engine
-from .data_dir import data_root
-from .spec import Spec, load_spec
+from .progress import progress
+from .spec import Spec
 
-VALIDATION_STAGE_VERSION = "3"  # 2: the context policy runs the shared subset; 3: the reactive rung beside the default
-
-
-def plan(spec: Spec, dataset_dir: str, root: str, log: Callable[..., None]) -> dict:
-    return plan_stages.build_plan_set(spec, Path(dataset_dir), Path(root), log=log)
+PLAN_STAGE_VERSION = "3"  # 2: a plan carries its execution parameters (params["execution"]); 3: and its cell
+DEFAULT_VARIANT = "radius"
 
 
-def prepare_validation(staging: str, suites_file: str | None, spec: Spec, suite: str | None) -> int:
+def plan_set_key(spec: Spec, dataset_id: str) -> dict:
+    return {"dataset_id": dataset_id, "plan": spec.section("plan")["plan"], "angle_weight": spec.angle_weight,
+            "world": spec.section("world")["world"], "stage_version": PLAN_STAGE_VERSION}
+
+
+def plan_set_id(spec: Spec, dataset_id: str) -> str:
+    return artefact.content_hash(plan_set_key(spec, dataset_id))
+
+
+def load_set(root: Path, set_id: str) -> dict | None:
+    """The plan set ``set_id`` if it can be reused, ``None`` if it must be built.
+
+    A set with a plan directory gone is rebuilt (the missing plans only); a
+    plan directory that is there but damaged (any file's size or SHA-256 off
+    its manifest, extra or missing files, no manifest) is a one-line
+    ``ValueError`` naming the file: it is never rebuilt over.
+    """
+    f = Catalog(root).set_file(set_id)
+    if not f.is_file():
+        return None
+    s = read_plan_set(f)
+    dirs = [Catalog(root).plan_dir(pid) for pid in s["variants"].values()]
+    for d in dirs:
+        if d.exists():
+            integrity.check(d)
+    return s if all(d.exists() for d in dirs) else None
+
+
+def _closed_loop_configs(spec: Spec, world) -> tuple[ClosedLoopParams, pd.DataFrame]:
+    """The variants' lattice closed loop: its parameters and a seeded sample of every configuration of the world."""
+    cl_params = ClosedLoopParams(**spec.plan.closed_loop)
+    configs = configurations.enumerate_all(world)
+    if cl_params.sample is not None and cl_params.sample < len(configs):
+        configs = configurations.subsample(configs, cl_params.sample, np.random.default_rng(cl_params.seed))
+        cl_params = replace(cl_params, sample=None)
+    return cl_params, configs
+
+
+def _comparison(spec: Spec, world, optimal: pd.DataFrame | None = None) -> pbuild.Comparison:
+    """How the variants are compared; ``optimal``: the sample's :func:`rplan.plan.closedloop.optimal_outcomes`
+    if already known."""
+    cl_params, configs = _closed_loop_configs(spec, world)
+    if optimal is None:
+        optimal = closedloop.optimal_outcomes(world, configs, spec.angle_weight)
+    return pbuild.Comparison(world, configs, cl_params, optimal, PolicyParams(**spec.plan.policy),
+                             ContextParams(**spec.plan.context))
+
+
+def plan_provenance(spec: Spec, dataset_id: str, set_id: str) -> dict:
+    """What a plan records of where it came from. Only the spec sections the plan depends on enter
+    it (and so its id): a change to, say, the validation section gives the same plans."""
+    return {"preset": spec.name, "spec": spec.section("world", "configurations", "search", "extract", "plan"),
+            "dataset_id": dataset_id, "code_version": artefact.code_version(), "plan_set": set_id}
+
+
+def _save_plan(root: Path, spec: Spec, name: str, p: planmod.Plan, set_id: str, dataset_id: str,
+               comparison: pd.DataFrame | None) -> None:
+    final = Catalog(root).plan_dir(p.plan_id)
+    if final.exists():  # the same plan from another set: reuse it once it checks out
+        integrity.check(final)
+        return
+    with staging.building(final) as tmp:
+        planmod.save_plan(p, tmp)
+        if comparison is not None:
+            pq.write_table(pa.Table.from_pandas(comparison, preserve_index=False), tmp / COMPARISON)
+        artefact.publish(tmp, final, {"kind": "plan", "plan_id": p.plan_id, "variant": name,
+                                      "preset": spec.name, "dataset_id": dataset_id, "plan_set": set_id,
+                                      "code_version": artefact.code_version(),
+                                      "rows": {"dbms": int(len(p.dbms)), "filter_states": int(len(p.prototypes))},
+                                      "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
+
+
+def build_plan_set(spec: Spec, dataset_dir: str | Path, root: str | Path, log=print) -> dict:
+    """Back-track, consolidate every variant, compare them in closed loop, save the plans and the set.
+
+    The variants run side by side on ``runner.workers`` processes (:mod:`pipeline.plan_pool`, started
+    first so that they are ready after back-tracking); the plans are those of one after the other."""
+    t0 = time.perf_counter()
+    dataset_dir, root = Path(dataset_dir), Path(root)
     world = spec.world.build()
-    vspec = spec.validation
-    if suites_file:
-        suites = validation_stages.user_suite(suites_file, world, vspec.physics_params, max_rows=vspec.max_episodes)
-    else:
-        suites = validation_stages.make_suites(vspec, world)
-        if suite:
-            suites = suites[suites.suite == suite].reset_index(drop=True)
-            if suites.empty:
-                raise ValueError(f"unknown suite {suite!r} (suites: lattice, unseen, outside_map, robustness)")
-            suites["config_index"] = range(len(suites))
-    validation_stages.prepare(Path(staging), suites)
-    return int(len(suites))
+    dataset_id = dataset_dir.name
+    set_id = plan_set_id(spec, dataset_id)
+    with plan_pool.variant_pool(plan_pool.plan_workers(spec)) as pool:
+        # the closed loop's optimal outcomes (dataset-independent) on a spawned process meanwhile
+        optimal = pool.submit(closedloop.optimal_outcomes, world, _closed_loop_configs(spec, world)[1],
+                              spec.angle_weight)
+        # streamed by goal partition: the transitions table is never held whole (issue 12)
+        bt = backtrack_stream.backtrack_dataset(dataset_dir, BacktrackParams(**spec.plan.backtrack))
+        log(f"back-tracking: {bt.summary()['sbms']} SBMs, {len(bt.dbms()):,} DBMs ({bt.seconds:.1f} s)")
+        # States inside each behaviour run, offered to the run's DBM filter (see rplan.plan.build.make_plan).
+        interior = bt.interior_states(world) if spec.plan.interior_states else None
+        base = ConsolidationParams(**{"angle_weight": spec.angle_weight, **spec.plan.consolidation})
+        variants = pbuild.variant_params(base, spec.plan.variants, DEFAULT_VARIANT)
+        cmp = _comparison(spec, world, optimal.result())
+        with progress(len(variants), "plan variants (consolidation + closed loop)", unit="variants",
+                              log=log) as advance:
+            plans, comparison, seconds = pbuild.build_variants(
+                bt, variants, DEFAULT_VARIANT, cmp, plan_provenance(spec, dataset_id, set_id), spec.angle_weight,
+                interior, log, map_fn=lambda fn, items: pool.map(fn, items, on_done=advance),
+                execution=spec.plan_execution)
+    for name, p in plans.items():
+        _save_plan(root, spec, name, p, set_id, dataset_id, comparison if name == DEFAULT_VARIANT else None)
+    plan_ids = {name: p.plan_id for name, p in plans.items()}
+    s = {"set_id": set_id, "preset": spec.name, "dataset_id": dataset_id, "default": plan_ids[DEFAULT_VARIANT],
+         "variants": plan_ids, "key": plan_set_key(spec, dataset_id),
+         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "seconds": round(time.perf_counter() - t0, 2),
+         "consolidation_seconds": seconds, "backtrack": planmod.jsonable(bt.summary()),
+         "comparison": comparison.to_dict(orient="records")}
+    f = Catalog(root).set_file(set_id)
+    f.parent.mkdir(parents=True, exist_ok=True)
+    artefact.write_sealed(f, s)
+    return s
+
+
+def resolve_plan_set(root: Path, ref: str, preset: str) -> dict:
+    """A plan set from ``latest``, a plan id, a unique prefix or a plan directory.
+
+    A single plan (not a whole set) validates as its own default variant. A
+    plan directory outside ``root/plans`` is used where it is: the set's
+    ``dir`` names it, ``default`` is its plan id. The plan is loaded (and so
+    checked) here, before any work.
+    """
+    if ref == "latest":
+        s = latest_set(root, preset)
+        if s is None:
+            raise ValueError(f"no plan of preset {preset!r} under {Catalog(root).plans_root} "
+                             f"(run 'rplan build --spec {preset}')")
+        return s
+    d = resolve_plan_dir(root, ref)
+    pid = planmod.load_plan(d).plan_id  # a damaged plan fails here, not in a worker
+    if d.parent.resolve() != Catalog(root).plans_root.resolve():
+        m = artefact.read_manifest(d) if (d / artefact.MANIFEST).exists() else {}
+        return {"set_id": None, "preset": m.get("preset", preset), "default": pid, "variants": {DEFAULT_VARIANT: pid},
+                "dir": str(d.resolve())}
+    m = artefact.read_manifest(d)
+    sid = m.get("plan_set")
+    s = load_set(root, sid) if sid else None
+    if s is not None and s["default"] == d.name:
+        return s
+    return {"set_id": None, "preset": m.get("preset", preset), "default": d.name, "variants": {DEFAULT_VARIANT: d.name}}
 
 
 def plan_stage(engine: Engine, spec: Spec, dataset_dir: str, root: str) -> dict:
-    set_id = plan_stages.plan_set_id(spec, Path(dataset_dir).name)
-    s = plan_stages.load_set(Path(root), set_id)
+    set_id = plan_set_id(spec, Path(dataset_dir).name)
+    s = load_set(Path(root), set_id)
     if s is not None:
         engine.info("plans %s: reused (set %s, inputs unchanged)", s["default"][:12], set_id)
         return s
     s = engine.plan(spec, dataset_dir, root)
     engine.info("plans: %s", ", ".join(f"{k} {v[:12]}" for k, v in s["variants"].items()))
     return s
-
-
-def validation_variants(spec: Spec, plan_set: dict, root_p: Path, ablation: bool) -> list[Variant]:
-    """The ablation rungs (``ablation``), else the default plan, its context policy, the variants and
-    the fair open loop."""
-    vspec, plans = spec.validation, dict(plan_set["variants"])
-    world = spec.world.build()
-    cat = Catalog(root_p)
-    plan_dir = plan_set.get("dir") or str(cat.plan_dir(plans[plan_stages.DEFAULT_VARIANT]))
-    if ablation:
-        return validation_stages.ablation_variants(plan_dir, world, spec.angle_weight)
-    # the rungs of their own (Rung.default_build) on every episode first, the shared-subset ones last
-    own = validation_stages.default_build_rungs(plan_dir, world, spec.angle_weight, vspec.open_loop)
-    variants = [v for v in own if v.main]
-    variants.append(Variant(plan_stages.DEFAULT_VARIANT, "plan", plan_dir, policy="filter", main=True))
-    if vspec.context_policy:
-        # a comparison like the variants: the seeded shared subset (variant_fraction), as the README says
-        variants.append(Variant("context", "plan", plan_dir, policy="context", main=False))
-    for name, pid in plans.items():
-        if name != plan_stages.DEFAULT_VARIANT:
-            variants.append(Variant(name, "plan", str(cat.plan_dir(pid)), policy="filter", main=False))
-    return variants + [v for v in own if not v.main]
-
-
-def _variant_plan_id(variant: Variant, plans: dict) -> str:
-    """The plan a variant runs ("" for the oracle rungs, which use none)."""
-    if variant.kind == "rung" and not variant.uses_plan:
-        return ""
-    return plans.get(variant.name, plans[plan_stages.DEFAULT_VARIANT])
-
-
-def _validation_key(spec: Spec, plans: dict, suite: str | None, configs: str | None, ablation: bool) -> str:
-    return artefact.content_hash({
-        "plans": plans, "validation": spec.section("validation")["validation"], "world": spec.section("world")["world"],
-        "suite": suite, "configs": artefact.file_hash(configs) if configs else None, "ablation": bool(ablation),
-        "stage_version": VALIDATION_STAGE_VERSION, "code": artefact.code_version()})
-
-
-def _reusable_run(engine: Engine, base: Path, key: str) -> dict | None:
-    if not base.is_dir():
-        return None
-    for d in sorted(base.iterdir(), reverse=True):
-        if artefact.is_complete(d) and artefact.read_manifest(d).get("key") == key:
-            integrity.check(d)  # a damaged run fails naming the file, never reused
-            engine.info("validation %s: reused (inputs unchanged)", d.name)
-            return {"run_dir": str(d), **artefact.read_manifest(d)}
-    return None
-
-
-
-
-def validation_stage(engine: Engine, spec: Spec, plan_set: dict, root: str, runner_kind: str, *args, reuse: bool = True,
-                     out: str | None = None, **kw) -> dict:
-    """:func:`validation_run`; builds that may reuse a run hold the plan's runs lock
-    (:meth:`rplan.store.catalog.Catalog.runs_lock`) for it, so that of two at once the second reuses the
-    first's run instead of publishing another with its key."""
-    lock = Catalog(Path(root)).runs_lock(plan_set["default"])
-    with artefact.exclusive(lock) if reuse and out is None else contextlib.nullcontext():
-        return validation_run(engine, spec, plan_set, root, runner_kind, *args, reuse=reuse, out=out, **kw)
-
-
-def validation_run(engine: Engine, spec: Spec, plan_set: dict, root: str, runner_kind: str,
-                   dask_address: str | None = None, suite: str | None = None, configs: str | None = None,
-                   reuse: bool = True, out: str | None = None, ablation: bool | None = None) -> dict:
-    """Validate the default plan, its context policy, the variants and the fair open loop; or, with
-    ``ablation`` (default: the spec's ``validation.ablation``), every rung of the ablation ladder."""
-    vspec = spec.validation
-    ablation = vspec.ablation if ablation is None else bool(ablation)
-    plans = dict(plan_set["variants"])
-    key = _validation_key(spec, plans, suite, configs, ablation)
-    base = Catalog(Path(root)).runs_dir(plan_set["default"])
-    if reuse and out is None and (done := _reusable_run(engine, base, key)) is not None:
-        return done
-    clean_stale(base)
-    run_id = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime()) + "-" + key[:8]
-    final = Path(out) if out else base / run_id
-    if final.exists():
-        raise ValueError(f"{final}: a validation run is already there (runs are never overwritten)")
-    started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
-    t0 = time.perf_counter()
-    variants = validation_variants(spec, plan_set, Path(root), ablation)
-    with building(final) as staging:
-        n = engine.prepare_validation(str(staging), configs, spec, suite)
-        suites = pd.read_parquet(staging / SUITES)
-        tasks = validation_stages.plan_tasks(suites, variants, vspec)
-        traces = validation_stages.trace_sample(suites, vspec.trace_sample, vspec.seed)
-        runs = sum(len(idx) for _, idx in tasks)
-        kind = "processes" if runner_kind == "threads" and runs > vspec.inline_episodes else runner_kind
-        engine.info("validation: %d episodes x %d variants in %d tasks%s", n, len(variants), len(tasks),
-                    " (in this process)" if kind == "threads" else "")
-        done = engine.validate_episodes(kind, vspec.workers, dask_address, str(staging), tasks, vspec, traces)
-        plan_ids = {v.name: _variant_plan_id(v, plans) for v in variants}
-        manifest = {"kind": "validation-run", "run_id": final.name, "key": key, "preset": spec.name,
-                    "plan_id": plan_set["default"], "plan_set": plan_set.get("set_id"), "plan_ids": plan_ids,
-                    "validation_spec": spec.section("validation")["validation"], "seed": vspec.seed,
-                    "suite": suite, "configs": configs, "ablation": ablation, "spec_hash": spec.spec_hash(),
-                    "code_version": artefact.code_version(), "started": started,
-                    "episodes_run": int(sum(d["episodes"] for d in done)),
-                    "seconds": round(time.perf_counter() - t0, 2)}
-        extra = {"ablation": ablation, "rungs": [r.describe() for r in RUNGS] if ablation else None}
-        out_dir = validation_stages.publish(staging, final, manifest, plan_ids, extra)
-    engine.info("validation %s: written (%.1f s)", out_dir.name, time.perf_counter() - t0)
-    return {"run_dir": str(out_dir), **artefact.read_manifest(out_dir)}
-
-
-def validate(engine: Engine, plan: str, preset: str, spec: str | None, overrides: dict | None, suite: str | None,
-             configs: str | None, out: str | None, data_dir: str | None, runner: str | None,
-             ablation: bool | None) -> tuple[dict, dict]:
-    """A new validation run of an existing plan: (the run's result, the default variant's suite metrics)."""
-    root = data_root(data_dir)
-    s = load_spec(spec or preset, overrides or {})
-    plan_set = plan_stages.resolve_plan_set(root, plan, preset)
-    result = validation_stage(engine, s, plan_set, str(root), runner or s.runner.kind, s.runner.address, suite=suite,
-                              configs=configs, reuse=False, out=out, ablation=ablation)
-    summ = json.loads((Path(result["run_dir"]) / SUMMARY).read_text())["variants"]
-    main = (summ.get(plan_stages.DEFAULT_VARIANT) or summ.get("default") or {}).get("suites", {})
-    return {"run_dir": result["run_dir"], "plan_id": plan_set["default"]}, main

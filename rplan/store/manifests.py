@@ -1,8 +1,8 @@
 """The typed models of the data dir's manifests and summaries, and reading one (:func:`read_model`).
 
 Pure (stdlib and pydantic only). The models name the fields the stages write
-(:func:`pipeline.stages.stage_publish`, :func:`pipeline.plan_stages.build_plan_set`,
-:func:`pipeline.validation_stages.publish`) and allow extra ones, so a stage
+(:func:`pipeline.build_steps.stage_publish`, :func:`pipeline.plan_steps.build_plan_set`,
+:func:`pipeline.validation_steps.publish`) and allow extra ones, so a stage
 adding a field breaks no reader. Where each file lives is
 :mod:`rplan.store.catalog`.
 """

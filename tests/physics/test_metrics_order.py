@@ -7,7 +7,7 @@ import hashlib
 import numpy as np
 import pandas as pd
 
-from pipeline import validation_stages
+from pipeline import validation_steps
 from rplan.physics.metrics import sort_metrics
 from rplan.physics.runs import METRIC_COLUMNS
 from rplan.store.catalog import METRICS, SUITES
@@ -25,13 +25,13 @@ def _parts(rng) -> list[pd.DataFrame]:
 
 def _publish(tmp_path, name: str, plan_ids: dict, parts: list[pd.DataFrame]) -> bytes:
     staging = tmp_path / f".tmp-{name}"
-    (staging / validation_stages.WORK).mkdir(parents=True)
+    (staging / validation_steps.WORK).mkdir(parents=True)
     for i, p in enumerate(parts):
-        p.to_parquet(staging / validation_stages.WORK / f"metrics-{i}.parquet")
+        p.to_parquet(staging / validation_steps.WORK / f"metrics-{i}.parquet")
     suites = pd.DataFrame({"config_index": range(5), **{c: 0.0 for c in ("robot_x", "robot_y", "heading_deg", "box_x",
                                                                            "box_y", "goal_x", "goal_y")}})
     suites.to_parquet(staging / SUITES)
-    final = validation_stages.publish(staging, tmp_path / name, {"kind": "validation-run", "run_id": name,
+    final = validation_steps.publish(staging, tmp_path / name, {"kind": "validation-run", "run_id": name,
                                                                  "plan_id": "p"}, plan_ids)
     return (final / METRICS).read_bytes()
 

@@ -14,7 +14,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline import plan_stages
+from pipeline import plan_steps
 from pipeline.cli import main
 from pipeline.spec import MAX_CONFIGURATIONS, SpecError, load_spec
 from rplan import plan as PL
@@ -192,7 +192,7 @@ def plan_dir(tmp_path_factory):
 def test_plan_path_is_used_as_a_path(plan_dir, tmp_path):
     root = tmp_path / "data"
     (root / "plans" / plan_dir.name).mkdir(parents=True)  # a same-named decoy in the data dir
-    s = plan_stages.resolve_plan_set(root, str(plan_dir), "tiny")
+    s = plan_steps.resolve_plan_set(root, str(plan_dir), "tiny")
     assert s["dir"] == str(plan_dir.resolve())
     assert s["default"] == PL.load_plan(plan_dir).plan_id
     assert resolve_plan_dir(root, str(plan_dir)) == plan_dir
@@ -315,12 +315,12 @@ def test_out_of_range_spec_value_refused_before_anything_is_written(capsys, tmp_
 
 
 def test_configs_within_ranges_pass_the_pre_check(tmp_path):
-    from pipeline import validation_stages
+    from pipeline import validation_steps
     f = tmp_path / "ok.csv"
     _rows(2, kick_t_s=[60.0, math.nan], kick_ix=[600.0, 0.0], kick_iy=[-700.0, 0.0], heading_deg=[-360.0, 360.0],
           noise_dist_px=[20.0, math.nan], robot_x=[-60.0, 0.0]).to_csv(f, index=False)
     s = load_spec("tiny")
-    df = validation_stages.user_suite(f, s.world.build(), s.validation.physics_params)
+    df = validation_steps.user_suite(f, s.world.build(), s.validation.physics_params)
     assert len(df) == 2
 
 
@@ -351,7 +351,7 @@ def test_out_of_range_through_the_real_command_line(tmp_path):
 
 
 def test_no_solution_warning_is_a_parameter_free_majority_rule():
-    from pipeline.stages import no_solution_warning
+    from pipeline.build_steps import no_solution_warning
     assert no_solution_warning({"configurations": 10, "status": {"no_solution": 5, "solved": 5}}) is None
     assert no_solution_warning({"configurations": 0, "status": {}}) is None
     w = no_solution_warning({"configurations": 11_616, "status": {"no_solution": 8_272, "solved": 3_344}})

@@ -159,7 +159,7 @@ def test_killed_build_leaves_nothing_finished_and_a_rerun_completes(spec, env, r
     assert not [d for d in (data / "transitions").iterdir() if d.name.startswith(TMP_PREFIX)]
     assert "reused" not in (tmp_path / "rerun.log").read_text()
     artefact.read_manifest(ds)
-    from pipeline.stages import open_dataset
+    from pipeline.build_steps import open_dataset
 
     open_dataset(ds)  # every file of the manifest present with its row count
     assert parquet_bytes(ds) == parquet_bytes(reference)
@@ -201,7 +201,7 @@ def test_two_builds_at_once_both_succeed_with_one_whole_artefact(spec, env, refe
     assert outs[0]["transitions"] == outs[1]["transitions"] == str(ds)
     assert datasets(data) == [ds]
     assert not [d for d in (data / "transitions").iterdir() if d.name.startswith(TMP_PREFIX)]
-    from pipeline.stages import open_dataset
+    from pipeline.build_steps import open_dataset
 
     open_dataset(ds)
     assert parquet_bytes(ds) == parquet_bytes(reference)

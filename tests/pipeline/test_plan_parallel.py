@@ -14,7 +14,7 @@ import pandas as pd
 import pytest
 
 from pipeline import plan_pool
-from pipeline import plan_stages as ps
+from pipeline import plan_steps as ps
 from pipeline.spec import load_spec
 from rplan.plan import backtrack_stream, consolidation
 from rplan.plan import build as pbuild

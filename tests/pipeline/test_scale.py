@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline import chunks, pool, progress, runtime, stages
+from pipeline import build_steps, chunks, pool, progress, runtime
 from pipeline.spec import load_spec
 from rplan.lattice import configurations
 from rplan.lattice.world import World
@@ -23,8 +23,8 @@ def _digests(d: Path) -> dict[str, str]:
 
 def _streamed(spec, final: Path, workers: int, goals_per_job: int) -> Path:
     st = staging.staging_dir(final)
-    res = chunks.run_jobs(stages.dataset_jobs(spec, st, goals_per_job), workers)
-    return stages.stage_publish_results(spec, st, final, res, 0.0)
+    res = chunks.run_jobs(build_steps.dataset_jobs(spec, st, goals_per_job), workers)
+    return build_steps.stage_publish_results(spec, st, final, res, 0.0)
 
 
 def test_enumerate_goal_is_the_goal_slice_of_enumerate_all():
@@ -71,7 +71,7 @@ def test_a_failed_background_write_raises_and_leaves_nothing_writing(tmp_path, m
     """The partitions are written on a thread while the next goal is solved: a write that fails makes
     run() raise, and no write is still running (or queued) once it has."""
     spec = load_spec("tiny")
-    (job,) = stages.dataset_jobs(spec, tmp_path, goals_per_job=6)[:1]
+    (job,) = build_steps.dataset_jobs(spec, tmp_path, goals_per_job=6)[:1]
     write, calls = dataset.write_partition, []
 
     def flaky(tab, root, name, gi, gj):

@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from pipeline.cli import main
 from pipeline.spec import SpecError, load_spec
 from pipeline.spec_tables import PLAN_TABLES
-from pipeline.validation_stages import user_suite
+from pipeline.validation_steps import user_suite
 from rplan.physics.configs import CONFIG_COLUMNS, PERTURBATION_COLUMNS
 from rplan.physics.params import PhysicsParams
 from rplan.store.catalog import Catalog

@@ -20,7 +20,7 @@ import pyarrow.parquet as pq
 import pytest
 from conftest import REPO
 
-from pipeline import plan_stages
+from pipeline import plan_steps
 from pipeline.cli import main
 from rplan import plan as planmod
 from rplan.store import artefact, staging
@@ -359,18 +359,18 @@ def test_same_size_manifest_edits_are_one_line_from_every_reader(copy):
 def test_reuse_refuses_an_edited_plan_manifest_or_set(copy):
     """The build's reuse check of a plan set (what a warm build runs first for the plans), in-process."""
     (setf,) = (copy / "plans" / "sets").glob("*.json")
-    assert plan_stages.load_set(copy, setf.stem) is not None  # sound: reused
+    assert plan_steps.load_set(copy, setf.stem) is not None  # sound: reused
     kmeans = plan_dirs(copy)["kmeans"]
     rows = artefact.read_manifest(kmeans)["rows"]["filter_states"]
     same_size_edit(kmeans / "manifest.json", f'"filter_states": {rows}', f'"filter_states": {"9" * len(str(rows))}')
     with pytest.raises(ValueError, match="self_sha256") as e:
-        plan_stages.load_set(copy, setf.stem)
+        plan_steps.load_set(copy, setf.stem)
     assert str(kmeans / "manifest.json") in str(e.value)
     shutil.rmtree(kmeans)  # a missing plan is rebuilt; an edited set is not reused
     text = setf.read_text()
     setf.write_text(text.replace('"preset": "tiny"', '"preset": "tinY"'))
     with pytest.raises(ValueError, match=f"{setf}: content differs"):
-        plan_stages.load_set(copy, setf.stem)
+        plan_steps.load_set(copy, setf.stem)
 
 
 # --- content-addressed artefacts prove their address -----------------------
