@@ -248,14 +248,18 @@ def _first_line(e: Exception) -> str:
 
 def check_derived(where: Path, field: str, claimed: Any, derived: Any) -> None:
     """A one-line ``ValueError`` naming the first figure of ``field`` (read from ``where``) that is not what
-    the content gives (``derived``, compared as JSON holds it): the check a re-sealed edit cannot pass."""
+    the content gives (``derived``, compared as JSON holds it): the check a re-sealed edit cannot pass.
+
+    A figure the record does not hold is no claim (a run written before a figure existed shows it as
+    "not in this run"); every figure it holds must be the content's."""
     derived = json.loads(canonical_json(json_safe(derived)))
     if claimed == derived:
         return
     if isinstance(claimed, dict) and isinstance(derived, dict):
-        for k in sorted(set(claimed) | set(derived), key=str):
-            if claimed.get(k) != derived.get(k):
-                check_derived(where, f"{field}.{k}", claimed.get(k), derived.get(k))
+        for k in sorted(claimed, key=str):
+            if k not in derived or claimed[k] != derived[k]:
+                check_derived(where, f"{field}.{k}", claimed[k], derived.get(k))
+        return
     raise ValueError(f"{where}: {field} is {_short(claimed)}, the content gives {_short(derived)} "
                      "(edited since it was written?)")
 
