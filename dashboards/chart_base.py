@@ -212,8 +212,11 @@ def reused(fn: Callable[..., Chart | None]) -> Callable[..., Chart | None]:
         except (OSError, ValueError, TypeError):
             pass  # not kept yet, or unreadable: draw it
         c = fn(*args, **kwargs)
-        where.mkdir(parents=True, exist_ok=True)
-        write_text(kept, json.dumps(dataclasses.asdict(c) if c is not None else None))
+        try:  # the kept copy only saves a redraw: one that cannot be written (a full disk) is not kept
+            where.mkdir(parents=True, exist_ok=True)
+            write_text(kept, json.dumps(dataclasses.asdict(c) if c is not None else None))
+        except OSError:
+            pass
         return c
     return wrapper
 

@@ -151,7 +151,7 @@ def test_ablation_through_the_cli(tiny_data, tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     m = pd.read_parquet(out / "metrics.parquet")
     suites = pd.read_parquet(out / "suites.parquet")
-    assert list(dict.fromkeys(m.variant)) == list(rungs.RUNG_NAMES)
+    assert sorted(set(m.variant)) == sorted(rungs.RUNG_NAMES)  # the rows are sorted by variant before writing
     for name, grp in m.groupby("variant", sort=False):
         assert grp.config_index.tolist() == suites.config_index.tolist()  # the input's order
     assert (m[list(PROVENANCE_COLUMNS)].sum(axis=1) == m.decisions).all()
