@@ -102,8 +102,11 @@ def tiny_build(tmp_path_factory) -> TinyBuild:
 
 
 @pytest.fixture(scope="session")
-def tiny_data(tiny_build) -> Path:
-    return tiny_build.data
+def tiny_data(request) -> Path:
+    """The session's tiny build, or the one ``$RPLAN_TEST_TINY_DATA`` names (built by this commit: on a
+    machine so loaded that the session's build misses its deadline). Tests change only copies of it."""
+    given = os.environ.get("RPLAN_TEST_TINY_DATA")
+    return Path(given) if given else request.getfixturevalue("tiny_build").data
 
 
 def copy_data(src: Path, dst: Path) -> Path:

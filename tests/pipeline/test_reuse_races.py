@@ -7,7 +7,6 @@ import os
 import shutil
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 from conftest import REPO
@@ -16,14 +15,6 @@ from rplan.physics import integrity
 
 pytestmark = pytest.mark.slow
 TINY = REPO / "pipeline" / "specs" / "tiny.toml"
-
-
-@pytest.fixture(scope="module")
-def tiny_data(request) -> Path:
-    """The session's tiny build, or the one ``$RPLAN_TEST_TINY_DATA`` names (built by this commit: on a
-    machine so loaded that the session's build misses its deadline). Only copies of it are changed."""
-    given = os.environ.get("RPLAN_TEST_TINY_DATA")
-    return Path(given) if given else request.getfixturevalue("tiny_build").data
 
 
 def test_concurrent_builds_publish_one_validation_run(tiny_data, tmp_path):

@@ -11,7 +11,6 @@ forged artefact's kind: ``build``, ``dashboard``, ``plan list``, ``plan show``, 
 from __future__ import annotations
 
 import json
-import os
 import re
 import shutil
 import subprocess
@@ -28,14 +27,6 @@ from rplan.store import artefact, dataset
 from rplan.store.artefact import MANIFEST
 
 TINY = REPO / "pipeline" / "specs" / "tiny.toml"
-
-
-@pytest.fixture(scope="module")
-def tiny_data(request) -> Path:
-    """The session's tiny build, or the one ``$RPLAN_TEST_TINY_DATA`` names (built by this commit: on a
-    machine so loaded that the session's build misses its deadline). Only copies of it are changed."""
-    given = os.environ.get("RPLAN_TEST_TINY_DATA")
-    return Path(given) if given else request.getfixturevalue("tiny_build").data
 
 
 def reseal(d: Path) -> None:
