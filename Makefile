@@ -10,6 +10,11 @@ UV     ?= $(or $(shell command -v uv 2>/dev/null),.tools/bin/uv)
 # make test: one pytest-xdist worker per core, a test file on one worker (its module fixtures built once;
 # tests/conftest.py shares the session's builds between the workers).
 TEST_WORKERS ?= auto
+# Python keeps the modules it compiles (.pyc) in the venv and the source tree (git-ignored), even where the
+# environment says not to (PYTHONDONTWRITEBYTECODE, set on some CI images): without them every command, test
+# and worker process compiles numpy, pandas, scikit-learn, scipy and Prefect from source again, which was
+# more than half of each command's CPU time (docs/operations.md#installing).
+unexport PYTHONDONTWRITEBYTECODE
 
 .PHONY: run test test-fast lock upgrade bench clean-data
 
