@@ -35,6 +35,7 @@ from rplan.store.catalog import Catalog
 PLAN_FILE = "plan.json"
 FILTERS_FILE = "filters.parquet"
 INLINE_LIMIT = 2048
+_NO_ROWS = np.empty(0, dtype=np.intp)
 SCHEMA_PATH = Path(__file__).parent / "schemas" / "plan.schema.json"
 
 
@@ -43,7 +44,10 @@ def plan_document(plan: Plan, inline_limit: int = INLINE_LIMIT, created_at: str 
     # origin columns (a grown plan's) are kept in filters.parquet only
     inline = len(plan.prototypes) <= inline_limit and not origin_columns(plan.prototypes)
     protos = plan.prototypes
-    groups = {k: g for k, g in protos.groupby(["sbm", "dbm"], sort=False)} if inline else {}
+    # each DBM's rows of the filter table, in table order; states as floats with -0.0 written as 0.0
+    groups = protos.groupby(["sbm", "dbm"], sort=False).indices if inline else {}
+    states = protos[list(STATE_COLUMNS)].to_numpy(dtype=np.float64) + 0.0 if inline else None
+    support = protos["support"].to_numpy(dtype=np.int64) if inline else None
     sbms = []
     for sbm, grp in plan.dbms.groupby("sbm", sort=True):
         dl = []
@@ -51,9 +55,9 @@ def plan_document(plan: Plan, inline_limit: int = INLINE_LIMIT, created_at: str 
             e = {"dbm": int(r.dbm), "behaviour": str(r.behaviour), "support": int(r.support), "members": int(r.members),
                  "n_prototypes": int(r.n_prototypes), "radius": float(r.radius), "diameter": float(r.diameter)}
             if inline:
-                g = groups.get((sbm, r.dbm))
-                e["filter"] = [] if g is None else [[float(v) + 0.0 for v in row] for row in g[list(STATE_COLUMNS)].to_numpy()]
-                e["filter_support"] = [] if g is None else [int(v) for v in g.support.to_numpy()]
+                rows = groups.get((sbm, r.dbm), _NO_ROWS)
+                e["filter"] = states[rows].tolist()
+                e["filter_support"] = support[rows].tolist()
             dl.append(e)
         sbms.append({"sbm": int(sbm), "support": int(grp.support.sum()), "dbms": dl})
     doc = {
