@@ -1,0 +1,232 @@
+"""A reproducible fresh-clone sweep of the ``rplan`` command line, as a careless and then a hostile
+user would try it (issue 29's hand sweep, scripted).
+
+    .venv/bin/python bench/sweep.py [--data-dir BUILT_TINY] [--quick] [--only CATEGORY ...]
+
+Every case is a real subprocess of the installed ``rplan`` console script (beside this interpreter),
+on a private copy of one ``tiny`` build (built here into a temporary directory unless
+``--data-dir`` names one), under ``nice``, two cases at a time. Each case is classified from what
+the process did, never from a recorded answer:
+
+* ``clean``: a refusal with the expected exit code and exactly one ``rplan...: error:`` line and no
+  traceback, or success where success is right (and, where a damaged artefact was present, left
+  out with one warning line naming it);
+* ``traceback``: a Python traceback on either stream;
+* ``silent``: exit 0 where the command should refuse, or a non-zero exit with no error line;
+* ``unclear``: a refusal with several error lines, or another exit code than the expected one;
+* ``wrong refusal``: a refusal where success is right;
+* ``damaged use``: a reader exited 0 having used a damaged artefact (its id in the output without a
+  warning, or ``verify`` still failing after a ``build`` that exited 0);
+* ``data loss``: a file of a sound artefact or of the user changed or vanished (SHA-256 of every file
+  before and after).
+
+The case tables are in ``bench/sweep_cases.py`` (command line, spec values, data dirs, ids,
+``--configs`` files, overwrites, security), ``bench/sweep_damage.py`` (damage of every file of every
+artefact kind, then each reader) and ``bench/sweep_long.py`` (kills and re-runs, concurrent builds,
+determinism). Writes ``bench/sweep.json`` (every case) and ``bench/sweep.md`` (the counts, and every
+unclean case).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import re
+import shutil
+import sys
+import tempfile
+import time
+from collections import Counter
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parent
+sys.path.insert(0, str(HERE))
+
+import sweep_cases  # noqa: E402
+import sweep_more  # noqa: E402
+import sweep_damage  # noqa: E402
+import sweep_long  # noqa: E402
+from sweep_proc import hashes, lost, rplan  # noqa: E402
+
+TINY_SPEC = REPO / "pipeline" / "specs" / "tiny.toml"
+OUTCOMES = ("clean", "traceback", "silent", "unclear", "wrong refusal", "damaged use", "data loss", "unsafe",
+            "survivor", "damaged left")
+ERROR_LINE = re.compile(r"^rplan( [\w-]+)*: error: \S")
+
+
+def error_lines(err: str) -> list[str]:
+    return [ln for ln in err.splitlines() if ERROR_LINE.match(ln)]
+
+
+def refusal(r: dict, codes=(2,)) -> str:
+    """The outcome of a run that should refuse."""
+    errs = error_lines(r["err"])
+    if r["rc"] == 0:
+        return "silent"
+    if r["rc"] is None:
+        return "unclear"
+    if not errs:
+        return "silent"
+    if len(errs) != 1 or r["rc"] not in codes:
+        return "unclear"
+    return "clean"
+
+
+def classify(case: dict, r: dict, loss: list[str], damaged: str | None = None) -> str:
+    """The case's outcome (:data:`OUTCOMES`) from its run, the files it changed and what it was expected to do."""
+    if loss:
+        return "data loss"
+    if "Traceback (most recent call last)" in r["out"] + r["err"]:
+        return "traceback"
+    expect = case.get("expect", "refuse")
+    codes = tuple(case.get("codes", (2,)))
+    if expect == "refuse":
+        return refusal(r, codes)
+    if expect == "ok":
+        return "clean" if r["rc"] == 0 else "wrong refusal"
+    if expect == "either":  # success, or a clean refusal
+        return "clean" if r["rc"] == 0 else refusal(r, codes)
+    if expect == "reader":  # a damaged artefact present: refuse it, or leave it out with one warning naming it
+        if r["rc"] != 0:
+            return refusal(r, codes)
+        return "clean" if r.get("left_out", False) else "damaged use"
+    raise ValueError(f"unknown expectation {expect!r}")
+
+
+def run_case(case: dict, ctx: dict) -> dict:
+    """One case: its own scratch dir and copy of the build, its preparation, the run, the checks."""
+    work = Path(tempfile.mkdtemp(prefix=f"{case['cat']}-", dir=ctx["tmp"]))
+    data = work / "data"
+    if case.get("data", "copy") == "copy":
+        shutil.copytree(ctx["base"], data, symlinks=True)
+    env = {"work": work, "data": data, **{k: v for k, v in ctx.items() if k in ("ids", "base", "spec")}}
+    try:
+        prep = MODULES[case["module"]].prepare(case, env) or {}
+    except Exception as e:  # the sweep's own preparation failed: reported, not counted as the command's
+        return {**_public(case), "outcome": "sweep error", "why": f"prepare: {type(e).__name__}: {e}"}
+    fill = {**env, **prep}
+    argv = [str(a).format(**fill) for a in case["argv"]]
+    before = hashes(work)  # the user's files, the copy of the build, everything the case made
+    r = rplan(argv, cwd=work / case.get("cwd", ""), timeout=case.get("timeout", 600), env=case.get("env"),
+              drop_caps=case.get("drop_caps", False))
+    allowed = tuple(str(Path(str(p).format(**fill))) for p in prep.get("may_change", ()))
+    loss = lost(before, hashes(work), allowed)
+    r.update(MODULES[case["module"]].after(case, env, prep, r) or {})
+    outcome = r.pop("outcome", None) or classify(case, r, loss)
+    shutil.rmtree(work, ignore_errors=True)
+    return {**_public(case), "argv": argv, "rc": r["rc"], "s": r["s"], "outcome": outcome,
+            "why": r.get("why", ""), "lost": loss[:5], "err": _tail(r["err"]), "out": _tail(r["out"], 300)}
+
+
+def _public(case: dict) -> dict:
+    return {"cat": case["cat"], "name": case["name"], "expect": case.get("expect", "refuse")}
+
+
+def _tail(s: str, n: int = 600) -> str:
+    s = s.strip()
+    return s if len(s) <= n else "..." + s[-n:]
+
+
+MODULES = {"cases": sweep_cases, "more": sweep_more, "damage": sweep_damage}
+
+
+def build_tiny(root: Path) -> Path:
+    """A fresh ``rplan build --spec tiny`` into ``root`` (exit 0 or the sweep stops)."""
+    data = root / "built-tiny"
+    print(f"sweep: building tiny into {data} ...", flush=True)
+    r = rplan(["build", "--spec", str(TINY_SPEC), "--data-dir", str(data)], cwd=root, timeout=1800)
+    if r["rc"] != 0:
+        raise SystemExit(f"sweep: the tiny build failed ({r['rc']}): {r['err'][-2000:]}")
+    print(f"sweep: built in {r['s']:.0f} s", flush=True)
+    return data
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--data-dir", type=Path, help="a tiny build to copy (default: build one)")
+    ap.add_argument("--quick", action="store_true", help="a subset: every category, fewer cases")
+    ap.add_argument("--only", nargs="*", default=None, help="only these categories")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--deadline", type=float, default=0, help="minutes: then run no new case, report what ran")
+    ap.add_argument("--sample", type=int, default=1, help="every Nth case only (a smoke test of the sweep)")
+    ap.add_argument("--out", type=Path, default=HERE / "sweep")
+    a = ap.parse_args(argv)
+    a.not_run = 0
+    os.nice(10)
+    t0 = time.monotonic()
+    tmp = Path(tempfile.mkdtemp(prefix="rplan-sweep-"))
+    base = a.data_dir.resolve() if a.data_dir else build_tiny(tmp)
+    ctx = {"tmp": str(tmp), "base": str(base), "ids": sweep_cases.ids_of(base), "spec": str(TINY_SPEC)}
+    cases = sweep_cases.cases(ctx, a.quick) + sweep_more.cases(ctx, a.quick) + sweep_damage.cases(ctx, a.quick)
+    long_runs = sweep_long.plans(a.quick)
+    if a.only:
+        cases = [c for c in cases if c["cat"] in a.only]
+        long_runs = [p for p in long_runs if p["cat"] in a.only]
+    cases = cases[::a.sample]
+    print(f"sweep: {len(cases)} cases + {sum(p['count'] for p in long_runs)} in long runs, "
+          f"{a.workers} workers", flush=True)
+    jobs = [("long", p) for p in long_runs] + [("case", c) for c in cases]
+    random.Random(0).shuffle(jobs)  # every category advances together: a run cut short by --deadline still covers each
+    results, log = [], a.out.with_suffix(".partial.jsonl").open("w")
+    with ProcessPoolExecutor(a.workers) as pool:
+        futs = [pool.submit(sweep_long.run_plan if kind == "long" else run_case, job, ctx) for kind, job in jobs]
+        for i, f in enumerate(as_completed(futs), 1):
+            if f.cancelled():
+                continue
+            got = f.result()
+            for r in got if isinstance(got, list) else [got]:
+                results.append(r)
+                log.write(json.dumps(r) + "\n")
+            log.flush()
+            if i % 25 == 0:
+                print(f"sweep: {i}/{len(futs)} done, {time.monotonic() - t0:.0f} s", flush=True)
+            if a.deadline and time.monotonic() - t0 > a.deadline * 60:
+                a.not_run = sum(fut.cancel() for fut in futs)
+    shutil.rmtree(tmp, ignore_errors=True)
+    report(results, time.monotonic() - t0, a)
+    return 0
+
+
+def report(results: list[dict], seconds: float, a) -> None:
+    results.sort(key=lambda r: (r["cat"], r["name"]))
+    cats = sorted({r["cat"] for r in results}, key=lambda c: CATEGORY_ORDER.index(c) if c in CATEGORY_ORDER else 99)
+    by = Counter((r["cat"], r["outcome"]) for r in results)
+    outcomes = [o for o in (*OUTCOMES, "sweep error") if any(k[1] == o for k in by)] or ["clean"]
+    lines = [f"# The scripted sweep ({'quick' if a.quick else 'full'})", "",
+             f"`.venv/bin/python bench/sweep.py{' --quick' if a.quick else ''}`: {len(results)} cases in "
+             f"{seconds / 60:.1f} min ({a.workers} workers, nice 10), on {time.strftime('%Y-%m-%d %H:%M')}"
+             + (f"; stopped by --deadline {a.deadline:g} min with {a.not_run} cases not run" if a.not_run else "")
+             + ".", "",
+             "| category | cases | " + " | ".join(outcomes) + " |", "|---|---:|" + "---:|" * len(outcomes)]
+    for c in cats:
+        n = sum(v for (k, _), v in by.items() if k == c)
+        lines.append(f"| {c} | {n} | " + " | ".join(str(by.get((c, o), 0)) for o in outcomes) + " |")
+    total = Counter(r["outcome"] for r in results)
+    lines.append(f"| **all** | **{len(results)}** | " + " | ".join(f"**{total.get(o, 0)}**" for o in outcomes) + " |")
+    unclean = [r for r in results if r["outcome"] != "clean"]
+    lines += ["", f"## Every unclean case ({len(unclean)})", ""]
+    for r in unclean:
+        lines.append(f"- **{r['outcome']}** `{r['cat']}` {r['name']}: `rplan {' '.join(r.get('argv', []))}` "
+                     f"-> {r.get('rc')}; {r.get('why') or ''} {_one(r.get('err', ''))}")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    a.out.with_suffix(".md").write_text(text)
+    a.out.with_suffix(".json").write_text(json.dumps({"seconds": round(seconds), "quick": a.quick,
+                                                      "counts": {f"{c}/{o}": v for (c, o), v in sorted(by.items())},
+                                                      "cases": results}, indent=1) + "\n")
+
+
+def _one(err: str) -> str:
+    s = " / ".join(ln for ln in err.strip().splitlines()[-3:])
+    return s.replace("|", "\\|")[:300]
+
+
+CATEGORY_ORDER = ["command line", "spec values", "data dirs", "ids", "configs", "damage", "overwrites", "kills",
+                  "concurrency", "determinism", "security"]
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,283 @@
+"""The sweep's long runs (:mod:`bench.sweep`): builds and validations killed (SIGKILL, SIGTERM) at a few
+points and re-run until one completes and verifies; concurrent builds and validations into one data
+dir; a second clean build compared byte for byte with the first (and with the one assembled across
+kills). Every process's listening sockets are watched while it runs (127.0.0.1 only).
+
+Each long run is one pool job that returns several cases (one per kill, per concurrent process, per
+comparison), classified here: ``clean``, or ``survivor`` (a process of the killed command still alive
+10 s later), ``silent`` (SIGTERM without its one line), ``damaged left`` (``verify`` fails after the
+kill), ``wrong refusal`` (a re-run or concurrent run that failed), ``unsafe`` (a socket not on
+loopback), ``data loss`` (files of a clean build differ)."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import psutil
+
+from sweep_proc import RPLAN, rplan
+
+TINY = "tiny"
+LOOPBACK = ("127.0.0.1", "::1")
+#: Kill points (signal, seconds after the start): early (start-up), search, plans, validation.
+BUILD_KILLS = {"SIGKILL": [(signal.SIGKILL, s) for s in (3, 20, 60, 120)],
+               "SIGTERM": [(signal.SIGTERM, s) for s in (4, 30, 90, 150)]}
+VALIDATE_KILLS = [(signal.SIGKILL, 6), (signal.SIGTERM, 8), (signal.SIGTERM, 3)]
+
+
+def plans(quick: bool) -> list[dict]:
+    out = [{"cat": "kills", "kind": "build chain", "sig": "SIGKILL", "count": 6},
+           {"cat": "kills", "kind": "validate chain", "count": 4},
+           {"cat": "concurrency", "kind": "builds", "n": 3, "fresh": True, "count": 5},
+           {"cat": "concurrency", "kind": "validates", "n": 2, "count": 3},
+           {"cat": "determinism", "kind": "rebuild", "count": 3}]
+    if not quick:
+        out += [{"cat": "kills", "kind": "build chain", "sig": "SIGTERM", "count": 6},
+                {"cat": "concurrency", "kind": "builds", "n": 2, "fresh": False, "count": 3},
+                {"cat": "security", "kind": "prefect sockets", "count": 1}]
+    return out
+
+
+def _case(plan: dict, name: str, outcome: str, why: str = "", argv=(), rc=None, err: str = "") -> dict:
+    return {"cat": plan["cat"], "name": name, "expect": "long", "outcome": outcome, "why": why, "argv": list(argv),
+            "rc": rc, "err": err.strip()[-600:], "s": None}
+
+
+class Watched:
+    """``rplan ARGV`` started in its own session, its listening sockets sampled while it runs."""
+
+    def __init__(self, argv: list[str], cwd: Path):
+        self.argv = argv
+        self.p = subprocess.Popen([RPLAN, *argv], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                  start_new_session=True, stdin=subprocess.DEVNULL,
+                                  env={k: v for k, v in os.environ.items()
+                                       if k not in ("RPLAN_DATA_DIR", "PREFECT_API_URL", "RPLAN_ENGINE")})
+        self.sid = self.p.pid
+        self.sockets: set[str] = set()
+
+    def session(self) -> list[psutil.Process]:
+        out = []
+        for proc in psutil.process_iter():
+            try:
+                if os.getsid(proc.pid) == self.sid:
+                    out.append(proc)
+            except (ProcessLookupError, PermissionError, psutil.Error):
+                pass
+        return out
+
+    def sample(self) -> None:
+        for proc in self.session():
+            try:
+                for c in proc.net_connections(kind="inet"):
+                    if c.status == psutil.CONN_LISTEN:
+                        self.sockets.add(c.laddr.ip)
+            except psutil.Error:
+                pass
+
+    def run_for(self, seconds: float | None) -> bool:
+        """Sample until it ends (True) or ``seconds`` pass (False)."""
+        end = None if seconds is None else time.monotonic() + seconds
+        while self.p.poll() is None:
+            if end is not None and time.monotonic() >= end:
+                return False
+            self.sample()
+            time.sleep(0.5)
+        return True
+
+    def finish(self, timeout: float = 1800) -> tuple[int | None, str, str]:
+        try:
+            out, err = self.p.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.kill_all()
+            out, err = self.p.communicate()
+            return None, out, err + "\n[sweep: timed out]"
+        return self.p.returncode, out, err
+
+    def survivors(self, grace: float = 10) -> list[str]:
+        end = time.monotonic() + grace
+        while time.monotonic() < end and self.session():
+            time.sleep(0.5)
+        left = [" ".join(p.cmdline()[:3]) for p in self.session() if p.is_running()]
+        self.kill_all()
+        return left
+
+    def kill_all(self) -> None:
+        for proc in self.session():  # only this command's own processes (its session)
+            try:
+                proc.kill()
+            except psutil.Error:
+                pass
+
+    def unsafe_sockets(self) -> list[str]:
+        return sorted(ip for ip in self.sockets if ip not in LOOPBACK)
+
+
+def _verify(data: Path, cwd: Path) -> dict:
+    return rplan(["verify", "--data-dir", str(data)], cwd=cwd, timeout=900)
+
+
+def _kill_case(plan: dict, name: str, w: Watched, sig: int, data: Path, cwd: Path) -> dict:
+    w.p.send_signal(sig)
+    rc, _, err = w.finish(timeout=300)
+    left = w.survivors()
+    v = _verify(data, cwd)
+    lines = [ln for ln in err.splitlines() if ln.startswith("rplan: error: ")]
+    if left:
+        return _case(plan, name, "survivor", f"still running: {left[0]}", w.argv, rc, err)
+    if "Traceback (most recent call last)" in err:
+        return _case(plan, name, "traceback", "", w.argv, rc, err)
+    if sig == signal.SIGTERM and rc not in (0, 128 + signal.SIGTERM) or (sig == signal.SIGTERM and rc != 0
+                                                                           and len(lines) != 1):
+        return _case(plan, name, "silent", f"SIGTERM: exit {rc}, {len(lines)} error lines", w.argv, rc, err)
+    if v["rc"] != 0:
+        return _case(plan, name, "damaged left", f"verify after the kill: {v['out'][-300:]}", w.argv, rc, err)
+    return _case(plan, name, "clean", "", w.argv, rc, err)
+
+
+def _socket_case(plan: dict, name: str, watched: list[Watched]) -> list[dict]:
+    bad = sorted({ip for w in watched for ip in w.unsafe_sockets()})
+    seen = sorted({ip for w in watched for ip in w.sockets})
+    return [{"cat": "security", "name": f"listening sockets: {name}", "expect": "long",
+             "outcome": "unsafe" if bad else "clean", "why": f"listening on {bad}" if bad else f"listening on {seen}",
+             "argv": watched[0].argv, "rc": None, "err": "", "s": None}]
+
+
+def build_chain(plan: dict, ctx: dict, work: Path) -> list[dict]:
+    data = work / "data"
+    argv = ["build", "--spec", TINY, "--data-dir", str(data)]
+    out, watched = [], []
+    kills = BUILD_KILLS[plan["sig"]]
+    for sig, at in kills:
+        w = Watched(argv, work)
+        watched.append(w)
+        name = f"build killed by {signal.Signals(sig).name} at {at} s"
+        if w.run_for(at):  # ended before the kill: a re-run that completes is a re-run too
+            rc, _, err = w.finish()
+            out.append(_case(plan, name + " (had finished)", "clean" if rc == 0 else "wrong refusal", "", argv, rc, err))
+            continue
+        out.append(_kill_case(plan, name, w, sig, data, work))
+    w = Watched(argv, work)
+    watched.append(w)
+    w.run_for(None)
+    rc, _, err = w.finish()
+    v = _verify(data, work)
+    ok = rc == 0 and v["rc"] == 0
+    out.append(_case(plan, f"re-run after {len(kills)} {plan['sig']}s completes and verifies", "clean" if ok else
+                     "wrong refusal", f"build {rc}, verify {v['rc']}", argv, rc, err))
+    out += compare(plan, Path(ctx["base"]), data, f"assembled across {plan['sig']} kills")[:1]
+    return out + _socket_case(plan, f"build chain ({plan['sig']})", watched)
+
+
+def validate_chain(plan: dict, ctx: dict, work: Path) -> list[dict]:
+    data = work / "data"
+    shutil.copytree(ctx["base"], data, symlinks=True)
+    argv = ["validate", "--preset", TINY, "--suite", "lattice", "--data-dir", str(data)]
+    out = []
+    for sig, at in VALIDATE_KILLS:
+        w = Watched(argv, work)
+        name = f"validate killed by {signal.Signals(sig).name} at {at} s"
+        if w.run_for(at):
+            rc, _, err = w.finish()
+            out.append(_case(plan, name + " (had finished)", "clean" if rc == 0 else "wrong refusal", "", argv, rc, err))
+            continue
+        out.append(_kill_case(plan, name, w, sig, data, work))
+    r = rplan(argv, cwd=work, timeout=1800)
+    v = _verify(data, work)
+    ok = r["rc"] == 0 and v["rc"] == 0
+    out.append(_case(plan, "validate re-run after the kills completes and verifies", "clean" if ok else
+                     "wrong refusal", f"validate {r['rc']}, verify {v['rc']}", argv, r["rc"], r["err"]))
+    return out
+
+
+def concurrent(plan: dict, ctx: dict, work: Path) -> list[dict]:
+    data = work / "data"
+    if not plan.get("fresh", True):
+        shutil.copytree(ctx["base"], data, symlinks=True)
+    if plan["kind"] == "builds":
+        argv = ["build", "--spec", TINY, "--data-dir", str(data), *([] if plan.get("fresh", True) else ["--run-flow"])]
+    else:
+        shutil.copytree(ctx["base"], data, symlinks=True)
+        argv = ["validate", "--preset", TINY, "--suite", "lattice", "--data-dir", str(data)]
+    ws = [Watched(argv, work) for _ in range(plan["n"])]
+    while any(w.p.poll() is None for w in ws):
+        for w in ws:
+            w.sample()
+        time.sleep(0.5)
+    out = []
+    for i, w in enumerate(ws):
+        rc, _, err = w.finish()
+        bad = "Traceback (most recent call last)" in err
+        out.append(_case(plan, f"{plan['n']} {plan['kind']} at once{' (fresh)' if plan.get('fresh') else ''}: #{i + 1}",
+                         "traceback" if bad else "clean" if rc == 0 else "wrong refusal", "", argv, rc, err))
+    v = _verify(data, work)
+    out.append(_case(plan, f"{plan['n']} {plan['kind']} at once: verify after", "clean" if v["rc"] == 0 else
+                     "damaged left", v["out"][-300:], ["verify"], v["rc"], v["err"]))
+    if plan["kind"] == "builds" and plan.get("fresh"):
+        keys = {}
+        for m in data.glob("validation/*/*/manifest.json"):
+            keys.setdefault(json.loads(m.read_text()).get("key"), []).append(m.parent.name)
+        dup = {k: v for k, v in keys.items() if len(v) > 1}
+        out.append(_case(plan, f"{plan['n']} builds at once: one validation run per key", "clean" if not dup else
+                         "data loss", f"{len(keys)} keys, duplicates {dup}" if dup else f"{len(keys)} keys"))
+    return out + _socket_case(plan, f"{plan['n']} {plan['kind']} at once", ws)
+
+
+def compare(plan: dict, a: Path, b: Path, what: str) -> list[dict]:
+    """Byte-identical dataset files, plan files and plan-set comparison, between two builds."""
+    def files(root: Path, pattern: str) -> dict[str, bytes]:
+        return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.glob(pattern)) if p.is_file()}
+
+    out = []
+    for label, pattern in (("dataset Parquet", "transitions/*/**/*.parquet"), ("plan files", "plans/*/plan.json"),
+                           ("plan comparison and metrics", "plans/*/comparison.parquet")):
+        fa, fb = files(a, pattern), files(b, pattern)
+        diff = sorted(k for k in set(fa) | set(fb) if fa.get(k) != fb.get(k))
+        out.append({"cat": "determinism", "name": f"{label}: {what} vs the first build", "expect": "long",
+                    "outcome": "clean" if fa and not diff else "data loss", "argv": [], "rc": None, "err": "",
+                    "why": f"{len(fa)} files, {len(diff)} differ" + (f" (first {diff[0]})" if diff else ""), "s": None})
+    return out
+
+
+def rebuild(plan: dict, ctx: dict, work: Path) -> list[dict]:
+    data = work / "data"
+    w = Watched(["build", "--spec", TINY, "--data-dir", str(data)], work)
+    w.run_for(None)
+    rc, _, err = w.finish()
+    if rc != 0:
+        return [_case(plan, "second clean build", "wrong refusal", "", w.argv, rc, err)]
+    return compare(plan, Path(ctx["base"]), data, "a second clean build") + _socket_case(plan, "a clean build", [w])
+
+
+def prefect_sockets(plan: dict, ctx: dict, work: Path) -> list[dict]:
+    data = work / "data"
+    shutil.copytree(ctx["base"], data, symlinks=True)
+    w = Watched(["build", "--spec", TINY, "--engine", "prefect", "--run-flow", "--data-dir", str(data)], work)
+    w.run_for(None)
+    rc, _, err = w.finish()
+    cases = _socket_case(plan, "build on the Prefect engine (its temporary server)", [w])
+    if rc != 0:
+        cases[0].update(outcome="wrong refusal", why=f"build exit {rc}: {err.strip()[-300:]}")
+    elif not w.sockets:
+        cases[0].update(why="no listening socket was seen (the server ran too briefly to sample)")
+    return cases
+
+
+RUNS = {"build chain": build_chain, "validate chain": validate_chain, "builds": concurrent, "validates": concurrent,
+        "rebuild": rebuild, "prefect sockets": prefect_sockets}
+
+
+def run_plan(plan: dict, ctx: dict) -> list[dict]:
+    work = Path(tempfile.mkdtemp(prefix=f"{plan['kind'].replace(' ', '-')}-", dir=ctx["tmp"]))
+    try:
+        return RUNS[plan["kind"]](plan, ctx, work)
+    except Exception as e:  # the sweep's own failure: reported, not counted as the command's
+        return [_case(plan, plan["kind"], "sweep error", f"{type(e).__name__}: {e}")]
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
