@@ -24,6 +24,8 @@ FLAGS = {"predict": (["plan", "predict", "{plan}", "--states", "{work}/states.cs
 def _expect(flag: str, target: str, force: bool) -> str:
     if target == "user dir" and flag != "predict":
         return "either"  # a directory of the user's: refused, or written beside the user's files (never over them)
+    if target == "data dir":
+        return "either"  # a new name beside the layout's directories: no artefact's, so it may be written
     return "refuse"
 
 

@@ -23,10 +23,10 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from rplan import export
-from rplan import plan as planmod
 from rplan.export import btcpp, pytrees
 from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.lattice.world import BEHAVIOURS
+from rplan.physics import integrity
 from rplan.plan.filter_policy import FilterPolicy
 from rplan.store import artefact
 from rplan.store.catalog import Catalog
@@ -97,7 +97,7 @@ def cmd_explain(a) -> int:
         raise CLIError(f"--state {a.state!r}: expected six numbers d_rb,a_rb,d_rg,a_rg,d_bg,a_bg") from None
     if len(state) != len(STATE_COLUMNS):
         raise CLIError(f"--state: expected {len(STATE_COLUMNS)} values, got {len(state)}")
-    sel = FilterPolicy().fit(planmod.load_plan(plan_dir(a))).select(state)
+    sel = FilterPolicy().fit(integrity.checked_plan(plan_dir(a))).select(state)
     print(json.dumps({k: (v.item() if hasattr(v, "item") else v) for k, v in sel.__dict__.items()}, indent=2,
                      default=str))
     return 0
@@ -121,7 +121,7 @@ def _read_states(f: Path) -> pd.DataFrame:
 
 def cmd_predict(a) -> int:
     dest = _predict_out(a)  # refuse a bad --out before any work
-    p = planmod.load_plan(plan_dir(a))
+    p = integrity.checked_plan(plan_dir(a))
     df = _read_states(Path(a.states))
     sel = FilterPolicy().fit(p).select_many(df[list(STATE_COLUMNS)].to_numpy(float))
     out = df.copy()
@@ -138,7 +138,7 @@ def cmd_predict(a) -> int:
 
 def cmd_export(a) -> int:
     """``plan export``: the BT.CPP document (+ sidecar) or the py_trees module, into --out."""
-    p = planmod.load_plan(plan_dir(a))
+    p = integrity.checked_plan(plan_dir(a))
     out = _export_out(a, Catalog(data_root(a.data_dir)).export_dir(p.plan_id, a.format))
     try:
         path = export.write(a.format, p, out)

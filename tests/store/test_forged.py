@@ -4,7 +4,8 @@ command that reads the artefact still refuses it or leaves it out, with one line
 (:mod:`rplan.physics.integrity`, the one check every reader uses).
 
 Each case forges the session's tiny build (a private copy) and runs every command that reads the
-forged artefact's kind: ``build``, ``dashboard``, ``plan list``, ``plan show``, ``verify``,
+forged artefact's kind: ``build``, ``dashboard``, ``plan list``, ``plan show``, ``plan explain``,
+``plan predict``, ``plan export``, ``verify``,
 ``transitions summary``.
 """
 
@@ -128,7 +129,8 @@ KIND = {"support_digit": "plan", "deep_plan_json": "plan", "plan_dbms": "plan", 
         "swapped_partition": "dataset", "dataset_figure": "dataset", "dataset_summary": "dataset",
         "deleted_dataset_manifest": "dataset"}
 #: The commands that read each kind of artefact (a plan's show names it; the others list or read every one).
-READERS = {"plan": ("build", "dashboard", "plan list", "plan show", "verify"),
+READERS = {"plan": ("build", "dashboard", "plan list", "plan show", "plan explain", "plan predict", "plan export",
+                    "verify"),
            "dataset": ("build", "dashboard", "verify", "transitions summary"),
            "run": ("build", "dashboard", "verify")}
 CASES = [(f, c) for f in FORGERIES for c in READERS[KIND[f]]]
@@ -146,8 +148,13 @@ def forged(tiny_data, tmp_path_factory):
 
 
 def _command(cmd: str, data: Path, victim: Path) -> list[str]:
-    args = {"plan show": ["plan", "show", victim.name[:12]], "transitions summary": ["transitions", "summary",
-                                                                                      str(victim)],
+    states = data.parent / "states.csv"
+    states.write_text("d_rb,a_rb,d_rg,a_rg,d_bg,a_bg\n20,0,40,0,20,0\n")
+    pid = victim.name[:12]
+    args = {"plan show": ["plan", "show", pid], "transitions summary": ["transitions", "summary", str(victim)],
+            "plan explain": ["plan", "explain", pid, "--state", "20,0,40,0,20,0"],
+            "plan predict": ["plan", "predict", pid, "--states", str(states), "--out", str(data.parent / "p.parquet")],
+            "plan export": ["plan", "export", pid, "--format", "btcpp", "--out", str(data.parent / "bt")],
             "build": ["build", "--spec", str(TINY)]}.get(cmd, cmd.split())
     return [*args, "--data-dir", str(data)]
 
