@@ -65,6 +65,8 @@ def error_lines(err: str) -> list[str]:
 def refusal(r: dict, codes=(2,)) -> str:
     """The outcome of a run that should refuse."""
     errs = error_lines(r["err"])
+    if r["rc"] == 1 and 1 in codes and not errs and sum(": BAD: " in ln for ln in r["out"].splitlines()) == 1:
+        return "clean"  # verify's refusal: the one BAD line on stdout, exit 1
     if r["rc"] == 0:
         return "silent"
     if r["rc"] is None:

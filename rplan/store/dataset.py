@@ -206,7 +206,22 @@ def verify(dataset_dir: str | Path) -> dict:
     claimed = m.get("astar_audit")
     artefact.check_derived(where, "astar_audit", {k: v for k, v in claimed.items() if k != "seconds"} if isinstance(claimed, dict)
           else claimed, {k: v for k, v in derived.items() if k != "seconds"})
+    if (dataset_dir / CSPACE_SUMMARY).is_file():
+        check_cspace_summary(dataset_dir / CSPACE_SUMMARY, tables.get("transitions", 0))
     return m
+
+
+def check_cspace_summary(p: Path, transitions: int) -> None:
+    """A configuration-space summary counts each transition once per sub-space: its ``count`` column
+    sums to the dataset's transitions in every one (what a forged, re-sealed summary cannot keep)."""
+    try:
+        sums = pq.read_table(p, columns=["pair", "count"]).to_pandas().groupby("pair")["count"].sum()
+    except Exception as e:  # noqa: BLE001 - any parse failure is a corrupt file
+        raise ValueError(f"{p}: corrupt Parquet file ({type(e).__name__})") from None
+    for pair in PAIRS:
+        n = int(sums.get(pair, 0))
+        if n != transitions:
+            raise ValueError(f"{p}: counts {n:,} transitions in sub-space {pair}, the dataset has {transitions:,}")
 
 
 def summarise(dataset_dir: str | Path) -> dict:

@@ -18,6 +18,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pyarrow.parquet as pq
 import pytest
 from conftest import REPO
 
@@ -82,6 +83,15 @@ def swapped_partition(data: Path) -> Path:
     return d
 
 
+def cspace_row(data: Path) -> Path:
+    d = _dataset(data)
+    f = d / dataset.CSPACE_SUMMARY
+    t = pq.read_table(f)
+    pq.write_table(t.slice(0, t.num_rows - 1), f)  # one start state fewer: what no row count records
+    reseal(d)
+    return d
+
+
 def dataset_figure(data: Path) -> Path:
     d = _dataset(data)
     m = json.loads((d / MANIFEST).read_text())
@@ -123,11 +133,11 @@ def deleted_dataset_manifest(data: Path) -> Path:
     return d
 
 
-FORGERIES = {f.__name__: f for f in (support_digit, deep_plan_json, swapped_partition, dataset_figure,
+FORGERIES = {f.__name__: f for f in (support_digit, deep_plan_json, swapped_partition, cspace_row, dataset_figure,
                                      dataset_summary, plan_dbms, run_successes, deleted_dataset_manifest)}
 KIND = {"support_digit": "plan", "deep_plan_json": "plan", "plan_dbms": "plan", "run_successes": "run",
-        "swapped_partition": "dataset", "dataset_figure": "dataset", "dataset_summary": "dataset",
-        "deleted_dataset_manifest": "dataset"}
+        "swapped_partition": "dataset", "cspace_row": "dataset", "dataset_figure": "dataset",
+        "dataset_summary": "dataset", "deleted_dataset_manifest": "dataset"}
 #: The commands that read each kind of artefact (a plan's show names it; the others list or read every one).
 READERS = {"plan": ("build", "dashboard", "plan list", "plan show", "plan explain", "plan predict", "plan export",
                     "verify"),
@@ -196,7 +206,9 @@ def test_the_one_check_names_what_the_forgery_changed(forged, forgery):
     problems = integrity.problems(victim)
     assert len(problems) == 1 and "\n" not in problems[0], problems
     expect = {"support_digit": r"support \d+ is not the sum of its DBMs'", "deep_plan_json": r"nested too deeply \(200000 levels",
-              "swapped_partition": r"\d+ rows, manifest says \d+", "dataset_figure": "astar_audit.mean_expansions is 999.9",
+              "swapped_partition": r"\d+ rows, manifest says \d+",
+              "cspace_row": r"counts [\d,]+ transitions in sub-space \w+, the dataset has [\d,]+",
+              "dataset_figure": "astar_audit.mean_expansions is 999.9",
               "dataset_summary": "summary.cost.median is", "plan_dbms": "rows.dbms is",
               "run_successes": r"variants\.[^ ]+\.suites\.[^ ]+\.successes is"}[forgery]
     assert re.search(expect, problems[0]), problems[0]
