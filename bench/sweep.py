@@ -157,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sample", type=int, default=1, help="every Nth case only (a smoke test of the sweep)")
     ap.add_argument("--out", type=Path, default=HERE / "sweep")
     a = ap.parse_args(argv)
-    a.not_run = 0
+    a.not_run, a.not_run_by = 0, Counter()
     os.nice(10)
     t0 = time.monotonic()
     tmp = Path(tempfile.mkdtemp(prefix="rplan-sweep-"))
@@ -171,23 +171,31 @@ def main(argv: list[str] | None = None) -> int:
     cases = cases[::a.sample]
     print(f"sweep: {len(cases)} cases + {sum(p['count'] for p in long_runs)} in long runs, "
           f"{a.workers} workers", flush=True)
-    jobs = [("long", p) for p in long_runs] + [("case", c) for c in cases]
+    jobs = [("case", c) for c in cases]
     random.Random(0).shuffle(jobs)  # every category advances together: a run cut short by --deadline still covers each
+    for i, p in enumerate(long_runs):  # one long run at a time, early, so a short run still has some
+        jobs.insert(i * 25, ("long", p))
     results, log = [], a.out.with_suffix(".partial.jsonl").open("w")
     with ProcessPoolExecutor(a.workers) as pool:
-        futs = [pool.submit(sweep_long.run_plan if kind == "long" else run_case, job, ctx) for kind, job in jobs]
-        for i, f in enumerate(as_completed(futs), 1):
+        futs = [(kind, pool.submit(sweep_long.run_plan if kind == "long" else run_case, job, ctx)) for kind, job in jobs]
+        for i, f in enumerate(as_completed([f for _, f in futs]), 1):
             if f.cancelled():
                 continue
-            got = f.result()
-            for r in got if isinstance(got, list) else [got]:
+            for r in (got if isinstance(got := f.result(), list) else [got]):
                 results.append(r)
                 log.write(json.dumps(r) + "\n")
             log.flush()
             if i % 25 == 0:
                 print(f"sweep: {i}/{len(futs)} done, {time.monotonic() - t0:.0f} s", flush=True)
-            if a.deadline and time.monotonic() - t0 > a.deadline * 60:
-                a.not_run = sum(fut.cancel() for fut in futs)
+            left = a.deadline * 60 - (time.monotonic() - t0) if a.deadline else None
+            if left is not None and left < LONG_RUN_S:  # no long run starts that would end past the deadline
+                a.not_run = sum(fut.cancel() for kind, fut in futs if kind == "long")
+            if left is not None and left < 0:
+                a.not_run = sum(fut.cancel() for _, fut in futs)
+        a.not_run_by = Counter()
+        for (kind, job), (_, fut) in zip(jobs, futs):
+            if fut.cancelled():
+                a.not_run_by[job["cat"]] += job["count"] if kind == "long" else 1
     shutil.rmtree(tmp, ignore_errors=True)
     report(results, time.monotonic() - t0, a)
     return 0
@@ -201,7 +209,8 @@ def report(results: list[dict], seconds: float, a) -> None:
     lines = [f"# The scripted sweep ({'quick' if a.quick else 'full'})", "",
              f"`.venv/bin/python bench/sweep.py{' --quick' if a.quick else ''}`: {len(results)} cases in "
              f"{seconds / 60:.1f} min ({a.workers} workers, nice 10), on {time.strftime('%Y-%m-%d %H:%M')}"
-             + (f"; stopped by --deadline {a.deadline:g} min with {a.not_run} cases not run" if a.not_run else "")
+             + (f"; stopped by --deadline {a.deadline:g} min: {sum(a.not_run_by.values())} cases not run ("
+                + ", ".join(f"{c} {n}" for c, n in sorted(a.not_run_by.items())) + ")" if a.not_run else "")
              + ".", "",
              "| category | cases | " + " | ".join(outcomes) + " |", "|---|---:|" + "---:|" * len(outcomes)]
     for c in cats:
@@ -227,6 +236,8 @@ def _one(err: str) -> str:
     return s.replace("|", "\\|")[:300]
 
 
+#: About how long a long run (a kill chain, concurrent builds) takes on a loaded two-core machine.
+LONG_RUN_S = 20 * 60
 CATEGORY_ORDER = ["command line", "spec values", "data dirs", "ids", "configs", "damage", "overwrites", "kills",
                   "concurrency", "determinism", "security"]
 

@@ -33,14 +33,15 @@ VALIDATE_KILLS = [(signal.SIGKILL, 6), (signal.SIGTERM, 8), (signal.SIGTERM, 3)]
 
 
 def plans(quick: bool) -> list[dict]:
-    out = [{"cat": "kills", "kind": "build chain", "sig": "SIGKILL", "count": 6},
-           {"cat": "kills", "kind": "validate chain", "count": 4},
-           {"cat": "concurrency", "kind": "builds", "n": 3, "fresh": True, "count": 5},
-           {"cat": "concurrency", "kind": "validates", "n": 2, "count": 3},
-           {"cat": "determinism", "kind": "rebuild", "count": 3}]
+    """The long runs, the most telling first (a run cut short by ``--deadline`` starts the first ones)."""
+    out = [{"cat": "kills", "kind": "validate chain", "count": 4},
+           {"cat": "determinism", "kind": "rebuild", "count": 4},
+           {"cat": "kills", "kind": "build chain", "sig": "SIGKILL", "count": 7},
+           {"cat": "concurrency", "kind": "validates", "n": 2, "count": 4}]
     if not quick:
-        out += [{"cat": "kills", "kind": "build chain", "sig": "SIGTERM", "count": 6},
-                {"cat": "concurrency", "kind": "builds", "n": 2, "fresh": False, "count": 3},
+        out += [{"cat": "kills", "kind": "build chain", "sig": "SIGTERM", "count": 7},
+                {"cat": "concurrency", "kind": "builds", "n": 3, "fresh": True, "count": 6},
+                {"cat": "concurrency", "kind": "builds", "n": 2, "fresh": False, "count": 4},
                 {"cat": "security", "kind": "prefect sockets", "count": 1}]
     return out
 
