@@ -54,7 +54,7 @@ from sweep_proc import hashes, lost, rplan  # noqa: E402
 
 TINY_SPEC = REPO / "pipeline" / "specs" / "tiny.toml"
 OUTCOMES = ("clean", "traceback", "silent", "unclear", "wrong refusal", "damaged use", "data loss", "unsafe",
-            "survivor", "damaged left")
+            "survivor", "damaged left", "not deterministic")
 ERROR_LINE = re.compile(r"^rplan( [\w-]+)*: error: \S")
 
 
@@ -154,10 +154,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", nargs="*", default=None, help="only these categories")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--deadline", type=float, default=0, help="minutes: then run no new case, report what ran")
+    ap.add_argument("--rerun", type=Path, help="an earlier run's .json or .partial.jsonl: run again only its unclean "
+                                               "cases (their long runs whole) and report it with them replaced")
     ap.add_argument("--sample", type=int, default=1, help="every Nth case only (a smoke test of the sweep)")
     ap.add_argument("--out", type=Path, default=HERE / "sweep")
     a = ap.parse_args(argv)
-    a.not_run, a.not_run_by = 0, Counter()
+    a.argv = sys.argv[1:] if argv is None else argv
+    a.not_run, a.not_run_by, a.rerun_names, a.dropped = 0, Counter(), [], []
     os.nice(10)
     t0 = time.monotonic()
     tmp = Path(tempfile.mkdtemp(prefix="rplan-sweep-"))
@@ -169,6 +172,19 @@ def main(argv: list[str] | None = None) -> int:
         cases = [c for c in cases if c["cat"] in a.only]
         long_runs = [p for p in long_runs if p["cat"] in a.only]
     cases = cases[::a.sample]
+    a.planned = Counter(c["cat"] for c in cases)
+    for p in long_runs:
+        a.planned[p["cat"]] += p["count"]
+    earlier = load_results(a.rerun) if a.rerun else None
+    if earlier is not None:
+        known = {(c["cat"], c["name"]) for c in cases}
+        a.dropped = [r for r in earlier if r.get("expect") != "long" and (r["cat"], r["name"]) not in known]
+        earlier = [r for r in earlier if r not in a.dropped]
+        again = {(r["cat"], r["name"]) for r in earlier if r["outcome"] != "clean"}
+        long_again = {r["cat"] for r in earlier if r["outcome"] != "clean" and r.get("expect") == "long"}
+        cases = [c for c in cases if (c["cat"], c["name"]) in again]
+        long_runs = [p for p in long_runs if p["cat"] in long_again or (p["cat"] == "security" and any(
+            r["name"].startswith("listening sockets") for r in earlier if (r["cat"], r["name"]) in again))]
     print(f"sweep: {len(cases)} cases + {sum(p['count'] for p in long_runs)} in long runs, "
           f"{a.workers} workers", flush=True)
     jobs = [("case", c) for c in cases]
@@ -197,27 +213,47 @@ def main(argv: list[str] | None = None) -> int:
             if fut.cancelled():
                 a.not_run_by[job["cat"]] += job["count"] if kind == "long" else 1
     shutil.rmtree(tmp, ignore_errors=True)
+    if earlier is not None:  # the earlier run's cases, those run again replaced by their new outcome
+        a.rerun_names = sorted({(r["cat"], r["name"]) for r in results})
+        fresh = {(r["cat"], r["name"]): r for r in results}
+        results = [fresh.pop((r["cat"], r["name"]), r) for r in earlier] + list(fresh.values())
     report(results, time.monotonic() - t0, a)
     return 0
 
 
+def load_results(path: Path) -> list[dict]:
+    """The cases of a finished run (``.json``) or of one stopped early (``.partial.jsonl``)."""
+    text = path.read_text()
+    return json.loads(text)["cases"] if path.suffix == ".json" else [json.loads(ln) for ln in text.splitlines() if ln]
+
+
 def report(results: list[dict], seconds: float, a) -> None:
     results.sort(key=lambda r: (r["cat"], r["name"]))
-    cats = sorted({r["cat"] for r in results}, key=lambda c: CATEGORY_ORDER.index(c) if c in CATEGORY_ORDER else 99)
+    cats = sorted({r["cat"] for r in results} | set(a.planned), key=lambda c: CATEGORY_ORDER.index(c) if c in CATEGORY_ORDER else 99)
     by = Counter((r["cat"], r["outcome"]) for r in results)
     outcomes = [o for o in (*OUTCOMES, "sweep error") if any(k[1] == o for k in by)] or ["clean"]
     lines = [f"# The scripted sweep ({'quick' if a.quick else 'full'})", "",
-             f"`.venv/bin/python bench/sweep.py{' --quick' if a.quick else ''}`: {len(results)} cases in "
+             f"`.venv/bin/python bench/sweep.py {' '.join(a.argv)}`: {len(results)} cases in "
              f"{seconds / 60:.1f} min ({a.workers} workers, nice 10), on {time.strftime('%Y-%m-%d %H:%M')}"
              + (f"; stopped by --deadline {a.deadline:g} min: {sum(a.not_run_by.values())} cases not run ("
                 + ", ".join(f"{c} {n}" for c, n in sorted(a.not_run_by.items())) + ")" if a.not_run else "")
              + ".", "",
-             "| category | cases | " + " | ".join(outcomes) + " |", "|---|---:|" + "---:|" * len(outcomes)]
+             "| category | planned | ran | " + " | ".join(outcomes) + " |", "|---|---:|---:|" + "---:|" * len(outcomes)]
     for c in cats:
         n = sum(v for (k, _), v in by.items() if k == c)
-        lines.append(f"| {c} | {n} | " + " | ".join(str(by.get((c, o), 0)) for o in outcomes) + " |")
+        lines.append(f"| {c} | {a.planned.get(c, 0)} | {n} | " + " | ".join(str(by.get((c, o), 0)) for o in outcomes)
+                     + " |")
     total = Counter(r["outcome"] for r in results)
-    lines.append(f"| **all** | **{len(results)}** | " + " | ".join(f"**{total.get(o, 0)}**" for o in outcomes) + " |")
+    lines.append(f"| **all** | **{sum(a.planned.values())}** | **{len(results)}** | "
+                 + " | ".join(f"**{total.get(o, 0)}**" for o in outcomes) + " |")
+    if a.rerun_names:
+        lines += ["", f"Of these, {len(a.rerun_names)} cases (the earlier run's unclean ones, and every case of the "
+                  f"long runs that had one) were run again after the fixes (`--rerun {a.rerun.name}`); the table "
+                  f"counts their new outcome. Run again:", ""]
+        lines += [f"- `{c}` {n}" for c, n in a.rerun_names]
+    if a.dropped:
+        lines += ["", f"Left out of the earlier run ({len(a.dropped)}: cases the tables no longer hold):", ""]
+        lines += [f"- `{r['cat']}` {r['name']} (was {r['outcome']})" for r in a.dropped]
     unclean = [r for r in results if r["outcome"] != "clean"]
     lines += ["", f"## Every unclean case ({len(unclean)})", ""]
     for r in unclean:

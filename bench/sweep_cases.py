@@ -211,8 +211,8 @@ READ_ONLY_READERS = {"verify", "transitions list", "plan list", "plan show", "pl
 def _data_dir_expect(kind: str, n: str) -> str:
     if kind in ("a file", "FILE/sub", "empty string", "symlink loop"):
         return "refuse"
-    if kind in ("missing", "dangling symlink"):
-        return "either" if n in ("verify", "transitions list", "plan list", "dashboard") else "refuse"
+    if kind in ("missing", "dangling symlink"):  # a new data dir: nothing to list, or grow builds its parent
+        return "either" if n in ("verify", "transitions list", "plan list", "dashboard", "grow") else "refuse"
     if kind == "read-only":
         return "ok" if n in READ_ONLY_READERS else "either"
     return "refuse"  # unreadable

@@ -7,7 +7,8 @@ Each long run is one pool job that returns several cases (one per kill, per conc
 comparison), classified here: ``clean``, or ``survivor`` (a process of the killed command still alive
 10 s later), ``silent`` (SIGTERM without its one line), ``damaged left`` (``verify`` fails after the
 kill), ``wrong refusal`` (a re-run or concurrent run that failed), ``unsafe`` (a socket not on
-loopback), ``data loss`` (files of a clean build differ)."""
+loopback), ``not deterministic`` (files of two clean builds differ), ``data loss`` (two concurrent
+builds published two validation runs of one key)."""
 
 from __future__ import annotations
 
@@ -35,11 +36,11 @@ VALIDATE_KILLS = [(signal.SIGKILL, 6), (signal.SIGTERM, 8), (signal.SIGTERM, 3)]
 def plans(quick: bool) -> list[dict]:
     """The long runs, the most telling first (a run cut short by ``--deadline`` starts the first ones)."""
     out = [{"cat": "kills", "kind": "validate chain", "count": 4},
-           {"cat": "determinism", "kind": "rebuild", "count": 4},
-           {"cat": "kills", "kind": "build chain", "sig": "SIGKILL", "count": 7},
+           {"cat": "determinism", "kind": "rebuild", "count": 5},
+           {"cat": "kills", "kind": "build chain", "sig": "SIGKILL", "count": 10},
            {"cat": "concurrency", "kind": "validates", "n": 2, "count": 4}]
     if not quick:
-        out += [{"cat": "kills", "kind": "build chain", "sig": "SIGTERM", "count": 7},
+        out += [{"cat": "kills", "kind": "build chain", "sig": "SIGTERM", "count": 10},
                 {"cat": "concurrency", "kind": "builds", "n": 3, "fresh": True, "count": 6},
                 {"cat": "concurrency", "kind": "builds", "n": 2, "fresh": False, "count": 4},
                 {"cat": "security", "kind": "prefect sockets", "count": 1}]
@@ -172,7 +173,7 @@ def build_chain(plan: dict, ctx: dict, work: Path) -> list[dict]:
     ok = rc == 0 and v["rc"] == 0
     out.append(_case(plan, f"re-run after {len(kills)} {plan['sig']}s completes and verifies", "clean" if ok else
                      "wrong refusal", f"build {rc}, verify {v['rc']}", argv, rc, err))
-    out += compare(plan, Path(ctx["base"]), data, f"assembled across {plan['sig']} kills")[:1]
+    out += compare(plan, Path(ctx["base"]), data, f"assembled across {plan['sig']} kills")
     return out + _socket_case(plan, f"build chain ({plan['sig']})", watched)
 
 
@@ -230,19 +231,40 @@ def concurrent(plan: dict, ctx: dict, work: Path) -> list[dict]:
     return out + _socket_case(plan, f"{plan['n']} {plan['kind']} at once", ws)
 
 
+#: What a plan.json records of its making, not of the plan (outside its id): when, how long, which code.
+VOLATILE = ("created_at", "stats.backtrack_seconds", "stats.consolidation_seconds", "provenance.code_version")
+
+
+def _plan_content(p: Path) -> bytes:
+    doc = json.loads(p.read_text())
+    for key in VOLATILE:
+        *parents, last = key.split(".")
+        d = doc
+        for k in parents:
+            d = d.get(k, {})
+        d.pop(last, None)
+    return json.dumps(doc, sort_keys=True).encode()
+
+
 def compare(plan: dict, a: Path, b: Path, what: str) -> list[dict]:
-    """Byte-identical dataset files, plan files and plan-set comparison, between two builds."""
-    def files(root: Path, pattern: str) -> dict[str, bytes]:
-        return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.glob(pattern)) if p.is_file()}
+    """Byte-identical dataset files and plan-set comparison, the same plans (ids, and plan.json apart
+    from :data:`VOLATILE`), byte-identical validation metrics, between two builds."""
+    def files(root: Path, pattern: str, read=Path.read_bytes, key=lambda rel: rel) -> dict[str, bytes]:
+        return {key(str(p.relative_to(root))): read(p) for p in sorted(root.glob(pattern)) if p.is_file()}
 
     out = []
-    for label, pattern in (("dataset Parquet", "transitions/*/**/*.parquet"), ("plan files", "plans/*/plan.json"),
-                           ("plan comparison and metrics", "plans/*/comparison.parquet")):
-        fa, fb = files(a, pattern), files(b, pattern)
+    for label, pattern, read, key in (
+            ("dataset Parquet", "transitions/*/**/*.parquet", Path.read_bytes, lambda r: r),
+            ("plans (ids; plan.json but when and how long)", "plans/*/plan.json", _plan_content, lambda r: r),
+            ("plan comparison Parquet", "plans/*/comparison.parquet", Path.read_bytes, lambda r: r),
+            ("validation metrics Parquet", "validation/*/*/metrics.parquet", Path.read_bytes,
+             lambda r: r.split("/")[1])):  # one run per plan here; the run's id is its start time
+        fa, fb = files(a, pattern, read, key), files(b, pattern, read, key)
         diff = sorted(k for k in set(fa) | set(fb) if fa.get(k) != fb.get(k))
         out.append({"cat": "determinism", "name": f"{label}: {what} vs the first build", "expect": "long",
-                    "outcome": "clean" if fa and not diff else "data loss", "argv": [], "rc": None, "err": "",
-                    "why": f"{len(fa)} files, {len(diff)} differ" + (f" (first {diff[0]})" if diff else ""), "s": None})
+                    "outcome": "clean" if fa and not diff else "not deterministic", "argv": [], "rc": None,
+                    "err": "", "why": f"{len(fa)} files, {len(diff)} differ" + (f" (first {diff[0]})" if diff else ""),
+                    "s": None})
     return out
 
 

@@ -9,6 +9,7 @@ validation, so they are checked the same way.
 
 from __future__ import annotations
 
+import re
 import tomllib
 from pathlib import Path
 from typing import Any, Literal
@@ -75,6 +76,8 @@ BYTES_PER_CONFIGURATION = 7 * 1024
 MAX_STATES = 4_000_000
 #: Most worker processes or threads of one runner.
 MAX_WORKERS = 64
+#: A preset's name: it names files (``dashboard/<name>.html``), so no path separators or markup.
+PRESET_NAME = r"[A-Za-z0-9][A-Za-z0-9._-]*"
 #: Default most physics episodes of one validation run (spec suites or a
 #: ``--configs`` file); ``validation.max_episodes`` raises it.
 MAX_EPISODES = 20_000
@@ -275,6 +278,14 @@ class RunnerSpec(_Section):
 class Spec(_Section):
     name: str
     description: str = ""
+
+    @field_validator("name")
+    @classmethod
+    def _plain_name(cls, v: str) -> str:
+        if not re.fullmatch(PRESET_NAME, v):
+            raise ValueError(f"{v!r} is not a preset name: letters, digits, '.', '_' and '-', first a letter or "
+                             f"digit (it names files, e.g. dashboard/<name>.html)")
+        return v
     world: WorldSpec = WorldSpec()
     configurations: ConfigurationsSpec = ConfigurationsSpec()
     search: SearchSpec = SearchSpec()

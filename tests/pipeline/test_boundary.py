@@ -91,6 +91,9 @@ BAD_SPEC = [
     (["configurations.seed=-1"], ["configurations.seed"]),
     (["configurations.mode=sample", "configurations.n=0"], ["configurations.n"]),
     (["runner.kind=mpi"], ["runner.kind"]),
+    (["name=../../../escaped"], ["name", "'../../../escaped' is not a preset name"]),  # it names files
+    (["name=<img src=x onerror=alert(1)>"], ["name", "is not a preset name"]),
+    (["name=tiny/x"], ["name", "is not a preset name"]),
 ]
 
 
