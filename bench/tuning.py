@@ -41,6 +41,12 @@ EXECUTION_TUNING: dict[str, tuple[str, str]] = {
     "no_reversal": ("developed: among its modes by success", "tuning seed 0"),
     "blocked_alternative": ("developed: on vs off by success", "tuning seed 0"),
     "target_frame": ("reactive rung only: robot vs prototype (bench/reactive_levers.py)", "tuning seed 100"),
+    "redecide_ticks": ("lever: off as developed; 5 / 10 measured on the faithful rung (bench/faithful_levers.py)",
+                       "tuning seed 100"),
+    "forward_end": ("lever: projection as developed; bearing measured on the faithful rung "
+                    "(bench/faithful_levers.py)", "tuning seed 100"),
+    "turn_end": ("lever: frame as developed; bearing measured on the faithful rung (bench/faithful_levers.py)",
+                 "tuning seed 100"),
 }
 #: How each :class:`rplan.plan.model.PlanExecution` field (the plan's own execution) was chosen.
 PLAN_EXECUTION_TUNING: dict[str, tuple[str, str]] = {

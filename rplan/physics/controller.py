@@ -94,6 +94,7 @@ from __future__ import annotations
 import math
 
 from rplan.lattice.world import FORWARD, STOP, TURN_LEFT, TURN_RIGHT
+from rplan.physics.drive_geometry import detour_waypoint, forward_end, turn_end
 from rplan.physics.motion import BACKOFF, DETOUR, FORWARD_MOTION, GET_BEHIND, HEADING, IDLE, PUSH_MOTION, REVERSE, TURN_MOTION
 from rplan.physics.perception import STEP_DI, STEP_DJ, TWO_PI, LatticeView
 from rplan.physics.stepper import BodyIO
@@ -101,19 +102,6 @@ from rplan.physics.stepper import BodyIO
 # phase kinds and drive modes
 _TURN, _DRIVE = 0, 1
 _MOVE, _PUSH, _BACK = 0, 1, 2
-
-
-# --------------------------------------------------------------------------
-# Motion primitives
-# --------------------------------------------------------------------------
-
-
-def _seg_point_distance(ax: float, ay: float, bx: float, by: float, cx: float, cy: float) -> float:
-    """Distance from point ``c`` to segment ``a``-``b``."""
-    dx, dy = bx - ax, by - ay
-    L2 = dx * dx + dy * dy
-    t = 0.0 if L2 == 0.0 else min(1.0, max(0.0, ((cx - ax) * dx + (cy - ay) * dy) / L2))
-    return math.hypot(ax + t * dx - cx, ay + t * dy - cy)
 
 
 class Executor:
@@ -217,24 +205,7 @@ class Executor:
         clear). The box is its circumscribed disc: its orientation is not perceived."""
         p = self.p
         need = p.body.robot_radius + p.executor.detour_clearance_px + self.box_radius
-        bx, by = self.seen[0], self.seen[1]
-        if _seg_point_distance(sx, sy, tx, ty, bx, by) >= need:
-            return None
-        if math.hypot(tx - bx, ty - by) < need:
-            return None  # the target itself touches the box: nothing to gain
-        mx, my = 0.5 * (sx + tx), 0.5 * (sy + ty)
-        L = math.hypot(tx - sx, ty - sy)
-        nx, ny = -(ty - sy) / L, (tx - sx) / L
-        if (bx - mx) * nx + (by - my) * ny > 0:
-            nx, ny = -nx, -ny
-        d = 1.0
-        while d <= 2.0 * L:
-            wx, wy = mx + d * nx, my + d * ny
-            if (_seg_point_distance(sx, sy, wx, wy, bx, by) >= need
-                    and _seg_point_distance(wx, wy, tx, ty, bx, by) >= need):
-                return wx, wy
-            d += 1.0
-        return None
+        return detour_waypoint(sx, sy, tx, ty, self.seen[0], self.seen[1], need)
 
     def start(self, b: int, view: LatticeView) -> None:
         """Plan behaviour ``b`` from the current pose in lattice ``view``."""
@@ -258,7 +229,9 @@ class Executor:
         if pend is not None:
             cont, sx, sy = self._back_off(pend, push, view, sx, sy)
         if b == TURN_LEFT or b == TURN_RIGHT:
-            self.phases.append(self._turn_to(a, view.heading(view.k + (1 if b == TURN_LEFT else -1)), TURN_MOTION))
+            d = 1 if b == TURN_LEFT else -1
+            end = turn_end(view, d, self.seen, a) if self.p.executor.turn_end == "bearing" else view.heading(view.k + d)
+            self.phases.append(self._turn_to(a, end, TURN_MOTION))
         elif b == FORWARD and push:
             self._plan_push(view, k, ti, tj, hk, sx, sy, a, cont)
         elif b == FORWARD:
@@ -313,11 +286,16 @@ class Executor:
             self.phases.append((_DRIVE, _BACK, ux, uy, 0.0, rtx, rty, BACKOFF))
 
     def _plan_move(self, view: LatticeView, ti: int, tj: int, hk: float, sx: float, sy: float, a: float) -> None:
-        """Phases of a forward without a push: drive to lattice point ``(ti, tj)``, then face ``hk``."""
+        """Phases of a forward without a push: drive to lattice point ``(ti, tj)``, then face ``hk``; a
+        straight one (no ``heading_correction``) may end elsewhere (``forward_end``,
+        :func:`rplan.physics.drive_geometry.forward_end`)."""
+        e = self.p.executor
         tx, ty = view.point(ti, tj)
+        if not e.heading_correction and e.forward_end != "projection":
+            tx, ty = forward_end(view, e.forward_end, tx, ty, hk, sx, sy, a, self.seen)
         ph, a = self._goto(sx, sy, a, tx, ty)
         self.phases += ph
-        if self.p.executor.heading_correction:
+        if e.heading_correction:
             t = self._turn_to(a, hk, HEADING)
             if abs(t[1] - a) > 1e-9:
                 self.phases.append(t)

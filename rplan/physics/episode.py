@@ -62,6 +62,7 @@ class Episode:
         self.robot_path = self.box_path = 0.0
         self.motion = MotionLog(self.rx, self.ry, self.spt)
         self.switches = self.decisions = self.stop_run = self.step_i = self.tick = self.untargeted = 0
+        self.since_decision = 0  # control ticks since the last decision
         self.prev_b: int | None = None
         self.b, self.requested, self.provenance = -1, None, None
         self.provenance_counts = dict.fromkeys(PROVENANCES, 0)
@@ -144,7 +145,9 @@ class Episode:
             return True
         bx, by = lf.box(state, self.rx, self.ry, theta) if lf is not None else box_seen(state, self.rx, self.ry, theta)
         ex.see_box(bx, by, self.rx, self.ry)
-        if ex.active:
+        n = self.params.executor.redecide_ticks
+        due = n and self.since_decision >= n and (self.b == FORWARD or self.params.executor.redecide_in == "any")
+        if ex.active and not due:  # a behaviour runs, no re-decision due
             return False
         if lf is not None:
             state = lf.estimate(state, self.rx, self.ry, theta)
@@ -157,19 +160,26 @@ class Episode:
         return True
 
     def act(self, action: int) -> None:
-        """Take the due decision (``action``: a behaviour code or a Decision), then run the tick."""
+        """Take the due decision (``action``: a behaviour code or a Decision), then run the tick. A
+        re-decision (``redecide_ticks``) naming the running behaviour lets it run on."""
         b = int(action)
         if b not in VALID_CODES:
             raise ValueError(f"policy returned behaviour {b!r}; valid codes are {sorted(VALID_CODES)}")
         self.decisions += 1
+        self.since_decision = 0
         self.requested = b
-        self.motion.begin(b)
         if self.ex is None:
+            self.motion.begin(b)
             self.b, self.info, self.provenance = b, getattr(action, "info", None), agent_provenance(action)
         else:
-            self.b, self.info, self.provenance = decide(action, self.params, self.ex, self.view)
-            self.view = self._behaviour_view(self.b, self.info)
-            self.ex.start(self.b, self.view)
+            executed, info, provenance = decide(action, self.params, self.ex, self.view)
+            if self.ex.active and executed == self.ex.b:
+                self.info, self.provenance = info, provenance
+            else:
+                self.motion.begin(b)
+                self.b, self.info, self.provenance = executed, info, provenance
+                self.view = self._behaviour_view(self.b, self.info)
+                self.ex.start(self.b, self.view)
         self.provenance_counts[self.provenance] += 1
         self._tick_end(True)
 
@@ -204,6 +214,7 @@ class Episode:
             self.rows.append(self._row(decided))
         self._physics()
         self.tick += 1
+        self.since_decision += 1
 
     def _row(self, decided: bool) -> tuple:
         """This tick's trace row, in :data:`rplan.physics.bodies.TRACE_COLUMNS` order."""

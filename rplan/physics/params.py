@@ -27,6 +27,15 @@ EXECUTION_MODES = ("lattice", "tick")
 PERCEPTION_MODES = ("lattice", "raw")
 PUSH_BACKOFF_MODES = ("lazy", "always", "none")
 NO_REVERSAL_MODES = ("forward", "continue", "off")
+#: Where a straight forward (``heading_correction`` off) ends: at its target's projection on the heading line;
+#: there or where the box's bearing reaches the one it has in the target state, whichever comes first; or
+#: where the box's distance reaches the target state's (within two lattice steps; else the projection).
+FORWARD_END_MODES = ("projection", "bearing", "distance")
+#: Where a turn ends: at the target frame's next heading, or where the box is seen at its bearing in the
+#: target state (when that is a turn the same way of at most 90 deg).
+TURN_END_MODES = ("frame", "bearing")
+#: Which running behaviours a re-decision (``redecide_ticks``) may interrupt: forwards only, or any.
+REDECIDE_IN = ("forward", "any")
 TARGET_FRAMES = ("robot", "prototype")
 
 
@@ -126,6 +135,15 @@ class ExecutionParams:
     target behind is driven to backwards; off: never), ``get_behind`` (a push
     first drives to the push point behind the box; off: it pushes from where
     the robot is).
+    The plan deciding more, for the behaviour-faithful rung: ``redecide_ticks``
+    (0: the plan is consulted when a behaviour has completed; ``N``: also every
+    ``N`` control ticks while a forward runs, or any behaviour with
+    ``redecide_in = "any"``, :data:`REDECIDE_IN`; a re-decision naming the
+    running behaviour lets it run on, another behaviour starts from there);
+    ``forward_end`` (:data:`FORWARD_END_MODES`; a straight forward also ends
+    where the box's bearing reaches the target state's, the state the winning
+    filter state's transition leads to); ``turn_end`` (:data:`TURN_END_MODES`;
+    a turn ends where the box is seen at its bearing in the target state).
     ``target_frame`` (with ``perception = "raw"``): where a decided behaviour's
     lattice transition is laid: ``"robot"``, a world-aligned lattice through
     the robot (:func:`rplan.physics.perception.robot_view`), or
@@ -156,6 +174,10 @@ class ExecutionParams:
     no_reversal: str = "forward"
     blocked_alternative: bool = True
     target_frame: str = "robot"
+    redecide_ticks: int = 0
+    redecide_in: str = "forward"
+    forward_end: str = "projection"
+    turn_end: str = "frame"
 
     def __post_init__(self) -> None:
         _check(self, ("cell_min_frac", "cell_max_frac", "frame_rot_scale_deg",
@@ -164,11 +186,15 @@ class ExecutionParams:
                ("frame_tolerance_px", "lateral_tolerance_px", "detour_clearance_px"))
         for name, allowed in (("execution", EXECUTION_MODES), ("perception", PERCEPTION_MODES),
                               ("push_backoff", PUSH_BACKOFF_MODES), ("no_reversal", NO_REVERSAL_MODES),
-                              ("target_frame", TARGET_FRAMES)):
+                              ("target_frame", TARGET_FRAMES), ("forward_end", FORWARD_END_MODES),
+                              ("turn_end", TURN_END_MODES), ("redecide_in", REDECIDE_IN)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"ExecutionParams.{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if not self.cell_min_frac <= 1.0 <= self.cell_max_frac:
             raise ValueError("ExecutionParams: need cell_min_frac <= 1 <= cell_max_frac")
+        n = self.redecide_ticks
+        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+            raise ValueError(f"ExecutionParams.redecide_ticks must be an integer >= 0, got {self.redecide_ticks!r}")
         if self.target_frame == "prototype" and self.perception != "raw":
             raise ValueError("ExecutionParams.target_frame 'prototype' needs perception 'raw'")
 

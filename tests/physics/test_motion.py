@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 
@@ -12,12 +13,12 @@ import rplan
 
 from rplan.lattice.cspace import features_one
 from rplan.lattice.world import World
-from rplan.physics import ablation, episode
+from rplan.physics import ablation, drive_geometry, episode
 from rplan.physics.bodies import EpisodeConfig, PhysicsWorld, build_world
 from rplan.physics.controller import Executor
 from rplan.physics.metrics import motion_shares, summarise
 from rplan.physics.motion import CORRECTION_KINDS, MOTION_COLUMNS, MOTION_KINDS, PRIMITIVE_KINDS
-from rplan.physics.params import PhysicsParams
+from rplan.physics.params import ExecutionParams, PhysicsParams
 from rplan.physics.perception import PUSH_WINDOW_TICKS, LandmarkFilter
 from rplan.physics.runs import METRIC_COLUMNS, run_suite
 from rplan.physics.suites import unseen_suite
@@ -152,3 +153,41 @@ def test_a_pushed_box_is_estimated_from_the_last_offsets():
     assert bx == pytest.approx(rx + sum(o[0] for o in last) / len(last)) and by == pytest.approx(0.0, abs=1e-9)
     lf.update(state, rx, 0.0, 0.0, box_static=True)  # at rest again: the resting average, the window gone
     assert not lf.push and lf.box(state, rx, 0.0, 0.0) == pytest.approx((rx + 15.0, 0.0))
+
+
+# --------------------------------------------------------------------------
+# The behaviour-faithful levers: the plan decides more, the executor corrects nothing
+# --------------------------------------------------------------------------
+
+FAITHFUL_LEVERS = {"redecide_ticks": 3, "forward_end": "bearing", "turn_end": "bearing"}
+
+
+def test_the_faithful_levers_correct_nothing_and_count_re_decisions_as_decisions(small_plan, starts):
+    """With the levers on, no step goes to a correction, turns stay in place, every decision is the plan's,
+    and a decision comes at least every ``redecide_ticks`` control ticks (re-decisions are decisions)."""
+    n = FAITHFUL_LEVERS["redecide_ticks"]
+    m = _run(small_plan, starts, "behaviour_faithful", **FAITHFUL_LEVERS)
+    base = _run(small_plan, starts, "behaviour_faithful")
+    assert (m[[f"ticks_{k}" for k in CORRECTION_KINDS]].to_numpy() == 0).all()
+    assert (m.dist_turn < 0.05 * m.robot_path_px + 1.0).all()
+    assert (m.prov_plan == m.decisions).all()
+    assert (m.decisions * n >= m.ticks - n).all()
+    assert (m.decisions / m.ticks).mean() > (base.decisions / base.ticks).mean()
+
+
+def test_bearing_reached_and_detour_waypoint():
+    # along +x from the origin, box at (10, 5): seen at 45 deg left after 5 px, at 90 deg after 10 px
+    assert drive_geometry.bearing_reached(0.0, 0.0, 0.0, 10.0, 5.0, math.radians(45.0)) == pytest.approx(5.0)
+    assert drive_geometry.bearing_reached(0.0, 0.0, 0.0, 10.0, 5.0, math.radians(90.0)) == pytest.approx(10.0)
+    assert drive_geometry.bearing_reached(0.0, 0.0, 0.0, 10.0, 5.0, math.radians(-45.0)) is None  # other side
+    assert drive_geometry.bearing_reached(0.0, 0.0, 0.0, 10.0, 5.0, math.radians(20.0)) is None  # already passed
+    assert drive_geometry.detour_waypoint(0.0, 0.0, 20.0, 0.0, 10.0, 30.0, 5.0) is None  # straight is clear
+    wx, wy = drive_geometry.detour_waypoint(0.0, 0.0, 40.0, 0.0, 20.0, 1.0, 5.0)
+    assert wy < 0 and drive_geometry.seg_point_distance(0.0, 0.0, wx, wy, 20.0, 1.0) >= 5.0
+
+
+@pytest.mark.parametrize("bad", [{"redecide_ticks": -1}, {"redecide_ticks": 1.5}, {"forward_end": "box"},
+                                 {"turn_end": "exact"}])
+def test_the_faithful_levers_reject_bad_values(bad):
+    with pytest.raises(ValueError):
+        ExecutionParams(**bad)
