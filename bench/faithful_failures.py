@@ -2,10 +2,10 @@
 forwards and turns land from the lattice behaviour the winning filter state stands for.
 
     nice -n 10 .venv/bin/python bench/faithful_failures.py PLAN_DIR [--tuning-seed 100] [--episodes 200] \
-        [--lever NAME] [--workers 2]
+        [--lever NAME ...] [--workers 2]
 
-Runs the ``behaviour_faithful`` rung (``--lever``: with the overrides of that row of
-:data:`bench.faithful_levers.LEVERS`) on ``--episodes`` unseen starts of tuning seed ``--tuning-seed`` with
+Runs the ``behaviour_faithful`` rung with the overrides of each ``--lever`` (rows of
+:data:`bench.faithful_levers.LEVERS`; default: the rung alone and with the lever the tuning rows chose) on ``--episodes`` unseen starts of tuning seed ``--tuning-seed`` with
 traces, then classifies every failed episode by its last :data:`TAIL` decisions:
 
 * ``turn cycle at a standstill``: only turns, the robot's position unchanged (a memoryless plan alternating
@@ -53,6 +53,8 @@ SIDE_DEG = 30.0
 CONTACT_SLACK_PX = 3.0
 #: The robot or box "moved" over the tail when its path there is longer than this (px).
 MOVED_PX = 2.0
+#: The rows run by default: the rung alone and with the lever the tuning rows chose.
+DEFAULT_LEVERS = ("behaviour_faithful (no lever)", "(1) re-decide every 5 ticks during a forward")
 PATTERNS = ("turn cycle at a standstill", "box carried beside the robot", "push into a wall or corner",
             "forward blocked", "other")
 
@@ -123,7 +125,7 @@ def _q(x: pd.Series) -> str:
     return "-" if not len(x) else f"{x.median():.1f} / {x.quantile(0.9):.1f} / {x.max():.1f}"
 
 
-def report(plan_id: str, a, m: pd.DataFrame, fails: pd.DataFrame, errs: pd.DataFrame) -> str:
+def report(plan_id: str, a, lever: str, m: pd.DataFrame, fails: pd.DataFrame, errs: pd.DataFrame) -> str:
     n, k = len(m), int(m.success.sum())
     lo, hi = wilson_interval(k, n)
     body = []
@@ -139,7 +141,6 @@ def report(plan_id: str, a, m: pd.DataFrame, fails: pd.DataFrame, errs: pd.DataF
         for failed, who in ((False, "successful"), (True, "failed")):
             e = errs[(errs.behaviour == beh) & (errs.failed == failed)]
             err_body.append([name, who, str(len(e)), _q(e.error_deg.dropna()), _q(e.distance.dropna())])
-    lever = a.lever or "behaviour_faithful (no lever)"
     return "\n".join([
         f"## Behaviour-faithful failures (plan `{plan_id[:8]}`, tuning seed {a.tuning_seed}, row `{lever}`)", "",
         f"{n} unseen starts, {k} successes ({100 * k / n:.1f}%, 95% CI {100 * lo:.1f}-{100 * hi:.1f}). Each failed "
@@ -155,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("plan")
     ap.add_argument("--tuning-seed", type=int, default=100)
     ap.add_argument("--episodes", type=int, default=200)
-    ap.add_argument("--lever", default="", help="a row name of bench/faithful_levers.py's LEVERS")
+    ap.add_argument("--lever", action="append", help="a row name of bench/faithful_levers.py's LEVERS (repeatable)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default=str(OUT))
     a = ap.parse_args(argv)
@@ -164,17 +165,21 @@ def main(argv: list[str] | None = None) -> int:
     if not Path(a.plan, "plan.json").is_file():
         raise SystemExit(f"faithful_failures: {a.plan} is not a plan directory (no plan.json)")
     levers = {name: ov for name, _, ov in LEVERS}
-    if a.lever and a.lever not in levers:
-        raise SystemExit(f"faithful_failures: unknown --lever {a.lever!r} (rows: {', '.join(levers)})")
+    chosen = a.lever or list(DEFAULT_LEVERS)
+    unknown = [x for x in chosen if x not in levers]
+    if unknown:
+        raise SystemExit(f"faithful_failures: unknown --lever {unknown[0]!r} (rows: {', '.join(levers)})")
     t = time.perf_counter()
-    jobs = [(a.plan, levers.get(a.lever, {}), a.tuning_seed, a.episodes, range(i, min(a.episodes, i + CHUNK)))
-            for i in range(0, a.episodes, CHUNK)]
-    with ProcessPoolExecutor(a.workers) as ex:
-        parts = list(ex.map(_chunk, jobs))
-    m = pd.concat([p[0] for p in parts], ignore_index=True)
-    fails = pd.concat([p[1] for p in parts], ignore_index=True)
-    errs = pd.concat([p[2] for p in parts], ignore_index=True)
-    text = report(load_plan(a.plan).plan_id, a, m, fails, errs)
+    plan_id = load_plan(a.plan).plan_id
+    sections = []
+    for lever in chosen:
+        jobs = [(a.plan, levers[lever], a.tuning_seed, a.episodes, range(i, min(a.episodes, i + CHUNK)))
+                for i in range(0, a.episodes, CHUNK)]
+        with ProcessPoolExecutor(a.workers) as ex:
+            parts = list(ex.map(_chunk, jobs))
+        m, fails, errs = (pd.concat([p[i] for p in parts], ignore_index=True) for i in range(3))
+        sections.append(report(plan_id, a, lever, m, fails, errs))
+    text = "\n".join(sections)
     print(text)
     print(f"({time.perf_counter() - t:.0f} s)")
     Path(a.out).write_text(text)

@@ -8,8 +8,9 @@ Part 1 (tuning seed ``--tuning-seed``, ``--tuning-episodes`` unseen starts): the
 (``redecide_ticks``: the plan consulted again every N control ticks while a behaviour runs) or the winning
 filter state saying more precisely when a forward ends (``forward_end = "bearing"``), then their
 combination; a row with the reversal guard (a rule rewriting the plan's choice, so not plan-made) is kept
-for reference. Part 2 (held-out seed ``--seed``, the same episodes for every row): ``reactive``,
-``behaviour_faithful``, the rung with the combination and ``raw_completion``. Every row: success with its
+for reference. Part 2 (held-out seed ``--seed``, the same episodes for every row): the rung the tuning rows chose
+(:data:`CHOSEN`), beside ``reactive``, ``behaviour_faithful`` and ``raw_completion`` as
+``bench/executor_levers.py`` measured them on these episodes (read from its JSON record). Every row: success with its
 95% Wilson interval, the decisions per episode and the share of plan-made decisions, and where the motion
 went (:mod:`rplan.physics.motion`). Writes Markdown to stdout and ``bench/faithful_levers.md``, the
 summaries to ``bench/faithful_levers.json``.
@@ -31,8 +32,10 @@ from tuning import TUNING_SEEDS  # bench/tuning.py, beside this script
 OUT = Path(__file__).with_name("faithful_levers.md")
 BF = "behaviour_faithful"
 #: (row, rung, execution overrides after the rung's)
-#: The combination: the levers that did not lose on tuning seeds.
+#: The combination: the levers that did not lose alone on tuning seeds ((1) at 5 ticks, (3)).
 COMBINED = {"redecide_ticks": 5, "forward_end": "bearing"}
+#: The rung the tuning rows chose: (1) alone at 5 ticks (the combination lost to it).
+CHOSEN = "behaviour_faithful_redecide"
 LEVERS = (
     ("behaviour_faithful (no lever)", BF, {}),
     ("(1) re-decide every 5 ticks, during any behaviour", BF, {"redecide_ticks": 5, "redecide_in": "any"}),
@@ -45,7 +48,7 @@ LEVERS = (
     ("(1) every 5 ticks + (3): combined", BF, COMBINED),
     ("reversal guard (a rule, not plan-made; reference)", BF, {"no_reversal": "forward"}),
 )
-HELD_OUT = (("reactive", "reactive", {}), (BF, BF, {}), ("behaviour_faithful + (1) + (3)", BF, COMBINED),
+HELD_OUT = (("reactive", "reactive", {}), (BF, BF, {}), (CHOSEN, CHOSEN, {}),
             ("raw_completion", "raw_completion", {}))
 
 
@@ -58,6 +61,22 @@ def lever_table(summ: dict, rows) -> str:
                      _pct(s["plan_decision_share"]), _pct(corr), str(s["failures"] or "-")])
     return _table(["lever", "n", "success (95% CI)", "decisions / episode (median)", "plan-made decisions",
                    "ticks on corrections", "failures"], body)
+
+
+def _executor_levers_rows(a, plan_id: str) -> dict:
+    """The held-out rows of ``reactive``, ``behaviour_faithful`` and ``raw_completion`` as
+    ``bench/executor_levers.py`` measured them: the same episodes and per-episode seeds (suite draws and
+    ``config_index`` depend only on the seed and the suite sizes, checked here), and code that runs those rungs
+    unchanged (the new levers default off)."""
+    path = Path(__file__).with_name("executor_levers.json")
+    ex = json.loads(path.read_text())
+    held = ex["held_out"]
+    sizes = {s: held[f"{BF}/{s}"]["n"] for s in ("unseen", "outside_map")}
+    if ex["seed"] != a.seed or sizes != {"unseen": a.episodes, "outside_map": a.outside} or plan_id[:8] not in ex["plan"]:
+        raise SystemExit(f"faithful_levers: {path.name} holds seed {ex['seed']}, {sizes}, plan {ex['plan']}: "
+                         f"not the episodes asked for (seed {a.seed}, {a.episodes} unseen, {a.outside} outside_map)")
+    return {k: v for k, v in held.items() if k.split("/")[0] in {r[0] for r in HELD_OUT} and
+            k.split("/")[1] in sizes}
 
 
 def report(rec: dict) -> str:
@@ -89,6 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--episodes", type=int, default=500)
     ap.add_argument("--outside", type=int, default=150)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--only", default="", help="tuning: re-run only the rows whose name contains this, keep the rest")
     ap.add_argument("--out", default=str(OUT))
     a = ap.parse_args(argv)
     if a.tuning_seed not in TUNING_SEEDS:
@@ -102,13 +122,16 @@ def main(argv: list[str] | None = None) -> int:
     t = time.perf_counter()
     plan_id = load_plan(a.plan).plan_id
     if a.part == "tuning":
-        m = run_rows(a.plan, LEVERS, (a.tuning_episodes, 0, 0), a.tuning_seed, a.workers)
+        rows = tuple(r for r in LEVERS if a.only in r[0])
+        m = run_rows(a.plan, rows, (a.tuning_episodes, 0, 0), a.tuning_seed, a.workers)
+        kept = rec.get("tuning", {}).get("summaries", {}) if a.only else {}
         rec["tuning"] = {"plan": a.plan, "plan_id": plan_id, "seed": a.tuning_seed,
-                         "summaries": summarise(m, by=("row",))}
+                         "summaries": {**kept, **summarise(m, by=("row",))}}
     else:
-        m = run_rows(a.plan, HELD_OUT, (a.episodes, a.outside, 0), a.seed, a.workers)
+        m = run_rows(a.plan, HELD_OUT[2:3], (a.episodes, a.outside, 0), a.seed, a.workers)
+        summ = summarise(m, by=("row", "suite"))
         rec["held_out"] = {"plan": a.plan, "plan_id": plan_id, "seed": a.seed, "suites": list(dict.fromkeys(m.suite)),
-                           "summaries": summarise(m, by=("row", "suite"))}
+                           "summaries": {**_executor_levers_rows(a, plan_id), **summ}}
     rec[a.part]["seconds"] = time.perf_counter() - t
     text = report(rec)
     print(text)

@@ -97,11 +97,9 @@ from rplan.lattice.world import FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from rplan.physics.drive_geometry import detour_waypoint, forward_end, turn_end
 from rplan.physics.motion import BACKOFF, DETOUR, FORWARD_MOTION, GET_BEHIND, HEADING, IDLE, PUSH_MOTION, REVERSE, TURN_MOTION
 from rplan.physics.perception import STEP_DI, STEP_DJ, TWO_PI, LatticeView
+from rplan.physics.phases import BACK, DRIVE, MOVE, PUSH, TURN, brake_phase, turn_phase
 from rplan.physics.stepper import BodyIO
 
-# phase kinds and drive modes
-_TURN, _DRIVE = 0, 1
-_MOVE, _PUSH, _BACK = 0, 1, 2
 
 
 class Executor:
@@ -152,10 +150,6 @@ class Executor:
         return bx + adv * ux, by + adv * uy
 
     # --- planning one primitive ---------------------------------------
-    @staticmethod
-    def _turn_to(a_from: float, target: float, kind: int) -> tuple:
-        return (_TURN, a_from + math.remainder(target - a_from, TWO_PI), kind)
-
     def _goto(self, sx: float, sy: float, a: float, tx: float, ty: float, kind: int | None = None) -> tuple[list, float]:
         """Phases from ``(sx, sy)`` heading ``a`` to ``(tx, ty)``; returns (phases, final heading).
 
@@ -179,9 +173,9 @@ class Executor:
                 if abs(along) < e.position_tolerance_px:
                     return out, a
             if along > 0:
-                out.append((_DRIVE, _MOVE, ux, uy, along, tx, ty, FORWARD_MOTION if kind is None else kind))
+                out.append((DRIVE, MOVE, ux, uy, along, tx, ty, FORWARD_MOTION if kind is None else kind))
             elif e.reverse_drive:
-                out.append((_DRIVE, _BACK, ux, uy, -along, tx, ty, REVERSE if kind is None else kind))
+                out.append((DRIVE, BACK, ux, uy, -along, tx, ty, REVERSE if kind is None else kind))
             return out, a
         pts = [(tx, ty)] if way is None else [way, (tx, ty)]
         if way is not None:
@@ -191,11 +185,11 @@ class Executor:
         cx, cy = sx, sy
         for qx, qy in pts:
             ang = math.atan2(qy - cy, qx - cx)
-            t = self._turn_to(a, ang, HEADING if kind is None else kind)
+            t = turn_phase(a, ang, HEADING if kind is None else kind)
             if abs(t[1] - a) > 1e-9:
                 out.append(t)
                 a = t[1]
-            out.append((_DRIVE, _MOVE, math.cos(ang), math.sin(ang), math.hypot(qx - cx, qy - cy), qx, qy,
+            out.append((DRIVE, MOVE, math.cos(ang), math.sin(ang), math.hypot(qx - cx, qy - cy), qx, qy,
                         FORWARD_MOTION if kind is None else kind))
             cx, cy = qx, qy
         return out, a
@@ -218,6 +212,11 @@ class Executor:
         a = r.angle
         pos = r.position
         sx, sy = pos.x, pos.y
+        vel = r.velocity  # a re-decision interrupted a forward drive: it comes to rest first
+        brake = brake_phase(self.phase if self.active else None, vel.x, vel.y, self.brake, sx, sy)
+        if brake is not None:
+            self.phases.append(brake)
+            sx, sy = brake[5], brake[6]
         pend, self.pending_back = self.pending_back, None
         push = False
         if b == FORWARD:
@@ -231,7 +230,7 @@ class Executor:
         if b == TURN_LEFT or b == TURN_RIGHT:
             d = 1 if b == TURN_LEFT else -1
             end = turn_end(view, d, self.seen, a) if self.p.executor.turn_end == "bearing" else view.heading(view.k + d)
-            self.phases.append(self._turn_to(a, end, TURN_MOTION))
+            self.phases.append(turn_phase(a, end, TURN_MOTION))
         elif b == FORWARD and push:
             self._plan_push(view, k, ti, tj, hk, sx, sy, a, cont)
         elif b == FORWARD:
@@ -256,7 +255,7 @@ class Executor:
             x0, y0 = view.point(view.ri, view.rj)
             d = (sx - x0) * ux + (sy - y0) * uy
             if d > self.p.executor.position_tolerance_px:
-                self.phases.append((_DRIVE, _BACK, ux, uy, d, x0, y0, BACKOFF))
+                self.phases.append((DRIVE, BACK, ux, uy, d, x0, y0, BACKOFF))
                 sx, sy = sx - d * ux, sy - d * uy
         return cont, sx, sy
 
@@ -274,16 +273,16 @@ class Executor:
             ph, a = self._goto(sx, sy, a, x0, y0, GET_BEHIND)
             self.phases += ph
         if e.heading_correction:
-            t = self._turn_to(a, hk, HEADING)
+            t = turn_phase(a, hk, HEADING)
             if abs(t[1] - a) > 1e-9:
                 self.phases.append(t)
         else:
             ux, uy = math.cos(a), math.sin(a)
         btx, bty = view.point(view.bi + STEP_DI[k], view.bj + STEP_DJ[k])
         rtx, rty = view.point(ti, tj)
-        self.phases.append((_DRIVE, _PUSH, ux, uy, math.hypot(rtx - x0, rty - y0), btx, bty, PUSH_MOTION))
+        self.phases.append((DRIVE, PUSH, ux, uy, math.hypot(rtx - x0, rty - y0), btx, bty, PUSH_MOTION))
         if e.push_backoff == "always":
-            self.phases.append((_DRIVE, _BACK, ux, uy, 0.0, rtx, rty, BACKOFF))
+            self.phases.append((DRIVE, BACK, ux, uy, 0.0, rtx, rty, BACKOFF))
 
     def _plan_move(self, view: LatticeView, ti: int, tj: int, hk: float, sx: float, sy: float, a: float) -> None:
         """Phases of a forward without a push: drive to lattice point ``(ti, tj)``, then face ``hk``; a
@@ -296,7 +295,7 @@ class Executor:
         ph, a = self._goto(sx, sy, a, tx, ty)
         self.phases += ph
         if e.heading_correction:
-            t = self._turn_to(a, hk, HEADING)
+            t = turn_phase(a, hk, HEADING)
             if abs(t[1] - a) > 1e-9:
                 self.phases.append(t)
 
@@ -307,9 +306,9 @@ class Executor:
             return
         ph = self.phases.pop(0)
         self.phase = ph
-        if ph[0] == _TURN:
+        if ph[0] == TURN:
             dur = abs(ph[1] - self.robot.angle) / self.omega
-        elif ph[1] == _PUSH:
+        elif ph[1] == PUSH:
             dur = (ph[4] + 0.5 * self.p.plan.cell_px) / self.v  # the step plus closing the contact gap
         else:
             pos = self.robot.position
@@ -331,7 +330,7 @@ class Executor:
         dt = self.dt
         while self.active:
             ph = self.phase
-            if ph[0] == _TURN:
+            if ph[0] == TURN:
                 rem = ph[1] - r.angle()
                 if abs(rem) < 1e-6:
                     self._next_phase()
@@ -346,10 +345,10 @@ class Executor:
             pos = r.pos()
             vel = r.vel()
             vnow = vel.x * ux + vel.y * uy
-            if mode == _MOVE:
+            if mode == MOVE:
                 rem = (tx - pos.x) * ux + (ty - pos.y) * uy
                 sign = 1.0
-            elif mode == _PUSH:  # until the (perceived) box centre is on its target
+            elif mode == PUSH:  # until the (perceived) box centre is on its target
                 bx, by = self._box_now(ux, uy, pos)
                 rem = (tx - bx) * ux + (ty - by) * uy
                 sign = 1.0
@@ -358,7 +357,7 @@ class Executor:
                 vnow = -vnow
                 sign = -1.0
             if rem <= 1e-3:
-                if mode == _PUSH and self.p.executor.push_backoff == "lazy":
+                if mode == PUSH and self.p.executor.push_backoff == "lazy":
                     self.pending_back = (ux, uy)
                 self._next_phase()
                 continue
@@ -375,7 +374,7 @@ class Executor:
     def pushing(self) -> bool:
         """A push phase is running (the box may be moving)."""
         ph = self.phase
-        return bool(self.active and ph is not None and ph[0] == _DRIVE and ph[1] == _PUSH)
+        return bool(self.active and ph is not None and ph[0] == DRIVE and ph[1] == PUSH)
 
     def update(self) -> None:
         """After a physics step: count; a phase that overruns is blocked."""
@@ -384,7 +383,7 @@ class Executor:
         self.phase_steps += 1
         if self.phase_steps >= self.max_steps:
             ph = self.phase
-            if ph is not None and ph[0] == _DRIVE and ph[1] == _BACK:
+            if ph is not None and ph[0] == DRIVE and ph[1] == BACK:
                 self._next_phase()  # cannot back off further (a wall): carry on from here
                 return
             self.active = False

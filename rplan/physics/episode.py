@@ -67,7 +67,7 @@ class Episode:
         self.b, self.requested, self.provenance = -1, None, None
         self.provenance_counts = dict.fromkeys(PROVENANCES, 0)
         self.info: Mapping[str, Any] | None = None
-        self.view = None
+        self.view = self.running_view = None
         self.heading, self.state, self.obs = config.heading_deg, None, None
         self.kicked = self.over = False
         self.failure = ""
@@ -173,12 +173,12 @@ class Episode:
             self.b, self.info, self.provenance = b, getattr(action, "info", None), agent_provenance(action)
         else:
             executed, info, provenance = decide(action, self.params, self.ex, self.view)
-            if self.ex.active and executed == self.ex.b:
-                self.info, self.provenance = info, provenance
+            if self.ex.active and executed == self.ex.b:  # runs on, in its own frame
+                self.info, self.provenance, self.view = info, provenance, self.running_view
             else:
                 self.motion.begin(b)
                 self.b, self.info, self.provenance = executed, info, provenance
-                self.view = self._behaviour_view(self.b, self.info)
+                self.view = self.running_view = self._behaviour_view(self.b, self.info)
                 self.ex.start(self.b, self.view)
         self.provenance_counts[self.provenance] += 1
         self._tick_end(True)

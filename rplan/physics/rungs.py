@@ -68,6 +68,10 @@ RUNGS: tuple[Rung, ...] = (
                                         **NO_CORRECTIONS},
          "the reactive rung with every executor correction off: a forward drives straight along the heading, a "
          "turn rotates in place, a push drives straight; the winning filter state says only when each ends"),
+    Rung("behaviour_faithful_redecide", "plan", {"perception": "raw", "target_frame": "prototype", **NO_RULES,
+                                                 **NO_CORRECTIONS, "redecide_ticks": 5},
+         "the behaviour-faithful rung with the plan deciding more: consulted again every 5 control ticks while a "
+         "forward runs (the same behaviour runs on, another starts there); no executor correction"),
     Rung("raw_completion", "plan", {"perception": "raw", **NO_RULES},
          "raw 6-D state, a decision when the behaviour has completed, no rewriting rule"),
     Rung("canonical_no_rules", "plan", {"range_robot_box_px": math.inf, "range_box_goal_px": math.inf, **NO_RULES},

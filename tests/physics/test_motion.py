@@ -159,20 +159,22 @@ def test_a_pushed_box_is_estimated_from_the_last_offsets():
 # The behaviour-faithful levers: the plan decides more, the executor corrects nothing
 # --------------------------------------------------------------------------
 
-FAITHFUL_LEVERS = {"redecide_ticks": 3, "forward_end": "bearing", "turn_end": "bearing"}
+FAITHFUL_LEVERS = {"redecide_ticks": 3, "redecide_in": "any", "forward_end": "bearing", "turn_end": "bearing"}
 
 
-def test_the_faithful_levers_correct_nothing_and_count_re_decisions_as_decisions(small_plan, starts):
-    """With the levers on, no step goes to a correction, turns stay in place, every decision is the plan's,
-    and a decision comes at least every ``redecide_ticks`` control ticks (re-decisions are decisions)."""
-    n = FAITHFUL_LEVERS["redecide_ticks"]
-    m = _run(small_plan, starts, "behaviour_faithful", **FAITHFUL_LEVERS)
+@pytest.mark.parametrize("rung, over", [("behaviour_faithful", FAITHFUL_LEVERS), ("behaviour_faithful_redecide", {})])
+def test_the_faithful_levers_correct_nothing_and_count_re_decisions_as_decisions(small_plan, starts, rung, over):
+    """With the levers on, no step goes to a correction, turns stay in place (an interrupted forward brakes as a
+    forward), every decision is the plan's, and re-decisions are counted as decisions."""
+    m = _run(small_plan, starts, rung, **over)
     base = _run(small_plan, starts, "behaviour_faithful")
     assert (m[[f"ticks_{k}" for k in CORRECTION_KINDS]].to_numpy() == 0).all()
     assert (m.dist_turn < 0.05 * m.robot_path_px + 1.0).all()
     assert (m.prov_plan == m.decisions).all()
-    assert (m.decisions * n >= m.ticks - n).all()
     assert (m.decisions / m.ticks).mean() > (base.decisions / base.ticks).mean()
+    if over.get("redecide_in") == "any":  # a decision at least every redecide_ticks control ticks
+        n = over["redecide_ticks"]
+        assert (m.decisions * n >= m.ticks - n).all()
 
 
 def test_bearing_reached_and_detour_waypoint():
