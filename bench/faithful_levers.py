@@ -42,6 +42,8 @@ LEVERS = (
     ("(1) re-decide every 2 ticks during a forward", BF, {"redecide_ticks": 2}),
     ("(1) re-decide every 5 ticks during a forward", BF, {"redecide_ticks": 5}),
     ("(1) re-decide every 10 ticks during a forward", BF, {"redecide_ticks": 10}),
+    ("(1) every 5 ticks, a turn begun while still rolling (it curves: not faithful; reference)", BF,
+     {"redecide_ticks": 5, "redecide_brake": False}),
     ("(2) a turn ends at the box's recorded bearing", BF, {"turn_end": "bearing"}),
     ("(3) a forward ends at the box's recorded bearing", BF, {"forward_end": "bearing"}),
     ("(3') a forward ends at the box's recorded distance", BF, {"forward_end": "distance"}),

@@ -43,6 +43,8 @@ EXECUTION_TUNING: dict[str, tuple[str, str]] = {
     "target_frame": ("reactive rung only: robot vs prototype (bench/reactive_levers.py)", "tuning seed 100"),
     "redecide_ticks": ("lever: off as developed; 5 / 10 measured on the faithful rung (bench/faithful_levers.py)",
                        "tuning seed 100"),
+    "redecide_in": ("lever: forward vs any (bench/faithful_levers.py)", "tuning seed 100"),
+    "redecide_brake": ("design: a turn stays in place (off measured by bench/faithful_levers.py)", "tuning seed 100"),
     "forward_end": ("lever: projection as developed; bearing measured on the faithful rung "
                     "(bench/faithful_levers.py)", "tuning seed 100"),
     "turn_end": ("lever: frame as developed; bearing measured on the faithful rung (bench/faithful_levers.py)",

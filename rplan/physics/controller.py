@@ -213,7 +213,8 @@ class Executor:
         pos = r.position
         sx, sy = pos.x, pos.y
         vel = r.velocity  # a re-decision interrupted a forward drive: it comes to rest first
-        brake = brake_phase(self.phase if self.active else None, vel.x, vel.y, self.brake, sx, sy)
+        rolling = self.active and self.p.executor.redecide_brake
+        brake = brake_phase(self.phase if rolling else None, vel.x, vel.y, self.brake, sx, sy)
         if brake is not None:
             self.phases.append(brake)
             sx, sy = brake[5], brake[6]

@@ -139,7 +139,9 @@ class ExecutionParams:
     (0: the plan is consulted when a behaviour has completed; ``N``: also every
     ``N`` control ticks while a forward runs, or any behaviour with
     ``redecide_in = "any"``, :data:`REDECIDE_IN`; a re-decision naming the
-    running behaviour lets it run on, another behaviour starts from there);
+    running behaviour lets it run on, another behaviour starts once the
+    forward has braked to rest, as part of the forward; ``redecide_brake =
+    False``: at once, so a turn begun while the robot still rolls curves);
     ``forward_end`` (:data:`FORWARD_END_MODES`; a straight forward also ends
     where the box's bearing reaches the target state's, the state the winning
     filter state's transition leads to); ``turn_end`` (:data:`TURN_END_MODES`;
@@ -176,6 +178,7 @@ class ExecutionParams:
     target_frame: str = "robot"
     redecide_ticks: int = 0
     redecide_in: str = "forward"
+    redecide_brake: bool = True
     forward_end: str = "projection"
     turn_end: str = "frame"
 
