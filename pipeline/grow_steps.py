@@ -76,7 +76,7 @@ def grow(spec: Spec, parent_id: str, parent_preset: str, root: str, log: Callabl
     g = spec.growth
     cat = Catalog(root)
     parent = planmod.load_plan(cat.plan_dir(parent_id))
-    rule = growth_rule(g.rule)
+    rule = growth_rule(g.rule).with_cap(g.cap)
     world = spec.world.build()
     bounds = (0.0, 0.0, float(world.width_px), float(world.height_px))
     configs = training.training_suite(g.suites, g.episodes, g.seed, bounds, float(world.cell))

@@ -8,14 +8,14 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, Field, field_validator
+from pydantic import BaseModel, Field, field_validator, model_serializer
 
 from rplan.physics.bounds import Bound
-from rplan.plan.growth import GROWTH_RULES, TUNING_SEEDS
+from rplan.plan.growth import GROWTH_RULES, NO_CAP, TUNING_SEEDS
 from rplan.plan.plan_params import VARIANT_METHODS
 
 from .presets import preset_names
-from .spec_ranges import COUNT, ranged
+from .spec_ranges import COUNT, COUNTS, ranged
 from .spec_tables import STRICT_CONFIG
 
 #: The plan variants a parent may name (the build's variants and the radius rule).
@@ -36,6 +36,9 @@ class GrowthSpec(BaseModel):
                                               "(radius, kmeans, ...) or PRESET:VARIANT, e.g. paper-sample:radius "
                                               "(the paper-size plan; built first when missing)")
     rule: Literal[GROWTH_RULES] = Field("success_gated", description="the growth rule (rplan.plan.growth)")
+    cap: ranged(int, COUNTS) | None = Field(None, description=f"most states a filter holds, the plan's own "
+                                            f"included ({NO_CAP}: no cap; unset: the rule's cap, "
+                                            "rplan.plan.growth)")
     suites: list[Literal["unseen", "outside_map", "lattice"]] = Field(
         default_factory=lambda: ["unseen", "outside_map"], min_length=1,
         description="training suites, taking turns episode by episode")
@@ -44,6 +47,15 @@ class GrowthSpec(BaseModel):
     batch: ranged(int, COUNT) = Field(64, description="episodes per frozen snapshot of a batched rule (1: sequential)")
     block: ranged(int, COUNT) = Field(100, description="training episodes per point of the learning curve")
     workers: int = Field(2, ge=1, le=64, description="processes a batch is split over (results do not depend on it)")
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler):
+        """An unset ``cap`` is left out (TOML has no null), so a spec that does not set it keeps the
+        hash and grown plan ids it had before the key existed."""
+        d = handler(self)
+        if d.get("cap", 0) is None:
+            d.pop("cap")
+        return d
 
     @field_validator("parent")
     @classmethod

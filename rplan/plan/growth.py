@@ -50,7 +50,12 @@ TUNING_SEEDS = range(0, 1000)
 REPORT_SEEDS = range(1000, 2**32)
 #: The per-filter cap of the capped rules (the policy's default cap is ``PolicyParams.online_cap``).
 SMALL_CAP = 16
+#: A run's cap (``GrowthRule.cap``, the spec's ``growth.cap``) that means no cap: a filter takes every
+#: state the rule adds.
+NO_CAP = 0
 Gate = Literal["every", "success", "labelled"]
+#: ``online_cap`` of an uncapped filter: more states than a filter's int64 row counts can hold.
+_UNCAPPED = int(np.iinfo(np.int64).max)
 
 
 @dataclass(frozen=True)
@@ -64,6 +69,9 @@ class EpisodeDecisions:
     dbm_index: np.ndarray     # (n,) the DBM it chose (``select_many()["dbm_index"]``)
     target_index: np.ndarray  # (n,) the row of ``prototypes_`` whose state was the behaviour's target
     distance: np.ndarray      # (n,) D to the winning filter state (the nearest filter state)
+    #: What the rule prepared in the worker that ran the episode, against the same frozen policy
+    #: (:meth:`GrowthRule.prepare`; rule (c): its searches), for :meth:`GrowthRule.chosen`.
+    prepared: Any = None
 
     def __len__(self) -> int:
         return len(self.ticks)
@@ -79,6 +87,17 @@ class EpisodeDecisions:
 Labeller = Callable[[Any, EpisodeDecisions, np.random.Generator], "EpisodeDecisions | None"]
 
 
+#: A rule's preparer: the frozen policy an episode ran on and its decisions -> what the rule's
+#: labeller reads from :attr:`EpisodeDecisions.prepared` (picklable: it comes back from a worker).
+Preparer = Callable[[Any, EpisodeDecisions], Any]
+
+
+def _named(ref: str) -> Callable:
+    """The function ``"module:function"`` names (imported on first use)."""
+    module, _, name = ref.partition(":")
+    return getattr(importlib.import_module(module), name)
+
+
 @dataclass(frozen=True)
 class GrowthRule:
     """One growth rule: which decisions join (``gate``), the filters' cap, and whether full filters forget."""
@@ -86,15 +105,24 @@ class GrowthRule:
     name: str
     gate: Gate
     describes: str
-    cap: int | None = None    # most states a filter holds (None: PolicyParams.online_cap)
+    cap: int | None = None    # most states a filter holds (None: PolicyParams.online_cap; NO_CAP: no cap)
     forget: bool = False      # a full filter drops its oldest added state for a new one
     batched: bool = False     # episodes of a batch may run against a frozen snapshot
     novelty: float | None = None  # a state joins only if its nearest filter state is farther (D, px)
     labeller: str | None = None   # rule (c)'s labeller, ``"module:function"`` (a :data:`Labeller`)
+    preparer: str | None = None   # ``"module:function"`` (a :data:`Preparer`) run where the episode ran
 
     def policy_params(self, base: PolicyParams) -> PolicyParams:
-        """``base`` with this rule's cap, never online (growth is ``partial_fit``'s, not ``select``'s)."""
-        return replace(base, online=False, online_cap=self.cap if self.cap is not None else base.online_cap)
+        """``base`` with this rule's cap (:data:`NO_CAP`: as many states as a filter can index), never
+        online (growth is ``partial_fit``'s, not ``select``'s)."""
+        cap = base.online_cap if self.cap is None else self.cap
+        return replace(base, online=False, online_cap=_UNCAPPED if cap == NO_CAP else cap)
+
+    def with_cap(self, cap: int | None) -> "GrowthRule":
+        """This rule with the per-filter cap ``cap`` (``None``: the rule's own; :data:`NO_CAP`: none)."""
+        if cap is not None and cap < 0:
+            raise ValueError(f"growth rule {self.name}: cap {cap} must be >= 0 ({NO_CAP}: no cap)")
+        return self if cap is None else replace(self, cap=int(cap))
 
     def chosen(self, policy: Any, ep: EpisodeDecisions, rng: np.random.Generator) -> EpisodeDecisions | None:
         """The decisions of ``ep`` this rule adds (``None``: none)."""
@@ -104,12 +132,17 @@ class GrowthRule:
             return self._novel(ep) if ep.success else None
         return self.labelling()(policy, ep, rng)
 
+    def prepare(self, policy: Any, ep: EpisodeDecisions) -> EpisodeDecisions:
+        """``ep`` with what :attr:`preparer` computes of it against ``policy``, the frozen snapshot
+        the episode ran on (in the episode's worker, so a batch's work is spread over the workers;
+        :meth:`chosen` then runs in order on the growing policy and gives what it would without)."""
+        return ep if self.preparer is None else replace(ep, prepared=_named(self.preparer)(policy, ep))
+
     def labelling(self) -> Labeller:
         """The labeller ``labeller`` names (imported on first use: its search loads only when it labels)."""
         if self.labeller is None:
             raise ValueError(f"growth rule {self.name}: no labeller")
-        module, _, name = self.labeller.partition(":")
-        return getattr(importlib.import_module(module), name)
+        return _named(self.labeller)
 
     def _novel(self, ep: EpisodeDecisions) -> EpisodeDecisions:
         """The decisions whose nearest filter state is farther than ``novelty`` (all without one)."""
@@ -126,7 +159,8 @@ _RULES: dict[str, GrowthRule] = {r.name: r for r in (
                "filter forgets its oldest added state for the new one", cap=SMALL_CAP, forget=True, batched=True),
     GrowthRule("search_labelled", "labelled", "a state far from every filter state is answered by search in a "
                "larger lattice world; its decision states join with their targets", batched=True,
-               labeller="rplan.plan.search_label:episode_labeller"),
+               labeller="rplan.plan.search_label:episode_labeller",
+               preparer="rplan.plan.search_label:episode_searches"),
 )}
 #: Every rule's name, in the order of the lever table.
 GROWTH_RULES: tuple[str, ...] = tuple(_RULES)
