@@ -52,7 +52,8 @@ test-fast: $(STAMP)
 ## bench/results.md (which the README quotes): the dataset stage and search peers, plan and policy,
 ## physics episodes per minute, a cold `make run` in a fresh clone with its warm re-run, and the reactive
 ## rung's decision latency and validation episodes per minute (on the paper plan `make run` left in data/),
-## and the commands a user types (--help, read-only commands, the dataset command beside the bare solve, a no-op build).
+## and the commands a user types (--help, read-only commands, the dataset command beside the bare solve, a no-op build),
+## and the growth stage's training episodes per minute, `rplan grow` rule by rule on the paper-size plan (~15 min more).
 ## 'make bench-growth' the 35 / 63 / 117-point growth table (~15 min more).
 bench: $(STAMP)
 	$(BIN)/python bench/bench_search.py --repeat 3 --command
@@ -61,6 +62,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_make.py
 	$(BIN)/python bench/bench_reactive.py
 	$(BIN)/python bench/bench_cli.py
+	$(BIN)/python bench/bench_grow_plan.py
 
 bench-growth: $(STAMP)
 	$(BIN)/python bench/bench_growth.py

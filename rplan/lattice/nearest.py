@@ -30,6 +30,7 @@ DIST_BOX = float(2**24)  # period of the (non-periodic) distance axes: far beyon
 _CHUNK = 1 << 15
 _BUDGET = 1 << 21  # candidate (row, prototype) pairs held at once
 _LEAF = 8  # prototypes per leaf box of the compiled search
+_BRUTE_ONE = 4096  # prototypes up to which one state's best is found by brute force (quicker than the kernel)
 
 
 def embed(states: np.ndarray, angle_weight: float) -> np.ndarray:
@@ -210,6 +211,19 @@ class FilterIndex:
             out |= (ri >= 0) & ((near2 & (p == self.priority[np.maximum(ri, 0)][:, None])).sum(axis=1) > 1)
         return out
 
+    def _query_one(self, s: np.ndarray):
+        """:meth:`query` of one state, best only, by brute force over the (few) prototypes: the same
+        distances and the same rule (:func:`best_two`); ``None`` where the answer depends on the
+        order of candidates (the caller's general path decides)."""
+        d = cspace.distance(s, self.points, self.angle_weight)
+        near = d <= d.min() + self.tie_tolerance
+        p = np.where(near, self.priority, np.iinfo(np.int64).max)
+        j = int(np.argmin(p))
+        if not np.isfinite(d[j]) or np.count_nonzero(p == p[j]) > 1:
+            return None
+        e = np.full(1, -1, dtype=np.int64)
+        return np.array([self.orig_index[j]]), d[j:j + 1].copy(), e, np.full(1, np.inf)
+
     def query(self, states: np.ndarray, runner_up: bool = False):
         """Best (and optionally runner-up group) per row.
 
@@ -218,6 +232,11 @@ class FilterIndex:
         """
         s = np.asarray(states, dtype=float)
         n = len(s)
+        if n == 1 and not runner_up and 0 < self.m <= _BRUTE_ONE and np.all(np.abs(s[0, 1::2]) <= 180.0):
+            # one decision of an agent: no search (angles as features give them; outside, the kernel's answer)
+            one = self._query_one(s[0])
+            if one is not None:
+                return one
         best, bestd = np.full(n, -1, dtype=np.int64), np.full(n, np.inf)
         ru, rud = np.full(n, -1, dtype=np.int64), np.full(n, np.inf)
         tol = self.tie_tolerance

@@ -44,6 +44,9 @@ TRAINING_SUITES = ("unseen", "outside_map", "lattice")
 TRAINING_RUNG = "reactive"
 #: Spawn key that keeps a training suite's draw apart from a validation suite of the same seed.
 _STREAM = 27
+#: Parts a batch is split into per worker: episodes differ in length, so smaller parts, taken one at
+#: a time as each worker finishes, keep every worker busy to the batch's end.
+PARTS_PER_WORKER = 4
 #: The columns of :attr:`GrowthResult.curve`.
 CURVE_COLUMNS = ("first", "last", "episodes", "successes", "rate", "lo", "hi", "filter_states")
 
@@ -121,15 +124,17 @@ def run_training_episode(config: EpisodeConfig, policy: FilterPolicy, params: Ph
 
 
 def run_batch(job: tuple) -> list[EpisodeDecisions]:
-    """``(policy, configs, positions, params, seed)``: the episodes at ``positions`` (picklable: a
-    worker's unit)."""
-    policy, configs, positions, params, seed = job
+    """``(policy, rule, configs, params, seed)``: the episode of each row of ``configs``, each with
+    what ``rule`` prepares of it (:meth:`GrowthRule.prepare`) against the same ``policy`` (picklable:
+    a worker's unit, so it carries only its own rows of the training suite)."""
+    policy, rule, configs, params, seed = job
     out = []
-    for pos in positions:
-        row = configs.iloc[int(pos)]
+    for pos in range(len(configs)):
+        row = configs.iloc[pos]
         ci = int(row["config_index"])
         rng = np.random.default_rng(episode_seed(seed, ci))
-        out.append(run_training_episode(EpisodeConfig.from_mapping(row), policy, params, rng, ci))
+        ep = run_training_episode(EpisodeConfig.from_mapping(row), policy, params, rng, ci)
+        out.append(rule.prepare(policy, ep))
     return out
 
 
@@ -161,8 +166,9 @@ def grow(plan, rule: GrowthRule, configs: pd.DataFrame, params: PhysicsParams, r
 
     ``params``: the run's physics (:func:`training_params` puts them on the training rung);
     ``rng``: the run's generator (the episodes' seed, and rule (c)'s labeller); ``batch``: episodes
-    per frozen snapshot (1 for a sequential rule, whatever is asked); ``workers``: the parts a batch is
-    split into for ``map_fn``; ``on_batch(n)``: called with each batch's episode count.
+    per frozen snapshot (1 for a sequential rule, whatever is asked); ``workers``: the processes behind
+    ``map_fn`` (a batch is split into ``PARTS_PER_WORKER`` parts per worker; 1: no ``map_fn``);
+    ``on_batch(n)``: called with each batch's episode count.
     """
     growth = Growth(plan, rule, policy_params)
     run_params = training_params(params, plan)
@@ -172,9 +178,10 @@ def grow(plan, rule: GrowthRule, configs: pd.DataFrame, params: PhysicsParams, r
     for start in range(0, len(configs), step):
         part = range(start, min(start + step, len(configs)))
         if len(part) == 1 or workers <= 1:
-            done = run_batch((growth.policy, configs, list(part), run_params, seed))
+            done = run_batch((growth.policy, rule, configs.iloc[list(part)], run_params, seed))
         else:
-            jobs = [(growth.policy, configs, p, run_params, seed) for p in _split(part, workers)]
+            jobs = [(growth.policy, rule, configs.iloc[p], run_params, seed)
+                    for p in _split(part, workers * PARTS_PER_WORKER)]
             done = [ep for res in map_fn(run_batch, jobs) for ep in res]
         growth.learn(done, rng)
         rows += [(ep.episode, str(configs.suite.iat[ep.episode]), ep.success, len(ep), growth.filter_states)

@@ -14,14 +14,15 @@ from rplan.plan.plan_params import PolicyParams
 
 def _origin(rule: str, ep: EpisodeDecisions, policy: FilterPolicy) -> pd.DataFrame:
     g = np.asarray(ep.dbm_index, np.int64)
-    df = pd.DataFrame({"episode": np.full(len(ep), ep.episode, np.int64), "tick": np.asarray(ep.ticks, np.int64),
-                       "rule": rule, "sbm": policy.dbm_sbm_[g], "dbm": policy.dbm_dbm_[g]})
-    targets = policy.prototypes_[np.asarray(ep.target_index, np.int64)]
-    for k, c in enumerate(STATE_COLUMNS):
-        df[c] = np.asarray(ep.states, float)[:, k]
-    for k, c in enumerate(TARGET_COLUMNS):
-        df[c] = targets[:, k]
-    return df
+    states = np.asarray(ep.states, float)
+    t = np.asarray(ep.target_index, np.int64)
+    # target -1: the state is its own target (rule (c)'s lattice states), not the last row of prototypes_
+    targets = np.where((t >= 0)[:, None], policy.prototypes_[np.maximum(t, 0)], states)
+    cols = {"episode": np.full(len(ep), ep.episode, np.int64), "tick": np.asarray(ep.ticks, np.int64),
+            "rule": rule, "sbm": policy.dbm_sbm_[g], "dbm": policy.dbm_dbm_[g]}
+    cols.update({c: states[:, k] for k, c in enumerate(STATE_COLUMNS)})
+    cols.update({c: targets[:, k] for k, c in enumerate(TARGET_COLUMNS)})
+    return pd.DataFrame(cols)  # one frame at once: column by column cost more than the episode's physics
 
 
 class Growth:

@@ -39,6 +39,7 @@ an input state within ``radius`` of a state already labelled in the same call is
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -145,10 +146,17 @@ def _is_new(s: np.ndarray, known: list[np.ndarray], aw: float, tol: float) -> bo
     return all(cspace.distance(k, s, aw).min() > tol for k in known if len(k))
 
 
+def _search(state: np.ndarray, params: SearchLabelParams, aw: float) -> tuple:
+    """:func:`rplan.lattice.local_search.search_runs` of one state under ``params``."""
+    return search_runs(state, params.cell, aw, params.margin_cells, params.max_cells, params.solver,
+                       params.tie_tolerance)
+
+
 def label_by_search(policy, states, params: SearchLabelParams = SearchLabelParams(),
-                    radius: float | None = None) -> SearchLabels:
+                    radius: float | None = None, searched: Mapping[bytes, tuple] | None = None) -> SearchLabels:
     """Rule (c) on ``states`` ``(m, 6)`` for a fitted :class:`~rplan.plan.filter_policy.FilterPolicy`
-    (module docstring); ``radius`` defaults to :func:`covering_radius` of ``policy``."""
+    (module docstring); ``radius`` defaults to :func:`covering_radius` of ``policy``. ``searched``: searches
+    already done (:func:`episode_searches`), by the state's bytes; a state not in it is searched here."""
     s = np.asarray(states, dtype=float).reshape(-1, len(STATE_COLUMNS))
     aw = float(policy.angle_weight_)
     radius = covering_radius(policy, params) if radius is None else float(radius)
@@ -158,8 +166,8 @@ def label_by_search(policy, states, params: SearchLabelParams = SearchLabelParam
         row = {"row": i, "distance": float(d), "searched": False, "status": "", "snap_error": np.nan, "added": 0}
         near_new = min((float(cspace.distance(x, state, aw).min()) for x in new_s), default=np.inf)
         if d > radius and near_new > radius:
-            status, snapped, runs = search_runs(state, params.cell, aw, params.margin_cells, params.max_cells,
-                                                params.solver, params.tie_tolerance)
+            done = None if searched is None else searched.get(state.tobytes())
+            status, snapped, runs = done if done is not None else _search(state, params, aw)
             row.update(searched=True, status=status, snap_error=np.nan if snapped is None else snapped.error)
             if status == SOLVED:
                 for x, g in zip(*_new_rows(policy, runs)):
@@ -183,17 +191,34 @@ def plan_states(policy) -> np.ndarray:
 _RADII: dict[tuple, float] = {}
 
 
+def _plan_radius(policy, params: SearchLabelParams) -> float:
+    """The covering radius of ``policy``'s parent plan (cached per plan id)."""
+    key = (getattr(policy, "plan_id_", None), params.radius_quantile)
+    if key[0] is None or key not in _RADII:
+        _RADII[key] = float(np.quantile(_finite(nearest_neighbour_distances(plan_states(policy), policy.angle_weight_)),
+                                        params.radius_quantile))
+    return _RADII[key]
+
+
+def episode_searches(policy, ep: EpisodeDecisions, params: SearchLabelParams = SearchLabelParams()) -> dict:
+    """Rule (c)'s :data:`rplan.plan.growth.Preparer`: the search of each decision state of ``ep``
+    farther than the covering radius from ``policy``, the frozen snapshot the episode ran on (its
+    ``ep.distance``), by the state's bytes. A growing policy only gains states, so every state
+    :func:`label_by_search` searches later is among these; run in the episode's worker, a batch's
+    searches are spread over the workers."""
+    radius, aw = _plan_radius(policy, params), float(policy.angle_weight_)
+    states = np.asarray(ep.states, dtype=float)
+    return {states[i].tobytes(): _search(states[i], params, aw)
+            for i in np.flatnonzero(np.asarray(ep.distance) > radius)}
+
+
 def episode_labeller(policy, ep: EpisodeDecisions, rng: np.random.Generator,
                      params: SearchLabelParams = SearchLabelParams()) -> EpisodeDecisions | None:
     """Rule (c) in :mod:`rplan.plan.growth`'s registry (:data:`rplan.plan.growth.Labeller`): the states
     :func:`label_by_search` labels from one episode's decision states, each with the tick of the
     decision it answers and that decision's distance; the covering radius is the parent plan's (cached
     per plan id). ``rng`` is unused: the rule is deterministic."""
-    key = (getattr(policy, "plan_id_", None), params.radius_quantile)
-    if key[0] is None or key not in _RADII:
-        _RADII[key] = float(np.quantile(_finite(nearest_neighbour_distances(plan_states(policy), policy.angle_weight_)),
-                                        params.radius_quantile))
-    labels = label_by_search(policy, ep.states, params, _RADII[key])
+    labels = label_by_search(policy, ep.states, params, _plan_radius(policy, params), ep.prepared)
     if not len(labels):
         return None
     return EpisodeDecisions(ep.episode, ep.success, np.asarray(ep.ticks)[labels.source], labels.states,

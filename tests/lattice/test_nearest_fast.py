@@ -108,6 +108,22 @@ def test_matches_brute_force_and_original(kind, runner_up, dedupe):
         assert np.array_equal(np.where(got[2] >= 0, grp[got[2]], -1), np.where(want[2] >= 0, grp[want[2]], -1))
 
 
+@pytest.mark.parametrize("kind", ["lattice", "noisy", "far", "uniform"])
+@pytest.mark.parametrize("dedupe", [False, True])
+def test_one_state_at_a_time_is_the_batch_answer(kind, dedupe, monkeypatch):
+    """An agent's decision (one state, best only) takes the brute-force path up to ``_BRUTE_ONE``
+    prototypes: the same answer, bit for bit, as the batch path, ties on the lattice included."""
+    rng = np.random.default_rng(hash((kind, dedupe, 1)) % 2**32)
+    pts, pri, grp = dataset(rng, 600)
+    q = queries(rng, pts, kind, 200)
+    idx = N.FilterIndex(pts, pri, grp, AW, k0=8, tie_tolerance=TOL, dedupe=dedupe)
+    one = [idx.query(x[None]) for x in q]
+    assert sum(idx._query_one(x) is not None for x in q) > len(q) // 2  # the brute-force path answers most
+    monkeypatch.setattr(N, "_BRUTE_ONE", 0)  # every state through the batch path
+    for x, got in zip(q, one):
+        assert same(got, idx.query(x[None]))
+
+
 @pytest.mark.parametrize("k0", [1, 2, 8, 32])
 def test_unique_priorities_give_brute_force_indices(k0):
     rng = np.random.default_rng(k0)

@@ -3,6 +3,8 @@ and growth runs that are deterministic and independent of how a batch is split."
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -12,6 +14,7 @@ from rplan.export import btcpp
 from rplan.export.engine import BTCppAgent
 from rplan.export.pytrees import PyTreesAgent
 from rplan.lattice import configurations, search, transitions
+from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.lattice.world import World
 from rplan.physics import training
 from rplan.physics.ablation import Variant
@@ -21,7 +24,8 @@ from rplan.physics.params import PhysicsParams
 from rplan.physics.runs import episode_seed, run_chunk
 from rplan.physics.suites import unseen_suite
 from rplan.plan.filter_policy import FilterPolicy
-from rplan.plan.growth import growth_rule
+from rplan.plan.growth import TARGET_COLUMNS, growth_rule
+from rplan.plan.plan_params import PolicyParams
 from rplan.plan.io import INLINE_LIMIT
 
 WORLD = World(40, 40, 20, 1)
@@ -71,6 +75,24 @@ def test_growth_is_deterministic_and_independent_of_the_split(small_plan):
     assert runs[0].curve.successes.sum() == runs[0].episodes.success.sum()
     ok = set(runs[0].episodes.episode[runs[0].episodes.success])
     assert set(runs[0].additions.episode) <= ok  # success-gated: only successful episodes add
+
+
+def test_rule_c_searched_in_the_workers_grows_what_it_grows_without(small_plan):
+    """Rule (c)'s searches run where each episode ran (``prepare``, against the batch's frozen policy):
+    the same additions as searching in order on the growing policy, whatever the split; uncapped
+    (``with_cap(0)``) it is the rule with no cap."""
+    configs = training.training_suite(["outside_map", "unseen"], 8, 4, BOUNDS)
+    rule = growth_rule("search_labelled").with_cap(0)
+    assert rule.policy_params(PolicyParams()).online_cap > 10**9 and growth_rule("literal").with_cap(None).cap is None
+    in_order = replace(rule, preparer=None)
+    runs = [training.grow(small_plan, r, configs, PhysicsParams(), np.random.default_rng(3), batch=4, workers=w)
+            for r, w in ((in_order, 1), (rule, 1), (rule, 2))]
+    assert len(runs[0].additions) > 0
+    for r in runs[1:]:
+        pd.testing.assert_frame_equal(r.additions, runs[0].additions)
+        pd.testing.assert_frame_equal(r.episodes, runs[0].episodes)
+    t = runs[0].additions[list(TARGET_COLUMNS)].to_numpy()
+    np.testing.assert_array_equal(t, runs[0].additions[list(STATE_COLUMNS)].to_numpy())  # each its own target
 
 
 def test_literal_rule_learns_from_failures_too(small_plan):

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -13,18 +14,37 @@ import dashboards
 from pipeline import local
 from pipeline.spec import load_spec
 from rplan import plan as PL
+from rplan.export import btcpp
+from rplan.export.engine import BTCppAgent
+from rplan.export.pytrees import PyTreesAgent
+from rplan.physics import training
+from rplan.physics.ablation import Variant
+from rplan.physics.params import PhysicsParams
+from rplan.physics.runs import run_chunk
+from rplan.physics.suites import unseen_suite
+from rplan.plan.filter_policy import FilterPolicy
+from rplan.plan.growth import TARGET_COLUMNS
 from rplan.store import artefact
 from rplan.store.catalog import LEARNING_CURVE, TRAINING_EPISODES, Catalog
 
 from conftest import copy_data, rplan_cli
 
 GROW = {"growth.episodes": 12, "growth.block": 4, "growth.batch": 4, "growth.workers": 1}
+#: Rule (c) uncapped: its added states are their own targets (success-gated ones target a plan state).
+LABELLED = {**GROW, "growth.rule": "search_labelled", "growth.cap": 0}
+EXPORT_EPISODES = 50
 
 
 @pytest.fixture(scope="module")
 def grown(tiny_data, tmp_path_factory):
     data = copy_data(tiny_data, tmp_path_factory.mktemp("grow") / "data")
     return data, local.grow_plan("tiny", GROW, str(data))
+
+
+@pytest.fixture(scope="module")
+def grown_labelled(grown):
+    data, _ = grown
+    return data, local.grow_plan("tiny", LABELLED, str(data))
 
 
 def test_grow_publishes_a_new_plan_with_its_provenance(grown, tiny_data):
@@ -107,3 +127,57 @@ def test_scheduled_regeneration_includes_growth(tmp_path, monkeypatch):
     monkeypatch.setenv(D.GROW_CRON_ENV, "off")
     deps, _ = D.build_deployments(tmp_path / "data")
     assert {f"{d.flow_name}/{d.name}": d for d in deps}["grow-plan/paper-sample"].schedules == []
+
+
+def test_the_cap_key_reaches_the_filters(grown, grown_labelled):
+    """``growth.cap``: unset, the rule's cap (and the grown plan id it had before the key); 0 no cap;
+    1, no filter of the tiny plan takes a state (each holds one already)."""
+    data, r = grown
+    assert "cap" not in load_spec("tiny").growth.model_dump()  # unset: the key is not in the growth key
+    capped = local.grow_plan("tiny", {**GROW, "growth.cap": 1}, str(data))
+    assert capped["plan_id"] != r["plan_id"] and capped["added_states"] == 0 < r["added_states"]
+    _, lab = grown_labelled
+    m = artefact.read_manifest(Catalog(data).plan_dir(lab["plan_id"]))
+    assert m["growth_rule"] == "search_labelled" and lab["added_states"] > 0
+
+
+def _engines_run_as_the_plan(plan_dir: Path, tmp_path: Path) -> int:
+    """The grown plan at ``plan_dir``, exported to BehaviorTree.CPP and py_trees: 50 unseen episodes of
+    the reactive rung through each engine equal the direct run tick for tick; its added states."""
+    plan = PL.load_plan(plan_dir)
+    added = plan.prototypes.episode.notna().to_numpy()
+    doc = btcpp.write_btcpp(plan, tmp_path / plan.plan_id[:8])
+    assert btcpp.read_btcpp(doc).plan_id == plan.plan_id
+    back = btcpp.read_btcpp(doc)
+    pd.testing.assert_frame_equal(back.prototypes[list(TARGET_COLUMNS)], plan.prototypes[list(TARGET_COLUMNS)])
+    world = load_spec("tiny").world
+    evals = unseen_suite(np.random.default_rng(1000), EXPORT_EPISODES,
+                         map_bounds=(0.0, 0.0, float(world.width_px), float(world.height_px)))
+    v = Variant("grown", "rung", "", training.TRAINING_RUNG)
+    direct, params = v.make(PhysicsParams(), plan=plan)
+    want = run_chunk(evals, range(len(evals)), direct, params, 1000, record_trace_for=True)
+    assert want[0].decisions.sum() > len(evals)
+    for name, agent in (("btcpp", BTCppAgent(doc)), ("pytrees", PyTreesAgent(doc))):
+        engine, eparams = v.make(PhysicsParams(), plan=agent)
+        assert eparams == params, name  # the document's execution parameters are the plan's
+        got = run_chunk(evals, range(len(evals)), engine, params, 1000, record_trace_for=True)
+        pd.testing.assert_frame_equal(got[0], want[0], check_exact=True, obj=f"{name} metrics")
+        assert sorted(got[1]) == sorted(want[1])
+        for ci in want[1]:
+            pd.testing.assert_frame_equal(got[1][ci], want[1][ci], check_exact=True, obj=f"{name} episode {ci}")
+    return int(added.sum())
+
+
+def test_a_grown_plan_exports_and_runs_the_same_through_both_engines(grown, grown_labelled, tmp_path):
+    """Both kinds of added state: success-gated ones (each runs to the plan state it was matched to) and
+    rule (c)'s (each its own target, a lattice state of the search)."""
+    data, r = grown
+    _, lab = grown_labelled
+    cat = Catalog(data)
+    for plan_id, own_target in ((r["plan_id"], False), (lab["plan_id"], True)):
+        plan = PL.load_plan(cat.plan_dir(plan_id))
+        policy = FilterPolicy().fit(plan)
+        added = np.flatnonzero(plan.prototypes.episode.notna().to_numpy())
+        own = policy.target_index_[added] == added
+        assert len(added) and (own.all() if own_target else not own.any()), plan_id
+        assert _engines_run_as_the_plan(cat.plan_dir(plan_id), tmp_path) == len(added)
