@@ -148,50 +148,77 @@ def _merge(path: Path, new: list[dict]) -> list[dict]:
     return [r for r in rows if key(r) not in keys] + new
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def prepare(a) -> tuple[object, pd.DataFrame, dict]:
+    """The plan at ``a.plan``, the run's evaluation episodes and the fields every row of the run shares."""
+    plan = load_plan(a.plan)
+    configs = eval_suites(a.eval_seed, a.eval_episodes, World(120, 80, 20, 2))
+    base = {"parent": plan.plan_id, "parent_states": int(len(plan.prototypes)), "stage": a.stage,
+            "eval_seed": a.eval_seed, "eval_episodes": a.eval_episodes}
+    return plan, configs, base
+
+
+def pool(workers: int) -> ProcessPoolExecutor:
+    return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=die_with_parent)
+
+
+def parent_rows(plan, configs: pd.DataFrame, base: dict, a, ex) -> list[dict]:
+    """The parent, frozen, on the run's episodes (``--parent-row``), or no row."""
+    if not a.parent_row:
+        return []
+    row = {**base, "rule": "frozen parent", "eval": evaluate(plan, configs, a.eval_seed, ex)}
+    print(row, flush=True)
+    return [row]
+
+
+def write_rows(a, rows: list[dict], report_fn) -> int:
+    """Merge ``rows`` into ``a.json``, rebuild ``a.out`` from all its rows by ``report_fn``, print it."""
+    if rows:
+        Path(a.json).write_text(json.dumps(_merge(Path(a.json), rows), indent=1) + "\n")
+    text = report_fn(json.loads(Path(a.json).read_text()))
+    Path(a.out).write_text(text + "\n")
+    print(text)
+    return 0
+
+
+def parser(doc: str, name: str, rules: str, eval_episodes: int, batch: int, block: int) -> argparse.ArgumentParser:
+    """The options a growth bench shares (``name``: its JSON and Markdown outputs in bench/)."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
     ap.add_argument("plan", nargs="?")
     ap.add_argument("--stage", choices=("tuning", "held-out"), default="tuning")
-    ap.add_argument("--rules", default=",".join(r for r in GROWTH_RULES if r != "search_labelled"))
+    ap.add_argument("--rules", default=rules)
     ap.add_argument("--train-episodes", type=int, default=2000)
     ap.add_argument("--train-seed", type=int, default=0)
     ap.add_argument("--eval-seed", type=int, default=1)
-    ap.add_argument("--eval-episodes", type=int, default=300)
-    ap.add_argument("--batch", type=int, default=64)
-    ap.add_argument("--block", type=int, default=100)
-    ap.add_argument("--novelty", type=float, default=None, help="override the rules' novelty gate (D, px)")
-    ap.add_argument("--cap", type=int, default=None, help="override the rules' per-filter cap (states)")
+    ap.add_argument("--eval-episodes", type=int, default=eval_episodes)
+    ap.add_argument("--batch", type=int, default=batch)
+    ap.add_argument("--block", type=int, default=block)
+    ap.add_argument("--cap", type=int, default=None, help="override the rule's per-filter cap (states)")
     ap.add_argument("--label", default=None, help="the row's rule name (default: the rule's)")
     ap.add_argument("--parent-row", action="store_true", help="also the parent, frozen, on the same episodes")
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--json", default=str(HERE / "growth_levers.json"))
-    ap.add_argument("--out", default=str(HERE / "growth_levers.md"))
+    ap.add_argument("--json", default=str(HERE / f"{name}.json"))
+    ap.add_argument("--out", default=str(HERE / f"{name}.md"))
     ap.add_argument("--report", action="store_true", help="only rebuild the Markdown from --json")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = parser(__doc__, "growth_levers", ",".join(r for r in GROWTH_RULES if r != "search_labelled"), 300, 64, 100)
+    ap.add_argument("--novelty", type=float, default=None, help="override the rules' novelty gate (D, px)")
     a = ap.parse_args(argv)
+    rows: list[dict] = []
     if not a.report:
         seeds = TUNING_SEEDS if a.stage == "tuning" else REPORT_SEEDS
         if a.eval_seed not in seeds or a.train_seed not in TUNING_SEEDS:
             ap.error(f"--stage {a.stage}: --eval-seed must be in {seeds}, --train-seed a tuning seed")
-        plan = load_plan(a.plan)
-        configs = eval_suites(a.eval_seed, a.eval_episodes, World(120, 80, 20, 2))
-        base = {"parent": plan.plan_id, "parent_states": int(len(plan.prototypes)), "stage": a.stage,
-                "eval_seed": a.eval_seed, "eval_episodes": a.eval_episodes}
-        rows = []
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(a.workers, mp_context=ctx, initializer=die_with_parent) as ex:
-            if a.parent_row:
-                rows.append({**base, "rule": "frozen parent", "eval": evaluate(plan, configs, a.eval_seed, ex)})
-                print(rows[-1], flush=True)
+        plan, configs, base = prepare(a)
+        with pool(a.workers) as ex:
+            rows = parent_rows(plan, configs, base, a, ex)
             for name in [r for r in a.rules.split(",") if r]:
                 row, grown = grow_row(plan, name, a, ex)
                 rows.append({**base, **row, "eval": evaluate(grown, configs, a.eval_seed, ex)})
                 print({k: v for k, v in rows[-1].items() if k != "curve"}, flush=True)
-        all_rows = _merge(Path(a.json), rows)
-        Path(a.json).write_text(json.dumps(all_rows, indent=1) + "\n")
-    text = report(json.loads(Path(a.json).read_text()))
-    Path(a.out).write_text(text + "\n")
-    print(text)
-    return 0
+    return write_rows(a, rows, report)
 
 
 if __name__ == "__main__":

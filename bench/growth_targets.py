@@ -1,0 +1,229 @@
+"""Issue 27's growth targets: the levers one at a time on tuning seeds, with a checkpoint curve, then held-out.
+
+    .venv/bin/python bench/growth_targets.py PLAN_DIR --stage tuning --rules search_labelled --cap 100000
+        [--label NAME] [--train-episodes 2000] [--train-suites unseen,outside_map] [--train-seed 0]
+        [--eval-seed 1] [--eval-episodes 200] [--batch 50] [--checkpoint-every 200] [--parent-row]
+        [--save-dir DIR] [--workers 2] [--json bench/growth_targets.json] [--out bench/growth_targets.md]
+    .venv/bin/python bench/growth_targets.py PLAN_DIR --stage held-out --grown GROWN_PLAN_DIR --label NAME
+        --eval-seed 1000 --eval-episodes 300 [--parent-row]
+    .venv/bin/python bench/growth_targets.py --report    # the Markdown from the JSON only
+
+A tuning run grows the plan at PLAN_DIR by one rule (:func:`rplan.physics.training.grow`, the function
+the ``grow`` stage calls; ``--cap`` overrides the rule's per-filter cap) over ``--train-episodes``
+training episodes of ``--train-suites`` in turn (a suite named twice takes two turns: the mix lever;
+:func:`rplan.physics.training.training_suite`), and evaluates, frozen (``to_plan``, then a fresh
+policy on the reactive rung, as the stage publishes it), the snapshot of the growing policy after
+every ``--checkpoint-every`` training episodes on one fixed evaluation set (``--eval-episodes`` of
+the unseen and of the outside_map suite, ``--eval-seed``): the checkpoint curve, whose points are
+all judged on the same episodes, unlike the training success per block (the blocks' draws differ).
+A snapshot is the policy a batch starts from (it has learnt every episode before it), so
+``--checkpoint-every`` must be a multiple of ``--batch`` and the run needs ``--workers`` >= 2.
+
+``search_gated`` is success gating combined with rule (c): the decision states of an episode that
+reached the goal join their filters (as ``success_gated``), and the states rule (c)'s search labels
+join in every episode (:func:`gated_search_labeller`).
+
+A held-out row evaluates a grown plan saved by a tuning run (``--save-dir``; growth is deterministic,
+so it is the plan that run grew) on seeds from 1000, beside its parent on the same episodes. Every
+rate with its 95% Wilson interval; rows are kept in ``--json`` (a rerun replaces its row).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+if str(HERE.parent) not in sys.path:  # run as a script from anywhere
+    sys.path.insert(0, str(HERE.parent))
+
+from bench.growth_levers import (  # noqa: E402
+    _cell,
+    _pct,
+    evaluate,
+    parent_rows,
+    parser,
+    pool,
+    prepare,
+    write_rows,
+)
+from rplan.physics import training  # noqa: E402
+from rplan.physics.params import PhysicsParams  # noqa: E402
+from rplan.plan.growth import (  # noqa: E402
+    REPORT_SEEDS,
+    TUNING_SEEDS,
+    EpisodeDecisions,
+    GrowthRule,
+    growth_rule,
+)
+from rplan.plan.io import load_plan, save_plan  # noqa: E402
+from rplan.plan.search_label import episode_labeller  # noqa: E402
+
+#: The bench's own rule: success gating combined with rule (c).
+GATED_SEARCH = GrowthRule("search_gated", "labelled", "success-gated decision states, and rule (c)'s searched "
+                          "states in every episode", batched=True,
+                          labeller="bench.growth_targets:gated_search_labeller")
+
+
+def gated_search_labeller(policy, ep: EpisodeDecisions, rng: np.random.Generator) -> EpisodeDecisions | None:
+    """Rule (c)'s labels of ``ep``, and, if ``ep`` reached the goal, its own decision states too."""
+    found = episode_labeller(policy, ep, rng)
+    if not ep.success:
+        return found
+    if found is None:
+        return ep
+    cat = lambda f: np.concatenate([np.asarray(getattr(ep, f)), np.asarray(getattr(found, f))])  # noqa: E731
+    return EpisodeDecisions(ep.episode, True, cat("ticks"), cat("states"), cat("dbm_index"), cat("target_index"),
+                            cat("distance"))
+
+
+def rule_of(name: str, cap: int | None) -> GrowthRule:
+    rule = GATED_SEARCH if name == GATED_SEARCH.name else growth_rule(name)
+    return rule if cap is None else replace(rule, cap=cap)
+
+
+class Snapshots:
+    """A ``map_fn`` for :func:`training.grow` that keeps, as a plan, the policy each batch starts from
+    when the batch starts at a multiple of ``every`` episodes (the jobs carry that policy)."""
+
+    def __init__(self, map_fn, parent, every: int) -> None:
+        self.map_fn, self.parent, self.every = map_fn, parent, every
+        self.plans: dict[int, object] = {}
+
+    def __call__(self, fn, jobs):
+        jobs = list(jobs)
+        policy, start = jobs[0][0], int(jobs[0][2][0])
+        if start % self.every == 0 and start not in self.plans:
+            self.plans[start] = policy.to_plan(self.parent, provenance={"growth": {"bench": "growth_targets"}})
+        return self.map_fn(fn, jobs)
+
+
+def grow_run(plan, a, ex) -> tuple[dict, object, dict[int, object]]:
+    """Grow ``plan`` by the run's rule; the row's training figures, the grown plan and its snapshots."""
+    rule = rule_of(a.rules, a.cap)
+    suites = [s for s in a.train_suites.split(",") if s]
+    configs = training.training_suite(suites, a.train_episodes, a.train_seed)
+    snaps = Snapshots(ex.map, plan, a.checkpoint_every)
+    t0 = time.perf_counter()
+    res = training.grow(plan, rule, configs, PhysicsParams(), np.random.default_rng([a.train_seed, 4]),
+                        batch=a.batch, block=a.block, workers=a.workers, map_fn=snaps)
+    seconds = time.perf_counter() - t0
+    grown = res.policy.to_plan(plan, provenance={"growth": {"rule": rule.name, "bench": "growth_targets"}})
+    snaps.plans[a.train_episodes] = grown
+    row = {"rule": a.label or rule.name, "cap": rule.cap, "batch": a.batch, "train_suites": suites,
+           "train_episodes": a.train_episodes, "train_seed": a.train_seed, "candidates": res.candidates,
+           "added": int(len(grown.prototypes) - len(plan.prototypes)), "filter_states": int(len(grown.prototypes)),
+           "train_success": float(res.episodes.success.mean()), "seconds": round(seconds, 1),
+           "episodes_per_min": round(60 * a.train_episodes / seconds, 1),
+           "curve": res.curve.to_dict(orient="list"), "grown_plan_id": grown.plan_id}
+    return row, grown, snaps.plans
+
+
+def tuning(plan, configs, base: dict, a, ex) -> list[dict]:
+    rows = parent_rows(plan, configs, base, a, ex)
+    row, grown, snaps = grow_run(plan, a, ex)
+    print({k: v for k, v in row.items() if k != "curve"}, flush=True)
+    if a.save_dir:
+        save_plan(grown, Path(a.save_dir) / (a.label or row["rule"]))
+    t0 = time.perf_counter()
+    checkpoints = []
+    for n in sorted(snaps):
+        ev = evaluate(snaps[n], configs, a.eval_seed, ex)
+        checkpoints.append({"episodes": n, "filter_states": int(len(snaps[n].prototypes)), "eval": ev})
+        print(checkpoints[-1], flush=True)
+    row.update(eval=checkpoints[-1]["eval"], checkpoints=checkpoints, eval_seconds=round(time.perf_counter() - t0, 1))
+    return rows + [{**base, **row}]
+
+
+def held_out(plan, configs, base: dict, a, ex, known: list[dict]) -> list[dict]:
+    rows = parent_rows(plan, configs, base, a, ex)
+    grown = load_plan(a.grown)
+    if grown.provenance.get("parent_plan_id") != plan.plan_id:
+        raise SystemExit(f"growth_targets: {a.grown} was not grown from {plan.plan_id[:12]}")
+    grew = next((r for r in known if r.get("grown_plan_id") == grown.plan_id and r["stage"] == "tuning"), {})
+    keep = ("cap", "batch", "train_suites", "train_episodes", "train_seed", "added", "filter_states",
+            "train_success", "episodes_per_min", "grown_plan_id")
+    row = {**base, **{k: grew[k] for k in keep if k in grew}, "rule": a.label,
+           "filter_states": int(len(grown.prototypes)), "grown_plan_id": grown.plan_id,
+           "eval": evaluate(grown, configs, a.eval_seed, ex)}
+    print(row, flush=True)
+    return rows + [row]
+
+
+def _table(rows: list[dict]) -> list[str]:
+    out = ["| parent | rule | training suites | eval seed | episodes / suite | train episodes | filter states | "
+           "train | unseen | outside the map | training episodes/min |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        out.append(f"| `{r['parent'][:8]}` ({r['parent_states']:,} states) | {r['rule']} | "
+                   f"{'+'.join(r.get('train_suites', [])) or '-'} | {r['eval_seed']} | {r['eval_episodes']} | "
+                   f"{r.get('train_episodes', 0):,} | {r.get('filter_states', r['parent_states']):,} | "
+                   f"{_pct(r.get('train_success'))} | {_cell(r['eval'].get('unseen'))} | "
+                   f"{_cell(r['eval'].get('outside_map'))} | {r.get('episodes_per_min', '-')} |")
+    return out + [""]
+
+
+def _checkpoint_table(r: dict) -> list[str]:
+    out = [f"#### `{r['parent'][:8]}` {r['rule']}: checkpoints (eval seed {r['eval_seed']}, "
+           f"{r['eval_episodes']} episodes per suite, the same for every point)", "",
+           "| training episodes | filter states | unseen | outside the map |", "|---|---|---|---|"]
+    for c in r["checkpoints"]:
+        out.append(f"| {c['episodes']:,} | {c['filter_states']:,} | {_cell(c['eval'].get('unseen'))} | "
+                   f"{_cell(c['eval'].get('outside_map'))} |")
+    c = r["curve"]
+    pts = ", ".join(f"{100 * x:.0f}" for x in c["rate"])
+    return out + ["", f"Training success per block of {c['episodes'][0]} (learning on, each block its own "
+                      f"draw): {pts}.", ""]
+
+
+def report(rows: list[dict]) -> str:
+    out = ["## Growth targets: levers on tuning seeds, checkpoint curves, held-out confirmation", "",
+           "Printed by `bench/growth_targets.py`. Each grown plan is run frozen as the `grow` stage publishes "
+           "it (reactive rung), beside its parent on the same episodes. Success in percent with its 95% Wilson "
+           "interval; `train` is the success over the training episodes themselves (learning on).", ""]
+    for stage in ("tuning", "held-out"):
+        part = [r for r in rows if r["stage"] == stage]
+        if part:
+            out += [f"### {stage} seeds", "", *_table(part)]
+    curves = [r for r in rows if r.get("checkpoints")]
+    if curves:
+        out += ["### Checkpoint curves: the frozen snapshot after n training episodes, one fixed evaluation set",
+                ""]
+        for r in curves:
+            out += _checkpoint_table(r)
+    return "\n".join(out)
+
+
+def _check(a, ap) -> None:
+    seeds = TUNING_SEEDS if a.stage == "tuning" else REPORT_SEEDS
+    if a.eval_seed not in seeds or a.train_seed not in TUNING_SEEDS:
+        ap.error(f"--stage {a.stage}: --eval-seed must be in {seeds}, --train-seed a tuning seed")
+    if a.stage == "held-out" and not (a.grown and a.label):
+        ap.error("--stage held-out needs --grown and --label")
+    if a.stage == "tuning" and (a.checkpoint_every % a.batch or a.workers < 2 or "," in a.rules):
+        ap.error("--stage tuning: one rule, --checkpoint-every a multiple of --batch, --workers >= 2")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = parser(__doc__, "growth_targets", "search_labelled", 200, 50, 200)
+    ap.add_argument("--train-suites", default="unseen,outside_map")
+    ap.add_argument("--checkpoint-every", type=int, default=200)
+    ap.add_argument("--grown", default=None, help="held-out: the grown plan's directory (from --save-dir)")
+    ap.add_argument("--save-dir", default=None, help="tuning: save the grown plan here, under its label")
+    a = ap.parse_args(argv)
+    rows: list[dict] = []
+    if not a.report:
+        _check(a, ap)
+        plan, configs, base = prepare(a)
+        known = json.loads(Path(a.json).read_text()) if Path(a.json).is_file() else []
+        with pool(a.workers) as ex:
+            rows = tuning(plan, configs, base, a, ex) if a.stage == "tuning" else held_out(plan, configs, base, a,
+                                                                                           ex, known)
+    return write_rows(a, rows, report)
+
+if __name__ == "__main__":
+    raise SystemExit(main())
