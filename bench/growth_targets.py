@@ -44,6 +44,7 @@ if str(HERE.parent) not in sys.path:  # run as a script from anywhere
 
 from bench.growth_levers import (  # noqa: E402
     _cell,
+    _merge,
     _pct,
     evaluate,
     parent_rows,
@@ -88,56 +89,70 @@ def rule_of(name: str, cap: int | None) -> GrowthRule:
 
 
 class Snapshots:
-    """A ``map_fn`` for :func:`training.grow` that keeps, as a plan, the policy each batch starts from
-    when the batch starts at a multiple of ``every`` episodes (the jobs carry that policy)."""
+    """A ``map_fn`` for :func:`training.grow` that hands ``on_snapshot(n, plan)`` the policy each batch
+    starts from, as a plan, when the batch starts at a multiple of ``every`` episodes (the jobs carry
+    that policy); the seconds spent there are kept apart from the training's."""
 
-    def __init__(self, map_fn, parent, every: int) -> None:
-        self.map_fn, self.parent, self.every = map_fn, parent, every
-        self.plans: dict[int, object] = {}
+    def __init__(self, map_fn, parent, every: int, on_snapshot) -> None:
+        self.map_fn, self.parent, self.every, self.on_snapshot = map_fn, parent, every, on_snapshot
+        self.seen: set[int] = set()
+        self.seconds = 0.0
 
     def __call__(self, fn, jobs):
         jobs = list(jobs)
         policy, start = jobs[0][0], int(jobs[0][2][0])
-        if start % self.every == 0 and start not in self.plans:
-            self.plans[start] = policy.to_plan(self.parent, provenance={"growth": {"bench": "growth_targets"}})
+        if start % self.every == 0 and start not in self.seen:
+            self.seen.add(start)
+            t0 = time.perf_counter()
+            self.on_snapshot(start, policy.to_plan(self.parent, provenance={"growth": {"bench": "growth_targets"}}))
+            self.seconds += time.perf_counter() - t0
         return self.map_fn(fn, jobs)
 
 
-def grow_run(plan, a, ex) -> tuple[dict, object, dict[int, object]]:
-    """Grow ``plan`` by the run's rule; the row's training figures, the grown plan and its snapshots."""
+def grow_run(plan, a, ex, on_snapshot) -> tuple[dict, object]:
+    """Grow ``plan`` by the run's rule, handing each snapshot to ``on_snapshot``; the row's training
+    figures and the grown plan."""
     rule = rule_of(a.rules, a.cap)
     suites = [s for s in a.train_suites.split(",") if s]
     configs = training.training_suite(suites, a.train_episodes, a.train_seed)
-    snaps = Snapshots(ex.map, plan, a.checkpoint_every)
+    snaps = Snapshots(ex.map, plan, a.checkpoint_every, on_snapshot)
     t0 = time.perf_counter()
     res = training.grow(plan, rule, configs, PhysicsParams(), np.random.default_rng([a.train_seed, 4]),
                         batch=a.batch, block=a.block, workers=a.workers, map_fn=snaps)
-    seconds = time.perf_counter() - t0
+    seconds = time.perf_counter() - t0 - snaps.seconds
     grown = res.policy.to_plan(plan, provenance={"growth": {"rule": rule.name, "bench": "growth_targets"}})
-    snaps.plans[a.train_episodes] = grown
     row = {"rule": a.label or rule.name, "cap": rule.cap, "batch": a.batch, "train_suites": suites,
            "train_episodes": a.train_episodes, "train_seed": a.train_seed, "candidates": res.candidates,
            "added": int(len(grown.prototypes) - len(plan.prototypes)), "filter_states": int(len(grown.prototypes)),
            "train_success": float(res.episodes.success.mean()), "seconds": round(seconds, 1),
            "episodes_per_min": round(60 * a.train_episodes / seconds, 1),
            "curve": res.curve.to_dict(orient="list"), "grown_plan_id": grown.plan_id}
-    return row, grown, snaps.plans
+    return row, grown
 
 
 def tuning(plan, configs, base: dict, a, ex) -> list[dict]:
+    """The run's rows: the parent (``--parent-row``) and the grown plan with its checkpoints. Each
+    checkpoint is evaluated, saved (``--save-dir``) and written to ``--json`` as it comes (a row
+    ``partial`` until the run ends), so a run stopped early keeps its curve."""
     rows = parent_rows(plan, configs, base, a, ex)
-    row, grown, snaps = grow_run(plan, a, ex)
+    label = a.label or rule_of(a.rules, a.cap).name
+    partial = {**base, "rule": label, "train_episodes": a.train_episodes, "partial": True, "checkpoints": []}
+
+    def checkpoint(n: int, snap) -> None:
+        ev = evaluate(snap, configs, a.eval_seed, ex)
+        partial["checkpoints"].append({"episodes": n, "filter_states": int(len(snap.prototypes)), "eval": ev,
+                                       "plan_id": snap.plan_id})
+        partial.update(eval=ev, filter_states=int(len(snap.prototypes)))
+        print(partial["checkpoints"][-1], flush=True)
+        if a.save_dir:
+            save_plan(snap, Path(a.save_dir) / f"{label}-{n}")
+        Path(a.json).write_text(json.dumps(_merge(Path(a.json), rows + [partial]), indent=1) + "\n")
+
+    row, grown = grow_run(plan, a, ex, checkpoint)
     print({k: v for k, v in row.items() if k != "curve"}, flush=True)
-    if a.save_dir:
-        save_plan(grown, Path(a.save_dir) / (a.label or row["rule"]))
-    t0 = time.perf_counter()
-    checkpoints = []
-    for n in sorted(snaps):
-        ev = evaluate(snaps[n], configs, a.eval_seed, ex)
-        checkpoints.append({"episodes": n, "filter_states": int(len(snaps[n].prototypes)), "eval": ev})
-        print(checkpoints[-1], flush=True)
-    row.update(eval=checkpoints[-1]["eval"], checkpoints=checkpoints, eval_seconds=round(time.perf_counter() - t0, 1))
-    return rows + [{**base, **row}]
+    checkpoint(a.train_episodes, grown)
+    partial.pop("partial")
+    return rows + [{**partial, **row}]
 
 
 def held_out(plan, configs, base: dict, a, ex, known: list[dict]) -> list[dict]:
@@ -146,6 +161,9 @@ def held_out(plan, configs, base: dict, a, ex, known: list[dict]) -> list[dict]:
     if grown.provenance.get("parent_plan_id") != plan.plan_id:
         raise SystemExit(f"growth_targets: {a.grown} was not grown from {plan.plan_id[:12]}")
     grew = next((r for r in known if r.get("grown_plan_id") == grown.plan_id and r["stage"] == "tuning"), {})
+    for r in (r for r in known if not grew and r["stage"] == "tuning"):
+        at = [c["episodes"] for c in r.get("checkpoints", []) if c.get("plan_id") == grown.plan_id]
+        grew = {**r, "train_episodes": at[0], "train_success": None, "episodes_per_min": None} if at else grew
     keep = ("cap", "batch", "train_suites", "train_episodes", "train_seed", "added", "filter_states",
             "train_success", "episodes_per_min", "grown_plan_id")
     row = {**base, **{k: grew[k] for k in keep if k in grew}, "rule": a.label,
@@ -159,7 +177,8 @@ def _table(rows: list[dict]) -> list[str]:
     out = ["| parent | rule | training suites | eval seed | episodes / suite | train episodes | filter states | "
            "train | unseen | outside the map | training episodes/min |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        out.append(f"| `{r['parent'][:8]}` ({r['parent_states']:,} states) | {r['rule']} | "
+        rule = r["rule"] + (f" (stopped at {r['checkpoints'][-1]['episodes']:,})" if r.get("partial") else "")
+        out.append(f"| `{r['parent'][:8]}` ({r['parent_states']:,} states) | {rule} | "
                    f"{'+'.join(r.get('train_suites', [])) or '-'} | {r['eval_seed']} | {r['eval_episodes']} | "
                    f"{r.get('train_episodes', 0):,} | {r.get('filter_states', r['parent_states']):,} | "
                    f"{_pct(r.get('train_success'))} | {_cell(r['eval'].get('unseen'))} | "
@@ -174,7 +193,10 @@ def _checkpoint_table(r: dict) -> list[str]:
     for c in r["checkpoints"]:
         out.append(f"| {c['episodes']:,} | {c['filter_states']:,} | {_cell(c['eval'].get('unseen'))} | "
                    f"{_cell(c['eval'].get('outside_map'))} |")
-    c = r["curve"]
+    c = r.get("curve")
+    if not c:
+        return out + ["", f"Stopped after the checkpoint at {r['checkpoints'][-1]['episodes']:,} of "
+                          f"{r['train_episodes']:,} training episodes.", ""]
     pts = ", ".join(f"{100 * x:.0f}" for x in c["rate"])
     return out + ["", f"Training success per block of {c['episodes'][0]} (learning on, each block its own "
                       f"draw): {pts}.", ""]
