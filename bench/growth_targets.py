@@ -157,6 +157,8 @@ def tuning(plan, configs, base: dict, a, ex) -> list[dict]:
 
 def held_out(plan, configs, base: dict, a, ex, known: list[dict]) -> list[dict]:
     rows = parent_rows(plan, configs, base, a, ex)
+    if not a.grown:
+        return rows
     grown = load_plan(a.grown)
     if grown.provenance.get("parent_plan_id") != plan.plan_id:
         raise SystemExit(f"growth_targets: {a.grown} was not grown from {plan.plan_id[:12]}")
@@ -224,8 +226,8 @@ def _check(a, ap) -> None:
     seeds = TUNING_SEEDS if a.stage == "tuning" else REPORT_SEEDS
     if a.eval_seed not in seeds or a.train_seed not in TUNING_SEEDS:
         ap.error(f"--stage {a.stage}: --eval-seed must be in {seeds}, --train-seed a tuning seed")
-    if a.stage == "held-out" and not (a.grown and a.label):
-        ap.error("--stage held-out needs --grown and --label")
+    if a.stage == "held-out" and not ((a.grown and a.label) or a.parent_row):
+        ap.error("--stage held-out needs --grown and --label, or --parent-row")
     if a.stage == "tuning" and (a.checkpoint_every % a.batch or a.workers < 2 or "," in a.rules):
         ap.error("--stage tuning: one rule, --checkpoint-every a multiple of --batch, --workers >= 2")
 
