@@ -6,6 +6,7 @@
         [--save-dir DIR] [--workers 2] [--json bench/growth_targets.json] [--out bench/growth_targets.md]
     .venv/bin/python bench/growth_targets.py PLAN_DIR --stage held-out --grown GROWN_PLAN_DIR --label NAME
         --eval-seed 1000 --eval-episodes 300 [--parent-row]
+    .venv/bin/python bench/growth_targets.py --merge RUN.json ...    # other runs' rows into --json
     .venv/bin/python bench/growth_targets.py --report    # the Markdown from the JSON only
 
 A tuning run grows the plan at PLAN_DIR by one rule (:func:`rplan.physics.training.grow`, the function
@@ -238,9 +239,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--checkpoint-every", type=int, default=200)
     ap.add_argument("--grown", default=None, help="held-out: the grown plan's directory (from --save-dir)")
     ap.add_argument("--save-dir", default=None, help="tuning: save the grown plan here, under its label")
+    ap.add_argument("--merge", nargs="+", default=None, help="add the rows of these JSON files (other runs' "
+                    "--json) to --json, then the Markdown")
     a = ap.parse_args(argv)
-    rows: list[dict] = []
-    if not a.report:
+    rows: list[dict] = [r for f in a.merge or [] for r in json.loads(Path(f).read_text())]
+    if not a.report and not a.merge:
         _check(a, ap)
         plan, configs, base = prepare(a)
         known = json.loads(Path(a.json).read_text()) if Path(a.json).is_file() else []
