@@ -24,6 +24,7 @@ import inspect
 import io
 import json
 import re
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
@@ -113,6 +114,9 @@ def chart(name: str, fig: Figure, caption: str) -> Chart:
 
 # --- reuse by content digest -----------------------------------------------------------------------------
 _reuse: dict[str, Any] = {"dir": None, "used": set()}
+#: Seconds each chart function spent drawing (not reading a kept chart), by chart name: what
+#: ``bench/bench_dashboard.py`` prints per chart. Cleared by nobody but its reader.
+DRAW_SECONDS: dict[str, float] = {}
 
 
 @contextlib.contextmanager
@@ -211,7 +215,10 @@ def reused(fn: Callable[..., Chart | None]) -> Callable[..., Chart | None]:
             return Chart(**doc) if doc is not None else None
         except (OSError, ValueError, TypeError):
             pass  # not kept yet, or unreadable: draw it
+        t = time.perf_counter()
         c = fn(*args, **kwargs)
+        name = c.name if c is not None else fn.__name__
+        DRAW_SECONDS[name] = DRAW_SECONDS.get(name, 0.0) + time.perf_counter() - t
         try:  # the kept copy only saves a redraw: one that cannot be written (a full disk) is not kept
             where.mkdir(parents=True, exist_ok=True)
             write_text(kept, json.dumps(dataclasses.asdict(c) if c is not None else None))
