@@ -17,56 +17,73 @@ from .chart_base import (
     new_figure,
 )
 from .datasets import TransitionsView
+from .svg import Plot, inches, symlog, symlog_ticks, ticks
+
+
+def _vertical(title: str, xlabel: str, ylabel: str, x: tuple[float, float], y_top: float, xt, yt=None,
+              legend=(), w: float = 4.8) -> Plot:
+    """A small chart of vertical bars (3 inches high), its value axis from 0."""
+    yt = yt if yt is not None else [(t, f"{t:g}") for t in ticks(0, y_top, 5)]
+    return Plot(inches(w), inches(3.0), title, xlabel, ylabel, x, (0, y_top), xt, yt, legend, xgrid=False)
+
+
+def _mark(p: Plot, x: float, label: str) -> None:
+    """A dashed vertical line at ``x`` and its legend entry in the top right corner."""
+    f = p.f
+    p.svg.line(f.x(x), f.top, f.x(x), f.top + f.height, stroke="#333", stroke_width=1.3, stroke_dasharray="5 2")
+    p.svg.line(f.left + f.width - 120, f.top + 12, f.left + f.width - 96, f.top + 12, stroke="#333",
+               stroke_width=1.3, stroke_dasharray="5 2")
+    p.svg.text(f.left + f.width - 92, f.top + 15.5, label, size=10.7, anchor="start")
 
 
 @reused
 def behaviour_mix(tv: TransitionsView) -> Chart:
     names = [b for b in BEHAVIOURS if b in tv.behaviour_mix] + sorted(set(tv.behaviour_mix) - set(BEHAVIOURS))
-    vals = np.array([tv.behaviour_mix[n] for n in names], float) * 100
-    fig = new_figure(4.6, 3.0)
-    ax = add_axes(fig)
-    bars = ax.bar(names, vals, color=[BEHAVIOUR_COLOURS.get(n, "#999") for n in names])
-    for b_, v in zip(bars, vals):
-        ax.text(b_.get_x() + b_.get_width() / 2, v, f"{v:.1f}%", ha="center", va="bottom", fontsize=8)
-    ax.set_ylim(0, max(vals.max(initial=0) * 1.18, 1))
-    ax.set_xlabel("behaviour of the transition (one maximal run)")
-    ax.set_ylabel("share of transitions (%)")
-    ax.set_title("Behaviour mix")
-    return chart("behaviour-mix", fig, "Share of behaviour runs by behaviour. Turns left and right should be close "
-                 "(the map is symmetric); forward runs are about half.")
+    vals = [float(tv.behaviour_mix[n]) * 100 for n in names]
+    top = max(max(vals, default=0) * 1.18, 1)
+    p = _vertical("Behaviour mix", "behaviour of the transition (one maximal run)", "share of transitions (%)",
+                  (-0.6, len(names) - 0.4), top, list(enumerate(names)), w=4.6)
+    for i, (n, v) in enumerate(zip(names, vals)):
+        p.bar_v(i, 0, v, 0.8, BEHAVIOUR_COLOURS.get(n, "#999"))
+        p.svg.text(p.f.x(i), p.f.y(v) - 3, f"{v:.1f}%", size=10.7)
+    return Chart("behaviour-mix", p.markup(), "Share of behaviour runs by behaviour. Turns left and right should be "
+                 "close (the map is symmetric); forward runs are about half.")
 
 
 @reused
 def segments_chart(tv: TransitionsView) -> Chart:
     s = tv.segments
-    fig = new_figure(4.8, 3.0)
-    ax = add_axes(fig)
-    ax.bar(s.index.to_numpy(), s.to_numpy(), color="#56B4E9", width=0.85)
-    mean = float((s.index.to_numpy() * s.to_numpy()).sum() / max(s.sum(), 1))
-    ax.axvline(mean, color="#333", lw=1, ls="--", label=f"mean {mean:.2f}")
-    ax.legend()
-    ax.set_xlabel("segments per optimal path (behaviour runs)")
-    ax.set_ylabel("configurations (count)")
-    ax.set_title("Segments per optimal path")
-    return chart("segments", fig, "How many behaviour runs an optimal plan needs; the right tail bounds how many "
-                 "SBM levels back-tracking can find.")
+    xs, ns = s.index.to_numpy(float), s.to_numpy(float)
+    lo, hi = (float(xs.min()) - 0.6, float(xs.max()) + 0.6) if len(xs) else (0.0, 1.0)
+    p = _vertical("Segments per optimal path", "segments per optimal path (behaviour runs)",
+                  "configurations (count)", (lo, hi), max(float(ns.max(initial=0)) * 1.05, 1),
+                  [(t, f"{t:g}") for t in ticks(lo, hi, 8) if t == int(t)])
+    for x, n in zip(xs, ns):
+        p.bar_v(x, 0, n, 0.85, "#56B4E9")
+    mean = float((xs * ns).sum() / max(ns.sum(), 1))
+    _mark(p, mean, f"mean {mean:.2f}")
+    return Chart("segments", p.markup(), "How many behaviour runs an optimal plan needs; the right tail bounds how "
+                 "many SBM levels back-tracking can find.")
 
 
 @reused
 def cost_chart(tv: TransitionsView) -> Chart:
-    counts, edges = tv.cost_hist
-    fig = new_figure(4.8, 3.0)
-    ax = add_axes(fig)
-    ax.stairs(counts, edges, fill=True, color="#CC79A7", alpha=0.8)
+    counts, edges = (np.asarray(a, float) for a in tv.cost_hist)
+    lo, hi = float(edges[0]), float(edges[-1])
+    pad = (hi - lo) * 0.05
+    p = _vertical(f"Optimal cost distribution ({tv.n_solved:,} solved)",
+                  "optimal path cost D (px; angles weighted by λ px/deg)", "configurations (count)",
+                  (lo - pad, hi + pad), max(float(counts.max(initial=0)) * 1.05, 1),
+                  [(t, f"{t:g}") for t in ticks(lo - pad, hi + pad, 6)])
+    f = p.f
+    pts = [(f.x(lo), f.y(0))] + [pt for c, a, b in zip(counts, edges[:-1], edges[1:])
+                                 for pt in ((f.x(a), f.y(c)), (f.x(b), f.y(c)))] + [(f.x(hi), f.y(0))]
+    p.svg.polygon(pts, fill="#CC79A7", fill_opacity=0.8)
     med = tv.summary.cost.median
     if med is not None:
-        ax.axvline(float(med), color="#333", lw=1, ls="--", label=f"median {float(med):.0f} px")
-        ax.legend()
-    ax.set_xlabel("optimal path cost D (px; angles weighted by λ px/deg)")
-    ax.set_ylabel("configurations (count)")
-    ax.set_title(f"Optimal cost distribution ({tv.n_solved:,} solved)")
-    return chart("cost", fig, "Distribution of the optimal path cost (eq. 1 summed along the path). Look for a "
-                 "single smooth hump; spikes or a cut-off tail hint at search caps.")
+        _mark(p, float(med), f"median {float(med):.0f} px")
+    return Chart("cost", p.markup(), "Distribution of the optimal path cost (eq. 1 summed along the path). Look for "
+                 "a single smooth hump; spikes or a cut-off tail hint at search caps.")
 
 
 @reused
@@ -113,15 +130,18 @@ def audit_chart(tv: TransitionsView) -> Chart | None:
     if e is None or len(e) == 0:
         return None
     pct = np.clip(np.asarray(e, float), 0, None) * 100
-    fig = new_figure(4.8, 3.0)
-    ax = add_axes(fig)
-    top = max(pct.max(), 1e-3)
-    ax.hist(pct, bins=np.linspace(0, top * 1.0001, 21), color="#D55E00", alpha=0.85)
-    ax.set_yscale("symlog", linthresh=1)
-    ax.set_xlabel("A* cost above the optimum (% of the optimal cost)")
-    ax.set_ylabel("audited configurations (count, symlog)")
+    top = max(float(pct.max()), 1e-3)
+    counts, edges = np.histogram(pct, bins=np.linspace(0, top * 1.0001, 21))
+    y_top = symlog(float(counts.max()) * 1.6, 1)
     a = tv.audit
-    ax.set_title(f"Paper's A* heuristic: {a.suboptimal} of {a.n or len(e)} suboptimal"
-                 + (f" ({a.suboptimal_rate:.1%})" if a.suboptimal_rate is not None else ""))
-    return chart("astar-audit", fig, "The paper's heuristic is not admissible: the bar at 0 % are configurations "
-                 "where A* found the optimum; anything to its right is a suboptimal plan (how much costlier).")
+    p = _vertical(f"Paper's A* heuristic: {a.suboptimal} of {a.n or len(e)} suboptimal"
+                  + (f" ({a.suboptimal_rate:.1%})" if a.suboptimal_rate is not None else ""),
+                  "A* cost above the optimum (% of the optimal cost)", "audited configurations (count, symlog)",
+                  (-top * 0.05, top * 1.05), y_top, [(t, f"{t:g}") for t in ticks(0, top, 5)],
+                  symlog_ticks(float(counts.max()) * 1.6, 1))
+    for c, l, r in zip(counts, edges[:-1], edges[1:]):
+        if c > 0:
+            p.bar_v((l + r) / 2, 0, symlog(float(c), 1), r - l, "#D55E00", fill_opacity=0.85)
+    return Chart("astar-audit", p.markup(), "The paper's heuristic is not admissible: the bar at 0 % are "
+                 "configurations where A* found the optimum; anything to its right is a suboptimal plan (how much "
+                 "costlier).")

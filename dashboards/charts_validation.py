@@ -20,6 +20,7 @@ from .chart_base import (
     variant_colours,
 )
 from .common import fmt_time, is_baseline, suite_rank
+from .svg import Plot, hatch, inches, stacked_h
 from .validation_runs import HistoryPoint, SuiteStat
 
 
@@ -29,38 +30,30 @@ def success_chart(stats: list[SuiteStat], variants: list[str]) -> Chart:
     cols = variant_colours(variants)
     nv = max(len(variants), 1)
     h = 0.8 / nv
-    fig = new_figure(7.0, 0.5 + 0.32 * len(suites) * nv + 0.9)
-    ax = add_axes(fig)
     by = {(s.variant, s.suite): s for s in stats}
+    shown = [v for v in variants if any((v, su) in by for su in suites)]
+    p = Plot(inches(7.0), inches(0.5 + 0.32 * len(suites) * nv + 0.9), "Success rate per suite and plan variant",
+             "success rate (% of episodes; whiskers: 95 % Wilson interval)", "suite", (0, 112),
+             (len(suites) - 0.5, -0.5), [(x, str(x)) for x in range(0, 101, 20)], list(enumerate(suites)),
+             [(cols[v], v + (" (open-loop baseline)" if is_baseline(v) and "baseline" not in v else "")) for v in shown],
+             legend_cols=min(4, max(1, len(variants))), ygrid=False)
+    f = p.f
     for j, v in enumerate(variants):
-        ys, xs, lo, hi, labels = [], [], [], [], []
+        fill = hatch(p.svg, f"success-hatch{j}", cols[v]) if is_baseline(v) else cols[v]
         for i, su in enumerate(suites):
             s = by.get((v, su))
             if s is None:
                 continue
-            ys.append(i - 0.4 + h * (j + 0.5))
-            xs.append(s.rate * 100)
-            lo.append((s.rate - s.lo) * 100)
-            hi.append((s.hi - s.rate) * 100)
-            labels.append(f"{s.k}/{s.n}")
-        if not ys:
-            continue
-        base = is_baseline(v)
-        ax.barh(ys, xs, h * 0.9, color=cols[v], hatch="///" if base else None, edgecolor="white" if base else None,
-                label=v + (" (open-loop baseline)" if base and "baseline" not in v else ""))
-        ax.errorbar(xs, ys, xerr=[lo, hi], fmt="o", ms=3.5, color=cols[v], mec="#222", mew=0.6, ecolor="#222",
-                    elinewidth=0.8, capsize=2)
-        for y, x, lab, hh in zip(ys, xs, labels, hi):
-            ax.text(min(x + hh + 1.5, 101), y, lab, va="center", fontsize=7, color="#333")
-    ax.set_yticks(range(len(suites)), suites)
-    ax.invert_yaxis()
-    ax.set_xlim(0, 112)
-    ax.set_xticks([0, 20, 40, 60, 80, 100])
-    ax.set_xlabel("success rate (% of episodes; whiskers: 95 % Wilson interval)")
-    ax.set_ylabel("suite")
-    ax.set_title("Success rate per suite and plan variant")
-    fig.legend(loc="outside lower center", ncols=min(4, max(1, len(variants))), fontsize=7)
-    return chart("success", fig, "Bars are successes / episodes per suite; whiskers the 95 % Wilson interval. "
+            y, x = i - 0.4 + h * (j + 0.5), s.rate * 100
+            p.bar_h(y, 0, x, h * 0.9, fill)
+            lo, hi = f.x(s.lo * 100), f.x(s.hi * 100)
+            p.svg.line(lo, f.y(y), hi, f.y(y), stroke="#222", stroke_width=1.1)
+            for e in (lo, hi):
+                p.svg.line(e, f.y(y) - 2.7, e, f.y(y) + 2.7, stroke="#222", stroke_width=1.1)
+            p.svg.circle(f.x(x), f.y(y), 2.4, fill=cols[v], stroke="#222", stroke_width=0.8)
+            p.svg.text(f.x(min(s.hi * 100 + 1.5, 101)), f.y(y) + 3.3, f"{s.k}/{s.n}", size=9.3, anchor="start",
+                       fill="#333")
+    return Chart("success", p.markup(), "Bars are successes / episodes per suite; whiskers the 95 % Wilson interval. "
                  "Look for plan variants whose interval clears the open-loop baseline, and for suites that lag.")
 
 
@@ -69,25 +62,14 @@ def failures_chart(stats: list[SuiteStat], variants: list[str]) -> Chart:
     rows = [s for s in stats if sum(s.failures.values()) > 0] or stats
     reasons = sorted({r for s in rows for r in s.failures}, key=lambda r: (list(FAILURE_COLOURS).index(r)
                                                                               if r in FAILURE_COLOURS else 99, r))
-    fig = new_figure(7.0, 0.6 + 0.3 * len(rows) + 0.9)
-    ax = add_axes(fig)
-    y = np.arange(len(rows))
-    left = np.zeros(len(rows))
     extra = ["#332288", "#88CCEE", "#44AA99", "#117733", "#999933", "#882255"]
-    for i, r in enumerate(reasons):
-        v = np.array([s.failures.get(r, 0) for s in rows], float)
-        ax.barh(y, v, left=left, color=FAILURE_COLOURS.get(r, extra[i % len(extra)]), label=r)
-        left += v
-    ax.set_yticks(y, [f"{s.suite} · {s.variant}" for s in rows])
-    ax.invert_yaxis()
-    ax.set_xlabel("failed episodes (count)")
-    ax.set_ylabel("suite · variant")
-    ax.set_title("Failures by reason")
-    if reasons:
-        fig.legend(loc="outside lower center", ncols=min(6, len(reasons)), fontsize=7)
-    else:
-        ax.text(0.5, 0.5, "no failures", transform=ax.transAxes, ha="center")
-    return chart("failures", fig, "Why episodes failed: no_progress = stuck (wall, corner, circling), lost_box = "
+    parts = [(r, FAILURE_COLOURS.get(r, extra[i % len(extra)]), np.array([s.failures.get(r, 0) for s in rows], float))
+             for i, r in enumerate(reasons)]
+    p = stacked_h([f"{s.suite} · {s.variant}" for s in rows], parts, "Failures by reason",
+                 "failed episodes (count)", "suite · variant", legend_cols=min(6, max(1, len(reasons))))
+    if not reasons:
+        p.svg.text(p.f.left + p.f.width / 2, p.f.top + p.f.height / 2, "no failures", size=12)
+    return Chart("failures", p.markup(), "Why episodes failed: no_progress = stuck (wall, corner, circling), lost_box = "
                  "wandered off, timeout = too slow. Look for one reason dominating a suite.")
 
 
@@ -192,26 +174,16 @@ def provenance_chart(stats: list[SuiteStat]) -> Chart | None:
         return None
     seen = {p for s in rows for p, k in s.provenance.items() if k}
     names = [p for p in PROVENANCES if p in seen] + sorted(seen - set(PROVENANCES))
-    fig = new_figure(7.0, 0.6 + 0.3 * len(rows) + 0.9)
-    ax = add_axes(fig)
-    y = np.arange(len(rows))
     total = np.array([sum(s.provenance.values()) for s in rows], float)
-    left = np.zeros(len(rows))
-    for p in names:
-        v = np.array([s.provenance.get(p, 0) for s in rows], float) / total * 100
-        ax.barh(y, v, left=left, color=PROVENANCE_COLOURS.get(p, "#bbbbbb"), label="plan-made" if p == "plan" else p)
-        left += v
-    for yi, t in zip(y, total):
-        ax.text(101, yi, f"{int(t):,}", va="center", fontsize=7, color="#333")
-    ax.set_yticks(y, [f"{s.suite} · {s.variant}" for s in rows])
-    ax.invert_yaxis()
-    ax.set_xlim(0, 112)
-    ax.set_xticks([0, 20, 40, 60, 80, 100])
-    ax.set_xlabel("share of executed behaviours (%; right of the bar: decisions counted)")
-    ax.set_ylabel("suite · variant")
-    ax.set_title("Who made the decisions: the plan or a rewriting rule")
-    fig.legend(loc="outside lower center", ncols=min(5, len(names)), fontsize=7)
-    return chart("provenance", fig, "Every executed behaviour by where it came from: the plan's (or agent's) own "
+    parts = [("plan-made" if p == "plan" else p, PROVENANCE_COLOURS.get(p, "#bbbbbb"),
+              np.array([s.provenance.get(p, 0) for s in rows], float) / total * 100) for p in names]
+    pl = stacked_h([f"{s.suite} · {s.variant}" for s in rows], parts,
+                  "Who made the decisions: the plan or a rewriting rule",
+                  "share of executed behaviours (%; right of the bar: decisions counted)", "suite · variant",
+                  x_max=112, xt=[(x, str(x)) for x in range(0, 101, 20)], legend_cols=min(5, len(names)))
+    for i, t in enumerate(total):
+        pl.svg.text(pl.f.x(101), pl.f.y(i) + 3.3, f"{int(t):,}", size=9.3, anchor="start", fill="#333")
+    return Chart("provenance", pl.markup(), "Every executed behaviour by where it came from: the plan's (or agent's) own "
                  "choice, that choice on a state clamped at the perception range, or a rule that rewrote it "
                  "(reversal guard, blocked alternative); no_counterpart: an oracle agent had no lattice state. "
                  "Look for suites where the rules, not the plan, do the work.")

@@ -18,6 +18,11 @@ from typing import Iterable, Sequence
 FONT = "DejaVu Sans, Verdana, Arial, sans-serif"  # matplotlib's font first: the other charts' look
 
 
+def inches(n: float) -> float:
+    """A matplotlib figure's inches in px (96 per inch: the size the page shows a matplotlib chart at)."""
+    return n * 96
+
+
 def num(v: float) -> str:
     """A coordinate with at most two decimals, no trailing zeros (small markup, exact enough at screen scale)."""
     s = f"{v:.2f}".rstrip("0").rstrip(".")
@@ -121,3 +126,119 @@ def axes(svg: Svg, f: Frame, xt: Sequence[float], yt: Sequence[float], size: flo
         y = f.y(v)
         svg.line(left - tick, y, left, y, stroke=colour, stroke_width=0.8)
         svg.text(left - tick - 1.5, y + size * 0.35, f"{v:g}", size=size, anchor="end", fill=colour)
+
+
+def text_width(s: str, size: float) -> float:
+    """About how wide ``s`` is in DejaVu Sans at ``size`` px (its mean advance: 0.6 em)."""
+    return 0.6 * size * max((len(t) for t in str(s).split("\n")), default=0)
+
+
+def hatch(svg: Svg, pid: str, colour: str, stroke: str = "white") -> str:
+    """A ``///`` fill of ``colour`` (matplotlib's hatch), defined once in ``svg``; its ``fill`` value."""
+    svg.parts.append(f'<pattern id="{pid}" patternUnits="userSpaceOnUse" width="6" height="6" '
+                     f'patternTransform="rotate(45)"><rect width="6" height="6" fill="{colour}"/>'
+                     f'<line x1="0" y1="0" x2="0" y2="6" stroke="{stroke}" stroke-width="1.6"/></pattern>')
+    return f"url(#{pid})"
+
+
+class Plot:
+    """One axes with its title, axis names, tick labels and a legend below: the layout of a matplotlib chart of
+    ``width`` x ``height`` px, its margins from its labels' sizes.
+
+    ``yt`` / ``xt``: ``(value, label)`` ticks. Categories are drawn at 0, 1, ... (the first on top when
+    ``y0 > y1``, as matplotlib's inverted axis)."""
+
+    TITLE, LABEL, TICK, LEGEND = 13.3, 12.0, 10.7, 9.3  # px: matplotlib's 10, 9, 8 and 7 pt
+
+    def __init__(self, width: float, height: float, title: str, xlabel: str, ylabel: str,
+                 x: tuple[float, float], y: tuple[float, float], xt: Sequence[tuple[float, str]],
+                 yt: Sequence[tuple[float, str]], legend: Sequence[tuple[str, str]] = (), legend_cols: int = 4,
+                 xgrid: bool = True, ygrid: bool = True):
+        self.svg = s = Svg(width, height)
+        self.legend, self.cols = list(legend), max(1, min(legend_cols, len(legend) or 1))
+        rows = math.ceil(len(self.legend) / self.cols)
+        lw = max((text_width(t, self.TICK) for _, t in yt), default=0)
+        left = 8 + (self.LABEL + 6 if ylabel else 0) + lw + 6
+        bottom = 8 + self.TICK * 1.5 + (self.LABEL + 6 if xlabel else 0) + rows * (self.LEGEND + 6)
+        top = self.TITLE + 14
+        self.f = f = Frame(x[0], x[1], y[0], y[1], left, top, max(width - left - 12, 40), max(height - top - bottom, 30))
+        s.text(f.left + f.width / 2, self.TITLE + 3, title, size=self.TITLE, font_weight="bold")
+        grid = {"stroke": "#b0b0b0", "stroke_width": 0.8, "stroke_opacity": 0.3}
+        for v, lab in xt:
+            if xgrid:
+                s.line(f.x(v), f.top, f.x(v), f.top + f.height, **grid)
+            s.line(f.x(v), f.top + f.height, f.x(v), f.top + f.height + 3.5, stroke="#333", stroke_width=0.8)
+            s.text(f.x(v), f.top + f.height + 4 + self.TICK, lab, size=self.TICK, fill="#222")
+        for v, lab in yt:
+            if ygrid:
+                s.line(f.left, f.y(v), f.left + f.width, f.y(v), **grid)
+            s.line(f.left - 3.5, f.y(v), f.left, f.y(v), stroke="#333", stroke_width=0.8)
+            s.text(f.left - 5, f.y(v) + self.TICK * 0.35, lab, size=self.TICK, anchor="end", fill="#222")
+        if xlabel:
+            s.text(f.left + f.width / 2, f.top + f.height + 8 + self.TICK * 1.5 + self.LABEL, xlabel, size=self.LABEL)
+        if ylabel:
+            cx, cy = 6 + self.LABEL * 0.8, f.top + f.height / 2
+            s.text(cx, cy, ylabel, size=self.LABEL, transform=f"rotate(-90 {num(cx)} {num(cy)})")
+        self._legend_top = f.top + f.height + bottom - rows * (self.LEGEND + 6) - 2
+
+    def spines(self) -> None:
+        """The left and bottom spines (drawn last: over the bars, as matplotlib)."""
+        f, s = self.f, self.svg
+        s.line(f.left, f.top + f.height, f.left + f.width, f.top + f.height, stroke="#222", stroke_width=1.0)
+        s.line(f.left, f.top, f.left, f.top + f.height, stroke="#222", stroke_width=1.0)
+
+    def bar_h(self, y: float, left: float, value: float, height: float, fill: str, **kw) -> None:
+        f = self.f
+        x0, x1 = sorted((f.x(left), f.x(left + value)))
+        top = min(f.y(y - height / 2), f.y(y + height / 2))
+        self.svg.rect(x0, top, x1 - x0, abs(f.y(y + height / 2) - f.y(y - height / 2)), fill=fill, **kw)
+
+    def bar_v(self, x: float, bottom: float, value: float, width: float, fill: str, **kw) -> None:
+        f = self.f
+        y0, y1 = sorted((f.y(bottom), f.y(bottom + value)))
+        self.svg.rect(f.x(x - width / 2), y0, abs(f.x(x + width / 2) - f.x(x - width / 2)), y1 - y0, fill=fill, **kw)
+
+    def markup(self) -> str:
+        """The legend's swatches in rows below the axes, centred (matplotlib's ``loc="outside lower center"``)."""
+        self.spines()
+        s, size = self.svg, self.LEGEND
+        for r in range(math.ceil(len(self.legend) / self.cols)):
+            row = self.legend[r * self.cols:(r + 1) * self.cols]
+            widths = [size * 2.2 + text_width(t, size) + 14 for _, t in row]
+            x, y = (s.width - sum(widths)) / 2, self._legend_top + r * (size + 6) + size
+            for (colour, t), w in zip(row, widths):
+                s.rect(x, y - size * 0.8, size * 1.8, size * 0.8, fill=colour)
+                s.text(x + size * 2.2, y, t, size=size, anchor="start")
+                x += w
+        return s.markup()
+
+
+def stacked_h(rows: Sequence[str], parts: Sequence[tuple[str, str, Sequence[float]]], title: str, xlabel: str,
+              ylabel: str, x_max: float | None = None, xt: list | None = None, legend_cols: int = 5) -> Plot:
+    """Horizontal stacked bars, one per row (``parts``: label, colour, one value per row), the first on top."""
+    total = [sum(v[i] for _, _, v in parts) for i in range(len(rows))]
+    top = x_max if x_max is not None else max(max(total, default=0) * 1.05, 1.0)
+    xt = xt if xt is not None else [(t, f"{t:g}") for t in ticks(0, top, 6)]
+    p = Plot(inches(7.0), inches(0.6 + 0.3 * len(rows) + 0.9), title, xlabel, ylabel, (0, top), (len(rows) - 0.5, -0.5),
+             xt, list(enumerate(rows)), [(c, lab) for lab, c, _ in parts], legend_cols=legend_cols, ygrid=False)
+    left = [0.0] * len(rows)
+    for _, colour, v in parts:
+        for i, w in enumerate(v):
+            if w > 0:
+                p.bar_h(i, left[i], w, 0.8, colour)
+            left[i] += w
+    return p
+
+
+def symlog(v: float, t: float) -> float:
+    """matplotlib's symlog scale (base 10, linear within ``t``): the position of ``v``."""
+    return v if abs(v) <= t else math.copysign(t * (1 + math.log10(abs(v) / t)), v)
+
+
+def symlog_ticks(top: float, t: float) -> list[tuple[float, str]]:
+    """Ticks of a symlog axis from 0 to ``top``: 0, ``t`` and its powers of ten, at their positions."""
+    out, v = [(0.0, "0")], float(t)
+    while v <= top * 1.0001:
+        out.append((symlog(v, t), f"{v:g}"))
+        v *= 10
+    return out
