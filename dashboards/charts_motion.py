@@ -12,8 +12,9 @@ import pandas as pd
 from rplan.physics.motion import CORRECTION_KINDS, MOTION_KINDS, PRIMITIVE_KINDS
 from rplan.store.catalog import METRICS
 
-from .chart_base import Chart, add_axes, chart, new_figure, reused
+from .chart_base import Chart, reused
 from .common import order_variants, suite_rank
+from .svg import stacked_h
 from .validation_runs import RunInfo
 
 #: Named primitives in cool colours, corrections in warm ones, idle grey.
@@ -45,21 +46,11 @@ def motion_chart(run: RunInfo) -> Chart | None:
 def _motion_bars(g: pd.DataFrame | None) -> Chart | None:
     if g is None or g.empty:
         return None
-    fig = new_figure(7.0, 0.6 + 0.28 * len(g) + 0.9)
-    ax = add_axes(fig)
-    y = np.arange(len(g))
-    left = np.zeros(len(g))
-    for k in MOTION_KINDS:
-        v = g[k].to_numpy() * 100
-        ax.barh(y, v, left=left, color=MOTION_COLOURS[k], label=k + ("" if k in PRIMITIVE_KINDS or k == "idle"
-                                                                      else " (correction)"))
-        left += v
-    ax.set_yticks(y, [f"{s} · {v}" for v, s in g.index])
-    ax.invert_yaxis()
-    ax.set_xlim(0, 100)
-    ax.set_xlabel("share of the episodes' ticks (%)")
-    ax.set_title("Where the motion went: the named behaviour or the executor's corrections")
-    fig.legend(loc="outside lower center", ncols=5, fontsize=7)
-    return chart("motion", fig, "Each bar splits a variant's ticks on a suite into the plan's named primitives "
+    parts = [(k + ("" if k in PRIMITIVE_KINDS or k == "idle" else " (correction)"), MOTION_COLOURS[k],
+              (g[k].to_numpy() * 100).tolist()) for k in MOTION_KINDS]
+    p = stacked_h([f"{s} · {v}" for v, s in g.index], parts,
+                  "Where the motion went: the named behaviour or the executor's corrections",
+                  "share of the episodes' ticks (%)", "", x_max=100, xt=[(x, str(x)) for x in range(0, 101, 20)])
+    return Chart("motion", p.markup(), "Each bar splits a variant's ticks on a suite into the plan's named primitives "
                  "(forward, turn, push: cool colours) and the corrections the executor adds (warm colours). "
                  "Look for how much of the motion the plan does not name.")

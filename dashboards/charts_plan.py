@@ -25,6 +25,7 @@ from .chart_base import (
 )
 from .common import short_id
 from .plans import PlanInfo
+from .svg import Plot, hatch, inches, symlog, symlog_ticks, ticks
 
 
 def _sbm_column(ax, x: int, s, sub, ndbm: int, behs: list[str], k: int, tot_support: int, fs: float) -> None:
@@ -107,34 +108,32 @@ def table1_chart(plan: PlanInfo) -> Chart:
     mine[: len(t)] = t.dbms.to_numpy(float)
     paper = np.zeros(k)
     paper[: len(PAPER_TABLE1)] = PAPER_TABLE1
-    fig = new_figure(max(6.4, 0.35 * k + 3), 3.3)
-    ax = add_axes(fig)
     before = None
     if "dbms_before" in t.columns and (t.dbms_before.to_numpy() != t.dbms.to_numpy()).any():
         before = np.zeros(k)
         before[: len(t)] = t.dbms_before.to_numpy(float)
     w = 0.27 if before is not None else 0.4
-    if before is not None:
-        ax.bar(x - w, before, w, color="#a6cee3", label=f"back-tracked, before consolidation ({int(before.sum())})")
-        ax.bar(x, mine, w, color="#0072B2", label=f"this plan ({int(mine.sum())} DBMs in {len(t)} SBMs)")
-        ax.bar(x + w, paper, w, color="#bbbbbb", hatch="///", edgecolor="#777777", lw=0.5,
-               label=f"paper, Table 1 ({sum(PAPER_TABLE1)} DBMs in {len(PAPER_TABLE1)} SBMs)")
-    else:
-        ax.bar(x - w / 2, mine, w, color="#0072B2", label=f"this plan ({int(mine.sum())} DBMs in {len(t)} SBMs)")
-        ax.bar(x + w / 2, paper, w, color="#bbbbbb", hatch="///", edgecolor="#777777", lw=0.5,
-               label=f"paper, Table 1 ({sum(PAPER_TABLE1)} DBMs in {len(PAPER_TABLE1)} SBMs)")
+    ours = ("#0072B2", f"this plan ({int(mine.sum())} DBMs in {len(t)} SBMs)")
+    theirs = ("#bbbbbb", f"paper, Table 1 ({sum(PAPER_TABLE1)} DBMs in {len(PAPER_TABLE1)} SBMs)")
+    series = ([(before, "#a6cee3", f"back-tracked, before consolidation ({int(before.sum())})")] if before is not None
+              else []) + [(mine, *ours), (paper, *theirs)]
     top = max(mine.max(initial=0), before.max(initial=0) if before is not None else 0)
-    if top > 30 * max(PAPER_TABLE1):
-        ax.set_yscale("symlog", linthresh=10)
-        ax.set_ylabel("DBMs per SBM (count, symlog)")
-    else:
-        ax.set_ylabel("DBMs per SBM (count)")
-    ax.set_xlabel("SBM level")
-    ax.set_xticks(x)
-    ax.set_title("Table 1: DBMs per SBM, this plan against the paper")
-    fig.legend(loc="outside lower center", ncols=3 if before is not None else 2, fontsize=7)
-    return chart("table1", fig, "The paper found 8 SBMs holding 3, 7, 5, 8, 10, 10, 5, 2 DBMs. Look for the number "
-                 "of levels and the peak in the middle levels; far more DBMs means consolidation has work to do.")
+    log = top > 30 * max(PAPER_TABLE1)
+    peak = max(top, max(PAPER_TABLE1)) * 1.05
+    pos = (lambda v: symlog(v, 10)) if log else float
+    p = Plot(inches(max(6.4, 0.35 * k + 3)), inches(3.3), "Table 1: DBMs per SBM, this plan against the paper",
+             "SBM level", "DBMs per SBM (count, symlog)" if log else "DBMs per SBM (count)", (0.4, k + 0.6),
+             (0, pos(peak)), [(i, str(i)) for i in x],
+             symlog_ticks(peak, 10) if log else [(v, f"{v:g}") for v in ticks(0, peak, 5)],
+             [(c, lab) for _, c, lab in series], legend_cols=len(series), xgrid=False)
+    fill = hatch(p.svg, "table1-hatch", "#bbbbbb", "#777777")
+    for j, (vals, colour, _) in enumerate(series):
+        off = (j - (len(series) - 1) / 2) * w
+        for xi, v in zip(x, vals):
+            if v > 0:
+                p.bar_v(xi + off, 0, pos(float(v)), w, fill if j == len(series) - 1 else colour)
+    return Chart("table1", p.markup(), "The paper found 8 SBMs holding 3, 7, 5, 8, 10, 10, 5, 2 DBMs. Look for the "
+                 "number of levels and the peak in the middle levels; far more DBMs means consolidation has work to do.")
 
 
 @reused
@@ -152,15 +151,14 @@ def comparison_chart(df) -> Chart | None:
         return None
     labels = df[vcol].astype(str).tolist() if vcol else [str(i) for i in df.index]
     vals = df[pick].to_numpy(float)
-    fig = new_figure(6.4, 0.35 * len(labels) + 1.3)
-    ax = add_axes(fig)
     cols = variant_colours(labels)
-    ax.barh(np.arange(len(labels)), vals, color=[cols[lab] for lab in labels])
-    ax.set_yticks(np.arange(len(labels)), labels)
-    ax.invert_yaxis()
     unit = "(%)" if "rate" in str(pick).lower() and vals.max(initial=0) > 1 else ("(fraction)" if "rate" in str(pick).lower() else "(count)")
-    ax.set_xlabel(f"{pick} {unit}")
-    ax.set_ylabel("plan variant")
-    ax.set_title(f"Consolidation variants: {pick}")
-    return chart("variants", fig, f"One bar per plan variant (radius rule, KMeans, agglomerative, DBSCAN). "
+    top = max(float(np.nanmax(vals, initial=0)) * 1.05, 1e-9)
+    p = Plot(inches(6.4), inches(0.35 * len(labels) + 1.3), f"Consolidation variants: {pick}", f"{pick} {unit}",
+             "plan variant", (0, top), (len(labels) - 0.5, -0.5), [(t, f"{t:g}") for t in ticks(0, top, 6)],
+             list(enumerate(labels)), ygrid=False)
+    for i, (lab, v) in enumerate(zip(labels, vals)):
+        if np.isfinite(v):
+            p.bar_h(i, 0, float(v), 0.8, cols[lab])
+    return Chart("variants", p.markup(), f"One bar per plan variant (radius rule, KMeans, agglomerative, DBSCAN). "
                  f"Look for the variant that keeps {pick} low without losing success.")
