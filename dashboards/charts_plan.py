@@ -4,10 +4,8 @@ from __future__ import annotations
 
 import math
 
-import matplotlib
 import numpy as np
 import pandas as pd
-from matplotlib.patches import FancyArrowPatch, FancyBboxPatch, Rectangle
 
 from rplan.lattice.world import BEHAVIOURS
 from rplan.plan.model import PAPER_TABLE1
@@ -16,10 +14,7 @@ from .chart_base import (
     reused,
     BEHAVIOUR_COLOURS,
     Chart,
-    add_axes,
-    chart,
     compact,
-    new_figure,
     short_behaviour,
     variant_colours,
 )
@@ -28,33 +23,40 @@ from .plans import PlanInfo
 from .svg import Plot, hatch, inches, symlog, symlog_ticks, ticks
 
 
-def _sbm_column(ax, x: int, s, sub, ndbm: int, behs: list[str], k: int, tot_support: int, fs: float) -> None:
-    """SBM ``s`` at column ``x``: its node, the arrow from the task root, one box per behaviour of its DBMs."""
-    ax.add_patch(FancyArrowPatch((k / 2 + 0.5, 3.95), (x, 3.3), arrowstyle="-", color="#999999", lw=0.6,
-                                 shrinkA=0, shrinkB=0))
-    ax.add_patch(FancyBboxPatch((x - 0.4, 2.75), 0.8, 0.55, boxstyle="round,pad=0.01,rounding_size=0.06",
-                                fc="#f2f2f2", ec="#444444", lw=0.8))
-    ax.text(x, 3.12, f"SBM {s}", ha="center", va="center", fontsize=fs + 1, fontweight="bold")
-    ax.text(x, 2.88, f"{ndbm} DBM{'s' if ndbm != 1 else ''}", ha="center", va="center", fontsize=fs)
+def _box(p: Plot, x0: float, y0: float, w: float, h: float, **kw) -> None:
+    """A box of data width ``w`` and height ``h`` from its lower left corner (``x0``, ``y0``)."""
+    f = p.f
+    p.svg.rect(f.x(x0), f.y(y0 + h), f.x(x0 + w) - f.x(x0), f.y(y0) - f.y(y0 + h), **kw)
+
+
+def _sbm_column(p: Plot, x: int, s, sub, ndbm: int, behs: list[str], k: int, tot_support: int, fs: float) -> None:
+    """SBM ``s`` at column ``x``: its node, the line from the task root, one box per behaviour of its DBMs."""
+    f, g_ = p.f, p.svg
+    px = fs * 4 / 3
+    g_.line(f.x(k / 2 + 0.5), f.y(3.95), f.x(x), f.y(3.3), stroke="#999999", stroke_width=0.8)
+    _box(p, x - 0.4, 2.75, 0.8, 0.55, fill="#f2f2f2", stroke="#444444", stroke_width=1.1, rx=3)
+    g_.text(f.x(x), f.y(3.12) + px * 0.4, f"SBM {s}", size=px + 1.3, font_weight="bold")
+    g_.text(f.x(x), f.y(2.88) + px * 0.35, f"{ndbm} DBM{'s' if ndbm != 1 else ''}", size=px)
     if x > 1:  # execution order: SBM k hands over to SBM k-1
-        ax.add_patch(FancyArrowPatch((x - 0.42, 3.02), (x - 0.58, 3.02), arrowstyle="-|>", mutation_scale=7,
-                                     color="#666666", lw=0.7, shrinkA=0, shrinkB=0))
+        y = f.y(3.02)
+        g_.line(f.x(x - 0.42), y, f.x(x - 0.58) + 4, y, stroke="#666666", stroke_width=0.9)
+        g_.polygon([(f.x(x - 0.58), y), (f.x(x - 0.58) + 5, y - 2.5), (f.x(x - 0.58) + 5, y + 2.5)], fill="#666666")
+    for j in range(len(behs)):  # the connectors first: under every box
+        g_.line(f.x(x), f.y(2.75), f.x(x), f.y(2.05 - 0.62 * j + 0.48), stroke="#bbbbbb", stroke_width=0.7)
     for j, b in enumerate(behs):
         g = sub[sub.behaviour == b]
         y = 2.05 - 0.62 * j
         share = g.support.sum() / tot_support if len(g) else 0.0
         alpha = 0.15 + 0.85 * min(1.0, math.sqrt(share * k)) if len(g) else 0.0
-        ax.add_patch(FancyArrowPatch((x, 2.75), (x, y + 0.48), arrowstyle="-", color="#bbbbbb", lw=0.5,
-                                     shrinkA=0, shrinkB=0))
         if len(g) == 0:
-            ax.add_patch(Rectangle((x - 0.36, y), 0.72, 0.48, fc="white", ec="#dddddd", lw=0.5, ls="--"))
+            _box(p, x - 0.36, y, 0.72, 0.48, fill="white", stroke="#dddddd", stroke_width=0.7, stroke_dasharray="3 2")
             continue
         col = BEHAVIOUR_COLOURS.get(b, "#999999")
-        ax.add_patch(Rectangle((x - 0.36, y), 0.72, 0.48, fc=matplotlib.colors.to_rgba(col, alpha), ec=col, lw=0.8))
-        ax.text(x, y + 0.32, f"{short_behaviour(b)} ×{len(g)}", ha="center", va="center", fontsize=fs,
-                color="black" if alpha < 0.6 else "white")
-        ax.text(x, y + 0.12, f"n={compact(int(g.support.sum()))}", ha="center", va="center", fontsize=fs - 0.5,
-                color="#333333" if alpha < 0.6 else "white")
+        _box(p, x - 0.36, y, 0.72, 0.48, fill=col, fill_opacity=f"{alpha:.3f}", stroke=col, stroke_width=1.1)
+        ink = "black" if alpha < 0.6 else "white"
+        g_.text(f.x(x), f.y(y + 0.32) + px * 0.35, f"{short_behaviour(b)} ×{len(g)}", size=px, fill=ink)
+        g_.text(f.x(x), f.y(y + 0.12) + px * 0.35, f"n={compact(int(g.support.sum()))}", size=px - 0.7,
+                fill="#333333" if alpha < 0.6 else "white")
 
 
 @reused
@@ -62,40 +64,31 @@ def bm_tree(plan: PlanInfo) -> Chart:
     """The BM tree: task root, one node per SBM, its DBMs grouped by behaviour."""
     t1 = plan.table1
     k = max(plan.n_sbms, 1)
-    width = min(16.0, max(7.0, 0.62 * k + 1.5))
-    fig = new_figure(width, 3.9)
-    ax = add_axes(fig)
     d = plan.dbms
     behs = [b for b in BEHAVIOURS if b in set(d.behaviour)] + sorted(set(d.behaviour) - set(BEHAVIOURS))
     if not behs:
         behs = list(BEHAVIOURS)
     tot_support = max(int(d.support.sum()), 1)
     fs = 7 if k <= 14 else (6 if k <= 22 else 5)
-    ax.set_xlim(0.45, k + 0.55)
-    ax.set_ylim(2.05 - 0.62 * (len(behs) - 1) - 0.12, 4.55)
-    root = FancyBboxPatch((k / 2 + 0.5 - 1.6, 3.95), 3.2, 0.5, boxstyle="round,pad=0.02,rounding_size=0.1",
-                          fc="#333333", ec="none")
-    ax.add_patch(root)
-    ax.text(k / 2 + 0.5, 4.2, "task: push the box to the goal", ha="center", va="center", color="white", fontsize=8,
-            fontweight="bold")
     sbms = t1.sbm.tolist() if len(t1) else []
+    p = Plot(inches(min(16.0, max(7.0, 0.62 * k + 1.5))), inches(3.9),
+             f"BM tree of plan {short_id(plan.plan_id)}: {plan.n_sbms} SBMs, {plan.n_dbms} DBMs, "
+             f"{compact(tot_support)} transitions of support",
+             "SBM level (behaviour runs still to go to the goal; SBM 1 ends on the goal)", "", (0.45, k + 0.55),
+             (2.05 - 0.62 * (len(behs) - 1) - 0.12, 4.55),
+             [(i, str(s)) for i, s in zip(range(1, k + 1), sbms or [""] * k)], [],
+             [(BEHAVIOUR_COLOURS.get(b, "#999"), f"{b} (×DBMs, n = support)") for b in behs], legend_cols=len(behs),
+             xgrid=False, ygrid=False, spines=("bottom",))
+    f = p.f
+    _box(p, k / 2 + 0.5 - 1.6, 3.95, 3.2, 0.5, fill="#333333", rx=4)
+    p.svg.text(f.x(k / 2 + 0.5), f.y(4.2) + 4, "task: push the box to the goal", size=10.7, fill="white",
+               font_weight="bold")
     for n_, s in enumerate(sbms, start=1):
-        _sbm_column(ax, n_, s, d[d.sbm == s], int(t1.dbms.iloc[n_ - 1]), behs, k, tot_support, fs)
+        _sbm_column(p, n_, s, d[d.sbm == s], int(t1.dbms.iloc[n_ - 1]), behs, k, tot_support, fs)
     if not sbms:
-        ax.text(k / 2 + 0.5, 2, "plan has no SBMs", ha="center")
-    ax.set_xticks(range(1, k + 1), [str(s) for s in sbms] if sbms else [""] * k)
-    ax.set_yticks([])
-    ax.grid(False)
-    for sp in ("left", "top", "right"):
-        ax.spines[sp].set_visible(False)
-    ax.set_xlabel("SBM level (behaviour runs still to go to the goal; SBM 1 ends on the goal)")
-    ax.set_title(f"BM tree of plan {short_id(plan.plan_id)}: {plan.n_sbms} SBMs, {plan.n_dbms} DBMs, "
-                 f"{compact(tot_support)} transitions of support")
-    handles = [Rectangle((0, 0), 1, 1, fc=BEHAVIOUR_COLOURS.get(b, "#999"), ec="none") for b in behs]
-    fig.legend(handles, [f"{b} (×DBMs, n = support)" for b in behs], loc="outside lower center",
-               ncols=len(behs), fontsize=7)
-    return chart("bm-tree", fig, "Each SBM groups the behaviour runs that many runs from the goal; its DBMs are split "
-                 "by behaviour (×count, n = transitions they stand for, darker = more support). Arrows show the "
+        p.svg.text(f.x(k / 2 + 0.5), f.y(2), "plan has no SBMs", size=12)
+    return Chart("bm-tree", p.markup(), "Each SBM groups the behaviour runs that many runs from the goal; its DBMs are "
+                 "split by behaviour (×count, n = transitions they stand for, darker = more support). Arrows show the "
                  "execution order SBM k → k−1. Look for SBMs that need many DBMs.")
 
 

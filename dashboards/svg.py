@@ -153,9 +153,10 @@ class Plot:
     def __init__(self, width: float, height: float, title: str, xlabel: str, ylabel: str,
                  x: tuple[float, float], y: tuple[float, float], xt: Sequence[tuple[float, str]],
                  yt: Sequence[tuple[float, str]], legend: Sequence[tuple[str, str]] = (), legend_cols: int = 4,
-                 xgrid: bool = True, ygrid: bool = True):
+                 xgrid: bool = True, ygrid: bool = True, spines: Sequence[str] = ("left", "bottom")):
         self.svg = s = Svg(width, height)
         self.legend, self.cols = list(legend), max(1, min(legend_cols, len(legend) or 1))
+        self.shown = tuple(spines)
         rows = math.ceil(len(self.legend) / self.cols)
         lw = max((text_width(t, self.TICK) for _, t in yt), default=0)
         left = 8 + (self.LABEL + 6 if ylabel else 0) + lw + 6
@@ -184,8 +185,10 @@ class Plot:
     def spines(self) -> None:
         """The left and bottom spines (drawn last: over the bars, as matplotlib)."""
         f, s = self.f, self.svg
-        s.line(f.left, f.top + f.height, f.left + f.width, f.top + f.height, stroke="#222", stroke_width=1.0)
-        s.line(f.left, f.top, f.left, f.top + f.height, stroke="#222", stroke_width=1.0)
+        if "bottom" in self.shown:
+            s.line(f.left, f.top + f.height, f.left + f.width, f.top + f.height, stroke="#222", stroke_width=1.0)
+        if "left" in self.shown:
+            s.line(f.left, f.top, f.left, f.top + f.height, stroke="#222", stroke_width=1.0)
 
     def bar_h(self, y: float, left: float, value: float, height: float, fill: str, **kw) -> None:
         f = self.f
