@@ -153,16 +153,19 @@ class Plot:
     def __init__(self, width: float, height: float, title: str, xlabel: str, ylabel: str,
                  x: tuple[float, float], y: tuple[float, float], xt: Sequence[tuple[float, str]],
                  yt: Sequence[tuple[float, str]], legend: Sequence[tuple[str, str]] = (), legend_cols: int = 4,
-                 xgrid: bool = True, ygrid: bool = True, spines: Sequence[str] = ("left", "bottom")):
+                 xgrid: bool = True, ygrid: bool = True, spines: Sequence[str] = ("left", "bottom"),
+                 equal: bool = False, right: float = 12, xlabel_lines: int = 1):
         self.svg = s = Svg(width, height)
         self.legend, self.cols = list(legend), max(1, min(legend_cols, len(legend) or 1))
         self.shown = tuple(spines)
         rows = math.ceil(len(self.legend) / self.cols)
         lw = max((text_width(t, self.TICK) for _, t in yt), default=0)
         left = 8 + (self.LABEL + 6 if ylabel else 0) + lw + 6
-        bottom = 8 + self.TICK * 1.5 + (self.LABEL + 6 if xlabel else 0) + rows * (self.LEGEND + 6)
+        tick_h = self.TICK * (0.3 + 1.2 * xlabel_lines)
+        bottom = 8 + tick_h + (self.LABEL + 6 if xlabel else 0) + rows * (self.LEGEND + 6)
         top = self.TITLE + 14
-        self.f = f = Frame(x[0], x[1], y[0], y[1], left, top, max(width - left - 12, 40), max(height - top - bottom, 30))
+        box = (left, top, max(width - left - right, 40), max(height - top - bottom, 30))
+        self.f = f = Frame.equal(*x, *y, *box) if equal else Frame(*x, *y, *box)
         s.text(f.left + f.width / 2, self.TITLE + 3, title, size=self.TITLE, font_weight="bold")
         grid = {"stroke": "#b0b0b0", "stroke_width": 0.8, "stroke_opacity": 0.3}
         for v, lab in xt:
@@ -176,11 +179,13 @@ class Plot:
             s.line(f.left - 3.5, f.y(v), f.left, f.y(v), stroke="#333", stroke_width=0.8)
             s.text(f.left - 5, f.y(v) + self.TICK * 0.35, lab, size=self.TICK, anchor="end", fill="#222")
         if xlabel:
-            s.text(f.left + f.width / 2, f.top + f.height + 8 + self.TICK * 1.5 + self.LABEL, xlabel, size=self.LABEL)
+            s.text(f.left + f.width / 2, f.top + f.height + 8 + tick_h + self.LABEL, xlabel, size=self.LABEL)
         if ylabel:
             cx, cy = 6 + self.LABEL * 0.8, f.top + f.height / 2
             s.text(cx, cy, ylabel, size=self.LABEL, transform=f"rotate(-90 {num(cx)} {num(cy)})")
         self._legend_top = f.top + f.height + bottom - rows * (self.LEGEND + 6) - 2
+        if equal:  # the legend stays at the figure's foot, below the shrunk axes
+            self._legend_top = height - rows * (self.LEGEND + 6) - 4
 
     def spines(self) -> None:
         """The left and bottom spines (drawn last: over the bars, as matplotlib)."""
