@@ -2,22 +2,17 @@
 
 from __future__ import annotations
 
-import matplotlib
+import base64
+import io
+
 import numpy as np
+from PIL import Image, ImageDraw
 
 from rplan.lattice.world import BEHAVIOURS
 
-from .chart_base import (
-    reused,
-    BEHAVIOUR_COLOURS,
-    RASTER_POINTS,
-    Chart,
-    add_axes,
-    chart,
-    new_figure,
-)
+from .chart_base import BEHAVIOUR_COLOURS, RASTER_POINTS, Chart, reused
 from .datasets import TransitionsView
-from .svg import Plot, inches, symlog, symlog_ticks, ticks
+from .svg import Plot, Svg, inches, symlog, symlog_ticks, ticks
 
 
 def _vertical(title: str, xlabel: str, ylabel: str, x: tuple[float, float], y_top: float, xt, yt=None,
@@ -86,39 +81,76 @@ def cost_chart(tv: TransitionsView) -> Chart:
                  "a single smooth hump; spikes or a cut-off tail hint at search caps.")
 
 
+def _rgb(colour: str) -> tuple[int, int, int]:
+    return tuple(int(colour[k:k + 2], 16) for k in (1, 3, 5))
+
+
+def _dots(p: Plot, c: dict, scale: float = 2.0) -> None:
+    """The panel's dots in :data:`BEHAVIOURS` order, paler where other behaviours also start there; beyond
+    :data:`RASTER_POINTS` as one embedded PNG (``scale`` x the page's pixels): thousands of vector dots would
+    make megabytes of SVG."""
+    f = p.f
+    raster = len(c["x"]) > RASTER_POINTS
+    k = scale if raster else 1.0
+    img = Image.new("RGBA", (max(1, round(f.width * k)), max(1, round(f.height * k))), (255, 255, 255, 0))
+    draw = ImageDraw.Draw(img, "RGBA")
+    # marker area in pt^2 as matplotlib's scatter (3 to 12), its radius in page px
+    radius = np.sqrt(3 + 9 * np.log10(c["count"]) / max(np.log10(c["count"].max()), 1)) / 2 * 4 / 3 * k
+    for b in [*BEHAVIOURS, *sorted(set(c["behaviour"]) - set(BEHAVIOURS))]:
+        colour = BEHAVIOUR_COLOURS.get(b, "#999999")
+        for i in np.flatnonzero(c["behaviour"] == b):
+            x, y, r, a = f.x(c["x"][i]), f.y(c["y"][i]), radius[i], 0.3 + 0.6 * c["share"][i]
+            if not raster:
+                p.svg.circle(x, y, r, fill=colour, fill_opacity=f"{a:.2f}")
+                continue
+            x, y = (x - f.left) * k, (y - f.top) * k
+            draw.ellipse((x - r, y - r, x + r, y + r), fill=(*_rgb(colour), round(255 * a)))
+    if not raster:
+        return
+    buf = io.BytesIO()
+    img.save(buf, format="PNG", optimize=False)
+    p.svg.parts.append(f'<image x="{f.left:.2f}" y="{f.top:.2f}" width="{f.width:.2f}" height="{f.height:.2f}" '
+                       f'preserveAspectRatio="none" href="data:image/png;base64,{base64.b64encode(buf.getvalue()).decode()}"/>')
+
+
+def _cspace_panel(s: Svg, left: float, c: dict | None, title: str, legend: bool) -> str | None:
+    """One panel of the configuration space, drawn into ``s`` at ``left``; its note for the caption."""
+    w, top, h = s.width / 3, 30.0, s.height - 30.0
+    if not c:
+        s.text(left + w / 2, top + 14, title, size=12, font_weight="bold")
+        s.text(left + w / 2, top + h / 2, "no data", size=12)
+        return None
+    y = np.asarray(c["y"], float)
+    lo, hi = (float(y.min()), float(y.max())) if len(y) else (0.0, 1.0)
+    pad = max((hi - lo) * 0.05, 0.5)
+    p = Plot(w, h, title, f"{c['x_col']} (deg)", f"{c['y_col']} (px)", (-185, 185), (lo - pad, hi + pad),
+             [(t, str(t)) for t in (-180, -90, 0, 90, 180)], [(t, f"{t:g}") for t in ticks(lo - pad, hi + pad, 5)],
+             title_size=12)
+    _dots(p, c)
+    if legend:
+        for k, b in enumerate(b for b in BEHAVIOURS if (c["behaviour"] == b).any()):
+            yk = p.f.top + 12 + 14 * k
+            p.svg.circle(p.f.left + 10, yk - 3.5, 4, fill=BEHAVIOUR_COLOURS[b], fill_opacity=0.8)
+            p.svg.text(p.f.left + 19, yk, b, size=10.7, anchor="start")
+    s.parts.append(f'<svg x="{left:.2f}" y="{top:.2f}" width="{w:.2f}" height="{h:.2f}" viewBox="0 0 {w:.2f} {h:.2f}">'
+                   + p.markup().split(">", 1)[1])
+    return f"{c['n_distinct']:,}" + (f" ({len(c['x']):,} shown)" if c["sampled"] else "")
+
+
 @reused
 def cspace_chart(tv: TransitionsView) -> Chart:
-    fig = new_figure(12.0, 3.6)
+    s = Svg(inches(12.0), inches(3.6))
+    s.text(s.width / 2, 18, "Configuration space of the transitions' start states (the paper's Fig. 3)", size=13.3,
+           font_weight="bold")
     titles = {"rb": "(a) robot–box: d_rb against a_rb", "rg": "(b) robot–goal: d_rg against a_rg",
               "bg": "(c) box–goal: d_bg against a_bg"}
-    axes = [add_axes(fig, 1, 3, i + 1) for i in range(3)]
     notes = []
-    for ax, key in zip(axes, ("rb", "rg", "bg")):
-        c = tv.cspace.get(key)
-        ax.set_title(titles[key], fontsize=9)
-        if not c:
-            ax.text(0.5, 0.5, "no data", ha="center", transform=ax.transAxes)
-            continue
-        size = 3 + 9 * np.log10(c["count"]) / max(np.log10(c["count"].max()), 1)
-        # thousands of vector dots would make megabytes of SVG: the dot layer becomes an embedded
-        # bitmap (axes, ticks and labels stay vector) once a panel has more than a few hundred
-        raster = len(c["x"]) > RASTER_POINTS
-        for b in [*BEHAVIOURS, *sorted(set(c["behaviour"]) - set(BEHAVIOURS))]:
-            sel = c["behaviour"] == b
-            if sel.any():
-                rgba = np.tile(matplotlib.colors.to_rgba(BEHAVIOUR_COLOURS.get(b, "#999")), (int(sel.sum()), 1))
-                rgba[:, 3] = 0.3 + 0.6 * c["share"][sel]  # paler: other behaviours also start there
-                ax.scatter(c["x"][sel], c["y"][sel], s=size[sel], c=rgba, linewidths=0, label=b, rasterized=raster)
-        ax.set_xlim(-185, 185)
-        ax.set_xticks([-180, -90, 0, 90, 180])
-        ax.set_xlabel(f"{c['x_col']} (deg)")
-        ax.set_ylabel(f"{c['y_col']} (px)")
-        notes.append(f"({'abc'[len(notes)]}) {c['n_distinct']:,}" + (f" ({len(c['x']):,} shown)" if c["sampled"] else ""))
-    axes[0].legend(loc="upper left", markerscale=2)
-    fig.suptitle("Configuration space of the transitions' start states (the paper's Fig. 3)", fontweight="bold",
-                 fontsize=10)
+    for i, key in enumerate(("rb", "rg", "bg")):
+        note = _cspace_panel(s, s.width / 3 * i, tv.cspace.get(key), titles[key], legend=i == 0)
+        if note is not None:
+            notes.append(f"({'abc'[len(notes)]}) {note}")
     n_rows = next((c["n_rows"] for c in tv.cspace.values()), 0)
-    return chart("cspace", fig, f"Each dot is a distinct start state (size ~ log of how many of the {n_rows:,} "
+    return Chart("cspace", s.markup(), f"Each dot is a distinct start state (size ~ log of how many of the {n_rows:,} "
                  f"transitions start there; distinct states {', '.join(notes)}, a seeded sample where large), "
                  "coloured by its most frequent behaviour (paler: mixed). Look for behaviour regions: forward "
                  "near a_rb = 0, turns elsewhere.")

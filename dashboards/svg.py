@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from html import escape
 from typing import Iterable, Sequence
 
+TITLE = 13.3  # px: matplotlib's 10 pt bold titles
 FONT = "DejaVu Sans, Verdana, Arial, sans-serif"  # matplotlib's font first: the other charts' look
 
 
@@ -148,13 +149,13 @@ class Plot:
     ``yt`` / ``xt``: ``(value, label)`` ticks. Categories are drawn at 0, 1, ... (the first on top when
     ``y0 > y1``, as matplotlib's inverted axis)."""
 
-    TITLE, LABEL, TICK, LEGEND = 13.3, 12.0, 10.7, 9.3  # px: matplotlib's 10, 9, 8 and 7 pt
+    TITLE, LABEL, TICK, LEGEND = TITLE, 12.0, 10.7, 9.3  # px: matplotlib's 10, 9, 8 and 7 pt
 
     def __init__(self, width: float, height: float, title: str, xlabel: str, ylabel: str,
                  x: tuple[float, float], y: tuple[float, float], xt: Sequence[tuple[float, str]],
                  yt: Sequence[tuple[float, str]], legend: Sequence[tuple[str, str]] = (), legend_cols: int = 4,
                  xgrid: bool = True, ygrid: bool = True, spines: Sequence[str] = ("left", "bottom"),
-                 equal: bool = False, right: float = 12, xlabel_lines: int = 1):
+                 equal: bool = False, right: float = 12, xlabel_lines: int = 1, title_size: float = TITLE):
         self.svg = s = Svg(width, height)
         self.legend, self.cols = list(legend), max(1, min(legend_cols, len(legend) or 1))
         self.shown = tuple(spines)
@@ -163,10 +164,10 @@ class Plot:
         left = 8 + (self.LABEL + 6 if ylabel else 0) + lw + 6
         tick_h = self.TICK * (0.3 + 1.2 * xlabel_lines)
         bottom = 8 + tick_h + (self.LABEL + 6 if xlabel else 0) + rows * (self.LEGEND + 6)
-        top = self.TITLE + 14
+        top = title_size + 14
         box = (left, top, max(width - left - right, 40), max(height - top - bottom, 30))
         self.f = f = Frame.equal(*x, *y, *box) if equal else Frame(*x, *y, *box)
-        s.text(f.left + f.width / 2, self.TITLE + 3, title, size=self.TITLE, font_weight="bold")
+        s.text(f.left + f.width / 2, title_size + 3, title, size=title_size, font_weight="bold")
         grid = {"stroke": "#b0b0b0", "stroke_width": 0.8, "stroke_opacity": 0.3}
         for v, lab in xt:
             if xgrid:
