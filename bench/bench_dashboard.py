@@ -12,7 +12,7 @@ On a copy of DATA_DIR (read only; default ``data/``, the paper build ``make run`
 * one cold page in a child process, phase by phase: importing the dashboard (matplotlib, pandas, jinja2),
   verifying every artefact, reading the preset's tables (the Parquet reads), each section's context (its
   charts drawn), the whole page rendered again with every chart kept, then each chart's drawing seconds
-  (:data:`dashboards.chart_base.DRAW_SECONDS`).
+  (:data:`dashboards.chart_base.DRAWN`).
 
 Wall and CPU seconds (the process's user + system) with the load average at start and end: on a shared
 machine only the CPU seconds and a quiet run's wall mean much. Section ``dashboard`` of
@@ -84,7 +84,7 @@ def phases(root: Path) -> dict:
             lap(f"{name} (its charts drawn)")
         html.render_preset(pv, root, page_dir)  # every chart now kept: the contexts again and the template
     lap("whole page rendered again (every chart kept)")
-    return {"phases": out, "charts": dict(sorted(chart_base.DRAW_SECONDS.items(), key=lambda kv: -kv[1]))}
+    return {"phases": out, "charts": dict(sorted(chart_base.DRAWN, key=lambda kv: -kv[1]))}
 
 
 def runs(src: Path, repeat: int) -> dict:

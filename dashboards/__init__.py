@@ -3,7 +3,8 @@
 ``dashboards.build(root, out=None, presets=None) -> Path`` writes
 ``<root>/dashboard/index.html`` plus one page per preset
 (``preset_page(root, preset)``). Offline: no CDN, no server; inline SVG
-charts from matplotlib, an inline replay script.
+charts (written in Python by :mod:`dashboards.svg`; the growth and Fig. 7 charts by matplotlib), an inline
+replay script.
 """
 
 from .pages import build, preset_page

@@ -1,17 +1,18 @@
-"""What every chart module shares: colours, matplotlib settings, :class:`Chart` and SVG output.
+"""What every chart module shares: colours, :class:`Chart`, reuse by content digest, and matplotlib's SVG output.
 
 Every chart function (:mod:`dashboards.charts_plan`, :mod:`dashboards.charts_transitions`,
-:mod:`dashboards.charts_validation`, :mod:`dashboards.charts_episodes`) takes already
+:mod:`dashboards.charts_validation`, :mod:`dashboards.charts_episodes`, ...) takes already
 aggregated data (see :mod:`dashboards.data`) and returns a :class:`Chart`: a name, the
-SVG markup (XML prolog stripped, element ids prefixed so several SVGs can share one
-page) and a one-line caption saying what to look for. Figures are built with
-:class:`matplotlib.figure.Figure` directly (no pyplot state, no GUI backend) under a
-fixed ``svg.hashsalt`` and no date metadata, so the same data gives byte-identical SVG.
+SVG markup and a one-line caption saying what to look for. Most charts are written directly as SVG
+(:mod:`dashboards.svg`: a fixed layout, no text measuring); the growth and Fig. 7 charts are
+:class:`matplotlib.figure.Figure` objects (no pyplot state, no GUI backend) written by :func:`to_svg`
+(XML prolog stripped, element ids prefixed so several SVGs can share one page) under a fixed
+``svg.hashsalt`` and no date metadata. Either way the same data gives byte-identical SVG.
 
-Drawing is most of a page's time (matplotlib's text layout), so a chart function decorated with
-:func:`reused` draws only what changed: inside :func:`reuse_in` (the page build's chart directory) its
-:class:`Chart` is kept under the content digest of its arguments, its module's and this module's source
-and matplotlib's version, and the next page whose chart has the same digest reads it instead of drawing.
+A chart function decorated with :func:`reused` draws only what changed: inside :func:`reuse_in` (the page
+build's chart directory) its :class:`Chart` is kept under the content digest of its arguments, its module's
+and this module's source and matplotlib's version, and the next page whose chart has the same digest reads it
+instead of drawing.
 """
 
 from __future__ import annotations
@@ -114,9 +115,9 @@ def chart(name: str, fig: Figure, caption: str) -> Chart:
 
 # --- reuse by content digest -----------------------------------------------------------------------------
 _reuse: dict[str, Any] = {"dir": None, "used": set()}
-#: Seconds each chart function spent drawing (not reading a kept chart), by chart name: what
-#: ``bench/bench_dashboard.py`` prints per chart. Cleared by nobody but its reader.
-DRAW_SECONDS: dict[str, float] = {}
+#: ``(chart name, seconds)`` of every chart a :func:`reused` function drew instead of reading it kept, in turn:
+#: what ``bench/bench_dashboard.py`` prints per chart. Cleared by nobody but its reader.
+DRAWN: list[tuple[str, float]] = []
 
 
 @contextlib.contextmanager
@@ -217,8 +218,7 @@ def reused(fn: Callable[..., Chart | None]) -> Callable[..., Chart | None]:
             pass  # not kept yet, or unreadable: draw it
         t = time.perf_counter()
         c = fn(*args, **kwargs)
-        name = c.name if c is not None else fn.__name__
-        DRAW_SECONDS[name] = DRAW_SECONDS.get(name, 0.0) + time.perf_counter() - t
+        DRAWN.append((c.name if c is not None else fn.__name__, time.perf_counter() - t))
         try:  # the kept copy only saves a redraw: one that cannot be written (a full disk) is not kept
             where.mkdir(parents=True, exist_ok=True)
             write_text(kept, json.dumps(dataclasses.asdict(c) if c is not None else None))

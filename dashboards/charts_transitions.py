@@ -132,8 +132,7 @@ def _cspace_panel(s: Svg, left: float, c: dict | None, title: str, legend: bool)
             yk = p.f.top + 12 + 14 * k
             p.svg.circle(p.f.left + 10, yk - 3.5, 4, fill=BEHAVIOUR_COLOURS[b], fill_opacity=0.8)
             p.svg.text(p.f.left + 19, yk, b, size=10.7, anchor="start")
-    s.parts.append(f'<svg x="{left:.2f}" y="{top:.2f}" width="{w:.2f}" height="{h:.2f}" viewBox="0 0 {w:.2f} {h:.2f}">'
-                   + p.markup().split(">", 1)[1])
+    s.place(p.finish(), left, top)
     return f"{c['n_distinct']:,}" + (f" ({len(c['x']):,} shown)" if c["sampled"] else "")
 
 

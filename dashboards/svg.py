@@ -63,6 +63,10 @@ class Svg:
         self.parts.append(f'<text x="{num(x)}" y="{num(y)}" font-size="{num(size)}" text-anchor="{anchor}"'
                           f'{_attrs(kw)}>{body}</text>')
 
+    def place(self, other: Svg, left: float, top: float) -> None:
+        """``other``'s elements drawn here with their origin at (``left``, ``top``)."""
+        self.parts.append(f'<g transform="translate({num(left)} {num(top)})">' + "".join(other.parts) + "</g>")
+
     def markup(self) -> str:
         w, h = num(self.width), num(self.height)
         return (f'<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 {w} {h}" width="100%" '
@@ -207,8 +211,9 @@ class Plot:
         y0, y1 = sorted((f.y(bottom), f.y(bottom + value)))
         self.svg.rect(f.x(x - width / 2), y0, abs(f.x(x + width / 2) - f.x(x - width / 2)), y1 - y0, fill=fill, **kw)
 
-    def markup(self) -> str:
-        """The legend's swatches in rows below the axes, centred (matplotlib's ``loc="outside lower center"``)."""
+    def finish(self) -> Svg:
+        """The spines and the legend's swatches in rows below the axes, centred (matplotlib's
+        ``loc="outside lower center"``); the drawing, for a figure of several plots to place."""
         self.spines()
         s, size = self.svg, self.LEGEND
         for r in range(math.ceil(len(self.legend) / self.cols)):
@@ -219,7 +224,10 @@ class Plot:
                 s.rect(x, y - size * 0.8, size * 1.8, size * 0.8, fill=colour)
                 s.text(x + size * 2.2, y, t, size=size, anchor="start")
                 x += w
-        return s.markup()
+        return s
+
+    def markup(self) -> str:
+        return self.finish().markup()
 
 
 def stacked_h(rows: Sequence[str], parts: Sequence[tuple[str, str, Sequence[float]]], title: str, xlabel: str,

@@ -82,9 +82,8 @@ def test_unchanged_artefacts_keep_the_pages_and_any_change_rebuilds(tiny_data, t
 def test_a_redrawn_page_draws_only_the_charts_whose_content_changed(tiny_data, tmp_path, monkeypatch):
     data_dir = copy_data(tiny_data, tmp_path / "data")
     out = tmp_path / "dash"
-    drawn: list[str] = []
-    real = chart_base.to_svg
-    monkeypatch.setattr(chart_base, "to_svg", lambda fig, name: drawn.append(name) or real(fig, name))
+    drawn: list[tuple[str, float]] = []
+    monkeypatch.setattr(chart_base, "DRAWN", drawn)  # every chart drawn, not read kept
     dashboards.build(data_dir, out, presets=["tiny"])
     page = out / "tiny.html"
     first, kept = page.read_bytes(), out / CHARTS / "tiny"
