@@ -52,7 +52,7 @@ test-fast: $(STAMP)
 ## bench/results.md (which the README quotes): the dataset stage and search peers, plan and policy,
 ## physics episodes per minute, a cold `make run` in a fresh clone with its warm re-run, and the reactive
 ## rung's decision latency and validation episodes per minute (on the paper plan `make run` left in data/),
-## and the commands a user types (--help, read-only commands, the dataset command beside the bare solve, a no-op build).
+## the dashboard page of that build drawn cold and warm, and the commands a user types (--help, read-only commands, the dataset command beside the bare solve, a no-op build).
 ## 'make bench-growth' the 35 / 63 / 117-point growth table (~15 min more).
 bench: $(STAMP)
 	$(BIN)/python bench/bench_search.py --repeat 3 --command
@@ -60,6 +60,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_simulation.py
 	$(BIN)/python bench/bench_make.py
 	$(BIN)/python bench/bench_reactive.py
+	$(BIN)/python bench/bench_dashboard.py
 	$(BIN)/python bench/bench_cli.py
 
 bench-growth: $(STAMP)

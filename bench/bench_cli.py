@@ -3,9 +3,7 @@
 Run: .venv/bin/python bench/bench_cli.py [--pairs 3] [--repeat 5] [--dataset-only]
 
 ``--dataset-only`` runs only the two ratios below on the local engine, pair by pair (section ``cli-dataset``).
-``--dashboard DATA_DIR`` times ``rplan dashboard --preset paper`` on a copy of DATA_DIR (read only): drawn
-from nothing, then again with the charts its first draw kept (``--force``: every chart's digest unchanged), in
-turn (section ``dashboard``).
+The dashboard page has its own script, ``bench/bench_dashboard.py`` (section ``dashboard``).
 
 * ``rplan --help``, ``rplan plan export --help``: median of ``--repeat`` runs (target < 0.3 s);
 * read-only commands on the paper dataset this script builds (``plan show`` on the plan ``make run``
@@ -32,7 +30,6 @@ import json
 import os
 import re
 import resource
-import shutil
 import statistics
 import subprocess
 import sys
@@ -174,34 +171,12 @@ def dataset_only(pairs: int) -> None:
         print(" | ".join(r))
 
 
-def dashboard_runs(src: Path, pairs: int) -> None:
-    """The paper page drawn from nothing, then redrawn with every chart kept, ``pairs`` times in turn."""
-    cold, warm = [], []
-    with tempfile.TemporaryDirectory() as tmp:
-        for i in range(pairs):
-            d = Path(tmp) / f"data{i}"
-            shutil.copytree(src, d, ignore=shutil.ignore_patterns("dashboard", "logs"))
-            cold.append(timed([*RPLAN, "dashboard", "--preset", "paper", "--data-dir", str(d)])["wall"])
-            warm.append(timed([*RPLAN, "dashboard", "--preset", "paper", "--force", "--data-dir", str(d)])["wall"])
-            shutil.rmtree(d)
-    rows = [("rplan dashboard, page drawn from nothing", f"{statistics.median(cold):.2f} s",
-             f"whole process, median of {pairs}: " + ", ".join(f"{t:.2f}" for t in cold)),
-            ("rplan dashboard --force, every chart kept", f"{statistics.median(warm):.2f} s",
-             f"whole process, median of {pairs}: " + ", ".join(f"{t:.2f}" for t in warm) + "; target <= 3 s")]
-    record("dashboard", machine(), rows, {"cold": cold, "warm": warm, "source": str(src)})
-    for r in rows:
-        print(" | ".join(r))
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--pairs", type=int, default=3)
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--dataset-only", action="store_true", help="only the dataset command beside the bare solve")
-    ap.add_argument("--dashboard", metavar="DATA_DIR", type=Path, help="only the dashboard page of a copy of DATA_DIR")
     a = ap.parse_args()
-    if a.dashboard:
-        return dashboard_runs(a.dashboard, a.pairs)
     if a.dataset_only:
         return dataset_only(a.pairs)
     m = machine()
