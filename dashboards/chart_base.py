@@ -10,9 +10,9 @@ SVG markup and a one-line caption saying what to look for. Most charts are writt
 ``svg.hashsalt`` and no date metadata. Either way the same data gives byte-identical SVG.
 
 A chart function decorated with :func:`reused` draws only what changed: inside :func:`reuse_in` (the page
-build's chart directory) its :class:`Chart` is kept under the content digest of its arguments, its module's
-and this module's source and matplotlib's version, and the next page whose chart has the same digest reads it
-instead of drawing.
+build's chart directory) its :class:`Chart` is kept under the content digest of its arguments, the source of
+its module, of this module and of :mod:`dashboards.svg`, and matplotlib's version; the next page whose chart
+has the same digest reads it instead of drawing.
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ from matplotlib.figure import Figure
 
 from rplan.store.artefact import write_text
 
+from . import svg as svg_module
 from .common import is_baseline
 
 BEHAVIOUR_COLOURS = {"forward": "#0072B2", "turn_left": "#E69F00", "turn_right": "#009E73", "unknown": "#999999",
@@ -186,7 +187,7 @@ def _feed_pandas(h, obj) -> None:
 @functools.cache
 def _code_digest(source_file: str) -> str:
     h = hashlib.sha256(matplotlib.__version__.encode())
-    for f in (__file__, source_file):
+    for f in (__file__, svg_module.__file__, source_file):  # the SVG charts are written by dashboards.svg
         h.update(Path(f).read_bytes())
     return h.hexdigest()
 

@@ -248,8 +248,9 @@ def stacked_h(rows: Sequence[str], parts: Sequence[tuple[str, str, Sequence[floa
 
 
 def symlog(v: float, t: float) -> float:
-    """matplotlib's symlog scale (base 10, linear within ``t``): the position of ``v``."""
-    return v if abs(v) <= t else math.copysign(t * (1 + math.log10(abs(v) / t)), v)
+    """matplotlib's symlog scale (base 10, linear within ``t``, ``linscale`` 1): the position of ``v``."""
+    lin = 1 / (1 - 1 / 10)  # matplotlib's linear stretch: one decade's width for the linear part
+    return v * lin if abs(v) <= t else math.copysign(t * (lin + math.log10(abs(v) / t)), v)
 
 
 def symlog_ticks(top: float, t: float) -> list[tuple[float, str]]:
