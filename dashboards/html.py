@@ -173,18 +173,22 @@ def _episode_json(ep: TracedEpisode, tau: float, box: float, r: float) -> dict:
         idx = np.unique(np.r_[np.linspace(0, n - 1, MAX_TRACE_FRAMES).astype(int), n - 1])
     s = t.iloc[idx]
 
-    def col(c, nd=1):
-        return [round(float(v), nd) if np.isfinite(v) else 0.0 for v in s[c].to_numpy(float)]
+    def rounded(c, nd, bad):  # on Python floats: a numpy scalar per frame was most of the episodes' time
+        a = s[c].to_numpy(float)
+        return [round(v, nd) if ok else bad for v, ok in zip(a.tolist(), np.isfinite(a).tolist())]
 
-    dist = [None if not np.isfinite(v) else round(float(v), 1) for v in s.distance.to_numpy(float)]
+    def col(c, nd=1):
+        return rounded(c, nd, 0.0)
+
+    dist = rounded("distance", 1, None)
     res = "✓" if ep.success else "✗ " + ep.failure
     goal = [round(float(g), 2) for g in ep.goal] if all(map(math.isfinite, ep.goal)) else None
     return {"key": ep.key, "label": f"{ep.suite} #{ep.config_index} · {ep.variant} · {res}", "suite": ep.suite,
             "variant": ep.variant, "config_index": ep.config_index, "success": ep.success, "failure": ep.failure,
             "time_s": ep.time_s, "arena": [float(x) for x in ep.arena], "map": list(MAP_BOUNDS), "goal": goal,
             "tau": tau, "box": box, "r": r, "t": col("t", 2), "rx": col("robot_x"), "ry": col("robot_y"),
-            "rh": col("heading_deg"), "bx": col("box_x"), "by": col("box_y"), "b": [int(v) for v in s.behaviour],
-            "sbm": [int(v) for v in s.sbm], "dbm": [int(v) for v in s.dbm], "d": dist, "frames_total": ep.frames_total}
+            "rh": col("heading_deg"), "bx": col("box_x"), "by": col("box_y"), "b": s.behaviour.to_numpy(int).tolist(),
+            "sbm": s.sbm.to_numpy(int).tolist(), "dbm": s.dbm.to_numpy(int).tolist(), "d": dist, "frames_total": ep.frames_total}
 
 
 def _episode_charts(vv: ValidationView, tau: float, box: float, r: float) -> list[Chart]:
