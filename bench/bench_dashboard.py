@@ -1,6 +1,6 @@
 """Benchmark: the dashboard page of a paper build, cold and warm, and where its time goes.
 
-Run: .venv/bin/python bench/bench_dashboard.py [--data-dir data] [--repeat 3]
+Run: .venv/bin/python bench/bench_dashboard.py [--data-dir data] [--repeat 3] [--baseline SRC]
 
 On a copy of DATA_DIR (read only; default ``data/``, the paper build ``make run`` leaves; its
 ``dashboard/`` and logs are not copied):
@@ -13,6 +13,11 @@ On a copy of DATA_DIR (read only; default ``data/``, the paper build ``make run`
   verifying every artefact, reading the preset's tables (the Parquet reads), each section's context (its
   charts drawn), the whole page rendered again with every chart kept, then each chart's drawing seconds
   (:data:`dashboards.chart_base.DRAWN`).
+
+``--baseline SRC`` (a source tree of the code before, e.g. ``git archive REV | tar -x -C SRC``) adds the cold
+page of that code on the same copy, in turn with this code's, ``--repeat`` pairs (this venv, ``SRC`` first on
+``PYTHONPATH``): the ratios of wall and CPU seconds pair by pair, which a loaded machine distorts less than
+either figure alone.
 
 Wall and CPU seconds (the process's user + system) with the load average at start and end: on a shared
 machine only the CPU seconds and a quiet run's wall mean much. Section ``dashboard`` of
@@ -42,11 +47,12 @@ RPLAN = str(REPO / ".venv" / "bin" / "rplan")
 PRESET = "paper"
 
 
-def timed(cmd: list[str]) -> dict:
-    """One process to completion: wall and CPU seconds (its own and its children's)."""
+def timed(cmd: list[str], src: Path = REPO) -> dict:
+    """One process to completion in source tree ``src``: wall and CPU seconds (its own and its children's)."""
+    env = {**os.environ, "PYTHONPATH": str(src)} if src != REPO else None
     before = os.times()
     t = time.perf_counter()
-    p = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=1800)
+    p = subprocess.run(cmd, cwd=src, capture_output=True, text=True, timeout=1800, env=env)
     wall = time.perf_counter() - t
     after = os.times()
     if p.returncode != 0:
@@ -87,8 +93,8 @@ def phases(root: Path) -> dict:
     return {"phases": out, "charts": dict(sorted(chart_base.DRAWN, key=lambda kv: -kv[1]))}
 
 
-def runs(src: Path, repeat: int) -> dict:
-    cold, warm = [], []
+def runs(src: Path, repeat: int, baseline: Path | None) -> dict:
+    cold, warm, before, after = [], [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp) / "data"
         shutil.copytree(src, d, ignore=shutil.ignore_patterns("dashboard", "logs"))
@@ -96,14 +102,20 @@ def runs(src: Path, repeat: int) -> dict:
             shutil.rmtree(d / "dashboard", ignore_errors=True)
             cold.append(timed([RPLAN, "dashboard", "--data-dir", str(d)]))
             warm.append(timed([RPLAN, "dashboard", "--force", "--data-dir", str(d)]))
+        for _ in range(repeat if baseline else 0):  # the code before and this code, cold, in turn
+            for code, out in ((baseline, before), (REPO, after)):
+                shutil.rmtree(d / "dashboard", ignore_errors=True)
+                out.append(timed([sys.executable, "-m", "pipeline.cli", "dashboard", "--data-dir", str(d)], code))
         child = timed([sys.executable, __file__, "--phases", str(d)])
-    return {"cold": cold, "warm": warm, **json.loads(child["stdout"].splitlines()[-1])}
+    return {"cold": cold, "warm": warm, "before": before, "after": after,
+            **json.loads(child["stdout"].splitlines()[-1])}
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data-dir", type=Path, default=REPO / "data", help="a paper build (read only; default data/)")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--baseline", type=Path, help="a source tree of the code before: its cold page in turn with this one")
     ap.add_argument("--phases", type=Path, help=argparse.SUPPRESS)  # the child: one page, phase by phase
     a = ap.parse_args()
     if a.phases:
@@ -113,7 +125,7 @@ def main() -> int:
         print(f"bench_dashboard: {a.data_dir} has no plans/: build the paper preset first (make run)", file=sys.stderr)
         return 2
     m = machine()
-    r = runs(a.data_dir, a.repeat)
+    r = runs(a.data_dir, a.repeat, a.baseline)
     load_end = [round(x, 2) for x in os.getloadavg()]
 
     def med(key: str, what: str) -> str:
@@ -126,13 +138,23 @@ def main() -> int:
              f"wall, median of {a.repeat}: {each('cold')}; CPU {med('cold', 'cpu')}; target <= 3 s"),
             ("rplan dashboard --force, warm (every chart kept)", med("warm", "wall"),
              f"wall, median of {a.repeat}: {each('warm')}; CPU {med('warm', 'cpu')}")]
+    for what in ("wall", "cpu") if a.baseline else ():
+        ratios = [y[what] / x[what] for x, y in zip(r["before"], r["after"])]
+        rows.append((f"cold page, this code over the code before ({what})", f"{statistics.median(ratios):.2f}x",
+                     f"median of {a.repeat} pairs in turn: " + ", ".join(f"{q:.2f}" for q in ratios) + "; before "
+                     + ", ".join(f"{x[what]:.2f}" for x in r["before"]) + " s, now "
+                     + ", ".join(f"{y[what]:.2f}" for y in r["after"]) + " s"))
     rows += [(f"cold page, phase: {name}", f"{w:.2f} s", f"CPU {cpu:.2f} s (one run)") for name, w, cpu in r["phases"]]
     rows += [(f"cold page, chart drawn: {name}", f"{s:.3f} s", "wall (one run)") for name, s in r["charts"].items()]
-    rows.append(("load average", f"{m['loadavg']} at start, {load_end} at end", "2 cores"))
+    rows.append(("load average", f"{m['loadavg']} at start, {load_end} at end", f"{m['nproc']} cores"))
+    rows.append(("compiled modules kept (.pyc)", "no" if os.environ.get("PYTHONDONTWRITEBYTECODE") else "yes",
+                 "make unexports PYTHONDONTWRITEBYTECODE; under it every import compiles from source"))
     record("dashboard", m, rows, {"cold": [x["wall"] for x in r["cold"]], "warm": [x["wall"] for x in r["warm"]],
                                   "cold_cpu": [x["cpu"] for x in r["cold"]], "warm_cpu": [x["cpu"] for x in r["warm"]],
                                   "phases": r["phases"], "charts": r["charts"], "source": str(a.data_dir),
-                                  "load_end": load_end})
+                                  "load_end": load_end, "baseline": str(a.baseline) if a.baseline else None,
+                                  "before": [{k: x[k] for k in ("wall", "cpu")} for x in r["before"]],
+                                  "after": [{k: x[k] for k in ("wall", "cpu")} for x in r["after"]]})
     for row in rows:
         print(" | ".join(row))
     return 0
