@@ -15,7 +15,7 @@ from rplan.physics.configs import MAP_BOUNDS
 from .chart_base import BOX_COLOUR, GOAL_COLOUR, ROBOT_COLOUR, Chart, reused
 from .common import MAX_PATH_POINTS
 from .episodes import TracedEpisode
-from .svg import Frame, Svg, axes, ticks
+from .svg import Frame, Svg, axes, pt, ticks
 
 #: One panel's size and margins (px): the title's two lines above, the ticks' labels left and below.
 CELL_W, CELL_H, TITLE_H, LEFT, BOTTOM = 250.0, 216.0, 30.0, 30.0, 18.0
@@ -69,7 +69,7 @@ def _draw_episode(s: Svg, clip: str, left: float, top: float, ep: TracedEpisode,
     f = Frame.equal(xa0 - 4, xa1 + 4, ya0 - 4, ya1 + 4, left + LEFT, top + TITLE_H, CELL_W - LEFT - 8,
                     CELL_H - TITLE_H - BOTTOM)
     res = f"✓ {ep.time_s:.1f} s" if ep.success and ep.time_s is not None else ("✓" if ep.success else f"✗ {ep.failure}")
-    s.text(f.left + f.width / 2, top + 11, f"{ep.suite} #{ep.config_index} · {ep.variant}\n{res}", size=9.3,
+    s.text(f.left + f.width / 2, top + 11, f"{ep.suite} #{ep.config_index} · {ep.variant}\n{res}", size=pt(7),
            fill=OK_COLOUR if ep.success else FAIL_COLOUR)
     s.parts.append(f'<clipPath id="{clip}"><rect x="{f.left:.2f}" y="{f.top:.2f}" width="{f.width:.2f}" '
                    f'height="{f.height:.2f}"/></clipPath><g clip-path="url(#{clip})">')
@@ -100,10 +100,10 @@ def episodes_chart(name: str, eps: list[TracedEpisode], title: str, caption: str
     ncols = max(1, min(ncols, n))
     nrows = math.ceil(n / ncols)
     s = Svg(MARGIN_L + CELL_W * ncols, TOP + CELL_H * nrows + MARGIN_B)
-    s.text(s.width / 2, 18, title, size=13.3, font_weight="bold")
+    s.text(s.width / 2, 18, title, size=pt(10), font_weight="bold")
     for i, ep in enumerate(eps):
         _draw_episode(s, f"{name}-clip{i}", MARGIN_L + CELL_W * (i % ncols), TOP + CELL_H * (i // ncols), ep, tau,
                       box_side, robot_r)
-    s.text(s.width / 2, s.height - 6, "x (px)", size=10.7)
-    s.text(12, TOP + CELL_H * nrows / 2, "y (px)", size=10.7, transform=f"rotate(-90 12 {TOP + CELL_H * nrows / 2:.1f})")
+    s.text(s.width / 2, s.height - 6, "x (px)", size=pt(8))
+    s.text(12, TOP + CELL_H * nrows / 2, "y (px)", size=pt(8), transform=f"rotate(-90 12 {TOP + CELL_H * nrows / 2:.1f})")
     return Chart(name, s.markup(), caption)

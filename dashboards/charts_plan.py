@@ -20,7 +20,7 @@ from .chart_base import (
 )
 from .common import short_id
 from .plans import PlanInfo
-from .svg import Plot, hatch, inches, symlog, symlog_ticks, ticks
+from .svg import Plot, hatch, inches, symlog, symlog_ticks, pt, ticks
 
 
 def _box(p: Plot, x0: float, y0: float, w: float, h: float, **kw) -> None:
@@ -81,12 +81,12 @@ def bm_tree(plan: PlanInfo) -> Chart:
              xgrid=False, ygrid=False, spines=("bottom",))
     f = p.f
     _box(p, k / 2 + 0.5 - 1.6, 3.95, 3.2, 0.5, fill="#333333", rx=4)
-    p.svg.text(f.x(k / 2 + 0.5), f.y(4.2) + 4, "task: push the box to the goal", size=10.7, fill="white",
+    p.svg.text(f.x(k / 2 + 0.5), f.y(4.2) + 4, "task: push the box to the goal", size=pt(8), fill="white",
                font_weight="bold")
     for n_, s in enumerate(sbms, start=1):
         _sbm_column(p, n_, s, d[d.sbm == s], int(t1.dbms.iloc[n_ - 1]), behs, k, tot_support, fs)
     if not sbms:
-        p.svg.text(f.x(k / 2 + 0.5), f.y(2), "plan has no SBMs", size=12)
+        p.svg.text(f.x(k / 2 + 0.5), f.y(2), "plan has no SBMs", size=pt(9))
     return Chart("bm-tree", p.markup(), "Each SBM groups the behaviour runs that many runs from the goal; its DBMs are "
                  "split by behaviour (×count, n = transitions they stand for, darker = more support). Arrows show the "
                  "execution order SBM k → k−1. Look for SBMs that need many DBMs.")

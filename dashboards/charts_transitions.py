@@ -12,14 +12,14 @@ from rplan.lattice.world import BEHAVIOURS
 
 from .chart_base import BEHAVIOUR_COLOURS, RASTER_POINTS, Chart, reused
 from .datasets import TransitionsView
-from .svg import Plot, Svg, inches, symlog, symlog_ticks, ticks
+from .svg import Plot, Svg, inches, symlog, symlog_ticks, pt, ticks
 
 
 def _vertical(title: str, xlabel: str, ylabel: str, x: tuple[float, float], y_top: float, xt, yt=None,
-              legend=(), w: float = 4.8) -> Plot:
+              w: float = 4.8) -> Plot:
     """A small chart of vertical bars (3 inches high), its value axis from 0."""
     yt = yt if yt is not None else [(t, f"{t:g}") for t in ticks(0, y_top, 5)]
-    return Plot(inches(w), inches(3.0), title, xlabel, ylabel, x, (0, y_top), xt, yt, legend, xgrid=False)
+    return Plot(inches(w), inches(3.0), title, xlabel, ylabel, x, (0, y_top), xt, yt, xgrid=False)
 
 
 def _mark(p: Plot, x: float, label: str) -> None:
@@ -28,7 +28,7 @@ def _mark(p: Plot, x: float, label: str) -> None:
     p.svg.line(f.x(x), f.top, f.x(x), f.top + f.height, stroke="#333", stroke_width=1.3, stroke_dasharray="5 2")
     p.svg.line(f.left + f.width - 120, f.top + 12, f.left + f.width - 96, f.top + 12, stroke="#333",
                stroke_width=1.3, stroke_dasharray="5 2")
-    p.svg.text(f.left + f.width - 92, f.top + 15.5, label, size=10.7, anchor="start")
+    p.svg.text(f.left + f.width - 92, f.top + 15.5, label, size=pt(8), anchor="start")
 
 
 @reused
@@ -40,7 +40,7 @@ def behaviour_mix(tv: TransitionsView) -> Chart:
                   (-0.6, len(names) - 0.4), top, list(enumerate(names)), w=4.6)
     for i, (n, v) in enumerate(zip(names, vals)):
         p.bar_v(i, 0, v, 0.8, BEHAVIOUR_COLOURS.get(n, "#999"))
-        p.svg.text(p.f.x(i), p.f.y(v) - 3, f"{v:.1f}%", size=10.7)
+        p.svg.text(p.f.x(i), p.f.y(v) - 3, f"{v:.1f}%", size=pt(8))
     return Chart("behaviour-mix", p.markup(), "Share of behaviour runs by behaviour. Turns left and right should be "
                  "close (the map is symmetric); forward runs are about half.")
 
@@ -117,21 +117,21 @@ def _cspace_panel(s: Svg, left: float, c: dict | None, title: str, legend: bool)
     """One panel of the configuration space, drawn into ``s`` at ``left``; its note for the caption."""
     w, top, h = s.width / 3, 30.0, s.height - 30.0
     if not c:
-        s.text(left + w / 2, top + 14, title, size=12, font_weight="bold")
-        s.text(left + w / 2, top + h / 2, "no data", size=12)
+        s.text(left + w / 2, top + 14, title, size=pt(9), font_weight="bold")
+        s.text(left + w / 2, top + h / 2, "no data", size=pt(9))
         return None
     y = np.asarray(c["y"], float)
     lo, hi = (float(y.min()), float(y.max())) if len(y) else (0.0, 1.0)
     pad = max((hi - lo) * 0.05, 0.5)
     p = Plot(w, h, title, f"{c['x_col']} (deg)", f"{c['y_col']} (px)", (-185, 185), (lo - pad, hi + pad),
              [(t, str(t)) for t in (-180, -90, 0, 90, 180)], [(t, f"{t:g}") for t in ticks(lo - pad, hi + pad, 5)],
-             title_size=12)
+             title_size=pt(9))
     _dots(p, c)
     if legend:
         for k, b in enumerate(b for b in BEHAVIOURS if (c["behaviour"] == b).any()):
             yk = p.f.top + 12 + 14 * k
             p.svg.circle(p.f.left + 10, yk - 3.5, 4, fill=BEHAVIOUR_COLOURS[b], fill_opacity=0.8)
-            p.svg.text(p.f.left + 19, yk, b, size=10.7, anchor="start")
+            p.svg.text(p.f.left + 19, yk, b, size=pt(8), anchor="start")
     s.place(p.finish(), left, top)
     return f"{c['n_distinct']:,}" + (f" ({len(c['x']):,} shown)" if c["sampled"] else "")
 
@@ -139,7 +139,7 @@ def _cspace_panel(s: Svg, left: float, c: dict | None, title: str, legend: bool)
 @reused
 def cspace_chart(tv: TransitionsView) -> Chart:
     s = Svg(inches(12.0), inches(3.6))
-    s.text(s.width / 2, 18, "Configuration space of the transitions' start states (the paper's Fig. 3)", size=13.3,
+    s.text(s.width / 2, 18, "Configuration space of the transitions' start states (the paper's Fig. 3)", size=pt(10),
            font_weight="bold")
     titles = {"rb": "(a) robot–box: d_rb against a_rb", "rg": "(b) robot–goal: d_rg against a_rg",
               "bg": "(c) box–goal: d_bg against a_bg"}

@@ -15,7 +15,7 @@ from .chart_base import (
     variant_colours,
 )
 from .common import fmt_time, is_baseline, suite_rank
-from .svg import Plot, hatch, inches, stacked_h, ticks
+from .svg import Plot, hatch, inches, stacked_h, pt, ticks
 from .validation_runs import HistoryPoint, SuiteStat
 
 
@@ -46,7 +46,7 @@ def success_chart(stats: list[SuiteStat], variants: list[str]) -> Chart:
             for e in (lo, hi):
                 p.svg.line(e, f.y(y) - 2.7, e, f.y(y) + 2.7, stroke="#222", stroke_width=1.1)
             p.svg.circle(f.x(x), f.y(y), 2.4, fill=cols[v], stroke="#222", stroke_width=0.8)
-            p.svg.text(f.x(min(s.hi * 100 + 1.5, 101)), f.y(y) + 3.3, f"{s.k}/{s.n}", size=9.3, anchor="start",
+            p.svg.text(f.x(min(s.hi * 100 + 1.5, 101)), f.y(y) + 3.3, f"{s.k}/{s.n}", size=pt(7), anchor="start",
                        fill="#333")
     return Chart("success", p.markup(), "Bars are successes / episodes per suite; whiskers the 95 % Wilson interval. "
                  "Look for plan variants whose interval clears the open-loop baseline, and for suites that lag.")
@@ -63,7 +63,7 @@ def failures_chart(stats: list[SuiteStat], variants: list[str]) -> Chart:
     p = stacked_h([f"{s.suite} · {s.variant}" for s in rows], parts, "Failures by reason",
                  "failed episodes (count)", "suite · variant", legend_cols=min(6, max(1, len(reasons))))
     if not reasons:
-        p.svg.text(p.f.left + p.f.width / 2, p.f.top + p.f.height / 2, "no failures", size=12)
+        p.svg.text(p.f.left + p.f.width / 2, p.f.top + p.f.height / 2, "no failures", size=pt(9))
     return Chart("failures", p.markup(), "Why episodes failed: no_progress = stuck (wall, corner, circling), lost_box = "
                  "wandered off, timeout = too slow. Look for one reason dominating a suite.")
 
@@ -220,7 +220,7 @@ def provenance_chart(stats: list[SuiteStat]) -> Chart | None:
                   "share of executed behaviours (%; right of the bar: decisions counted)", "suite · variant",
                   x_max=112, xt=[(x, str(x)) for x in range(0, 101, 20)], legend_cols=min(5, len(names)))
     for i, t in enumerate(total):
-        pl.svg.text(pl.f.x(101), pl.f.y(i) + 3.3, f"{int(t):,}", size=9.3, anchor="start", fill="#333")
+        pl.svg.text(pl.f.x(101), pl.f.y(i) + 3.3, f"{int(t):,}", size=pt(7), anchor="start", fill="#333")
     return Chart("provenance", pl.markup(), "Every executed behaviour by where it came from: the plan's (or agent's) own "
                  "choice, that choice on a state clamped at the perception range, or a rule that rewrote it "
                  "(reversal guard, blocked alternative); no_counterpart: an oracle agent had no lattice state. "

@@ -15,7 +15,13 @@ from dataclasses import dataclass
 from html import escape
 from typing import Iterable, Sequence
 
-TITLE = 13.3  # px: matplotlib's 10 pt bold titles
+
+def pt(n: float) -> float:
+    """A font size of ``n`` points in px (matplotlib's sizes are points; the page shows 4/3 px per point)."""
+    return n * 4 / 3
+
+
+TITLE = pt(10)  # matplotlib's bold titles
 FONT = "DejaVu Sans, Verdana, Arial, sans-serif"  # matplotlib's font first: the other charts' look
 
 
@@ -153,7 +159,7 @@ class Plot:
     ``yt`` / ``xt``: ``(value, label)`` ticks. Categories are drawn at 0, 1, ... (the first on top when
     ``y0 > y1``, as matplotlib's inverted axis)."""
 
-    TITLE, LABEL, TICK, LEGEND = TITLE, 12.0, 10.7, 9.3  # px: matplotlib's 10, 9, 8 and 7 pt
+    TITLE, LABEL, TICK, LEGEND = TITLE, pt(9), pt(8), pt(7)
 
     def __init__(self, width: float, height: float, title: str, xlabel: str, ylabel: str,
                  x: tuple[float, float], y: tuple[float, float], xt: Sequence[tuple[float, str]],
