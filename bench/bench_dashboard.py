@@ -73,6 +73,7 @@ def phases(root: Path) -> dict:
         t, c = t1, c1
 
     from dashboards import chart_base, data, html, pages  # deferred: the import is the first phase measured
+    from dashboards.first_screen import first_screen_context  # deferred: as above
     lap("import dashboards (matplotlib, pandas, jinja2)")
     shutil.rmtree(root / "dashboard", ignore_errors=True)
     view = data.data_dir_view(root)
@@ -81,7 +82,7 @@ def phases(root: Path) -> dict:
     lap("read the preset's tables (Parquet)")
     page_dir = root / "dashboard"
     with chart_base.reuse_in(page_dir / pages.CHARTS / PRESET):
-        for name, call in (("first screen", lambda: html.first_screen_context(pv, root)),
+        for name, call in (("first screen", lambda: first_screen_context(pv, root)),
                            ("plan section", lambda: html.plan_context(pv, root, page_dir)),
                            ("transitions section", lambda: html.transitions_context(pv)),
                            ("validation section", lambda: html.validation_context(pv)),

@@ -37,7 +37,7 @@ from matplotlib.figure import Figure
 
 from rplan.store.artefact import write_text
 
-from . import svg as svg_module
+from .svg import Svg
 from .common import is_baseline
 
 BEHAVIOUR_COLOURS = {"forward": "#0072B2", "turn_left": "#E69F00", "turn_right": "#009E73", "unknown": "#999999",
@@ -187,7 +187,7 @@ def _feed_pandas(h, obj) -> None:
 @functools.cache
 def _code_digest(source_file: str) -> str:
     h = hashlib.sha256(matplotlib.__version__.encode())
-    for f in (__file__, svg_module.__file__, source_file):  # the SVG charts are written by dashboards.svg
+    for f in (__file__, inspect.getsourcefile(Svg), source_file):  # the SVG charts are written by dashboards.svg
         h.update(Path(f).read_bytes())
     return h.hexdigest()
 
