@@ -1,17 +1,18 @@
-"""What every chart module shares: colours, matplotlib settings, :class:`Chart` and SVG output.
+"""What every chart module shares: colours, :class:`Chart`, reuse by content digest, and matplotlib's SVG output.
 
 Every chart function (:mod:`dashboards.charts_plan`, :mod:`dashboards.charts_transitions`,
-:mod:`dashboards.charts_validation`, :mod:`dashboards.charts_episodes`) takes already
+:mod:`dashboards.charts_validation`, :mod:`dashboards.charts_episodes`, ...) takes already
 aggregated data (see :mod:`dashboards.data`) and returns a :class:`Chart`: a name, the
-SVG markup (XML prolog stripped, element ids prefixed so several SVGs can share one
-page) and a one-line caption saying what to look for. Figures are built with
-:class:`matplotlib.figure.Figure` directly (no pyplot state, no GUI backend) under a
-fixed ``svg.hashsalt`` and no date metadata, so the same data gives byte-identical SVG.
+SVG markup and a one-line caption saying what to look for. Most charts are written directly as SVG
+(:mod:`dashboards.svg`: a fixed layout, no text measuring); the growth and Fig. 7 charts are
+:class:`matplotlib.figure.Figure` objects (no pyplot state, no GUI backend) written by :func:`to_svg`
+(XML prolog stripped, element ids prefixed so several SVGs can share one page) under a fixed
+``svg.hashsalt`` and no date metadata. Either way the same data gives byte-identical SVG.
 
-Drawing is most of a page's time (matplotlib's text layout), so a chart function decorated with
-:func:`reused` draws only what changed: inside :func:`reuse_in` (the page build's chart directory) its
-:class:`Chart` is kept under the content digest of its arguments, its module's and this module's source
-and matplotlib's version, and the next page whose chart has the same digest reads it instead of drawing.
+A chart function decorated with :func:`reused` draws only what changed: inside :func:`reuse_in` (the page
+build's chart directory) its :class:`Chart` is kept under the content digest of its arguments, the source of
+its module, of this module and of :mod:`dashboards.svg`, and matplotlib's version; the next page whose chart
+has the same digest reads it instead of drawing.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import inspect
 import io
 import json
 import re
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
@@ -35,6 +37,7 @@ from matplotlib.figure import Figure
 
 from rplan.store.artefact import write_text
 
+from .svg import Svg
 from .common import is_baseline
 
 BEHAVIOUR_COLOURS = {"forward": "#0072B2", "turn_left": "#E69F00", "turn_right": "#009E73", "unknown": "#999999",
@@ -113,6 +116,9 @@ def chart(name: str, fig: Figure, caption: str) -> Chart:
 
 # --- reuse by content digest -----------------------------------------------------------------------------
 _reuse: dict[str, Any] = {"dir": None, "used": set()}
+#: ``(chart name, seconds)`` of every chart a :func:`reused` function drew instead of reading it kept, in turn:
+#: what ``bench/bench_dashboard.py`` prints per chart. Cleared by nobody but its reader.
+DRAWN: list[tuple[str, float]] = []
 
 
 @contextlib.contextmanager
@@ -181,7 +187,7 @@ def _feed_pandas(h, obj) -> None:
 @functools.cache
 def _code_digest(source_file: str) -> str:
     h = hashlib.sha256(matplotlib.__version__.encode())
-    for f in (__file__, source_file):
+    for f in (__file__, inspect.getsourcefile(Svg), source_file):  # the SVG charts are written by dashboards.svg
         h.update(Path(f).read_bytes())
     return h.hexdigest()
 
@@ -211,7 +217,9 @@ def reused(fn: Callable[..., Chart | None]) -> Callable[..., Chart | None]:
             return Chart(**doc) if doc is not None else None
         except (OSError, ValueError, TypeError):
             pass  # not kept yet, or unreadable: draw it
+        t = time.perf_counter()
         c = fn(*args, **kwargs)
+        DRAWN.append((c.name if c is not None else fn.__name__, time.perf_counter() - t))
         try:  # the kept copy only saves a redraw: one that cannot be written (a full disk) is not kept
             where.mkdir(parents=True, exist_ok=True)
             write_text(kept, json.dumps(dataclasses.asdict(c) if c is not None else None))
