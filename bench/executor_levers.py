@@ -59,7 +59,7 @@ HELD_OUT = (("reactive", "reactive", {}), ("behaviour_faithful", "behaviour_fait
 _CACHE: dict = {}
 
 
-def _suites(seed: int, unseen: int, outside: int, robustness: int) -> pd.DataFrame:
+def suites_frame(seed: int, unseen: int, outside: int, robustness: int) -> pd.DataFrame:
     vspec = SimpleNamespace(seed=seed, lattice=0, unseen=unseen, outside_map=outside, robustness=robustness)
     return make_suites(vspec, PAPER_WORLD)
 
@@ -74,25 +74,25 @@ def _chunk(job) -> pd.DataFrame:
     plan, policy = _CACHE[plan_dir]
     agent, params = Variant(name, "rung", plan_dir, rung_name).make(PhysicsParams(), plan=policy)
     params = replace(params, executor=replace(params.executor, **ov))  # the row's, after the rung's
-    m, _ = run_chunk(_suites(seed, *sizes), positions, agent, params, seed)
+    m, _ = run_chunk(suites_frame(seed, *sizes), positions, agent, params, seed)
     m.insert(0, "row", name)
     return m
 
 
 def run_rows(plan_dir: str, rows, sizes: tuple[int, int, int], seed: int, workers: int) -> pd.DataFrame:
     """Every row of ``rows`` on the same episodes, in chunks over a process pool."""
-    n = len(_suites(seed, *sizes))
+    n = len(suites_frame(seed, *sizes))
     jobs = [(plan_dir, row, sizes, seed, range(i, min(n, i + CHUNK))) for row in rows for i in range(0, n, CHUNK)]
     with ProcessPoolExecutor(workers) as ex:
         parts = list(ex.map(_chunk, jobs))
     return pd.concat(parts, ignore_index=True)
 
 
-def _pct(x: float | None) -> str:
+def pct(x: float | None) -> str:
     return "-" if x is None else f"{100 * x:.1f}%"
 
 
-def _success(s: dict) -> str:
+def success_cell(s: dict) -> str:
     lo, hi = s["success_ci95"]
     return f"{100 * s['success_rate']:.1f}% ({100 * lo:.1f}-{100 * hi:.1f})"
 
@@ -100,28 +100,28 @@ def _success(s: dict) -> str:
 def _motion_cells(s: dict) -> list[str]:
     mo = s["motion"]
     corr = sum(mo["tick_shares"][k] or 0.0 for k in CORRECTION_KINDS)
-    return [_pct(corr), *(_pct(mo["tick_shares"][k]) for k in CORRECTION_KINDS),
-            *(_pct(mo["forwards_with"][k]) for k in ("heading", "reverse", "get_behind"))]
+    return [pct(corr), *(pct(mo["tick_shares"][k]) for k in CORRECTION_KINDS),
+            *(pct(mo["forwards_with"][k]) for k in ("heading", "reverse", "get_behind"))]
 
 
 MOTION_HEAD = ["ticks on corrections", *(f"ticks {k}" for k in CORRECTION_KINDS),
                "forwards with heading", "forwards with reverse", "forwards with get-behind"]
 
 
-def _table(head: list[str], body: list[list[str]]) -> str:
+def md_table(head: list[str], body: list[list[str]]) -> str:
     return "\n".join(["| " + " | ".join(head) + " |", "|" + "---|" * len(head),
                       *("| " + " | ".join(r) + " |" for r in body)])
 
 
 def lever_table(summ: dict, rows) -> str:
-    body = [[name, str(summ[name]["n"]), _success(summ[name]), *_motion_cells(summ[name])] for name, _, _ in rows]
-    return _table(["lever", "n", "success (95% CI)", *MOTION_HEAD], body)
+    body = [[name, str(summ[name]["n"]), success_cell(summ[name]), *_motion_cells(summ[name])] for name, _, _ in rows]
+    return md_table(["lever", "n", "success (95% CI)", *MOTION_HEAD], body)
 
 
 def held_out_table(summ: dict, rows, suites: list[str]) -> str:
-    body = [[name, *(f"{_success(summ[f'{name}/{s}'])} ({summ[f'{name}/{s}']['n']})" for s in suites)]
+    body = [[name, *(f"{success_cell(summ[f'{name}/{s}'])} ({summ[f'{name}/{s}']['n']})" for s in suites)]
             for name, _, _ in rows]
-    return _table(["rung", *(f"{s} (n)" for s in suites)], body)
+    return md_table(["rung", *(f"{s} (n)" for s in suites)], body)
 
 
 def motion_table(summ: dict, rows, suites: list[str]) -> str:
@@ -130,9 +130,9 @@ def motion_table(summ: dict, rows, suites: list[str]) -> str:
     for name, _, _ in rows:
         for s in suites:
             mo = summ[f"{name}/{s}"]["motion"]
-            body.append([name, s, *(f"{_pct(mo['tick_shares'][k])} / {_pct(mo['dist_shares'][k])}"
+            body.append([name, s, *(f"{pct(mo['tick_shares'][k])} / {pct(mo['dist_shares'][k])}"
                                     for k in MOTION_KINDS)])
-    return _table(["rung", "suite", *MOTION_KINDS], body)
+    return md_table(["rung", "suite", *MOTION_KINDS], body)
 
 
 def report(plan_id: str, a, lev: dict, held: dict, suites: list[str]) -> str:

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from executor_levers import CHUNK, _suites, _table  # bench/, beside this script
+from executor_levers import CHUNK, suites_frame, md_table  # bench/, beside this script
 from faithful_levers import LEVERS
 from rplan.lattice.world import FORWARD, TURN_LEFT, TURN_RIGHT
 from rplan.physics.ablation import Variant
@@ -106,7 +106,7 @@ def _chunk(job):
     plan_dir, ov, seed, n, positions = job
     agent, params = Variant("bf", "rung", plan_dir, "behaviour_faithful").make(PhysicsParams())
     params = replace(params, executor=replace(params.executor, **ov))
-    m, traces = run_chunk(_suites(seed, n, 0, 0), positions, agent, params, seed, record_trace_for=True)
+    m, traces = run_chunk(suites_frame(seed, n, 0, 0), positions, agent, params, seed, record_trace_for=True)
     contact = params.body.robot_radius + 0.5 * params.body.box_side
     rows, errs = [], []
     for rec in m.itertuples():
@@ -146,9 +146,9 @@ def report(plan_id: str, a, lever: str, m: pd.DataFrame, fails: pd.DataFrame, er
         f"{n} unseen starts, {k} successes ({100 * k / n:.1f}%, 95% CI {100 * lo:.1f}-{100 * hi:.1f}). Each failed "
         f"episode by how its last {TAIL} decisions look; D: the plan's distance to the winning filter state over "
         "those decisions (median). Printed by `bench/faithful_failures.py`.", "",
-        _table(["pattern", "episodes", "of all", "failure reasons", "D at the end (median)"], body), "",
+        md_table(["pattern", "episodes", "of all", "failure reasons", "D at the end (median)"], body), "",
         "Per behaviour: median / 90th percentile / max of the error (deg) and of D at its decision.", "",
-        _table(["behaviour", "episodes", "behaviours", "error deg", "D"], err_body), ""])
+        md_table(["behaviour", "episodes", "behaviours", "error deg", "D"], err_body), ""])
 
 
 def main(argv: list[str] | None = None) -> int:

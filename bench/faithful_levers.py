@@ -23,7 +23,7 @@ import json
 import time
 from pathlib import Path
 
-from executor_levers import _pct, _success, _table, held_out_table, motion_table, run_rows  # bench/, beside this
+from executor_levers import pct, success_cell, md_table, held_out_table, motion_table, run_rows  # bench/, beside this
 from rplan.physics.metrics import summarise
 from rplan.physics.motion import CORRECTION_KINDS
 from rplan.plan.io import load_plan
@@ -59,9 +59,9 @@ def lever_table(summ: dict, rows) -> str:
     for name, _, _ in rows:
         s = summ[name]
         corr = sum(s["motion"]["tick_shares"][k] or 0.0 for k in CORRECTION_KINDS)
-        body.append([name, str(s["n"]), _success(s), str(s["decisions_per_episode_median"]),
-                     _pct(s["plan_decision_share"]), _pct(corr), str(s["failures"] or "-")])
-    return _table(["lever", "n", "success (95% CI)", "decisions / episode (median)", "plan-made decisions",
+        body.append([name, str(s["n"]), success_cell(s), str(s["decisions_per_episode_median"]),
+                     pct(s["plan_decision_share"]), pct(corr), str(s["failures"] or "-")])
+    return md_table(["lever", "n", "success (95% CI)", "decisions / episode (median)", "plan-made decisions",
                    "ticks on corrections", "failures"], body)
 
 

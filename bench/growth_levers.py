@@ -97,14 +97,14 @@ def grow_row(plan, name: str, a, ex) -> tuple[dict, object]:
     return row, grown
 
 
-def _cell(s: dict | None) -> str:
+def cell(s: dict | None) -> str:
     if not s or not s.get("n"):
         return "-"
     lo, hi = s["ci95"]
     return f"{100 * s['rate']:.1f} ({100 * lo:.1f}-{100 * hi:.1f})"
 
 
-def _pct(x: float | None) -> str:
+def pct(x: float | None) -> str:
     return "-" if x is None else f"{100 * x:.1f}"
 
 
@@ -125,8 +125,8 @@ def report(rows: list[dict]) -> str:
             out.append(f"| `{r['parent'][:8]}` ({r['parent_states']} states) | {r['rule']} | {r['eval_seed']} | "
                        f"{r['eval_episodes']} | {r.get('train_episodes', 0):,} | {r.get('added', 0):,} | "
                        f"{r.get('filter_states', r['parent_states']):,} | "
-                       f"{_pct(r.get('train_success'))} | "
-                       f"{_cell(r['eval'].get('unseen'))} | {_cell(r['eval'].get('outside_map'))} | "
+                       f"{pct(r.get('train_success'))} | "
+                       f"{cell(r['eval'].get('unseen'))} | {cell(r['eval'].get('outside_map'))} | "
                        f"{r.get('episodes_per_min', '-')} |")
         out.append("")
     curves = [r for r in rows if r.get("curve")]
@@ -141,7 +141,7 @@ def report(rows: list[dict]) -> str:
     return "\n".join(out)
 
 
-def _merge(path: Path, new: list[dict]) -> list[dict]:
+def merge_rows(path: Path, new: list[dict]) -> list[dict]:
     rows = json.loads(path.read_text()) if path.is_file() else []
     key = lambda r: (r["parent"], r["rule"], r["stage"], r["eval_seed"], r.get("train_episodes", 0))  # noqa: E731
     keys = {key(r) for r in new}
@@ -173,7 +173,7 @@ def parent_rows(plan, configs: pd.DataFrame, base: dict, a, ex) -> list[dict]:
 def write_rows(a, rows: list[dict], report_fn) -> int:
     """Merge ``rows`` into ``a.json``, rebuild ``a.out`` from all its rows by ``report_fn``, print it."""
     if rows:
-        Path(a.json).write_text(json.dumps(_merge(Path(a.json), rows), indent=1) + "\n")
+        Path(a.json).write_text(json.dumps(merge_rows(Path(a.json), rows), indent=1) + "\n")
     text = report_fn(json.loads(Path(a.json).read_text()))
     Path(a.out).write_text(text + "\n")
     print(text)

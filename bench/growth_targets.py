@@ -44,9 +44,9 @@ if str(HERE.parent) not in sys.path:  # run as a script from anywhere
     sys.path.insert(0, str(HERE.parent))
 
 from bench.growth_levers import (  # noqa: E402
-    _cell,
-    _merge,
-    _pct,
+    cell,
+    merge_rows,
+    pct,
     evaluate,
     parent_rows,
     parser,
@@ -147,7 +147,7 @@ def tuning(plan, configs, base: dict, a, ex) -> list[dict]:
         print(partial["checkpoints"][-1], flush=True)
         if a.save_dir:
             save_plan(snap, Path(a.save_dir) / f"{label}-{n}")
-        Path(a.json).write_text(json.dumps(_merge(Path(a.json), rows + [partial]), indent=1) + "\n")
+        Path(a.json).write_text(json.dumps(merge_rows(Path(a.json), rows + [partial]), indent=1) + "\n")
 
     row, grown = grow_run(plan, a, ex, checkpoint)
     print({k: v for k, v in row.items() if k != "curve"}, flush=True)
@@ -184,8 +184,8 @@ def _table(rows: list[dict]) -> list[str]:
         out.append(f"| `{r['parent'][:8]}` ({r['parent_states']:,} states) | {rule} | "
                    f"{'+'.join(r.get('train_suites', [])) or '-'} | {r['eval_seed']} | {r['eval_episodes']} | "
                    f"{r.get('train_episodes', 0):,} | {r.get('filter_states', r['parent_states']):,} | "
-                   f"{_pct(r.get('train_success'))} | {_cell(r['eval'].get('unseen'))} | "
-                   f"{_cell(r['eval'].get('outside_map'))} | {r.get('episodes_per_min', '-')} |")
+                   f"{pct(r.get('train_success'))} | {cell(r['eval'].get('unseen'))} | "
+                   f"{cell(r['eval'].get('outside_map'))} | {r.get('episodes_per_min', '-')} |")
     return out + [""]
 
 
@@ -194,8 +194,8 @@ def _checkpoint_table(r: dict) -> list[str]:
            f"{r['eval_episodes']} episodes per suite, the same for every point)", "",
            "| training episodes | filter states | unseen | outside the map |", "|---|---|---|---|"]
     for c in r["checkpoints"]:
-        out.append(f"| {c['episodes']:,} | {c['filter_states']:,} | {_cell(c['eval'].get('unseen'))} | "
-                   f"{_cell(c['eval'].get('outside_map'))} |")
+        out.append(f"| {c['episodes']:,} | {c['filter_states']:,} | {cell(c['eval'].get('unseen'))} | "
+                   f"{cell(c['eval'].get('outside_map'))} |")
     c = r.get("curve")
     if not c:
         return out + ["", f"Stopped after the checkpoint at {r['checkpoints'][-1]['episodes']:,} of "

@@ -115,7 +115,8 @@ def _is_package(mod: str) -> bool:
 def _source(mod: str, node: ast.ImportFrom) -> str:
     """The absolute module an ``ImportFrom`` in ``mod`` names (relative imports resolved)."""
     if not node.level:
-        return node.module or ""
+        sibling = f"bench.{node.module}"  # a bench script's import of a script beside it (bench/ on its path)
+        return sibling if mod.startswith("bench.") and sibling in PROJECT else node.module or ""
     base = mod.split(".") if _is_package(mod) else mod.split(".")[:-1]
     base = base[: len(base) - (node.level - 1)]
     return ".".join(base + ([node.module] if node.module else []))

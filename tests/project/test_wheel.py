@@ -25,9 +25,9 @@ def _run(*cmd, cwd: Path, timeout: float = 900) -> subprocess.CompletedProcess:
 
 
 def test_a_wheel_installed_in_a_scratch_venv_builds_tiny_under_the_working_directory(tmp_path):
-    uv = shutil.which("uv")
-    if uv is None:
-        pytest.skip("uv is not installed")
+    uv = shutil.which("uv") or next((str(p) for p in [REPO / ".tools" / "bin" / "uv"] if p.is_file()), None)
+    if uv is None:  # make installs one into .tools/ where none is on PATH, so `make test` always runs this
+        pytest.skip("uv is not installed (neither on PATH nor in .tools/bin)")
     src = tmp_path / "src"  # a clean copy of the sources: the wheel is built from tracked files only
     files = subprocess.run(["git", "ls-files", "-z"], cwd=REPO, capture_output=True, check=True).stdout
     for rel in filter(None, files.decode().split("\0")):
