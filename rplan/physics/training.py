@@ -72,13 +72,21 @@ def training_suite(suites: Sequence[str], episodes: int, seed: int, map_bounds=M
         if name == "unseen":
             df = unseen_suite(rng, n, map_bounds=map_bounds)
         elif name == "outside_map":
-            df = outside_map_suite(rng, n - n // 2, n // 2, map_bounds=map_bounds)
+            df = _alternate(outside_map_suite(rng, n - n // 2, n // 2, map_bounds=map_bounds), n - n // 2)
         else:
             df = lattice_suite(rng, n, cell=cell, map_bounds=map_bounds)
         parts.append(df.assign(_order=np.arange(n) * k + j))
     out = pd.concat(parts, ignore_index=True).sort_values("_order", kind="stable").drop(columns="_order")
     out.insert(0, "config_index", np.arange(len(out), dtype=np.int64))
     return out.reset_index(drop=True)
+
+
+def _alternate(df: pd.DataFrame, first: int) -> pd.DataFrame:
+    """``df``'s rows with its first ``first`` rows (one subset) and the rest (another) taking turns, so
+    that every prefix of a training run (a batch, a checkpoint) holds both subsets in proportion."""
+    order = np.empty(len(df), dtype=np.int64)
+    order[0::2], order[1::2] = np.arange(first), np.arange(first, len(df))
+    return df.iloc[order].reset_index(drop=True)
 
 
 class _Recorder:

@@ -44,6 +44,9 @@ def test_training_suite_takes_turns_and_refuses_reporting_seeds():
     assert s.suite.tolist() == ["unseen", "outside_map"] * 3 + ["unseen"]
     assert s.config_index.tolist() == list(range(7))
     pd.testing.assert_frame_equal(s, training.training_suite(["unseen", "outside_map"], 7, 3))
+    # the outside_map subsets take turns too, so a run's first episodes hold both
+    out = training.training_suite(["outside_map"], 5, 3)
+    assert out.subset.tolist() == ["robot_outside", "robot_box_outside"] * 2 + ["robot_outside"]
     with pytest.raises(ValueError, match="tuning seed"):
         training.training_suite(["unseen"], 5, 1000)
     with pytest.raises(ValueError, match="choose from"):
