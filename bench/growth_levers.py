@@ -59,10 +59,16 @@ def eval_chunk(job: tuple) -> pd.DataFrame:
     return metrics
 
 
-def evaluate(plan, configs: pd.DataFrame, seed: int, ex) -> dict:
-    """Success per suite of ``plan`` frozen: successes, episodes, rate and its 95% interval."""
+def eval_metrics(plan, configs: pd.DataFrame, seed: int, ex) -> pd.DataFrame:
+    """The metrics rows of ``plan`` frozen on every episode of ``configs`` (in their order)."""
     jobs = [(plan, configs, list(range(i, min(i + CHUNK, len(configs)))), seed) for i in range(0, len(configs), CHUNK)]
-    m = pd.concat(list(ex.map(eval_chunk, jobs)), ignore_index=True)
+    return pd.concat(list(ex.map(eval_chunk, jobs)), ignore_index=True)
+
+
+def evaluate(plan, configs: pd.DataFrame, seed: int, ex, metrics: pd.DataFrame | None = None) -> dict:
+    """Success per suite of ``plan`` frozen: successes, episodes, rate and its 95% interval (of
+    ``metrics`` if given, the rows :func:`eval_metrics` returns)."""
+    m = eval_metrics(plan, configs, seed, ex) if metrics is None else metrics
     out = {}
     for suite in SUITES:
         ok = m[m.suite == suite].success
@@ -161,11 +167,14 @@ def pool(workers: int) -> ProcessPoolExecutor:
     return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=die_with_parent)
 
 
-def parent_rows(plan, configs: pd.DataFrame, base: dict, a, ex) -> list[dict]:
-    """The parent, frozen, on the run's episodes (``--parent-row``), or no row."""
+def parent_rows(plan, configs: pd.DataFrame, base: dict, a, ex, detail=None) -> list[dict]:
+    """The parent, frozen, on the run's episodes (``--parent-row``), or no row; ``detail(plan, metrics)``:
+    more of the row, from the episodes' metrics rows."""
     if not a.parent_row:
         return []
-    row = {**base, "rule": "frozen parent", "eval": evaluate(plan, configs, a.eval_seed, ex)}
+    m = eval_metrics(plan, configs, a.eval_seed, ex)
+    row = {**base, "rule": "frozen parent", "eval": evaluate(plan, configs, a.eval_seed, ex, m),
+           **(detail(plan, m) if detail else {})}
     print(row, flush=True)
     return [row]
 

@@ -38,13 +38,16 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 HERE = Path(__file__).resolve().parent
 if str(HERE.parent) not in sys.path:  # run as a script from anywhere
     sys.path.insert(0, str(HERE.parent))
 
 from bench.growth_levers import (  # noqa: E402
+    SUITES,
     cell,
+    eval_metrics,
     merge_rows,
     pct,
     evaluate,
@@ -54,6 +57,7 @@ from bench.growth_levers import (  # noqa: E402
     prepare,
     write_rows,
 )
+from rplan.lattice.cspace import STATE_COLUMNS, features, pairwise_distance  # noqa: E402
 from rplan.physics import training  # noqa: E402
 from rplan.physics.params import PhysicsParams  # noqa: E402
 from rplan.plan.growth import (  # noqa: E402
@@ -101,7 +105,7 @@ class Snapshots:
 
     def __call__(self, fn, jobs):
         jobs = list(jobs)
-        policy, start = jobs[0][0], int(jobs[0][2][0])
+        policy, start = jobs[0][0], int(jobs[0][2]["config_index"].iat[0])  # a job: (policy, rule, rows, ...)
         if start % self.every == 0 and start not in self.seen:
             self.seen.add(start)
             t0 = time.perf_counter()
@@ -156,8 +160,38 @@ def tuning(plan, configs, base: dict, a, ex) -> list[dict]:
     return rows + [{**partial, **row}]
 
 
+def where_failed(plan, configs: pd.DataFrame, m: pd.DataFrame) -> dict:
+    """Where the episodes of ``m`` (the rows of ``configs`` in order) failed, per suite: successes and
+    episodes per subset, failures by reason, and the start against ``plan``'s filter states: ``beyond``
+    (successes, episodes) of the starts whose box is farther from the goal than in every filter state
+    (d_bg above the plan's largest), and the median D from the start to its nearest filter state."""
+    proto = plan.prototypes[list(STATE_COLUMNS)].to_numpy(float)
+    c = configs.reset_index(drop=True)
+    start = features(c[["robot_x", "robot_y"]].to_numpy(float), c["heading_deg"].to_numpy(float),
+                     c[["box_x", "box_y"]].to_numpy(float), c[["goal_x", "goal_y"]].to_numpy(float))
+    near = np.concatenate([pairwise_distance(start[i:i + 100], proto, plan.angle_weight).min(axis=1)
+                           for i in range(0, len(start), 100)])
+    beyond, ok = start[:, 4] > proto[:, 4].max(), m["success"].to_numpy(bool)
+    out: dict = {"d_bg_max": float(proto[:, 4].max())}
+    for suite in SUITES:
+        s = (m["suite"] == suite).to_numpy()
+        subsets = {str(k): [int((ok & s & sub).sum()), int((s & sub).sum())]
+                   for k, sub in ((k, (m["subset"] == k).to_numpy()) for k in sorted(set(m["subset"][s])))}
+        fails = m["failure"][s & ~ok].value_counts()
+        out[suite] = {"subsets": subsets, "failures": {str(r): int(n) for r, n in fails.items()},
+                      "beyond": [int((ok & s & beyond).sum()), int((s & beyond).sum())],
+                      "start_D_median": {"failed": float(np.median(near[s & ~ok])) if (s & ~ok).any() else None,
+                                         "reached": float(np.median(near[s & ok])) if (s & ok).any() else None}}
+    return out
+
+
+def detail(configs: pd.DataFrame):
+    """:func:`parent_rows`'s ``detail``: the row's :func:`where_failed`."""
+    return lambda p, m: {"where": where_failed(p, configs, m)}
+
+
 def held_out(plan, configs, base: dict, a, ex, known: list[dict]) -> list[dict]:
-    rows = parent_rows(plan, configs, base, a, ex)
+    rows = parent_rows(plan, configs, base, a, ex, detail(configs))
     if not a.grown:
         return rows
     grown = load_plan(a.grown)
@@ -170,15 +204,16 @@ def held_out(plan, configs, base: dict, a, ex, known: list[dict]) -> list[dict]:
     keep = ("cap", "batch", "train_suites", "train_episodes", "train_seed", "added", "filter_states",
             "train_success", "episodes_per_min", "grown_plan_id")
     row = {**base, **{k: grew[k] for k in keep if k in grew}, "rule": a.label,
-           "filter_states": int(len(grown.prototypes)), "grown_plan_id": grown.plan_id,
-           "eval": evaluate(grown, configs, a.eval_seed, ex)}
+           "filter_states": int(len(grown.prototypes)), "grown_plan_id": grown.plan_id}
+    m = eval_metrics(grown, configs, a.eval_seed, ex)
+    row.update(eval=evaluate(grown, configs, a.eval_seed, ex, m), where=where_failed(grown, configs, m))
     print(row, flush=True)
     return rows + [row]
 
 
 def _table(rows: list[dict]) -> list[str]:
     out = ["| parent | rule | training suites | eval seed | episodes / suite | train episodes | filter states | "
-           "train | unseen | outside the map | training episodes/min |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+           "train | unseen | outside the map | training episodes/min |", "|---" * 11 + "|"]
     for r in rows:
         rule = r["rule"] + (f" (stopped at {r['checkpoints'][-1]['episodes']:,})" if r.get("partial") else "")
         out.append(f"| `{r['parent'][:8]}` ({r['parent_states']:,} states) | {rule} | "
@@ -205,6 +240,22 @@ def _checkpoint_table(r: dict) -> list[str]:
                       f"draw): {pts}.", ""]
 
 
+def _where_lines(r: dict) -> list[str]:
+    w = r["where"]
+    out = [f"* `{r['parent'][:8]}` {r['rule']} ({r['stage']}, seed {r['eval_seed']}; largest box-goal distance "
+           f"d_bg of its {r.get('filter_states', r['parent_states']):,} filter states {w['d_bg_max']:.1f} px):"]
+    for suite in SUITES:
+        s = w[suite]
+        sub = ", ".join(f"{k} {ok}/{n}" for k, (ok, n) in s["subsets"].items())
+        why = ", ".join(f"{k} {n}" for k, n in s["failures"].items()) or "none"
+        med = s["start_D_median"]
+        fmt = lambda x: "-" if x is None else f"{x:.1f}"  # noqa: E731
+        out.append(f"  {suite}: {sub}; failures by reason: {why}; starts with d_bg beyond every filter state: "
+                   f"{s['beyond'][1] - s['beyond'][0]} failed of {s['beyond'][1]}; median D from the start to the "
+                   f"nearest filter state {fmt(med['failed'])} (failed) against {fmt(med['reached'])} (reached)")
+    return out
+
+
 def report(rows: list[dict]) -> str:
     out = ["## Growth targets: levers on tuning seeds, checkpoint curves, held-out confirmation", "",
            "Printed by `bench/growth_targets.py`. Each grown plan is run frozen as the `grow` stage publishes "
@@ -214,6 +265,9 @@ def report(rows: list[dict]) -> str:
         part = [r for r in rows if r["stage"] == stage]
         if part:
             out += [f"### {stage} seeds", "", *_table(part)]
+    where = [r for r in rows if r.get("where")]
+    if where:
+        out += ["### Where the episodes failed", "", *[x for r in where for x in _where_lines(r)], ""]
     curves = [r for r in rows if r.get("checkpoints")]
     if curves:
         out += ["### Checkpoint curves: the frozen snapshot after n training episodes, one fixed evaluation set",
