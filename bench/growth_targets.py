@@ -139,15 +139,16 @@ def tuning(plan, configs, base: dict, a, ex) -> list[dict]:
     """The run's rows: the parent (``--parent-row``) and the grown plan with its checkpoints. Each
     checkpoint is evaluated, saved (``--save-dir``) and written to ``--json`` as it comes (a row
     ``partial`` until the run ends), so a run stopped early keeps its curve."""
-    rows = parent_rows(plan, configs, base, a, ex)
+    rows = parent_rows(plan, configs, base, a, ex, detail(configs))
     label = a.label or rule_of(a.rules, a.cap).name
     partial = {**base, "rule": label, "train_episodes": a.train_episodes, "partial": True, "checkpoints": []}
 
     def checkpoint(n: int, snap) -> None:
-        ev = evaluate(snap, configs, a.eval_seed, ex)
+        m = eval_metrics(snap, configs, a.eval_seed, ex)
+        ev = evaluate(snap, configs, a.eval_seed, ex, m)
         partial["checkpoints"].append({"episodes": n, "filter_states": int(len(snap.prototypes)), "eval": ev,
                                        "plan_id": snap.plan_id})
-        partial.update(eval=ev, filter_states=int(len(snap.prototypes)))
+        partial.update(eval=ev, filter_states=int(len(snap.prototypes)), where=where_failed(snap, configs, m))
         print(partial["checkpoints"][-1], flush=True)
         if a.save_dir:
             save_plan(snap, Path(a.save_dir) / f"{label}-{n}")
@@ -200,7 +201,8 @@ def held_out(plan, configs, base: dict, a, ex, known: list[dict]) -> list[dict]:
     grew = next((r for r in known if r.get("grown_plan_id") == grown.plan_id and r["stage"] == "tuning"), {})
     for r in (r for r in known if not grew and r["stage"] == "tuning"):
         at = [c["episodes"] for c in r.get("checkpoints", []) if c.get("plan_id") == grown.plan_id]
-        grew = {**r, "train_episodes": at[0], "train_success": None, "episodes_per_min": None} if at else grew
+        grew = {**r, "train_episodes": at[0], "train_success": None, "episodes_per_min": None,
+                "added": None} if at else grew  # a checkpoint: the run's figures are of its end
     keep = ("cap", "batch", "train_suites", "train_episodes", "train_seed", "added", "filter_states",
             "train_success", "episodes_per_min", "grown_plan_id")
     row = {**base, **{k: grew[k] for k in keep if k in grew}, "rule": a.label,
