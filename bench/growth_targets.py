@@ -26,7 +26,9 @@ join in every episode (:func:`gated_search_labeller`).
 
 A held-out row evaluates a grown plan saved by a tuning run (``--save-dir``; growth is deterministic,
 so it is the plan that run grew) on seeds from 1000, beside its parent on the same episodes. Every
-rate with its 95% Wilson interval; rows are kept in ``--json`` (a rerun replaces its row).
+rate with its 95% Wilson interval; rows are kept in ``--json`` (a rerun replaces its row). The
+Markdown ends with the targets met and missed by the held-out rows (:data:`TARGETS`) and where each
+evaluated plan's episodes failed (:func:`where_failed`).
 """
 
 from __future__ import annotations
@@ -222,7 +224,7 @@ def _table(rows: list[dict]) -> list[str]:
                    f"{'+'.join(r.get('train_suites', [])) or '-'} | {r['eval_seed']} | {r['eval_episodes']} | "
                    f"{r.get('train_episodes', 0):,} | {r.get('filter_states', r['parent_states']):,} | "
                    f"{pct(r.get('train_success'))} | {cell(r['eval'].get('unseen'))} | "
-                   f"{cell(r['eval'].get('outside_map'))} | {r.get('episodes_per_min', '-')} |")
+                   f"{cell(r['eval'].get('outside_map'))} | {r.get('episodes_per_min') or '-'} |")
     return out + [""]
 
 
@@ -258,6 +260,45 @@ def _where_lines(r: dict) -> list[str]:
     return out
 
 
+#: The growth targets on held-out seeds: (which parent, suite, the least success; ``None``: no worse
+#: than the frozen parent on the same episodes, within the grown plan's interval). A parent of at most
+#: ``PAPER_SIZE`` filter states is the paper-size plan (the paper's 24 configurations hold 60), any
+#: larger one the full plan.
+TARGETS = (("paper-size", "unseen", 0.95), ("paper-size", "outside_map", 0.90),
+           ("full", "outside_map", 0.95), ("full", "unseen", None))
+PAPER_SIZE = 100
+
+
+def _verdict(r: dict, suite: str, least: float | None, frozen: dict | None) -> tuple[str, str]:
+    """(the target's text, met or missed by how much) of grown row ``r``."""
+    e = r["eval"][suite]
+    if least is not None:
+        gap = 100 * (e["rate"] - least)
+        return f">= {100 * least:.0f}%", f"met by {gap:.1f} points" if gap >= 0 else f"missed by {-gap:.1f} points"
+    if frozen is None:
+        return "no worse than frozen", "no frozen row"
+    f = frozen["eval"][suite]["rate"]
+    ok = e["ci95"][1] >= f
+    return (f"no worse than frozen ({100 * f:.1f}%)",
+            f"{'met' if ok else 'missed'}: {100 * (e['rate'] - f):+.1f} points, the interval "
+            f"{'reaching' if ok else 'below'} the frozen figure")
+
+
+def _targets(rows: list[dict]) -> list[str]:
+    held = [r for r in rows if r["stage"] == "held-out"]
+    out = ["| plan | suite | target | grown plan | training episodes | figure | verdict |", "|---" * 7 + "|"]
+    for r in (r for r in held if r["rule"] != "frozen parent"):
+        kind = "paper-size" if r["parent_states"] <= PAPER_SIZE else "full"
+        frozen = next((f for f in held if f["rule"] == "frozen parent" and f["parent"] == r["parent"]
+                       and f["eval_seed"] == r["eval_seed"]), None)
+        for plan, suite, least in (t for t in TARGETS if t[0] == kind):
+            want, verdict = _verdict(r, suite, least, frozen)
+            out.append(f"| {plan} (`{r['parent'][:8]}`) | {suite} | {want} | `{r['grown_plan_id'][:8]}` "
+                       f"({r['filter_states']:,} states) | {r.get('train_episodes', 0):,} | "
+                       f"{cell(r['eval'][suite])} | {verdict} |")
+    return out + [""]
+
+
 def report(rows: list[dict]) -> str:
     out = ["## Growth targets: levers on tuning seeds, checkpoint curves, held-out confirmation", "",
            "Printed by `bench/growth_targets.py`. Each grown plan is run frozen as the `grow` stage publishes "
@@ -267,6 +308,8 @@ def report(rows: list[dict]) -> str:
         part = [r for r in rows if r["stage"] == stage]
         if part:
             out += [f"### {stage} seeds", "", *_table(part)]
+    if any(r["stage"] == "held-out" and r["rule"] != "frozen parent" for r in rows):
+        out += ["### Targets", "", *_targets(rows)]
     where = [r for r in rows if r.get("where")]
     if where:
         out += ["### Where the episodes failed", "", *[x for r in where for x in _where_lines(r)], ""]
