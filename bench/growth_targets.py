@@ -205,6 +205,7 @@ def held_out(plan, configs, base: dict, a, ex, known: list[dict]) -> list[dict]:
         at = [c["episodes"] for c in r.get("checkpoints", []) if c.get("plan_id") == grown.plan_id]
         grew = {**r, "train_episodes": at[0], "train_success": None, "episodes_per_min": None,
                 "added": None} if at else grew  # a checkpoint: the run's figures are of its end
+    grew = grew or _from_manifest(a.grown, grown)  # a plan `rplan grow` published: its manifest says how
     keep = ("cap", "batch", "train_suites", "train_episodes", "train_seed", "added", "filter_states",
             "train_success", "episodes_per_min", "grown_plan_id")
     row = {**base, **{k: grew[k] for k in keep if k in grew}, "rule": a.label,
@@ -213,6 +214,18 @@ def held_out(plan, configs, base: dict, a, ex, known: list[dict]) -> list[dict]:
     row.update(eval=evaluate(grown, configs, a.eval_seed, ex, m), where=where_failed(grown, configs, m))
     print(row, flush=True)
     return rows + [row]
+
+
+def _from_manifest(plan_dir: str, grown) -> dict:
+    """The training figures of a grown plan the ``grow`` stage published (its manifest and provenance)."""
+    m = json.loads((Path(plan_dir) / "manifest.json").read_text())
+    t, g = m.get("training", {}), grown.provenance.get("growth", {})
+    g = g if isinstance(g, dict) else {}
+    spec = g.get("key", {}).get("growth", {})
+    return {"train_episodes": t.get("episodes"), "train_success": t["successes"] / t["episodes"] if t else None,
+            "episodes_per_min": t.get("episodes_per_min"), "added": m.get("rows", {}).get("added_states"),
+            "train_suites": spec.get("suites"),
+            "cap": spec.get("cap"), "batch": spec.get("batch"), "train_seed": spec.get("seed")}
 
 
 def _table(rows: list[dict]) -> list[str]:

@@ -44,6 +44,8 @@ TRAINING_SUITES = ("unseen", "outside_map", "lattice")
 TRAINING_RUNG = "reactive"
 #: Spawn key that keeps a training suite's draw apart from a validation suite of the same seed.
 _STREAM = 27
+#: Starts drawn at a time per training suite (each chunk its own rng, so every run is a prefix of a longer one).
+SUITE_CHUNK = 32
 #: Parts a batch is split into per worker: episodes differ in length, so smaller parts, taken one at
 #: a time as each worker finishes, keep every worker busy to the batch's end.
 PARTS_PER_WORKER = 4
@@ -55,8 +57,10 @@ def training_suite(suites: Sequence[str], episodes: int, seed: int, map_bounds=M
                    cell: float = CELL) -> pd.DataFrame:
     """``episodes`` training starts, the named suites taking turns (episode ``i`` is of suite ``i % k``).
 
-    ``seed`` must be a tuning seed (:data:`TUNING_SEEDS`): reported figures use the others. The draw
-    (``default_rng([seed, 27])``) is not the validation suite of the same seed.
+    ``seed`` must be a tuning seed (:data:`TUNING_SEEDS`): reported figures use the others. Each suite
+    is drawn in chunks of :data:`SUITE_CHUNK` starts, chunk ``c`` of the ``j``-th suite named from
+    ``default_rng([seed, 27, j, c])`` (not the validation suite of the same seed), so a run of ``n``
+    episodes is the first ``n`` of any longer run: a checkpoint of a long run is the run of its length.
     """
     if seed not in TUNING_SEEDS:
         raise ValueError(f"training seed {seed}: must be a tuning seed ({TUNING_SEEDS.start}-{TUNING_SEEDS.stop - 1}); "
@@ -64,21 +68,27 @@ def training_suite(suites: Sequence[str], episodes: int, seed: int, map_bounds=M
     bad = [s for s in suites if s not in TRAINING_SUITES]
     if bad or not suites:
         raise ValueError(f"training suites {list(suites)}: choose from {', '.join(TRAINING_SUITES)}")
-    rng = np.random.default_rng([seed, _STREAM])
     k = len(suites)
     parts = []
     for j, name in enumerate(suites):
         n = len(range(j, episodes, k))
-        if name == "unseen":
-            df = unseen_suite(rng, n, map_bounds=map_bounds)
-        elif name == "outside_map":
-            df = _alternate(outside_map_suite(rng, n - n // 2, n // 2, map_bounds=map_bounds), n - n // 2)
-        else:
-            df = lattice_suite(rng, n, cell=cell, map_bounds=map_bounds)
+        chunks = [_suite_chunk(name, np.random.default_rng([seed, _STREAM, j, c]), map_bounds, cell)
+                  for c in range(max(1, -(-n // SUITE_CHUNK)))]
+        df = pd.concat(chunks, ignore_index=True).iloc[:n]
         parts.append(df.assign(_order=np.arange(n) * k + j))
     out = pd.concat(parts, ignore_index=True).sort_values("_order", kind="stable").drop(columns="_order")
     out.insert(0, "config_index", np.arange(len(out), dtype=np.int64))
     return out.reset_index(drop=True)
+
+
+def _suite_chunk(name: str, rng: np.random.Generator, map_bounds, cell: float) -> pd.DataFrame:
+    """:data:`SUITE_CHUNK` starts of suite ``name`` (outside_map's two subsets taking turns)."""
+    n = SUITE_CHUNK
+    if name == "unseen":
+        return unseen_suite(rng, n, map_bounds=map_bounds)
+    if name == "outside_map":
+        return _alternate(outside_map_suite(rng, n - n // 2, n // 2, map_bounds=map_bounds), n - n // 2)
+    return lattice_suite(rng, n, cell=cell, map_bounds=map_bounds)
 
 
 def _alternate(df: pd.DataFrame, first: int) -> pd.DataFrame:

@@ -47,6 +47,11 @@ def test_training_suite_takes_turns_and_refuses_reporting_seeds():
     # the outside_map subsets take turns too, so a run's first episodes hold both
     out = training.training_suite(["outside_map"], 5, 3)
     assert out.subset.tolist() == ["robot_outside", "robot_box_outside"] * 2 + ["robot_outside"]
+    # a run is the first episodes of any longer run (its chunks drawn alone), so a checkpoint is reproducible
+    long = training.training_suite(["outside_map", "outside_map", "unseen"], 230, 3)
+    short = training.training_suite(["outside_map", "outside_map", "unseen"], 100, 3)
+    pd.testing.assert_frame_equal(short, long.iloc[:100])
+    assert long.drop(columns="config_index").duplicated().sum() == 0  # no chunk repeats another
     with pytest.raises(ValueError, match="tuning seed"):
         training.training_suite(["unseen"], 5, 1000)
     with pytest.raises(ValueError, match="choose from"):

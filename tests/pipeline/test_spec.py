@@ -180,7 +180,7 @@ def test_every_preset_is_within_its_ranges_and_keeps_its_ids():
     for name in preset_names():
         load_spec(name)
     assert load_spec("paper").dataset_id() == "87beec5c553e61e4"
-    assert load_spec("paper").spec_hash() == "14d6210110d409f5"  # plan.execution (issue 26), then [growth] (issue 27) joined the spec
+    assert load_spec("paper").spec_hash() == "d5887cc3f0cb11e6"  # plan.execution (issue 26), then [growth] (issue 27) joined the spec, then the paper preset chose its [growth] table
 
 
 def test_the_spec_builds_physics_params_once_and_hands_them_on():
