@@ -162,6 +162,7 @@ def main(argv: list[str] | None = None) -> int:
     a.argv = sys.argv[1:] if argv is None else argv
     a.not_run, a.not_run_by, a.rerun_names, a.dropped = 0, Counter(), [], []
     os.nice(10)
+    a.niceness, a.load_before = os.nice(0), os.getloadavg()
     t0 = time.monotonic()
     tmp = Path(tempfile.mkdtemp(prefix="rplan-sweep-"))
     base = a.data_dir.resolve() if a.data_dir else build_tiny(tmp)
@@ -217,6 +218,7 @@ def main(argv: list[str] | None = None) -> int:
         a.rerun_names = sorted({(r["cat"], r["name"]) for r in results})
         fresh = {(r["cat"], r["name"]): r for r in results}
         results = [fresh.pop((r["cat"], r["name"]), r) for r in earlier] + list(fresh.values())
+    a.load_after = os.getloadavg()
     report(results, time.monotonic() - t0, a)
     return 0
 
@@ -234,7 +236,9 @@ def report(results: list[dict], seconds: float, a) -> None:
     outcomes = [o for o in (*OUTCOMES, "sweep error") if any(k[1] == o for k in by)] or ["clean"]
     lines = [f"# The scripted sweep ({'quick' if a.quick else 'full'})", "",
              f"`.venv/bin/python bench/sweep.py {' '.join(a.argv)}`: {len(results)} cases in "
-             f"{seconds / 60:.1f} min ({a.workers} workers, nice 10), on {time.strftime('%Y-%m-%d %H:%M')}"
+             f"{seconds / 60:.1f} min ({a.workers} workers, nice {a.niceness}, {os.cpu_count()} cores, load average "
+             f"{_load(a.load_before)} at the start and {_load(a.load_after)} at the end), on "
+             f"{time.strftime('%Y-%m-%d %H:%M %Z')}"
              + (f"; stopped by --deadline {a.deadline:g} min: {sum(a.not_run_by.values())} cases not run ("
                 + ", ".join(f"{c} {n}" for c, n in sorted(a.not_run_by.items())) + ")" if a.not_run else "")
              + ".", "",
@@ -262,9 +266,15 @@ def report(results: list[dict], seconds: float, a) -> None:
     text = "\n".join(lines) + "\n"
     print(text)
     a.out.with_suffix(".md").write_text(text)
-    a.out.with_suffix(".json").write_text(json.dumps({"seconds": round(seconds), "quick": a.quick,
+    a.out.with_suffix(".json").write_text(json.dumps({"seconds": round(seconds), "quick": a.quick, "argv": a.argv,
+                                                      "date": time.strftime("%Y-%m-%d %H:%M %Z"), "nice": a.niceness,
+                                                      "load": {"start": a.load_before, "end": a.load_after},
                                                       "counts": {f"{c}/{o}": v for (c, o), v in sorted(by.items())},
                                                       "cases": results}, indent=1) + "\n")
+
+
+def _load(avg: tuple[float, float, float]) -> str:
+    return " / ".join(f"{x:.1f}" for x in avg) + " (1 / 5 / 15 min)"
 
 
 def _one(err: str) -> str:

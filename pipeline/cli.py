@@ -22,7 +22,7 @@ import traceback
 
 from rplan.store.formats import EXPORT_FORMATS
 
-from .cli_common import CLIError, Terminated
+from .cli_common import CLIError, Terminated, never_ignored
 from .data_dir import data_root
 from .presets import DEFAULT_PRESET, override_dict
 
@@ -204,7 +204,8 @@ def _stop_on_sigterm():
         return
     old = signal.signal(signal.SIGTERM, _raise_terminated)
     try:
-        yield
+        with never_ignored():
+            yield
     finally:
         signal.signal(signal.SIGTERM, old)
 

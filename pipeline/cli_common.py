@@ -4,9 +4,17 @@ Stdlib only (the command line imports it before it knows the command)."""
 
 from __future__ import annotations
 
+import contextlib
 import errno
+import os
 import signal
+import sys
+import threading
+from collections.abc import Iterator
 from pathlib import Path
+
+#: How long after a swallowed stop the signal comes again (:func:`never_ignored`).
+REDELIVER_S = 0.05
 
 
 class CLIError(Exception):
@@ -23,6 +31,28 @@ class Terminated(BaseException):
 
     def __str__(self) -> str:
         return signal.Signals(self.signum).name
+
+
+@contextlib.contextmanager
+def never_ignored() -> Iterator[None]:
+    """A :class:`Terminated` that Python swallows (the signal landed in a callback whose exceptions it only
+    prints as "Exception ignored ...", such as pymunk's ``ffi.gc`` finaliser of a body) is not printed: the
+    signal is sent again a moment later, when the main thread is back in code that lets it through."""
+    previous = sys.unraisablehook
+
+    def hook(args) -> None:
+        if isinstance(args.exc_value, Terminated):
+            t = threading.Timer(REDELIVER_S, os.kill, (os.getpid(), args.exc_value.signum))
+            t.daemon = True
+            t.start()
+            return
+        previous(args)
+
+    sys.unraisablehook = hook
+    try:
+        yield
+    finally:
+        sys.unraisablehook = previous
 
 
 def os_error(e: OSError, root: Path) -> CLIError:

@@ -23,7 +23,7 @@ from prefect_dask import DaskTaskRunner
 
 from rplan import plan as planmod
 from rplan.physics.ablation import Variant
-from rplan.store.catalog import SUMMARY, Catalog
+from rplan.store.catalog import DEFAULT_VARIANT, SUMMARY, Catalog
 
 from . import build_steps, children, chunks, grow_steps, plan_steps, prefect_reports, validation_steps
 from .engines import RunnerKind
@@ -164,7 +164,7 @@ def _publish_reports(spec: Spec, result: dict) -> None:
         prefect_reports.publish_variants(spec.name, pd.DataFrame(s["comparison"]))
     if "validation" in result:
         summ = json.loads((Path(result["validation"]["run_dir"]) / SUMMARY).read_text())
-        main = summ["variants"].get(plan_steps.DEFAULT_VARIANT, {}).get("suites", {})
+        main = summ["variants"].get(DEFAULT_VARIANT, {}).get("suites", {})
         prefect_reports.publish_validation(spec.name, main)
     if "dashboard" in result:
         prefect_reports.publish_dashboard_link(spec.name, result["dashboard"])

@@ -32,7 +32,7 @@ from rplan.plan import build as pbuild
 from rplan.plan.io import resolve_plan_dir
 from rplan.plan.plan_params import BacktrackParams, ClosedLoopParams, ConsolidationParams, ContextParams, PolicyParams
 from rplan.store import artefact, staging
-from rplan.store.catalog import COMPARISON, Catalog, latest_set, read_plan_set
+from rplan.store.catalog import COMPARISON, DEFAULT_VARIANT, Catalog, latest_set, read_plan_set
 
 from . import plan_pool
 from .engines import Engine
@@ -40,7 +40,6 @@ from .progress import progress
 from .spec import Spec
 
 PLAN_STAGE_VERSION = "3"  # 2: a plan carries its execution parameters (params["execution"]); 3: and its cell
-DEFAULT_VARIANT = "radius"
 
 
 def plan_set_key(spec: Spec, dataset_id: str) -> dict:

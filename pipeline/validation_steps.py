@@ -37,12 +37,12 @@ from rplan.physics.rungs import RUNGS
 from rplan.physics.runs import run_chunk
 from rplan.physics.suites import lattice_suite, outside_map_suite, robustness_suite, unseen_suite
 from rplan.store import artefact
-from rplan.store.catalog import METRICS, SUITES, SUMMARY, TRACES, Catalog, trace_file
+from rplan.store.catalog import DEFAULT_VARIANT, METRICS, SUITES, SUMMARY, TRACES, Catalog, trace_file
 from rplan.store.staging import building, clean_stale
 
 from .data_dir import data_root
 from .engines import Engine
-from .plan_steps import DEFAULT_VARIANT, resolve_plan_set
+from .plan_steps import resolve_plan_set
 from .spec import MAX_EPISODES, Spec, load_spec
 
 WORK = "_work"

@@ -14,15 +14,19 @@ manifest says of the content is recomputed from the content:
 - a plan (:func:`plan_check`): the plan loaded in full (:func:`rplan.plan.io.load_plan`: its id
   recomputed from its content is its directory's name, each SBM's support the sum of its DBMs', the
   filters' hash, JSON no deeper than :data:`rplan.store.artefact.MAX_JSON_DEPTH`), then the
-  manifest's ``rows`` and the provenance it copies equal to the plan's;
-- a validation run (:func:`run_check`): ``metrics`` and ``suites`` rows from their footers, and
-  ``summary.json``'s per-variant figures recomputed from the metrics.
+  manifest's ``rows`` and the provenance it copies equal to the plan's, and a default plan's
+  ``comparison.parquet`` equal to its plan set's ``comparison`` (:func:`comparison_check`; without
+  the set file, its own rows' figures the plan's);
+- a validation run (:func:`run_check`): ``metrics`` and ``suites`` rows from their footers,
+  ``episodes_run`` the metrics' rows, the ``traces`` list the trace files there, each trace's rows
+  its episode's ``ticks``, and ``summary.json``'s per-variant figures recomputed from the metrics.
 
 It sits in the physics layer because a validation run's figures are physics' (:mod:`rplan.physics.metrics`).
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Callable
 
@@ -34,7 +38,7 @@ from rplan.plan.io import load_plan
 from rplan.plan.model import Plan
 from rplan.store import artefact, dataset
 from rplan.store.artefact import MANIFEST
-from rplan.store.catalog import METRICS, SUITES, SUMMARY
+from rplan.store.catalog import COMPARISON, METRICS, SUITES, SUMMARY, TRACES, Catalog, read_plan_set
 
 #: The manifest fields a plan's manifest copies from its ``plan.json`` provenance.
 PLAN_PROVENANCE = ("preset", "dataset_id", "plan_set", "variant")
@@ -98,7 +102,38 @@ def _plan_manifest(directory: Path, plan: Plan) -> dict:
     for key in PLAN_PROVENANCE:
         if key in plan.provenance and key not in own:
             artefact.check_derived(where, key, m.get(key), plan.provenance[key])
+    comparison_check(directory, plan, m)
     return m
+
+
+def comparison_check(directory: Path, plan: Plan, m: dict) -> None:
+    """A default plan's ``comparison.parquet`` (the variants side by side) is what its plan set recorded of
+    them; without the set file (a plan copied alone), each row that names the plan has its counts."""
+    f = directory / COMPARISON
+    if not f.is_file():
+        return
+    try:
+        table = pd.read_parquet(f)
+    except Exception as e:  # noqa: BLE001 - any parse failure is a corrupt file
+        raise ValueError(f"{f}: corrupt Parquet file ({type(e).__name__})") from None
+    rows = json.loads(artefact.canonical_json(artefact.json_safe(table.to_dict(orient="records"))))
+    set_file = Catalog(directory.parent.parent).set_file(str(m.get("plan_set")))
+    recorded = None
+    if m.get("plan_set") and set_file.is_file():
+        try:
+            recorded = read_plan_set(set_file).get("comparison")
+        except ValueError:  # the set's own problem, reported as the set's: this plan is checked as if alone
+            recorded = None
+    if recorded is not None and len(rows) != len(recorded):
+        raise ValueError(f"{f}: {len(rows)} rows, its plan set {set_file.name} records {len(recorded)} "
+                         "(edited since it was written?)")
+    for i, row in enumerate(rows):
+        if recorded is not None and row != recorded[i]:
+            raise ValueError(f"{f}: row {i} ({row.get('variant')}) is not what its plan set {set_file.name} records "
+                             "(edited since it was written?)")
+        if row.get("plan_id") == plan.plan_id:
+            artefact.check_derived(f, f"{row.get('variant')}", {k: row.get(k) for k in ("dbms", "filter_states")},
+                                   {"dbms": int(len(plan.dbms)), "filter_states": int(len(plan.prototypes))})
 
 
 def _rows(p: Path) -> int:
@@ -112,12 +147,16 @@ def run_check(directory: Path) -> dict:
     """A validation run's tables' rows and its summary's figures recomputed; its manifest."""
     m = artefact.check(directory)
     where = directory / MANIFEST
-    artefact.check_derived(where, "rows", m.get("rows"), {"metrics": _rows(directory / METRICS), "suites": _rows(directory / SUITES)})
+    n_metrics = _rows(directory / METRICS)
+    artefact.check_derived(where, "rows", m.get("rows"), {"metrics": n_metrics, "suites": _rows(directory / SUITES)})
+    if "episodes_run" in m:
+        artefact.check_derived(where, "episodes_run", m["episodes_run"], n_metrics)
     try:
         metrics = pd.read_parquet(directory / METRICS)
         derived = summarise_by_variant(metrics)
     except (OSError, ValueError, KeyError, TypeError) as e:
         raise ValueError(f"{directory / METRICS}: unreadable metrics ({type(e).__name__}: {e})") from None
+    _traces_check(directory, m, metrics)
     summary = directory / SUMMARY
     try:
         claimed = artefact.loads(summary.read_text(), summary)
@@ -127,3 +166,21 @@ def run_check(directory: Path) -> dict:
         raise ValueError(f"{summary}: not a JSON object")
     artefact.check_derived(summary, "variants", claimed.get("variants"), derived)
     return m
+
+
+def _traces_check(directory: Path, m: dict, metrics: pd.DataFrame) -> None:
+    """The manifest's ``traces`` are the trace files there, each ``traces/<variant>/<config_index>.parquet``
+    one row per tick of its episode (the metrics' ``ticks``)."""
+    there = sorted(str(p.relative_to(directory)) for p in (directory / TRACES).rglob("*.parquet"))
+    if "traces" in m:
+        artefact.check_derived(directory / MANIFEST, "traces", m["traces"], there)
+    if not there or "ticks" not in metrics.columns:
+        return
+    ticks = {(str(v), int(c)): int(t) for v, c, t in zip(metrics.variant, metrics.config_index, metrics.ticks)}
+    for rel in there:
+        p = directory / rel
+        want = ticks.get((p.parent.name, int(p.stem))) if p.stem.isdigit() else None
+        if want is None:
+            raise ValueError(f"{p}: a trace of no episode of the metrics")
+        if (n := _rows(p)) != want:
+            raise ValueError(f"{p}: {n} rows, its episode's metrics say {want} ticks (edited since it was written?)")

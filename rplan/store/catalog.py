@@ -53,12 +53,14 @@ from rplan.store.manifests import (DatasetManifest, M, PlanManifest, PlanSet, Va
                                    parse_model, read_model)
 from rplan.store.staging import TMP_PREFIX, clean_stale
 
-__all__ = ["ASTAR_AUDIT", "COMPARISON", "KINDS", "METRICS", "SETS_DIR", "SUITES", "SUMMARY",
+__all__ = ["ASTAR_AUDIT", "COMPARISON", "DEFAULT_VARIANT", "KINDS", "METRICS", "SETS_DIR", "SUITES", "SUMMARY",
            "TRACES", "LEARNING_CURVE", "TRAINING_EPISODES", "Catalog", "Entry", "Kind", "default_plan_id",
            "latest_set", "match_id", "plan_sets", "read_plan_set", "read_set_file", "trace_file", "variant_of"]
 
 #: Where the plan sets live, relative to the data dir.
 SETS_DIR = Path("plans") / "sets"
+#: The variant a plan set names as its ``default`` (what ``latest`` resolves to without ``--variant``).
+DEFAULT_VARIANT = "radius"
 #: A dataset's audit of A* against the exact search (one row per audited configuration).
 ASTAR_AUDIT = "astar_audit.parquet"
 #: A plan's closed-loop comparison of its variants (written with the default variant's plan).
@@ -102,10 +104,26 @@ def read_set_file(f: Path) -> dict:
     """A plan-set file's dict: sealed, and named by its ``set_id``, the hash of its ``key``; a one-line
     ``ValueError`` naming the file otherwise."""
     s = read_sealed(f)
-    problem = address_problem(f, f.stem, s, "set_id", "key")
+    problem = address_problem(f, f.stem, s, "set_id", "key") or _set_problem(f, s)
     if problem:
         raise ValueError(problem)
     return s
+
+
+def _set_problem(f: Path, s: dict) -> str | None:
+    """What a set records twice that disagrees: its ``variants`` and the plans its ``comparison`` compared,
+    its ``default`` and its :data:`DEFAULT_VARIANT`'s plan (the check a re-sealed edit cannot pass)."""
+    variants, rows = s.get("variants"), s.get("comparison")
+    if not isinstance(variants, dict):
+        return None  # not a set's shape: read_plan_set's one line
+    if isinstance(rows, list) and all(isinstance(r, dict) for r in rows):
+        compared = {r.get("variant"): r.get("plan_id") for r in rows}  # a policy row (context) shares a plan
+        if any(compared.get(k, v) != v for k, v in variants.items()) or set(compared.values()) - set(variants.values()):
+            return f"{f}: variants are not the plans its comparison compared (edited since it was written?)"
+    if DEFAULT_VARIANT in variants and s.get("default") != variants[DEFAULT_VARIANT]:
+        return (f"{f}: default is {str(s.get('default'))[:16]}, its {DEFAULT_VARIANT} variant "
+                f"{str(variants[DEFAULT_VARIANT])[:16]} (edited since it was written?)")
+    return None
 
 
 #: A reader's check of an artefact directory: its manifest if sound, else a one-line ``ValueError``.
