@@ -35,6 +35,7 @@ import os
 import random
 import re
 import shutil
+import subprocess
 import sys
 import tempfile
 import time
@@ -160,9 +161,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=HERE / "sweep")
     a = ap.parse_args(argv)
     a.argv = sys.argv[1:] if argv is None else argv
-    a.not_run, a.not_run_by, a.rerun_names, a.dropped = 0, Counter(), [], []
+    a.not_run, a.not_run_by, a.rerun_names, a.dropped, a.never_ran = 0, Counter(), [], [], 0
     os.nice(10)
-    a.niceness, a.load_before = os.nice(0), os.getloadavg()
+    a.niceness, a.load_before, a.commit = os.nice(0), os.getloadavg(), _commit()
     t0 = time.monotonic()
     tmp = Path(tempfile.mkdtemp(prefix="rplan-sweep-"))
     base = a.data_dir.resolve() if a.data_dir else build_tiny(tmp)
@@ -175,13 +176,15 @@ def main(argv: list[str] | None = None) -> int:
     cases = cases[::a.sample]
     a.planned = Counter(c["cat"] for c in cases)
     for p in long_runs:
-        a.planned[p["cat"]] += p["count"]
-    earlier = load_results(a.rerun) if a.rerun else None
+        a.planned.update(p["counts"])
+    earlier, a.earlier = load_results(a.rerun) if a.rerun else (None, {})
     if earlier is not None:
         known = {(c["cat"], c["name"]) for c in cases}
         a.dropped = [r for r in earlier if r.get("expect") != "long" and (r["cat"], r["name"]) not in known]
         earlier = [r for r in earlier if r not in a.dropped]
-        again = {(r["cat"], r["name"]) for r in earlier if r["outcome"] != "clean"}
+        ran = {(r["cat"], r["name"]) for r in earlier}
+        a.never_ran = len(known - ran)  # cut off by the earlier run's --deadline: run now
+        again = {(r["cat"], r["name"]) for r in earlier if r["outcome"] != "clean"} | (known - ran)
         long_again = {r["cat"] for r in earlier if r["outcome"] != "clean" and r.get("expect") == "long"}
         cases = [c for c in cases if (c["cat"], c["name"]) in again]
         long_runs = [p for p in long_runs if p["cat"] in long_again or (p["cat"] == "security" and any(
@@ -212,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
         a.not_run_by = Counter()
         for (kind, job), (_, fut) in zip(jobs, futs):
             if fut.cancelled():
-                a.not_run_by[job["cat"]] += job["count"] if kind == "long" else 1
+                a.not_run_by.update(job["counts"] if kind == "long" else {job["cat"]: 1})
     shutil.rmtree(tmp, ignore_errors=True)
     if earlier is not None:  # the earlier run's cases, those run again replaced by their new outcome
         a.rerun_names = sorted({(r["cat"], r["name"]) for r in results})
@@ -223,10 +226,14 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def load_results(path: Path) -> list[dict]:
-    """The cases of a finished run (``.json``) or of one stopped early (``.partial.jsonl``)."""
+def load_results(path: Path) -> tuple[list[dict], dict]:
+    """The cases of a finished run (``.json``) or of one stopped early (``.partial.jsonl``), and what the
+    finished run recorded of itself (command, date, load, commit)."""
     text = path.read_text()
-    return json.loads(text)["cases"] if path.suffix == ".json" else [json.loads(ln) for ln in text.splitlines() if ln]
+    if path.suffix != ".json":
+        return [json.loads(ln) for ln in text.splitlines() if ln], {}
+    doc = json.loads(text)
+    return doc.pop("cases"), doc
 
 
 def report(results: list[dict], seconds: float, a) -> None:
@@ -238,7 +245,7 @@ def report(results: list[dict], seconds: float, a) -> None:
              f"`.venv/bin/python bench/sweep.py {' '.join(a.argv)}`: {len(results)} cases in "
              f"{seconds / 60:.1f} min ({a.workers} workers, nice {a.niceness}, {os.cpu_count()} cores, load average "
              f"{_load(a.load_before)} at the start and {_load(a.load_after)} at the end), on "
-             f"{time.strftime('%Y-%m-%d %H:%M %Z')}"
+             f"{time.strftime('%Y-%m-%d %H:%M %Z')}, code {a.commit}"
              + (f"; stopped by --deadline {a.deadline:g} min: {sum(a.not_run_by.values())} cases not run ("
                 + ", ".join(f"{c} {n}" for c, n in sorted(a.not_run_by.items())) + ")" if a.not_run else "")
              + ".", "",
@@ -250,10 +257,21 @@ def report(results: list[dict], seconds: float, a) -> None:
     total = Counter(r["outcome"] for r in results)
     lines.append(f"| **all** | **{sum(a.planned.values())}** | **{len(results)}** | "
                  + " | ".join(f"**{total.get(o, 0)}**" for o in outcomes) + " |")
+    kills = [r for r in results if r["cat"] == "kills" and " killed by " in r["name"]]
+    if kills:
+        late = [r for r in kills if "(had finished)" in r["name"]]
+        lines += ["", f"Of the {len(kills)} kills, {len(kills) - len(late)} landed while the command ran; {len(late)} "
+                  "came after it had finished (a re-run of a build killed earlier reuses what that one published, "
+                  "so it ends sooner) and count only as a re-run that completed."]
     if a.rerun_names:
-        lines += ["", f"Of these, {len(a.rerun_names)} cases (the earlier run's unclean ones, and every case of the "
-                  f"long runs that had one) were run again after the fixes (`--rerun {a.rerun.name}`); the table "
-                  f"counts their new outcome. Run again:", ""]
+        e = a.earlier
+        lines += ["", f"Of these, {len(a.rerun_names)} cases (the earlier run's unclean ones, every case of the "
+                  f"long runs that had one, and {a.never_ran} it had not reached) were run in this second run after "
+                  f"the fixes (`--rerun {a.rerun.name}`); the table counts their new outcome. The earlier run: "
+                  + (f"`.venv/bin/python bench/sweep.py {' '.join(e.get('argv', []))}`, {e.get('seconds', 0) / 60:.1f} "
+                     f"min, nice {e.get('nice')}, load average {_load(e['load']['start'])} at the start and "
+                     f"{_load(e['load']['end'])} at the end, on {e.get('date')}, code {e.get('commit', 'not recorded')}"
+                     if e.get("load") else "not recorded") + ". Run again:", ""]
         lines += [f"- `{c}` {n}" for c, n in a.rerun_names]
     if a.dropped:
         lines += ["", f"Left out of the earlier run ({len(a.dropped)}: cases the tables no longer hold):", ""]
@@ -267,10 +285,18 @@ def report(results: list[dict], seconds: float, a) -> None:
     print(text)
     a.out.with_suffix(".md").write_text(text)
     a.out.with_suffix(".json").write_text(json.dumps({"seconds": round(seconds), "quick": a.quick, "argv": a.argv,
-                                                      "date": time.strftime("%Y-%m-%d %H:%M %Z"), "nice": a.niceness,
+                                                      "date": time.strftime("%Y-%m-%d %H:%M %Z"), "nice": a.niceness, "commit": a.commit,
                                                       "load": {"start": a.load_before, "end": a.load_after},
                                                       "counts": {f"{c}/{o}": v for (c, o), v in sorted(by.items())},
                                                       "cases": results}, indent=1) + "\n")
+
+
+def _commit() -> str:
+    """The commit the sweep ran (``+dirty`` when the working tree had uncommitted changes to tracked files)."""
+    head = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=REPO, capture_output=True, text=True)
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO, capture_output=True,
+                           text=True).stdout.strip()
+    return (head.stdout.strip() or "unknown") + ("+dirty" if dirty else "")
 
 
 def _load(avg: tuple[float, float, float]) -> str:

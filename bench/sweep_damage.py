@@ -4,7 +4,8 @@ forged and re-sealed (its edit, then the manifest rewritten as ``rplan`` publish
 ``tests/store/test_forged.py`` does), then each command that reads that kind run on it.
 
 A reader passes if it refuses in one line, or (a listing, the pages) exits 0 leaving the artefact out
-with one warning line naming it; ``verify`` must exit 1; a ``build`` that exits 0 must leave a data
+with one warning line naming it (a deleted set, one file, leaves nothing to leave out: any reader may go
+on without it); ``verify`` must exit 1; a ``build`` that exits 0 must leave a data
 dir that ``verify`` then passes (it rebuilt what was damaged, not reused it)."""
 
 from __future__ import annotations
@@ -66,7 +67,7 @@ def _fill(s: str, ids: dict, data: Path) -> str:
 
 def cases(ctx: dict, quick: bool) -> list[dict]:
     out = []
-    skip = {("dataset", "transitions list"), ("plan", "plan explain"), ("set", "validate latest")}
+    skip = {("plan", "plan explain"), ("set", "validate latest")}
     for kind, (_, roles) in ROLES.items():
         for role in roles:
             for damage in DAMAGES:
@@ -163,6 +164,10 @@ def _bad_lines(out: str) -> list[str]:
 def after(c: dict, env: dict, prep: dict, r: dict) -> dict:
     victim = Path(prep["victim_path"])
     rel = str(victim.relative_to(env["data"]))
+    if c["kind"] == "set" and c["damage"] == "delete" and r["rc"] == 0:
+        # a set is one file: deleted, no damaged artefact is left to refuse or leave out (its plans are sound and
+        # the next build writes the set again), so a reader that goes on as if the set never existed is right
+        return {"left_out": True, "why": "the set's one file deleted: nothing damaged is left"}
     if c["reader"] == "verify":  # one BAD line naming it, exit 1
         bad = _bad_lines(r["out"])
         if r["rc"] == 1 and len(bad) == 1 and bad[0].startswith(rel):

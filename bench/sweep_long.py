@@ -35,16 +35,17 @@ VALIDATE_KILLS = [(signal.SIGKILL, 6), (signal.SIGTERM, 8), (signal.SIGTERM, 3)]
 
 def plans(quick: bool) -> list[dict]:
     """The long runs, the most telling first (a run cut short by ``--deadline`` starts the first ones)."""
-    out = [{"cat": "kills", "kind": "validate chain", "count": 4},
-           {"cat": "determinism", "kind": "rebuild", "count": 5},
-           {"cat": "kills", "kind": "build chain", "sig": "SIGKILL", "count": 10},
-           {"cat": "concurrency", "kind": "validates", "n": 2, "count": 4}]
+    chain = {"kills": len(BUILD_KILLS["SIGKILL"]) + 1, "determinism": len(COMPARED), "security": 1}
+    out = [{"cat": "kills", "kind": "validate chain", "counts": {"kills": len(VALIDATE_KILLS) + 1}},
+           {"cat": "determinism", "kind": "rebuild", "counts": {"determinism": len(COMPARED), "security": 1}},
+           {"cat": "kills", "kind": "build chain", "sig": "SIGKILL", "counts": chain},
+           {"cat": "concurrency", "kind": "validates", "n": 2, "counts": {"concurrency": 3, "security": 1}}]
     if not quick:
-        out += [{"cat": "kills", "kind": "build chain", "sig": "SIGTERM", "count": 10},
-                {"cat": "concurrency", "kind": "builds", "n": 3, "fresh": True, "count": 6},
-                {"cat": "concurrency", "kind": "builds", "n": 2, "fresh": False, "count": 4},
-                {"cat": "security", "kind": "prefect sockets", "count": 1}]
-    return out
+        out += [{"cat": "kills", "kind": "build chain", "sig": "SIGTERM", "counts": chain},
+                {"cat": "concurrency", "kind": "builds", "n": 3, "fresh": True, "counts": {"concurrency": 5, "security": 1}},
+                {"cat": "concurrency", "kind": "builds", "n": 2, "fresh": False, "counts": {"concurrency": 3, "security": 1}},
+                {"cat": "security", "kind": "prefect sockets", "counts": {"security": 1}}]
+    return [{**p, "count": sum(p["counts"].values())} for p in out]
 
 
 def _case(plan: dict, name: str, outcome: str, why: str = "", argv=(), rc=None, err: str = "") -> dict:
@@ -246,6 +247,14 @@ def _plan_content(p: Path) -> bytes:
     return json.dumps(doc, sort_keys=True).encode()
 
 
+#: What two builds must hold byte for byte: a label, the files, how each is read, its key across the builds.
+COMPARED = (("dataset Parquet", "transitions/*/**/*.parquet", Path.read_bytes, lambda r: r),
+            ("plans (ids; plan.json but when and how long)", "plans/*/plan.json", _plan_content, lambda r: r),
+            ("plan comparison Parquet", "plans/*/comparison.parquet", Path.read_bytes, lambda r: r),
+            ("validation metrics Parquet", "validation/*/*/metrics.parquet", Path.read_bytes,
+             lambda r: r.split("/")[1]))  # one run per plan here; the run's id is its start time
+
+
 def compare(plan: dict, a: Path, b: Path, what: str) -> list[dict]:
     """Byte-identical dataset files and plan-set comparison, the same plans (ids, and plan.json apart
     from :data:`VOLATILE`), byte-identical validation metrics, between two builds."""
@@ -253,12 +262,7 @@ def compare(plan: dict, a: Path, b: Path, what: str) -> list[dict]:
         return {key(str(p.relative_to(root))): read(p) for p in sorted(root.glob(pattern)) if p.is_file()}
 
     out = []
-    for label, pattern, read, key in (
-            ("dataset Parquet", "transitions/*/**/*.parquet", Path.read_bytes, lambda r: r),
-            ("plans (ids; plan.json but when and how long)", "plans/*/plan.json", _plan_content, lambda r: r),
-            ("plan comparison Parquet", "plans/*/comparison.parquet", Path.read_bytes, lambda r: r),
-            ("validation metrics Parquet", "validation/*/*/metrics.parquet", Path.read_bytes,
-             lambda r: r.split("/")[1])):  # one run per plan here; the run's id is its start time
+    for label, pattern, read, key in COMPARED:
         fa, fb = files(a, pattern, read, key), files(b, pattern, read, key)
         diff = sorted(k for k in set(fa) | set(fb) if fa.get(k) != fb.get(k))
         out.append({"cat": "determinism", "name": f"{label}: {what} vs the first build", "expect": "long",

@@ -17,7 +17,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from rplan.physics import integrity
-from rplan.store.artefact import MANIFEST
 from rplan.store.catalog import Catalog, Entry
 from rplan.store.manifests import PlanSet
 
@@ -62,7 +61,7 @@ def data_dir_view(root: Path) -> DataDirView:
     dsets, plan_entries, run_entries = cat.datasets(check), cat.plans(check), cat.runs(verify=check)
     entries = [*dsets, *plan_entries, *run_entries, *cat.sets()]
     errors = [e.error for e in entries if e.error]
-    errors += [f"{d}: not a complete artefact (no {MANIFEST}; delete it to rebuild it)" for d in cat.incomplete()]
+    errors += cat.incomplete_errors()
     ds = [dataset_info(e) for e in dsets if e.manifest]
     plans = [plan_info(e) for e in plan_entries if e.manifest]
     runs = sorted((run_info(cat, e) for e in run_entries if e.manifest), key=lambda r: (r.started or EPOCH, r.run_id))

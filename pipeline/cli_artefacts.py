@@ -7,6 +7,7 @@ Every reference (dataset, artefact) is resolved through :class:`rplan.store.cata
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from rich.console import Console
@@ -23,11 +24,14 @@ from .presets import DEFAULT_PRESET
 # --- transitions ----------------------------------------------------------------
 def cmd_transitions(a) -> int:
     cat = Catalog(data_root(a.data_dir))
-    if a.tcmd == "list":
-        for e in cat.datasets():
+    if a.tcmd == "list":  # as plan list: each dataset through the one check, a refused one a warning line
+        entries = cat.datasets(integrity.check)
+        for e in entries:
             m = e.manifest
             if m is not None:
                 print(f"{e.id}  {m.spec.get('name', '?'):<14} {m.rows.get('transitions', 0):>10,} transitions  {m.created}")
+        for error in [e.error for e in entries if e.error] + cat.incomplete_errors(cat.transitions_root):
+            print(f"rplan: warning: left out: {error}", file=sys.stderr)
         return 0
     if a.dataset is None:
         # deferred: the spec's modules (0.5-1 s), only to name the default preset's dataset

@@ -27,7 +27,7 @@ def plan_dir(a) -> Path:
         return resolve_plan_dir(root, a.plan)
     s = latest_set(root, a.preset)
     if s is None:
-        raise CLIError(f"no plan of preset {a.preset!r} under {root / 'plans'} (run 'rplan build --spec {a.preset}')")
+        raise CLIError(Catalog(root).no_set_message(a.preset))
     if a.variant not in s["variants"]:
         raise CLIError(f"preset {a.preset!r} has no variant {a.variant!r} (has {', '.join(s['variants'])})")
     return Catalog(root).plan_dir(s["variants"][a.variant])
@@ -36,14 +36,14 @@ def plan_dir(a) -> Path:
 def cmd_list(a) -> int:
     """Every sound plan, newest first; a plan the one check refuses (:func:`rplan.physics.integrity.check`:
     its id, its tree's sums, its manifest's counts recomputed from it) is one warning line instead."""
-    entries = Catalog(data_root(a.data_dir)).plans(integrity.check)
+    cat = Catalog(data_root(a.data_dir))
+    entries = cat.plans(integrity.check)
     rows = [(e.manifest.created or "", e.id, e.manifest.preset or "?", e.manifest.variant or "?",
              e.manifest.rows.get("dbms", 0)) for e in entries if e.manifest]
     for created, pid, preset, variant, n in sorted(rows, reverse=True):
         print(f"{pid[:16]}  {preset:<13} {variant:<14} {n:>7,} DBMs  {created}")
-    for e in entries:
-        if e.error:
-            print(f"rplan: warning: left out: {e.error}", file=sys.stderr)
+    for error in [e.error for e in entries if e.error] + cat.incomplete_errors(cat.plans_root):
+        print(f"rplan: warning: left out: {error}", file=sys.stderr)
     return 0
 
 

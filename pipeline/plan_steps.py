@@ -167,8 +167,7 @@ def resolve_plan_set(root: Path, ref: str, preset: str) -> dict:
     if ref == "latest":
         s = latest_set(root, preset)
         if s is None:
-            raise ValueError(f"no plan of preset {preset!r} under {Catalog(root).plans_root} "
-                             f"(run 'rplan build --spec {preset}')")
+            raise ValueError(Catalog(root).no_set_message(preset))
         return s
     d = resolve_plan_dir(root, ref)
     pid = planmod.load_plan(d).plan_id  # a damaged plan fails here, not in a worker

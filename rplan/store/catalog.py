@@ -262,10 +262,22 @@ class Catalog:
     def plans(self, verify: Verify | None = None) -> list[Entry[PlanManifest]]:
         return self._entries("plan", self._complete(self.plans_root, ("sets",)), PlanManifest, verify)
 
-    def incomplete(self) -> list[Path]:
-        """Artefact directories (datasets, plans, runs; not ``.tmp-*``) without a manifest: a publish renames
-        a whole artefact into place, so each is damaged (its manifest deleted) or never was one."""
-        return [d for d in self.artefact_dirs() if not (d / MANIFEST).is_file()]
+    def incomplete(self, parent: Path | None = None) -> list[Path]:
+        """Artefact directories (datasets, plans, runs; not ``.tmp-*``; only those under ``parent`` if given)
+        without a manifest: a publish renames a whole artefact into place, so each is damaged (its manifest
+        deleted) or never was one."""
+        return [d for d in self.artefact_dirs() if not (d / MANIFEST).is_file()
+                and (parent is None or d.is_relative_to(parent))]
+
+    def incomplete_errors(self, parent: Path | None = None) -> list[str]:
+        """:meth:`incomplete`, one line each, as a listing warns of it."""
+        return [f"{d}: not a complete artefact (no {MANIFEST}; delete it to rebuild it)" for d in self.incomplete(parent)]
+
+    def no_set_message(self, preset: str) -> str:
+        """Why ``latest`` of ``preset`` names no plan: none built, or (named) a plan-set file left out as damaged."""
+        bad = [e.error for e in self.sets() if e.error]
+        why = f"; left out: {bad[0]}" + (f" (+{len(bad) - 1} more)" if len(bad) > 1 else "") if bad else ""
+        return f"no plan of preset {preset!r} under {self.plans_root} (run 'rplan build --spec {preset}'){why}"
 
     def runs(self, plan_id: str | None = None, verify: Verify | None = None) -> list[Entry[ValidationManifest]]:
         """Complete validation runs (of ``plan_id``, else of every plan), in (plan, run id) order."""

@@ -491,3 +491,37 @@ def test_sigterm_early_in_validate_is_the_one_line_stop(tmp_path):
             stopped.append(delay)
     assert stopped, "every run ended before its signal: nothing was tested"
     assert not (tmp_path / "data").exists()
+
+
+SWALLOWED_STOP = """
+import signal, sys, time
+from cffi import FFI
+from pipeline.cli_common import Terminated, never_ignored
+def on_sigterm(signum, frame):
+    raise Terminated(signum)
+signal.signal(signal.SIGTERM, on_sigterm)
+ffi = FFI()
+def free(_):  # the signal lands while pymunk's ffi.gc finaliser of a body runs: Python only prints it
+    raise Terminated(signal.SIGTERM)
+with never_ignored():
+    try:
+        p = ffi.gc(ffi.new("int *"), free)
+        del p
+        time.sleep(20)
+        print("ran on")
+    except Terminated:
+        print("stopped")
+"""
+
+
+def test_a_sigterm_swallowed_by_a_finaliser_still_stops_without_a_traceback():
+    """The sweep's SIGTERM 8 s into ``validate``: the signal arrived while pymunk freed a body (an
+    ``ffi.gc`` callback, whose exceptions Python prints as "Exception ignored ..." and drops), so a
+    traceback was printed and the run went on to publish. The stop is sent again instead."""
+    import subprocess
+    import sys
+
+    from conftest import REPO
+    r = subprocess.run([sys.executable, "-c", SWALLOWED_STOP], cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert r.stdout.strip() == "stopped", (r.stdout, r.stderr)
+    assert "Traceback" not in r.stderr and "Exception ignored" not in r.stderr, r.stderr

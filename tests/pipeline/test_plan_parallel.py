@@ -19,6 +19,7 @@ from pipeline.spec import load_spec
 from rplan.plan import backtrack_stream, consolidation
 from rplan.plan import build as pbuild
 from rplan.plan.plan_params import BacktrackParams, ConsolidationParams
+from rplan.store.catalog import DEFAULT_VARIANT
 
 
 @pytest.fixture(scope="module")
@@ -30,8 +31,8 @@ def tiny_inputs(tiny_data):
     bt = backtrack_stream.backtrack_dataset(ds, BacktrackParams(**spec.plan.backtrack))
     base = ConsolidationParams(**{"angle_weight": spec.angle_weight, **spec.plan.consolidation})
     set_id = ps.plan_set_id(spec, ds.name)
-    return {"backtracked": bt, "variants": pbuild.variant_params(base, spec.plan.variants, ps.DEFAULT_VARIANT),
-            "default": ps.DEFAULT_VARIANT, "cmp": ps._comparison(spec, world),
+    return {"backtracked": bt, "variants": pbuild.variant_params(base, spec.plan.variants, DEFAULT_VARIANT),
+            "default": DEFAULT_VARIANT, "cmp": ps._comparison(spec, world),
             "provenance": ps.plan_provenance(spec, ds.name, set_id), "angle_weight": spec.angle_weight,
             "interior": bt.interior_states(world), "set_id": set_id}
 

@@ -6,7 +6,7 @@ command that reads the artefact still refuses it or leaves it out, with one line
 Each case forges the session's tiny build (a private copy) and runs every command that reads the
 forged artefact's kind: ``build``, ``dashboard``, ``plan list``, ``plan show``, ``plan explain``,
 ``plan predict``, ``plan export``, ``verify``,
-``transitions summary``.
+``transitions list``, ``transitions summary`` (a plan set: ``plan show latest``).
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ from rplan.physics import integrity
 from rplan.plan.io import PLAN_FILE
 from rplan.store import artefact, dataset
 from rplan.store.artefact import MANIFEST
+from rplan.store.catalog import COMPARISON, TRACES, read_plan_set
 
 TINY = REPO / "pipeline" / "specs" / "tiny.toml"
 
@@ -127,23 +128,68 @@ def run_successes(data: Path) -> Path:
     return d
 
 
+def comparison_row(data: Path) -> Path:
+    d = _default_plan(data)
+    f = d / COMPARISON
+    t = pq.read_table(f)
+    pq.write_table(t.slice(0, t.num_rows - 1), f)  # one variant fewer in the table `plan show` prints
+    reseal(d)
+    return d
+
+
+def run_episodes(data: Path) -> Path:
+    d = _run(data)
+    m = json.loads((d / MANIFEST).read_text())
+    m["episodes_run"] += 1
+    artefact.write_sealed(d / MANIFEST, m)
+    return d
+
+
+def trace_row(data: Path) -> Path:
+    d = _run(data)
+    f = sorted((d / TRACES).rglob("*.parquet"))[0]
+    t = pq.read_table(f)
+    pq.write_table(t.slice(0, t.num_rows - 1), f)  # one tick fewer in the trace the dashboard draws
+    reseal(d)
+    return d
+
+
+def set_default(data: Path) -> Path:
+    (f,) = (data / "plans" / "sets").glob("*.json")
+    doc = json.loads(f.read_text())
+    doc["default"] = next(pid for pid in doc["variants"].values() if pid != doc["default"])
+    artefact.write_sealed(f, doc)  # a set is its one sealed file
+    return f
+
+
 def deleted_dataset_manifest(data: Path) -> Path:
     d = _dataset(data)
     (d / MANIFEST).unlink()
     return d
 
 
+def deleted_plan_manifest(data: Path) -> Path:
+    d = _default_plan(data)
+    (d / MANIFEST).unlink()
+    return d
+
+
 FORGERIES = {f.__name__: f for f in (support_digit, deep_plan_json, swapped_partition, cspace_row, dataset_figure,
-                                     dataset_summary, plan_dbms, run_successes, deleted_dataset_manifest)}
+                                     dataset_summary, plan_dbms, run_successes, comparison_row, run_episodes,
+                                     trace_row, set_default, deleted_dataset_manifest, deleted_plan_manifest)}
 KIND = {"support_digit": "plan", "deep_plan_json": "plan", "plan_dbms": "plan", "run_successes": "run",
         "swapped_partition": "dataset", "cspace_row": "dataset", "dataset_figure": "dataset",
-        "dataset_summary": "dataset", "deleted_dataset_manifest": "dataset"}
+        "dataset_summary": "dataset", "deleted_dataset_manifest": "dataset", "comparison_row": "plan",
+        "run_episodes": "run", "trace_row": "run", "set_default": "set", "deleted_plan_manifest": "plan"}
 #: The commands that read each kind of artefact (a plan's show names it; the others list or read every one).
 READERS = {"plan": ("build", "dashboard", "plan list", "plan show", "plan explain", "plan predict", "plan export",
                     "verify"),
-           "dataset": ("build", "dashboard", "verify", "transitions summary"),
-           "run": ("build", "dashboard", "verify")}
-CASES = [(f, c) for f in FORGERIES for c in READERS[KIND[f]]]
+           "dataset": ("build", "dashboard", "verify", "transitions list", "transitions summary"),
+           "run": ("build", "dashboard", "verify"),
+           "set": ("build", "dashboard", "verify", "plan show latest")}
+#: A plan without its manifest is no plan to a command given its id ("unknown plan"): the listings and verify.
+READERS_OF = {"deleted_plan_manifest": ("dashboard", "plan list", "verify")}
+CASES = [(f, c) for f in FORGERIES for c in READERS_OF.get(f, READERS[KIND[f]])]
 
 
 @pytest.fixture(scope="module")
@@ -165,7 +211,8 @@ def _command(cmd: str, data: Path, victim: Path) -> list[str]:
             "plan explain": ["plan", "explain", pid, "--state", "20,0,40,0,20,0"],
             "plan predict": ["plan", "predict", pid, "--states", str(states), "--out", str(data.parent / "p.parquet")],
             "plan export": ["plan", "export", pid, "--format", "btcpp", "--out", str(data.parent / "bt")],
-            "build": ["build", "--spec", str(TINY)]}.get(cmd, cmd.split())
+            "build": ["build", "--spec", str(TINY)],
+            "plan show latest": ["plan", "show", "latest", "--preset", "tiny"]}.get(cmd, cmd.split())
     return [*args, "--data-dir", str(data)]
 
 
@@ -190,7 +237,7 @@ def test_every_reader_refuses_a_resealed_forgery_or_leaves_it_out_in_one_line(fo
         bad = [ln for ln in out.splitlines() if ": BAD: " in ln]
         assert code == 1 and len(bad) == 1 and bad[0].startswith(str(victim.relative_to(data))), out
     elif code == 0:  # a listing or the pages: left out, one warning line naming it, its figures nowhere
-        assert cmd in ("dashboard", "plan list"), (cmd, out, err)
+        assert cmd in ("dashboard", "plan list", "transitions list"), (cmd, out, err)
         warns = [ln for ln in lines if ln.startswith("rplan: warning: ") and name in ln]
         assert len(warns) == 1 and len(lines) == 1, err
         assert victim.name[:16] not in out, out
@@ -200,17 +247,30 @@ def test_every_reader_refuses_a_resealed_forgery_or_leaves_it_out_in_one_line(fo
         assert len(errors) == 1 and name in errors[0], err[-3000:]
 
 
-@pytest.mark.parametrize("forgery", [f for f in FORGERIES if f != "deleted_dataset_manifest"])
+def _problems(victim: Path) -> list[str]:
+    if victim.is_dir():
+        return integrity.problems(victim)
+    try:  # a set: its one file, read as every reader reads it
+        read_plan_set(victim)
+    except ValueError as e:
+        return [str(e)]
+    return []
+
+
+@pytest.mark.parametrize("forgery", [f for f in FORGERIES if not f.startswith("deleted_")])
 def test_the_one_check_names_what_the_forgery_changed(forged, forgery):
     data, victim = forged[forgery]
-    problems = integrity.problems(victim)
+    problems = _problems(victim)
     assert len(problems) == 1 and "\n" not in problems[0], problems
     expect = {"support_digit": r"support \d+ is not the sum of its DBMs'", "deep_plan_json": r"nested too deeply \(200000 levels",
               "swapped_partition": r"\d+ rows, manifest says \d+",
               "cspace_row": r"counts [\d,]+ transitions in sub-space \w+, the dataset has [\d,]+",
               "dataset_figure": "astar_audit.mean_expansions is 999.9",
               "dataset_summary": "summary.cost.median is", "plan_dbms": "rows.dbms is",
-              "run_successes": r"variants\.[^ ]+\.suites\.[^ ]+\.successes is"}[forgery]
+              "run_successes": r"variants\.[^ ]+\.suites\.[^ ]+\.successes is",
+              "comparison_row": r"comparison\.parquet: \d+ rows, its plan set \w+\.json records \d+",
+              "run_episodes": "episodes_run is", "trace_row": r"\d+ rows, its episode's metrics say \d+ ticks",
+              "set_default": r"default is \w+, its radius variant \w+"}[forgery]
     assert re.search(expect, problems[0]), problems[0]
 
 
