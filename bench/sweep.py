@@ -137,15 +137,15 @@ def _tail(s: str, n: int = 600) -> str:
 MODULES = {"cases": sweep_cases, "more": sweep_more, "damage": sweep_damage}
 
 
-def build_tiny(root: Path) -> Path:
-    """A fresh ``rplan build --spec tiny`` into ``root`` (exit 0 or the sweep stops)."""
+def build_tiny(root: Path) -> tuple[Path, float]:
+    """A fresh ``rplan build --spec tiny`` into ``root`` (exit 0 or the sweep stops), and its seconds."""
     data = root / "built-tiny"
     print(f"sweep: building tiny into {data} ...", flush=True)
     r = rplan(["build", "--spec", str(TINY_SPEC), "--data-dir", str(data)], cwd=root, timeout=1800)
     if r["rc"] != 0:
         raise SystemExit(f"sweep: the tiny build failed ({r['rc']}): {r['err'][-2000:]}")
     print(f"sweep: built in {r['s']:.0f} s", flush=True)
-    return data
+    return data, r["s"]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -166,8 +166,9 @@ def main(argv: list[str] | None = None) -> int:
     a.niceness, a.load_before, a.commit = os.nice(0), os.getloadavg(), _commit()
     t0 = time.monotonic()
     tmp = Path(tempfile.mkdtemp(prefix="rplan-sweep-"))
-    base = a.data_dir.resolve() if a.data_dir else build_tiny(tmp)
-    ctx = {"tmp": str(tmp), "base": str(base), "ids": sweep_cases.ids_of(base), "spec": str(TINY_SPEC)}
+    base, build_s = (a.data_dir.resolve(), None) if a.data_dir else build_tiny(tmp)
+    ctx = {"tmp": str(tmp), "base": str(base), "ids": sweep_cases.ids_of(base), "spec": str(TINY_SPEC),
+           "build_s": build_s}  # the kills land at fractions of it (sweep_long.kill_times)
     cases = sweep_cases.cases(ctx, a.quick) + sweep_more.cases(ctx, a.quick) + sweep_damage.cases(ctx, a.quick)
     long_runs = sweep_long.plans(a.quick)
     if a.only:

@@ -31,6 +31,19 @@ LOOPBACK = ("127.0.0.1", "::1")
 BUILD_KILLS = {"SIGKILL": [(signal.SIGKILL, s) for s in (3, 20, 60, 120)],
                "SIGTERM": [(signal.SIGTERM, s) for s in (4, 30, 90, 150)]}
 VALIDATE_KILLS = [(signal.SIGKILL, 6), (signal.SIGTERM, 8), (signal.SIGTERM, 3)]
+#: With a measured time (the sweep's own tiny build; a first validate of the chain), the kills land at these
+#: fractions of it instead, so that they come while the command runs whatever the machine's speed (a re-run
+#: resumes what the killed one published, so each later kill comes sooner than the work left would end).
+BUILD_FRACTIONS = {"SIGKILL": (0.2, 0.35, 0.5, 0.6), "SIGTERM": (0.25, 0.4, 0.5, 0.6)}
+VALIDATE_FRACTIONS = (0.5, 0.7, 0.3)
+MIN_KILL_S = 1.5
+
+
+def kill_times(kills: list[tuple[int, float]], fractions, measured: float | None) -> list[tuple[int, float]]:
+    """``kills``' signals, at ``fractions`` of ``measured`` seconds (at least :data:`MIN_KILL_S`) when known."""
+    if not measured:
+        return kills
+    return [(sig, round(max(MIN_KILL_S, f * measured), 1)) for (sig, _), f in zip(kills, fractions)]
 
 
 def plans(quick: bool) -> list[dict]:
@@ -156,7 +169,7 @@ def build_chain(plan: dict, ctx: dict, work: Path) -> list[dict]:
     data = work / "data"
     argv = ["build", "--spec", TINY, "--data-dir", str(data)]
     out, watched = [], []
-    kills = BUILD_KILLS[plan["sig"]]
+    kills = kill_times(BUILD_KILLS[plan["sig"]], BUILD_FRACTIONS[plan["sig"]], ctx.get("build_s"))
     for sig, at in kills:
         w = Watched(argv, work)
         watched.append(w)
@@ -183,7 +196,8 @@ def validate_chain(plan: dict, ctx: dict, work: Path) -> list[dict]:
     shutil.copytree(ctx["base"], data, symlinks=True)
     argv = ["validate", "--preset", TINY, "--suite", "lattice", "--data-dir", str(data)]
     out = []
-    for sig, at in VALIDATE_KILLS:
+    timed = rplan(argv, cwd=work, timeout=1800)  # how long one takes here (not a case: the kills' clock)
+    for sig, at in kill_times(VALIDATE_KILLS, VALIDATE_FRACTIONS, timed["s"] if timed["rc"] == 0 else None):
         w = Watched(argv, work)
         name = f"validate killed by {signal.Signals(sig).name} at {at} s"
         if w.run_for(at):
