@@ -38,12 +38,13 @@ def never_ignored() -> Iterator[None]:
     """A :class:`Terminated` that Python swallows (the signal landed in a callback whose exceptions it only
     prints as "Exception ignored ...", such as pymunk's ``ffi.gc`` finaliser of a body) is not printed: the
     signal is sent again a moment later, when the main thread is back in code that lets it through."""
-    previous = sys.unraisablehook
+    previous, pending = sys.unraisablehook, []
 
     def hook(args) -> None:
         if isinstance(args.exc_value, Terminated):
             t = threading.Timer(REDELIVER_S, os.kill, (os.getpid(), args.exc_value.signum))
             t.daemon = True
+            pending.append(t)
             t.start()
             return
         previous(args)
@@ -53,6 +54,8 @@ def never_ignored() -> Iterator[None]:
         yield
     finally:
         sys.unraisablehook = previous
+        for t in pending:  # the command is over: no stop may come after its own handler is gone
+            t.cancel()
 
 
 def os_error(e: OSError, root: Path) -> CLIError:

@@ -477,7 +477,7 @@ def test_sigterm_early_in_validate_is_the_one_line_stop(tmp_path):
     f = tmp_path / "c.csv"
     _rows(5000).assign(config_index=range(5000)).to_csv(f, index=False)
     stopped = []
-    for delay in (4.0, 2.5):
+    for delay in (4.0, 2.5, 1.2):  # 1.2 s: an idle machine refuses the missing plan in about 2.4 s
         p = subprocess.Popen([sys.executable, "-m", "pipeline.cli", "validate", "--preset", "tiny", "--configs", str(f),
                               "--data-dir", str(tmp_path / "data")], cwd=REPO, stderr=subprocess.PIPE, text=True)
         time.sleep(delay)
