@@ -32,7 +32,7 @@ from rplan.plan import build as pbuild
 from rplan.plan.io import resolve_plan_dir
 from rplan.plan.plan_params import BacktrackParams, ClosedLoopParams, ConsolidationParams, ContextParams, PolicyParams
 from rplan.store import artefact, staging
-from rplan.store.catalog import COMPARISON, Catalog, latest_set, read_plan_set
+from rplan.store.catalog import COMPARISON, DEFAULT_VARIANT, Catalog, latest_set, read_plan_set
 
 from . import plan_pool
 from .engines import Engine
@@ -40,7 +40,6 @@ from .progress import progress
 from .spec import Spec
 
 PLAN_STAGE_VERSION = "3"  # 2: a plan carries its execution parameters (params["execution"]); 3: and its cell
-DEFAULT_VARIANT = "radius"
 
 
 def plan_set_key(spec: Spec, dataset_id: str) -> dict:
@@ -168,8 +167,7 @@ def resolve_plan_set(root: Path, ref: str, preset: str) -> dict:
     if ref == "latest":
         s = latest_set(root, preset)
         if s is None:
-            raise ValueError(f"no plan of preset {preset!r} under {Catalog(root).plans_root} "
-                             f"(run 'rplan build --spec {preset}')")
+            raise ValueError(Catalog(root).no_set_message(preset))
         return s
     d = resolve_plan_dir(root, ref)
     pid = planmod.load_plan(d).plan_id  # a damaged plan fails here, not in a worker
