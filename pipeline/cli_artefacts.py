@@ -14,7 +14,8 @@ from rich.console import Console
 from rich.table import Table
 
 from rplan.physics import integrity
-from rplan.store.catalog import Catalog, read_plan_set
+from rplan.store.catalog import Catalog
+from rplan.store.set_files import read_plan_set
 
 from .cli_common import CLIError
 from .data_dir import data_root

@@ -23,7 +23,8 @@ from prefect_dask import DaskTaskRunner
 
 from rplan import plan as planmod
 from rplan.physics.ablation import Variant
-from rplan.store.catalog import DEFAULT_VARIANT, SUMMARY, Catalog
+from rplan.store.catalog import SUMMARY, Catalog
+from rplan.store.set_files import DEFAULT_VARIANT
 
 from . import build_steps, children, chunks, grow_steps, plan_steps, prefect_reports, validation_steps
 from .engines import RunnerKind

@@ -32,7 +32,8 @@ from rplan.plan import build as pbuild
 from rplan.plan.io import resolve_plan_dir
 from rplan.plan.plan_params import BacktrackParams, ClosedLoopParams, ConsolidationParams, ContextParams, PolicyParams
 from rplan.store import artefact, staging
-from rplan.store.catalog import COMPARISON, DEFAULT_VARIANT, Catalog, latest_set, read_plan_set
+from rplan.store.catalog import COMPARISON, Catalog, latest_set
+from rplan.store.set_files import DEFAULT_VARIANT, read_plan_set
 
 from . import plan_pool
 from .engines import Engine

@@ -37,7 +37,8 @@ from rplan.physics.rungs import RUNGS
 from rplan.physics.runs import run_chunk
 from rplan.physics.suites import lattice_suite, outside_map_suite, robustness_suite, unseen_suite
 from rplan.store import artefact
-from rplan.store.catalog import DEFAULT_VARIANT, METRICS, SUITES, SUMMARY, TRACES, Catalog, trace_file
+from rplan.store.catalog import METRICS, SUITES, SUMMARY, TRACES, Catalog, trace_file
+from rplan.store.set_files import DEFAULT_VARIANT
 from rplan.store.staging import building, clean_stale
 
 from .data_dir import data_root

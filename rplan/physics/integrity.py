@@ -38,7 +38,8 @@ from rplan.plan.io import load_plan
 from rplan.plan.model import Plan
 from rplan.store import artefact, dataset
 from rplan.store.artefact import MANIFEST
-from rplan.store.catalog import COMPARISON, METRICS, SUITES, SUMMARY, TRACES, Catalog, read_plan_set
+from rplan.store.catalog import COMPARISON, METRICS, SUITES, SUMMARY, TRACES, Catalog
+from rplan.store.set_files import read_plan_set
 
 #: The manifest fields a plan's manifest copies from its ``plan.json`` provenance.
 PLAN_PROVENANCE = ("preset", "dataset_id", "plan_set", "variant")

@@ -21,7 +21,7 @@ Pure (stdlib, :mod:`rplan.store.artefact` and :mod:`rplan.store.manifests` only)
     builds/<key>.json                   ``rplan build``'s up-to-date records (:meth:`Catalog.build_record`)
 
 Every manifest and plan-set file is read sealed and at its address
-(:func:`rplan.store.artefact.read_manifest`, :func:`read_set_file`): an edited one is an entry
+(:func:`rplan.store.artefact.read_manifest`, :func:`rplan.store.set_files.read_set_file`): an edited one is an entry
 with a one-line error, never a model. The listings given a ``verify`` function (the one
 check, :func:`rplan.physics.integrity.check`, which the store cannot import: it loads plans) pass
 each artefact through it, so an entry is a model only when every file and every figure its manifest
@@ -42,25 +42,22 @@ from typing import Callable, Generic, Iterable, Literal
 from rplan.store.artefact import (
     MANIFEST,
     SELF_DIGEST,
-    address_problem,
     code_version,
     file_sha256,
     read_manifest,
-    read_sealed,
 )
 from rplan.store.formats import EXPORT_FORMATS
 from rplan.store.manifests import (DatasetManifest, M, PlanManifest, PlanSet, ValidationManifest, ValidationSummary,
                                    parse_model, read_model)
+from rplan.store.set_files import read_set_file
 from rplan.store.staging import TMP_PREFIX, clean_stale
 
-__all__ = ["ASTAR_AUDIT", "COMPARISON", "DEFAULT_VARIANT", "KINDS", "METRICS", "SETS_DIR", "SUITES", "SUMMARY",
-           "TRACES", "LEARNING_CURVE", "TRAINING_EPISODES", "Catalog", "Entry", "Kind", "default_plan_id",
-           "latest_set", "match_id", "plan_sets", "read_plan_set", "read_set_file", "trace_file", "variant_of"]
+__all__ = ["ASTAR_AUDIT", "COMPARISON", "KINDS", "METRICS", "SETS_DIR", "SUITES", "SUMMARY",
+           "TRACES", "LEARNING_CURVE", "TRAINING_EPISODES", "Catalog", "Entry", "Kind",
+           "latest_set", "match_id", "plan_sets", "trace_file"]
 
 #: Where the plan sets live, relative to the data dir.
 SETS_DIR = Path("plans") / "sets"
-#: The variant a plan set names as its ``default`` (what ``latest`` resolves to without ``--variant``).
-DEFAULT_VARIANT = "radius"
 #: A dataset's audit of A* against the exact search (one row per audited configuration).
 ASTAR_AUDIT = "astar_audit.parquet"
 #: A plan's closed-loop comparison of its variants (written with the default variant's plan).
@@ -98,32 +95,6 @@ class Entry(Generic[M]):
 
 def _visible(p: Path) -> bool:
     return not p.name.startswith((TMP_PREFIX, "."))
-
-
-def read_set_file(f: Path) -> dict:
-    """A plan-set file's dict: sealed, and named by its ``set_id``, the hash of its ``key``; a one-line
-    ``ValueError`` naming the file otherwise."""
-    s = read_sealed(f)
-    problem = address_problem(f, f.stem, s, "set_id", "key") or _set_problem(f, s)
-    if problem:
-        raise ValueError(problem)
-    return s
-
-
-def _set_problem(f: Path, s: dict) -> str | None:
-    """What a set records twice that disagrees: its ``variants`` and the plans its ``comparison`` compared,
-    its ``default`` and its :data:`DEFAULT_VARIANT`'s plan (the check a re-sealed edit cannot pass)."""
-    variants, rows = s.get("variants"), s.get("comparison")
-    if not isinstance(variants, dict):
-        return None  # not a set's shape: read_plan_set's one line
-    if isinstance(rows, list) and all(isinstance(r, dict) for r in rows):
-        compared = {r.get("variant"): r.get("plan_id") for r in rows}  # a policy row (context) shares a plan
-        if any(compared.get(k, v) != v for k, v in variants.items()) or set(compared.values()) - set(variants.values()):
-            return f"{f}: variants are not the plans its comparison compared (edited since it was written?)"
-    if DEFAULT_VARIANT in variants and s.get("default") != variants[DEFAULT_VARIANT]:
-        return (f"{f}: default is {str(s.get('default'))[:16]}, its {DEFAULT_VARIANT} variant "
-                f"{str(variants[DEFAULT_VARIANT])[:16]} (edited since it was written?)")
-    return None
 
 
 #: A reader's check of an artefact directory: its manifest if sound, else a one-line ``ValueError``.
@@ -416,27 +387,3 @@ def latest_set(root: Path, preset: str) -> dict | None:
     """The newest plan set of ``preset`` (:meth:`Catalog.latest_set`) as the file's dict, ``None`` if none."""
     s = Catalog(root).latest_set(preset)
     return None if s is None else s.model_dump(exclude_unset=True)
-
-
-def default_plan_id(plan_set: dict | PlanSet) -> str:
-    """The plan id of a set's default variant (what ``latest`` resolves to without ``--variant``)."""
-    return str(plan_set.default if isinstance(plan_set, PlanSet) else plan_set["default"])
-
-
-def variant_of(plan_set: dict | PlanSet, plan_id: str) -> str | None:
-    """The variant name under which ``plan_set`` lists ``plan_id`` (``None`` if it does not)."""
-    s = plan_set if isinstance(plan_set, PlanSet) else PlanSet.model_validate({"default": "", **plan_set})
-    return s.variant_of(plan_id)
-
-
-def read_plan_set(f: Path) -> dict:
-    """A plan-set file, sealed, at its address (:func:`read_set_file`) and checked for shape; one-line
-    ``ValueError`` naming it otherwise."""
-    try:
-        s = read_set_file(f)
-    except ValueError as e:
-        raise ValueError(f"{e}; delete it to rebuild the plans") from None
-    ok = isinstance(s, dict) and isinstance(s.get("variants"), dict) and s.get("default") in s["variants"].values()
-    if not ok or not all(isinstance(v, str) and v for v in s["variants"].values()):
-        raise ValueError(f"{f}: not a plan set (needs 'variants' naming plan ids and a 'default' among them)")
-    return s

@@ -34,7 +34,7 @@ from dashboards.screenshot import CHROMIUM_ARGS, find_chromium
 from rplan import plan as planmod
 from rplan.physics.rungs import RUNG_NAMES
 from rplan.physics.decisions import PROVENANCES
-from rplan.store import artefact, catalog
+from rplan.store import artefact, catalog, set_files
 from rplan.store.catalog import Catalog
 from rplan.store.formats import EXPORT_FORMATS
 from rplan.store.dataset import CSPACE_SUMMARY
@@ -362,8 +362,8 @@ def test_latest_set_is_one_function_for_cli_and_dashboard(tmp_path):
     assert got["set_id"] == min(a, e)  # newest of the preset; a tie keeps the first file in name order
     assert catalog.latest_set(tmp_path, "paper")["set_id"] == c
     got = next(s for s in catalog.plan_sets(tmp_path) if s["set_id"] == a)
-    assert catalog.default_plan_id(got) == "pa"
-    assert catalog.variant_of({"variants": {"radius": "pa", "kmeans": "pk"}}, "pk") == "kmeans"
+    assert set_files.default_plan_id(got) == "pa"
+    assert set_files.variant_of({"variants": {"radius": "pa", "kmeans": "pk"}}, "pk") == "kmeans"
 
 
 def test_page_shows_the_default_variant_even_when_variants_are_newer(tiny, tmp_path):

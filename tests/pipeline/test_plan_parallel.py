@@ -19,7 +19,7 @@ from pipeline.spec import load_spec
 from rplan.plan import backtrack_stream, consolidation
 from rplan.plan import build as pbuild
 from rplan.plan.plan_params import BacktrackParams, ConsolidationParams
-from rplan.store.catalog import DEFAULT_VARIANT
+from rplan.store.set_files import DEFAULT_VARIANT
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,8 @@ from pathlib import Path
 import pytest
 
 from rplan.store.artefact import SELF_DIGEST, content_hash, write_sealed
-from rplan.store.catalog import Catalog, latest_set, plan_sets, variant_of
+from rplan.store.catalog import Catalog, latest_set, plan_sets
+from rplan.store.set_files import variant_of
 from rplan.store.formats import EXPORT_FORMATS
 from rplan.store.manifests import DatasetManifest, PlanSet, ValidationManifest, ValidationSummary, read_model
 

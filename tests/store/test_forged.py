@@ -27,7 +27,8 @@ from rplan.physics import integrity
 from rplan.plan.io import PLAN_FILE
 from rplan.store import artefact, dataset
 from rplan.store.artefact import MANIFEST
-from rplan.store.catalog import COMPARISON, TRACES, read_plan_set
+from rplan.store.catalog import COMPARISON, TRACES
+from rplan.store.set_files import read_plan_set
 
 TINY = REPO / "pipeline" / "specs" / "tiny.toml"
 
