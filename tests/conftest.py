@@ -115,14 +115,27 @@ def copy_data(src: Path, dst: Path) -> Path:
     return dst
 
 
+#: The files that take longest on a worker, longest first (wall seconds of `bench/bench_tests.py`'s
+#: fresh-clone run, 2026-12-21: 102, 102, 90, 58, 54, 44, 40, 32, 26, 26, 25, 23). pytest-xdist hands
+#: files out in collection order, the first ones round robin, so the longest start first and share
+#: the workers evenly; a file missing here only loses its place in the queue.
+LONGEST_FILES = ("tests/pipeline/test_prefect_server.py", "tests/pipeline/test_runtime.py",
+                 "tests/pipeline/test_build.py", "tests/pipeline/test_dask_runner.py", "tests/store/test_forged.py",
+                 "tests/dashboards/test_dashboard.py", "tests/project/test_wheel.py", "tests/store/test_integrity.py",
+                 "tests/pipeline/test_grow.py", "tests/pipeline/test_temp_server.py", "tests/export/test_export.py",
+                 "tests/pipeline/test_faults.py")
+
+
 def pytest_collection_modifyitems(config, items):
     """On a pytest-xdist worker (``make test``: ``--dist loadfile``, a file's tests on one worker, so
-    each module fixture is built once) the files that hold tests marked slow come first, in their
-    order, and the quick files fill the end, so that no worker is left waiting for one long file."""
+    each module fixture is built once) the :data:`LONGEST_FILES` come first, longest first, then the
+    other files that hold tests marked slow, in their order, and the quick files fill the end, so
+    that no worker is left waiting for one long file."""
     if not os.environ.get("PYTEST_XDIST_WORKER"):
         return
     slow = {item.path for item in items if item.get_closest_marker("slow")}
-    items.sort(key=lambda item: item.path not in slow)
+    rank = {REPO / f: i for i, f in enumerate(LONGEST_FILES)}
+    items.sort(key=lambda item: rank.get(item.path, len(rank) + (item.path not in slow)))
 
 
 def pytest_collection_finish(session):

@@ -10,7 +10,7 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
-from conftest import REPO
+from conftest import LONGEST_FILES, REPO
 
 from rplan.plan.io import FILTERS_FILE, PLAN_FILE
 from rplan.plan.plan_params import METHODS
@@ -377,3 +377,8 @@ def test_the_layout_page_names_files_that_exist():
     assert len(named) >= len(kinds)
     missing = [p for p in named if not (REPO / p).exists()]
     assert not missing, f"docs/layout.md names files that do not exist: {missing}"
+
+
+def test_the_longest_files_conftest_puts_first_exist():
+    """tests/conftest.py orders the suite by LONGEST_FILES: a renamed file would lose its place unseen."""
+    assert [f for f in LONGEST_FILES if not (REPO / f).is_file()] == []
