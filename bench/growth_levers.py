@@ -95,12 +95,17 @@ def grow_row(plan, name: str, a, ex) -> tuple[dict, object]:
     seconds = time.perf_counter() - t0
     grown = res.policy.to_plan(plan, provenance={"growth": {"rule": name, "bench": "growth_levers"}})
     row = {"rule": a.label or name, "novelty": rule.novelty, "cap": rule.cap, "batch": a.batch if rule.batched else 1,
-           "train_episodes": a.train_episodes, "train_seed": a.train_seed, "candidates": res.candidates,
-           "added": int(len(grown.prototypes) - len(plan.prototypes)), "filter_states": int(len(grown.prototypes)),
-           "train_success": float(res.episodes.success.mean()), "seconds": round(seconds, 1),
-           "episodes_per_min": round(60 * a.train_episodes / seconds, 1),
-           "curve": res.curve.to_dict(orient="list"), "grown_plan_id": grown.plan_id}
+           **run_figures(plan, grown, res, a, seconds)}
     return row, grown
+
+
+def run_figures(plan, grown, res, a, seconds: float) -> dict:
+    """What every growth bench row records of one training run (``res``: :func:`training.grow`'s result)."""
+    return {"train_episodes": a.train_episodes, "train_seed": a.train_seed, "candidates": res.candidates,
+            "added": int(len(grown.prototypes) - len(plan.prototypes)), "filter_states": int(len(grown.prototypes)),
+            "train_success": float(res.episodes.success.mean()), "seconds": round(seconds, 1),
+            "episodes_per_min": round(60 * a.train_episodes / seconds, 1),
+            "curve": res.curve.to_dict(orient="list"), "grown_plan_id": grown.plan_id}
 
 
 def cell(s: dict | None) -> str:

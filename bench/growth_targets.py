@@ -57,6 +57,7 @@ from bench.growth_levers import (  # noqa: E402
     parser,
     pool,
     prepare,
+    run_figures,
     write_rows,
 )
 from rplan.lattice.cspace import STATE_COLUMNS, features, pairwise_distance  # noqa: E402
@@ -129,11 +130,7 @@ def grow_run(plan, a, ex, on_snapshot) -> tuple[dict, object]:
     seconds = time.perf_counter() - t0 - snaps.seconds
     grown = res.policy.to_plan(plan, provenance={"growth": {"rule": rule.name, "bench": "growth_targets"}})
     row = {"rule": a.label or rule.name, "cap": rule.cap, "batch": a.batch, "train_suites": suites,
-           "train_episodes": a.train_episodes, "train_seed": a.train_seed, "candidates": res.candidates,
-           "added": int(len(grown.prototypes) - len(plan.prototypes)), "filter_states": int(len(grown.prototypes)),
-           "train_success": float(res.episodes.success.mean()), "seconds": round(seconds, 1),
-           "episodes_per_min": round(60 * a.train_episodes / seconds, 1),
-           "curve": res.curve.to_dict(orient="list"), "grown_plan_id": grown.plan_id}
+           **run_figures(plan, grown, res, a, seconds)}
     return row, grown
 
 
