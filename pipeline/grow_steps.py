@@ -27,7 +27,7 @@ from rplan import plan as planmod
 from rplan.physics import training
 from rplan.plan.growth import growth_rule
 from rplan.plan.plan_params import PolicyParams
-from rplan.store import artefact, staging
+from rplan.store import artefact, jsonio, staging
 from rplan.store.catalog import LEARNING_CURVE, TRAINING_EPISODES, Catalog
 
 from . import plan_pool
@@ -59,7 +59,7 @@ def _reusable(root: Path, key_id: str) -> str | None:
 def grow_stage(engine: Engine, spec: Spec, root: str, parent_id: str, parent_preset: str) -> dict:
     """Grow the parent plan (:func:`pipeline.build_steps.parent_stage` built or found it; an unchanged
     run's grown plan is reused); the grown plan's id and files."""
-    key_id = artefact.content_hash(growth_key(spec, parent_id))
+    key_id = jsonio.content_hash(growth_key(spec, parent_id))
     done = _reusable(Path(root), key_id)
     if done is not None:
         engine.info("grown plan %s: reused (parent %s, inputs unchanged)", done[:12], parent_id[:12])
@@ -92,7 +92,7 @@ def grow(spec: Spec, parent_id: str, parent_preset: str, root: str, log: Callabl
     key = growth_key(spec, parent_id)
     grown = res.policy.to_plan(parent, provenance={"growth": {"rule": g.rule, "parent_preset": parent_preset,
                                                               "key": key}})
-    info = {"parent_plan_id": parent_id, "growth_rule": g.rule, "growth_key": artefact.content_hash(key),
+    info = {"parent_plan_id": parent_id, "growth_rule": g.rule, "growth_key": jsonio.content_hash(key),
             "training": {"episodes": int(len(res.episodes)), "successes": int(res.episodes.success.sum()),
                          "candidates": int(res.candidates), "seconds": round(seconds, 2),
                          "episodes_per_min": round(60 * len(res.episodes) / max(seconds, 1e-9), 1)}}

@@ -31,7 +31,7 @@ from rplan.plan import backtrack_stream, closedloop
 from rplan.plan import build as pbuild
 from rplan.plan.io import resolve_plan_dir
 from rplan.plan.plan_params import BacktrackParams, ClosedLoopParams, ConsolidationParams, ContextParams, PolicyParams
-from rplan.store import artefact, staging
+from rplan.store import artefact, jsonio, staging
 from rplan.store.catalog import COMPARISON, Catalog, latest_set
 from rplan.store.set_files import DEFAULT_VARIANT, read_plan_set
 
@@ -49,7 +49,7 @@ def plan_set_key(spec: Spec, dataset_id: str) -> dict:
 
 
 def plan_set_id(spec: Spec, dataset_id: str) -> str:
-    return artefact.content_hash(plan_set_key(spec, dataset_id))
+    return jsonio.content_hash(plan_set_key(spec, dataset_id))
 
 
 def load_set(root: Path, set_id: str) -> dict | None:

@@ -34,7 +34,7 @@ from rplan.physics.params import PhysicsParams
 from rplan.physics.suites import NOISE_LEVELS
 from rplan.plan.model import PlanExecution
 from rplan.plan.plan_params import DEFAULT_VARIANTS, VARIANT_METHODS
-from rplan.store import artefact
+from rplan.store import artefact, jsonio
 
 from .presets import DEFAULT_PRESET, preset_names, spec_file, split_override
 from .spec_growth import GrowthSpec
@@ -332,10 +332,10 @@ class Spec(_Section):
         return key
 
     def dataset_id(self) -> str:
-        return artefact.content_hash(self.dataset_key())
+        return jsonio.content_hash(self.dataset_key())
 
     def spec_hash(self) -> str:
-        return artefact.content_hash(self.model_dump(mode="json"))
+        return jsonio.content_hash(self.model_dump(mode="json"))
 
 
 DATASET_STAGE_VERSION = "1"

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from rplan.physics import integrity
-from rplan.store import artefact
+from rplan.store import artefact, jsonio
 from rplan.store.catalog import Catalog
 
 from .presets import spec_file
@@ -35,8 +35,8 @@ def build_key(spec: str, overrides: dict[str, Any] | None) -> str | None:
     if f is None or overrides is None:
         return None
     try:
-        return artefact.content_hash({"spec_file": artefact.file_hash(f, 64), "overrides": overrides,
-                                      "code": artefact.code_version(), "record": RECORD_VERSION}, 32)
+        return jsonio.content_hash({"spec_file": artefact.file_hash(f, 64), "overrides": overrides,
+                                    "code": artefact.code_version(), "record": RECORD_VERSION}, 32)
     except (OSError, ValueError, TypeError):
         return None
 

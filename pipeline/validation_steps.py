@@ -36,7 +36,7 @@ from rplan.physics.metrics import sort_metrics, summarise_by_variant
 from rplan.physics.rungs import RUNGS
 from rplan.physics.runs import run_chunk
 from rplan.physics.suites import lattice_suite, outside_map_suite, robustness_suite, unseen_suite
-from rplan.store import artefact
+from rplan.store import artefact, jsonio
 from rplan.store.catalog import METRICS, SUITES, SUMMARY, TRACES, Catalog, trace_file
 from rplan.store.set_files import DEFAULT_VARIANT
 from rplan.store.staging import building, clean_stale
@@ -227,7 +227,7 @@ def _variant_plan_id(variant: Variant, plans: dict) -> str:
 
 
 def _validation_key(spec: Spec, plans: dict, suite: str | None, configs: str | None, ablation: bool) -> str:
-    return artefact.content_hash({
+    return jsonio.content_hash({
         "plans": plans, "validation": spec.section("validation")["validation"], "world": spec.section("world")["world"],
         "suite": suite, "configs": artefact.file_hash(configs) if configs else None, "ablation": bool(ablation),
         "stage_version": VALIDATION_STAGE_VERSION, "code": artefact.code_version()})

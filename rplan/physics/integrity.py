@@ -13,7 +13,7 @@ manifest says of the content is recomputed from the content:
   each table's rows, ``summary`` and ``astar_audit`` recomputed from the tables;
 - a plan (:func:`plan_check`): the plan loaded in full (:func:`rplan.plan.io.load_plan`: its id
   recomputed from its content is its directory's name, each SBM's support the sum of its DBMs', the
-  filters' hash, JSON no deeper than :data:`rplan.store.artefact.MAX_JSON_DEPTH`), then the
+  filters' hash, JSON no deeper than :data:`rplan.store.jsonio.MAX_JSON_DEPTH`), then the
   manifest's ``rows`` and the provenance it copies equal to the plan's, and a default plan's
   ``comparison.parquet`` equal to its plan set's ``comparison`` (:func:`comparison_check`; without
   the set file, its own rows' figures the plan's);
@@ -36,7 +36,7 @@ import pyarrow.parquet as pq
 from rplan.physics.metrics import summarise_by_variant
 from rplan.plan.io import load_plan
 from rplan.plan.model import Plan
-from rplan.store import artefact, dataset
+from rplan.store import artefact, dataset, jsonio
 from rplan.store.artefact import MANIFEST
 from rplan.store.catalog import COMPARISON, METRICS, SUITES, SUMMARY, TRACES, Catalog
 from rplan.store.set_files import read_plan_set
@@ -117,7 +117,7 @@ def comparison_check(directory: Path, plan: Plan, m: dict) -> None:
         table = pd.read_parquet(f)
     except Exception as e:  # noqa: BLE001 - any parse failure is a corrupt file
         raise ValueError(f"{f}: corrupt Parquet file ({type(e).__name__})") from None
-    rows = json.loads(artefact.canonical_json(artefact.json_safe(table.to_dict(orient="records"))))
+    rows = json.loads(jsonio.canonical_json(jsonio.json_safe(table.to_dict(orient="records"))))
     set_file = Catalog(directory.parent.parent).set_file(str(m.get("plan_set")))
     recorded = None
     if m.get("plan_set") and set_file.is_file():
@@ -160,7 +160,7 @@ def run_check(directory: Path) -> dict:
     _traces_check(directory, m, metrics)
     summary = directory / SUMMARY
     try:
-        claimed = artefact.loads(summary.read_text(), summary)
+        claimed = jsonio.loads(summary.read_text(), summary)
     except (OSError, ValueError) as e:
         raise ValueError(f"{summary}: unreadable ({str(e).splitlines()[0] if str(e) else type(e).__name__})") from None
     if not isinstance(claimed, dict):

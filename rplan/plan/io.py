@@ -29,7 +29,7 @@ from rplan.plan.model import (
     origin_columns,
     table1_records,
 )
-from rplan.store import artefact
+from rplan.store import artefact, jsonio
 from rplan.store.catalog import Catalog
 
 PLAN_FILE = "plan.json"
@@ -159,7 +159,7 @@ def _read_document(path: Path, schema: bool = True) -> dict:
     except (OSError, UnicodeDecodeError) as e:
         raise ValueError(f"{path}: cannot read ({_one_line(e)})") from None
     try:
-        doc = artefact.loads(text, path)  # a document nested deeper than any plan is refused unparsed
+        doc = jsonio.loads(text, path)  # a document nested deeper than any plan is refused unparsed
     except json.JSONDecodeError as e:
         raise ValueError(f"{path}: not valid JSON ({e.msg} at line {e.lineno} column {e.colno}; truncated or hand-edited?)") from None
     except RecursionError:

@@ -50,64 +50,17 @@ from typing import Any, Iterator
 import numpy as np
 
 from rplan import __version__
+from rplan.store.jsonio import MAX_JSON_DEPTH, canonical_json, content_hash, json_default, json_depth, json_safe
 from rplan.store.staging import TMP_PREFIX, naming_the_path, clean_stale
 
 MANIFEST = "manifest.json"
 #: The field of a sealed document (:func:`seal`) that holds the SHA-256 of the rest of it.
 SELF_DIGEST = "self_sha256"
 #: Per manifest ``kind``: the field holding the artefact's id (its directory's name) and the field whose
-#: :func:`content_hash` the id is (``None``: the id's inputs are elsewhere, e.g. a plan's in ``plan.json``).
-#: The deepest nesting of arrays and objects a JSON document rplan reads may have (:func:`loads`): every document
-#: rplan writes nests under a dozen levels; a deeper one is hand-made, and refused before it is parsed.
-MAX_JSON_DEPTH = 64
+#: :func:`~rplan.store.jsonio.content_hash` the id is (``None``: the id's inputs are elsewhere, e.g. a plan's
+#: in ``plan.json``).
 ADDRESSES: dict[str, tuple[str, str | None]] = {"transitions-dataset": ("dataset_id", "dataset_key"),
                                                 "plan": ("plan_id", None), "validation-run": ("run_id", None)}
-
-
-def _default(o: Any) -> Any:
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, (np.floating,)):
-        return float(o)
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
-
-
-def json_depth(text: str) -> int:
-    """How deeply the arrays and objects of the JSON ``text`` nest (brackets inside strings not counted)."""
-    b = np.frombuffer(text.encode(), np.uint8)
-    quote = b == ord('"')
-    for i in np.flatnonzero(quote[1:] & (b[:-1] == ord("\\"))) + 1:  # an escaped quote: odd backslashes before it
-        run = i - 1
-        while run >= 0 and b[run] == ord("\\"):
-            run -= 1
-        quote[i] = (i - 1 - run) % 2 == 0
-    outside = np.cumsum(quote) % 2 == 0  # a string's brackets are inside its quotes
-    step = (b == ord("[")).astype(np.int32) + (b == ord("{")) - (b == ord("]")) - (b == ord("}"))
-    return int(np.cumsum(step * outside).max(initial=0))
-
-
-def loads(text: str, where: str | Path, max_depth: int = MAX_JSON_DEPTH) -> Any:
-    """``json.loads(text)`` of a document read from ``where``, refusing one nested deeper than ``max_depth``
-    (a one-line ``ValueError``; Python's parser would recurse once per level). Malformed JSON raises
-    ``json.JSONDecodeError`` (a ``ValueError``) as ``json.loads`` does."""
-    depth = json_depth(text)
-    if depth > max_depth:
-        raise ValueError(f"{where}: JSON nested too deeply ({depth} levels; rplan reads at most {max_depth}: "
-                         "corrupt or hand-made?)")
-    return json.loads(text)
-
-
-def canonical_json(obj: Any) -> str:
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=_default, allow_nan=False)
-
-
-def content_hash(obj: Any, length: int = 16) -> str:
-    """Stable short hash of a JSON-able object (sorted keys, no whitespace)."""
-    return hashlib.sha256(canonical_json(obj).encode()).hexdigest()[:length]
 
 
 def file_hash(path: str | Path, length: int = 16) -> str:
@@ -127,17 +80,6 @@ def code_version() -> str:
         return f"{__version__}+g{sha}{'.dirty' if dirty else ''}"
     except Exception:  # noqa: BLE001 - no git, not a checkout
         return __version__
-
-
-def json_safe(obj: Any) -> Any:
-    """JSON has no NaN or infinity: they become ``null`` (recursively)."""
-    if isinstance(obj, float | np.floating):
-        return float(obj) if np.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [json_safe(v) for v in obj]
-    return obj
 
 
 @contextlib.contextmanager
@@ -179,7 +121,7 @@ def exclusive(lock: str | Path) -> Iterator[None]:
 
 def _json_text(obj: Any) -> str:
     """The one text form of every JSON document rplan writes (sorted keys, 2-space indent)."""
-    return json.dumps(obj, indent=2, sort_keys=True, default=_default, allow_nan=False) + "\n"
+    return json.dumps(obj, indent=2, sort_keys=True, default=json_default, allow_nan=False) + "\n"
 
 
 def write_json(path: str | Path, obj: Any) -> None:

@@ -34,7 +34,7 @@ from dashboards.screenshot import CHROMIUM_ARGS, find_chromium
 from rplan import plan as planmod
 from rplan.physics.rungs import RUNG_NAMES
 from rplan.physics.decisions import PROVENANCES
-from rplan.store import artefact, catalog, set_files
+from rplan.store import artefact, catalog, jsonio, set_files
 from rplan.store.catalog import Catalog
 from rplan.store.formats import EXPORT_FORMATS
 from rplan.store.dataset import CSPACE_SUMMARY
@@ -346,7 +346,7 @@ def _write_set(root: Path, name: str, obj) -> str:
     if isinstance(obj, str):
         (d / f"{name}.json").write_text(obj)
         return name
-    set_id = artefact.content_hash({"name": name})
+    set_id = jsonio.content_hash({"name": name})
     artefact.write_sealed(d / f"{set_id}.json", {**obj, "set_id": set_id, "key": {"name": name}})
     return set_id
 

@@ -7,8 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from rplan.store.artefact import SELF_DIGEST, content_hash, write_sealed
+from rplan.store.artefact import SELF_DIGEST, write_sealed
 from rplan.store.catalog import Catalog, latest_set, plan_sets
+from rplan.store.jsonio import content_hash
 from rplan.store.set_files import variant_of
 from rplan.store.formats import EXPORT_FORMATS
 from rplan.store.manifests import DatasetManifest, PlanSet, ValidationManifest, ValidationSummary, read_model
