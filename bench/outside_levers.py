@@ -169,7 +169,8 @@ def report(rows: list[dict]) -> str:
            "(`rplan grow --spec paper`), frozen on the reactive rung, on the same episodes per seed. Success in "
            "percent with its 95% Wilson interval.", ""]
     order = {name: i for i, name in enumerate(LEVERS)}
-    rows = sorted(rows, key=lambda r: (order.get(r["lever"], len(order)), r["eval_seed"]))
+    parents = list(dict.fromkeys(r["parent"] for r in rows))
+    rows = sorted(rows, key=lambda r: (parents.index(r["parent"]), order.get(r["lever"], len(order)), r["eval_seed"]))
     by_stage = {stage: [r for r in rows if r["stage"] == stage] for stage in ("tuning", "held-out")}
     out += [x for stage, part in by_stage.items() if part for x in (f"### {stage} seeds", "", *lever_table(part))]
     out += pooled([r for r in rows if r["stage"] == "tuning"]) + verdicts([r for r in rows if r["stage"] == "held-out"])
@@ -177,9 +178,9 @@ def report(rows: list[dict]) -> str:
 
 
 def lever_table(rows: list[dict]) -> list[str]:
-    out = ["| lever | what it changes | plan | filter states | eval seed | episodes / suite | train | unseen | "
-           "outside the map | decisions rewritten (unseen; outside) |", "|---|---|---|---|---|---|---|---|---|---|"]
-    out += [f"| {r['lever']} | {r['what']} | `{r['plan'][:8]}` | {r['filter_states']:,} | {r['eval_seed']} | "
+    out = ["| parent | lever | what it changes | plan | filter states | eval seed | episodes / suite | train | unseen | "
+           "outside the map | decisions rewritten (unseen; outside) |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    out += [f"| `{r['parent'][:8]}` | {r['lever']} | {r['what']} | `{r['plan'][:8]}` | {r['filter_states']:,} | {r['eval_seed']} | "
             f"{r['eval_episodes']} | {pct(r.get('train_success'))} | {cell(r['eval']['unseen'])} | "
             f"{cell(r['eval']['outside_map'])} | {rewritten(r['eval'])} |" for r in rows]
     return out + [""]
@@ -195,15 +196,15 @@ def rewritten(ev: dict) -> str:
 
 def pooled(rows: list[dict]) -> list[str]:
     """Each lever's successes summed over the tuning seeds it ran on (same episodes per seed for every lever)."""
-    out = ["### tuning seeds pooled", "", "| lever | eval seeds | episodes / suite | unseen | outside the map |",
-           "|---|---|---|---|---|"]
-    for lever in dict.fromkeys(r["lever"] for r in rows):
-        part = [r for r in rows if r["lever"] == lever]
+    out = ["### tuning seeds pooled", "", "| parent | lever | eval seeds | episodes / suite | unseen | outside the map |",
+           "|---|---|---|---|---|---|"]
+    for parent, lever in dict.fromkeys((r["parent"], r["lever"]) for r in rows):
+        part = [r for r in rows if (r["parent"], r["lever"]) == (parent, lever)]
         cells = []
         for suite in ("unseen", "outside_map"):
             k, n = sum(r["eval"][suite]["k"] for r in part), sum(r["eval"][suite]["n"] for r in part)
             cells.append(cell({"k": k, "n": n, "rate": k / n, "ci95": list(wilson_interval(k, n))}))
-        out.append(f"| {lever} | {', '.join(str(r['eval_seed']) for r in part)} | "
+        out.append(f"| `{parent[:8]}` | {lever} | {', '.join(str(r['eval_seed']) for r in part)} | "
                    f"{'+'.join(str(r['eval_episodes']) for r in part)} | {cells[0]} | {cells[1]} |")
     return out + [""] if len(rows) else []
 
@@ -243,7 +244,7 @@ def main(argv: list[str] | None = None) -> int:
         if LEVERS[a.lever][2] == "grown" and not a.grown:
             ap.error(f"--lever {a.lever} needs --grown")
         row = run(a)
-        key = lambda r: (r["lever"], r["eval_seed"], r["eval_episodes"])  # noqa: E731
+        key = lambda r: (r["parent"], r["lever"], r["eval_seed"], r["eval_episodes"])  # noqa: E731
         rows = [r for r in rows if key(r) != key(row)] + [row]
         path.write_text(json.dumps(rows, indent=1) + "\n")
     text = report(rows)
