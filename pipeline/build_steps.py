@@ -137,7 +137,7 @@ def stage_publish(spec: Spec, staging: Path, final: Path, results: list[dict], a
         "rows": counts,
         "files": {rel: {"rows": n} for rel, n in sorted(files.items())},  # publish() adds bytes and SHA-256
         "astar_audit": audit,
-        "summary": (summary := dataset.summarise(staging)),
+        "summary": (summary := results_summary(staging, results)),
         "timings_s": {
             "search": round(sum(r["seconds"] - r["extract_seconds"] for r in results), 3),
             "extract": round(sum(r["extract_seconds"] for r in results), 3),
@@ -148,6 +148,17 @@ def stage_publish(spec: Spec, staging: Path, final: Path, results: list[dict], a
     if (warning := no_solution_warning(summary)) is not None:
         logging.getLogger(__name__).warning("dataset %s: %s", final.name, warning)
     return artefact.publish(staging, final, manifest)
+
+
+def results_summary(staging: Path, results: list[dict]) -> dict:
+    """The manifest's ``summary`` from the jobs' results (:func:`rplan.store.dataset.summary_of`): the
+    figures :func:`rplan.store.dataset.summarise` reads back from the files, with their rows in the
+    same (partition path) order, so a verify recomputes them to the bit, without reading them here."""
+    parts = sorted((p for r in results for p in r["summary"]), key=lambda p: p[0])
+    if not parts:  # nothing was written: summarise says so
+        return dataset.summarise(staging)
+    counts = np.sum([r["behaviour_counts"] for r in results], axis=0)
+    return dataset.summary_of(pa.concat_tables([t for _, t in parts]).to_pandas(), counts)
 
 
 def no_solution_warning(summary: dict) -> str | None:

@@ -27,6 +27,7 @@ import pandas as pd
 import pyarrow as pa
 
 from rplan.lattice import configurations, search, transitions
+from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.lattice.world import World
 from rplan.store import dataset
 
@@ -60,21 +61,30 @@ def _goal_configs(world: World, cf: pd.DataFrame | None, gi: int, gj: int) -> pd
     return cf[(cf.goal_i == gi) & (cf.goal_j == gj)]
 
 
-def _write_goal(out: "_Writer", job: Job, sub: pd.DataFrame, paths: search.Paths, gi: int, gj: int) -> pa.Table:
+def _write_goal(out: "_Writer", job: Job, sub: pd.DataFrame, paths: search.Paths, gi: int, gj: int
+                ) -> tuple[dict, pa.Table]:
     """Hand the goal's tables to the writer as each is built (the transitions first, the largest); the
-    transitions table, for the counts."""
-    tr = transitions.transitions_table(paths)
-    out.write("transitions", tr, gi, gj)
-    out.write("configurations", transitions.configurations_table(sub, paths, job.solver), gi, gj)
+    paths' behaviour runs (:func:`rplan.lattice.transitions.runs`), for the counts, and the
+    configurations' :data:`rplan.store.dataset.SUMMARY_COLUMNS`, for the manifest's summary."""
+    r = transitions.runs(paths)
+    out.write("transitions", transitions.transitions_table(paths, r), gi, gj)
+    ct = transitions.configurations_table(sub, paths, job.solver)
+    out.write("configurations", ct, gi, gj)
     if job.path_steps:
         out.write("paths", transitions.path_steps_table(paths), gi, gj)
-    return tr
+    return r, ct.select(list(dataset.SUMMARY_COLUMNS))
 
 
-def _counts(tr: pa.Table) -> pd.DataFrame:
-    cols = {c: tr.column(c).to_numpy() for p in dataset.PAIRS.values() for c in p}
-    codes = tr.column("behaviour").combine_chunks().indices.to_numpy(zero_copy_only=False)
-    return dataset.cspace_counts(codes, cols)
+def _counts(paths: search.Paths, r: dict) -> pd.DataFrame:
+    """The goal's configuration-space counts, from the runs' start states and the goal's state features."""
+    feats = paths.state_features
+    if feats is None:  # no goal graph's features: those of the path states
+        feats = np.stack(paths.feature_columns(np.arange(len(paths.states))))
+        states = r["start_state"]
+    else:
+        states = paths.states[r["start_state"]]
+    cols = dict(zip(STATE_COLUMNS, feats))
+    return dataset.cspace_counts_of_states(r["behaviour"], states, {c: cols[c] for p in dataset.PAIRS.values() for c in p})
 
 
 _WORLD_LOCK = threading.Lock()
@@ -143,7 +153,7 @@ def run(job: Job) -> dict:
     world = _world(job.world)
     cf = pd.read_parquet(job.configs_file) if job.configs_file else None
     want = np.asarray(job.audit_ids, dtype=np.int64)
-    audits, counts, mix = [], [], np.zeros(3, np.int64)
+    audits, counts, summary, mix = [], [], [], np.zeros(3, np.int64)
     n, audit_s, extract_s = 0, 0.0, 0.0
     with _Writer(job.staging) as out:
         for gi, gj in job.goals:
@@ -155,17 +165,17 @@ def run(job: Job) -> dict:
                 audit_s += rows.attrs.pop("seconds", 0.0)
                 audits.append(rows)
             te = time.perf_counter()
-            tr = _write_goal(out, job, sub, paths, gi, gj)
-            counts.append(_counts(tr))
-            codes = tr.column("behaviour").combine_chunks().indices
-            mix += np.bincount(codes.to_numpy(zero_copy_only=False), minlength=3)[:3]
+            r, summary_cols = _write_goal(out, job, sub, paths, gi, gj)
+            summary.append((dataset.partition_path("", "configurations", gi, gj).as_posix(), summary_cols))
+            counts.append(_counts(paths, r))
+            mix += np.bincount(r["behaviour"], minlength=3)[:3]
             extract_s += time.perf_counter() - te
             n += len(sub)
         te = time.perf_counter()
         files = out.files()
         extract_s += time.perf_counter() - te
     return {"goals": [list(g) for g in job.goals], "configs": n, "files": files, "audit": audits,
-            "cspace": _merged(counts), "behaviour_counts": mix.tolist(), "audit_seconds": audit_s,
+            "cspace": _merged(counts), "behaviour_counts": mix.tolist(), "summary": summary, "audit_seconds": audit_s,
             "extract_seconds": extract_s, "seconds": time.perf_counter() - t}
 
 

@@ -80,9 +80,10 @@ def _rows_at(table: np.ndarray, s: np.ndarray) -> list[np.ndarray]:
     return [row[s] for row in table]
 
 
-def transitions_table(paths: Paths) -> pa.Table:
-    """One row per behaviour run (schema: :data:`rplan.store.dataset.TRANSITIONS_SCHEMA`)."""
-    r = runs(paths)
+def transitions_table(paths: Paths, r: dict[str, np.ndarray] | None = None) -> pa.Table:
+    """One row per behaviour run (schema: :data:`rplan.store.dataset.TRANSITIONS_SCHEMA`); ``r``: the
+    paths' :func:`runs`, when the caller has them already."""
+    r = runs(paths) if r is None else r
     w = paths.world
     poses = w.pose_table
     s0 = paths.states[r["start_state"]]

@@ -224,11 +224,22 @@ def check_cspace_summary(p: Path, transitions: int) -> None:
             raise ValueError(f"{p}: counts {n:,} transitions in sub-space {pair}, the dataset has {transitions:,}")
 
 
+#: The configurations' columns the manifest's ``summary`` is made of (:func:`summary_of`).
+SUMMARY_COLUMNS = ("status", "cost", "steps", "segments")
+
+
 def summarise(dataset_dir: str | Path) -> dict:
-    """The manifest's ``summary`` of a dataset: configurations per status, the transitions and their
-    behaviour mix, the solved paths' segments, steps and cost (:func:`column_stats`)."""
-    cf = read_table(dataset_dir, "configurations", columns=["status", "cost", "steps", "segments"])
-    counts = behaviour_counts(dataset_dir)
+    """The manifest's ``summary`` of a dataset, from its files (:func:`summary_of`)."""
+    cf = read_table(dataset_dir, "configurations", columns=list(SUMMARY_COLUMNS))
+    return summary_of(cf, behaviour_counts(dataset_dir))
+
+
+def summary_of(cf: pd.DataFrame, counts: np.ndarray) -> dict:
+    """The ``summary`` of configurations ``cf`` (:data:`SUMMARY_COLUMNS`, its partitions' rows in path
+    order, as :func:`read_table` gives them) and transitions per behaviour code ``counts``:
+    configurations per status, the transitions and their behaviour mix, the solved paths' segments,
+    steps and cost (:func:`column_stats`)."""
+    counts = np.asarray(counts, np.int64)
     total = int(counts.sum())
     solved = cf[cf.status == "solved"]
     return {
@@ -289,8 +300,10 @@ def _dense_rank(x: np.ndarray) -> np.ndarray:
     return rank[codes]
 
 
-def _pair_counts(a: np.ndarray, d: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Of rows ``(a, d, b)`` (multiples of 1e-3): each group's first row and row count, groups in (a, d, b) order."""
+def _pair_counts(a: np.ndarray, d: np.ndarray, b: np.ndarray,
+                 weights: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Of rows ``(a, d, b)`` (multiples of 1e-3): each group's first row and row count (the sum of
+    ``weights`` when given: rows that stand for that many), groups in (a, d, b) order."""
     # one int64 key ordered as (a, d): rint(1000 x) is exact; then its dense rank (few distinct states),
     # so that the key with b mostly fits 16 bits and sorts by radix
     ai, di = np.rint(a * 1000).astype(np.int64), np.rint(d * 1000).astype(np.int64)
@@ -302,22 +315,38 @@ def _pair_counts(a: np.ndarray, d: np.ndarray, b: np.ndarray) -> tuple[np.ndarra
     sk = k[order]
     new = np.ones(len(order), bool)
     new[1:] = sk[1:] != sk[:-1]
-    return order[new], np.diff(np.append(np.flatnonzero(new), len(order))).astype(np.int64)
+    starts = np.flatnonzero(new)
+    if weights is not None:
+        return order[new], np.add.reduceat(np.asarray(weights, np.int64)[order], starts) if len(starts) else starts
+    return order[new], np.diff(np.append(starts, len(order))).astype(np.int64)
 
 
-def cspace_counts(behaviour_codes: np.ndarray, columns) -> pd.DataFrame:
+def cspace_counts(behaviour_codes: np.ndarray, columns, weights: np.ndarray | None = None) -> pd.DataFrame:
     """Per sub-space, transitions per (start state rounded to 1e-3, behaviour code): columns
     ``pair, a, d, b, n``. Counts add up over partitions (:func:`merge_cspace_counts`), so each goal's
-    share is computed where it is extracted and the summary never needs the whole table."""
+    share is computed where it is extracted and the summary never needs the whole table. With
+    ``weights``, each row stands for that many transitions (:func:`cspace_counts_of_states`)."""
     b = np.asarray(behaviour_codes, np.int8)
     parts = []
     for dc, ac in PAIRS.values():
         a, d = np.asarray(columns[ac], float).round(3), np.asarray(columns[dc], float).round(3)
-        first, n = _pair_counts(a, d, b)
+        first, n = _pair_counts(a, d, b, weights)
         parts.append((a[first], d[first], b[first], n))
     a, d, b, n = (np.concatenate(c) for c in zip(*parts))
     pair = pd.Series(np.repeat(np.array(list(PAIRS), dtype=object), [len(p[3]) for p in parts]), dtype=_STR)
     return pd.DataFrame({"a": a, "d": d, "b": b, "n": n, "pair": pair})
+
+
+def cspace_counts_of_states(behaviour_codes: np.ndarray, states: np.ndarray, state_columns: dict) -> pd.DataFrame:
+    """:func:`cspace_counts` of transitions given by their start state (an index into the arrays of
+    ``state_columns``, the features of every state) and behaviour: counted per distinct (state,
+    behaviour) first, so the rounding and grouping run on those rather than on every transition."""
+    b = np.asarray(behaviour_codes, np.int64)
+    n_b = len(BEHAVIOURS)
+    per = np.bincount(np.asarray(states, np.int64) * n_b + b)
+    key = np.flatnonzero(per)
+    s = key // n_b
+    return cspace_counts(key % n_b, {c: np.asarray(col)[s] for c, col in state_columns.items()}, per[key])
 
 
 def merge_cspace_counts(counts: list[pd.DataFrame]) -> pd.DataFrame:
