@@ -1,10 +1,12 @@
 """Check a build's artefacts against a golden record (``tests/golden/<preset>.json``).
 
-    python bench/check_golden.py paper [--data-dir DIR]
+    python bench/check_golden.py paper [--data-dir DIR] [--record NOTE]
 
 builds ``--spec <preset> --set validation.enabled=false`` into DIR (a temporary directory by
 default; an existing build there is reused) and prints every dataset file whose SHA-256 differs
-and every plan id that is missing; exit 1 on any difference.
+and every plan id that is missing; exit 1 on any difference. ``--record NOTE`` instead writes the
+build's record as the golden one (every dataset Parquet file's SHA-256 and every plan id, with NOTE
+appended to the record's note): for a change that alters the bytes on purpose, said in its commit.
 """
 
 from __future__ import annotations
@@ -34,17 +36,33 @@ def compare(golden: dict, data: Path) -> list[str]:
     return problems
 
 
+def record(data: Path, preset: str, note: str, old: dict) -> dict:
+    """The golden record of the build under ``data``: its datasets' Parquet files and its plan ids."""
+    files = {p.relative_to(data).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+             for p in sorted((data / "transitions").glob("*/**/*.parquet"))}
+    plans = data / "plans"
+    ids = sorted(d.name for d in plans.iterdir() if d.is_dir() and (d / "manifest.json").is_file()) if plans.is_dir() else []
+    return {"files": files, "note": f"{old.get('note', '')} {note}".strip(), "plan_ids": ids, "preset": preset}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("preset")
     ap.add_argument("--data-dir", default=None)
+    ap.add_argument("--record", metavar="NOTE", default=None, help="write this build's record as the golden one")
     a = ap.parse_args(argv)
-    golden = json.loads((REPO / "tests" / "golden" / f"{a.preset}.json").read_text())
+    where = REPO / "tests" / "golden" / f"{a.preset}.json"
+    golden = json.loads(where.read_text())
     data = Path(a.data_dir or tempfile.mkdtemp(prefix=f"golden-{a.preset}-"))
     r = subprocess.run([sys.executable, "-m", "pipeline.cli", "build", "--spec", a.preset, "--set",
                         "validation.enabled=false", "--data-dir", str(data)], cwd=REPO)
     if r.returncode:
         return r.returncode
+    if a.record is not None:
+        new = record(data, a.preset, a.record, golden)
+        where.write_text(json.dumps(new, indent=1, sort_keys=True) + "\n")
+        print(f"{a.preset}: recorded {len(new['files'])} files, {len(new['plan_ids'])} plans in {where}")
+        return 0
     problems = compare(golden, data)
     for p in problems:
         print(p)

@@ -138,12 +138,43 @@ def partition_files(dataset_dir: str | Path, name: str) -> list[Path]:
     return sorted((Path(dataset_dir) / name).glob("goal_i=*/goal_j=*/part-0.parquet"))
 
 
+#: Columns written plain (no dictionary) and zstd-compressed: ``config_id`` runs in order and the costs
+#: are nearly all distinct, so a dictionary costs hashing and saves nothing; the segment counters
+#: compress as well plain. Each goal's ``config_id`` range is also the one column with statistics.
+PLAIN_COLUMNS = frozenset({"config_id", "cost", "segment", "segments_to_go", "step"})
+
+
+def write_options(schema: pa.Schema) -> dict:
+    """How a partition's columns are encoded (``pyarrow.parquet.write_table`` keywords), the cheapest
+    to write per column within the owner's size bound (docs/benchmarks.md, "the dataset stage"):
+    plain + zstd for :data:`PLAIN_COLUMNS`; dictionary + snappy for the other floats (the state
+    features: a few thousand lattice values each); DELTA_BINARY_PACKED + zstd for the other
+    integers (lattice points, headings, step counts); dictionary + zstd for strings and behaviours.
+    Only standard Parquet encodings: pandas, pyarrow and duckdb read them."""
+    compression, dictionary, encoding = {}, [], {}
+    for f in schema:
+        if f.name in PLAIN_COLUMNS:
+            compression[f.name] = "zstd"
+        elif pa.types.is_floating(f.type):
+            compression[f.name] = "snappy"
+            dictionary.append(f.name)
+        elif pa.types.is_integer(f.type):
+            compression[f.name], encoding[f.name] = "zstd", "DELTA_BINARY_PACKED"
+        else:
+            compression[f.name] = "zstd"
+            dictionary.append(f.name)
+    return {"compression": compression, "use_dictionary": dictionary, "column_encoding": encoding or None,
+            "write_statistics": [c for c in ("config_id",) if c in schema.names]}
+
+
+_WRITE_OPTIONS = {name: write_options(schema) for name, schema in SCHEMAS.items()}
+
+
 def write_partition(table: pa.Table, root: str | Path, name: str, goal_i: int, goal_j: int) -> Path:
-    """Write one goal's table; deterministic bytes for the same rows."""
+    """Write one goal's table (:func:`write_options`); deterministic bytes for the same rows."""
     p = partition_path(root, name, goal_i, goal_j)
     p.parent.mkdir(parents=True, exist_ok=True)
-    pq.write_table(conform(table, name), p, compression="zstd", row_group_size=1 << 20,
-                   write_statistics=True, use_dictionary=True)
+    pq.write_table(conform(table, name), p, row_group_size=1 << 20, **_WRITE_OPTIONS[name])
     return p
 
 

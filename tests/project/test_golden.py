@@ -2,7 +2,9 @@
 
 ``tests/golden/tiny.json`` holds the SHA-256 of every Parquet file of the dataset of a
 ``rplan build --spec tiny`` and the plan ids of its plan set (content hashes of the plans).
-The dataset bytes are those of commit 40add65, before the layered move; the plan ids changed
+The dataset bytes were those of commit 40add65, before the layered move, until the partitions'
+per-column encodings changed for a faster write (the same rows and values; ``check_golden.py --record``
+re-recorded them, and no plan id changed then); the plan ids changed
 twice, on purpose: when a plan's provenance stopped carrying spec sections it does not depend
 on, and when a plan began to carry its execution parameters (``params["execution"]``). ``bench/check_golden.py paper`` checks the same of ``tests/golden/paper.json`` (minutes).
 """

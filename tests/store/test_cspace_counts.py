@@ -31,3 +31,16 @@ def test_counts_are_a_groupby_of_the_rounded_states(n, wide):
         mine = got[got.pair == key].drop(columns="pair").reset_index(drop=True)
         pd.testing.assert_frame_equal(mine, want, check_exact=True, check_dtype=False)
     assert got.n.sum() == 3 * n
+
+
+@pytest.mark.parametrize("n, wide", [(0, False), (1, False), (5000, False), (20000, True)])
+def test_counts_of_states_are_those_of_their_rows(n, wide):
+    """Counting per distinct (state, behaviour) and weighting gives the counts of the rows, to the row."""
+    rng = np.random.default_rng(n + 1)
+    n_states = max(1, n // 4)
+    state_cols = _columns(rng, n_states, wide)
+    states = rng.integers(0, n_states, n)
+    codes = rng.integers(0, 3, n).astype(np.int8)
+    rows = {c: col[states] for c, col in state_cols.items()}
+    pd.testing.assert_frame_equal(dataset.cspace_counts_of_states(codes, states, state_cols),
+                                  dataset.cspace_counts(codes, rows), check_exact=True)
