@@ -24,6 +24,7 @@ def solve_exact(g: GoalGraph, config_ids: np.ndarray, starts: np.ndarray, tie_to
         v = cost_to_go(g)
     act = greedy_actions(g, v, tie_tolerance)
     solvable = np.isfinite(v[starts])
-    status = np.where(solvable, SOLVED, NO_SOLUTION).astype(object)
+    status = np.full(len(starts), SOLVED, dtype=object)
+    status[~solvable] = NO_SOLUTION
     steps, states, acts = walk(np.asarray(starts, np.int64), g.successors, act, solvable, g.is_goal)
     return paths_from_flat(g, config_ids, status, steps, states, acts)

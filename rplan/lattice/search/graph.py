@@ -24,10 +24,15 @@ class GoalGraph:
     world: World
     goal_i: int
     goal_j: int
-    features: np.ndarray  # (n_states, 6)
     costs: np.ndarray  # (n_states, 3), inf where not applicable
     is_goal: np.ndarray  # (n_states,) bool
     feature_rows: np.ndarray = field(repr=False, compare=False)  # (6, n_states): features, one column a row
+
+    @property
+    def features(self) -> np.ndarray:
+        """``(n_states, 6)``: every state's features, one state a row (a copy of :attr:`feature_rows`,
+        made when asked: the dataset stage reads the rows)."""
+        return np.ascontiguousarray(self.feature_rows.T)
 
     @property
     def successors(self) -> np.ndarray:
@@ -113,7 +118,7 @@ def goal_graph(world: World, goal_i: int, goal_j: int, angle_weight: float) -> G
     is_goal[goals] = True
     # The task ends on the goal: no behaviour leaves a goal state.
     costs[goals] = np.inf
-    return GoalGraph(world, goal_i, goal_j, np.ascontiguousarray(rows.T), costs, is_goal, rows)
+    return GoalGraph(world, goal_i, goal_j, costs, is_goal, rows)
 
 
 def paper_heuristic(g: GoalGraph, angle_weight: float) -> np.ndarray:

@@ -87,7 +87,8 @@ def paths_from_flat(g: GoalGraph, config_ids, status, steps, states, actions) ->
     mask = np.ones(len(states), dtype=bool)
     mask[last] = False
     pre = states[mask]
-    step_costs = g.costs[pre, actions.astype(np.int64)] if len(pre) else np.zeros(0)
+    # one gather on the flat costs (the same values as g.costs[pre, actions])
+    step_costs = g.costs.reshape(-1)[pre * g.costs.shape[1] + actions] if len(pre) else np.zeros(0)
     pid = np.repeat(np.arange(n), steps)
     cost = np.bincount(pid, weights=step_costs, minlength=n) if n else np.zeros(0)
     cost = np.where(status == SOLVED, cost, np.inf)
