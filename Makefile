@@ -58,7 +58,8 @@ test-fast: $(STAMP)
 ## physics episodes per minute, a cold `make run` in a fresh clone with its warm re-run, and the reactive
 ## rung's decision latency and validation episodes per minute (on the paper plan `make run` left in data/),
 ## the dashboard page of that build drawn cold and warm, the commands a user types (--help, read-only commands, the
-## dataset command beside the bare solve, a no-op build), and the growth stage's training episodes per minute,
+## dataset command beside the bare solve, a no-op build), the dataset stage's CPU step by step and its Parquet
+## encoding before and now, and the growth stage's training episodes per minute,
 ## `rplan grow` rule by rule on the paper-size plan (~15 min more).
 ## 'make bench-growth' the 35 / 63 / 117-point growth table (~15 min more).
 bench: $(STAMP)
@@ -69,6 +70,8 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_reactive.py
 	$(BIN)/python bench/bench_dashboard.py
 	$(BIN)/python bench/bench_cli.py
+	$(BIN)/python bench/bench_stage_phases.py
+	$(BIN)/python bench/bench_parquet.py
 	$(BIN)/python bench/bench_grow_plan.py
 
 bench-growth: $(STAMP)

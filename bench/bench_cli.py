@@ -1,8 +1,10 @@
 """Benchmark: the command line as a user feels it, whole processes, beside the bare solve in the same run.
 
-Run: .venv/bin/python bench/bench_cli.py [--pairs 3] [--repeat 5] [--dataset-only]
+Run: .venv/bin/python bench/bench_cli.py [--pairs 3] [--repeat 5] [--dataset-only [--baseline SRC]]
 
-``--dataset-only`` runs only the two ratios below on the local engine, pair by pair (section ``cli-dataset``).
+``--dataset-only`` runs only the two ratios below on the local engine, pair by pair (section ``cli-dataset``);
+with ``--baseline SRC`` (a source tree of the code before, ``git archive REV | tar -x -C SRC``) the code
+before's dataset command runs in the same rounds, and its stage and CPU stand beside this code's.
 The dashboard page has its own script, ``bench/bench_dashboard.py`` (section ``dashboard``).
 
 * ``rplan --help``, ``rplan plan export --help``: median of ``--repeat`` runs (target < 0.3 s);
@@ -50,11 +52,11 @@ RPLAN = [str(REPO / ".venv" / "bin" / "rplan")]  # the console script a user typ
 DATASET = ["build", "--spec", "paper", "--set", "plan.enabled=false", "--set", "validation.enabled=false"]
 
 
-def timed(cmd: list[str], env: dict | None = None) -> dict:
+def timed(cmd: list[str], env: dict | None = None, cwd: Path = REPO) -> dict:
     """One process to completion: wall s, CPU s of its tree (reaped children included), peak tree RSS."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
-    p = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    p = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          env={**os.environ, **(env or {})})
     with PeakMemory(p.pid) as mem:
         out, err = p.communicate(timeout=3600)
@@ -155,18 +157,54 @@ def pair_ratios(bare: list[dict], cmd: list[dict]) -> list[tuple[str, str, str]]
             ("dataset stage / bare solve (median of pairs)", f"{statistics.median(stage):.2f}x", "target <= 0.75x")]
 
 
-def dataset_only(pairs: int) -> None:
-    """Only the dataset command on the local engine beside the bare solve: section ``cli-dataset``."""
-    bare, runs, _last, keep = dataset_runs(pairs, ("local",))
-    keep.cleanup()
-    cmd = runs["local"]
+def baseline_runs(baseline: Path, pairs: int) -> tuple[list[dict], list[dict], list[dict]]:
+    """``pairs`` rounds of the bare solve, the dataset command of the code in ``baseline`` (a source tree,
+    ``python -m pipeline.cli`` from it) and this code's, in turn: (bare, this code, baseline)."""
+    bare, cmd, base = [], [], []
+    with tempfile.TemporaryDirectory() as keep:
+        for i in range(pairs):
+            bare.append(timed([PYTHON, str(HERE / "bare_solve.py")]))
+            for out, argv, cwd in ((base, [PYTHON, "-m", "pipeline.cli"], baseline), (cmd, RPLAN, REPO)):
+                d = Path(keep) / f"data-{len(out)}-{cwd.name}"
+                r = timed([*argv, *DATASET, "--data-dir", str(d)], cwd=cwd)
+                r["stage"] = stage_seconds(d)
+                out.append(r)
+    return bare, cmd, base
+
+
+def against_baseline(baseline: Path, bare: list[dict], cmd: list[dict], base: list[dict]) -> list[tuple[str, str, str]]:
+    """The rows of the code before (``--baseline``) beside this code's, in the same rounds."""
+    ratio = [c["stage"] / b["stage"] for c, b in zip(cmd, base)]
+    cpu = [c["cpu"] / b["cpu"] for c, b in zip(cmd, base)]
+    return [("baseline: dataset stage inside the command", f"{statistics.median(r['stage'] for r in base):.2f} s",
+             f"the code in {baseline.name} (python -m pipeline.cli), in turn with this code's; median of {len(base)}"),
+            ("baseline: dataset stage / bare solve (median of pairs)",
+             f"{statistics.median(b['stage'] / w['wall'] for b, w in zip(base, bare)):.2f}x", "the same rounds"),
+            ("dataset stage, this code / baseline (median of pairs)", f"{statistics.median(ratio):.2f}x",
+             "pair by pair " + ", ".join(f"{x:.2f}x" for x in ratio)),
+            ("dataset command CPU, this code / baseline (median of pairs)", f"{statistics.median(cpu):.2f}x",
+             "the process tree's user + system")]
+
+
+def dataset_only(pairs: int, baseline: Path | None = None) -> None:
+    """Only the dataset command on the local engine beside the bare solve: section ``cli-dataset``; with
+    ``baseline``, the code before's command in the same rounds too."""
+    if baseline is None:
+        bare, runs, _last, keep = dataset_runs(pairs, ("local",))
+        keep.cleanup()
+        cmd, base = runs["local"], []
+    else:
+        bare, cmd, base = baseline_runs(baseline, pairs)
     rows = [("bare solve (bench/bare_solve.py)", f"{median(bare, 'wall'):.2f} s wall", f"median of {pairs}"),
             ("dataset command, fresh data dir", f"{median(cmd, 'wall'):.2f} s wall",
              f"{' '.join(DATASET)} (local engine); median of {pairs}"),
             ("dataset stage inside the command", f"{statistics.median(r['stage'] for r in cmd):.2f} s", "its log line"),
             *pair_ratios(bare, cmd)]
+    if baseline is not None:
+        rows += against_baseline(baseline, bare, cmd, base)
     record("cli-dataset", machine(), rows, {"bare": [r["wall"] for r in bare],
-                                           "command": [{k: r[k] for k in ("wall", "cpu", "stage")} for r in cmd]})
+                                           "command": [{k: r[k] for k in ("wall", "cpu", "stage")} for r in cmd],
+                                           "baseline": [{k: r[k] for k in ("wall", "cpu", "stage")} for r in base]})
     for r in rows:
         print(" | ".join(r))
 
@@ -176,9 +214,12 @@ def main() -> None:
     ap.add_argument("--pairs", type=int, default=3)
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--dataset-only", action="store_true", help="only the dataset command beside the bare solve")
+    ap.add_argument("--baseline", type=Path, default=None,
+                    help="with --dataset-only: a source tree of the code before (git archive REV | tar -x -C SRC), its "
+                         "dataset command in the same rounds")
     a = ap.parse_args()
     if a.dataset_only:
-        return dataset_only(a.pairs)
+        return dataset_only(a.pairs, a.baseline)
     m = machine()
     bare, runs, last, keep = dataset_runs(a.pairs)
     cmd, pre = runs["local"], runs["prefect"]

@@ -75,7 +75,7 @@ def _write_goal(out: "_Writer", job: Job, sub: pd.DataFrame, paths: search.Paths
     return r, ct.select(list(dataset.SUMMARY_COLUMNS))
 
 
-def _counts(paths: search.Paths, r: dict) -> pd.DataFrame:
+def goal_counts(paths: search.Paths, r: dict) -> pd.DataFrame:
     """The goal's configuration-space counts, from the runs' start states and the goal's state features."""
     feats = paths.state_features
     if feats is None:  # no goal graph's features: those of the path states
@@ -167,7 +167,7 @@ def run(job: Job) -> dict:
             te = time.perf_counter()
             r, summary_cols = _write_goal(out, job, sub, paths, gi, gj)
             summary.append((dataset.partition_path("", "configurations", gi, gj).as_posix(), summary_cols))
-            counts.append(_counts(paths, r))
+            counts.append(goal_counts(paths, r))
             mix += np.bincount(r["behaviour"], minlength=3)[:3]
             extract_s += time.perf_counter() - te
             n += len(sub)
