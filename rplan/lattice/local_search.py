@@ -25,6 +25,7 @@ import pandas as pd
 from rplan.lattice import cspace, search, transitions
 from rplan.lattice.configurations import COLUMNS, config_ids
 from rplan.lattice.world import HEADING_DEG, N_HEADINGS, World
+from rplan.lattice.world_cache import WorldCache
 
 #: Map sizes of a local world are rounded up to a multiple of this many cells (fewer distinct worlds).
 SIZE_STEP = 2
@@ -73,10 +74,16 @@ def snap_state(state, cell: float, angle_weight: float) -> Snapped | None:
                    float(err[n]))
 
 
-@lru_cache(maxsize=8)
+#: The local worlds by size, bounded by their states (:class:`~rplan.lattice.world_cache.WorldCache`).
+_WORLDS = WorldCache()
+#: Searches kept by :func:`_solved` (a search's runs are a few rows).
+SEARCHES_HELD = 16384
+
+
 def _world(width_px: int, height_px: int, cell: int, margin: int) -> World:
-    """One instance per size, so its cached state graph is built once."""
-    return World(width_px, height_px, cell, margin)
+    """One instance per size, so its cached state graph is built once (while held)."""
+    world = World(width_px, height_px, cell, margin)  # cheap: its graphs are built on first use
+    return _WORLDS.get((width_px, height_px, cell, margin), world.n_states, lambda: world)
 
 
 def local_world(snapped: Snapped, cell: int, margin: int) -> tuple[World, pd.DataFrame]:
@@ -112,9 +119,28 @@ def search_runs(state, cell: int, angle_weight: float, margin: int, max_cells: i
     if world_cells(snapped, margin) > max_cells:
         return TOO_LARGE, snapped, pd.DataFrame()
     world, row = local_world(snapped, cell, margin)
-    paths, _ = search.solve_goal(world, int(row.goal_i[0]), int(row.goal_j[0]), row, solver, angle_weight,
-                                 tie_tolerance)
+    status, runs = _solved(world.width_px, world.height_px, cell, margin, tuple(int(x) for x in row.iloc[0]),
+                           float(angle_weight), solver, float(tie_tolerance))
+    return status, snapped, runs.copy()
+
+
+@lru_cache(maxsize=SEARCHES_HELD)
+def _solved(width_px: int, height_px: int, cell: int, margin: int, config: tuple, angle_weight: float,
+            solver: str, tie_tolerance: float) -> tuple[str, pd.DataFrame]:
+    """``(status, runs)`` of :func:`search_runs` for one configuration row (``config_id`` first, then
+    :data:`~rplan.lattice.configurations.COLUMNS`) of a local world: a search depends on nothing else,
+    so a configuration met again is not searched again. The exact solver walks from a Dijkstra stopped
+    past the start (:func:`rplan.lattice.search.solve_exact_one`: the same paths to the bit)."""
+    world = _world(width_px, height_px, cell, margin)
+    row = pd.DataFrame([config[1:]], columns=list(COLUMNS)).astype(np.int16)
+    row.insert(0, "config_id", np.asarray([config[0]], dtype=np.int64))
+    gi, gj = int(row.goal_i[0]), int(row.goal_j[0])
+    if solver == "exact":
+        g = search.goal_graph(world, gi, gj, angle_weight)
+        paths = search.solve_exact_one(g, config[0], int(search.start_states(world, row)[0]), tie_tolerance)
+    else:
+        paths, _ = search.solve_goal(world, gi, gj, row, solver, angle_weight, tie_tolerance)
     status = str(paths.status[0])
     if status != search.SOLVED:
-        return status, snapped, pd.DataFrame()
-    return status, snapped, transitions.transitions_table(paths).to_pandas()
+        return status, pd.DataFrame()
+    return status, transitions.transitions_table(paths).to_pandas()

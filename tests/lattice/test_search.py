@@ -155,3 +155,27 @@ def test_goal_graph_shortcuts_are_exact(paper_world, goal):
     rev = csr_matrix((g.costs[src, act], (g.successors[src, act], src)), shape=(n, n))
     want_v = dijkstra(rev, directed=True, indices=np.flatnonzero(g.is_goal), min_only=True)
     np.testing.assert_array_equal(search.cost_to_go(g), want_v)
+
+
+def _same_paths(a, b) -> None:
+    for f in search.PATH_FIELDS:
+        x, y = getattr(a, f), getattr(b, f)
+        assert x.dtype == y.dtype and np.array_equal(x, y), f
+    assert a.state_features is b.state_features
+
+
+@pytest.mark.parametrize("margin", [0, 1])
+def test_one_start_solved_from_the_stopped_dijkstra_is_the_full_solve_to_the_bit(margin):
+    """solve_exact_one (rule (c)'s single start, a Dijkstra stopped past the start) gives solve_exact's
+    Paths field for field, for every configuration of a few goals, unsolvable ones included."""
+    w = World(width_px=60, height_px=40, cell=20, margin=margin)
+    for gi, gj in ((0, 0), (3, 2), (1, 1)):
+        cf = configurations.enumerate_goal(w, gi, gj)
+        g = search.goal_graph(w, gi, gj, LAM)
+        starts = search.start_states(w, cf)
+        full = search.solve_exact(g, cf.config_id.to_numpy(), starts)
+        for n in range(len(cf)):
+            one = search.solve_exact_one(g, int(cf.config_id.iat[n]), int(starts[n]))
+            ref = search.solve_exact(g, cf.config_id.to_numpy()[n:n + 1], starts[n:n + 1])
+            _same_paths(one, ref)
+            assert np.array_equal(one.path(0)[0], full.path(n)[0])

@@ -25,8 +25,10 @@ from rplan.physics.runs import episode_seed, run_chunk
 from rplan.physics.suites import unseen_suite
 from rplan.plan.filter_policy import FilterPolicy
 from rplan.plan.growth import TARGET_COLUMNS, growth_rule
+from rplan.plan import search_label
 from rplan.plan.plan_params import PolicyParams
 from rplan.plan.io import INLINE_LIMIT
+from tests.plan.test_search_label import full_search_runs
 
 WORLD = World(40, 40, 20, 1)
 BOUNDS = (0.0, 0.0, 40.0, 40.0)
@@ -101,6 +103,25 @@ def test_rule_c_searched_in_the_workers_grows_what_it_grows_without(small_plan):
         pd.testing.assert_frame_equal(r.episodes, runs[0].episodes)
     t = runs[0].additions[list(TARGET_COLUMNS)].to_numpy()
     np.testing.assert_array_equal(t, runs[0].additions[list(STATE_COLUMNS)].to_numpy())  # each its own target
+
+
+def test_rule_c_grows_the_plan_the_full_search_grew(small_plan, monkeypatch):
+    """Rule (c)'s searches (cached by configuration, the exact solve stopped past the start) grow the
+    plan, to its content hash, that the search solving each goal in full grew."""
+    configs = training.training_suite(["outside_map", "outside_map", "unseen"], 12, 0, BOUNDS)
+    rule = growth_rule("search_labelled").with_cap(0)
+
+    def run():
+        r = training.grow(small_plan, rule, configs, PhysicsParams(), np.random.default_rng(0), batch=4)
+        return r, r.policy.to_plan(small_plan)
+
+    fast, fast_plan = run()
+    monkeypatch.setattr(search_label, "search_runs", full_search_runs)
+    full, full_plan = run()
+    assert len(full.additions) > 0
+    pd.testing.assert_frame_equal(fast.additions, full.additions, check_exact=True)
+    pd.testing.assert_frame_equal(fast.episodes, full.episodes, check_exact=True)
+    assert fast_plan.plan_id == full_plan.plan_id
 
 
 def test_literal_rule_learns_from_failures_too(small_plan):

@@ -123,3 +123,35 @@ def test_rule_c_is_registered_and_labels_an_episode(paper_policy):
     np.testing.assert_array_equal(out.states, labels.states)
     assert (out.ticks == 40).all() and (out.target_index == -1).all() and out.episode == 3
     assert episode_labeller(paper_policy, ep.take(np.array([0])), np.random.default_rng(0)) is None
+
+
+def full_search_runs(state, cell, aw, margin, max_cells, solver="exact", tie_tolerance=1e-7):
+    """search_runs as it was before its searches were cached and stopped past the start: the whole
+    goal's solve (rplan.lattice.search.solve_goal) of the snapped configuration, every time."""
+    snapped = ls.snap_state(state, cell, aw)
+    if snapped is None:
+        return ls.NO_LATTICE, None, pd.DataFrame()
+    if ls.world_cells(snapped, margin) > max_cells:
+        return ls.TOO_LARGE, snapped, pd.DataFrame()
+    world, row = ls.local_world(snapped, cell, margin)
+    paths, _ = search.solve_goal(world, int(row.goal_i[0]), int(row.goal_j[0]), row, solver, aw, tie_tolerance)
+    status = str(paths.status[0])
+    if status != search.SOLVED:
+        return status, snapped, pd.DataFrame()
+    return status, snapped, transitions.transitions_table(paths).to_pandas()
+
+
+@pytest.mark.parametrize("solver", ["exact", "astar"])
+def test_the_searches_are_the_full_solves_met_again_or_not(solver):
+    """Every search equals the full solve of its goal, frame for frame (dtypes included), and a state
+    searched again (cached by its configuration) gives an equal frame of its own."""
+    rng = np.random.default_rng(7)
+    states = [FAR] + [cspace.features_one(*rng.uniform([-120, -120, 0], [120, 120, 360]),
+                                          *rng.uniform(-100, 160, 4)) for _ in range(12)]
+    for s in states + states[:3]:
+        got = ls.search_runs(s, 20, AW, 2, 400, solver)
+        want = full_search_runs(s, 20, AW, 2, 400, solver)
+        assert got[0] == want[0] and got[1] == want[1]
+        pd.testing.assert_frame_equal(got[2], want[2], check_exact=True)
+    a, b = ls.search_runs(FAR, 20, AW, 2, 400, solver)[2], ls.search_runs(FAR, 20, AW, 2, 400, solver)[2]
+    assert a is not b

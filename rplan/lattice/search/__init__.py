@@ -35,7 +35,7 @@ from rplan.lattice.search.astar import (
     heuristic_values,
     solve_astar,
 )
-from rplan.lattice.search.exact import greedy_actions, solve_exact
+from rplan.lattice.search.exact import greedy_actions, solve_exact, solve_exact_one
 from rplan.lattice.search.graph import (
     CUTOFF,
     NO_SOLUTION,
@@ -50,7 +50,7 @@ from rplan.lattice.world import World
 
 __all__ = ["AstarGraph", "CUTOFF", "GoalGraph", "NO_SOLUTION", "PATH_FIELDS", "Paths", "SOLVED",
            "audit_astar", "audit_goal", "cost_to_go", "finish_audit", "goal_graph", "greedy_actions", "heuristic_values", "solve", "solve_astar",
-           "solve_exact", "solve_goal", "start_states", "warm"]
+           "solve_exact", "solve_exact_one", "solve_goal", "start_states", "warm"]
 
 
 def solve(world: World, configs: pd.DataFrame, solver: str = "exact", angle_weight: float | None = None,

@@ -54,31 +54,8 @@ def _push(key, node, size, k, x):
 @njit(cache=True, nogil=True)
 def dijkstra(indptr, indices, weights, sources, n):
     """Distances from the nearest of ``sources`` over the CSR graph (``inf`` where unreachable); a 4-ary
-    heap with stale entries skipped."""
-    dist = np.full(n, np.inf)
-    done = np.zeros(n, np.bool_)
-    cap = len(indices) + len(sources)
-    key = np.empty(cap)
-    node = np.empty(cap, np.int64)
-    size = 0
-    for s in sources:
-        dist[s] = 0.0
-        size = _push(key, node, size, 0.0, s)
-    while size:
-        d, u = key[0], node[0]
-        size = _pop(key, node, size)
-        if done[u]:
-            continue
-        done[u] = True
-        for j in range(indptr[u], indptr[u + 1]):
-            v = indices[j]
-            if done[v]:
-                continue
-            nd = d + weights[j]
-            if nd < dist[v]:
-                dist[v] = nd
-                size = _push(key, node, size, nd, v)
-    return dist
+    heap with stale entries skipped (:func:`dijkstra_until` never stopped)."""
+    return dijkstra_until(indptr, indices, weights, sources, n, -1, 0.0)[0]
 
 
 @njit(cache=True, nogil=True)
@@ -150,3 +127,76 @@ def walk(starts, succ, act, solvable, is_goal):
             j += 1
             k += 1
     return steps, states, actions
+
+
+@njit(cache=True, nogil=True)
+def dijkstra_until(indptr, indices, weights, sources, n, target, slack):
+    """:func:`dijkstra` stopped once every state within ``slack`` of ``target``'s distance is settled:
+    ``(dist, settled, limit)``. The run is a prefix of :func:`dijkstra`'s (the same pops and
+    relaxations, in the same order), so a settled state's distance is :func:`dijkstra`'s to the bit;
+    every state not settled is farther than ``limit`` (``inf``: ``target`` unreachable, the full run)."""
+    dist = np.full(n, np.inf)
+    done = np.zeros(n, np.bool_)
+    cap = len(indices) + len(sources)
+    key = np.empty(cap)
+    node = np.empty(cap, np.int64)
+    size = 0
+    limit = np.inf
+    for s in sources:
+        dist[s] = 0.0
+        size = _push(key, node, size, 0.0, s)
+    while size:
+        d, u = key[0], node[0]
+        if d > limit:
+            break
+        size = _pop(key, node, size)
+        if done[u]:
+            continue
+        done[u] = True
+        if u == target:
+            limit = d + slack
+        for j in range(indptr[u], indptr[u + 1]):
+            v = indices[j]
+            if done[v]:
+                continue
+            nd = d + weights[j]
+            if nd < dist[v]:
+                dist[v] = nd
+                size = _push(key, node, size, nd, v)
+    return dist, done, limit
+
+
+@njit(cache=True, nogil=True)
+def walk_one(start, succ, costs, v, settled, is_goal, tie_tolerance, limit):
+    """One start's greedy path on a partial cost-to-go (:func:`dijkstra_until`): ``(states, actions,
+    ok)``. At each state it makes :func:`greedy_actions`' choice, which needs only the settled
+    successors when the tie bound is at most ``limit`` (an unsettled successor's ``cost + v`` is
+    beyond it); ``ok`` is False where that does not hold (then nothing is certain: solve in full)."""
+    n = succ.shape[0]
+    states = np.empty(n + 1, np.int64)
+    actions = np.empty(n, np.int64)
+    states[0] = start
+    k, s = 0, start
+    q = np.empty(3)
+    while not is_goal[s]:
+        if k >= n or not settled[s]:
+            return states[:1].copy(), actions[:0].copy(), False
+        best = np.inf
+        for a in range(3):
+            t = succ[s, a]
+            q[a] = costs[s, a] + v[t] if np.isfinite(costs[s, a]) and settled[t] else np.inf
+            if q[a] < best:
+                best = q[a]
+        bound = best + tie_tolerance
+        if not bound <= limit:
+            return states[:1].copy(), actions[:0].copy(), False
+        b = 0
+        for a in range(3):
+            if q[a] <= bound:
+                b = a
+                break
+        s = succ[s, b]
+        actions[k] = b
+        k += 1
+        states[k] = s
+    return states[:k + 1].copy(), actions[:k].copy(), True

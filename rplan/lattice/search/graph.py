@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import lru_cache
 
 import numpy as np
 import pandas as pd
 
 from rplan.lattice import cspace
-from rplan.lattice.search.exact_kernel import dijkstra, edge_costs
+from rplan.lattice.search.exact_kernel import dijkstra, dijkstra_until, edge_costs
 from rplan.lattice.world import N_HEADINGS, World
+from rplan.lattice.world_cache import WorldCache
 
 SOLVED = "solved"
 NO_SOLUTION = "no_solution"
@@ -62,8 +62,15 @@ class _WorldEdges:
     h_rb: dict  # angle_weight -> robot-box term of every state's paper heuristic
 
 
-@lru_cache(maxsize=8)
+#: Each world's :class:`_WorldEdges` (many worlds for rule (c)'s searches; the dataset's is one).
+_EDGES = WorldCache()
+
+
 def _world_edges(world: World) -> _WorldEdges:
+    return _EDGES.get(world, world.n_states, lambda: _build_edges(world))
+
+
+def _build_edges(world: World) -> _WorldEdges:
     succ = world.successors
     src, act = np.nonzero(succ >= 0)
     dst = succ[src, act]
@@ -135,6 +142,15 @@ def cost_to_go(g: GoalGraph) -> np.ndarray:
     # The reversed graph holds the edges out of goal states too, at +inf: they lead into a source,
     # which is never relaxed, so the distances are those of the graph without them.
     return dijkstra(indptr, indices, g.costs.reshape(-1)[flat], np.flatnonzero(g.is_goal), g.world.n_states)
+
+
+def cost_to_go_until(g: GoalGraph, target: int, slack: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """:func:`cost_to_go` settled only as far as ``target``'s cost plus ``slack``: ``(v, settled,
+    limit)``, ``v`` :func:`cost_to_go`'s to the bit where ``settled``, every other state's cost beyond
+    ``limit`` (:func:`rplan.lattice.search.exact_kernel.dijkstra_until`; ``limit`` inf: ``v`` is whole)."""
+    flat, indices, indptr = _world_edges(g.world).reverse
+    return dijkstra_until(indptr, indices, g.costs.reshape(-1)[flat], np.flatnonzero(g.is_goal), g.world.n_states,
+                          int(target), float(slack))
 
 
 def start_states(world: World, configs: pd.DataFrame) -> np.ndarray:
