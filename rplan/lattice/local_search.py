@@ -16,7 +16,7 @@ optimal path, with their behaviour and ``segments_to_go``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import numpy as np
@@ -24,6 +24,7 @@ import pandas as pd
 
 from rplan.lattice import cspace, search, transitions
 from rplan.lattice.configurations import COLUMNS, config_ids
+from rplan.lattice.search.graph import EDGE_STATE_BUDGET
 from rplan.lattice.world import HEADING_DEG, N_HEADINGS, World
 from rplan.lattice.world_cache import WorldCache
 
@@ -75,7 +76,12 @@ def snap_state(state, cell: float, angle_weight: float) -> Snapped | None:
 
 
 #: The local worlds by size, bounded by their states (:class:`~rplan.lattice.world_cache.WorldCache`).
-_WORLDS = WorldCache()
+_WORLDS = WorldCache(EDGE_STATE_BUDGET)  # as their edges: the two are kept together
+#: World states of the goal graphs held at once (about 160 bytes a state with the partial cost-to-go).
+GOAL_STATE_BUDGET = 3_000_000
+#: The goal graphs searched and their partial cost-to-go, by world size and goal (a world's goals
+#: recur: about one search in two).
+_GOAL_GRAPHS = WorldCache(GOAL_STATE_BUDGET)
 #: Searches kept by :func:`_solved` (a search's runs are a few rows).
 SEARCHES_HELD = 16384
 
@@ -124,6 +130,14 @@ def search_runs(state, cell: int, angle_weight: float, margin: int, max_cells: i
     return status, snapped, runs.copy()
 
 
+def _goal_search(world: World, goal_i: int, goal_j: int, angle_weight: float) -> tuple:
+    """A goal's graph and its cost-to-go, settled as far as its searches have asked (kept: resumed)."""
+    g = search.goal_graph(world, goal_i, goal_j, angle_weight)
+    # kept without its (n_states, 6) features: the solve reads the costs, the paths the feature rows
+    g = replace(g, features=np.zeros((0, len(g.feature_rows))))
+    return g, search.PartialCostToGo(g)
+
+
 @lru_cache(maxsize=SEARCHES_HELD)
 def _solved(width_px: int, height_px: int, cell: int, margin: int, config: tuple, angle_weight: float,
             solver: str, tie_tolerance: float) -> tuple[str, pd.DataFrame]:
@@ -136,8 +150,9 @@ def _solved(width_px: int, height_px: int, cell: int, margin: int, config: tuple
     row.insert(0, "config_id", np.asarray([config[0]], dtype=np.int64))
     gi, gj = int(row.goal_i[0]), int(row.goal_j[0])
     if solver == "exact":
-        g = search.goal_graph(world, gi, gj, angle_weight)
-        paths = search.solve_exact_one(g, config[0], int(search.start_states(world, row)[0]), tie_tolerance)
+        g, part = _GOAL_GRAPHS.get((width_px, height_px, cell, margin, gi, gj, angle_weight), world.n_states,
+                                   lambda: _goal_search(world, gi, gj, angle_weight))
+        paths = search.solve_exact_one(g, config[0], int(search.start_states(world, row)[0]), tie_tolerance, part)
     else:
         paths, _ = search.solve_goal(world, gi, gj, row, solver, angle_weight, tie_tolerance)
     status = str(paths.status[0])

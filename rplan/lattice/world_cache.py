@@ -19,15 +19,13 @@ from typing import Any
 KEEP_LATEST = 8
 #: Most values held at once.
 MAX_HELD = 256
-#: Default budget: world states held at once, over all values (about 1 GB of state graphs).
-STATE_BUDGET = 4_000_000
 
 
 class WorldCache:
     """Least recently used first, evicted while over :data:`MAX_HELD` or, beyond the latest
     :data:`KEEP_LATEST`, over ``states`` world states in all."""
 
-    def __init__(self, states: int = STATE_BUDGET) -> None:
+    def __init__(self, states: int) -> None:
         self.states = int(states)
         self._held: OrderedDict[Hashable, tuple[Any, int]] = OrderedDict()
         self._total = 0

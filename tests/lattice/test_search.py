@@ -8,6 +8,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from rplan.lattice import configurations, cspace, search
 from rplan.lattice.world import World
+from rplan.lattice.world_cache import WorldCache
 
 LAM = 20 / 45
 
@@ -179,3 +180,33 @@ def test_one_start_solved_from_the_stopped_dijkstra_is_the_full_solve_to_the_bit
             ref = search.solve_exact(g, cf.config_id.to_numpy()[n:n + 1], starts[n:n + 1])
             _same_paths(one, ref)
             assert np.array_equal(one.path(0)[0], full.path(n)[0])
+
+
+def test_a_partial_cost_to_go_resumed_is_the_whole_one_where_settled():
+    """PartialCostToGo settled for one start, then resumed for others (nearer and farther), holds
+    cost_to_go's values to the bit on every settled state, and beyond its limit otherwise."""
+    w = World(width_px=80, height_px=40, cell=20, margin=1)
+    g = search.goal_graph(w, 2, 1, LAM)
+    full = search.cost_to_go(g)
+    part = search.PartialCostToGo(g)
+    rng = np.random.default_rng(0)
+    for target in rng.choice(np.flatnonzero(np.isfinite(full)), 6, replace=False):
+        limit = part.settle(int(target), 1e-7)
+        assert part.settled[target] and limit == full[target] + 1e-7
+        assert np.array_equal(part.v[part.settled], full[part.settled])
+        assert (full[~part.settled] > limit).all()
+    assert np.isinf(part.settle(-1, 0.0)) and part.settled[np.isfinite(full)].all()
+    assert np.array_equal(part.v, full)
+
+
+def test_the_world_cache_keeps_the_latest_and_the_rest_within_its_budget():
+    c = WorldCache(100)
+    made = []
+    for k in range(12):
+        c.get(k, 40, lambda k=k: made.append(k) or k)
+    assert len(c) == 8 and made == list(range(12))  # 8 kept whatever their size (over budget)
+    assert c.get(11, 40, lambda: "again") == 11 and c.get(3, 40, lambda: "again") == "again"
+    small = WorldCache(1000)
+    for k in range(20):
+        small.get(k, 40, lambda k=k: k)
+    assert len(small) == 20  # within budget: more than 8

@@ -41,15 +41,17 @@ from rplan.lattice.search.graph import (
     NO_SOLUTION,
     SOLVED,
     GoalGraph,
+    PartialCostToGo,
     cost_to_go,
+    cost_to_go_until,
     goal_graph,
     start_states,
 )
 from rplan.lattice.search.paths import PATH_FIELDS, Paths
 from rplan.lattice.world import World
 
-__all__ = ["AstarGraph", "CUTOFF", "GoalGraph", "NO_SOLUTION", "PATH_FIELDS", "Paths", "SOLVED",
-           "audit_astar", "audit_goal", "cost_to_go", "finish_audit", "goal_graph", "greedy_actions", "heuristic_values", "solve", "solve_astar",
+__all__ = ["AstarGraph", "CUTOFF", "GoalGraph", "NO_SOLUTION", "PartialCostToGo", "PATH_FIELDS", "Paths", "SOLVED",
+           "audit_astar", "audit_goal", "cost_to_go", "cost_to_go_until", "finish_audit", "goal_graph", "greedy_actions", "heuristic_values", "solve", "solve_astar",
            "solve_exact", "solve_exact_one", "solve_goal", "start_states", "warm"]
 
 

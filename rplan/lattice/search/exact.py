@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from rplan.lattice.search.exact_kernel import greedy_actions as greedy_kernel, walk, walk_one
-from rplan.lattice.search.graph import NO_SOLUTION, SOLVED, GoalGraph, cost_to_go, cost_to_go_until
+from rplan.lattice.search.graph import NO_SOLUTION, SOLVED, GoalGraph, PartialCostToGo, cost_to_go
 from rplan.lattice.search.paths import Paths, paths_from_flat
 
 
@@ -29,13 +29,16 @@ def solve_exact(g: GoalGraph, config_ids: np.ndarray, starts: np.ndarray, tie_to
     return paths_from_flat(g, config_ids, status, steps, states, acts)
 
 
-def solve_exact_one(g: GoalGraph, config_id: int, start: int, tie_tolerance: float = 1e-7) -> Paths:
+def solve_exact_one(g: GoalGraph, config_id: int, start: int, tie_tolerance: float = 1e-7,
+                    partial: PartialCostToGo | None = None) -> Paths:
     """:func:`solve_exact` of one start, the same :class:`Paths` to the bit, from a Dijkstra stopped
     once every state as near the goal as the start (within twice ``tie_tolerance``) is settled
-    (:func:`rplan.lattice.search.graph.cost_to_go_until`): the walk reads only those. Where the walk
-    cannot be certain (:func:`rplan.lattice.search.exact_kernel.walk_one`) or the start has no
-    solution, the full solve."""
-    v, settled, limit = cost_to_go_until(g, start, 2.0 * tie_tolerance)
+    (``partial``, the goal's :class:`~rplan.lattice.search.graph.PartialCostToGo`, resumed: a new one
+    if None): the walk reads only those. Where the walk cannot be certain
+    (:func:`rplan.lattice.search.exact_kernel.walk_one`) or the start has no solution, the full solve."""
+    partial = PartialCostToGo(g) if partial is None else partial
+    limit = partial.settle(start, 2.0 * tie_tolerance)
+    v, settled = partial.v, partial.settled
     ids = np.array([config_id], dtype=np.int64)
     if np.isfinite(limit):
         states, acts, ok = walk_one(np.int64(start), g.successors, g.costs, v, settled, g.is_goal,
@@ -44,4 +47,4 @@ def solve_exact_one(g: GoalGraph, config_id: int, start: int, tie_tolerance: flo
             return paths_from_flat(g, ids, np.array([SOLVED], dtype=object), np.array([len(acts)], np.int64),
                                    states, acts)
         v = None
-    return solve_exact(g, ids, np.array([start], np.int64), tie_tolerance, v)
+    return solve_exact(g, ids, np.array([start], np.int64), tie_tolerance, None if v is None else v.copy())

@@ -130,21 +130,28 @@ def walk(starts, succ, act, solvable, is_goal):
 
 
 @njit(cache=True, nogil=True)
-def dijkstra_until(indptr, indices, weights, sources, n, target, slack):
-    """:func:`dijkstra` stopped once every state within ``slack`` of ``target``'s distance is settled:
-    ``(dist, settled, limit)``. The run is a prefix of :func:`dijkstra`'s (the same pops and
-    relaxations, in the same order), so a settled state's distance is :func:`dijkstra`'s to the bit;
-    every state not settled is farther than ``limit`` (``inf``: ``target`` unreachable, the full run)."""
+def dijkstra_start(sources, n, cap):
+    """A Dijkstra from ``sources`` before its first pop: ``(dist, settled, key, node, size)``, a heap of
+    ``cap`` entries (at least the graph's edges plus ``len(sources)``), for :func:`dijkstra_resume`."""
     dist = np.full(n, np.inf)
     done = np.zeros(n, np.bool_)
-    cap = len(indices) + len(sources)
     key = np.empty(cap)
     node = np.empty(cap, np.int64)
     size = 0
-    limit = np.inf
     for s in sources:
         dist[s] = 0.0
         size = _push(key, node, size, 0.0, s)
+    return dist, done, key, node, size
+
+
+@njit(cache=True, nogil=True)
+def dijkstra_resume(indptr, indices, weights, dist, done, key, node, size, target, slack):
+    """Go on with the Dijkstra of :func:`dijkstra_start` (its arrays changed in place) until every state
+    within ``slack`` of ``target``'s distance is settled (``target < 0``: to the end): ``(size, limit)``.
+    Stopped only between pops, the run resumed is a prefix of the whole run (the same pops and
+    relaxations, in the same order), so a settled state's distance is :func:`dijkstra`'s to the bit, and
+    every state not settled is farther than ``limit`` (``inf``: ``target`` unreachable, the run whole)."""
+    limit = dist[target] + slack if target >= 0 and done[target] else np.inf
     while size:
         d, u = key[0], node[0]
         if d > limit:
@@ -163,6 +170,15 @@ def dijkstra_until(indptr, indices, weights, sources, n, target, slack):
             if nd < dist[v]:
                 dist[v] = nd
                 size = _push(key, node, size, nd, v)
+    return size, limit
+
+
+@njit(cache=True, nogil=True)
+def dijkstra_until(indptr, indices, weights, sources, n, target, slack):
+    """:func:`dijkstra` stopped once every state within ``slack`` of ``target``'s distance is settled
+    (:func:`dijkstra_resume` from the start): ``(dist, settled, limit)``."""
+    dist, done, key, node, size = dijkstra_start(sources, n, len(indices) + len(sources))
+    size, limit = dijkstra_resume(indptr, indices, weights, dist, done, key, node, size, target, slack)
     return dist, done, limit
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 
 from rplan.lattice import cspace
-from rplan.lattice.search.exact_kernel import dijkstra, dijkstra_until, edge_costs
+from rplan.lattice.search.exact_kernel import dijkstra, dijkstra_resume, dijkstra_start, edge_costs
 from rplan.lattice.world import N_HEADINGS, World
 from rplan.lattice.world_cache import WorldCache
 
@@ -62,8 +62,11 @@ class _WorldEdges:
     h_rb: dict  # angle_weight -> robot-box term of every state's paper heuristic
 
 
-#: Each world's :class:`_WorldEdges` (many worlds for rule (c)'s searches; the dataset's is one).
-_EDGES = WorldCache()
+#: World states whose :class:`_WorldEdges` are held at once (the latest 8 worlds' always): about 220
+#: bytes a state; many worlds for rule (c)'s searches (:mod:`rplan.lattice.local_search`: the paper-size
+#: plan's searched 53 sizes, 11 million states in all, in 400 training episodes), one for a dataset.
+EDGE_STATE_BUDGET = 8_000_000
+_EDGES = WorldCache(EDGE_STATE_BUDGET)
 
 
 def _world_edges(world: World) -> _WorldEdges:
@@ -144,13 +147,33 @@ def cost_to_go(g: GoalGraph) -> np.ndarray:
     return dijkstra(indptr, indices, g.costs.reshape(-1)[flat], np.flatnonzero(g.is_goal), g.world.n_states)
 
 
+class PartialCostToGo:
+    """One goal's :func:`cost_to_go`, settled outward from the goal only as far as asked
+    (:meth:`settle`), and resumed where it stopped when asked farther: a settled state's ``v`` is
+    :func:`cost_to_go`'s to the bit (:func:`rplan.lattice.search.exact_kernel.dijkstra_resume`)."""
+
+    def __init__(self, g: GoalGraph) -> None:
+        flat, self._indices, self._indptr = _world_edges(g.world).reverse
+        self._weights = g.costs.reshape(-1)[flat]
+        sources = np.flatnonzero(g.is_goal)
+        self.v, self.settled, self._key, self._node, self._size = dijkstra_start(
+            sources, g.world.n_states, len(self._indices) + len(sources))
+
+    def settle(self, target: int, slack: float) -> float:
+        """Settle every state within ``slack`` of ``target``'s cost; ``limit``: every state not settled
+        costs more (inf: ``v`` is whole, ``target`` unreachable or not asked, ``target < 0``)."""
+        self._size, limit = dijkstra_resume(self._indptr, self._indices, self._weights, self.v, self.settled,
+                                            self._key, self._node, self._size, int(target), float(slack))
+        return float(limit)
+
+
 def cost_to_go_until(g: GoalGraph, target: int, slack: float) -> tuple[np.ndarray, np.ndarray, float]:
     """:func:`cost_to_go` settled only as far as ``target``'s cost plus ``slack``: ``(v, settled,
     limit)``, ``v`` :func:`cost_to_go`'s to the bit where ``settled``, every other state's cost beyond
-    ``limit`` (:func:`rplan.lattice.search.exact_kernel.dijkstra_until`; ``limit`` inf: ``v`` is whole)."""
-    flat, indices, indptr = _world_edges(g.world).reverse
-    return dijkstra_until(indptr, indices, g.costs.reshape(-1)[flat], np.flatnonzero(g.is_goal), g.world.n_states,
-                          int(target), float(slack))
+    ``limit`` (:class:`PartialCostToGo`; ``limit`` inf: ``v`` is whole)."""
+    part = PartialCostToGo(g)
+    limit = part.settle(target, slack)
+    return part.v, part.settled, limit
 
 
 def start_states(world: World, configs: pd.DataFrame) -> np.ndarray:
