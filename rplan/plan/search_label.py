@@ -48,13 +48,13 @@ import pandas as pd
 from rplan.lattice import cspace
 from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.lattice.local_search import search_runs
+from rplan.lattice.pairwise_kernel import nearest_other
 from rplan.lattice.search.graph import SOLVED
 from rplan.lattice.world import BEHAVIOURS, PAPER_CELL_PX
 from rplan.plan.growth import EpisodeDecisions
 
 #: Columns of :attr:`SearchLabels.info`, one row per input state.
 INFO_COLUMNS = ("row", "distance", "searched", "status", "snap_error", "added")
-_CHUNK = 2048  # rows of the nearest-neighbour distance matrix held at once
 
 
 @dataclass(frozen=True)
@@ -95,14 +95,10 @@ class SearchLabels:
 
 
 def nearest_neighbour_distances(states: np.ndarray, angle_weight: float) -> np.ndarray:
-    """Each state's distance ``D`` to its nearest other state (inf for a lone state)."""
-    s = np.asarray(states, dtype=float)
-    out = np.full(len(s), np.inf)
-    for a in range(0, len(s), _CHUNK):
-        d = cspace.pairwise_distance(s[a:a + _CHUNK], s, angle_weight)
-        d[np.arange(len(d)), np.arange(a, a + len(d))] = np.inf
-        out[a:a + _CHUNK] = d.min(axis=1) if len(s) > 1 else np.inf
-    return out
+    """Each state's distance ``D`` to its nearest other state (inf for a lone state); compiled
+    (:func:`rplan.lattice.pairwise_kernel.nearest_other`: numpy's distances to the bit)."""
+    return nearest_other(np.ascontiguousarray(states, dtype=float).reshape(-1, len(STATE_COLUMNS)),
+                         float(angle_weight))
 
 
 def _finite(nn: np.ndarray) -> np.ndarray:

@@ -155,3 +155,15 @@ def test_the_searches_are_the_full_solves_met_again_or_not(solver):
         pd.testing.assert_frame_equal(got[2], want[2], check_exact=True)
     a, b = ls.search_runs(FAR, 20, AW, 2, 400, solver)[2], ls.search_runs(FAR, 20, AW, 2, 400, solver)[2]
     assert a is not b
+
+
+def test_nearest_neighbour_distances_are_numpys_to_the_bit(paper_policy):
+    """The compiled nearest-other distances (the covering radius's) equal numpy's pairwise ones bit for
+    bit, angles at the wrap included; a lone state has none."""
+    rng = np.random.default_rng(3)
+    s = np.concatenate([paper_policy.prototypes_, rng.uniform(-200, 200, (300, 6)),
+                        np.tile([40.0, 180.0, 60.0, -180.0, 20.0, 179.9999], (3, 1))])
+    d = cspace.pairwise_distance(s, s, AW)
+    np.fill_diagonal(d, np.inf)
+    assert nearest_neighbour_distances(s, AW).tobytes() == d.min(axis=1).tobytes()
+    assert np.isinf(nearest_neighbour_distances(s[:1], AW)).all()
