@@ -78,7 +78,7 @@ def snap_state(state, cell: float, angle_weight: float) -> Snapped | None:
 #: The local worlds by size, bounded by their states (:class:`~rplan.lattice.world_cache.WorldCache`).
 _WORLDS = WorldCache(EDGE_STATE_BUDGET)  # as their edges: the two are kept together
 #: World states of the goal graphs held at once (about 160 bytes a state with the partial cost-to-go).
-GOAL_STATE_BUDGET = 3_000_000
+GOAL_STATE_BUDGET = 2_000_000  # about 0.3 GB
 #: The goal graphs searched and their partial cost-to-go, by world size and goal (a world's goals
 #: recur: about one search in two).
 _GOAL_GRAPHS = WorldCache(GOAL_STATE_BUDGET)

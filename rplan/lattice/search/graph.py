@@ -65,7 +65,7 @@ class _WorldEdges:
 #: World states whose :class:`_WorldEdges` are held at once (the latest 8 worlds' always): about 220
 #: bytes a state; many worlds for rule (c)'s searches (:mod:`rplan.lattice.local_search`: the paper-size
 #: plan's searched 53 sizes, 11 million states in all, in 400 training episodes), one for a dataset.
-EDGE_STATE_BUDGET = 8_000_000
+EDGE_STATE_BUDGET = 5_000_000  # about 1.1 GB
 _EDGES = WorldCache(EDGE_STATE_BUDGET)
 
 
