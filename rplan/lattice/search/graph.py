@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import lru_cache
 
 import numpy as np
 import pandas as pd
 
 from rplan.lattice import cspace
-from rplan.lattice.search.exact_kernel import dijkstra, edge_costs
+from rplan.lattice.search.exact_kernel import dijkstra, dijkstra_resume, dijkstra_start, edge_costs
 from rplan.lattice.world import N_HEADINGS, World
+from rplan.lattice.world_cache import WorldCache
 
 SOLVED = "solved"
 NO_SOLUTION = "no_solution"
@@ -67,8 +67,18 @@ class _WorldEdges:
     h_rb: dict  # angle_weight -> robot-box term of every state's paper heuristic
 
 
-@lru_cache(maxsize=8)
+#: World states whose :class:`_WorldEdges` are held at once (the latest 8 worlds' always): about 220
+#: bytes a state; many worlds for rule (c)'s searches (:mod:`rplan.lattice.local_search`: the paper-size
+#: plan's searched 53 sizes, 11 million states in all, in 400 training episodes), one for a dataset.
+EDGE_STATE_BUDGET = 5_000_000  # about 1.1 GB
+_EDGES = WorldCache(EDGE_STATE_BUDGET)
+
+
 def _world_edges(world: World) -> _WorldEdges:
+    return _EDGES.get(world, world.n_states, lambda: _build_edges(world))
+
+
+def _build_edges(world: World) -> _WorldEdges:
     succ = world.successors
     src, act = np.nonzero(succ >= 0)
     dst = succ[src, act]
@@ -140,6 +150,35 @@ def cost_to_go(g: GoalGraph) -> np.ndarray:
     # The reversed graph holds the edges out of goal states too, at +inf: they lead into a source,
     # which is never relaxed, so the distances are those of the graph without them.
     return dijkstra(indptr, indices, g.costs.reshape(-1)[flat], np.flatnonzero(g.is_goal), g.world.n_states)
+
+
+class PartialCostToGo:
+    """One goal's :func:`cost_to_go`, settled outward from the goal only as far as asked
+    (:meth:`settle`), and resumed where it stopped when asked farther: a settled state's ``v`` is
+    :func:`cost_to_go`'s to the bit (:func:`rplan.lattice.search.exact_kernel.dijkstra_resume`)."""
+
+    def __init__(self, g: GoalGraph) -> None:
+        flat, self._indices, self._indptr = _world_edges(g.world).reverse
+        self._weights = g.costs.reshape(-1)[flat]
+        sources = np.flatnonzero(g.is_goal)
+        self.v, self.settled, self._key, self._node, self._size = dijkstra_start(
+            sources, g.world.n_states, len(self._indices) + len(sources))
+
+    def settle(self, target: int, slack: float) -> float:
+        """Settle every state within ``slack`` of ``target``'s cost; ``limit``: every state not settled
+        costs more (inf: ``v`` is whole, ``target`` unreachable or not asked, ``target < 0``)."""
+        self._size, limit = dijkstra_resume(self._indptr, self._indices, self._weights, self.v, self.settled,
+                                            self._key, self._node, self._size, int(target), float(slack))
+        return float(limit)
+
+
+def cost_to_go_until(g: GoalGraph, target: int, slack: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """:func:`cost_to_go` settled only as far as ``target``'s cost plus ``slack``: ``(v, settled,
+    limit)``, ``v`` :func:`cost_to_go`'s to the bit where ``settled``, every other state's cost beyond
+    ``limit`` (:class:`PartialCostToGo`; ``limit`` inf: ``v`` is whole)."""
+    part = PartialCostToGo(g)
+    limit = part.settle(target, slack)
+    return part.v, part.settled, limit
 
 
 def start_states(world: World, configs: pd.DataFrame) -> np.ndarray:
