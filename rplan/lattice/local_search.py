@@ -16,7 +16,7 @@ optimal path, with their behaviour and ``segments_to_go``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
@@ -132,9 +132,7 @@ def search_runs(state, cell: int, angle_weight: float, margin: int, max_cells: i
 
 def _goal_search(world: World, goal_i: int, goal_j: int, angle_weight: float) -> tuple:
     """A goal's graph and its cost-to-go, settled as far as its searches have asked (kept: resumed)."""
-    g = search.goal_graph(world, goal_i, goal_j, angle_weight)
-    # kept without its (n_states, 6) features: the solve reads the costs, the paths the feature rows
-    g = replace(g, features=np.zeros((0, len(g.feature_rows))))
+    g = search.goal_graph(world, goal_i, goal_j, angle_weight)  # its (n, 6) features made only when asked
     return g, search.PartialCostToGo(g)
 
 
