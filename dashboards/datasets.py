@@ -7,7 +7,7 @@ Read per dataset (``transitions/<dataset_id>/``, through :class:`rplan.store.cat
 * the ``configurations`` table, three columns (``status, cost, segments``: one row
   per configuration, about a tenth of the transitions) for the two histograms;
 * ``astar_audit.parquet`` (``excess``; a few hundred rows at most);
-* ``cspace_summary.parquet`` (:data:`rplan.store.dataset.CSPACE_SUMMARY`, written by the dataset stage with
+* ``cspace_summary.parquet`` (:data:`rplan.store.cspace_stats.CSPACE_SUMMARY`, written by the dataset stage with
   :func:`write_cspace_summary`) for the configuration-space chart. A dataset
   published without one gets it computed once from the transitions table into
   the dashboard's cache (``dashboard/cache/``, keyed by the content-addressed
@@ -24,7 +24,8 @@ import numpy as np
 import pandas as pd
 
 from rplan.store.catalog import ASTAR_AUDIT, Catalog, Entry
-from rplan.store.dataset import CSPACE_SUMMARY, PAIRS, read_table, write_cspace_summary
+from rplan.store.cspace_stats import CSPACE_SUMMARY, PAIRS
+from rplan.store.dataset import read_table, write_cspace_summary
 from rplan.store.manifests import DatasetManifest
 
 from .common import MAX_SCATTER_POINTS, SEED, parse_time

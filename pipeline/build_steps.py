@@ -32,7 +32,7 @@ from rplan.lattice import configurations, search
 from rplan.lattice.search.graph import NO_SOLUTION
 from rplan.plan.paper_sample import paper_sample_configs
 from rplan.physics import integrity
-from rplan.store import artefact, dataset
+from rplan.store import artefact, cspace_stats, dataset
 from rplan.store.catalog import ASTAR_AUDIT, Catalog
 from rplan.store.staging import building, clean_stale
 
@@ -111,7 +111,7 @@ def stage_publish_results(spec: Spec, staging: Path, final: Path, results: list[
         audit = write_audit(staging, df, sum(res.get("audit_seconds", 0.0) for res in results))
     counts = [res["cspace"] for res in results if res["cspace"] is not None]
     if counts:
-        dataset.write_cspace_counts(dataset.merge_cspace_counts(counts), staging / dataset.CSPACE_SUMMARY)
+        cspace_stats.write_cspace_counts(cspace_stats.merge_cspace_counts(counts), staging / cspace_stats.CSPACE_SUMMARY)
     return stage_publish(spec, staging, final, results, audit, started)
 
 

@@ -4,7 +4,7 @@ For each goal, in order: its configurations (enumerated here for ``mode = "all"`
 process ever holds the whole population), the exact search, the A* audit of the goal's sampled
 configurations on the same graph and cost-to-go, the transitions / configurations (/ paths)
 partitions (written on a background thread while the stage goes on, :class:`_Writer`), and the
-goal's configuration-space counts (:func:`rplan.store.dataset.cspace_counts`). Nothing larger
+goal's configuration-space counts (:func:`rplan.store.cspace_stats.cspace_counts`). Nothing larger
 than two goals' tables is held.
 
 :func:`run_jobs` runs the jobs on two threads of this process (no start-up: everything is imported
@@ -29,7 +29,7 @@ import pyarrow as pa
 from rplan.lattice import configurations, search, transitions
 from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.lattice.world import World
-from rplan.store import dataset
+from rplan.store import cspace_stats, dataset
 
 from . import pool
 
@@ -84,7 +84,8 @@ def goal_counts(paths: search.Paths, r: dict) -> pd.DataFrame:
     else:
         states = paths.states[r["start_state"]]
     cols = dict(zip(STATE_COLUMNS, feats))
-    return dataset.cspace_counts_of_states(r["behaviour"], states, {c: cols[c] for p in dataset.PAIRS.values() for c in p})
+    pair_columns = {c: cols[c] for p in cspace_stats.PAIRS.values() for c in p}
+    return cspace_stats.cspace_counts_of_states(r["behaviour"], states, pair_columns)
 
 
 _WORLD_LOCK = threading.Lock()
@@ -108,7 +109,7 @@ def _merged(counts: list[pd.DataFrame]) -> pd.DataFrame | None:
     """One job's configuration-space counts (the publish step merges all jobs' anyway)."""
     if not counts:
         return None
-    return counts[0] if len(counts) == 1 else dataset.merge_cspace_counts(counts)
+    return counts[0] if len(counts) == 1 else cspace_stats.merge_cspace_counts(counts)
 
 
 class _Writer:

@@ -3,7 +3,7 @@
 Every path of an artefact, and the name of every file in one, comes from here (:class:`Catalog`
 and the constants below), for the stages that write artefacts and the readers alike; the
 names of the files that other modules of :mod:`rplan.store` own are theirs
-(:data:`rplan.store.artefact.MANIFEST`, :data:`rplan.store.dataset.CSPACE_SUMMARY`, the
+(:data:`rplan.store.artefact.MANIFEST`, :data:`rplan.store.cspace_stats.CSPACE_SUMMARY`, the
 dataset's tables) and :mod:`rplan.plan.io`'s (``plan.json``, ``filters.parquet``).
 
 Pure (stdlib, :mod:`rplan.store.artefact` and :mod:`rplan.store.manifests` only). ``root`` is the data dir::

@@ -36,8 +36,8 @@ from rplan.physics.rungs import RUNG_NAMES
 from rplan.physics.decisions import PROVENANCES
 from rplan.store import artefact, catalog, jsonio, set_files
 from rplan.store.catalog import Catalog
+from rplan.store.cspace_stats import CSPACE_SUMMARY
 from rplan.store.formats import EXPORT_FORMATS
-from rplan.store.dataset import CSPACE_SUMMARY
 from tests.fixtures import demo
 
 ARTIFACTS = REPO / "test-artifacts"

@@ -14,7 +14,7 @@ from pipeline import build_steps, chunks, pool, progress, runtime
 from pipeline.spec import load_spec
 from rplan.lattice import configurations
 from rplan.lattice.world import World
-from rplan.store import artefact, dataset, staging
+from rplan.store import artefact, cspace_stats, dataset, staging
 
 
 def _digests(d: Path) -> dict[str, str]:
@@ -47,8 +47,8 @@ def test_streamed_dataset_is_the_same_bytes_however_the_goals_are_split(tmp_path
         if preset == "tiny":  # three workers: two threads here and a spawned process
             spawned = _streamed(spec, tmp_path / preset / "spawned" / spec.dataset_id(), 3, 1)
             assert _digests(spawned) == _digests(old)
-        whole = dataset.write_cspace_summary(new, tmp_path / preset / dataset.CSPACE_SUMMARY)
-        assert whole.read_bytes() == (new / dataset.CSPACE_SUMMARY).read_bytes()
+        whole = dataset.write_cspace_summary(new, tmp_path / preset / cspace_stats.CSPACE_SUMMARY)
+        assert whole.read_bytes() == (new / cspace_stats.CSPACE_SUMMARY).read_bytes()
         mo, mn = artefact.read_manifest(old), artefact.read_manifest(new)
         assert mo["summary"] == mn["summary"] and mo["rows"] == mn["rows"]
         assert 0 < mn["timings_s"]["extract"] and 0 < mn["timings_s"]["search"]  # each job times both parts
@@ -59,12 +59,12 @@ def test_streamed_dataset_is_the_same_bytes_however_the_goals_are_split(tmp_path
 def test_merged_cspace_counts_equal_the_whole_table_summary():
     rng = np.random.default_rng(1)
     n = 3000
-    tr = pd.DataFrame({c: rng.choice([0.0, -0.0, 20.0, 28.2843, 45.0, -135.0], n) for p in dataset.PAIRS.values() for c in p})
+    tr = pd.DataFrame({c: rng.choice([0.0, -0.0, 20.0, 28.2843, 45.0, -135.0], n) for p in cspace_stats.PAIRS.values() for c in p})
     tr["behaviour"] = rng.choice(["forward", "turn_left", "turn_right"], n)
     codes = pd.Categorical(tr.behaviour, categories=["forward", "turn_left", "turn_right"]).codes
-    parts = [dataset.cspace_counts(codes[i : i + 700], tr.iloc[i : i + 700]) for i in range(0, n, 700)]
-    got = dataset.summary_from_counts(dataset.merge_cspace_counts(parts))
-    pd.testing.assert_frame_equal(got, dataset.cspace_summary(tr))
+    parts = [cspace_stats.cspace_counts(codes[i : i + 700], tr.iloc[i : i + 700]) for i in range(0, n, 700)]
+    got = cspace_stats.summary_from_counts(cspace_stats.merge_cspace_counts(parts))
+    pd.testing.assert_frame_equal(got, cspace_stats.cspace_summary(tr))
 
 
 def test_a_failed_background_write_raises_and_leaves_nothing_writing(tmp_path, monkeypatch):

@@ -16,7 +16,7 @@ from rplan.plan.io import FILTERS_FILE, PLAN_FILE
 from rplan.plan.plan_params import METHODS
 from rplan.store import catalog
 from rplan.store.artefact import MANIFEST
-from rplan.store.dataset import CSPACE_SUMMARY
+from rplan.store.cspace_stats import CSPACE_SUMMARY
 from rplan.store.formats import EXPORT_FORMATS
 
 RPLAN = REPO / "rplan"

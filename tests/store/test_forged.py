@@ -25,7 +25,7 @@ from conftest import REPO
 from pipeline.cli import main
 from rplan.physics import integrity
 from rplan.plan.io import PLAN_FILE
-from rplan.store import artefact, dataset
+from rplan.store import artefact, cspace_stats, dataset
 from rplan.store.artefact import MANIFEST
 from rplan.store.catalog import COMPARISON, TRACES
 from rplan.store.set_files import read_plan_set
@@ -87,7 +87,7 @@ def swapped_partition(data: Path) -> Path:
 
 def cspace_row(data: Path) -> Path:
     d = _dataset(data)
-    f = d / dataset.CSPACE_SUMMARY
+    f = d / cspace_stats.CSPACE_SUMMARY
     t = pq.read_table(f)
     pq.write_table(t.slice(0, t.num_rows - 1), f)  # one start state fewer: what no row count records
     reseal(d)
