@@ -259,3 +259,25 @@ def warm() -> None:
     pts = np.column_stack([rng.uniform(0, 100, 64), rng.uniform(-180, 180, 64)] * 3)
     kt = KernelTree(LeafTree(pts, 0.5), np.arange(64) % 4)
     candidate_lists(kt, pts[:4], 0.0, True)
+
+
+@njit(cache=True, nogil=True)
+def nearest_other(s, lam):
+    """``(n,)`` per row of ``s`` ``(n, 6)`` (angles in (-180, 180]) the least ``D`` to another row (inf for a
+    lone row; NaN if any of its distances is NaN, as numpy's ``min``): rule (c)'s covering radius. Each pair is
+    :func:`_dist`'s, the float operations of :func:`rplan.lattice.cspace.distance` in its order (no fast-math),
+    so each distance, and the least of them, is numpy's to the bit without a pairwise matrix."""
+    n = s.shape[0]
+    out = np.full(n, np.inf)
+    for i in range(n):
+        best = np.inf
+        for j in range(n):
+            if j == i:
+                continue
+            d = _dist(s[i], s, j, lam, np.inf)
+            if d < best or d != d:
+                best = d
+                if d != d:
+                    break
+        out[i] = best
+    return out

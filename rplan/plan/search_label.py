@@ -48,7 +48,7 @@ import pandas as pd
 from rplan.lattice import cspace
 from rplan.lattice.cspace import STATE_COLUMNS
 from rplan.lattice.local_search import search_runs
-from rplan.lattice.pairwise_kernel import nearest_other
+from rplan.lattice.nearest_kernel import nearest_other
 from rplan.lattice.search.graph import SOLVED
 from rplan.lattice.world import BEHAVIOURS, PAPER_CELL_PX
 from rplan.plan.growth import EpisodeDecisions
@@ -96,7 +96,7 @@ class SearchLabels:
 
 def nearest_neighbour_distances(states: np.ndarray, angle_weight: float) -> np.ndarray:
     """Each state's distance ``D`` to its nearest other state (inf for a lone state); compiled
-    (:func:`rplan.lattice.pairwise_kernel.nearest_other`: numpy's distances to the bit)."""
+    (:func:`rplan.lattice.nearest_kernel.nearest_other`: numpy's distances to the bit)."""
     return nearest_other(np.ascontiguousarray(states, dtype=float).reshape(-1, len(STATE_COLUMNS)),
                          float(angle_weight))
 
